@@ -1,0 +1,27 @@
+# The two commands of the README: `make demo` (main job on sample_data/) and `make test`.
+# Both run the set-up first; it is skipped while environment.txt and pyproject.toml are unchanged.
+PYTHON ?= python3
+STAMP := .setup.stamp
+export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
+export PYVISTA_OFF_SCREEN := true
+export MPLBACKEND := Agg
+
+.PHONY: setup demo test bench clean
+
+$(STAMP): environment.txt pyproject.toml scripts/setup.sh
+	PYTHON=$(PYTHON) bash scripts/setup.sh
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: $(STAMP)
+	bash scripts/demo.sh
+
+test: $(STAMP)
+	$(PYTHON) -m pytest
+
+bench: $(STAMP)
+	$(PYTHON) benchmarks/run_all.py
+
+clean:
+	rm -rf demo_output $(STAMP)

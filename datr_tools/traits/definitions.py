@@ -1,0 +1,196 @@
+"""The trait definitions used everywhere in DATR Tools: ground truth, extraction, evaluation.
+
+Every trait is computed from a :class:`~datr_tools.skeleton.TreeSkeleton` in the tree frame
+(metres, z up, trunk base at the origin) by :func:`traits_from_skeleton`. The data engine calls
+it on the exact skeleton of a synthetic tree; the trait extractor calls it on the skeleton it
+fits to a point cloud (and may replace the trunk diameter by a circle fit on raw points).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from datr_tools.errors import DatrInputError
+from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
+
+
+@dataclass(frozen=True)
+class TraitConfig:
+    """Thresholds of the trait definitions.
+
+    Attributes
+    ----------
+    trunk_diameter_height_cm : float
+        Height above the trunk base at which the trunk diameter is measured.
+    min_branch_length_cm : float
+        Primary branches shorter than this are not counted in ``branch_count``.
+    basal_diameter_offset_cm : float
+        Branch basal diameter is taken this far along the branch beyond the parent's surface.
+    crotch_segment_cm : float
+        Crotch angle: the branch direction runs from the attachment point to the branch
+        centreline point this far along the branch (or its tip if shorter).
+    """
+
+    trunk_diameter_height_cm: float = 30.0
+    min_branch_length_cm: float = 10.0
+    basal_diameter_offset_cm: float = 2.0
+    crotch_segment_cm: float = 10.0
+
+
+@dataclass(frozen=True)
+class BranchTraits:
+    """Traits of one branch (units in the names)."""
+
+    branch_id: int
+    order: int
+    parent_branch_id: int
+    length_cm: float
+    basal_diameter_mm: float
+    crotch_angle_deg: float
+    height_cm: float
+    counted: bool
+
+
+@dataclass(frozen=True)
+class TreeTraits:
+    """Traits of one tree, with the per-branch table and how they were obtained."""
+
+    trunk_diameter_cm: float
+    branch_count: int
+    tree_height_m: float
+    branches: tuple[BranchTraits, ...]
+    method: str
+    config: TraitConfig = field(default_factory=TraitConfig)
+
+    def summary(self) -> dict:
+        """Per-tree traits as a flat dict (what ``traits.json`` and the tree table hold)."""
+        primaries = [b for b in self.branches if b.order == 1 and b.counted]
+        mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
+        return {
+            "trunk_diameter_cm": self.trunk_diameter_cm,
+            "branch_count": self.branch_count,
+            "tree_height_m": self.tree_height_m,
+            "mean_branch_length_cm": mean([b.length_cm for b in primaries]),
+            "mean_branch_diameter_mm": mean([b.basal_diameter_mm for b in primaries]),
+            "mean_crotch_angle_deg": mean([b.crotch_angle_deg for b in primaries]),
+            "method": self.method,
+        }
+
+    def to_dict(self) -> dict:
+        return {**self.summary(), "branches": [asdict(b) for b in self.branches], "config": asdict(self.config)}
+
+
+TREE_VARIABLES = {
+    "trunk_diameter_cm": ("cm", "Trunk diameter at trunk_diameter_height_cm (30 cm) above the trunk base."),
+    "branch_count": ("count", "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long."),
+    "tree_height_m": ("m", "Height of the highest point of the tree above the trunk base."),
+    "mean_branch_length_cm": ("cm", "Mean length_cm of the counted primary branches."),
+    "mean_branch_diameter_mm": ("mm", "Mean basal_diameter_mm of the counted primary branches."),
+    "mean_crotch_angle_deg": ("deg", "Mean crotch_angle_deg of the counted primary branches."),
+}
+BRANCH_VARIABLES = {
+    "length_cm": ("cm", "Arc length of the branch centreline from its attachment point on the parent branch to its tip (main axis only)."),
+    "basal_diameter_mm": ("mm", "Branch diameter basal_diameter_offset_cm (2 cm) beyond the surface of the parent branch."),
+    "crotch_angle_deg": ("deg", "Angle between the parent branch's upward axis at the attachment and the branch direction over its first crotch_segment_cm (10 cm)."),
+    "height_cm": ("cm", "Height of the attachment point above the trunk base."),
+    "order": ("-", "Branch order: 1 attached to the trunk, 2 attached to a primary branch."),
+}
+
+
+def _arc_lengths(polyline: np.ndarray) -> np.ndarray:
+    steps = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def _point_at_arc(polyline: np.ndarray, arc: np.ndarray, s: float) -> np.ndarray:
+    return np.array([np.interp(s, arc, polyline[:, k]) for k in range(3)])
+
+
+def _parent_axis(skeleton: TreeSkeleton, node: int) -> np.ndarray:
+    """Unit tangent of the parent branch at ``node``, pointing away from the root."""
+    parent = int(skeleton.parents[node])
+    children = [c for c in np.flatnonzero(skeleton.parents == node) if skeleton.branch_ids[c] == skeleton.branch_ids[node]]
+    ahead = skeleton.positions_m[children[0]] if children else skeleton.positions_m[node]
+    behind = skeleton.positions_m[parent] if parent >= 0 and skeleton.branch_ids[parent] == skeleton.branch_ids[node] else skeleton.positions_m[node]
+    axis = ahead - behind
+    norm = np.linalg.norm(axis)
+    return np.array([0.0, 0.0, 1.0]) if norm == 0 else axis / norm
+
+
+def trunk_diameter_at(skeleton: TreeSkeleton, height_m: float) -> float:
+    """Trunk diameter (m) where the trunk centreline first reaches ``height_m`` above the base."""
+    trunk = skeleton.branch_nodes(TRUNK_BRANCH_ID)
+    z = skeleton.positions_m[trunk, 2] - skeleton.positions_m[trunk[0], 2]
+    above = np.flatnonzero(z >= height_m)
+    if len(above) == 0:
+        raise DatrInputError(f"the trunk is lower than {height_m * 100:.0f} cm: no trunk diameter there")
+    k = int(above[0])
+    if k == 0:
+        return float(2 * skeleton.radii_m[trunk[0]])
+    t = (height_m - z[k - 1]) / (z[k] - z[k - 1])
+    return float(2 * ((1 - t) * skeleton.radii_m[trunk[k - 1]] + t * skeleton.radii_m[trunk[k]]))
+
+
+def branch_traits(skeleton: TreeSkeleton, branch_id: int, config: TraitConfig = TraitConfig()) -> BranchTraits:
+    """Traits of one non-trunk branch of ``skeleton`` (see :data:`BRANCH_VARIABLES`)."""
+    nodes = skeleton.branch_nodes(branch_id)
+    attachment = skeleton.attachment_node(branch_id)
+    polyline = skeleton.positions_m[np.concatenate([[attachment], nodes])]
+    radii = skeleton.radii_m[np.concatenate([[attachment], nodes])]
+    arc = _arc_lengths(polyline)
+    length = float(arc[-1])
+    base = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0]]
+
+    basal_s = min(length, float(skeleton.radii_m[attachment]) + config.basal_diameter_offset_cm / 100)
+    basal_radius = float(np.interp(basal_s, arc[1:], radii[1:])) if len(arc) > 1 else float(radii[-1])
+
+    direction = _point_at_arc(polyline, arc, min(length, config.crotch_segment_cm / 100)) - polyline[0]
+    norm = np.linalg.norm(direction)
+    axis = _parent_axis(skeleton, attachment)
+    angle = float(np.degrees(np.arccos(np.clip(direction @ axis / norm, -1, 1)))) if norm > 0 else float("nan")
+
+    order = skeleton.branch_order(branch_id)
+    return BranchTraits(
+        branch_id=int(branch_id),
+        order=order,
+        parent_branch_id=skeleton.parent_branch(branch_id),
+        length_cm=100 * length,
+        basal_diameter_mm=2000 * basal_radius,
+        crotch_angle_deg=angle,
+        height_cm=100 * float(polyline[0, 2] - base[2]),
+        counted=bool(order == 1 and 100 * length >= config.min_branch_length_cm),
+    )
+
+
+def traits_from_skeleton(skeleton: TreeSkeleton, config: TraitConfig = TraitConfig(), *, method: str = "skeleton") -> TreeTraits:
+    """All traits of a tree from its skeleton (tree frame: metres, z up, trunk base at the origin).
+
+    Parameters
+    ----------
+    skeleton : TreeSkeleton
+        The tree; branch 0 must be the trunk.
+    config : TraitConfig
+        Heights and thresholds of the definitions.
+    method : str
+        Recorded in the result (``"ground_truth"`` for the data engine).
+
+    Returns
+    -------
+    TreeTraits
+        ``trunk_diameter_cm``, ``branch_count`` (primary branches of at least
+        ``min_branch_length_cm``), ``tree_height_m`` (top of the surface: max of z + r) and
+        one :class:`BranchTraits` per non-trunk branch.
+    """
+    branch_ids = [int(b) for b in np.unique(skeleton.branch_ids) if b != TRUNK_BRANCH_ID]
+    branches = tuple(branch_traits(skeleton, b, config) for b in branch_ids)
+    base_z = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0], 2]
+    return TreeTraits(
+        trunk_diameter_cm=100 * trunk_diameter_at(skeleton, config.trunk_diameter_height_cm / 100),
+        branch_count=sum(b.counted for b in branches),
+        tree_height_m=float(np.max(skeleton.positions_m[:, 2] + skeleton.radii_m) - base_z),
+        branches=branches,
+        method=method,
+        config=config,
+    )
