@@ -463,10 +463,16 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
     else:
         ratios = np.sort((np.arange(n_primary) + rng.uniform(0, 1, n_primary)) / n_primary)
         longest = rng.uniform(*config.procedural_branch_length_range_m)
-    heights = low + ratios * (top - low)
     phase = rng.uniform(0, 360)
     dropped = 0
-    for k, z in enumerate(heights):
+    min_count = config.primary_count_range[0]
+    counted = 0
+    k = 0
+    # Refill with branches at random heights while collisions or short donors leave fewer
+    # countable primaries than the range asks for (at most 2 * min_count extra tries).
+    while k < len(ratios) or (counted < min_count and k < n_primary + 2 * min_count):
+        ratio = ratios[k] if k < len(ratios) else rng.uniform(0, 1)
+        z = low + ratio * (top - low)
         node = int(np.argmin(np.abs(trunk[:, 2] - z)))
         local_trunk_radius = trunk_radii[node]
         axis = trunk[min(node + 1, len(trunk) - 1)] - trunk[max(node - 1, 0)]
@@ -475,7 +481,7 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
         for attempt in range(config.max_attempts):
             azimuth = np.radians(phase + k * GOLDEN_ANGLE_DEG + rng.normal(0, 20) + attempt * 60)
             if mode == "real2sim":
-                nearest = np.argsort(np.abs(pool_ratios - ratios[k]))[:3]
+                nearest = np.argsort(np.abs(pool_ratios - ratio))[:3]
                 donor, b = pool[int(rng.choice(nearest))]
                 shape = smooth_polyline(donor.branches_m[b] - donor.branches_m[b][0], config.real_branch_smoothing_cm / 100)
                 shape = shape * length_scale * rng.uniform(0.85, 1.15)
@@ -498,11 +504,13 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
             accepted = _accept(candidate, len(branches), collider, (0,), config)
             if accepted is not None:
                 break
+        k += 1
         if accepted is None:
             dropped += 1
             continue
         collider.add(len(branches), accepted.points, accepted.radii)
         branches.append(accepted)
+        counted += _arc(accepted.points)[-1] * 100 >= config.traits.min_branch_length_cm
 
     # Second-order branches on the primaries, leaning outwards and upwards.
     for parent_index in range(1, len(branches)):

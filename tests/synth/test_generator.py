@@ -32,7 +32,7 @@ def test_trees_stay_in_the_issue_ranges(trees):
         assert traits.method == "ground_truth"
         assert 2.5 <= traits.tree_height_m <= 3.9
         assert 3.5 <= traits.trunk_diameter_cm <= 7.0
-        assert 15 - tree.dropped_branches <= traits.branch_count <= 45
+        assert 15 <= traits.branch_count <= 45
         assert tree.skeleton.radii_m.min() >= 0.005 - 1e-12
         primaries = [b for b in traits.branches if b.order == 1]
         secondaries = [b for b in traits.branches if b.order == 2]
