@@ -15,6 +15,7 @@ from datr_tools import __version__
 from datr_tools.errors import DatrInputError
 
 COMMAND_MODULES = (
+    "datr_tools.synth.cli",
 )
 
 

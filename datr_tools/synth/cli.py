@@ -1,0 +1,70 @@
+"""``datr synth``: synthetic trees, their orchard frames and ground truth."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "synth",
+        help="generate synthetic apple trees with ground truth and ZED X Mini frames of them",
+        description=(
+            "Generate synthetic tall-spindle apple trees (Real2Sim from the bundled seed skeletons, or "
+            "procedural), place each in an orchard row and render ZED X Mini frames: DIR/<tree_id>/ gets "
+            "tree.ply, skeleton.json, traits.json, manifest.json and frames/{rgb,depth,labels,camera,cloud}_XXXX."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--trees", type=int, default=None, help="number of trees (default: 1; the whole split, 30, with --split val)")
+    parser.add_argument("--seed", type=int, default=0, help="run seed (training split); tree i gets its own seed from it")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--frames", type=int, default=1, help="frames per tree: the capture view 0000 plus trajectory frames along the row")
+    parser.add_argument("--scale", type=float, default=0.5, help="resolution relative to the 1920x1200 sensor (0.5: 600x960 portrait)")
+    parser.add_argument("--split", choices=("train", "val"), default="train",
+                        help="val: the frozen 30-tree validation split (fixed seeds, --seed ignored)")
+    parser.add_argument("--mode", choices=("real2sim", "procedural", "mixed"), default="real2sim", help="tree generator mode")
+    parser.add_argument("--sky", choices=("random", "clear", "overcast"), default="random", help="sky of the scenes")
+    parser.add_argument("--view-sets", default="", help="comma-separated training view sets to add: zero123pp, random")
+    parser.add_argument("--view-size", type=int, default=320, help="side of the square training views (px)")
+    parser.add_argument("--random-views", type=int, default=32, help="views in the random set")
+    parser.add_argument("--cloud-stride", type=int, default=1, help="keep every n-th pixel (both directions) in the ZED clouds")
+    parser.add_argument("--disparity-noise", type=float, default=None, help="stereo disparity noise sigma_d in full-sensor pixels (default 0.2)")
+    parser.add_argument("--no-shadows", action="store_true", help="no cast sun shadows (faster)")
+    parser.add_argument("--overwrite", action="store_true", help="rewrite trees already complete in --out")
+    parser.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from datr_tools.errors import DatrInputError
+    from datr_tools.synth.dataset import VAL_TREES, SynthConfig, synthesize
+    from datr_tools.synth.generator import TreeConfig
+    from datr_tools.synth.scene import SceneConfig
+    from datr_tools.synth.stereo import StereoConfig
+    from datr_tools.synth.views import CaptureConfig
+
+    if args.scale <= 0 or args.scale > 2:
+        raise DatrInputError(f"--scale must be in (0, 2], got {args.scale}")
+    n_trees = args.trees if args.trees is not None else (VAL_TREES if args.split == "val" else 1)
+    stereo = StereoConfig() if args.disparity_noise is None else StereoConfig(disparity_noise_px=args.disparity_noise)
+    config = SynthConfig(
+        tree=TreeConfig(mode=args.mode),
+        scene=replace(SceneConfig(), sky=args.sky),
+        capture=CaptureConfig(resolution_scale=args.scale),
+        stereo=stereo,
+        frames=args.frames,
+        cloud_stride=args.cloud_stride,
+        view_sets=tuple(v.strip() for v in args.view_sets.split(",") if v.strip()),
+        view_size_px=args.view_size,
+        random_views=args.random_views,
+        shadows=not args.no_shadows,
+    )
+
+    def report(tree_dir):
+        print(f"datr synth: wrote {tree_dir}", flush=True)
+
+    written = synthesize(args.out, n_trees, args.seed, config, split=args.split, overwrite=args.overwrite, progress=report)
+    print(f"datr synth: {len(written)} tree(s) in {args.out} ({args.split} split)")
+    return 0

@@ -1,0 +1,131 @@
+"""Where the virtual cameras stand: the robot's capture view and trajectory, and the
+object-centric training view sets (Zero123++ query + 6 targets, random views).
+
+All poses are camera-to-world with OpenCV axes (x right, y down, z forward) in the tree
+frame (z up, trunk base at the origin, row along x, the robot at negative y).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from datr_tools.camera import Camera, zed_x_mini_4mm
+from datr_tools.errors import DatrInputError
+
+MPH = 0.44704  # m/s
+# Zero123++ v1.2 layout: six views at these azimuths (relative to the query) and absolute
+# elevations, tiled 3x2 at 320 px each.
+ZERO123PP_AZIMUTHS_DEG = (30.0, 90.0, 150.0, 210.0, 270.0, 330.0)
+ZERO123PP_ELEVATIONS_DEG = (20.0, -10.0, 20.0, -10.0, 20.0, -10.0)
+
+
+@dataclass(frozen=True)
+class CaptureConfig:
+    """The robot-mounted ZED X Mini.
+
+    Attributes
+    ----------
+    resolution_scale : float
+        Image size relative to the 1920x1200 sensor (0.5: 600x960 portrait).
+    portrait : bool
+        Portrait frames as in DATR's field data.
+    distance_range_m : tuple of float
+        Camera distance from the row line (the issue's 1.5-2.5 m).
+    height_range_m : tuple of float
+        Camera height above the ground.
+    aim_height_fraction_range : tuple of float
+        The optical axis points at this fraction of the tree height (pitch follows).
+    yaw_jitter_deg, roll_jitter_deg : float
+        Standard deviations of the mounting / driving wobble.
+    speed_mph : float
+        Robot speed along the row (2 mph = 0.894 m/s).
+    fps : float
+        Frame rate (15 fps: 5.96 cm between frames).
+    """
+
+    resolution_scale: float = 0.5
+    portrait: bool = True
+    distance_range_m: tuple[float, float] = (1.5, 2.5)
+    height_range_m: tuple[float, float] = (0.9, 1.4)
+    aim_height_fraction_range: tuple[float, float] = (0.40, 0.55)
+    yaw_jitter_deg: float = 2.0
+    roll_jitter_deg: float = 1.0
+    speed_mph: float = 2.0
+    fps: float = 15.0
+
+    def __post_init__(self):
+        if not 0 < self.resolution_scale <= 2:
+            raise DatrInputError(f"resolution scale must be in (0, 2], got {self.resolution_scale}")
+
+    @property
+    def frame_step_m(self) -> float:
+        """Distance the robot travels between two frames."""
+        return self.speed_mph * MPH / self.fps
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def look_at(eye, target, *, up=(0.0, 0.0, 1.0), roll_deg: float = 0.0) -> np.ndarray:
+    """Camera-to-world pose (OpenCV axes) of a camera at ``eye`` looking at ``target``."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    if np.linalg.norm(right) < 1e-9:  # looking straight up or down
+        right = np.cross(forward, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    if roll_deg:
+        c, s = np.cos(np.radians(roll_deg)), np.sin(np.radians(roll_deg))
+        right, down = c * right + s * down, -s * right + c * down
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = right, down, forward, eye
+    return pose
+
+
+def capture_camera(tree_height_m: float, config: CaptureConfig = CaptureConfig(), *, seed: int) -> Camera:
+    """The capture view: the robot abeam of the target tree, looking across the row (+y)."""
+    rng = np.random.default_rng([int(seed), 3])
+    distance = rng.uniform(*config.distance_range_m)
+    height = rng.uniform(*config.height_range_m)
+    aim = rng.uniform(*config.aim_height_fraction_range) * tree_height_m
+    yaw = np.radians(rng.normal(0, config.yaw_jitter_deg))
+    eye = np.array([rng.normal(0, 0.03), -distance, height])
+    target = eye + np.array([np.sin(yaw) * distance, np.cos(yaw) * distance, aim - height])
+    pose = look_at(eye, target, roll_deg=rng.normal(0, config.roll_jitter_deg))
+    return zed_x_mini_4mm(portrait=config.portrait, resolution_scale=config.resolution_scale, pose=pose)
+
+
+def trajectory_cameras(capture: Camera, n_frames: int, config: CaptureConfig = CaptureConfig()) -> list[Camera]:
+    """``n_frames`` views along the row (+x) at the robot's speed and frame rate, centred on
+    the capture view, with its orientation (the robot drives straight)."""
+    if n_frames < 0:
+        raise DatrInputError(f"number of trajectory frames must be non-negative, got {n_frames}")
+    offsets = (np.arange(n_frames) - (n_frames - 1) / 2) * config.frame_step_m
+    cameras = []
+    for dx in offsets:
+        pose = capture.pose.copy()
+        pose[0, 3] += dx
+        cameras.append(capture.with_pose(pose))
+    return cameras
+
+
+def object_camera(size_px: int, fov_deg: float, pose: np.ndarray) -> Camera:
+    """A square pinhole camera (training views)."""
+    focal = size_px / 2 / np.tan(np.radians(fov_deg) / 2)
+    return Camera(fx=focal, fy=focal, cx=(size_px - 1) / 2, cy=(size_px - 1) / 2, width=size_px, height=size_px, pose=pose)
+
+
+def orbit_pose(centre: np.ndarray, radius_m: float, azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """A camera on a sphere around ``centre`` looking at it (azimuth 0 = from -y, the robot's side)."""
+    az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
+    eye = centre + radius_m * np.array([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
+    return look_at(eye, centre)
+
+
+def fit_radius(half_extent_m: float, fov_deg: float, margin: float = 1.1) -> float:
+    """Orbit radius at which a sphere of ``half_extent_m`` fills the field of view."""
+    return margin * half_extent_m / np.sin(np.radians(fov_deg) / 2)
