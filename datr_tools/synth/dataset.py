@@ -228,7 +228,7 @@ def render_capture(tree: SyntheticTree, scene: OrchardScene, cameras: list[Camer
 
 def robot_cameras(tree: SyntheticTree, config: SynthConfig, *, seed: int) -> list[Camera]:
     """The capture view then ``frames - 1`` trajectory views."""
-    capture = capture_camera(tree.traits.tree_height_m, config.capture, seed=seed)
+    capture = capture_camera(config.capture, seed=seed)
     return [capture, *trajectory_cameras(capture, config.frames - 1, config.capture)]
 
 

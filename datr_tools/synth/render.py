@@ -20,6 +20,11 @@ from datr_tools.synth.scene import LABELS, MATERIALS, OrchardScene
 _NOISE_SIZE = 256
 
 
+def _rgb(values) -> np.ndarray:
+    """A float32 colour constant (float64 constants would promote whole images)."""
+    return np.asarray(values, dtype=np.float32)
+
+
 @dataclass(frozen=True)
 class RenderResult:
     """One rendered view.
@@ -73,9 +78,13 @@ class ValueNoise:
 
 
 def _world_rays(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """Ray origins and directions (unit depth: direction . optical axis = 1), shape (H*W, 3)."""
-    directions = camera.pixel_rays().reshape(-1, 3) @ camera.pose[:3, :3].T
-    origins = np.broadcast_to(camera.pose[:3, 3], directions.shape)
+    """Ray origins and directions (unit depth: direction . optical axis = 1), (H*W, 3) float32."""
+    rotation = camera.pose[:3, :3].astype(np.float32)
+    u = (np.arange(camera.width, dtype=np.float32) - np.float32(camera.cx)) / np.float32(camera.fx)
+    v = (np.arange(camera.height, dtype=np.float32) - np.float32(camera.cy)) / np.float32(camera.fy)
+    directions = u[None, :, None] * rotation[:, 0] + v[:, None, None] * rotation[:, 1] + rotation[:, 2]
+    directions = directions.reshape(-1, 3)
+    origins = np.broadcast_to(camera.pose[:3, 3].astype(np.float32), directions.shape)
     return origins, directions
 
 
@@ -89,7 +98,7 @@ def cast(scene: OrchardScene, camera: Camera, raycaster=None) -> dict:
 
     raycaster = raycaster or scene.raycasting_scene()
     origins, directions = _world_rays(camera)
-    rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
+    rays = np.concatenate([origins, directions], axis=1)
     hit = raycaster.cast_rays(o3d.core.Tensor(rays))
     depth = hit["t_hit"].numpy()  # unit-depth directions: t is the depth along the optical axis
     face = hit["primitive_ids"].numpy().astype(np.int64)
@@ -115,12 +124,12 @@ def _sky_colour(directions: np.ndarray, lighting, noise: ValueNoise) -> np.ndarr
     clouds = noise.sample(cx * 3.0 + 5.0, cy * 3.0 + 9.0, octaves=4)[:, None]
     if lighting.sky == "overcast":
         base = 0.78 + 0.10 * np.sqrt(np.clip(elevation, 0, 1))
-        return np.clip(base - 0.10 * (clouds - 0.5), 0, 1) * np.array([0.96, 0.97, 1.0])
-    zenith, horizon = np.array([0.22, 0.42, 0.78]), np.array([0.70, 0.80, 0.92])
+        return np.clip(base - 0.10 * (clouds - 0.5), 0, 1) * _rgb([0.96, 0.97, 1.0])
+    zenith, horizon = _rgb([0.22, 0.42, 0.78]), _rgb([0.70, 0.80, 0.92])
     t = np.sqrt(np.clip(elevation, 0, 1))
     sky = horizon * (1 - t) + zenith * t
     cover = np.clip((clouds - 0.55) * 2.5, 0, 1)
-    sky = sky * (1 - cover) + np.array([0.93, 0.94, 0.96]) * cover
+    sky = sky * (1 - cover) + _rgb([0.93, 0.94, 0.96]) * cover
     glow = np.clip(d @ lighting.sun_direction, 0, 1)[:, None] ** 32
     return np.clip(sky + 0.35 * glow, 0, 1)
 
@@ -140,13 +149,14 @@ def _bark_albedo(bark: np.ndarray, tint: np.ndarray, noise: ValueNoise) -> np.nd
     around = theta * np.maximum(radius, 0.004)  # metres around the branch
     streaks = noise.sample(arc * 25.0, around * 180.0 + 13.0, octaves=3)
     blotch = noise.sample(arc * 3.0 + 40.0, around * 20.0, octaves=2)
-    shade = 0.65 + 0.55 * streaks + 0.25 * (blotch - 0.5)
+    furrows = np.clip((0.42 - streaks) * 4.0, 0, 1)  # dark cracks between bark plates
+    shade = (0.55 + 0.9 * streaks + 0.5 * (blotch - 0.5)) * (1 - 0.6 * furrows)
     albedo = tint * shade[:, None]
     young = np.clip((0.009 - radius) / 0.004, 0, 1)[:, None]
-    albedo = albedo * (1 - young) + np.array([0.24, 0.13, 0.09]) * (0.8 + 0.4 * streaks[:, None]) * young
+    albedo = albedo * (1 - young) + _rgb([0.15, 0.085, 0.06]) * (0.8 + 0.4 * streaks[:, None]) * young
     lichen = np.clip((noise.sample(arc * 6.0 + 90.0, around * 40.0, octaves=2) - 0.68) * 5.0, 0, 1)
     lichen *= np.clip((radius - 0.012) / 0.01, 0, 1)
-    return albedo * (1 - lichen[:, None]) + np.array([0.40, 0.44, 0.32]) * lichen[:, None]
+    return albedo * (1 - lichen[:, None]) + _rgb([0.26, 0.29, 0.20]) * lichen[:, None]
 
 
 def _ground_albedo(points: np.ndarray, parts: dict, noise: ValueNoise) -> np.ndarray:
@@ -159,10 +169,11 @@ def _ground_albedo(points: np.ndarray, parts: dict, noise: ValueNoise) -> np.nda
         strip = np.maximum(strip, np.clip((edge - np.abs(y - y0)) / 0.15, 0, 1))
     fine = noise.sample(x * 40.0, y * 40.0, octaves=3)
     coarse = noise.sample(x * 2.0 + 70.0, y * 2.0, octaves=3)
-    grass = np.stack([0.30 + 0.12 * coarse, 0.30 + 0.10 * coarse, 0.16 + 0.04 * coarse], axis=1) * (0.6 + 0.8 * fine[:, None])
+    # Dormant-season grass: straw and dull green tufts.
+    grass = np.stack([0.20 + 0.10 * coarse, 0.19 + 0.08 * coarse, 0.10 + 0.03 * coarse], axis=1) * (0.55 + 0.9 * fine[:, None])
     green = np.clip((coarse - 0.45) * 3, 0, 1)[:, None]
-    grass = grass * (1 - 0.5 * green) + np.array([0.22, 0.32, 0.14]) * (0.6 + 0.8 * fine[:, None]) * 0.5 * green
-    soil = np.stack([0.26 + 0.06 * coarse, 0.21 + 0.05 * coarse, 0.16 + 0.04 * coarse], axis=1) * (0.7 + 0.6 * fine[:, None])
+    grass = grass * (1 - 0.5 * green) + _rgb([0.12, 0.18, 0.07]) * (0.55 + 0.9 * fine[:, None]) * 0.5 * green
+    soil = np.stack([0.17 + 0.05 * coarse, 0.13 + 0.04 * coarse, 0.10 + 0.03 * coarse], axis=1) * (0.6 + 0.8 * fine[:, None])
     return grass * (1 - strip[:, None]) + soil * strip[:, None]
 
 
@@ -199,15 +210,15 @@ def shade(scene: OrchardScene, camera: Camera, hits: dict, *, shadows: bool = Tr
         grain = noise.sample(points[wood, 2] * 30.0, np.arctan2(points[wood, 1], points[wood, 0]) * 8.0, octaves=2)
         albedo[wood] *= (0.7 + 0.6 * grain)[:, None]
 
-    sun = lighting.sun_direction
+    sun = lighting.sun_direction.astype(np.float32)
     if lighting.sky == "clear":
         lit = np.clip(normals @ sun, 0, 1)
         if shadows:
             lit *= _sun_visibility(hits["raycaster"], points + 0.002 * normals, sun, lit > 0)
         sky_light = 0.35 + 0.15 * normals[:, 2]
-        light = (1.15 * lit + sky_light)[:, None] * np.array([1.0, 0.97, 0.92])
+        light = (1.15 * lit + sky_light)[:, None] * _rgb([1.0, 0.97, 0.92])
     elif lighting.sky == "overcast":
-        light = (0.75 + 0.25 * normals[:, 2] + 0.12 * np.clip(normals @ sun, 0, 1))[:, None] * np.array([0.97, 0.98, 1.0])
+        light = (0.75 + 0.25 * normals[:, 2] + 0.12 * np.clip(normals @ sun, 0, 1))[:, None] * _rgb([0.97, 0.98, 1.0])
     else:  # studio: soft key light and fill
         light = (0.55 + 0.6 * np.clip(normals @ sun, 0, 1))[:, None] * np.ones(3)
     metal = materials == MATERIALS["metal"]
@@ -223,7 +234,8 @@ def _sun_visibility(raycaster, points: np.ndarray, sun: np.ndarray, facing: np.n
     visible = np.ones(len(points), np.float32)
     idx = np.flatnonzero(facing)
     if len(idx):
-        rays = np.concatenate([points[idx], np.broadcast_to(sun, (len(idx), 3))], axis=1).astype(np.float32)
+        rays = np.empty((len(idx), 6), np.float32)
+        rays[:, :3], rays[:, 3:] = points[idx], sun
         occluded = raycaster.test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
         visible[idx[occluded]] = 0.0
     return visible

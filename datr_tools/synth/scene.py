@@ -18,7 +18,7 @@ import trimesh
 
 from datr_tools.errors import DatrInputError
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
-from datr_tools.synth.mesh import BARK_ATTRIBUTES
+from datr_tools.synth.mesh import BARK_ATTRIBUTES, tube_mesh
 
 LABELS = {
     "sky": 0,
@@ -47,6 +47,9 @@ class SceneConfig:
         Distance from the target row to the row behind it.
     back_row_half_length_m : float
         The back row spans x in [-this, this].
+    far_rows : int
+        Further rows behind the back row (same row spacing), coarse meshes, labelled as back
+        row: they fill the horizon as in an orchard block and lie beyond the depth range.
     tree_variants : int
         Distinct neighbour trees generated per scene; every neighbour is one of them, turned
         about its trunk (and mirrored), which keeps a scene cheap to build.
@@ -74,6 +77,7 @@ class SceneConfig:
     neighbours_per_side: int = 4
     back_row_offset_range_m: tuple[float, float] = (3.0, 4.0)
     back_row_half_length_m: float = 5.0
+    far_rows: int = 2
     tree_variants: int = 3
     row_jitter_m: float = 0.04
     post_spacing_m: float = 6.0
@@ -218,8 +222,8 @@ def _turn(azimuth: float, position, mirror: bool = False) -> np.ndarray:
 
 def bark_tint(rng: np.random.Generator) -> np.ndarray:
     """A dormant apple bark colour (grey-brown, linear RGB 0-1)."""
-    grey = rng.uniform(0.16, 0.30)
-    warmth = rng.uniform(0.0, 0.06)
+    grey = rng.uniform(0.09, 0.17)
+    warmth = rng.uniform(0.0, 0.035)
     return np.array([grey + warmth, grey + 0.3 * warmth, grey - 0.4 * warmth])
 
 
@@ -271,6 +275,18 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
             transform = _turn(rng.uniform(0, 2 * np.pi), position, mirror=bool(rng.random() < 0.5))
             soup.add(variants[variant].mesh, label=label, material="bark", tint=bark_tint(rng), transform=transform, bark=True)
             placed[label].append([float(v) for v in position])
+    coarse = [tube_mesh(v.skeleton, trunk_sides=6, branch_sides=4, twig_sides=3, dome_rings=0) for v in variants]
+    far_rows = []
+    for row in range(2, config.far_rows + 2):
+        y0 = row * back_offset
+        half_length = config.back_row_half_length_m + 0.5 * y0  # the view widens with distance
+        x = -half_length + rng.uniform(0, 1.0)
+        while x <= half_length:
+            transform = _turn(rng.uniform(0, 2 * np.pi), (x, y0 + rng.normal(0, config.row_jitter_m), 0.0), mirror=bool(rng.random() < 0.5))
+            soup.add(coarse[int(rng.integers(len(coarse)))], label="back_row_tree", material="bark", tint=bark_tint(rng),
+                     transform=transform, bark=True)
+            x += rng.uniform(*config.tree_spacing_range_m)
+        far_rows.append(float(y0))
 
     # Trellis: posts between trees (never on a trunk), wires along both rows.
     trunks = np.array([0.0, *row_x])
@@ -306,6 +322,7 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
         "neighbour_trunks_xyz_m": placed["neighbour_tree"],
         "back_row_trunks_xyz_m": placed["back_row_tree"],
         "back_row_offset_m": float(back_offset),
+        "far_rows_y_m": far_rows,
         "posts_xy_m": posts,
         "wire_heights_m": list(config.wire_heights_m),
         "neighbour_tree_seeds": [int(s) for s in variant_seeds],

@@ -110,8 +110,9 @@ def _correlated_normal(rng: np.random.Generator, shape, sigma_px: float) -> np.n
     if sigma_px <= 0.3:
         return white
     smooth = cv2.GaussianBlur(white, (0, 0), sigma_px)
-    # Blurring white noise with a Gaussian of s px leaves a variance of 1 / (4 pi s^2).
-    return smooth * np.float32(2 * np.sqrt(np.pi) * sigma_px)
+    # Rescale by the field's own spread: 1 / (4 pi s^2), the continuous variance after the
+    # blur, is off by 20 % for sub-pixel s with a discrete kernel.
+    return smooth / np.float32(np.std(smooth))
 
 
 def _blobs(rng: np.random.Generator, shape, size_px: float, fraction: float) -> np.ndarray:

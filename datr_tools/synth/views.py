@@ -35,8 +35,10 @@ class CaptureConfig:
         Camera distance from the row line (the issue's 1.5-2.5 m).
     height_range_m : tuple of float
         Camera height above the ground.
-    aim_height_fraction_range : tuple of float
-        The optical axis points at this fraction of the tree height (pitch follows).
+    base_row_fraction_range : tuple of float
+        The camera is pitched up so that the trunk base shows at this fraction of the image
+        height from the top (as in DATR's field frames); tall trees near the camera are cut
+        at the top.
     yaw_jitter_deg, roll_jitter_deg : float
         Standard deviations of the mounting / driving wobble.
     speed_mph : float
@@ -49,7 +51,7 @@ class CaptureConfig:
     portrait: bool = True
     distance_range_m: tuple[float, float] = (1.5, 2.5)
     height_range_m: tuple[float, float] = (0.9, 1.4)
-    aim_height_fraction_range: tuple[float, float] = (0.40, 0.55)
+    base_row_fraction_range: tuple[float, float] = (0.86, 0.95)
     yaw_jitter_deg: float = 2.0
     roll_jitter_deg: float = 1.0
     speed_mph: float = 2.0
@@ -86,17 +88,21 @@ def look_at(eye, target, *, up=(0.0, 0.0, 1.0), roll_deg: float = 0.0) -> np.nda
     return pose
 
 
-def capture_camera(tree_height_m: float, config: CaptureConfig = CaptureConfig(), *, seed: int) -> Camera:
+def capture_camera(config: CaptureConfig = CaptureConfig(), *, seed: int) -> Camera:
     """The capture view: the robot abeam of the target tree, looking across the row (+y)."""
     rng = np.random.default_rng([int(seed), 3])
+    camera = zed_x_mini_4mm(portrait=config.portrait, resolution_scale=config.resolution_scale)
     distance = rng.uniform(*config.distance_range_m)
     height = rng.uniform(*config.height_range_m)
-    aim = rng.uniform(*config.aim_height_fraction_range) * tree_height_m
+    base_row = rng.uniform(*config.base_row_fraction_range) * camera.height
+    # The base, seen at elevation atan(-h / d), lands on row v when the pitch is that angle
+    # plus atan((v - cy) / fy).
+    pitch = np.arctan2(-height, distance) + np.arctan((base_row - camera.cy) / camera.fy)
     yaw = np.radians(rng.normal(0, config.yaw_jitter_deg))
     eye = np.array([rng.normal(0, 0.03), -distance, height])
-    target = eye + np.array([np.sin(yaw) * distance, np.cos(yaw) * distance, aim - height])
-    pose = look_at(eye, target, roll_deg=rng.normal(0, config.roll_jitter_deg))
-    return zed_x_mini_4mm(portrait=config.portrait, resolution_scale=config.resolution_scale, pose=pose)
+    forward = np.array([np.sin(yaw) * np.cos(pitch), np.cos(yaw) * np.cos(pitch), np.sin(pitch)])
+    pose = look_at(eye, eye + forward, roll_deg=rng.normal(0, config.roll_jitter_deg))
+    return camera.with_pose(pose)
 
 
 def trajectory_cameras(capture: Camera, n_frames: int, config: CaptureConfig = CaptureConfig()) -> list[Camera]:

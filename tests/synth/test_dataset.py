@@ -1,0 +1,167 @@
+import json
+
+import cv2
+import numpy as np
+import open3d as o3d
+import pytest
+import trimesh
+
+from datr_tools.camera import Camera
+from datr_tools.cli import main
+from datr_tools.skeleton import TreeSkeleton
+from datr_tools.synth.dataset import SynthConfig, VAL_SEED_BASE, read_frame, render_view_set, robot_cameras, tree_seeds
+from datr_tools.synth.generator import generate_tree
+from datr_tools.synth.mesh import section_diameter
+from datr_tools.synth.render import render
+from datr_tools.synth.scene import LABELS, SceneConfig, build_orchard_scene
+from datr_tools.synth.stereo import StereoConfig, depth_sigma_m, simulate_stereo
+from datr_tools.synth.views import CaptureConfig
+
+SCALE = 0.2  # 240 x 384 frames keep these tests fast
+RUN = ["synth", "--trees", "1", "--seed", "31", "--frames", "2", "--scale", str(SCALE), "--cloud-stride", "2"]
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synth")
+    assert main([*RUN, "--out", str(out)]) == 0
+    (tree_dir,) = [p for p in out.iterdir() if p.is_dir()]
+    return out, tree_dir
+
+
+def test_layout_and_file_formats(written):
+    out, tree_dir = written
+    assert (out / "config.json").exists()
+    for name in ("tree.ply", "skeleton.json", "traits.json", "manifest.json"):
+        assert (tree_dir / name).exists()
+    traits = json.loads((tree_dir / "traits.json").read_text())
+    assert {"trunk_diameter_cm", "branch_count", "tree_height_m"} <= set(traits) and traits["method"] == "ground_truth"
+    manifest = json.loads((tree_dir / "manifest.json").read_text())
+    assert manifest["tree_id"] == tree_dir.name and manifest["frames"] == 2 and manifest["labels"] == LABELS
+    assert manifest["seed"] == tree_seeds(1, 31)[0][1]
+    for index in ("0000", "0001"):
+        camera = json.loads((tree_dir / "frames" / f"camera_{index}.json").read_text())
+        assert {"fx", "fy", "cx", "cy", "width", "height", "baseline_m", "depth_scale", "pose"} <= set(camera)
+        assert np.asarray(camera["pose"]).shape == (4, 4) and (camera["width"], camera["height"]) == (240, 384)
+        depth = cv2.imread(str(tree_dir / "frames" / f"depth_{index}.png"), cv2.IMREAD_UNCHANGED)
+        labels = cv2.imread(str(tree_dir / "frames" / f"labels_{index}.png"), cv2.IMREAD_UNCHANGED)
+        rgb = cv2.imread(str(tree_dir / "frames" / f"rgb_{index}.png"), cv2.IMREAD_UNCHANGED)
+        assert depth.dtype == np.uint16 and depth.shape == (384, 240) and (depth == 0).any() and (depth > 0).any()
+        assert labels.dtype == np.uint8 and set(np.unique(labels)) <= set(LABELS.values()) and (labels == 1).any()
+        assert rgb.dtype == np.uint8 and rgb.shape == (384, 240, 3)
+        cloud = o3d.io.read_point_cloud(str(tree_dir / "frames" / f"cloud_{index}.ply"))
+        points = np.asarray(cloud.points)
+        assert len(points) > 1000 and np.all(points[:, 2] > 0) and np.max(points[:, 2]) <= 8.0 + 1e-3  # metres
+    # Trajectory frames move along the row at 2 mph / 15 fps.
+    step = Camera.load(tree_dir / "frames" / "camera_0001.json").pose[:3, 3]
+    assert np.linalg.norm(step - Camera.load(tree_dir / "frames" / "camera_0000.json").pose[:3, 3]) == pytest.approx(0.0, abs=0.05)
+
+
+def test_trunk_diameter_matches_a_section_of_tree_ply(written):
+    _, tree_dir = written
+    mesh = trimesh.load(tree_dir / "tree.ply", process=False)
+    skeleton = TreeSkeleton.load(tree_dir / "skeleton.json")
+    trunk = skeleton.positions_m[skeleton.branch_nodes(0)]
+    centre = [np.interp(0.3, trunk[:, 2], trunk[:, k]) for k in range(2)]
+    diameter_cm = 100 * section_diameter(mesh, height_m=0.3, centre_xy=centre, search_radius_m=0.08)
+    assert diameter_cm == pytest.approx(json.loads((tree_dir / "traits.json").read_text())["trunk_diameter_cm"], abs=0.1)
+
+
+def test_tree_depth_lies_on_the_mesh_within_the_noise_model(written):
+    _, tree_dir = written
+    mesh = trimesh.load(tree_dir / "tree.ply", process=False)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    reach = int(np.ceil(StereoConfig().fattening_px * SCALE)) + 1
+    for index in (0, 1):
+        frame = read_frame(tree_dir / "frames", index)
+        tree = frame.labels == LABELS["target_tree"]
+        # Edge bleeding: tree pixels within the fattening reach of anything else.
+        others = cv2.dilate((~tree).astype(np.uint8), np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)) > 0
+        inner = tree & ~others & (frame.depth_m > 0)
+        assert inner.sum() > 200
+        points, pixels = frame.camera.unproject(frame.depth_m, inner, world=True)
+        distance = scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+        sigma = depth_sigma_m(frame.depth_m[pixels[:, 0], pixels[:, 1]], frame.camera)
+        assert np.mean(distance <= 3 * sigma + 0.001) >= 0.95  # + 1 mm: the PNG's millimetre steps
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    tree = generate_tree(41)
+    scene = build_orchard_scene(tree, SceneConfig(sky="clear"), seed=41)
+    config = SynthConfig(capture=CaptureConfig(resolution_scale=SCALE))
+    camera = robot_cameras(tree, config, seed=41)[0]
+    return tree, scene, render(scene, camera, sensor_seed=1)
+
+
+def test_labels_agree_with_geometry(rendered):
+    tree, scene, view = rendered
+    labels, depth, camera = view.labels, view.depth_m, view.camera
+    assert {LABELS[k] for k in ("sky", "target_tree", "neighbour_tree", "ground", "back_row_tree")} <= set(np.unique(labels))
+    # The target tree alone, cast independently: labelled pixels are exactly its first hits.
+    alone = o3d.t.geometry.RaycastingScene()
+    alone.add_triangles(o3d.core.Tensor(tree.mesh.vertices.astype(np.float32)), o3d.core.Tensor(tree.mesh.faces.astype(np.uint32)))
+    rays = camera.pixel_rays().reshape(-1, 3) @ camera.pose[:3, :3].T
+    origins = np.broadcast_to(camera.pose[:3, 3], rays.shape)
+    t_alone = alone.cast_rays(o3d.core.Tensor(np.concatenate([origins, rays], 1).astype(np.float32)))["t_hit"].numpy().reshape(camera.shape)
+    target = labels == LABELS["target_tree"]
+    assert np.allclose(depth[target], t_alone[target], atol=1e-4)
+    hidden = np.isfinite(t_alone) & ~target
+    assert np.all(depth[hidden] < t_alone[hidden])  # something nearer hides the tree there
+    # Ground pixels lie on z = 0, sky pixels hit nothing, wires at their heights.
+    points, pixels = camera.unproject(depth, world=True)
+    label_of = labels[pixels[:, 0], pixels[:, 1]]
+    assert np.allclose(points[label_of == LABELS["ground"], 2], 0.0, atol=1e-3)
+    assert np.all(depth[labels == LABELS["sky"]] == 0)
+    wire_z = points[label_of == LABELS["wire"], 2]
+    if len(wire_z):
+        assert np.min(np.abs(wire_z[:, None] - np.array(SceneConfig().wire_heights_m)[None]), axis=1).max() < 0.01
+
+
+def test_rendered_depth_error_follows_sigma_z(rendered):
+    _, _, view = rendered
+    stereo = simulate_stereo(view.depth_m, view.camera, seed=3)
+    clean = (view.depth_m > 0) & (stereo.depth_m > 0) & ~stereo.fattened & ~stereo.spurious
+    z, error = view.depth_m[clean], (stereo.depth_m - view.depth_m)[clean]
+    checked = 0
+    for low, high in ((1.5, 2.5), (2.5, 4.0), (4.0, 6.0)):
+        band = (z >= low) & (z < high)
+        if band.sum() < 500:
+            continue
+        expected = np.sqrt(np.mean(depth_sigma_m(z[band], view.camera) ** 2))
+        assert np.std(error[band]) == pytest.approx(expected, rel=0.2), (low, high)
+        checked += 1
+    assert checked >= 2
+
+
+def test_same_seed_writes_the_same_files(written, tmp_path):
+    _, tree_dir = written
+    assert main([*RUN, "--out", str(tmp_path)]) == 0
+    again = tmp_path / tree_dir.name
+    for name in ("frames/rgb_0001.png", "frames/depth_0001.png", "frames/labels_0000.png", "traits.json", "skeleton.json"):
+        assert (again / name).read_bytes() == (tree_dir / name).read_bytes(), name
+
+
+def test_validation_split_is_frozen_and_disjoint_from_training():
+    val = tree_seeds(30, 0, split="val")
+    assert val == tree_seeds(30, 12345, split="val")
+    assert [s for _, s in val] == [VAL_SEED_BASE + i for i in range(30)] and val[0][0] == "r2s_val_00"
+    train = {s for seed in range(20) for _, s in tree_seeds(20, seed)}
+    assert len(train) == 400 and max(train) < VAL_SEED_BASE
+
+
+def test_zero123pp_view_set_layout():
+    tree = generate_tree(43)
+    views = render_view_set(tree, "zero123pp", seed=43, size_px=48)
+    assert len(views) == 7
+    centre = (tree.mesh.bounds[0] + tree.mesh.bounds[1]) / 2
+    elevations, azimuths = [], []
+    for view in views:
+        assert (view.labels == 1).any() and set(np.unique(view.labels)) <= {0, 1}
+        offset = view.camera.pose[:3, 3] - centre
+        elevations.append(np.degrees(np.arcsin(offset[2] / np.linalg.norm(offset))))
+        azimuths.append(np.degrees(np.arctan2(offset[0], -offset[1])) % 360)
+    assert np.allclose(elevations[1:], [20, -10, 20, -10, 20, -10], atol=1e-6)
+    assert np.allclose(np.diff(azimuths[1:]), 60, atol=1e-6) and azimuths[1] == pytest.approx(30)
+    assert len(render_view_set(tree, "random", seed=43, size_px=32, n_random=5)) == 5
