@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The README's main job (`make demo`): runs every stage that exists on sample_data/ and writes
+# to demo_output/. Each stage appends its step below; keep each step short.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3}
+OUT=demo_output
+mkdir -p "$OUT"
+
+# 1. Data engine: one synthetic tree in its orchard, the capture view and 4 trajectory frames
+#    (600x960 portrait ZED X Mini frames), with the exact ground truth.
+"$PYTHON" -m datr_tools synth --trees 1 --seed 2024 --frames 5 --scale 0.5 --out "$OUT/synth" --overwrite
+TREE=$(ls -d "$OUT"/synth/r2s_2024_0000)
+echo "[demo] synthetic tree:     $TREE  (tree.ply, skeleton.json, traits.json, manifest.json)"
+echo "[demo] frames:             $TREE/frames  (rgb_, depth_ [uint16 mm], labels_, camera_, cloud_ XXXX)"
+"$PYTHON" -c "import json,sys; t=json.load(open(sys.argv[1])); print('[demo] ground truth:      ', {k: round(t[k], 3) if isinstance(t[k], float) else t[k] for k in ('trunk_diameter_cm', 'branch_count', 'tree_height_m')})" "$TREE/traits.json"
