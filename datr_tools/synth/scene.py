@@ -288,16 +288,19 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
             x += rng.uniform(*config.tree_spacing_range_m)
         far_rows.append(float(y0))
 
-    # Trellis: posts between trees (never on a trunk), wires along both rows.
-    trunks = np.array([0.0, *row_x])
+    # Trellis: posts halfway between two trees (the first one 0.45-3 m from the target, so
+    # it is in view about half the time), then every post_spacing_m; wires along both rows.
     half_length = config.back_row_half_length_m + 10.0
     posts = []
-    for y0, xs in ((0.0, trunks), (back_offset, np.array(back_x))):
-        first = rng.uniform(0.3, 1.6) * rng.choice([-1, 1])
-        candidates = first + config.post_spacing_m * np.arange(-4, 5)
-        for x in candidates[np.abs(candidates) < half_length]:
-            if len(xs) and np.min(np.abs(xs - x)) < 0.2:
-                x += 0.25
+    for y0, xs in ((0.0, np.sort([0.0, *row_x])), (back_offset, np.sort(back_x))):
+        gaps = (xs[1:] + xs[:-1]) / 2
+        near = gaps[(np.abs(gaps) >= 0.45) & (np.abs(gaps) <= 3.0)]
+        first = float(rng.choice(near)) if len(near) else rng.uniform(0.45, 3.0) * rng.choice([-1, 1])
+        for x in first + config.post_spacing_m * np.arange(-4, 5):
+            if abs(x) >= half_length:
+                continue
+            if len(gaps) and xs[0] < x < xs[-1]:
+                x = float(gaps[np.argmin(np.abs(gaps - x))])
             post = trimesh.creation.cylinder(radius=config.post_diameter_m / 2, height=config.post_height_m, sections=16)
             post.apply_translation([x, y0 + 0.05, config.post_height_m / 2])
             soup.add(post, label="post", material="wood", tint=np.array([0.30, 0.24, 0.17]) * rng.uniform(0.8, 1.15))
