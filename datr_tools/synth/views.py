@@ -106,15 +106,20 @@ def capture_camera(config: CaptureConfig = CaptureConfig(), *, seed: int) -> Cam
 
 
 def trajectory_cameras(capture: Camera, n_frames: int, config: CaptureConfig = CaptureConfig()) -> list[Camera]:
-    """``n_frames`` views along the row (+x) at the robot's speed and frame rate, centred on
-    the capture view, with its orientation (the robot drives straight)."""
+    """The ``n_frames`` frames nearest the capture view in the same pass along the row.
+
+    The robot drives along +x at ``speed_mph``, grabbing a frame every ``1 / fps`` s; the
+    capture view is the frame abeam of the tree, and these are the frames k = -ceil(n/2) .. -1,
+    1 .. floor(n/2) of the pass around it, in time order, with its orientation (the robot
+    drives straight).
+    """
     if n_frames < 0:
         raise DatrInputError(f"number of trajectory frames must be non-negative, got {n_frames}")
-    offsets = (np.arange(n_frames) - (n_frames - 1) / 2) * config.frame_step_m
+    steps = [k for k in range(-((n_frames + 1) // 2), n_frames // 2 + 1) if k != 0]
     cameras = []
-    for dx in offsets:
+    for k in steps:
         pose = capture.pose.copy()
-        pose[0, 3] += dx
+        pose[0, 3] += k * config.frame_step_m
         cameras.append(capture.with_pose(pose))
     return cameras
 
