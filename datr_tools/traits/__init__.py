@@ -1,4 +1,4 @@
-"""Tree traits: the project-wide definitions and their extraction."""
+"""Tree traits: the project-wide definitions and their extraction from point clouds."""
 
 from datr_tools.traits.definitions import (
     BRANCH_VARIABLES,
@@ -8,5 +8,11 @@ from datr_tools.traits.definitions import (
     TreeTraits,
     traits_from_skeleton,
 )
+from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits, extract_traits_from_file
+from datr_tools.traits.trunk import TrunkFit, TrunkFitConfig, fit_trunk_section
 
-__all__ = ["BRANCH_VARIABLES", "TREE_VARIABLES", "BranchTraits", "TraitConfig", "TreeTraits", "traits_from_skeleton"]
+__all__ = [
+    "BRANCH_VARIABLES", "TREE_VARIABLES", "BranchTraits", "TraitConfig", "TreeTraits", "traits_from_skeleton",
+    "ExtractionConfig", "ExtractionResult", "extract_traits", "extract_traits_from_file",
+    "TrunkFit", "TrunkFitConfig", "fit_trunk_section",
+]

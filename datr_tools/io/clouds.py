@@ -1,0 +1,336 @@
+"""Reading point clouds and meshes with their units; writing clouds and meshes atomically.
+
+Supported inputs: point clouds in PLY, PCD, XYZ/TXT/CSV, LAS/LAZ, E57 and NPY; meshes in OBJ,
+PLY (with faces), GLB/GLTF and STL, which are sampled uniformly on their surface.
+
+Units rule (explicit, never a silent guess): a declared unit (``units="mm"``) wins; otherwise the
+unit comes from the file — a ``units <u>`` comment in a PLY/PCD/XYZ/OBJ header (the way
+:func:`write_cloud` records it), the linear unit of a LAS/LAZ coordinate system, or the format
+itself where its specification fixes one (E57 and glTF/GLB are metres). With neither,
+:func:`read_cloud` raises :class:`~datr_tools.errors.DatrInputError` asking for the unit. How the
+unit was found is reported in :attr:`Cloud.units_source`.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.errors import DatrInputError
+from datr_tools.io.atomic import atomic_path
+
+METRES_PER_UNIT = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+_UNIT_WORDS = {
+    "m": "m", "meter": "m", "meters": "m", "metre": "m", "metres": "m",
+    "cm": "cm", "centimeter": "cm", "centimeters": "cm", "centimetre": "cm", "centimetres": "cm",
+    "mm": "mm", "millimeter": "mm", "millimeters": "mm", "millimetre": "mm", "millimetres": "mm",
+}
+POINT_SUFFIXES = (".ply", ".pcd", ".xyz", ".txt", ".csv", ".las", ".laz", ".e57", ".npy")
+MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl")
+_UNITS_COMMENT = re.compile(r"\bunits?\b\s*[:=]?\s*([a-z]+)", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """A point cloud in metres with where it came from.
+
+    Attributes
+    ----------
+    points_m : ndarray, shape (N, 3), float64
+        Points in metres, in the file's own frame (no re-orientation).
+    units : str
+        Unit of the file's coordinates (``"m"``, ``"cm"`` or ``"mm"``).
+    units_source : str
+        How ``units`` was found, in words (``"declared"``, ``"PLY header comment"``...).
+    source : Path or None
+        The file read.
+    from_mesh : bool
+        True when the points were sampled on a mesh surface.
+    colors : ndarray, shape (N, 3), float64 in [0, 1], or None
+    """
+
+    points_m: np.ndarray
+    units: str
+    units_source: str
+    source: Path | None = None
+    from_mesh: bool = False
+    colors: np.ndarray | None = None
+
+
+def parse_units(units: str | None) -> str | None:
+    """Normalise a unit name (``"millimetres"`` -> ``"mm"``); None stays None."""
+    if units is None:
+        return None
+    unit = _UNIT_WORDS.get(str(units).strip().lower())
+    if unit is None:
+        raise DatrInputError(f"unknown unit {units!r}: use m, cm or mm")
+    return unit
+
+
+def _units_from_comments(lines: list[str]) -> str | None:
+    for line in lines:
+        match = _UNITS_COMMENT.search(line)
+        if match and match.group(1).lower() in _UNIT_WORDS:
+            return _UNIT_WORDS[match.group(1).lower()]
+    return None
+
+
+def _text_header(path: Path, *, end: bytes | None, comment: bytes, limit: int = 200) -> list[str]:
+    """Comment lines at the top of a text-headed file (PLY up to ``end_header``, others ``#``)."""
+    lines = []
+    with open(path, "rb") as handle:
+        for _ in range(limit):
+            raw = handle.readline()
+            if not raw:
+                break
+            if end is not None and raw.strip() == end:
+                break
+            stripped = raw.strip()
+            if stripped.startswith(comment):
+                lines.append(stripped.decode("utf-8", "replace"))
+            elif end is None and stripped and not stripped.startswith(b"#"):
+                break
+    return lines
+
+
+def _ply_has_faces(path: Path) -> bool:
+    with open(path, "rb") as handle:
+        for _ in range(200):
+            line = handle.readline().strip()
+            if not line or line == b"end_header":
+                break
+            parts = line.split()
+            if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
+                return int(parts[2]) > 0
+    return False
+
+
+def _las_units(las) -> str | None:
+    for vlr in list(las.header.vlrs) + list(getattr(las, "evlrs", None) or []):
+        text = ""
+        for attribute in ("string", "wkt"):
+            value = getattr(vlr, attribute, None)
+            if isinstance(value, bytes):
+                value = value.decode("utf-8", "replace")
+            if isinstance(value, str):
+                text += value
+        match = re.search(r'(?:LENGTH)?UNIT\["([^"]+)"', text)
+        if match:
+            name = match.group(1).lower()
+            if name in ("metre", "meter", "m"):
+                return "m"
+            raise DatrInputError(f"LAS coordinate unit {match.group(1)!r} is not supported: declare the unit")
+    return None
+
+
+def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None, str | None, str]:
+    """Raw coordinates, colours, the unit the file states (or None) and where it says so."""
+    suffix = path.suffix.lower()
+    if suffix in (".ply", ".pcd"):
+        import open3d as o3d
+
+        header = _text_header(path, end=b"end_header", comment=b"comment") if suffix == ".ply" else _text_header(path, end=None, comment=b"#")
+        cloud = o3d.io.read_point_cloud(str(path))
+        colors = np.asarray(cloud.colors) if cloud.has_colors() else None
+        return np.asarray(cloud.points), colors, _units_from_comments(header), f"{suffix[1:].upper()} header comment"
+    if suffix in (".xyz", ".txt", ".csv"):
+        header = _text_header(path, end=None, comment=b"#")
+        try:
+            data = np.loadtxt(path, comments="#", delimiter="," if suffix == ".csv" else None, ndmin=2)
+        except ValueError as error:
+            raise DatrInputError(f"cannot parse numbers ({error})", path) from None
+        if data.size and data.shape[1] < 3:
+            raise DatrInputError(f"needs at least 3 columns (x y z), found {data.shape[1]}", path)
+        colors = data[:, 3:6] / (255.0 if data[:, 3:6].max(initial=0) > 1 else 1.0) if data.shape[1] >= 6 else None
+        return data[:, :3], colors, _units_from_comments(header), "header comment"
+    if suffix in (".las", ".laz"):
+        import laspy
+
+        las = laspy.read(path)
+        points = np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1)
+        return points, None, _las_units(las), "LAS coordinate system"
+    if suffix == ".e57":
+        import pye57
+
+        e57 = pye57.E57(str(path))
+        scans = [e57.read_scan(i, ignore_missing_fields=True) for i in range(e57.scan_count)]
+        points = np.concatenate([np.stack([s["cartesianX"], s["cartesianY"], s["cartesianZ"]], axis=1) for s in scans]) if scans else np.zeros((0, 3))
+        return points, None, "m", "E57 specification (coordinates in metres)"
+    if suffix == ".npy":
+        data = np.load(path, allow_pickle=False)
+        if data.ndim != 2 or data.shape[1] < 3:
+            raise DatrInputError(f"NPY cloud must have shape (N, 3), got {data.shape}", path)
+        return data[:, :3].astype(np.float64), None, None, "NPY (no unit metadata)"
+    raise DatrInputError(f"unsupported file type {suffix!r}: use one of {', '.join(sorted(set(POINT_SUFFIXES + MESH_SUFFIXES)))}", path)
+
+
+def read_mesh(path: str | Path):
+    """A mesh file as a single :class:`trimesh.Trimesh` (scenes are concatenated)."""
+    import trimesh
+
+    path = Path(path)
+    if not path.exists():
+        raise DatrInputError("file not found", path)
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as error:  # trimesh raises many types on corrupt files
+        raise DatrInputError(f"cannot read mesh ({error})", path) from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise DatrInputError("mesh has no faces", path)
+    return mesh
+
+
+def _mesh_units(path: Path) -> tuple[str | None, str]:
+    suffix = path.suffix.lower()
+    if suffix in (".glb", ".gltf"):
+        return "m", "glTF specification (metres)"
+    if suffix == ".ply":
+        return _units_from_comments(_text_header(path, end=b"end_header", comment=b"comment")), "PLY header comment"
+    if suffix == ".obj":
+        return _units_from_comments(_text_header(path, end=None, comment=b"#")), "OBJ header comment"
+    return None, f"{suffix[1:].upper()} (no unit metadata)"
+
+
+def is_mesh_file(path: str | Path) -> bool:
+    """True for files read as meshes (OBJ, GLB, GLTF, STL, and PLY files with faces)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".ply":
+        return path.exists() and _ply_has_faces(path)
+    return suffix in MESH_SUFFIXES
+
+
+def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int = 200_000, seed: int = 0) -> Cloud:
+    """Read a point cloud or a mesh (sampled to points) and convert it to metres.
+
+    Parameters
+    ----------
+    path : str or Path
+        A point cloud (PLY, PCD, XYZ/TXT/CSV, LAS/LAZ, E57, NPY) or a mesh (OBJ, PLY with faces,
+        GLB/GLTF, STL).
+    units : {"m", "cm", "mm"}, optional
+        Unit of the file's coordinates. When omitted it must come from the file (see the
+        module docstring); a declared unit overrides the file's, and the override is reported.
+    mesh_points : int
+        Number of points sampled uniformly (by area) on a mesh surface.
+    seed : int
+        Seed of the mesh sampling.
+
+    Returns
+    -------
+    Cloud
+        Points in metres (non-finite rows dropped), the unit and how it was found.
+
+    Raises
+    ------
+    DatrInputError
+        Missing or unreadable file, unknown unit, empty or degenerate (fewer than 10 points, or
+        all points on a line) cloud.
+    """
+    path = Path(path)
+    declared = parse_units(units)
+    if not path.exists():
+        raise DatrInputError("file not found", path)
+    from_mesh = is_mesh_file(path)
+    if from_mesh:
+        import trimesh
+
+        mesh = read_mesh(path)
+        raw, _ = trimesh.sample.sample_surface(mesh, int(mesh_points), seed=seed)
+        raw = np.asarray(raw, dtype=np.float64)
+        colors = None
+        file_units, where = _mesh_units(path)
+    else:
+        try:
+            raw, colors, file_units, where = _read_points(path)
+        except DatrInputError as error:
+            raise error if error.path is not None else DatrInputError(str(error), path) from None
+    if declared is not None:
+        unit = declared
+        units_source = "declared" if file_units in (None, declared) else f"declared (overrides {file_units} from the {where})"
+    elif file_units is not None:
+        unit, units_source = file_units, where
+    else:
+        raise DatrInputError("the file does not state its units: declare them (units='m'|'cm'|'mm', or --units)", path)
+    raw = np.asarray(raw, dtype=np.float64)
+    finite = np.all(np.isfinite(raw), axis=1)
+    points = raw[finite] * METRES_PER_UNIT[unit]
+    colors = None if colors is None or len(colors) != len(raw) else np.asarray(colors, dtype=np.float64)[finite]
+    check_cloud(points, path=path)
+    points.setflags(write=False)
+    return Cloud(points, unit, units_source, path, from_mesh, colors)
+
+
+def check_cloud(points: np.ndarray, *, path: str | Path | None = None, min_points: int = 10) -> np.ndarray:
+    """Raise :class:`DatrInputError` unless ``points`` is a finite (N, 3) cloud spanning a plane or more."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise DatrInputError(f"point cloud must have shape (N, 3), got {points.shape}", path)
+    if len(points) < min_points:
+        raise DatrInputError(f"point cloud is empty or too small ({len(points)} points, need {min_points})", path)
+    if not np.all(np.isfinite(points)):
+        raise DatrInputError("point cloud has non-finite coordinates", path)
+    spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if spread[0] == 0 or spread[1] <= 1e-9 * spread[0]:
+        raise DatrInputError("point cloud is degenerate (all points on one point or line)", path)
+    return points
+
+
+def write_cloud(path: str | Path, points_m: np.ndarray, *, colors: np.ndarray | None = None) -> Path:
+    """Write a cloud in metres, atomically; PLY (binary, with a ``units m`` comment), XYZ or NPY.
+
+    Parameters
+    ----------
+    points_m : ndarray, shape (N, 3)
+        Points in metres.
+    colors : ndarray, shape (N, 3), optional
+        Colours in [0, 1] (PLY only).
+    """
+    path = Path(path)
+    points = np.asarray(points_m, dtype=np.float64)
+    suffix = path.suffix.lower()
+    with atomic_path(path) as tmp:
+        if suffix == ".ply":
+            fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
+            properties = "property double x\nproperty double y\nproperty double z\n"
+            if colors is not None:
+                fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+                properties += "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+            record = np.empty(len(points), dtype=fields)
+            record["x"], record["y"], record["z"] = points.T
+            if colors is not None:
+                rgb = np.clip(np.round(np.asarray(colors) * 255), 0, 255).astype(np.uint8)
+                record["red"], record["green"], record["blue"] = rgb.T
+            header = f"ply\nformat binary_little_endian 1.0\ncomment units m\nelement vertex {len(points)}\n{properties}end_header\n"
+            with open(tmp, "wb") as handle:
+                handle.write(header.encode("ascii"))
+                handle.write(record.tobytes())
+        elif suffix in (".xyz", ".txt"):
+            np.savetxt(tmp, points, fmt="%.6f", header="units m")
+        elif suffix == ".npy":
+            with open(tmp, "wb") as handle:
+                np.save(handle, points)
+        else:
+            raise DatrInputError(f"cannot write clouds as {suffix!r}: use .ply, .xyz or .npy", path)
+    return path
+
+
+def write_mesh(path: str | Path, mesh) -> Path:
+    """Write a :class:`trimesh.Trimesh` (metres) atomically; the format follows the suffix (PLY, OBJ, GLB, STL)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise DatrInputError(f"cannot write meshes as {suffix!r}: use {', '.join(MESH_SUFFIXES)}", path)
+    with atomic_path(path) as tmp:
+        if suffix == ".ply":
+            data = mesh.export(file_type="ply")
+            data = data.replace(b"\nelement ", b"\ncomment units m\nelement ", 1)
+            tmp.write_bytes(data)
+        elif suffix == ".obj":
+            tmp.write_text("# units m\n" + mesh.export(file_type="obj"))
+        else:
+            mesh.export(tmp, file_type=suffix[1:])
+    return path

@@ -1,0 +1,148 @@
+"""Trait extraction from a tree point cloud: pre-processing, skeleton, trunk fit, traits.
+
+:func:`extract_traits` runs the whole stage on an array in metres; :func:`extract_traits_from_file`
+reads a cloud or mesh first (units declared or from the file, see :mod:`datr_tools.io.clouds`).
+Traits are those of :func:`datr_tools.traits.traits_from_skeleton` on the fitted skeleton, with
+two measured on the points instead: ``trunk_diameter_cm`` (RANSAC circle on the trunk slice)
+and ``tree_height_m`` (highest cleaned point above the base).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.errors import DatrInputError
+from datr_tools.skeleton.graph import TreeSkeleton
+from datr_tools.skeleton.levelsets import SkeletonConfig, skeletonize
+from datr_tools.skeleton.preprocess import PreprocessConfig, preprocess_cloud
+from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
+from datr_tools.traits.trunk import TrunkFit, TrunkFitConfig, fit_trunk_section
+
+METHOD = "geodesic level-set skeleton + RANSAC trunk circle"
+
+
+@dataclass(frozen=True)
+class ExtractionConfig:
+    """Every threshold of trait extraction, one frozen dataclass per step.
+
+    Attributes
+    ----------
+    preprocess : PreprocessConfig
+    skeleton : SkeletonConfig
+    trunk : TrunkFitConfig
+    traits : TraitConfig
+        The trait definitions (defaults: those of the ground truth).
+    """
+
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    skeleton: SkeletonConfig = field(default_factory=SkeletonConfig)
+    trunk: TrunkFitConfig = field(default_factory=TrunkFitConfig)
+    traits: TraitConfig = field(default_factory=TraitConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "ExtractionConfig":
+        """The configuration saved by :meth:`to_dict` (missing fields take their defaults)."""
+        parts = {"preprocess": PreprocessConfig, "skeleton": SkeletonConfig, "trunk": TrunkFitConfig, "traits": TraitConfig}
+        try:
+            return cls(**{name: kind(**data.get(name, {})) for name, kind in parts.items()})
+        except TypeError as error:
+            raise DatrInputError(f"bad extraction configuration ({error})") from None
+
+    def with_values(self, **values) -> "ExtractionConfig":
+        """A copy with fields changed by dotted name, e.g. ``with_values(**{"skeleton.level_width_cm": 3})``."""
+        config = self
+        for name, value in values.items():
+            part, _, key = name.partition(".")
+            if not key or not hasattr(config, part) or not hasattr(getattr(config, part), key):
+                raise DatrInputError(f"unknown extraction option {name!r}")
+            config = dataclasses.replace(config, **{part: dataclasses.replace(getattr(config, part), **{key: value})})
+        return config
+
+
+@dataclass(frozen=True)
+class ExtractionResult:
+    """What trait extraction found, in the tree frame (metres, z up, trunk base at the origin).
+
+    Attributes
+    ----------
+    traits : TreeTraits
+        Per-tree and per-branch traits (``method`` names how they were extracted).
+    skeleton : TreeSkeleton
+    trunk : TrunkFit
+        The trunk slice and its fitted circle.
+    points_m : ndarray, shape (M, 3)
+        The cleaned, down-sampled cloud the skeleton was fitted to.
+    transform : ndarray, shape (4, 4)
+        Input frame to tree frame.
+    up_source : str
+        How the up axis was found.
+    config : ExtractionConfig
+    counts : dict
+        Points left after each pre-processing step.
+    debug : dict or None
+        With ``debug=True``: ``point_nodes`` (skeleton node of each point of ``points_m``) and
+        ``geodesic_m`` (geodesic distance from the base).
+    """
+
+    traits: TreeTraits
+    skeleton: TreeSkeleton
+    trunk: TrunkFit
+    points_m: np.ndarray
+    transform: np.ndarray
+    up_source: str
+    config: ExtractionConfig
+    counts: dict
+    debug: dict | None = None
+
+
+def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = ExtractionConfig(), debug: bool = False) -> ExtractionResult:
+    """Extract tree traits from a point cloud of one tree.
+
+    Parameters
+    ----------
+    points_m : ndarray, shape (N, 3), float
+        The tree's points in metres, in any frame (the up axis is found as
+        ``config.preprocess.up_axis`` says). Not modified.
+    config : ExtractionConfig
+        Thresholds of every step.
+    debug : bool
+        Keep the per-point skeleton assignment and geodesic distances.
+
+    Returns
+    -------
+    ExtractionResult
+    """
+    points = np.asarray(points_m, dtype=np.float64)
+    prepared = preprocess_cloud(points, config=config.preprocess)
+    fitted = skeletonize(prepared.points_m, config=config.skeleton)
+    skeleton = fitted.skeleton
+    height_m = config.traits.trunk_diameter_height_cm / 100
+    trunk = fit_trunk_section(prepared.to_tree_frame(points), skeleton, height_m=height_m, config=config.trunk)
+    from_skeleton = traits_from_skeleton(skeleton, config.traits, method=METHOD)
+    traits = dataclasses.replace(
+        from_skeleton,
+        trunk_diameter_cm=trunk.diameter_cm,
+        tree_height_m=float(prepared.points_m[:, 2].max()),
+    )
+    extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
+    return ExtractionResult(traits, skeleton, trunk, prepared.points_m, prepared.transform, prepared.up_source, config, prepared.counts, extra)
+
+
+def extract_traits_from_file(path: str | Path, *, units: str | None = None, config: ExtractionConfig = ExtractionConfig(), debug: bool = False) -> ExtractionResult:
+    """:func:`extract_traits` on a cloud or mesh file (see :func:`datr_tools.io.clouds.read_cloud` for units)."""
+    from datr_tools.io.clouds import read_cloud
+
+    cloud = read_cloud(path, units=units)
+    try:
+        return extract_traits(cloud.points_m, config=config, debug=debug)
+    except DatrInputError as error:
+        if error.path is not None:
+            raise
+        raise DatrInputError(str(error), path) from None

@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+import trimesh
+
+from datr_tools.errors import DatrInputError
+from datr_tools.skeleton.preprocess import PreprocessConfig, preprocess_cloud, rotation_to_z
+from datr_tools.synth.generator import generate_tree
+
+
+@pytest.fixture(scope="module")
+def tree_points():
+    tree = generate_tree(4)
+    return np.asarray(trimesh.sample.sample_surface(tree.mesh, 12000, seed=2)[0]), tree.traits.tree_height_m
+
+
+def _camera_frame(points):
+    """Tree frame -> a camera 1.5 m away looking at the tree (OpenCV axes: y down), camera 1.2 m high."""
+    rotation = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # z up -> -y
+    return points @ rotation.T + [0.1, 1.2, 1.5]
+
+
+def test_rotation_to_z():
+    for up in ([0, 0, 1], [0, 0, -1], [0, -1, 0], [1, 2, 3]):
+        up = np.asarray(up, float) / np.linalg.norm(up)
+        rotation = rotation_to_z(up)
+        np.testing.assert_allclose(rotation @ up, [0, 0, 1], atol=1e-12)
+        np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+
+
+def test_z_up_input_keeps_its_axis_and_base_goes_to_the_origin(tree_points):
+    points, height = tree_points
+    result = preprocess_cloud(points + [1.0, 2.0, 3.0])
+    assert result.up_source.startswith("input axis +z")
+    assert result.points_m[:, 2].min() == pytest.approx(0.0, abs=1e-12)
+    assert result.points_m[:, 2].max() == pytest.approx(height, abs=0.01)
+    np.testing.assert_allclose(result.transform[:3, :3], np.eye(3), atol=1e-12)
+    base = result.points_m[result.points_m[:, 2] < 0.02]
+    assert np.abs(base[:, :2].mean(axis=0)).max() < 0.005
+
+
+def test_camera_frame_cloud_is_turned_upright(tree_points):
+    points, height = tree_points
+    camera = _camera_frame(points)
+    result = preprocess_cloud(camera)
+    assert result.up_source.startswith("input axis -y")
+    assert result.points_m[:, 2].max() == pytest.approx(height, abs=0.01)
+    # the transform maps the input onto the output, and the input is untouched
+    mapped = result.to_tree_frame(camera)
+    assert mapped[:, 2].min() == pytest.approx(0.0, abs=0.005)
+    np.testing.assert_allclose(np.sort(mapped[:, 2])[-1], result.points_m[:, 2].max(), atol=0.005)
+    assert result.counts["input"] == len(camera) and result.counts["voxel"] <= len(camera)
+    assert not result.points_m.flags.writeable
+
+
+def test_tilted_cloud_uses_the_principal_axis_with_the_thick_end_down(tree_points):
+    points, height = tree_points
+    angle = np.radians(135)  # upside down and tilted: no input axis near the tree's
+    tilt = np.array([[1, 0, 0], [0, np.cos(angle), -np.sin(angle)], [0, np.sin(angle), np.cos(angle)]])
+    result = preprocess_cloud(points @ tilt.T)
+    assert result.up_source.startswith("principal axis")
+    assert result.points_m[:, 2].max() == pytest.approx(height, rel=0.03)
+    trunk = result.points_m[(result.points_m[:, 2] > 0.2) & (result.points_m[:, 2] < 0.4)]
+    assert np.ptp(trunk[:, 0]) < 0.1  # the bare trunk is at the bottom, not the crown
+
+
+def test_ground_plane_is_found_and_removed(tree_points):
+    points, height = tree_points
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 80), np.linspace(-1, 1, 80), [0.0]), axis=-1).reshape(-1, 3)
+    camera = _camera_frame(np.concatenate([points, grid]))
+    result = preprocess_cloud(camera)
+    assert result.up_source == "ground plane (RANSAC)"
+    assert result.ground_plane is not None
+    assert result.points_m[:, 2].max() == pytest.approx(height, abs=0.03)
+    assert np.ptp(result.points_m[result.points_m[:, 2] < 0.05, 0]) < 0.15  # the ground is gone
+    with pytest.raises(DatrInputError, match="no ground plane"):
+        preprocess_cloud(points, config=PreprocessConfig(up_axis="ground"))
+
+
+def test_declared_axis_and_far_clutter(tree_points):
+    points, height = tree_points
+    clutter = np.random.default_rng(0).normal([2.0, 2.0, 1.0], 0.02, (200, 3))
+    result = preprocess_cloud(np.concatenate([points, clutter]), config=PreprocessConfig(up_axis="+z"))
+    assert result.up_source == "declared +z"
+    assert np.abs(result.points_m[:, :2]).max() < 1.5  # the cluster 2.8 m away was dropped
+    with pytest.raises(DatrInputError, match="up_axis"):
+        PreprocessConfig(up_axis="up")
