@@ -58,21 +58,21 @@ class MMReconConfig:
     steps : int
         Training steps.
     bf16 : bool
-        bf16 autocast on CPU (AMX), ~1.5x faster.
+        bf16 autocast. Off for ``small``: on this shared 2-core machine it measured slower than fp32.
     """
 
     variant: str = "mm-recon"
     image_height_px: int = 256
     image_width_px: int = 160
-    image_channels: int = 32
-    point_tokens: int = 256
-    input_points: int = 4096
+    image_channels: int = 16
+    point_tokens: int = 128
+    input_points: int = 2048
     patch_neighbours: int = 16
     width: int = 128
-    transformer_layers: int = 4
+    transformer_layers: int = 3
     heads: int = 4
-    denoiser_width: int = 256
-    denoiser_blocks: int = 4
+    denoiser_width: int = 192
+    denoiser_blocks: int = 3
     slots_per_anchor: int = 4
     voxel_canon: float = 0.005
     max_offset_canon: float = 0.075
@@ -80,11 +80,11 @@ class MMReconConfig:
     diffusion_steps: int = 1000
     sampling_steps: int = 25
     batch_trees: int = 4
-    query_anchors: int = 512
+    query_anchors: int = 256
     learning_rate: float = 1e-3
     weight_decay: float = 1e-4
-    steps: int = 3000
-    bf16: bool = True
+    steps: int = 2000
+    bf16: bool = False
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
@@ -127,8 +127,7 @@ PRESETS = {
     # GPU size (--device cuda)
     "base": MMReconConfig(image_height_px=512, image_width_px=320, image_channels=64, point_tokens=512, input_points=8192,
                           width=384, transformer_layers=8, heads=8, denoiser_width=512, denoiser_blocks=6,
-                          slots_per_anchor=6, batch_trees=16, query_anchors=2048, steps=60000, learning_rate=5e-4,
-                          sampling_steps=50),
+                          batch_trees=16, query_anchors=2048, steps=60000, learning_rate=5e-4, sampling_steps=50),
 }
 
 

@@ -64,13 +64,14 @@ def training_seeds(n_trees: int) -> list[int]:
     return [seed for _, seed in tree_seeds(n_trees, TRAIN_RUN_SEED, split="train")]
 
 
-def _view_path(cache_dir: Path, index: int) -> Path:
-    return cache_dir / f"view_{index:05d}.npz"
+def _view_path(cache_dir: Path, index: int, config: MMReconConfig) -> Path:
+    # the crops are made at the configuration's image size (voxel sizes are shared by the presets)
+    return cache_dir / f"view_{index:05d}_{config.image_height_px}x{config.image_width_px}.npz"
 
 
 def load_or_make_view(cache_dir: Path, index: int, config: MMReconConfig) -> CachedView:
     """Training view ``index`` from the cache, made (and cached atomically) when missing."""
-    path = _view_path(cache_dir, index)
+    path = _view_path(cache_dir, index, config)
     if path.exists():
         with np.load(path) as data:
             return CachedView(**{k: data[k] for k in data.files})
@@ -86,7 +87,7 @@ def build_cache(cache_dir: str | Path, indices, config: MMReconConfig, *, progre
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
     for index in indices:
-        if not _view_path(cache_dir, index).exists():
+        if not _view_path(cache_dir, index, config).exists():
             load_or_make_view(cache_dir, index, config)
             if progress:
                 progress(index)
@@ -262,11 +263,11 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
 def _grow(views: dict, cache: Path, train_trees: int, config: MMReconConfig) -> None:
     """Load every newly cached view; make the first missing one."""
     for index in range(train_trees):
-        if index not in views and _view_path(cache, index).exists():
+        if index not in views and _view_path(cache, index, config).exists():
             views[index] = load_or_make_view(cache, index, config)
     missing = [i for i in range(train_trees) if i not in views]
-    if missing:  # from the end, so as not to race a build_cache process working upwards
-        views[missing[-1]] = load_or_make_view(cache, missing[-1], config)
+    if missing:  # from the start: `datr train --build-cache` works from the end
+        views[missing[0]] = load_or_make_view(cache, missing[0], config)
 
 
 def _checkpoint(model: MMRecon, optimizer, step: int, out: Path) -> None:
