@@ -17,8 +17,6 @@ from datr_tools.errors import DatrInputError
 COMMAND_MODULES = (
     "datr_tools.recon.mmrecon.cli",
     "datr_tools.synth.cli",
-    "datr_tools.recon.cli",
-    "datr_tools.evaluate.cli",
 )
 
 
