@@ -1,0 +1,167 @@
+"""Views of the data engine: frames (RGB, depth, labels), a tree with its skeleton, the orchard in 3D.
+
+Everything returns an image, a figure or a plotter; :class:`FrameBrowser` wraps a tree folder
+in ipywidgets controls whose handler (:meth:`FrameBrowser.update`) is a plain function.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.synth.scene import LABELS
+
+# One colour per label value (RGB uint8), in LABELS order.
+LABEL_COLOURS = {
+    "sky": (135, 190, 235),
+    "target_tree": (220, 40, 40),
+    "neighbour_tree": (60, 160, 60),
+    "ground": (150, 110, 60),
+    "post": (250, 200, 30),
+    "wire": (255, 255, 255),
+    "back_row_tree": (40, 110, 200),
+}
+
+
+def label_image(labels: np.ndarray) -> np.ndarray:
+    """Labels (H, W) uint8 -> RGB (H, W, 3) uint8 with :data:`LABEL_COLOURS`; unknown values black."""
+    palette = np.zeros((256, 3), np.uint8)
+    for name, value in LABELS.items():
+        palette[value] = LABEL_COLOURS[name]
+    return palette[np.asarray(labels, dtype=np.uint8)]
+
+
+def depth_image(depth_m: np.ndarray, *, max_depth_m: float = 8.0, colormap: str = "turbo") -> np.ndarray:
+    """Metric depth (H, W) -> RGB (H, W, 3) uint8; near blue to far red, invalid (0) black."""
+    import matplotlib
+
+    depth_m = np.asarray(depth_m, dtype=np.float32)
+    valid = np.isfinite(depth_m) & (depth_m > 0)
+    rgb = (matplotlib.colormaps[colormap](np.clip(depth_m / max_depth_m, 0, 1))[..., :3] * 255).astype(np.uint8)
+    rgb[~valid] = 0
+    return rgb
+
+
+def frame_panel(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, max_depth_m: float = 8.0) -> np.ndarray:
+    """RGB, colourised depth and labels side by side, one RGB uint8 image."""
+    return np.concatenate([np.asarray(rgb, np.uint8), depth_image(depth_m, max_depth_m=max_depth_m), label_image(labels)], axis=1)
+
+
+def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, max_depth_m: float = 8.0):
+    """A matplotlib figure: RGB, depth (with a colour bar in metres) and labels (with a legend)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    figure, axes = plt.subplots(1, 3, figsize=(12, 6.5), constrained_layout=True)
+    axes[0].imshow(rgb)
+    axes[0].set_title("RGB")
+    shown = np.where(depth_m > 0, depth_m, np.nan)
+    image = axes[1].imshow(shown, cmap="turbo", vmin=0, vmax=max_depth_m)
+    axes[1].set_title("ZED depth (black: invalid)")
+    axes[1].set_facecolor("black")
+    figure.colorbar(image, ax=axes[1], shrink=0.6, label="depth (m)")
+    axes[2].imshow(label_image(labels))
+    axes[2].set_title("labels")
+    present = set(np.unique(labels).tolist())
+    handles = [Patch(color=np.array(LABEL_COLOURS[n]) / 255, label=f"{v} {n}") for n, v in LABELS.items() if v in present]
+    axes[2].legend(handles=handles, loc="lower left", fontsize=8, framealpha=0.8)
+    for axis in axes:
+        axis.set_xticks([])
+        axis.set_yticks([])
+    return figure
+
+
+def tree_plotter(tree, *, show_mesh: bool = True, window_size=(700, 900)):
+    """A pyvista plotter with the tree mesh and its skeleton coloured by branch order."""
+    import pyvista as pv
+
+    from datr_tools.viz.common import new_plotter
+
+    plotter = new_plotter(window_size=window_size)
+    skeleton = tree.skeleton
+    edges = skeleton.edges()
+    lines = np.column_stack([np.full(len(edges), 2), edges]).ravel()
+    graph = pv.PolyData(skeleton.positions_m, lines=lines)
+    graph["order"] = skeleton.orders
+    plotter.add_mesh(graph, scalars="order", cmap=["black", "orangered", "dodgerblue"], line_width=3,
+                     show_scalar_bar=False, render_lines_as_tubes=False)
+    if show_mesh:
+        plotter.add_mesh(pv.wrap(tree.mesh), color="tan", opacity=0.35)
+    height = float(tree.traits.tree_height_m)
+    plotter.camera_position = [(0.0, -1.9 * height, 0.5 * height), (0.0, 0.0, 0.5 * height), (0.0, 0.0, 1.0)]
+    return plotter
+
+
+def scene_plotter(scene, camera=None, *, window_size=(1000, 700), max_faces: int = 400_000):
+    """A pyvista plotter of an :class:`~datr_tools.synth.scene.OrchardScene`, coloured by label,
+    with the camera's position and viewing direction when given."""
+    import pyvista as pv
+
+    from datr_tools.viz.common import new_plotter
+
+    plotter = new_plotter(window_size=window_size)
+    for name, value in LABELS.items():
+        faces = scene.faces[scene.face_labels == value]
+        if len(faces) == 0:
+            continue
+        if len(faces) > max_faces:  # thin out the far rows for a light view
+            faces = faces[:: int(np.ceil(len(faces) / max_faces))]
+        cells = np.column_stack([np.full(len(faces), 3), faces]).ravel()
+        mesh = pv.PolyData(scene.vertices, faces=cells)
+        plotter.add_mesh(mesh, color=np.array(LABEL_COLOURS[name]) / 255, label=name)
+    if camera is not None:
+        origin = camera.pose[:3, 3]
+        plotter.add_mesh(pv.Sphere(radius=0.08, center=origin), color="black")
+        plotter.add_mesh(pv.Arrow(start=origin, direction=camera.pose[:3, 2], scale=1.0), color="black")
+    plotter.camera_position = [(-6.0, -9.0, 5.0), (0.0, 1.5, 1.0), (0.0, 0.0, 1.0)]
+    return plotter
+
+
+class FrameBrowser:
+    """Browse the frames of a ``datr synth`` tree folder: frame index and layer.
+
+    ``update(index, layer)`` returns the image to show (a plain function a test can call);
+    :meth:`widget` wires it to an ipywidgets slider and toggle.
+    """
+
+    LAYERS = ("rgb", "depth", "labels", "all")
+
+    def __init__(self, tree_dir: str | Path):
+        from datr_tools.synth.dataset import read_frame, read_manifest
+
+        self.tree_dir = Path(tree_dir)
+        self.manifest = read_manifest(self.tree_dir)
+        self._read = read_frame
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.manifest["frames"])
+
+    def update(self, index: int = 0, layer: str = "all") -> np.ndarray:
+        """The chosen layer of frame ``index`` as an RGB uint8 image."""
+        frame = self._read(self.tree_dir / "frames", index)
+        images = {"rgb": frame.rgb, "depth": depth_image(frame.depth_m), "labels": label_image(frame.labels)}
+        return frame_panel(frame.rgb, frame.depth_m, frame.labels) if layer == "all" else images[layer]
+
+    def png(self, index: int = 0, layer: str = "all") -> bytes:
+        """:meth:`update` encoded as PNG bytes (what the image widget shows)."""
+        import cv2
+
+        ok, data = cv2.imencode(".png", cv2.cvtColor(self.update(index, layer), cv2.COLOR_RGB2BGR))
+        return data.tobytes()
+
+    def widget(self):
+        """A frame slider and a layer toggle over an image widget."""
+        import ipywidgets as widgets
+
+        image = widgets.Image(value=self.png(0, "all"), format="png", layout=widgets.Layout(width="100%"))
+        slider = widgets.IntSlider(value=0, min=0, max=self.n_frames - 1, description="frame")
+        layer = widgets.ToggleButtons(options=self.LAYERS, value="all", description="layer")
+
+        def refresh(_=None):
+            image.value = self.png(slider.value, layer.value)
+
+        slider.observe(refresh, names="value")
+        layer.observe(refresh, names="value")
+        return widgets.VBox([widgets.HBox([slider, layer]), image])
