@@ -92,7 +92,7 @@ def cast(scene: OrchardScene, camera: Camera, raycaster=None) -> dict:
     """Primary rays of ``camera`` into ``scene``: per pixel depth, face id and barycentrics.
 
     Returns a dict of flat arrays: ``depth`` (inf on a miss), ``face`` (-1 on a miss), ``uv``
-    (barycentric u, v), ``origins``, ``directions``.
+    (barycentric u, v), ``face_normals`` (flat, unit), ``origins``, ``directions``.
     """
     import open3d as o3d
 
@@ -104,8 +104,8 @@ def cast(scene: OrchardScene, camera: Camera, raycaster=None) -> dict:
     face = hit["primitive_ids"].numpy().astype(np.int64)
     miss = ~np.isfinite(depth)
     face[miss] = -1
-    return {"depth": depth, "face": face, "uv": hit["primitive_uvs"].numpy(), "origins": origins, "directions": directions,
-            "raycaster": raycaster}
+    return {"depth": depth, "face": face, "uv": hit["primitive_uvs"].numpy(), "face_normals": hit["primitive_normals"].numpy(),
+            "origins": origins, "directions": directions, "raycaster": raycaster}
 
 
 def _interpolate(values: np.ndarray, faces: np.ndarray, face: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -191,15 +191,18 @@ def shade(scene: OrchardScene, camera: Camera, hits: dict, *, shadows: bool = Tr
         return rgb
     f, w = face[index], uv[index]
     points = hits["origins"][index] + hits["depth"][index, None] * directions[index]
-    normals = _interpolate(scene.vertex_normals, scene.faces, f, w)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
+    materials, tints = scene.face_materials[f], scene.face_tints[f]
+    bark = materials == MATERIALS["bark"]
+    # Smooth (interpolated) normals on the round branches, flat ones elsewhere.
+    normals = hits["face_normals"][index]
+    if bark.any():
+        smooth = _interpolate(scene.vertex_normals, scene.faces, f[bark], w[bark])
+        normals[bark] = smooth / np.maximum(np.linalg.norm(smooth, axis=1, keepdims=True), 1e-9)
     view = -directions[index] / np.linalg.norm(directions[index], axis=1, keepdims=True)
-    flip = np.sum(normals * view, axis=1) < 0  # thin geometry seen from inside: light the front
+    flip = np.einsum("ij,ij->i", normals, view) < 0  # thin geometry seen from inside: light the front
     normals[flip] *= -1
 
-    materials, tints = scene.face_materials[f], scene.face_tints[f]
     albedo = tints.astype(np.float32).copy()
-    bark = materials == MATERIALS["bark"]
     if bark.any():
         albedo[bark] = _bark_albedo(_interpolate(scene.bark, scene.faces, f[bark], w[bark]), tints[bark], noise)
     ground = materials == MATERIALS["ground"]
@@ -223,7 +226,7 @@ def shade(scene: OrchardScene, camera: Camera, hits: dict, *, shadows: bool = Tr
         light = (0.55 + 0.6 * np.clip(normals @ sun, 0, 1))[:, None] * np.ones(3)
     metal = materials == MATERIALS["metal"]
     if metal.any():
-        light[metal] += 0.4 * np.clip(np.sum(normals[metal] * view[metal], axis=1), 0, 1)[:, None] ** 8
+        light[metal] += 0.4 * np.clip(np.einsum("ij,ij->i", normals[metal], view[metal]), 0, 1)[:, None] ** 8
     rgb[index] = albedo * light
     return rgb
 
@@ -241,10 +244,18 @@ def _sun_visibility(raycaster, points: np.ndarray, sun: np.ndarray, facing: np.n
     return visible
 
 
+_SRGB_LEVELS = 4096
+_SRGB_TABLE = np.clip(np.round(255 * np.where(
+    np.linspace(0, 1, _SRGB_LEVELS) <= 0.0031308,
+    12.92 * np.linspace(0, 1, _SRGB_LEVELS),
+    1.055 * np.power(np.linspace(0, 1, _SRGB_LEVELS), 1 / 2.4) - 0.055,
+)), 0, 255).astype(np.uint8)
+
+
 def _to_srgb8(linear: np.ndarray) -> np.ndarray:
-    linear = np.clip(linear, 0, 1)
-    srgb = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * np.power(linear, 1 / 2.4) - 0.055)
-    return np.clip(np.round(srgb * 255), 0, 255).astype(np.uint8)
+    """Linear 0-1 -> 8-bit sRGB through a 4096-entry table (a power per pixel is slow)."""
+    index = np.clip(linear * np.float32(_SRGB_LEVELS - 1) + np.float32(0.5), 0, _SRGB_LEVELS - 1).astype(np.int32)
+    return _SRGB_TABLE[index]
 
 
 def render(scene: OrchardScene, camera: Camera, *, raycaster=None, shadows: bool = True, sensor_seed: int = 0,
@@ -277,7 +288,7 @@ def render(scene: OrchardScene, camera: Camera, *, raycaster=None, shadows: bool
     if scene.lighting.sky != "studio":
         u, v = np.meshgrid(np.linspace(-1, 1, w), np.linspace(-1, 1, h))
         linear *= (1 - 0.18 * (u**2 + v**2) / 2)[..., None]  # vignetting
-        linear += np.random.default_rng(sensor_seed).normal(0, sensor_noise, linear.shape).astype(np.float32)
+        linear += np.float32(sensor_noise) * np.random.default_rng(sensor_seed).standard_normal(linear.shape, dtype=np.float32)
     if blur_px > 0:
         linear = cv2.GaussianBlur(linear.astype(np.float32), (0, 0), blur_px)
     depth = hits["depth"].reshape(h, w)
