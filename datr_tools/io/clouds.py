@@ -108,8 +108,12 @@ def _ply_has_faces(path: Path) -> bool:
     return False
 
 
-def _las_units(las) -> str | None:
-    for vlr in list(las.header.vlrs) + list(getattr(las, "evlrs", None) or []):
+def _las_units(path: Path) -> str | None:
+    import laspy
+
+    with laspy.open(path) as reader:
+        vlrs = list(reader.header.vlrs) + list(getattr(reader, "evlrs", None) or [])
+    for vlr in vlrs:
         text = ""
         for attribute in ("string", "wkt"):
             value = getattr(vlr, attribute, None)
@@ -126,18 +130,16 @@ def _las_units(las) -> str | None:
     return None
 
 
-def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None, str | None, str]:
-    """Raw coordinates, colours, the unit the file states (or None) and where it says so."""
+def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Raw coordinates (N, 3) and colours (N, 3) or None of a point-cloud file."""
     suffix = path.suffix.lower()
     if suffix in (".ply", ".pcd"):
         import open3d as o3d
 
-        header = _text_header(path, end=b"end_header", comment=b"comment") if suffix == ".ply" else _text_header(path, end=None, comment=b"#")
         cloud = o3d.io.read_point_cloud(str(path))
         colors = np.asarray(cloud.colors) if cloud.has_colors() else None
-        return np.asarray(cloud.points), colors, _units_from_comments(header), f"{suffix[1:].upper()} header comment"
+        return np.asarray(cloud.points), colors
     if suffix in (".xyz", ".txt", ".csv"):
-        header = _text_header(path, end=None, comment=b"#")
         try:
             data = np.loadtxt(path, comments="#", delimiter="," if suffix == ".csv" else None, ndmin=2)
         except ValueError as error:
@@ -145,25 +147,24 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None, str | None,
         if data.size and data.shape[1] < 3:
             raise DatrInputError(f"needs at least 3 columns (x y z), found {data.shape[1]}", path)
         colors = data[:, 3:6] / (255.0 if data[:, 3:6].max(initial=0) > 1 else 1.0) if data.shape[1] >= 6 else None
-        return data[:, :3], colors, _units_from_comments(header), "header comment"
+        return data[:, :3], colors
     if suffix in (".las", ".laz"):
         import laspy
 
         las = laspy.read(path)
-        points = np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1)
-        return points, None, _las_units(las), "LAS coordinate system"
+        return np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1), None
     if suffix == ".e57":
         import pye57
 
         e57 = pye57.E57(str(path))
         scans = [e57.read_scan(i, ignore_missing_fields=True) for i in range(e57.scan_count)]
         points = np.concatenate([np.stack([s["cartesianX"], s["cartesianY"], s["cartesianZ"]], axis=1) for s in scans]) if scans else np.zeros((0, 3))
-        return points, None, "m", "E57 specification (coordinates in metres)"
+        return points, None
     if suffix == ".npy":
         data = np.load(path, allow_pickle=False)
         if data.ndim != 2 or data.shape[1] < 3:
             raise DatrInputError(f"NPY cloud must have shape (N, 3), got {data.shape}", path)
-        return data[:, :3].astype(np.float64), None, None, "NPY (no unit metadata)"
+        return data[:, :3].astype(np.float64), None
     raise DatrInputError(f"unsupported file type {suffix!r}: use one of {', '.join(sorted(set(POINT_SUFFIXES + MESH_SUFFIXES)))}", path)
 
 
@@ -183,15 +184,28 @@ def read_mesh(path: str | Path):
     return mesh
 
 
-def _mesh_units(path: Path) -> tuple[str | None, str]:
+def _stated_units(path: Path) -> tuple[str | None, str]:
+    """The unit a file states (or None) and where it states it, in words."""
     suffix = path.suffix.lower()
     if suffix in (".glb", ".gltf"):
         return "m", "glTF specification (metres)"
+    if suffix == ".e57":
+        return "m", "E57 specification (coordinates in metres)"
     if suffix == ".ply":
         return _units_from_comments(_text_header(path, end=b"end_header", comment=b"comment")), "PLY header comment"
-    if suffix == ".obj":
-        return _units_from_comments(_text_header(path, end=None, comment=b"#")), "OBJ header comment"
+    if suffix in (".pcd", ".xyz", ".txt", ".csv", ".obj"):
+        return _units_from_comments(_text_header(path, end=None, comment=b"#")), f"{suffix[1:].upper()} header comment"
+    if suffix in (".las", ".laz"):
+        return _las_units(path), "LAS coordinate system"
     return None, f"{suffix[1:].upper()} (no unit metadata)"
+
+
+def stated_units(path: str | Path) -> str | None:
+    """The unit a cloud or mesh file states for its coordinates (``"m"``, ``"cm"``, ``"mm"``), or None."""
+    path = Path(path)
+    if not path.exists():
+        raise DatrInputError("file not found", path)
+    return _stated_units(path)[0]
 
 
 def is_mesh_file(path: str | Path) -> bool:
@@ -234,20 +248,15 @@ def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int =
     declared = parse_units(units)
     if not path.exists():
         raise DatrInputError("file not found", path)
+    file_units, where = _stated_units(path)
     from_mesh = is_mesh_file(path)
     if from_mesh:
         import trimesh
 
-        mesh = read_mesh(path)
-        raw, _ = trimesh.sample.sample_surface(mesh, int(mesh_points), seed=seed)
-        raw = np.asarray(raw, dtype=np.float64)
+        raw, _ = trimesh.sample.sample_surface(read_mesh(path), int(mesh_points), seed=seed)
         colors = None
-        file_units, where = _mesh_units(path)
     else:
-        try:
-            raw, colors, file_units, where = _read_points(path)
-        except DatrInputError as error:
-            raise error if error.path is not None else DatrInputError(str(error), path) from None
+        raw, colors = _read_points(path)
     if declared is not None:
         unit = declared
         units_source = "declared" if file_units in (None, declared) else f"declared (overrides {file_units} from the {where})"

@@ -115,6 +115,14 @@ class PreprocessResult:
         """Input-frame points (N, 3) in the tree frame."""
         return np.asarray(points_m, dtype=np.float64) @ self.transform[:3, :3].T + self.transform[:3, 3]
 
+    @property
+    def ground_height_m(self) -> float | None:
+        """Height of the ground plane in the tree frame (a little below 0), None without ground."""
+        if self.ground_plane is None:
+            return None
+        origin_in_input = -self.transform[:3, :3].T @ self.transform[:3, 3]
+        return float(-self.ground_plane[3] - self.ground_plane[:3] @ origin_in_input)
+
 
 def rotation_to_z(up: np.ndarray) -> np.ndarray:
     """The smallest rotation (3x3) taking the unit vector ``up`` to +z."""
@@ -177,7 +185,18 @@ def _find_ground(points: np.ndarray, config: PreprocessConfig, axis: np.ndarray)
     return plane if above >= 0.9 else -plane
 
 
-def _up_direction(points: np.ndarray, config: PreprocessConfig) -> tuple[np.ndarray, np.ndarray | None, str]:
+def find_up_axis(points: np.ndarray, config: PreprocessConfig = PreprocessConfig()) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """The tree's up direction in the input frame by the rule of ``config.up_axis`` (module docstring).
+
+    Returns
+    -------
+    up : ndarray, shape (3,)
+        Unit vector.
+    ground_plane : ndarray, shape (4,), or None
+        The RANSAC ground plane when it gave the axis.
+    source : str
+        How the axis was found, in words.
+    """
     if config.up_axis in AXES:
         return np.asarray(AXES[config.up_axis], dtype=np.float64), None, f"declared {config.up_axis}"
     axis = principal_axis(points)
@@ -238,7 +257,7 @@ def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = Preproc
 
     points = _connected_to_largest(points, config)
     counts["clusters"] = len(points)
-    up, plane, up_source = _up_direction(points, config)
+    up, plane, up_source = find_up_axis(points, config)
     if plane is not None:
         points = points[points @ plane[:3] + plane[3] > config.ground_distance_mm / 1000]
         check_cloud(points)

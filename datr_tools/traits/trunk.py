@@ -31,7 +31,7 @@ from datr_tools.skeleton.levelsets import plane_basis
 
 @dataclass(frozen=True)
 class TrunkFitConfig:
-    """Options of :func:`fit_trunk_slice` (the height itself is ``TraitConfig.trunk_diameter_height_cm``).
+    """Options of :func:`fit_trunk_section` (the height itself is ``TraitConfig.trunk_diameter_height_cm``).
 
     Attributes
     ----------

@@ -1,0 +1,85 @@
+"""``datr traits``: trait extraction from clouds or meshes into a spreadsheet (and digital twins)."""
+
+from __future__ import annotations
+
+from datr_tools.skeleton.preprocess import UP_AXIS_CHOICES
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "traits",
+        help="extract tree traits from point clouds or meshes into traits.xlsx / traits.csv",
+        description=(
+            "Extract trunk diameter, primary branch count, height and per-branch traits from each INPUT (one tree "
+            "per file: PLY/PCD/XYZ/TXT/LAS/LAZ/E57/NPY clouds, OBJ/PLY/GLB/STL meshes) and write or update the "
+            "spreadsheet OUT (.xlsx: sheets trees, branches, variables, run; .csv: the tree table, "
+            "OUT_branches.csv and OUT_run.json). Rows of trees already in OUT are updated by tree_id. A file "
+            "INPUT.scale.json written by `datr scale` supplies the scale_source and scale_factor columns."
+        ),
+    )
+    parser.add_argument("inputs", nargs="+", metavar="INPUT", help="tree clouds or meshes")
+    parser.add_argument("--out", required=True, help="traits.xlsx or traits.csv")
+    parser.add_argument("--units", choices=("mm", "cm", "m"), help="units of the inputs when the files do not state them")
+    parser.add_argument("--tree-id", help="tree_id of the single INPUT (default: the file stem)")
+    parser.add_argument("--date", default="", help="capture date (ISO); default: today")
+    parser.add_argument("--up", default="auto", choices=UP_AXIS_CHOICES, help="up axis of the inputs (-y for camera-frame clouds)")
+    parser.add_argument("--config", help="an ExtractionConfig JSON (as saved in the run sheet) to use instead of the defaults")
+    parser.add_argument("--export", metavar="DIR", help="also write each tree's digital twin (QSM mesh, skeleton JSON/PLY) to DIR/<tree_id>/")
+    parser.set_defaults(handler=run)
+
+
+def _tree_ids(paths, tree_id):
+    from datr_tools.errors import DatrInputError
+
+    if tree_id is not None:
+        if len(paths) != 1:
+            raise DatrInputError("--tree-id names one tree: give a single INPUT")
+        return [tree_id]
+    stems = [p.stem for p in paths]
+    return [f"{p.parent.name}_{p.stem}" if stems.count(p.stem) > 1 else p.stem for p in paths]
+
+
+def run(args) -> int:
+    import dataclasses
+    import json
+    import sys
+    from pathlib import Path
+
+    from datr_tools.errors import DatrInputError
+    from datr_tools.export import TreeRecord, export_qsm, write_trait_tables
+    from datr_tools.io.clouds import read_cloud
+    from datr_tools.traits.extract import ExtractionConfig, extract_traits
+
+    config = ExtractionConfig()
+    if args.config:
+        try:
+            config = ExtractionConfig.from_dict(json.loads(Path(args.config).read_text()))
+        except (OSError, json.JSONDecodeError) as error:
+            raise DatrInputError(f"cannot read the configuration ({error})", args.config) from None
+    config = dataclasses.replace(config, preprocess=dataclasses.replace(config.preprocess, up_axis=args.up))
+    paths = [Path(p) for p in args.inputs]
+    failed = 0
+    for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id)):
+        try:
+            cloud = read_cloud(path, units=args.units)
+            result = extract_traits(cloud.points_m, config=config)
+        except DatrInputError as error:
+            print(f"datr traits: {tree_id}: {error if error.path else f'{path}: {error}'}", file=sys.stderr)
+            failed += 1
+            continue
+        scale_source, scale_factor = f"metric input ({cloud.units}, {cloud.units_source})", 1.0
+        sidecar = path.with_name(path.name + ".scale.json")
+        if sidecar.exists():
+            scale = json.loads(sidecar.read_text())
+            scale_source, scale_factor = f"scale retrieval ({scale.get('source', '')})", float(scale.get("scale", 1.0))
+        record = TreeRecord(tree_id, result.traits, source_file=str(path), date=args.date, scale_source=scale_source,
+                            scale_factor=scale_factor, units_source=f"{cloud.units} ({cloud.units_source})",
+                            trait_methods={"trunk_diameter_cm": result.trunk.method})
+        # written after every tree, so that a long batch keeps what it has done
+        write_trait_tables([record], args.out, config=config.to_dict(), run_info={"inputs": " ".join(args.inputs), "units": args.units or "from the files"})
+        if args.export:
+            export_qsm(result.skeleton, Path(args.export) / tree_id)
+        traits = result.traits
+        print(f"{tree_id}: trunk {traits.trunk_diameter_cm:.2f} cm, {traits.branch_count} primary branches, height {traits.tree_height_m:.2f} m")
+    print(f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree written")
+    return 2 if failed else 0

@@ -1,0 +1,54 @@
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from datr_tools.cli import main
+from datr_tools.export import read_trait_tables
+from datr_tools.io.clouds import write_cloud
+from datr_tools.synth.generator import generate_tree
+
+
+@pytest.fixture(scope="module")
+def tree_file(tmp_path_factory):
+    tree = generate_tree(8)
+    folder = tmp_path_factory.mktemp("trees")
+    points = np.asarray(trimesh.sample.sample_surface(tree.mesh, 20000, seed=0)[0])
+    np.save(folder / "tree8.npy", points * 100)  # centimetres, no unit in the file
+    write_cloud(folder / "metric.ply", points)  # states "units m"
+    return tree, folder
+
+
+def test_datr_traits_writes_and_updates_the_spreadsheet(tree_file, tmp_path, capsys):
+    tree, folder = tree_file
+    out = tmp_path / "traits.xlsx"
+    assert main(["traits", str(folder / "tree8.npy"), "--units", "cm", "--out", str(out), "--tree-id", "T8", "--export", str(tmp_path / "twin")]) == 0
+    assert "T8: trunk" in capsys.readouterr().out
+    tables = read_trait_tables(out)
+    row = tables["trees"].set_index("tree_id").loc["T8"]
+    assert row["trunk_diameter_cm"] == pytest.approx(tree.traits.trunk_diameter_cm, abs=0.1)
+    assert abs(row["branch_count"] - tree.traits.branch_count) <= 2
+    assert row["tree_height_m"] == pytest.approx(tree.traits.tree_height_m, abs=0.03)
+    assert "declared" in row["scale_source"] and row["scale_factor"] == 1.0
+    assert set(tables) == {"trees", "branches", "variables", "run"}
+    assert (tmp_path / "twin" / "T8" / "qsm.glb").exists() and (tmp_path / "twin" / "T8" / "skeleton.ply").exists()
+
+    # again with another tree, a scale sidecar and a broken input: rows are added, the batch goes on
+    (folder / "metric.ply.scale.json").write_text(json.dumps({"scale": 0.42, "source": "height ratio"}))
+    (folder / "broken.ply").write_text("not a ply\n")
+    code = main(["traits", str(folder / "metric.ply"), str(folder / "broken.ply"), "--out", str(out)])
+    assert code == 2 and "broken.ply" in capsys.readouterr().err
+    trees = read_trait_tables(out)["trees"].set_index("tree_id")
+    assert list(trees.index) == ["T8", "metric"]
+    assert trees.loc["metric", "scale_factor"] == 0.42 and trees.loc["metric", "scale_source"].startswith("scale retrieval")
+    assert main(["traits", str(folder / "tree8.npy"), "--units", "cm", "--out", str(out), "--tree-id", "T8"]) == 0
+    assert list(read_trait_tables(out)["trees"]["tree_id"]) == ["T8", "metric"]
+
+
+def test_datr_traits_argument_errors(tree_file, tmp_path, capsys):
+    _, folder = tree_file
+    assert main(["traits", str(folder / "tree8.npy"), str(folder / "metric.ply"), "--tree-id", "X", "--out", str(tmp_path / "t.csv")]) == 2
+    assert "single INPUT" in capsys.readouterr().err
+    assert main(["traits", str(folder / "tree8.npy"), "--out", str(tmp_path / "t.csv")]) == 2
+    assert "units" in capsys.readouterr().err
