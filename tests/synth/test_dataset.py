@@ -165,3 +165,10 @@ def test_zero123pp_view_set_layout():
     assert np.allclose(elevations[1:], [20, -10, 20, -10, 20, -10], atol=1e-6)
     assert np.allclose(np.diff(azimuths[1:]), 60, atol=1e-6) and azimuths[1] == pytest.approx(30)
     assert len(render_view_set(tree, "random", seed=43, size_px=32, n_random=5)) == 5
+
+
+def test_bad_arguments_exit_with_a_message(tmp_path, capsys):
+    assert main(["synth", "--trees", "1", "--frames", "0", "--out", str(tmp_path)]) == 2
+    assert "frames must be at least 1" in capsys.readouterr().err
+    assert main(["synth", "--split", "val", "--trees", "31", "--out", str(tmp_path)]) == 2
+    assert main(["synth", "--trees", "1", "--view-sets", "360", "--out", str(tmp_path)]) == 2
