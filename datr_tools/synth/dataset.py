@@ -299,11 +299,12 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
 def synthesize(out_dir: str | Path, n_trees: int, seed: int, config: SynthConfig = SynthConfig(), *,
                split: str = "train", overwrite: bool = False, progress=None) -> list[Path]:
     """Write ``n_trees`` trees of a run (see :func:`tree_seeds`) and the run's ``config.json``."""
+    trees = tree_seeds(n_trees, seed, split=split)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "config.json", {"split": split, "seed": seed, "n_trees": n_trees, **config.to_dict()})
     written = []
-    for tree_id, tree_seed in tree_seeds(n_trees, seed, split=split):
+    for tree_id, tree_seed in trees:
         written.append(write_tree(out_dir, tree_id, tree_seed, config, split=split, overwrite=overwrite))
         if progress is not None:
             progress(written[-1])
