@@ -75,15 +75,16 @@ def test_tree_depth_lies_on_the_mesh_within_the_noise_model(written):
     reach = int(np.ceil(StereoConfig().fattening_px * SCALE)) + 1
     for index in (0, 1):
         frame = read_frame(tree_dir / "frames", index)
-        tree = frame.labels == LABELS["target_tree"]
-        # Edge bleeding: tree pixels within the fattening reach of anything else.
-        others = cv2.dilate((~tree).astype(np.uint8), np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)) > 0
-        inner = tree & ~others & (frame.depth_m > 0)
-        assert inner.sum() > 200
-        points, pixels = frame.camera.unproject(frame.depth_m, inner, world=True)
-        distance = scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
-        sigma = depth_sigma_m(frame.depth_m[pixels[:, 0], pixels[:, 1]], frame.camera)
-        assert np.mean(distance <= 3 * sigma + 0.001) >= 0.95  # + 1 mm: the PNG's millimetre steps
+        tree = (frame.labels == LABELS["target_tree"]) & (frame.depth_m > 0)
+        # Edge bleeding: tree pixels within the fattening reach of anything else (kept apart
+        # below, though fattening only moves farther pixels and the tree is the nearest thing).
+        others = cv2.dilate((frame.labels != LABELS["target_tree"]).astype(np.uint8), np.ones((2 * reach + 1,) * 2, np.uint8)) > 0
+        for pixels_used in (tree & ~others, tree):
+            assert pixels_used.sum() > 200
+            points, pixels = frame.camera.unproject(frame.depth_m, pixels_used, world=True)
+            distance = scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+            sigma = depth_sigma_m(frame.depth_m[pixels[:, 0], pixels[:, 1]], frame.camera)
+            assert np.mean(distance <= 3 * sigma + 0.001) >= 0.95  # + 1 mm: the PNG's millimetre steps
 
 
 @pytest.fixture(scope="module")
