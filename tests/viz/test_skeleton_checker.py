@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+import trimesh
+
+from datr_tools.synth.generator import generate_tree
+from datr_tools.viz.skeleton_checker import SLIDERS, TRUNK_COLOUR, SkeletonChecker, branch_colours
+
+
+@pytest.fixture(scope="module")
+def checker():
+    tree = generate_tree(9)
+    points = np.asarray(trimesh.sample.sample_surface(tree.mesh, 12000, seed=0)[0])
+    return SkeletonChecker(points, window_size=(300, 400))
+
+
+def test_branch_colours_are_distinct_and_the_trunk_is_red():
+    colours = branch_colours(range(0, 12))
+    assert colours[0] == TRUNK_COLOUR
+    assert len({colours[b] for b in range(1, 12)}) == 11
+
+
+def test_render_shows_the_trunk_and_the_slice(checker):
+    image = checker.render()
+    assert image.shape == (400, 300, 3) and image.dtype == np.uint8
+    red = (image[..., 0] > 180) & (image[..., 1] < 80) & (image[..., 2] < 80)
+    yellow = (image[..., 0] > 200) & (image[..., 1] > 170) & (image[..., 2] < 60)
+    assert red.sum() > 100 and yellow.sum() > 0
+    assert checker.png()[:4] == b"\x89PNG"
+
+
+def test_handlers_re_run_the_extraction_without_a_display(checker):
+    before = checker.result.traits.branch_count
+    result = checker.handle_change("traits.min_branch_length_cm", {"new": 30.0})
+    assert checker.config.traits.min_branch_length_cm == 30.0
+    assert result.traits.branch_count < before
+    assert "primary branches" in checker.summary_html()
+    kept = checker.result
+    checker.update("trunk.slice_thickness_cm", 0.0001)  # no point left in a slice: the previous result stays
+    assert checker.result is kept and "slice_thickness_cm" in checker.message
+    assert checker.config.trunk.slice_thickness_cm != 0.0001
+    checker.update("traits.min_branch_length_cm", 10.0)
+    assert checker.result.traits.branch_count == before and checker.message == ""
+
+
+def test_widget_has_a_slider_per_threshold(checker):
+    import ipywidgets as widgets
+
+    box = checker.widget()
+    sliders = [w for row in box.children[:2] for w in row.children]
+    assert len(sliders) == len(SLIDERS) and all(isinstance(s, widgets.FloatSlider) for s in sliders)
+    level = next(s for s in sliders if s.description == "min_branch_length_cm")
+    level.value = 20.0  # fires the handler as a user would
+    assert checker.config.traits.min_branch_length_cm == 20.0
+    checker.update("traits.min_branch_length_cm", 10.0)
