@@ -17,6 +17,7 @@ from datr_tools.errors import DatrInputError
 COMMAND_MODULES = (
     "datr_tools.recon.mmrecon.cli",
     "datr_tools.synth.cli",
+    "datr_tools.mask.cli",
     "datr_tools.traits.cli",
     "datr_tools.scale.cli",
 )

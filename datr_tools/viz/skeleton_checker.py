@@ -82,6 +82,7 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
     plotter.add_mesh(pv.PolyData(np.asarray(result.points_m)), color=(150, 150, 150), point_size=point_size,
                      render_points_as_spheres=False, opacity=0.15)
     colours = branch_colours(np.unique(skeleton.branch_ids))
+    pixels = plotter.window_size[0] / 800  # line widths follow the window so that thin views stay legible
     counted = {b.branch_id for b in result.traits.branches if b.counted}
     tips, tip_text = [], []
     for branch in np.unique(skeleton.branch_ids):
@@ -90,7 +91,7 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
             continue
         order = skeleton.branch_order(int(branch))
         colour = colours[int(branch)] if order <= 1 else HIGHER_ORDER_COLOUR
-        width = 8 if branch == TRUNK_BRANCH_ID else 4 if order == 1 else 2
+        width = max(1.0, pixels * (6 if branch == TRUNK_BRANCH_ID else 4 if order == 1 else 2))
         plotter.add_mesh(_polyline_mesh([line]), color=colour, line_width=width, render_lines_as_tubes=True)
         if order == 1:
             tips.append(line[-1])
@@ -100,8 +101,8 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
     slice_points = trunk.centre_m + trunk.slice_xy_m @ trunk.basis
     for chosen, colour, size in ((~trunk.inliers, (60, 60, 255), 4), (trunk.inliers, (255, 210, 0), 5)):
         if chosen.any():
-            plotter.add_mesh(pv.PolyData(slice_points[chosen]), color=colour, point_size=size)
-    plotter.add_mesh(_polyline_mesh([trunk.circle_points_m()]), color=(255, 120, 0), line_width=5)
+            plotter.add_mesh(pv.PolyData(slice_points[chosen]), color=colour, point_size=max(2.0, size * pixels))
+    plotter.add_mesh(_polyline_mesh([trunk.circle_points_m()]), color=(255, 120, 0), line_width=max(2.0, 4 * pixels))
     plotter.add_text(summary_text(result), font_size=9, position="upper_left")
     plotter.view_xz()
     plotter.reset_camera()

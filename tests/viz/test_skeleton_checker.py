@@ -22,7 +22,8 @@ def test_branch_colours_are_distinct_and_the_trunk_is_red():
 def test_render_shows_the_trunk_and_the_slice(checker):
     image = checker.render()
     assert image.shape == (400, 300, 3) and image.dtype == np.uint8
-    red = (image[..., 0] > 180) & (image[..., 1] < 80) & (image[..., 2] < 80)
+    r, g, b = (image[..., k].astype(int) for k in range(3))
+    red = (r > 100) & (r > 2 * g) & (r > 2 * b)  # the trunk tube, shaded
     yellow = (image[..., 0] > 200) & (image[..., 1] > 170) & (image[..., 2] < 60)
     assert red.sum() > 100 and yellow.sum() > 0
     assert checker.png()[:4] == b"\x89PNG"

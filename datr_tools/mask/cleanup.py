@@ -1,0 +1,222 @@
+"""Stage 5: clean-up that keeps 1-2 px branches.
+
+No morphological opening (it would erase every branch thinner than its structuring element).
+Instead:
+
+1. edge peeling: stereo block matching "fattens" branches — background pixels next to a
+   nearer edge get the edge's depth, so every earlier stage keeps them. A mask boundary pixel
+   whose colour continues the background (within ``peel_colour_difference`` Lab units of an
+   outside 4-neighbour: no image edge between them) is peeled, layer by layer, at most
+   ``max_edge_bleed_px`` layers (in pixels of the full 1920x1200 sensor, scaled to the frame).
+   A branch pixel differs from the background beside it, so even a 1 px branch stays;
+2. the connected component holding the target trunk is the tree; other components are kept
+   when they lie within ``max_gap_m`` of the tree (a branch broken by missing depth), grown
+   repeatedly so that chains of fragments stay attached; everything else is dropped;
+3. small enclosed holes (stereo dropouts inside the trunk) are filled.
+
+Sizes are in metres at the tree's distance (or sensor pixels), so the same configuration
+serves every resolution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from datr_tools.mask.stage import StageResult
+
+
+@dataclass(frozen=True)
+class CleanupConfig:
+    """Parameters of the clean-up.
+
+    Attributes
+    ----------
+    max_edge_bleed_px : float
+        Most layers peeled off the mask boundary, in pixels of the full 1920x1200 sensor (the
+        stereo matcher's edge fattening); 0 disables peeling.
+    peel_colour_difference : float
+        A boundary pixel is peeled when its Lab colour is within this of an outside neighbour's
+        and that neighbour lies at least ``peel_far_ratio`` times farther (or has no depth).
+    peel_far_ratio : float
+    max_gap_m : float
+        Components within this distance of the tree (metres at the tree's distance) are kept.
+    max_hole_area_cm2 : float
+        Enclosed background holes up to this area (cm² at the tree's distance) are filled.
+    max_growth_rounds : int
+        How many times the tree may absorb nearby components (chains of fragments).
+    trunk_box_m : float
+        The tree is the component with the most pixels in a square this big above the trunk base.
+    enabled : bool
+        False passes the mask through (for ablations).
+    """
+
+    max_edge_bleed_px: float = 6.0
+    peel_colour_difference: float = 12.0
+    peel_far_ratio: float = 1.3
+    max_gap_m: float = 0.06
+    max_hole_area_cm2: float = 4.0
+    max_growth_rounds: int = 4
+    trunk_box_m: float = 0.3
+    enabled: bool = True
+
+
+def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_px: float, max_rounds: int,
+                        seed_box_px: int) -> tuple[np.ndarray, dict]:
+    """The tree's connected component and the components within a gap of it.
+
+    The tree's component is the one with the most pixels in the ``seed_box_px`` square just
+    above and around ``seed_pixel`` (the trunk base); the largest one when that box is empty.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+    seed_pixel : (row, column)
+        The trunk base.
+    max_gap_px : float
+        Largest gap (pixels) between the tree and a component that still belongs to it.
+    max_rounds : int
+        Growth rounds.
+
+    Returns
+    -------
+    kept : ndarray of bool, shape (H, W)
+    info : dict
+        Components found, kept, and growth rounds used.
+    """
+    import cv2
+    from scipy import ndimage
+
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if count <= 1:
+        return mask.copy(), {"components": 0, "kept_components": 0, "growth_rounds": 0}
+    row, col = seed_pixel
+    box = labels[max(0, row - seed_box_px): row + 1, max(0, col - seed_box_px // 2): col + seed_box_px // 2 + 1]
+    in_box = np.bincount(box.ravel(), minlength=count)
+    in_box[0] = 0
+    keep = np.zeros(count, dtype=bool)
+    keep[int(np.argmax(in_box)) if in_box.any() else int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1] = True
+    rounds = 0
+    for rounds in range(1, max_rounds + 1):
+        tree = keep[labels] & mask
+        distance = cv2.distanceTransform((~tree).astype(np.uint8), cv2.DIST_L2, 3)
+        gap = ndimage.minimum(distance, labels, index=np.arange(count))
+        near = (np.asarray(gap) <= max_gap_px) & ~keep
+        near[0] = False
+        if not near.any():
+            break
+        keep |= near
+    keep[0] = False
+    return keep[labels], {"components": int(count - 1), "kept_components": int(keep.sum()), "growth_rounds": rounds}
+
+
+def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
+    """Fill background regions (4-connected) of at most ``max_hole_px`` that do not touch the border."""
+    import cv2
+
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    small = stats[:, cv2.CC_STAT_AREA] <= max_hole_px
+    small[0] = False
+    small[border] = False
+    return mask | small[labels]
+
+
+def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers: int, max_difference: float,
+                  far_ratio: float) -> np.ndarray:
+    """Peel mask boundary pixels that continue the background's colour (see the module notes).
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+    rgb : ndarray, shape (H, W, 3), uint8
+    depth_m : ndarray, shape (H, W), float
+        Metric depth, NaN where invalid.
+    layers : int
+        Most boundary layers removed.
+    max_difference : float
+        Largest Lab colour difference to an outside 4-neighbour for a pixel to be peeled.
+    far_ratio : float
+        The outside neighbour must be at least this many times farther (or have no depth):
+        only a depth edge onto a far background can have been fattened.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+    """
+    from datr_tools.mask.sky import lab_colours
+
+    mask = np.asarray(mask, dtype=bool)
+    if layers <= 0 or not mask.any():
+        return mask.copy()
+    rows, cols = np.nonzero(mask)
+    top, bottom = max(rows.min() - 1, 0), min(rows.max() + 2, mask.shape[0])
+    left, right = max(cols.min() - 1, 0), min(cols.max() + 2, mask.shape[1])
+    window = mask[top:bottom, left:right].copy()
+    lab = lab_colours(rgb[top:bottom, left:right])
+    depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
+    # A pixel is peeled when it has an outside 4-neighbour of similar colour that lies far behind
+    # (fattening only spreads onto a far background); peeled pixels count as far background.
+    offsets = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+    alike = [np.linalg.norm(lab - np.roll(lab, (-dr, -dc), axis=(0, 1)), axis=-1) <= max_difference for dr, dc in offsets]
+    for _ in range(layers):
+        peel = np.zeros(window.shape, dtype=bool)
+        for (dr, dc), similar in zip(offsets, alike):
+            outside = ~np.roll(window, (-dr, -dc), axis=(0, 1))
+            behind = np.roll(depth, (-dr, -dc), axis=(0, 1)) >= far_ratio * depth
+            peel |= window & outside & behind & similar
+        if not peel.any():
+            break
+        window &= ~peel
+        depth[peel] = np.inf
+    peeled = mask.copy()
+    peeled[top:bottom, left:right] = window
+    return peeled
+
+
+def clean_up(mask: np.ndarray, *, rgb: np.ndarray, depth_m: np.ndarray, trunk_pixel: tuple[int, int], pixels_per_m: float,
+             sensor_scale: float = 1.0, within: np.ndarray | None = None, config: CleanupConfig = CleanupConfig(),
+             debug: bool = False) -> StageResult:
+    """Keep the tree's connected components and fill small holes.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+        Mask after the previous stage.
+    rgb : ndarray, shape (H, W, 3), uint8
+        The colour image (for edge peeling).
+    depth_m : ndarray, shape (H, W), float
+        Metric depth, NaN where invalid (for edge peeling).
+    trunk_pixel : (row, column)
+        A pixel at the target trunk (from the neighbour stage).
+    pixels_per_m : float
+        Image scale at the tree's distance (fx / tree depth), to convert the metric sizes.
+    sensor_scale : float
+        Frame size relative to the 1920x1200 sensor (converts ``max_edge_bleed_px``).
+    within : ndarray of bool, shape (H, W), optional
+        Hole filling never adds pixels outside this mask (a frame's own prior mask).
+    config : CleanupConfig
+    debug : bool
+        Also return the dropped components and the filled holes.
+
+    Returns
+    -------
+    StageResult
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if not config.enabled:
+        return StageResult("cleanup", mask, {"enabled": False})
+    layers = int(round(config.max_edge_bleed_px * sensor_scale))
+    peeled = peel_bleeding(mask, rgb, depth_m, layers, config.peel_colour_difference, config.peel_far_ratio)
+    max_gap_px = config.max_gap_m * pixels_per_m
+    max_hole_px = int(round(config.max_hole_area_cm2 * 1e-4 * pixels_per_m**2))
+    attached, info = attached_components(peeled, trunk_pixel, max_gap_px, config.max_growth_rounds,
+                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))))
+    filled = fill_small_holes(attached, max_hole_px)
+    if within is not None:
+        filled &= within
+    info = {"enabled": True, **info, "peel_layers": layers, "peeled_px": int((mask & ~peeled).sum()),
+            "max_gap_px": float(max_gap_px), "max_hole_px": max_hole_px, "filled_px": int((filled & ~attached).sum())}
+    debug_images = {"peeled": mask & ~peeled, "dropped": peeled & ~attached, "filled": filled & ~attached} if debug else None
+    return StageResult("cleanup", filled, info, debug_images)

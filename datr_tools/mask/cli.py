@@ -1,0 +1,121 @@
+"""``datr mask`` (background removal of one frame) and ``datr mask-eval`` (the masking ablation)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "mask",
+        help="remove the background of one field frame (mask, masked RGB, colourised depth, partial cloud)",
+        description=(
+            "Mask one frame: --rgb with --depth and/or --cloud (and --camera when there is one), "
+            "or --synth-tree DIR/<tree_id> --frame K for a datr synth frame. DATR's release form "
+            "(RGBA with the mask in alpha + ZED cloud PLY in mm, no depth, no camera) is accepted: "
+            "the cloud stands in for depth and intrinsics are fitted to the alpha mask."
+        ),
+    )
+    source = parser.add_argument_group("frame")
+    source.add_argument("--rgb", type=Path, help="RGB or RGBA image (PNG/JPG)")
+    source.add_argument("--depth", type=Path, help="depth: 16-bit PNG (camera depth_scale, default mm), float NPY (m) or EXR (m)")
+    source.add_argument("--camera", type=Path, help="camera JSON (datr synth format); nominal ZED X Mini 4 mm without it")
+    source.add_argument("--cloud", type=Path, help="ZED point cloud PLY (camera frame)")
+    source.add_argument("--cloud-unit", choices=("m", "mm"), help="unit of --cloud (default: declared in the PLY or inferred)")
+    source.add_argument("--intrinsics", choices=("auto", "nominal", "fit"), default="auto",
+                        help="without --camera: nominal ZED X Mini, or fitted from cloud + alpha mask (auto: fit when possible)")
+    source.add_argument("--synth-tree", type=Path, help="a datr synth tree folder (DIR/<tree_id>)")
+    source.add_argument("--frame", type=int, default=0, help="frame number within --synth-tree (default 0)")
+    options = parser.add_argument_group("masking")
+    options.add_argument("--config", type=Path, help="JSON with (part of) a MaskConfig, e.g. {\"distance\": {\"max_depth_m\": 3}}")
+    options.add_argument("--max-depth-m", type=float, help="distance threshold (default: the central tree's depth + margin)")
+    options.add_argument("--sky-estimator", help="sky estimator name (colour, depth_pro)")
+    options.add_argument("--depth-pro-checkpoint", type=Path, help="local DepthPro checkpoint for --sky-estimator depth_pro")
+    options.add_argument("--no-prior-mask", action="store_true", help="ignore the alpha mask of an RGBA frame")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--debug-images", action="store_true", help="also write the mask after each stage (stages/)")
+    parser.set_defaults(handler=run_mask)
+
+    evaluate = subparsers.add_parser(
+        "mask-eval",
+        help="score masks against synthetic ground truth, stage by stage (ablation table)",
+        description=(
+            "Generate N synthetic trees (datr synth) or use --synth-dir, mask every frame and score each "
+            "stage: IoU, precision, recall and thin-branch recall (branches <= 3 px wide)."
+        ),
+    )
+    evaluate.add_argument("--trees", type=int, default=20, help="synthetic trees to generate (default 20)")
+    evaluate.add_argument("--seed", type=int, default=1000, help="seed of the first tree")
+    evaluate.add_argument("--frames", type=int, default=1, help="frames per tree (default 1)")
+    evaluate.add_argument("--scale", type=float, default=0.5, help="resolution scale of the frames (default 0.5)")
+    evaluate.add_argument("--synth-dir", type=Path, help="score an existing datr synth folder instead of generating one")
+    evaluate.add_argument("--config", type=Path, help="JSON with (part of) a MaskConfig")
+    evaluate.add_argument("--no-leave-one-out", action="store_true", help="only the cumulative ablation")
+    evaluate.add_argument("--out", type=Path, required=True, help="output folder")
+    evaluate.set_defaults(handler=run_mask_eval)
+
+
+def _load_config(args):
+    from datr_tools.errors import DatrInputError
+    from datr_tools.mask.pipeline import MaskConfig
+
+    if args.config is None:
+        return MaskConfig()
+    try:
+        data = json.loads(Path(args.config).read_text())
+    except FileNotFoundError:
+        raise DatrInputError("configuration file not found", args.config) from None
+    except (OSError, json.JSONDecodeError) as error:
+        raise DatrInputError(f"cannot read the configuration JSON ({error})", args.config) from None
+    if not isinstance(data, dict):
+        raise DatrInputError("configuration JSON must be an object", args.config)
+    return MaskConfig.from_dict(data.get("config", data), source=args.config)
+
+
+def run_mask(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from datr_tools.errors import DatrInputError
+    from datr_tools.io.frames import load_capture, load_synth_frame
+    from datr_tools.mask.pipeline import mask_capture, save_masked_capture
+
+    if (args.rgb is None) == (args.synth_tree is None):
+        raise DatrInputError("give either --rgb (with --depth and/or --cloud) or --synth-tree")
+    if args.synth_tree is not None:
+        capture = load_synth_frame(args.synth_tree, args.frame)
+    else:
+        if args.depth is None and args.cloud is None:
+            raise DatrInputError("a frame needs --depth or --cloud", args.rgb)
+        capture = load_capture(args.rgb, depth=args.depth, camera=args.camera, cloud=args.cloud,
+                               cloud_unit=args.cloud_unit, intrinsics=args.intrinsics)
+    config = _load_config(args)
+    if args.max_depth_m is not None:
+        config = config.with_overrides(distance={"max_depth_m": args.max_depth_m})
+    if args.sky_estimator is not None:
+        config = config.with_overrides(sky={"estimator": args.sky_estimator})
+    if args.depth_pro_checkpoint is not None:
+        config = config.with_overrides(sky={"depth_pro_checkpoint": str(args.depth_pro_checkpoint)})
+    if args.no_prior_mask:
+        config = dataclasses.replace(config, use_prior_mask=False)
+    masked = mask_capture(capture, config)
+    paths = save_masked_capture(masked, args.out, debug_images=args.debug_images)
+    for note in capture.notes:
+        print(f"note: {note}")
+    counts = " -> ".join(f"{name} {count}" for name, count in masked.pixel_counts.items())
+    print(f"tree pixels: {counts}")
+    print(f"partial cloud: {len(masked.points_camera_m)} points; outputs in {args.out} ({', '.join(p.name for p in paths.values())})")
+    return 0
+
+
+def run_mask_eval(args: argparse.Namespace) -> int:
+    from datr_tools.mask.evaluation import run_mask_evaluation
+
+    result = run_mask_evaluation(
+        args.out, trees=args.trees, seed=args.seed, frames=args.frames, scale=args.scale,
+        synth_dir=args.synth_dir, config=_load_config(args), leave_one_out=not args.no_leave_one_out,
+    )
+    print(result["table_markdown"])
+    print(f"written: {', '.join(str(p) for p in result['paths'].values())}")
+    return 0

@@ -1,0 +1,38 @@
+"""K-means by Lloyd iterations from given centres (deterministic; scipy's ``vq`` assigns)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def kmeans(features: np.ndarray, centres: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """Refine ``centres`` by ``iterations`` Lloyd steps; clusters that empty are dropped.
+
+    Parameters
+    ----------
+    features : ndarray, shape (N, D), float
+    centres : ndarray, shape (K, D), float
+        Starting centres (e.g. a regular grid, or a sample of the features).
+    iterations : int
+
+    Returns
+    -------
+    centres : ndarray, shape (K', D)
+        Final centres, K' <= K.
+    labels : ndarray, shape (N,), int
+        Index of each feature's centre.
+    """
+    from scipy.cluster.vq import vq
+
+    features = np.asarray(features, dtype=np.float64)
+    centres = np.asarray(centres, dtype=np.float64)
+    for _ in range(iterations):
+        labels, _ = vq(features, centres)
+        counts = np.bincount(labels, minlength=len(centres))
+        used = counts > 0
+        sums = np.stack([np.bincount(labels, weights=features[:, k], minlength=len(centres)) for k in range(features.shape[1])], axis=1)
+        centres = sums[used] / counts[used, None]
+    labels, _ = vq(features, centres)
+    used = np.bincount(labels, minlength=len(centres)) > 0
+    renumber = np.cumsum(used) - 1
+    return centres[used], renumber[labels]

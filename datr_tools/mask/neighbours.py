@@ -1,0 +1,357 @@
+"""Stage 4: neighbour removal by K-means clustering in image space (with depth).
+
+Neighbouring trees of the same row stand at the same depth as the target, so the distance
+filter keeps them, and their branches cross the target's in the image. The stage
+
+1. works on a grid of about ``working_px_per_m`` pixels per metre at the tree's distance
+   (a block is in the mask when any of its pixels is; its depth is the nearest one);
+2. clusters the pixels with depth by K-means on (column, row, depth), all in metres at the
+   tree's distance (:func:`datr_tools.mask.kmeans.kmeans`), started from a regular grid of
+   ``cluster_spacing_m`` x ``cluster_spacing_m`` x ``cluster_depth_spacing_m`` cells, so K
+   follows the size of the scene and the result is deterministic;
+3. links clusters that touch in the image without a depth step larger than
+   ``max_depth_step_m`` (branches crossing at different depths stay apart), or across a narrow
+   gap filled by something nearer (an occluder), weighted by the distance between centroids;
+4. finds the trunks (peaks of the column profile of the lowest part of the mask; the target is
+   the one nearest the image centre) and gives every cluster to the trunk it reaches by the
+   shortest path through the cluster graph (Dijkstra). The left and right image borders act
+   as trunks too — for neighbours whose trunk is out of view — reached through
+   ``border_seed_distance_m``. Clusters no trunk reaches are kept when the target trunk is
+   the nearest sideways and within ``max_lateral_offset_m``;
+5. keeps the target's clusters; pixels without depth follow the nearest pixel with depth when
+   it lies within ``max_depthless_reach_m`` (farther ones are sky or beyond the stereo range).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from datr_tools.camera import Camera
+from datr_tools.mask.kmeans import kmeans
+from datr_tools.mask.stage import StageResult
+
+
+@dataclass(frozen=True)
+class NeighbourFilterConfig:
+    """Parameters of the neighbour filter.
+
+    Attributes
+    ----------
+    working_px_per_m : float
+        Resolution of the clustering grid at the tree's distance (pixels per metre).
+    cluster_spacing_m : float
+        Spacing of the initial K-means centres across the image.
+    cluster_depth_spacing_m : float
+        Spacing of the initial centres in depth.
+    kmeans_iterations : int
+    max_depth_step_m : float
+        Touching clusters are linked only where their pixels' depths differ by less than this.
+    max_occlusion_gap_m : float
+        Clusters also touch across a gap up to this wide when everything in the gap is nearer
+        to the camera (a branch in front must not cut the trunk behind it in two).
+    border_seed_distance_m : float
+        Path length from an out-of-view neighbour trunk to the image border.
+    trunk_distance_weight : float
+        A cluster's score for a trunk is its shortest-path distance plus this times its
+        horizontal distance (across the up direction) from the trunk's base.
+    max_lateral_offset_m : float
+        Clusters no trunk reaches are kept only within this sideways distance of the target trunk.
+    max_depthless_reach_m : float
+        Pixels without depth are kept only this close to a kept pixel with depth.
+    trunk_rows_fraction : float
+        Trunks are looked for in the lowest part of the mask (this fraction of its height).
+    trunk_min_peak_fraction : float
+        A column-profile peak is a trunk when it reaches this fraction of the highest peak.
+    trunk_smoothing_m : float
+        Width (metres at the tree's distance) of the window that smooths the column profile.
+    remove_wires : bool
+        Drop trellis wires first (:func:`wire_mask`): straight lines of thin pixels at least
+        ``min_wire_length_m`` long and within ``max_wire_tilt_deg`` of the image rows; thin
+        means at most ``max_wire_width_m`` wide, so trunks and branches crossing a wire stay.
+    enabled : bool
+        False passes the mask through (for ablations).
+    """
+
+    working_px_per_m: float = 100.0
+    cluster_spacing_m: float = 0.08
+    cluster_depth_spacing_m: float = 0.06
+    kmeans_iterations: int = 6
+    max_depth_step_m: float = 0.06
+    max_occlusion_gap_m: float = 0.05
+    border_seed_distance_m: float = 5.0
+    trunk_distance_weight: float = 0.0
+    max_lateral_offset_m: float = 0.5
+    max_depthless_reach_m: float = 0.01
+    trunk_rows_fraction: float = 0.2
+    trunk_min_peak_fraction: float = 0.3
+    trunk_smoothing_m: float = 0.08
+    remove_wires: bool = True
+    min_wire_length_m: float = 0.5
+    max_wire_tilt_deg: float = 8.0
+    max_wire_width_m: float = 0.02
+    enabled: bool = True
+
+
+def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
+                ) -> tuple[int, list[int], int]:
+    """Trunk columns: peaks of the column profile of the lowest part of the mask.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+    pixels_per_m : float
+        Image scale at the tree's distance.
+
+    Returns
+    -------
+    target_column : int
+        Column of the target trunk (the peak nearest the image centre).
+    trunk_columns : list of int
+        Columns of every trunk found (target included).
+    lowest_row : int
+        The lowest row of the mask (near the trunk base).
+    """
+    from scipy import ndimage, signal
+
+    rows = np.nonzero(mask.any(axis=1))[0]
+    if rows.size == 0:
+        return mask.shape[1] // 2, [mask.shape[1] // 2], mask.shape[0] - 1
+    top, bottom = rows[0], rows[-1]
+    band_top = int(bottom - config.trunk_rows_fraction * (bottom - top + 1))
+    profile = mask[band_top: bottom + 1].sum(axis=0).astype(np.float64)
+    window = max(3, int(round(config.trunk_smoothing_m * pixels_per_m)))
+    profile = ndimage.uniform_filter1d(profile, window)
+    peaks, _ = signal.find_peaks(profile, height=config.trunk_min_peak_fraction * profile.max(), distance=window)
+    if peaks.size == 0:
+        peaks = np.array([int(np.argmax(profile))])
+    target = int(peaks[np.argmin(np.abs(peaks - (mask.shape[1] - 1) / 2))])
+    return target, [int(p) for p in peaks], int(bottom)
+
+
+def _pool(mask: np.ndarray, depth_m: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """Block-pool a mask (any) and its depth (nearest valid masked depth)."""
+    height, width = mask.shape
+    rows, cols = -(-height // block) * block, -(-width // block) * block
+    padded_mask = np.zeros((rows, cols), dtype=bool)
+    padded_mask[:height, :width] = mask
+    padded_depth = np.full((rows, cols), np.inf, dtype=np.float32)
+    padded_depth[:height, :width] = np.where(mask & np.isfinite(depth_m), depth_m, np.inf)
+    shape = (rows // block, block, cols // block, block)
+    small_mask = padded_mask.reshape(shape).any(axis=(1, 3))
+    small_depth = padded_depth.reshape(shape).min(axis=(1, 3))
+    small_depth[~np.isfinite(small_depth)] = np.nan
+    return small_mask, small_depth
+
+
+def _grid_centres(features: np.ndarray, spacing: np.ndarray) -> np.ndarray:
+    """Mean of the features in each occupied cell of a regular grid (the K-means start)."""
+    cells = np.floor(features / spacing).astype(np.int64)
+    _, cell_index = np.unique(cells, axis=0, return_inverse=True)
+    cell_index = cell_index.ravel()
+    counts = np.bincount(cell_index)
+    return np.stack([np.bincount(cell_index, weights=features[:, k]) / counts for k in range(features.shape[1])], axis=1)
+
+
+def wire_mask(mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()) -> np.ndarray:
+    """Pixels of trellis wires in a mask: thin, long, straight, nearly horizontal lines.
+
+    Thin pixels (farther than ``max_wire_width_m`` / 2 from any thick structure's core) vote in
+    a standard Hough transform restricted to lines within ``max_wire_tilt_deg`` of the image rows;
+    lines with at least ``min_wire_length_m`` worth of votes are wires. Along each line only runs
+    of thin pixels at least ``min_wire_length_m`` / 5 long are dropped (short specks that happen
+    to lie on the line stay).
+    """
+    import cv2
+
+    width_px = config.max_wire_width_m / metres_per_px
+    distance = cv2.distanceTransform(np.pad(mask, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    thick = distance > max(1.0, width_px / 2)
+    thin = mask & ~cv2.dilate(thick.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    length_px = max(3, int(round(config.min_wire_length_m / metres_per_px)))
+    tilt = np.radians(config.max_wire_tilt_deg)
+    lines = cv2.HoughLines(thin.astype(np.uint8) * 255, 1, np.pi / 720, threshold=length_px,
+                           min_theta=np.pi / 2 - tilt, max_theta=np.pi / 2 + tilt)
+    if lines is None:
+        return np.zeros(mask.shape, dtype=bool)
+    along_lines = np.zeros(mask.shape, dtype=np.uint8)
+    reach = 2 * max(mask.shape)
+    for rho, theta in lines.reshape(-1, 2):
+        x0, y0 = rho * np.cos(theta), rho * np.sin(theta)
+        dx, dy = -np.sin(theta), np.cos(theta)
+        cv2.line(along_lines, (int(round(x0 - reach * dx)), int(round(y0 - reach * dy))),
+                 (int(round(x0 + reach * dx)), int(round(y0 + reach * dy))), 1, 3)
+    candidate = (thin & along_lines.astype(bool)).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
+    long_runs = stats[:, cv2.CC_STAT_WIDTH] >= length_px / 5
+    long_runs[0] = False
+    return long_runs[labels]
+
+
+def _offset_view(image: np.ndarray, dr: int, dc: int, span: tuple[int, int]) -> np.ndarray:
+    """``image[r + dr, c + dc]`` over the pixels (r, c) whose partner at offset ``span`` exists.
+
+    ``span`` = (rows, columns) with rows >= 0; the result has shape (H - rows, W - |columns|).
+    """
+    height, width = image.shape
+    span_r, span_c = span
+    first_col = max(0, -span_c) + dc
+    return image[dr: dr + height - span_r, first_col: first_col + width - abs(span_c)]
+
+
+def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, max_step: float, max_gap_px: int):
+    """Sparse graph of clusters that touch without a depth step, weighted by centroid distance.
+
+    Two pixels touch when they are 8-neighbours, or when they lie up to ``max_gap_px`` + 1 apart
+    along a row, column or diagonal and every pixel between them is nearer to the camera (an
+    occluder: a branch crossing in front must not cut the trunk behind it in two).
+    """
+    from scipy import sparse
+
+    pairs = []
+    in_gap_depth = np.where(np.isfinite(depth), depth, np.inf)
+    for ur, uc in ((0, 1), (1, -1), (1, 0), (1, 1)):
+        for step in range(1, max_gap_px + 2):
+            span = (ur * step, uc * step)
+            a, b = _offset_view(labels, 0, 0, span), _offset_view(labels, *span, span)
+            da, db = _offset_view(depth, 0, 0, span), _offset_view(depth, *span, span)
+            with np.errstate(invalid="ignore"):
+                linked = (a >= 0) & (b >= 0) & (a != b) & (np.abs(da - db) <= max_step)
+                in_front_of = np.fmin(da, db) - max_step
+                for between in range(1, step):
+                    linked &= _offset_view(in_gap_depth, ur * between, uc * between, span) < in_front_of
+            pairs.append(np.stack([a[linked], b[linked]], axis=1))
+    pairs = np.unique(np.concatenate(pairs), axis=0)
+    weights = np.linalg.norm(centres[pairs[:, 0]] - centres[pairs[:, 1]], axis=1) + 1e-6
+    n = len(centres)
+    graph = sparse.coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+    return graph.maximum(graph.T)
+
+
+def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree_depth_m: float, *,
+                     up_camera: np.ndarray = (0.0, -1.0, 0.0), trust_depthless: bool = False,
+                     config: NeighbourFilterConfig = NeighbourFilterConfig(), debug: bool = False) -> StageResult:
+    """Keep the target tree's K-means clusters; drop neighbouring trees (see the module notes).
+
+    Parameters
+    ----------
+    depth_m : ndarray, shape (H, W), float
+        Metric depth, NaN where invalid.
+    camera : Camera
+    mask : ndarray of bool, shape (H, W)
+        Mask after the previous stage.
+    tree_depth_m : float
+        Depth of the target tree (from the distance stage).
+    up_camera : (3,) array
+        Up direction in the camera frame (the ground plane's normal): distances to a trunk are
+        measured across it.
+    trust_depthless : bool
+        Follow the nearest pixel with depth at any distance (the input is a prior mask that
+        vouches for its pixels without depth), not only within ``max_depthless_reach_m``.
+    config : NeighbourFilterConfig
+    debug : bool
+        Also return, on the working grid, the cluster labels (-1 outside the mask), each
+        cluster's owner (0 unreached, 1 target, 2 neighbour trunk, 3 image border), the kept
+        blocks and the wires.
+
+    Returns
+    -------
+    StageResult
+        ``info``: trunk columns (full-resolution pixels), clusters, kept clusters.
+    """
+    import cv2
+    from scipy.sparse.csgraph import dijkstra
+
+    mask = np.asarray(mask, dtype=bool)
+    depth_m = np.asarray(depth_m, dtype=np.float32)
+    pixels_per_m = camera.fx / tree_depth_m
+    target_column, trunk_columns, lowest_row = find_trunks(mask, pixels_per_m, config=config)
+    info = {"enabled": config.enabled, "target_trunk_column_px": target_column, "trunk_columns_px": trunk_columns,
+            "lowest_row_px": lowest_row}
+    if not config.enabled or not mask.any():
+        return StageResult("neighbours", mask, info)
+
+    block = max(1, int(round(pixels_per_m / config.working_px_per_m)))
+    small_mask, small_depth = _pool(mask, depth_m, block)
+    metres_per_cell = block / pixels_per_m
+    wires = wire_mask(small_mask, metres_per_cell, config=config) if config.remove_wires else np.zeros(small_mask.shape, bool)
+    small_mask &= ~wires
+    rows, cols = np.nonzero(small_mask & np.isfinite(small_depth))
+    if rows.size < 2:
+        return StageResult("neighbours", mask, {**info, "clusters": 0})
+    features = np.stack([cols * metres_per_cell, rows * metres_per_cell, small_depth[rows, cols]], axis=1).astype(np.float64)
+    spacing = np.array([config.cluster_spacing_m, config.cluster_spacing_m, config.cluster_depth_spacing_m])
+    start = _grid_centres(features, spacing)
+    centres, labels = kmeans(features, start, config.kmeans_iterations)
+    n_clusters = len(centres)
+    label_image = np.full(small_mask.shape, -1, dtype=np.int64)
+    label_image[rows, cols] = labels
+    max_gap_px = int(round(config.max_occlusion_gap_m / metres_per_cell))
+    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px)
+
+    # Trunk seeds: clusters of the lowest band near each trunk column; border seeds: clusters on
+    # the left/right image edge. Each group gets its own shortest-path distances.
+    trunk_half_width = max(1, int(round(0.5 * config.trunk_smoothing_m * pixels_per_m / block)))
+    band_top = int((lowest_row - config.trunk_rows_fraction * (lowest_row - np.nonzero(mask.any(axis=1))[0][0])) / block)
+    centres_camera = np.stack([(centres[:, 0] / metres_per_cell * block - camera.cx) / camera.fx * centres[:, 2],
+                               (centres[:, 1] / metres_per_cell * block - camera.cy) / camera.fy * centres[:, 2],
+                               centres[:, 2]], axis=1)
+    up = np.asarray(up_camera, dtype=np.float64) / np.linalg.norm(up_camera)
+    groups: list[tuple[str, np.ndarray]] = []
+    scores = []
+    for column in trunk_columns:
+        c = column // block
+        seeds = label_image[band_top:, max(0, c - trunk_half_width): c + trunk_half_width + 1]
+        seeds = np.unique(seeds[seeds >= 0])
+        groups.append(("target" if column == target_column else "neighbour", seeds))
+        if len(seeds) == 0:
+            scores.append(np.full(n_clusters, np.inf))
+            continue
+        offset = centres_camera - np.median(centres_camera[seeds], axis=0)
+        horizontal = np.linalg.norm(offset - (offset @ up)[:, None] * up, axis=1)
+        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.trunk_distance_weight * horizontal)
+    for edge in (label_image[:, 0], label_image[:, -1]):
+        seeds = np.unique(edge[edge >= 0])
+        groups.append(("border", seeds))
+        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.border_seed_distance_m
+                      if len(seeds) else np.full(n_clusters, np.inf))
+    scores = np.stack(scores)
+    reached = np.isfinite(scores.min(axis=0))
+    owner = np.where(reached, np.argmin(scores, axis=0), -1)
+    keep_cluster = np.zeros(n_clusters, dtype=bool)
+    keep_cluster[reached] = [groups[g][0] == "target" for g in owner[reached]]
+
+    unreached = ~reached
+    if unreached.any():
+        centre_cols = centres[unreached, 0] / metres_per_cell * block
+        nearest_trunk = np.array(trunk_columns)[np.argmin(np.abs(centre_cols[:, None] - np.array(trunk_columns)[None]), axis=1)]
+        lateral = np.abs(centre_cols - target_column) * centres[unreached, 2] / camera.fx
+        keep_cluster[unreached] = (nearest_trunk == target_column) & (lateral <= config.max_lateral_offset_m)
+
+    kept_small = np.zeros(small_mask.shape, dtype=bool)
+    kept_small[rows, cols] = keep_cluster[labels]
+    has_depth_small = np.zeros(small_mask.shape, dtype=bool)
+    has_depth_small[rows, cols] = True
+    without_depth = small_mask & ~has_depth_small
+    if without_depth.any():
+        # A block without depth follows the nearest block with depth (cv2 numbers the zero pixels
+        # of its input 1..N in raster order, the order of np.nonzero).
+        gap, nearest = cv2.distanceTransformWithLabels((~has_depth_small).astype(np.uint8), cv2.DIST_L2, 3,
+                                                       labelType=cv2.DIST_LABEL_PIXEL)
+        lookup = np.concatenate([[False], keep_cluster[labels]])
+        within_reach = (gap * metres_per_cell <= config.max_depthless_reach_m) | trust_depthless
+        kept_small[without_depth] = lookup[nearest[without_depth]] & within_reach[without_depth]
+    height, width = mask.shape
+    kept = np.repeat(np.repeat(kept_small, block, axis=0), block, axis=1)[:height, :width]
+    info.update({"wire_px": int(wires.sum() * block * block), "clusters": int(n_clusters), "kept_clusters": int(keep_cluster.sum()), "working_block_px": block,
+                 "unreached_clusters": int(unreached.sum()),
+                 "clusters_by_owner": {kind: int(sum(1 for g in owner[reached] if groups[g][0] == kind))
+                                       for kind in ("target", "neighbour", "border")}})
+    if debug:
+        owner_kind = np.array([{"target": 1, "neighbour": 2, "border": 3}[groups[g][0]] if g >= 0 else 0 for g in owner])
+        owner_image = np.where(label_image >= 0, owner_kind[np.maximum(label_image, 0)], -1)
+        debug_images = {"cluster_labels": label_image, "cluster_owner": owner_image, "cluster_kept": kept_small, "wires": wires}
+    else:
+        debug_images = None
+    return StageResult("neighbours", mask & kept, info, debug_images)

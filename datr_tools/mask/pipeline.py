@@ -1,0 +1,303 @@
+"""Background removal, stage by stage: :func:`mask_capture` turns a Capture into a MaskedCapture.
+
+Stages, in order (each one a function with its own configuration; see their modules):
+
+1. ``distance`` — drop pixels beyond the central tree's depth (:mod:`datr_tools.mask.distance`);
+2. ``sky`` — drop sky pixels (a pluggable :class:`~datr_tools.mask.sky.SkyEstimator`);
+3. ``ground`` — drop pixels on a RANSAC ground plane (:mod:`datr_tools.mask.ground`);
+4. ``neighbours`` — K-means clusters of neighbouring trees dropped (:mod:`datr_tools.mask.neighbours`);
+5. ``cleanup`` — keep components attached to the tree, fill small holes (:mod:`datr_tools.mask.cleanup`).
+
+The mask after stage k is the mask with stages 1..k applied, so one run gives the stage-by-stage
+ablation. A frame that comes with a mask (DATR's RGBA) starts from it when ``use_prior_mask``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from datr_tools.camera import ZED_X_MINI_SENSOR_PX, Camera
+from datr_tools.errors import DatrInputError
+from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.frames import Capture
+from datr_tools.mask.cleanup import CleanupConfig, clean_up
+from datr_tools.mask.distance import DistanceFilterConfig, distance_filter
+from datr_tools.mask.ground import GroundFilterConfig, expected_up, ground_filter
+from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter
+from datr_tools.mask.outputs import colourise_depth, masked_rgb_on_white, masked_rgba
+from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, sky_mask
+from datr_tools.mask.stage import StageResult
+from datr_tools.mask.tree_frame import TreeFrameConfig, to_tree_frame, tree_frame_transform
+
+STAGES = ("distance", "sky", "ground", "neighbours", "cleanup")
+
+
+@dataclass(frozen=True)
+class MaskConfig:
+    """The whole masking configuration: one dataclass per stage.
+
+    Attributes
+    ----------
+    use_prior_mask : bool
+        Start from the frame's own mask (the alpha channel of DATR's RGBA frames) when it has one.
+    distance, sky, ground, neighbours, cleanup : stage configurations
+    tree_frame : TreeFrameConfig
+    depth_colour_range_m : (near, far) or None
+        Range of the depth colour map; the tree's 1st-99th depth percentile when None.
+    """
+
+    use_prior_mask: bool = True
+    distance: DistanceFilterConfig = field(default_factory=DistanceFilterConfig)
+    sky: SkyMaskConfig = field(default_factory=SkyMaskConfig)
+    ground: GroundFilterConfig = field(default_factory=GroundFilterConfig)
+    neighbours: NeighbourFilterConfig = field(default_factory=NeighbourFilterConfig)
+    cleanup: CleanupConfig = field(default_factory=CleanupConfig)
+    tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
+    depth_colour_range_m: tuple[float, float] | None = None
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | Path | None = None) -> "MaskConfig":
+        """Build a configuration from (part of) a dict; missing fields keep their defaults."""
+        sections = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(data) - set(sections)
+        if unknown:
+            raise DatrInputError(f"unknown mask configuration keys: {', '.join(sorted(unknown))}", source)
+        values = {}
+        for name, value in data.items():
+            default = getattr(cls(), name)
+            if dataclasses.is_dataclass(default):
+                if not isinstance(value, Mapping):
+                    raise DatrInputError(f"mask configuration '{name}' must be an object", source)
+                known = {f.name for f in dataclasses.fields(default)}
+                bad = set(value) - known
+                if bad:
+                    raise DatrInputError(f"unknown keys in mask configuration '{name}': {', '.join(sorted(bad))}", source)
+                values[name] = dataclasses.replace(default, **value)
+            elif name == "depth_colour_range_m" and value is not None:
+                values[name] = tuple(float(v) for v in value)
+            else:
+                values[name] = value
+        return cls(**values)
+
+    def with_overrides(self, **sections: Mapping[str, Any]) -> "MaskConfig":
+        """A copy with some stage fields replaced: ``config.with_overrides(distance={"max_depth_m": 3})``."""
+        return dataclasses.replace(self, **{name: dataclasses.replace(getattr(self, name), **values) for name, values in sections.items()})
+
+
+@dataclass(frozen=True)
+class MaskedCapture:
+    """The result of background removal: the mask, each stage, and the multi-modal inputs.
+
+    Attributes
+    ----------
+    capture : Capture
+        The frame that was masked.
+    mask : ndarray of bool, shape (H, W)
+        Final tree mask.
+    stages : tuple of StageResult
+        Each stage's result in order (``stages[k].mask`` = mask after stages 1..k).
+    initial_mask : ndarray of bool, shape (H, W)
+        Where the stages started (all True, or the frame's prior mask).
+    masked_rgb_white : ndarray, shape (H, W, 3), uint8
+    masked_rgba : ndarray, shape (H, W, 4), uint8
+    depth_colour_rgba : ndarray, shape (H, W, 4), uint8
+        Colourised masked depth (jet, near blue, far red; alpha = tree with depth).
+    depth_colour_range_m : (float, float)
+        Depths at the two ends of the colour map.
+    points_camera_m : ndarray, shape (N, 3), float64
+        Partial cloud: masked pixels with valid depth, camera frame, metres.
+    point_pixels : ndarray, shape (N, 2), int
+        (row, column) of each point.
+    camera_to_tree : ndarray, shape (4, 4)
+        Camera frame to tree frame (z up, trunk base at the origin).
+    ground_plane : ndarray, shape (4,), or None
+        Ground plane (a, b, c, d) in the camera frame, upward unit normal.
+    tree_frame_info : dict
+        How the tree frame was found (up source, trunk radius, base).
+    config : MaskConfig
+    """
+
+    capture: Capture
+    mask: np.ndarray
+    stages: tuple[StageResult, ...]
+    initial_mask: np.ndarray
+    masked_rgb_white: np.ndarray
+    masked_rgba: np.ndarray
+    depth_colour_rgba: np.ndarray
+    depth_colour_range_m: tuple[float, float]
+    points_camera_m: np.ndarray
+    point_pixels: np.ndarray
+    camera_to_tree: np.ndarray
+    ground_plane: np.ndarray | None
+    tree_frame_info: Mapping[str, Any]
+    config: MaskConfig
+
+    @property
+    def camera(self) -> Camera:
+        return self.capture.camera
+
+    @property
+    def points_tree_m(self) -> np.ndarray:
+        """Partial cloud in the tree frame (metres, z up, trunk base at the origin), shape (N, 3)."""
+        return to_tree_frame(self.points_camera_m, self.camera_to_tree)
+
+    @property
+    def stage_masks(self) -> dict[str, np.ndarray]:
+        """Mask after each stage, by stage name (``"input"`` first)."""
+        return {"input": self.initial_mask, **{stage.name: stage.mask for stage in self.stages}}
+
+    @property
+    def pixel_counts(self) -> dict[str, int]:
+        """Tree pixels after each stage (``"input"`` first)."""
+        return {name: int(mask.sum()) for name, mask in self.stage_masks.items()}
+
+    def stage(self, name: str) -> StageResult:
+        for stage in self.stages:
+            if stage.name == name:
+                return stage
+        raise KeyError(name)
+
+    def report(self) -> dict:
+        """What was done: parameters, pixel counts per stage, each stage's decisions, frames."""
+        return {
+            "config": self.config.to_dict(),
+            "pixel_counts": self.pixel_counts,
+            "stages": {stage.name: dict(stage.info) for stage in self.stages},
+            "points": int(len(self.points_camera_m)),
+            "camera": self.camera.to_dict(),
+            "ground_plane_camera": None if self.ground_plane is None else self.ground_plane.tolist(),
+            "camera_to_tree": self.camera_to_tree.tolist(),
+            "tree_frame": dict(self.tree_frame_info),
+            "depth_colour_map": {"name": "jet", "near_m": self.depth_colour_range_m[0], "far_m": self.depth_colour_range_m[1],
+                                 "near_colour": "blue", "far_colour": "red"},
+            "sources": {key: str(path) for key, path in self.capture.sources.items()},
+            "depth_source": self.capture.depth_source,
+            "notes": list(self.capture.notes),
+        }
+
+
+def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,
+               sky_estimator: SkyEstimator | None = None) -> tuple[np.ndarray, tuple[StageResult, ...]]:
+    """Run the five stages; returns the initial mask and each stage's result."""
+    height, width = capture.shape
+    use_prior = config.use_prior_mask and capture.prior_mask is not None
+    initial = capture.prior_mask.copy() if use_prior else np.ones((height, width), dtype=bool)
+    distance = distance_filter(capture.depth_m, initial, config=config.distance, debug=debug)
+    tree_depth = distance.info["tree_depth_m"]
+    sky = sky_mask(capture.rgb, capture.depth_m, capture.camera, distance.mask, config=config.sky,
+                   estimator=sky_estimator, debug=debug)
+    ground = ground_filter(capture.depth_m, capture.camera, sky.mask, config=config.ground, debug=debug)
+    plane = ground.info.get("plane")
+    up = np.asarray(plane[:3]) if plane is not None else expected_up(capture.camera)[0]
+    neighbours = neighbour_filter(capture.depth_m, capture.camera, ground.mask, tree_depth, up_camera=up,
+                                  trust_depthless=use_prior, config=config.neighbours, debug=debug)
+    trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
+    sensor_scale = max(capture.shape) / max(ZED_X_MINI_SENSOR_PX)
+    cleanup = clean_up(neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel, pixels_per_m=capture.camera.fx / tree_depth,
+                       sensor_scale=sensor_scale, within=initial if use_prior else None, config=config.cleanup, debug=debug)
+    return initial, (distance, sky, ground, neighbours, cleanup)
+
+
+def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,
+                 sky_estimator: SkyEstimator | None = None) -> MaskedCapture:
+    """Remove the background of one frame and build reconstruction's inputs.
+
+    Parameters
+    ----------
+    capture : Capture
+        The frame (:func:`datr_tools.io.frames.load_capture`).
+    config : MaskConfig
+    debug : bool
+        Keep each stage's intermediate images (``MaskedCapture.stages[k].debug``).
+    sky_estimator : SkyEstimator, optional
+        An estimator instance to reuse (e.g. a loaded DepthPro); built from ``config.sky`` otherwise.
+
+    Returns
+    -------
+    MaskedCapture
+    """
+    initial, stages = run_stages(capture, config, debug=debug, sky_estimator=sky_estimator)
+    mask = stages[-1].mask
+    points, pixels = capture.camera.unproject(capture.depth_m, mask)
+    plane_list = stages[2].info.get("plane")
+    plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)
+    camera_to_tree, frame_info = tree_frame_transform(points, capture.camera, plane, config=config.tree_frame)
+    depth_colour, colour_range = colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m)
+    return MaskedCapture(
+        capture=capture,
+        mask=mask,
+        stages=stages,
+        initial_mask=initial,
+        masked_rgb_white=masked_rgb_on_white(capture.rgb, mask),
+        masked_rgba=masked_rgba(capture.rgb, mask),
+        depth_colour_rgba=depth_colour,
+        depth_colour_range_m=colour_range,
+        points_camera_m=points,
+        point_pixels=pixels,
+        camera_to_tree=camera_to_tree,
+        ground_plane=plane,
+        tree_frame_info=frame_info,
+        config=config,
+    )
+
+
+OUTPUT_FILES = {
+    "mask": "mask.png",
+    "masked_rgb_white": "masked_rgb_white.png",
+    "masked_rgba": "masked_rgba.png",
+    "depth_colour": "masked_depth_colour.png",
+    "cloud_camera": "partial_cloud_camera.ply",
+    "cloud_tree": "partial_cloud_tree.ply",
+    "report": "mask.json",
+}
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    import cv2
+
+    if image.ndim == 3:
+        image = image[..., [2, 1, 0, 3]] if image.shape[2] == 4 else image[..., ::-1]
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(image)):
+            raise DatrInputError("cannot write image", path)
+
+
+def save_masked_capture(masked: MaskedCapture, out_dir: str | Path, *, debug_images: bool = False) -> dict[str, Path]:
+    """Write the outputs of :func:`mask_capture` into ``out_dir`` (atomically, one by one).
+
+    Files: ``mask.png`` (uint8, 255 = tree), ``masked_rgb_white.png``, ``masked_rgba.png``,
+    ``masked_depth_colour.png`` (RGBA, jet), ``partial_cloud_camera.ply`` and
+    ``partial_cloud_tree.ply`` (metres, ``comment units m``), ``mask.json`` (parameters, pixel
+    counts per stage, decisions, camera, ground plane, camera-to-tree transform) and, with
+    ``debug_images``, ``stages/<k>_<stage>.png`` (the mask after each stage).
+
+    Returns
+    -------
+    dict of str to Path
+    """
+    from datr_tools.io.clouds import write_cloud
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {key: out / name for key, name in OUTPUT_FILES.items()}
+    _write_png(paths["mask"], np.where(masked.mask, np.uint8(255), np.uint8(0)))
+    _write_png(paths["masked_rgb_white"], masked.masked_rgb_white)
+    _write_png(paths["masked_rgba"], masked.masked_rgba)
+    _write_png(paths["depth_colour"], masked.depth_colour_rgba)
+    colours = masked.capture.rgb[masked.point_pixels[:, 0], masked.point_pixels[:, 1]] / 255.0
+    write_cloud(paths["cloud_camera"], masked.points_camera_m, colors=colours)
+    write_cloud(paths["cloud_tree"], masked.points_tree_m, colors=colours)
+    if debug_images:
+        for index, (name, stage_mask) in enumerate(masked.stage_masks.items()):
+            paths[f"stage_{name}"] = out / "stages" / f"{index}_{name}.png"
+            _write_png(paths[f"stage_{name}"], np.where(stage_mask, np.uint8(255), np.uint8(0)))
+    write_json_atomic(paths["report"], {**masked.report(), "outputs": {key: path.name for key, path in paths.items() if key != "report"}})
+    return paths
