@@ -73,7 +73,7 @@ class PreprocessConfig:
     outlier_std_ratio: float = 2.5
     up_axis: str = "auto"
     snap_to_file_axis_deg: float = 20.0
-    end_slab_cm: float = 5.0
+    end_slab_cm: float = 3.0
     ground_distance_mm: float = 15.0
     min_ground_fraction: float = 0.05
     max_ground_tilt_deg: float = 35.0
