@@ -18,6 +18,9 @@ COMMAND_MODULES = (
     "datr_tools.recon.mmrecon.cli",
     "datr_tools.synth.cli",
     "datr_tools.mask.cli",
+    "datr_tools.recon.cli",
+    "datr_tools.pipeline_cli",
+    "datr_tools.evaluate.cli",
     "datr_tools.traits.cli",
     "datr_tools.scale.cli",
 )

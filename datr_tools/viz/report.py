@@ -97,3 +97,69 @@ def metric_bar_chart(values: dict[str, float], *, published: dict[str, float] | 
     if title:
         axis.set_title(title)
     return save_figure(figure, path)
+
+
+def _mask_overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The image dimmed outside the mask, the mask tinted."""
+    image = rgb.astype(np.float32) / 255
+    tint = np.array([1.0, 0.25, 0.2], dtype=np.float32)
+    out = np.where(mask[..., None], 0.55 * image + 0.45 * tint, 0.35 * image)
+    return np.clip(out, 0, 1)
+
+
+def _side_scatter(axis, points_m: np.ndarray, *, colour, size: float = 0.3, max_points: int = 30_000, seed: int = 0) -> None:
+    points = np.asarray(points_m, dtype=np.float64)
+    if len(points) > max_points:
+        points = points[np.random.default_rng(seed).choice(len(points), max_points, replace=False)]
+    screen = project_side_view(points, 0.0)
+    axis.scatter(screen[:, 0], screen[:, 1], s=size, c=colour, linewidths=0)
+    axis.set_aspect("equal")
+    axis.set_xlabel("m")
+
+
+def tree_sheet_figure(result, *, path: str | Path | None = None):
+    """One page per tree: input frame, mask, reconstruction, skeleton with its traits.
+
+    Parameters
+    ----------
+    result : datr_tools.pipeline.TreeResult
+        A tree through :func:`datr_tools.pipeline.run_tree` (traits may have failed: the
+        skeleton panel then says why).
+    """
+    figure = Figure(figsize=(13, 6.5), layout="constrained")
+    axes = figure.subplots(1, 4, gridspec_kw={"width_ratios": [1, 1, 1.1, 1.4]})
+    rgb = result.masked.capture.rgb
+    axes[0].imshow(rgb)
+    axes[0].set_title("input (capture view)")
+    axes[1].imshow(_mask_overlay(rgb, result.masked.mask))
+    axes[1].set_title(f"mask ({int(result.masked.mask.sum())} px)")
+    for axis in axes[:2]:
+        axis.set_axis_off()
+    _side_scatter(axes[2], result.points_tree_m, colour=RECON_COLOUR)
+    axes[2].set_title(f"{result.reconstruction.method}: {len(result.points_tree_m)} points")
+    axes[2].set_ylabel("height above the trunk base (m)")
+    skeleton_axis = axes[3]
+    if result.extraction is None:
+        skeleton_axis.text(0.5, 0.5, result.status, ha="center", va="center", wrap=True, fontsize=9)
+        skeleton_axis.set_axis_off()
+    else:
+        extraction = result.extraction
+        _side_scatter(skeleton_axis, extraction.points_m, colour="#c7c7c7", size=0.2)
+        skeleton = extraction.skeleton
+        screen = project_side_view(skeleton.positions_m, 0.0)
+        palette = [f"C{i}" for i in range(10)]
+        for parent, child in skeleton.edges():
+            branch = int(skeleton.branch_ids[child])
+            colour = "black" if branch == 0 else palette[branch % len(palette)]
+            skeleton_axis.plot(screen[[parent, child], 0], screen[[parent, child], 1], color=colour,
+                               linewidth=2.0 if branch == 0 else 1.0)
+        traits = extraction.traits
+        skeleton_axis.set_title("skeleton (trunk black)")
+        skeleton_axis.text(0.02, 0.98, "\n".join([
+            f"trunk diameter {traits.trunk_diameter_cm:.2f} cm",
+            f"primary branches {traits.branch_count}",
+            f"height {traits.tree_height_m:.2f} m",
+            f"scale {result.scale_factor:.3f} ({result.scale_source})",
+        ]), transform=skeleton_axis.transAxes, va="top", fontsize=9, bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0})
+    figure.suptitle(f"{result.tree_id} — {result.status}")
+    return save_figure(figure, path)

@@ -1,0 +1,433 @@
+"""The whole pipeline for one tree and for a batch: masking → reconstruction → scale retrieval
+→ traits → spreadsheet, figures and digital-twin exports.
+
+:func:`run_tree` is the one function a notebook, ``datr run`` and an orchard batch call for a
+tree; :func:`run_trees` runs it over many captures, writes each tree's outputs as soon as it is
+done and keeps going when one fails (its ``status`` says why).
+
+Frames: a reconstruction comes in the capture view's camera frame (see
+:mod:`datr_tools.recon.base`); the pipeline moves it to the capture view's **tree frame** (z up
+from the ground plane, trunk base at the origin: :attr:`MaskedCapture.camera_to_tree`), and,
+for a method whose scale is not trusted (``Reconstruction.metric`` False), scales it there by
+s = H_ZED / H_rec against the masked ZED cloud (the paper's eq. 6). Traits are extracted from
+that metric, tree-frame cloud.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from datr_tools.camera import transform_points
+from datr_tools.errors import DatrInputError
+from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
+from datr_tools.recon import Reconstruction, TreeCapture, capture_sources, get_method, open_tree_captures, reconstruct
+from datr_tools.recon.base import config_as_dict
+from datr_tools.skeleton.preprocess import PreprocessConfig
+from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
+
+DEFAULT_METHOD = "zed-single"
+
+
+def _default_extraction() -> ExtractionConfig:
+    # The tree frame from masking is already z up (ground plane): declare it, do not re-detect.
+    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z"))
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Configuration of the whole pipeline (saved as ``config.json`` next to the outputs).
+
+    Attributes
+    ----------
+    method : str
+        Reconstruction method (a name of :func:`datr_tools.recon.available_methods`).
+    recon : dataclass or None
+        The method's configuration; None takes its defaults.
+    mask : MaskConfig
+    traits : ExtractionConfig
+        Trait extraction; the up axis is declared ``+z`` because the tree frame is z up.
+    """
+
+    method: str = DEFAULT_METHOD
+    recon: Any = None
+    mask: MaskConfig = field(default_factory=MaskConfig)
+    traits: ExtractionConfig = field(default_factory=_default_extraction)
+
+    def __post_init__(self):
+        entry = get_method(self.method)
+        if self.recon is not None and not isinstance(self.recon, entry.config_type):
+            raise DatrInputError(f"method {self.method!r} takes a {entry.config_type.__name__}, got {type(self.recon).__name__}")
+
+    @property
+    def recon_config(self):
+        """The method's configuration (its defaults when ``recon`` is None)."""
+        return get_method(self.method).config_type() if self.recon is None else self.recon
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "recon": config_as_dict(self.recon_config), "mask": self.mask.to_dict(),
+                "traits": self.traits.to_dict()}
+
+
+@dataclass(frozen=True)
+class TreeResult:
+    """Everything the pipeline made for one tree.
+
+    Attributes
+    ----------
+    tree_id : str
+    source : Path or None
+        Where the capture was read from.
+    masked : MaskedCapture
+        The masked capture view.
+    reconstruction : Reconstruction
+        The method's output (capture view's camera frame).
+    points_tree_m : ndarray, shape (N, 3)
+        The reconstruction in the tree frame, metres (after scale retrieval where it applies).
+    mesh_tree_m : (vertices (V, 3), faces (F, 3)) or None
+        The method's mesh in the same frame and scale.
+    scale_factor : float
+        s applied to the reconstruction (1 for metric methods).
+    scale_source : str
+        Where the scale came from (``"metric sensor"`` or the scale retrieval's description).
+    extraction : ExtractionResult or None
+        Traits, skeleton and trunk fit; None when trait extraction failed.
+    status : str
+        ``"ok"``, or ``"failed: <stage>: <message>"``.
+    seconds : dict
+        Wall time per stage (``mask``, ``recon``, ``scale``, ``traits``) and ``total``.
+    """
+
+    tree_id: str
+    source: Path | None
+    masked: MaskedCapture
+    reconstruction: Reconstruction
+    points_tree_m: np.ndarray
+    mesh_tree_m: tuple[np.ndarray, np.ndarray] | None
+    scale_factor: float
+    scale_source: str
+    extraction: ExtractionResult | None
+    status: str
+    seconds: dict
+
+    @property
+    def camera_to_tree(self) -> np.ndarray:
+        return self.masked.camera_to_tree
+
+    def points_world_m(self) -> np.ndarray:
+        """The metric reconstruction in the world frame of the capture's camera pose (the tree
+        frame of a ``datr synth`` tree): tree frame → capture camera → world."""
+        tree_to_world = self.masked.camera.pose @ np.linalg.inv(self.masked.camera_to_tree)
+        return transform_points(tree_to_world, self.points_tree_m)
+
+
+def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture) -> tuple[float, str]:
+    """s = H_ZED / H_rec against the masked ZED cloud, both in the tree frame (z up)."""
+    from datr_tools.scale import ScaleConfig, retrieve_scale
+
+    result = retrieve_scale(points_tree_m, masked.points_tree_m, config=ScaleConfig(reference_up_axis="+z", reconstruction_up_axis="+z"))
+    return float(result.scale), result.source
+
+
+class StageError(RuntimeError):
+    """A stage of :func:`run_tree` failed; ``stage`` names it."""
+
+    def __init__(self, stage: str, error: BaseException):
+        self.stage = stage
+        self.error = error
+        super().__init__(f"{stage}: {error}")
+
+
+def _open_one(capture: TreeCapture | str | Path) -> TreeCapture:
+    if isinstance(capture, TreeCapture):
+        return capture
+    trees = open_tree_captures(capture)
+    if len(trees) != 1:
+        raise DatrInputError(f"holds {len(trees)} trees; give one tree (or use run_trees)", capture)
+    return trees[0]
+
+
+def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False) -> TreeResult:
+    """Masking, reconstruction and scale retrieval of one tree (no traits: ``extraction`` is None).
+
+    Parameters are those of :func:`run_tree`; a failed scale retrieval is reported in ``status``.
+    """
+    capture = _open_one(capture)
+    seconds = {}
+    start = time.perf_counter()
+    try:
+        masked = mask_capture(capture.view, config.mask, debug=debug)
+    except Exception as error:
+        raise StageError("mask", error) from error
+    seconds["mask"] = time.perf_counter() - start
+    try:
+        recon = reconstruct(capture, masked, method=config.method, config=config.recon_config, debug=debug)
+    except Exception as error:
+        raise StageError("recon", error) from error
+    seconds["recon"] = recon.seconds
+
+    clock = time.perf_counter()
+    points = transform_points(masked.camera_to_tree, recon.points_m)
+    mesh = None
+    if recon.has_mesh:
+        mesh = (transform_points(masked.camera_to_tree, recon.mesh_vertices_m), recon.mesh_faces)
+    scale, scale_source, status = 1.0, "metric sensor", "ok"
+    if not recon.metric:
+        try:
+            scale, scale_source = _scale_to_zed(points, masked)
+        except Exception as error:
+            status = f"failed: scale: {error}"
+        points = points * scale
+        mesh = None if mesh is None else (mesh[0] * scale, mesh[1])
+    seconds["scale"] = time.perf_counter() - clock
+    seconds["total"] = time.perf_counter() - start
+    return TreeResult(capture.tree_id, capture.source, masked, recon, points, mesh, scale, scale_source, None, status, seconds)
+
+
+def run_tree(capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False) -> TreeResult:
+    """Run the pipeline on one tree: masking → reconstruction → scale retrieval → traits.
+
+    Parameters
+    ----------
+    capture : TreeCapture, str or Path
+        The tree (:func:`datr_tools.recon.open_tree_captures`), or a path holding exactly one
+        tree: a ``datr synth`` tree folder or a DATR release frame.
+    config : PipelineConfig
+    debug : bool
+        Keep each stage's intermediate images and arrays (mask stages, reconstruction, skeleton).
+
+    Returns
+    -------
+    TreeResult
+        A failure of scale retrieval or trait extraction is reported in ``status`` (the
+        reconstruction is kept).
+
+    Raises
+    ------
+    StageError
+        When masking or reconstruction fails (nothing to keep); ``stage`` is ``"mask"`` or
+        ``"recon"``.
+    """
+    result = reconstruct_tree(capture, config, debug=debug)
+    if result.status != "ok":
+        return dataclasses.replace(result, seconds={**result.seconds, "traits": 0.0})
+    clock = time.perf_counter()
+    extraction, status = None, "ok"
+    try:
+        extraction = extract_traits(result.points_tree_m, config=config.traits, debug=debug)
+    except Exception as error:
+        status = f"failed: traits: {error}"
+    traits_seconds = time.perf_counter() - clock
+    seconds = {**result.seconds, "traits": traits_seconds, "total": result.seconds["total"] + traits_seconds}
+    return dataclasses.replace(result, extraction=extraction, status=status, seconds=seconds)
+
+
+@dataclass(frozen=True)
+class TreeOutcome:
+    """One tree of a batch: its id, source, status, result (when it got that far) and files."""
+
+    tree_id: str
+    source: Path | None
+    status: str
+    result: TreeResult | None = None
+    outputs: dict = field(default_factory=dict)
+
+
+def failure_status(error: BaseException) -> str:
+    """``"failed: <stage>: <message>"`` for an exception out of :func:`run_tree` or a reader."""
+    if isinstance(error, StageError):
+        return f"failed: {error.stage}: {error.error}"
+    if isinstance(error, DatrInputError):
+        return f"failed: input: {error}"
+    return f"failed: {type(error).__name__}: {error}"
+
+
+def iter_tree_sources(paths: Iterable[str | Path]):
+    """(tree_id, source, opener) for every tree in ``paths``; a path that is not a capture gives
+    one entry whose opener raises its error (so a batch reports it and goes on)."""
+    from datr_tools.recon.capture import TreeCapture as _TreeCapture
+
+    for path in paths:
+        try:
+            sources = capture_sources(path)
+        except DatrInputError as error:
+            yield Path(path).name or str(path), Path(path), _raiser(error)
+            continue
+        for tree_id, source, view, trajectory in sources:
+            yield tree_id, source, (lambda t=tree_id, s=source, v=view, tr=trajectory: _TreeCapture(t, v.load(), tr, s))
+
+
+def _raiser(error: BaseException):
+    def opener():
+        raise error
+
+    return opener
+
+
+def write_reconstruction(result: TreeResult, folder: str | Path, *, mask_outputs: bool = True) -> dict[str, Path]:
+    """Write a tree's reconstruction (and its masking outputs) into ``folder``, atomically.
+
+    Files: ``reconstruction.ply`` (tree frame: metres, z up, trunk base at the origin),
+    ``reconstruction_mesh.ply`` where the method made a mesh, ``reconstruction.json`` (method
+    and its configuration, scale factor and source, the camera-to-tree transform and the capture
+    pose, so the cloud can be put back in the camera or world frame), and with ``mask_outputs``
+    the masking stage's files in ``mask/`` (:func:`datr_tools.mask.pipeline.save_masked_capture`).
+
+    Returns
+    -------
+    dict of str to Path
+    """
+    from datr_tools.io.atomic import write_json_atomic
+    from datr_tools.io.clouds import write_cloud, write_mesh
+    from datr_tools.mask.pipeline import save_masked_capture
+
+    folder = Path(folder)
+    paths = {"reconstruction": write_cloud(folder / "reconstruction.ply", result.points_tree_m)}
+    if result.mesh_tree_m is not None:
+        import trimesh
+
+        vertices, faces = result.mesh_tree_m
+        paths["mesh"] = write_mesh(folder / "reconstruction_mesh.ply", trimesh.Trimesh(vertices, faces, process=False))
+    if mask_outputs:
+        paths.update({f"mask_{key}": path for key, path in save_masked_capture(result.masked, folder / "mask").items()})
+    paths["reconstruction_json"] = write_json_atomic(folder / "reconstruction.json", {
+        "tree_id": result.tree_id,
+        "source": None if result.source is None else str(result.source),
+        "method": result.reconstruction.method,
+        "method_config": result.reconstruction.config,
+        "metric_as_reconstructed": result.reconstruction.metric,
+        "scale_factor": result.scale_factor,
+        "scale_source": result.scale_source,
+        "frame": "tree frame of the capture view: metres, z up (ground plane), trunk base at the origin",
+        "camera_to_tree": result.camera_to_tree,
+        "camera_pose": result.masked.camera.pose,
+        "points": int(len(result.points_tree_m)),
+        "status": result.status,
+        "seconds": result.seconds,
+    })
+    return paths
+
+
+def write_tree_outputs(result: TreeResult, folder: str | Path) -> dict[str, Path]:
+    """Everything of one tree into ``folder``: the reconstruction (:func:`write_reconstruction`),
+    the traits (``traits.json``), the QSM export (``qsm/``: cylinder meshes PLY/OBJ/GLB, the
+    cylinder table, the skeleton JSON and PLY; :func:`datr_tools.export.export_qsm`) and the
+    one-page figure ``summary.png`` (input, mask, reconstruction, skeleton with traits)."""
+    from datr_tools.export import export_qsm
+    from datr_tools.io.atomic import write_json_atomic
+    from datr_tools.viz.report import tree_sheet_figure
+
+    folder = Path(folder)
+    paths = write_reconstruction(result, folder)
+    if result.extraction is not None:
+        paths["traits"] = write_json_atomic(folder / "traits.json", result.extraction.traits.to_dict())
+        paths.update(export_qsm(result.extraction.skeleton, folder / "qsm"))
+    tree_sheet_figure(result, path=folder / "summary.png")
+    paths["figure"] = folder / "summary.png"
+    return paths
+
+
+TABLE_NAMES = ("traits.xlsx", "traits.csv")
+
+
+def _trait_record(outcome: TreeOutcome):
+    """The spreadsheet record of a tree (:class:`datr_tools.export.TreeRecord`); NaN traits when
+    its traits could not be extracted, so that it still has its row and status."""
+    from datr_tools.export import TreeRecord
+    from datr_tools.traits.definitions import TreeTraits
+
+    result = outcome.result
+    nan = float("nan")
+    if result is None or result.extraction is None:
+        method = "failed" if result is None else f"{result.reconstruction.method} reconstruction; traits failed"
+        return TreeRecord(outcome.tree_id, TreeTraits(nan, nan, nan, (), method=method), source_file=str(outcome.source or ""),
+                          scale_source="" if result is None else result.scale_source, scale_factor=nan if result is None else result.scale_factor)
+    traits = result.extraction.traits
+    traits = dataclasses.replace(traits, method=f"{result.reconstruction.method} reconstruction + {traits.method}")
+    units = [note for note in result.masked.capture.notes if "unit" in note] or [f"capture depth in metres ({result.masked.capture.depth_source})"]
+    return TreeRecord(outcome.tree_id, traits, source_file=str(outcome.source or ""), scale_source=result.scale_source,
+                      scale_factor=result.scale_factor, units_source="; ".join(units))
+
+
+def write_status_column(path: str | Path, statuses: dict[str, str]) -> Path:
+    """Put a ``status`` column (after ``tree_id``) into the tree table of a trait spreadsheet
+    written by :func:`datr_tools.export.write_trait_tables`; trees not in ``statuses`` keep theirs."""
+    import shutil
+
+    import pandas as pd
+
+    from datr_tools.export import read_trait_tables
+    from datr_tools.io.atomic import atomic_path
+
+    path = Path(path)
+    trees = read_trait_tables(path)["trees"]
+    old = trees.pop("status") if "status" in trees.columns else pd.Series([""] * len(trees))
+    status = [statuses.get(str(tree_id), "" if pd.isna(previous) else previous) for tree_id, previous in zip(trees["tree_id"], old)]
+    trees.insert(1, "status", status)
+    with atomic_path(path) as tmp:
+        if path.suffix.lower() == ".csv":
+            trees.to_csv(tmp, index=False)
+        else:
+            shutil.copyfile(path, tmp)
+            with pd.ExcelWriter(tmp, engine="openpyxl", mode="a", if_sheet_exists="replace") as writer:
+                trees.to_excel(writer, sheet_name="trees", index=False)
+    return path
+
+
+def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineConfig = PipelineConfig(), *,
+              progress: bool = True, tables: tuple[str, ...] = TABLE_NAMES) -> list[TreeOutcome]:
+    """Run the pipeline on every tree of ``captures`` and write everything into ``out``.
+
+    Per tree ``out/<tree_id>/`` (:func:`write_tree_outputs`); for the batch ``out/traits.xlsx``
+    and ``out/traits.csv`` (+ ``traits_branches.csv``, ``traits_run.json``) with a ``status``
+    column, and ``out/config.json``. Tables are updated after every tree, so an interrupted run
+    keeps what it finished. A tree that fails (unreadable capture, masking, reconstruction,
+    scale or traits) gets ``status = "failed: <stage>: <reason>"`` and the others go on.
+
+    Parameters
+    ----------
+    captures : iterable of path
+        ``datr synth`` tree folders, DATR frame folders (``color/``, ``point/``) or RGB frames.
+    out : path
+    config : PipelineConfig
+    progress : bool
+        Show a progress bar over the trees (tqdm).
+    tables : tuple of str
+        Spreadsheet names to write in ``out`` (``.xlsx`` and/or ``.csv``).
+
+    Returns
+    -------
+    list of TreeOutcome
+    """
+    from tqdm import tqdm
+
+    from datr_tools.export import write_trait_tables
+    from datr_tools.io.atomic import write_json_atomic
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "config.json", config.to_dict())
+    sources = list(iter_tree_sources(captures))
+    outcomes, seen = [], {}
+    for tree_id, source, opener in tqdm(sources, desc="trees", unit="tree", disable=not progress):
+        seen[tree_id] = seen.get(tree_id, 0) + 1
+        if seen[tree_id] > 1:  # two captures with one name (e.g. two DATR folders called the same)
+            tree_id = f"{tree_id}_{seen[tree_id]}"
+        result = None
+        try:
+            result = run_tree(opener(), config)
+            outcome = TreeOutcome(tree_id, source, result.status, result, write_tree_outputs(result, out / tree_id))
+        except Exception as error:
+            outcome = TreeOutcome(tree_id, source, failure_status(error) if result is None else f"failed: outputs: {error}", result)
+        outcomes.append(outcome)
+        for name in tables:
+            write_trait_tables([_trait_record(outcome)], out / name, config=config.to_dict(),
+                               run_info={"command": "datr run", "method": config.method})
+            write_status_column(out / name, {tree_id: outcome.status})
+    return outcomes

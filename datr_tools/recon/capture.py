@@ -1,0 +1,114 @@
+"""What a reconstruction method receives: one tree's capture view and, where there is one, the
+robot trajectory around it (:class:`TreeCapture`), opened from the layouts ``datr run`` accepts.
+
+Layouts:
+
+- a ``datr synth`` tree folder ``<tree_id>/frames/{rgb,depth,camera}_XXXX`` (+ the frame's ZED
+  cloud): frame ``0000`` is the capture view, the others are the trajectory along the row;
+- a DATR release folder ``<name>/color/<frame>.png`` (RGBA, tree mask in alpha) with
+  ``<name>/point/<frame>.ply`` (ZED cloud, camera frame; millimetres in DATR's release): one
+  tree per colour frame, no trajectory;
+- one DATR colour frame ``.../color/<frame>.png`` itself.
+
+Frames are read with :func:`datr_tools.io.frames.load_capture`; trajectory frames only when a
+method asks for them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from datr_tools.errors import DatrInputError
+from datr_tools.io.frames import Capture, load_capture
+
+CAPTURE_VIEW = "0000"
+
+
+@dataclass(frozen=True)
+class FrameFiles:
+    """The files of one frame; :meth:`load` reads them into a :class:`Capture`."""
+
+    rgb: Path
+    depth: Path | None = None
+    camera: Path | None = None
+    cloud: Path | None = None
+
+    def load(self) -> Capture:
+        return load_capture(self.rgb, depth=self.depth, camera=self.camera, cloud=self.cloud)
+
+
+@dataclass(frozen=True)
+class TreeCapture:
+    """One tree as a reconstruction method sees it.
+
+    Attributes
+    ----------
+    tree_id : str
+        The tree's id (folder name of a synthetic tree; ``<folder>`` or ``<folder>_<frame>`` for
+        DATR release frames).
+    view : Capture
+        The capture view (the frame the traits come from).
+    trajectory : tuple of FrameFiles
+        Further frames of the same tree with camera poses (``datr synth`` trajectories), in
+        order; empty for a single field frame.
+    source : Path
+        The folder or file it was opened from.
+    """
+
+    tree_id: str
+    view: Capture
+    trajectory: tuple[FrameFiles, ...] = ()
+    source: Path | None = None
+
+    @property
+    def camera(self):
+        """The capture view's camera (its pose maps the camera frame to the world frame)."""
+        return self.view.camera
+
+
+def _synth_frame(frames: Path, index: str) -> FrameFiles:
+    clouds = sorted(frames.glob(f"cloud_{index}.ply"))
+    depth = frames / f"depth_{index}.png"
+    camera = frames / f"camera_{index}.json"
+    return FrameFiles(rgb=frames / f"rgb_{index}.png", depth=depth if depth.exists() else None,
+                      camera=camera if camera.exists() else None, cloud=clouds[0] if clouds else None)
+
+
+def _datr_frame(rgb: Path) -> FrameFiles:
+    cloud = rgb.parent.parent / "point" / f"{rgb.stem}.ply"
+    return FrameFiles(rgb=rgb, cloud=cloud if cloud.exists() else None)
+
+
+def capture_sources(path: str | Path) -> list[tuple[str, Path, FrameFiles, tuple[FrameFiles, ...]]]:
+    """The trees in ``path`` as (tree_id, source, capture-view files, trajectory files), unread.
+
+    Raises
+    ------
+    DatrInputError
+        When ``path`` is none of the layouts of the module docstring.
+    """
+    path = Path(path)
+    if path.is_dir() and (path / "frames").is_dir():
+        frames = path / "frames"
+        indices = sorted(p.stem.split("_", 1)[1] for p in frames.glob("rgb_*.png"))
+        if CAPTURE_VIEW not in indices:
+            raise DatrInputError(f"synthetic tree folder has no capture view frames/rgb_{CAPTURE_VIEW}.png", path)
+        trajectory = tuple(_synth_frame(frames, i) for i in indices if i != CAPTURE_VIEW)
+        return [(path.name, path, _synth_frame(frames, CAPTURE_VIEW), trajectory)]
+    if path.is_dir() and (path / "color").is_dir():
+        colours = sorted((path / "color").glob("*.png"))
+        if not colours:
+            raise DatrInputError("DATR frame folder has no color/*.png", path)
+        name = lambda rgb: path.name if len(colours) == 1 else f"{path.name}_{rgb.stem}"  # noqa: E731
+        return [(name(rgb), rgb, _datr_frame(rgb), ()) for rgb in colours]
+    if path.is_file() and path.suffix.lower() in (".png", ".jpg", ".jpeg"):
+        return [(path.stem, path, _datr_frame(path), ())]
+    if not path.exists():
+        raise DatrInputError("capture not found", path)
+    raise DatrInputError("not a capture: expected a datr synth tree folder (frames/), a DATR frame folder (color/, point/) or an RGB frame", path)
+
+
+def open_tree_captures(path: str | Path) -> list[TreeCapture]:
+    """Open every tree of ``path`` (see the module docstring), reading the capture views."""
+    return [TreeCapture(tree_id, view.load(), trajectory, source) for tree_id, source, view, trajectory in capture_sources(path)]

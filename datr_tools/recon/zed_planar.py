@@ -1,0 +1,183 @@
+"""``zed-planar``: the robot's trajectory frames fused with their camera poses (the paper's
+ZED-Planar baseline, R2S-NeRF's 15-30 views along the row).
+
+Each frame is masked (distance, sky and ground stages of :func:`datr_tools.mask.pipeline.mask_capture`;
+the image-space neighbour pick and its clean-up assume the target tree in the centre of the
+frame, which a frame along the trajectory does not have), unprojected, and brought into the
+capture view's camera frame through the poses (``inv(pose_capture) @ pose_k``). Its points are
+then judged against the capture view (:func:`classify_against_view`):
+
+- points that project into the capture view's mask and lie on the surface it saw (within
+  ``same_surface_m`` of its depth there) re-observe that surface: their depths are averaged
+  into the capture view's depth per pixel, which averages the frames' independent stereo noise
+  (the depth-map fusion of KinectFusion-style integration, in the capture view's image);
+- points behind that surface (flanks and backs of branches, parts hidden behind others) are
+  new: they are kept, voxel down-sampled (each voxel's mean);
+- points in front of it, outside its mask, or far from its cloud are not the target tree.
+
+The result, the averaged capture view plus the new points, is cleared of statistical outliers.
+Why depth fusion rather than a TSDF volume: open3d 0.20's ``ScalableTSDFVolume`` and
+``VoxelBlockGrid`` returned no surface here even for a flat wall integrated five times, and a
+dense volume at the 5 mm a 1-3 cm branch needs does not fit a 3 m tree in memory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from datr_tools.camera import transform_points
+from datr_tools.errors import DatrInputError
+from datr_tools.recon.base import Reconstruction, register_method
+
+SAME_SURFACE, BEHIND, REJECTED = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class ZedPlanarConfig:
+    """Parameters of ``zed-planar``.
+
+    Attributes
+    ----------
+    max_frames : int
+        At most this many trajectory frames are fused (evenly spaced along the trajectory).
+    same_surface_m : float
+        A trajectory point within this depth of the capture view's surface on its pixel is a
+        re-observation of that surface (about 3 sigma of the stereo noise at 2 m).
+    free_space_margin_m : float
+        A point this much nearer the capture camera than the nearest surface the capture view
+        saw around its pixel lies in space the capture view saw empty: rejected.
+    mask_dilation_px : int
+        Dilation of the capture view's mask (and min-filter of its depth) for that test.
+    max_distance_from_view_m : float
+        Points farther than this from the capture view's masked cloud are rejected (whatever
+        stands behind the tree, such as the next row, projects into the mask too).
+    voxel_size_mm : float
+        Voxel of the down-sampling of the new points.
+    outlier_neighbours : int
+        Neighbours of the final statistical outlier removal (0 skips it).
+    outlier_std_ratio : float
+        Points farther from their neighbours than the mean + this many standard deviations go.
+    """
+
+    max_frames: int = 30
+    same_surface_m: float = 0.03
+    free_space_margin_m: float = 0.05
+    mask_dilation_px: int = 2
+    max_distance_from_view_m: float = 0.10
+    voxel_size_mm: float = 5.0
+    outlier_neighbours: int = 16
+    outlier_std_ratio: float = 2.5
+
+    def __post_init__(self):
+        if self.max_frames < 1 or self.voxel_size_mm <= 0 or self.same_surface_m <= 0:
+            raise DatrInputError("zed-planar needs max_frames >= 1, a positive voxel size and a positive same_surface_m")
+
+
+def trajectory_mask_config(config):
+    """The capture view's masking configuration for a frame along the trajectory (no image-space
+    neighbour pick, no clean-up from its trunk pixel: the tests against the capture view replace them)."""
+    return config.with_overrides(neighbours={"enabled": False}, cleanup={"enabled": False})
+
+
+def evenly_spaced(items: tuple, count: int) -> tuple:
+    """At most ``count`` items, evenly spaced, first and last included."""
+    if len(items) <= count:
+        return tuple(items)
+    return tuple(items[i] for i in np.unique(np.round(np.linspace(0, len(items) - 1, count)).astype(int)))
+
+
+def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanarConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Judge points of another frame (capture camera frame) against the capture view.
+
+    Returns
+    -------
+    kind : ndarray of int, shape (N,)
+        ``SAME_SURFACE`` (re-observes the surface seen at its pixel), ``BEHIND`` (new surface
+        behind or beside what was seen) or ``REJECTED``.
+    rows, cols : ndarray of int, shape (N,)
+        The capture-view pixel of each point (meaningful where not rejected).
+    """
+    import cv2
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points_camera_m, dtype=np.float64)
+    camera = masked.camera
+    uv, z = camera.project(points, world=False)
+    cols, rows = np.rint(uv[:, 0]), np.rint(uv[:, 1])
+    inside = (z > 0) & (cols >= 0) & (cols < camera.width) & (rows >= 0) & (rows < camera.height)
+    cols, rows = np.where(inside, cols, 0).astype(np.int64), np.where(inside, rows, 0).astype(np.int64)
+
+    no_depth = np.float32(1e6)  # tree pixels without depth put no bound on what lies along them
+    depth = np.where(masked.mask & np.isfinite(masked.capture.depth_m), masked.capture.depth_m, no_depth).astype(np.float32)
+    mask = masked.mask
+    nearest = depth
+    if config.mask_dilation_px > 0:
+        kernel = np.ones((2 * config.mask_dilation_px + 1,) * 2, np.uint8)
+        mask = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
+        nearest = cv2.erode(depth, kernel)  # the nearest surface around each pixel
+    near_view = np.isfinite(cKDTree(masked.points_camera_m).query(points, k=1, distance_upper_bound=config.max_distance_from_view_m)[0])
+    candidate = inside & mask[rows, cols] & (z >= nearest[rows, cols] - config.free_space_margin_m) & near_view
+
+    seen = depth[rows, cols]
+    same = candidate & (seen < no_depth) & (np.abs(z - seen) <= config.same_surface_m)
+    kind = np.full(len(points), REJECTED, dtype=np.int64)
+    kind[candidate] = BEHIND
+    kind[same] = SAME_SURFACE
+    return kind, rows, cols
+
+
+def _voxel_mean(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    import open3d as o3d
+
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    return np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(voxel_m).points)
+
+
+def _remove_outliers(points: np.ndarray, config: ZedPlanarConfig) -> np.ndarray:
+    import open3d as o3d
+
+    if config.outlier_neighbours <= 0 or len(points) <= config.outlier_neighbours:
+        return points
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    _, kept = cloud.remove_statistical_outlier(config.outlier_neighbours, config.outlier_std_ratio)
+    return points[np.asarray(kept, dtype=np.int64)]
+
+
+@register_method("zed-planar", config_type=ZedPlanarConfig,
+                 description="15-30 trajectory frames masked and fused with their camera poses (depth fusion into the capture view + new surface)")
+def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool = False) -> Reconstruction:
+    """Fuse the tree's trajectory frames into the capture view's camera frame (metres)."""
+    from datr_tools.mask.pipeline import mask_capture
+
+    if not tree.trajectory:
+        raise DatrInputError(f"tree {tree.tree_id}: zed-planar needs trajectory frames with camera poses (a datr synth tree with --frames > 1)")
+    mask_config = trajectory_mask_config(masked.config)
+    shape = masked.mask.shape
+    valid = masked.mask & np.isfinite(masked.capture.depth_m)
+    depth_sum = np.where(valid, masked.capture.depth_m, 0.0).astype(np.float64)
+    depth_count = valid.astype(np.float64)
+    new_points, per_frame = [], []
+    for files in evenly_spaced(tree.trajectory, config.max_frames):
+        frame = files.load()
+        points, _ = frame.camera.unproject(frame.depth_m, mask_capture(frame, mask_config).mask)
+        in_capture = transform_points(np.linalg.inv(tree.camera.pose) @ frame.camera.pose, points)
+        kind, rows, cols = classify_against_view(in_capture, masked, config)
+        same = kind == SAME_SURFACE
+        np.add.at(depth_sum, (rows[same], cols[same]), in_capture[same, 2])
+        np.add.at(depth_count, (rows[same], cols[same]), 1.0)
+        new_points.append(in_capture[kind == BEHIND])
+        per_frame.append({"same_surface": int(same.sum()), "behind": int((kind == BEHIND).sum()), "rejected": int((kind == REJECTED).sum())})
+    averaged = np.full(shape, np.nan)
+    np.divide(depth_sum, depth_count, out=averaged, where=valid)
+    surface, _ = masked.camera.unproject(averaged, valid)
+    behind = _voxel_mean(np.concatenate(new_points), config.voxel_size_mm / 1000)
+    points = _remove_outliers(np.concatenate([surface, behind]), config)
+    if len(points) == 0:
+        raise DatrInputError(f"tree {tree.tree_id}: zed-planar fused no point (empty masks)")
+    debug_info = {"frames": per_frame, "observations_per_pixel": depth_count, "new_points": len(behind),
+                  "mask_config": dataclasses.asdict(mask_config)}
+    return Reconstruction(points_m=points, method="zed-planar", metric=True, debug=debug_info if debug else {})

@@ -1,0 +1,90 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from datr_tools.camera import transform_points
+from datr_tools.errors import DatrInputError
+from datr_tools.evaluate.metrics import nearest_distances
+from datr_tools.io.clouds import read_cloud
+from datr_tools.mask.pipeline import mask_capture
+from datr_tools.recon import capture_sources, open_tree_captures, reconstruct
+from datr_tools.recon.zed_planar import BEHIND, REJECTED, SAME_SURFACE, ZedPlanarConfig, classify_against_view, evenly_spaced
+
+
+@pytest.fixture(scope="module")
+def tree_and_mask(tiny_synth_trees):
+    (tree,) = open_tree_captures(tiny_synth_trees[0])
+    return tree, mask_capture(tree.view)
+
+
+def test_synth_tree_folder_opens_with_its_trajectory(tiny_synth_trees):
+    (tree,) = open_tree_captures(tiny_synth_trees[0])
+    assert tree.tree_id == tiny_synth_trees[0].name
+    assert [f.rgb.name for f in tree.trajectory] == ["rgb_0001.png", "rgb_0002.png", "rgb_0003.png"]
+    assert all(f.camera is not None and f.depth is not None for f in tree.trajectory)
+    assert tree.view.camera.shape == tree.view.rgb.shape[:2]
+
+
+def test_datr_release_frame_opens_as_one_tree_without_trajectory(sample_data):
+    ((tree_id, _, view, trajectory),) = capture_sources(sample_data / "field_tree")
+    assert tree_id == "field_tree" and trajectory == ()
+    assert view.cloud is not None and view.cloud.name == "frame_00001.ply"
+
+
+def test_not_a_capture_is_a_clear_error(tmp_path):
+    with pytest.raises(DatrInputError, match="not a capture"):
+        capture_sources(tmp_path)
+    with pytest.raises(DatrInputError, match="not found"):
+        capture_sources(tmp_path / "missing")
+
+
+def test_zed_single_is_the_masked_partial_cloud(tree_and_mask):
+    tree, masked = tree_and_mask
+    result = reconstruct(tree, masked, method="zed-single")
+    np.testing.assert_array_equal(result.points_m, masked.points_camera_m)
+    assert result.metric and not result.has_mesh
+
+
+def test_zed_planar_fuses_the_trajectory_onto_the_tree(tree_and_mask, tiny_synth_trees):
+    tree, masked = tree_and_mask
+    result = reconstruct(tree, masked, method="zed-planar", debug=True)
+    frames = result.debug["frames"]
+    assert len(frames) == 3 and all(f["same_surface"] > 0 for f in frames)
+    # most tree pixels of the capture view were seen again and averaged
+    observations = result.debug["observations_per_pixel"][masked.mask & np.isfinite(masked.capture.depth_m)]
+    assert np.median(observations) >= 3
+    ground_truth = read_cloud(tiny_synth_trees[0] / "tree.ply", units="m", mesh_points=50_000).points_m
+    fused = nearest_distances(transform_points(tree.camera.pose, result.points_m), ground_truth)
+    single = nearest_distances(transform_points(tree.camera.pose, masked.points_camera_m), ground_truth)
+    # the frames land on the tree through their poses, and averaging depth lowers the stereo noise
+    assert np.median(fused) < np.median(single)
+
+
+def test_classify_against_view_by_hand(tree_and_mask):
+    _, masked = tree_and_mask
+    seen = masked.points_camera_m[::50]
+    config = ZedPlanarConfig()
+    kind, rows, cols = classify_against_view(seen, masked, config)
+    assert np.mean(kind == SAME_SURFACE) > 0.95  # the view's own points re-observe its surface
+    np.testing.assert_array_equal(kind[[0]], classify_against_view(seen[[0]], masked, config)[0])
+    behind = seen * (1 + 0.06 / seen[:, 2:3])  # 6 cm farther along the same rays
+    assert np.mean(classify_against_view(behind, masked, config)[0] == BEHIND) > 0.9
+    in_front = seen * (1 - 0.2 / seen[:, 2:3])  # 20 cm nearer: space the view saw empty
+    # (a few pass where a nearer branch covers a neighbouring pixel: the test is conservative)
+    assert np.mean(classify_against_view(in_front, masked, config)[0] == REJECTED) > 0.9
+    far_behind = seen * (1 + 1.0 / seen[:, 2:3])  # the next row: projects into the mask, far from the tree
+    assert np.mean(classify_against_view(far_behind, masked, config)[0] == REJECTED) > 0.9
+
+
+def test_zed_planar_needs_a_trajectory(tree_and_mask):
+    tree, masked = tree_and_mask
+    with pytest.raises(DatrInputError, match="trajectory"):
+        reconstruct(dataclasses.replace(tree, trajectory=()), masked, method="zed-planar")
+    with pytest.raises(DatrInputError):
+        ZedPlanarConfig(max_frames=0)
+
+
+def test_evenly_spaced_keeps_both_ends():
+    assert evenly_spaced(tuple(range(10)), 4) == (0, 3, 6, 9)
+    assert evenly_spaced((1, 2), 5) == (1, 2)

@@ -1,0 +1,88 @@
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from datr_tools.cli import main
+from datr_tools.errors import DatrInputError
+from datr_tools.export import read_trait_tables
+from datr_tools.io.clouds import read_cloud
+from datr_tools.pipeline import PipelineConfig, StageError, run_tree, run_trees
+from datr_tools.recon.zed_planar import ZedPlanarConfig
+
+
+@pytest.fixture(scope="module")
+def broken_capture(tmp_path_factory):
+    """A synthetic-tree folder whose capture view is not an image."""
+    folder = tmp_path_factory.mktemp("captures") / "broken_tree"
+    (folder / "frames").mkdir(parents=True)
+    (folder / "frames" / "rgb_0000.png").write_bytes(b"not a png")
+    return folder
+
+
+@pytest.fixture(scope="module")
+def run_output(sample_data, tiny_synth_trees, broken_capture, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    code = main(["run", str(sample_data / "field_tree"), str(broken_capture), str(tiny_synth_trees[0]), "--out", str(out), "--no-progress"])
+    return code, out
+
+
+def test_run_writes_the_spreadsheet_with_a_status_per_tree(run_output, tiny_synth_trees):
+    code, out = run_output
+    assert code == 0  # some trees failed, not all
+    for name in ("traits.xlsx", "traits.csv"):
+        trees = read_trait_tables(out / name)["trees"].set_index("tree_id")
+        assert list(trees.index) == ["field_tree", "broken_tree", tiny_synth_trees[0].name]
+        assert trees.loc["field_tree", "status"] == "ok"
+        assert trees.loc["broken_tree", "status"].startswith("failed: input:") and "rgb_0000.png" in trees.loc["broken_tree", "status"]
+        assert np.isnan(trees.loc["broken_tree", "trunk_diameter_cm"])
+        assert trees.loc["field_tree", "scale_source"] == "metric sensor"
+        # the real frame gives plausible traits (tall-spindle trees: trunk 3-8 cm)
+        assert 3.0 < trees.loc["field_tree", "trunk_diameter_cm"] < 8.0
+    branches = read_trait_tables(out / "traits.xlsx")["branches"]
+    assert set(branches["tree_id"]) >= {"field_tree"}
+
+
+def test_run_writes_each_tree_outputs(run_output):
+    _, out = run_output
+    tree = out / "field_tree"
+    cloud = read_cloud(tree / "reconstruction.ply").points_m
+    assert len(cloud) > 10_000
+    assert cloud[:, 2].max() > 1.5  # tree frame: z up, the real tree is about 2 m tall
+    for name in ("qsm/qsm.ply", "qsm/qsm.obj", "qsm/qsm.glb", "qsm/skeleton.json", "traits.json", "mask/mask.png", "summary.png"):
+        assert (tree / name).stat().st_size > 0, name
+    info = json.loads((tree / "reconstruction.json").read_text())
+    assert info["method"] == "zed-single" and info["scale_factor"] == 1.0
+    assert json.loads((out / "config.json").read_text())["method"] == "zed-single"
+    assert not (out / "broken_tree").exists()
+
+
+def test_run_tree_keeps_the_reconstruction_when_traits_fail(tiny_synth_trees):
+    config = PipelineConfig(traits=PipelineConfig().traits.with_values(**{"preprocess.voxel_size_mm": 5000.0}))
+    result = run_tree(tiny_synth_trees[0], config)
+    assert result.status.startswith("failed: traits:") and result.extraction is None
+    assert len(result.points_tree_m) > 100
+
+
+def test_run_tree_reports_the_failing_stage(tiny_synth_trees):
+    with pytest.raises(StageError) as error:
+        run_tree(tiny_synth_trees[0], PipelineConfig(method="external"))
+    assert error.value.stage == "recon"
+    with pytest.raises(DatrInputError):
+        PipelineConfig(method="zed-single", recon=ZedPlanarConfig())
+
+
+def test_world_frame_puts_the_reconstruction_on_the_ground_truth(tiny_synth_trees):
+    result = run_tree(tiny_synth_trees[0], PipelineConfig(method="zed-planar"))
+    truth = read_cloud(tiny_synth_trees[0] / "tree.ply", units="m", mesh_points=20_000).points_m
+    from datr_tools.evaluate.metrics import nearest_distances
+
+    assert np.median(nearest_distances(result.points_world_m(), truth)) < 0.02
+
+
+def test_rerun_updates_rows_instead_of_duplicating(tiny_synth_trees, tmp_path):
+    run_trees([tiny_synth_trees[1]], tmp_path, progress=False, tables=("traits.csv",))
+    run_trees([tiny_synth_trees[1]], tmp_path, progress=False, tables=("traits.csv",))
+    trees = pd.read_csv(tmp_path / "traits.csv")
+    assert list(trees["tree_id"]) == [tiny_synth_trees[1].name]
