@@ -26,7 +26,7 @@ def knn_graph(points: np.ndarray, *, neighbours: int, max_edge_m: float) -> spar
     """
     n = len(points)
     k = min(neighbours + 1, n)
-    distance, index = cKDTree(points).query(points, k=k, distance_upper_bound=max_edge_m)
+    distance, index = cKDTree(points).query(points, k=k, distance_upper_bound=max_edge_m, workers=-1)
     rows = np.repeat(np.arange(n), k)
     distance, index = distance.ravel(), index.ravel()
     keep = np.isfinite(distance) & (index != rows) & (index < n)

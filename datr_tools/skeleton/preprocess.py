@@ -169,16 +169,18 @@ def _find_ground(points: np.ndarray, config: PreprocessConfig, axis: np.ndarray)
     import open3d as o3d
 
     o3d.utility.random.seed(config.seed)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(points, dtype=np.float64)))
-    plane, inliers = cloud.segment_plane(config.ground_distance_mm / 1000, 3, 500)
+    # RANSAC on at most 20k points (a plane needs few); the test below uses them all
+    sample = points if len(points) <= 20000 else points[np.random.default_rng(config.seed).choice(len(points), 20000, replace=False)]
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(sample, dtype=np.float64)))
+    plane, _ = cloud.segment_plane(config.ground_distance_mm / 1000, 3, 500)
     plane = np.asarray(plane, dtype=np.float64)
     plane /= np.linalg.norm(plane[:3])
-    if len(inliers) < config.min_ground_fraction * len(points):
+    distance = points @ plane[:3] + plane[3]
+    off_plane = np.abs(distance) > config.ground_distance_mm / 1000
+    if np.mean(~off_plane) < config.min_ground_fraction:
         return None
     if np.degrees(np.arccos(min(1.0, abs(plane[:3] @ axis)))) > config.max_ground_tilt_deg:
         return None
-    distance = points @ plane[:3] + plane[3]
-    off_plane = np.abs(distance) > config.ground_distance_mm / 1000
     above = np.mean(distance[off_plane] > 0) if off_plane.any() else 0.5
     if 0.1 < above < 0.9:
         return None  # points on both sides: a section through the tree, not the ground

@@ -245,7 +245,7 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     fits, diameters = [], {}
     for offset in offsets:
         xy = xy_all[np.abs(along - offset) <= config.slice_thickness_cm / 200]
-        key = round(100 * (height_m + offset), 1)
+        key = round(100 * float(height_m + offset), 1)
         diameters[key] = float("nan")
         found = _fit_slice(xy, search, config)
         if found is None:
