@@ -13,7 +13,7 @@ from datr_tools.mask.evaluation import read_tree_labels, score_mask, thin_struct
 from datr_tools.mask.outputs import colourise_depth, fill_depth_from_nearest
 from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, save_masked_capture
 from datr_tools.sample_data import sample_path
-from orchard_scene import orchard_frame  # noqa: F401  (fixture)
+from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 
 def test_stages_in_order_with_counts_and_scores(orchard_frame):

@@ -18,7 +18,7 @@ from datr_tools.mask.sky import (
     sky_estimator_names,
     sky_mask,
 )
-from orchard_scene import orchard_frame  # noqa: F401  (fixture)
+from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 TREE_DEPTH_M = 2.0  # the orchard_frame fixture's geometry (conftest.py)
 CAMERA_HEIGHT_M = 1.2
