@@ -22,6 +22,7 @@ BACKEND_MODULES = (
     "datr_tools.recon.zed_single",
     "datr_tools.recon.zed_planar",
     "datr_tools.recon.external",
+    "datr_tools.recon.mmrecon_backend",
 )
 
 for _module in BACKEND_MODULES:

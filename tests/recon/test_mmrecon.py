@@ -14,6 +14,7 @@ from datr_tools.recon.mmrecon.inputs import assign_targets, prepare_inputs, voxe
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.recon.mmrecon.reconstruct import mesh_from_points, reconstruct_view
 from datr_tools.recon.mmrecon.scene import synthetic_view
+from datr_tools.scale import retrieve_scale
 from datr_tools.recon.mmrecon.training import load_model, make_cached_view, train, training_loss
 
 
@@ -43,7 +44,7 @@ def test_view_has_partial_cloud_on_the_ground_truth(view):
 
 def test_canonical_frame_comes_from_the_partial_cloud_only(view):
     config = preset("tiny")
-    inputs = prepare_inputs(view.rgb, view.depth_color, view.mask, view.camera, view.partial_points, config)
+    inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, config, depth_m=view.depth_m)
     assert inputs.depth_scale_m == pytest.approx(np.median(view.partial_points[:, 2]))
     assert np.median(inputs.anchors[:, 2]) == pytest.approx(1.0, abs=0.05)
     assert inputs.rgb.shape == (config.image_height_px, config.image_width_px, 3)
@@ -82,16 +83,16 @@ def test_rgb_only_drops_the_depth_and_point_tokens(view):
     full = MMRecon(preset("tiny"))
     assert hasattr(full, "depth_encoder") and hasattr(full, "point_encoder")
     assert sum(p.numel() for p in model.parameters()) < sum(p.numel() for p in full.parameters())
-    inputs = prepare_inputs(view.rgb, view.depth_color, view.mask, view.camera, view.partial_points, model.config)
+    inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, model.config, depth_m=view.depth_m)
     sample = sample_completion(model.eval(), inputs)
     assert not sample.observed.any()  # nothing observed in 3-D: every point is generated
-    other = prepare_inputs(view.rgb, np.zeros_like(view.depth_color), view.mask, view.camera, view.partial_points * 1.3, model.config)
+    other = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points * 1.3, model.config, depth_m=view.depth_m * 0.7)
     assert np.allclose(sample_completion(model, other).points, sample.points)  # depth and cloud are not read
 
 
 def test_sampling_keeps_the_observed_points(view):
     model = MMRecon(preset("tiny")).eval()
-    inputs = prepare_inputs(view.rgb, view.depth_color, view.mask, view.camera, view.partial_points, model.config)
+    inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, model.config, depth_m=view.depth_m)
     sample = sample_completion(model, inputs, seed=3)
     assert sample.points.shape[1] == 3 and sample.points.dtype == np.float32
     assert sample.observed.sum() == len(inputs.anchors)
@@ -122,10 +123,11 @@ def test_resume_continues_from_the_saved_step(tiny_run):
 
 def test_reconstruction_is_metric_and_uncertain_where_generated(view, tiny_run):
     model = load_model(tiny_run[0])
-    result = reconstruct_view(model, view.rgb, view.depth_color, view.mask, view.camera, view.partial_points, samples=2)
+    result = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=2)
     assert len(result.samples_m) == 2 and result.points_m.shape == result.points_canonical.shape
     # scale retrieval: the reconstruction is as tall as the ZED cloud, and sits where the camera saw it
-    assert result.scale == pytest.approx(result.height_zed_m / result.height_rec_canonical)
+    assert result.scale == pytest.approx(retrieve_scale(result.points_canonical @ view.camera.pose[:3, :3].T,
+                                                        reference_m=view.partial_points @ view.camera.pose[:3, :3].T).scale)
     assert np.allclose(result.points_m, result.scale * result.points_canonical)
     observed_depth = np.median(result.points_m[result.observed, 2])
     assert observed_depth == pytest.approx(np.median(view.partial_points[:, 2]), rel=0.2)
@@ -151,7 +153,9 @@ def test_mesh_from_points_wraps_a_branch():
 def test_bad_inputs_name_the_problem(view):
     config = preset("tiny")
     with pytest.raises(DatrInputError, match="mask"):
-        prepare_inputs(view.rgb, view.depth_color, np.zeros_like(view.mask), view.camera, view.partial_points, config)
+        prepare_inputs(view.rgb, np.zeros_like(view.mask), view.camera, view.partial_points, config, depth_m=view.depth_m)
+    with pytest.raises(DatrInputError, match="depth"):
+        prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, config)
     with pytest.raises(DatrInputError, match="variant"):
         preset("tiny", variant="nerf")
     assert voxel_downsample(np.zeros((0, 3)), 0.01).shape == (0, 3)

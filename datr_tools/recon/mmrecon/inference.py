@@ -62,8 +62,9 @@ def sample_completion(model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chu
     intrinsics = as_tensor(inputs.intrinsics)[None]
     contexts, counts = [], []
     with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
+        tokens = model.point_encoder.encode(cloud - centre[:, None]) if config.uses_depth else None
         for start in range(0, n, chunk):
-            context = model.fused_context(maps, intrinsics, centre, as_tensor(anchors[start:start + chunk])[None], cloud)[0]
+            context = model.fused_context(maps, intrinsics, centre, as_tensor(anchors[start:start + chunk])[None], cloud, tokens)[0]
             probabilities = model.count_head(context).float().softmax(-1)
             counts.append(torch.multinomial(probabilities, 1, generator=generator)[:, 0])
             contexts.append(context)

@@ -25,7 +25,9 @@ class ModelInputs:
     Attributes
     ----------
     rgb, depth_color : ndarray, shape (H, W, 3), float32 in [0, 1]
-        Masked RGB and colourised depth cropped around the mask and resized.
+        Masked RGB (black background) and colourised masked depth (the masking stage's
+        :func:`~datr_tools.mask.outputs.colourise_depth`, made on the crop), cropped around the
+        mask and resized.
     mask : ndarray, shape (H, W), bool
         The mask in the crop.
     intrinsics : ndarray, shape (4,), float32
@@ -76,14 +78,14 @@ def _resample(image: np.ndarray, box, size_hw, interpolation) -> np.ndarray:
     return cv2.warpAffine(image, affine, (out_w, out_h), flags=interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
-def prepare_inputs(rgb: np.ndarray, depth_color: np.ndarray, mask: np.ndarray, camera: Camera,
-                   partial_points: np.ndarray | None, config: MMReconConfig, *, depth_m: np.ndarray | None = None) -> ModelInputs:
+def prepare_inputs(rgb: np.ndarray, mask: np.ndarray, camera: Camera, partial_points: np.ndarray | None,
+                   config: MMReconConfig, *, depth_m: np.ndarray | None = None) -> ModelInputs:
     """Crop, resize and canonicalise one view.
 
     Parameters
     ----------
-    rgb, depth_color : ndarray, shape (H, W, 3), uint8
-        Masked RGB and colourised masked depth at the camera's resolution.
+    rgb : ndarray, shape (H, W, 3), uint8
+        The frame's RGB at the camera's resolution (pixels outside ``mask`` are blacked out here).
     mask : ndarray, shape (H, W), bool
     camera : Camera
         Intrinsics of the images.
@@ -91,7 +93,8 @@ def prepare_inputs(rgb: np.ndarray, depth_color: np.ndarray, mask: np.ndarray, c
         Partial cloud in the camera frame, metres (ignored by ``rgb-only``).
     config : MMReconConfig
     depth_m : ndarray, shape (H, W), optional
-        Observed depth, only needed to train the RGB-only depth head.
+        Metric depth (0 or NaN invalid): the colourised-depth input of ``mm-recon`` (required
+        there) and the training target of the RGB-only depth head.
     """
     mask = np.asarray(mask, bool)
     if mask.shape != camera.shape or rgb.shape[:2] != camera.shape:
@@ -103,9 +106,11 @@ def prepare_inputs(rgb: np.ndarray, depth_color: np.ndarray, mask: np.ndarray, c
     top, left, h, w = box
     sy, sx = size[0] / h, size[1] / w
     intrinsics = np.array([camera.fx * sx, camera.fy * sy, (camera.cx + 0.5 - left) * sx - 0.5, (camera.cy + 0.5 - top) * sy - 0.5], np.float32)
-    rgb_c = _resample(np.asarray(rgb, np.uint8), box, size, cv2.INTER_AREA).astype(np.float32) / 255
-    depth_c = _resample(np.asarray(depth_color, np.uint8), box, size, cv2.INTER_AREA).astype(np.float32) / 255
+    black = np.where(mask[..., None], np.asarray(rgb, np.uint8)[..., :3], 0).astype(np.uint8)
+    rgb_c = _resample(black, box, size, cv2.INTER_AREA).astype(np.float32) / 255
     mask_c = _resample(mask.astype(np.uint8) * 255, box, size, cv2.INTER_AREA) > 40
+    if config.uses_depth and depth_m is None:
+        raise DatrInputError("mm-recon needs the frame's depth (for its colourised-depth input)")
 
     scale, anchors = 1.0, np.zeros((0, 3), np.float32)
     if config.uses_depth:
@@ -120,9 +125,21 @@ def prepare_inputs(rgb: np.ndarray, depth_color: np.ndarray, mask: np.ndarray, c
         scale = float(np.median(np.asarray(depth_m)[valid])) if valid.any() else 1.0
     ratio = np.zeros(size, np.float32)
     if depth_m is not None:
-        nearest = _resample(np.asarray(depth_m, np.float32), box, size, cv2.INTER_NEAREST)
+        depth = np.nan_to_num(np.asarray(depth_m, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        nearest = _resample(np.where(mask, depth, 0).astype(np.float32), box, size, cv2.INTER_NEAREST)
         ratio = np.where(mask_c & (nearest > 0), nearest / scale, 0).astype(np.float32)
-    return ModelInputs(rgb_c, depth_c, mask_c, intrinsics, anchors, scale, ratio)
+    return ModelInputs(rgb_c, colourised_crop(ratio, mask_c), mask_c, intrinsics, anchors, scale, ratio)
+
+
+def colourised_crop(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The colourised-depth input from a crop's depth (any unit: the colour map spans the tree's
+    1st-99th depth percentiles), (H, W, 3) float32 in [0, 1], black outside the mask."""
+    from datr_tools.mask.outputs import colourise_depth
+
+    if not (mask & (depth > 0)).any():
+        return np.zeros((*depth.shape, 3), np.float32)
+    rgba, _ = colourise_depth(np.where(depth > 0, depth, np.nan), mask)
+    return np.where(mask[..., None], rgba[..., :3], 0).astype(np.float32) / 255
 
 
 def lift_mask_pixels(mask: np.ndarray, depth_ratio: np.ndarray, intrinsics: np.ndarray, voxel: float) -> np.ndarray:

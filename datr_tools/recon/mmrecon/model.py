@@ -85,10 +85,17 @@ class PointTransformer(nn.Module):
         self.cross = nn.MultiheadAttention(w, config.heads, batch_first=True)
         self.norm = nn.LayerNorm(w)
 
-    def forward(self, points: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
-        """points (B, N, 3) centred canonical cloud, queries (B, Q, 3) -> z_pc (B, Q, width)."""
+    def encode(self, points: torch.Tensor) -> torch.Tensor:
+        """Patch tokens (B, T, width) of a centred canonical cloud (B, N, 3)."""
         centres = points[:, : self.tokens]  # the cloud arrives shuffled
-        tokens = self.blocks(self.patch(points, centres))
+        return self.blocks(self.patch(points, centres))
+
+    def forward(self, points: torch.Tensor, queries: torch.Tensor, tokens: torch.Tensor | None = None) -> torch.Tensor:
+        """points (B, N, 3) centred canonical cloud, queries (B, Q, 3) -> z_pc (B, Q, width).
+
+        ``tokens`` from :meth:`encode` may be passed to answer many query chunks of one cloud.
+        """
+        tokens = self.encode(points) if tokens is None else tokens
         local = self.anchor(points, queries)
         attended, _ = self.cross(self.norm(local), tokens, tokens, need_weights=False)
         return local + attended
@@ -180,17 +187,18 @@ class MMRecon(nn.Module):
         return maps
 
     def fused_context(self, maps: dict, intrinsics: torch.Tensor, centre: torch.Tensor, queries: torch.Tensor,
-                      points: torch.Tensor | None) -> torch.Tensor:
+                      points: torch.Tensor | None, tokens: torch.Tensor | None = None) -> torch.Tensor:
         """z_fused of each query anchor (B, Q, 3) -> (B, Q, width).
 
         ``points`` (B, N, 3) is the shuffled partial cloud (mm-recon only); ``centre`` (B, 3)
-        its centre, subtracted before the point network so that the model sees no absolute position.
+        its centre, subtracted before the point network so that the model sees no absolute
+        position; ``tokens`` optionally the point transformer's tokens of ``points - centre``.
         """
         size = (self.config.image_height_px, self.config.image_width_px)
         parts = [sample_image(maps["rgb"], queries, intrinsics, size)]
         local = queries - centre[:, None]
         if self.config.uses_depth:
             parts.append(sample_image(maps["depth"], queries, intrinsics, size))
-            parts.append(self.point_encoder(points - centre[:, None], local))
+            parts.append(self.point_encoder(points - centre[:, None], local, tokens))
         parts.append(self.position(local))
         return self.fuse(torch.cat([p.to(parts[-1].dtype) for p in parts], -1))

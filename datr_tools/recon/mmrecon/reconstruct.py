@@ -1,9 +1,10 @@
 """MM-Recon on one view: K completions, the scale-free result and its metric version, a mesh.
 
 Metric scale follows the paper (equation 5): s = H_ZED / H_rec, the tree height of the ZED
-partial cloud over the height of the reconstruction, applied uniformly about the camera
-centre (the canonical frame is the camera frame up to scale, so this puts the tree where the
-camera saw it). Heights are measured along the world vertical of the camera pose.
+partial cloud over the height of the reconstruction (:func:`datr_tools.scale.retrieve_scale`,
+both clouds turned upright with the camera-to-tree rotation), applied uniformly about the
+camera centre: the canonical frame is the camera frame up to scale, so this puts the tree
+where the camera saw it.
 """
 
 from __future__ import annotations
@@ -18,9 +19,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import prepare_inputs
 from datr_tools.recon.mmrecon.model import MMRecon
-
-HEIGHT_PERCENTILES = (0.5, 99.5)
-
+from datr_tools.scale import retrieve_scale
 
 @dataclass(frozen=True)
 class MMReconResult:
@@ -40,8 +39,8 @@ class MMReconResult:
         All K samples in metres, camera frame (sample 0 first).
     scale : float
         The scale factor s = H_ZED / H_rec applied to the canonical points.
-    height_zed_m, height_rec_canonical : float
-        The two heights of the scale retrieval.
+    scale_source : str
+        How the scale retrieval measured the heights.
     seconds : float
         Wall time of the K samples.
     """
@@ -52,35 +51,31 @@ class MMReconResult:
     point_spread_m: np.ndarray
     samples_m: list = field(default_factory=list)
     scale: float = 1.0
-    height_zed_m: float = float("nan")
-    height_rec_canonical: float = float("nan")
+    scale_source: str = ""
     seconds: float = 0.0
 
 
-def vertical_extent(points: np.ndarray, camera_pose: np.ndarray) -> float:
-    """Robust height of camera-frame points along the world z axis of ``camera_pose``."""
-    up = np.asarray(camera_pose, float)[2, :3]  # world z of each camera axis
-    heights = np.asarray(points, float) @ up
-    low, high = np.percentile(heights, HEIGHT_PERCENTILES)
-    return float(high - low)
-
-
-def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_color: np.ndarray, mask: np.ndarray, camera: Camera,
-                     partial_points_m: np.ndarray, *, samples: int = 1, seed: int = 0, device: str = "cpu") -> MMReconResult:
+def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, camera: Camera,
+                     partial_points_m: np.ndarray, *, camera_to_tree: np.ndarray | None = None, samples: int = 1,
+                     seed: int = 0, device: str = "cpu") -> MMReconResult:
     """Complete one masked view with a trained model.
 
     Parameters
     ----------
     model : MMRecon
         From :func:`~datr_tools.recon.mmrecon.training.load_model`.
-    rgb, depth_color : ndarray, shape (H, W, 3), uint8
-        Masked RGB and colourised masked depth.
+    rgb : ndarray, shape (H, W, 3), uint8
+        The frame's RGB (outside ``mask`` ignored).
+    depth_m : ndarray, shape (H, W)
+        The frame's metric depth (0 or NaN invalid); the colourised-depth input is made from it.
     mask : ndarray, shape (H, W), bool
     camera : Camera
-        Intrinsics of the images; its pose (camera-to-tree) gives the vertical for heights.
+        Intrinsics of the images.
     partial_points_m : ndarray, shape (N, 3)
         The ZED partial cloud in the camera frame, metres: the model's input (mm-recon) and
         H_ZED of the scale retrieval (both variants).
+    camera_to_tree : ndarray, shape (4, 4), optional
+        Its rotation turns the clouds upright for the heights (default: ``camera.pose``).
     samples : int
         K completions; their spread is the uncertainty.
     seed : int
@@ -93,41 +88,67 @@ def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_color: np.ndarray, m
     if len(partial) < 50:
         raise DatrInputError(f"the partial cloud has {len(partial)} valid points: too few for the scale retrieval")
     start = time.perf_counter()
-    inputs = prepare_inputs(rgb, depth_color, mask, camera, partial, model.config)
+    inputs = prepare_inputs(rgb, mask, camera, partial, model.config, depth_m=depth_m)
     canonical = [sample_completion(model, inputs, seed=seed + k, device=device) for k in range(samples)]
-    height_zed = vertical_extent(partial, camera.pose)
-    height_rec = vertical_extent(canonical[0].points, camera.pose)
-    scale = height_zed / height_rec
-    samples_m = [scale * c.points.astype(np.float64) for c in canonical]
+    upright = np.asarray(camera.pose if camera_to_tree is None else camera_to_tree, np.float64)[:3, :3]
+    retrieved = retrieve_scale(canonical[0].points @ upright.T, reference_m=partial @ upright.T)
+    samples_m = [retrieved.scale * c.points.astype(np.float64) for c in canonical]
     return MMReconResult(
         points_canonical=canonical[0].points, points_m=samples_m[0], observed=canonical[0].observed,
-        point_spread_m=point_spread(samples_m), samples_m=samples_m, scale=float(scale), height_zed_m=height_zed,
-        height_rec_canonical=height_rec, seconds=time.perf_counter() - start,
+        point_spread_m=point_spread(samples_m), samples_m=samples_m, scale=float(retrieved.scale),
+        scale_source=str(retrieved.source), seconds=time.perf_counter() - start,
     )
 
 
-def mesh_from_points(points_m: np.ndarray, *, voxel_m: float = 0.006, radius_m: float = 0.009) -> tuple[np.ndarray, np.ndarray]:
-    """A watertight surface around a cloud: marching cubes on the distance field to the points.
+def mesh_from_points(points_m: np.ndarray, *, voxel_m: float = 0.006, radius_m: float = 0.009, slab_voxels: int = 96) -> tuple[np.ndarray, np.ndarray]:
+    """A surface around a cloud: marching cubes on the smoothed occupancy of the points dilated by ``radius_m``.
 
-    The implicit field is d(x) - ``radius_m`` with d the distance to the nearest point, sampled on
-    a ``voxel_m`` grid; thin branches stay tubes of about their sampled width.
+    The grid is processed in slabs along its longest axis so that memory stays bounded on a
+    tree several metres tall; thin branches become tubes of about their sampled width.
 
     Returns
     -------
     vertices : ndarray, shape (V, 3), float64, metres (frame of ``points_m``)
     faces : ndarray, shape (F, 3), int64
     """
-    from scipy.ndimage import distance_transform_edt
+    from scipy.ndimage import gaussian_filter
     from skimage.measure import marching_cubes
 
     points = np.asarray(points_m, np.float64)
-    origin = points.min(0) - 3 * radius_m
-    index = np.floor((points - origin) / voxel_m).astype(np.int64)
-    shape = index.max(0) + int(np.ceil(3 * radius_m / voxel_m)) + 2
-    if np.prod(shape) > 80_000_000:
-        raise DatrInputError(f"mesh grid of {shape} voxels is too large; raise voxel_m")
-    occupied = np.ones(shape, bool)
-    occupied[tuple(index.T)] = False
-    distance = distance_transform_edt(occupied, sampling=voxel_m)
-    vertices, faces, _, _ = marching_cubes(distance, level=radius_m, spacing=(voxel_m,) * 3)
-    return vertices + origin, faces.astype(np.int64)
+    if len(points) == 0:
+        raise DatrInputError("no points to mesh")
+    reach = int(np.ceil(radius_m / voxel_m))
+    pad = reach + 3
+    keys = np.unique(np.floor(points / voxel_m).astype(np.int64), axis=0)
+    ball = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    ball = ball[np.linalg.norm(ball, axis=1) <= radius_m / voxel_m + 1e-9]
+    origin = keys.min(0) - pad
+    shape = keys.max(0) - origin + pad + 1
+    axis = int(np.argmax(shape))
+    vertices, faces, count = [], [], 0
+    for start in range(0, int(shape[axis]), slab_voxels):
+        lo, hi = start - 2, min(start + slab_voxels + 2, int(shape[axis]))
+        inside = (keys[:, axis] - origin[axis] >= lo - reach) & (keys[:, axis] - origin[axis] < hi + reach)
+        if not inside.any():
+            continue
+        cells = (keys[inside][:, None, :] + ball[None]).reshape(-1, 3) - origin
+        cells = cells[(cells[:, axis] >= lo) & (cells[:, axis] < hi)]
+        corner = cells.min(0) - 3  # the slab's own bounding box, padded for the smoothing
+        corner[axis] = lo
+        size = cells.max(0) - corner + 4
+        size[axis] = hi - lo
+        grid = np.zeros(size, np.float32)
+        grid[tuple((cells - corner).T)] = 1.0
+        grid = gaussian_filter(grid, 0.8)
+        if grid.max() < 0.5:
+            continue
+        v, f, _, _ = marching_cubes(grid, level=0.5)
+        v += corner
+        centre = v[f][:, :, axis].mean(1)
+        keep_faces = (centre >= start) & (centre < start + slab_voxels)
+        vertices.append((v + origin) * voxel_m)
+        faces.append(f[keep_faces] + count)
+        count += len(v)
+    if not vertices:
+        raise DatrInputError("the cloud gave no surface to mesh")
+    return np.concatenate(vertices), np.concatenate(faces).astype(np.int64)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from datr_tools.camera import Camera, transform_points
@@ -31,8 +30,6 @@ class TrainingView:
     ----------
     rgb : ndarray, shape (H, W, 3), uint8
         Masked RGB (black outside the tree).
-    depth_color : ndarray, shape (H, W, 3), uint8
-        Colourised masked depth.
     mask : ndarray, shape (H, W), bool
     depth_m : ndarray, shape (H, W), float32
         Noisy stereo depth (0 outside the mask).
@@ -49,7 +46,6 @@ class TrainingView:
     """
 
     rgb: np.ndarray
-    depth_color: np.ndarray
     mask: np.ndarray
     depth_m: np.ndarray
     camera: Camera
@@ -57,36 +53,6 @@ class TrainingView:
     gt_points: np.ndarray
     gt_visible: np.ndarray
     skeleton: TreeSkeleton
-
-
-def colorize_depth(depth_m: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """A jet colour map of the masked depth, near = red, scaled to the mask's depth range.
-
-    Returns
-    -------
-    ndarray, shape (H, W, 3), uint8 (RGB), black outside ``mask``.
-    """
-    out = np.zeros((*depth_m.shape, 3), np.uint8)
-    valid = mask & (depth_m > 0)
-    if not valid.any():
-        return out
-    near, far = np.percentile(depth_m[valid], [1, 99])
-    scaled = np.clip((far - depth_m) / max(far - near, 1e-6), 0, 1)
-    colored = cv2.applyColorMap((255 * scaled).astype(np.uint8), cv2.COLORMAP_JET)[..., ::-1]
-    out[valid] = colored[valid]
-    return out
-
-
-def look_at_pose(position: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Camera-to-world pose (OpenCV axes) of a camera at ``position`` looking at ``target``, z world up."""
-    forward = np.asarray(target, float) - np.asarray(position, float)
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = right, down, forward, position
-    return pose
 
 
 def synthetic_view(tree_seed: int, *, gt_surface_points: int = GT_SURFACE_POINTS, resolution_scale: float = 0.5) -> TrainingView:
@@ -132,7 +98,7 @@ def synthetic_view(tree_seed: int, *, gt_surface_points: int = GT_SURFACE_POINTS
     on_tree = rendered.labels[row[inside], col[inside]] == LABELS["target_tree"]
     visible[inside] = on_tree & (z[inside] <= exact + VISIBLE_TOLERANCE_M)
     return TrainingView(
-        rgb=rgb, depth_color=colorize_depth(depth, mask), mask=mask, depth_m=depth, camera=camera,
+        rgb=rgb, mask=mask, depth_m=depth, camera=camera,
         partial_points=partial.astype(np.float32), gt_points=gt_cam.astype(np.float32), gt_visible=visible,
         skeleton=tree.skeleton,
     )

@@ -46,7 +46,7 @@ class CachedView:
 def make_cached_view(tree_seed: int, config: MMReconConfig, *, resolution_scale: float = 0.5) -> CachedView:
     """Generate the data engine's tree of ``tree_seed``, render its capture view and prepare it for training."""
     view = synthetic_view(tree_seed, resolution_scale=resolution_scale)
-    inputs = prepare_inputs(view.rgb, view.depth_color, view.mask, view.camera, view.partial_points,
+    inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points,
                             replace(config, variant="mm-recon"), depth_m=view.depth_m)
     scale = inputs.depth_scale_m
     return CachedView(
@@ -201,8 +201,9 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
 
     Training views of ``train_trees`` distinct Real2Sim trees (:func:`training_seeds`) are
     cached as ``.npz`` in ``cache_dir``. Each step draws its batch from the views cached so far
-    (and their mirror images); every ``make_view_every`` steps the run makes one missing view
-    itself, so a :func:`build_cache` process beside it only speeds the growth up.
+    (and their mirror images), looking for new ones every 20 steps; every ``make_view_every``
+    steps the run makes one missing view itself, so a :func:`build_cache` process beside it
+    only speeds the growth up.
     """
     out = Path(out)
     cache = Path(cache_dir) if cache_dir else out / "cache"
@@ -231,8 +232,10 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
             if time_limit_s is not None and time.time() - started > time_limit_s:
                 progress(f"time limit reached at step {step}")
                 break
-            if step % make_view_every == 0 or len(views) < config.batch_trees:
-                _grow(views, cache, train_trees, config)
+            if step % 20 == 0 or len(views) < config.batch_trees:
+                _grow(views, cache, train_trees, config, make=step % make_view_every == 0 or len(views) < config.batch_trees)
+            elif step % make_view_every == 0:
+                _grow(views, cache, train_trees, config, make=True)
             keys = list(views)
             batch = [views[keys[i]] for i in rng.integers(0, len(keys), config.batch_trees)]
             batch = [mirrored(v) if rng.random() < 0.5 else v for v in batch]
@@ -260,13 +263,13 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
     return out
 
 
-def _grow(views: dict, cache: Path, train_trees: int, config: MMReconConfig) -> None:
-    """Load every newly cached view; make the first missing one."""
+def _grow(views: dict, cache: Path, train_trees: int, config: MMReconConfig, *, make: bool) -> None:
+    """Load every newly cached view; with ``make``, make the first missing one."""
     for index in range(train_trees):
         if index not in views and _view_path(cache, index, config).exists():
             views[index] = load_or_make_view(cache, index, config)
     missing = [i for i in range(train_trees) if i not in views]
-    if missing:  # from the start: `datr train --build-cache` works from the end
+    if missing and make:  # from the start: `datr train --build-cache` works from the end
         views[missing[0]] = load_or_make_view(cache, missing[0], config)
 
 

@@ -1,0 +1,135 @@
+"""``mm-recon`` and ``rgb-only``: MM-Recon behind the reconstruction interface.
+
+Both return the completed tree in the capture view's camera frame, made metric by scale
+retrieval about the camera centre (``metric=False``, so the pipeline's own scale retrieval
+in the tree frame confirms it: its factor is ~1), and a mesh (marching cubes on the distance
+field of the cloud). With ``samples`` K > 1 the uncertainty is measured from K completions:
+per point (mean distance to the nearest point of the other samples) and per trait (mean and
+standard deviation of trunk diameter and branch count over the samples, through
+:func:`datr_tools.traits.extract_traits`). It is returned in ``Reconstruction.debug`` and,
+with ``uncertainty_out``, written there as ``uncertainty.json`` and ``point_spread.npy``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.errors import DatrInputError
+from datr_tools.recon.base import Reconstruction, register_method
+
+
+@dataclass(frozen=True)
+class MMReconMethodConfig:
+    """Options of the learned methods.
+
+    Attributes
+    ----------
+    checkpoint : str
+        Checkpoint folder (``model.pt`` + ``config.json``); empty: the shipped one in
+        ``sample_data/mmrecon/<method>``.
+    samples : int
+        K completions; K > 1 measures the uncertainty.
+    seed : int
+        Seed of the first sample.
+    device : str
+        torch device.
+    mesh_voxel_mm : float
+        Grid step of the mesh (0: no mesh).
+    uncertainty_out : str
+        Folder for ``uncertainty.json`` and ``point_spread.npy`` (empty: not written).
+    """
+
+    checkpoint: str = ""
+    samples: int = 1
+    seed: int = 0
+    device: str = "cpu"
+    mesh_voxel_mm: float = 6.0
+    uncertainty_out: str = ""
+
+
+def shipped_checkpoint(method: str) -> Path:
+    """The checkpoint folder shipped in ``sample_data/mmrecon/`` for ``method``."""
+    from datr_tools.sample_data import sample_path
+
+    return sample_path("mmrecon", method)
+
+
+@lru_cache(maxsize=4)
+def _load(folder: str, device: str):
+    from datr_tools.recon.mmrecon.training import load_model
+
+    return load_model(folder, device=device)
+
+
+def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
+    """Mean and standard deviation of trunk diameter and branch count over K metric samples (tree frame)."""
+    from datr_tools.traits import extract_traits
+
+    values = {"trunk_diameter_cm": [], "branch_count": []}
+    failures = 0
+    for points in samples_tree_m:
+        try:
+            traits = extract_traits(points).traits
+        except DatrInputError:
+            failures += 1
+            continue
+        values["trunk_diameter_cm"].append(traits.trunk_diameter_cm)
+        values["branch_count"].append(traits.branch_count)
+    summary = {"samples": len(samples_tree_m), "failed_extractions": failures}
+    for name, found in values.items():
+        found = np.asarray(found, float)
+        summary[name] = {"mean": float(np.nanmean(found)) if len(found) else float("nan"),
+                         "std": float(np.nanstd(found)) if len(found) else float("nan")}
+    return summary
+
+
+def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: bool) -> Reconstruction:
+    from datr_tools.camera import transform_points
+    from datr_tools.io.atomic import atomic_path, write_json_atomic
+    from datr_tools.recon.mmrecon.reconstruct import mesh_from_points, reconstruct_view
+
+    if config.samples < 1:
+        raise DatrInputError(f"{method}: samples must be at least 1, got {config.samples}")
+    folder = Path(config.checkpoint) if config.checkpoint else shipped_checkpoint(method)
+    model = _load(str(folder), config.device)
+    if model.config.variant != method:
+        raise DatrInputError(f"the checkpoint is a {model.config.variant!r} model, not {method!r}", folder)
+    capture = masked.capture
+    result = reconstruct_view(model, capture.rgb, capture.depth_m, masked.mask, capture.camera, masked.points_camera_m,
+                              camera_to_tree=masked.camera_to_tree, samples=config.samples, seed=config.seed, device=config.device)
+    vertices = faces = None
+    if config.mesh_voxel_mm > 0:
+        vertices, faces = mesh_from_points(result.points_m, voxel_m=config.mesh_voxel_mm / 1000)
+    extras = {"observed": result.observed, "point_spread_m": result.point_spread_m, "scale": result.scale,
+              "scale_source": result.scale_source}
+    if config.samples > 1:
+        extras["traits"] = trait_spread([transform_points(masked.camera_to_tree, s) for s in result.samples_m])
+        if config.uncertainty_out:
+            out = Path(config.uncertainty_out)
+            write_json_atomic(out / "uncertainty.json", {
+                "method": method, "tree_id": tree.tree_id, "samples": config.samples, "traits": extras["traits"],
+                "point_spread_m": {"mean": float(result.point_spread_m.mean()), "p95": float(np.percentile(result.point_spread_m, 95))},
+                "point_spread_file": "point_spread.npy (per point of the reconstruction, metres; 0 for kept observed points)",
+            })
+            with atomic_path(out / "point_spread.npy") as tmp:
+                np.save(tmp, result.point_spread_m)
+    return Reconstruction(points_m=result.points_m, method=method, metric=False, mesh_vertices_m=vertices, mesh_faces=faces,
+                          debug={**extras, "samples_m": result.samples_m} if debug else extras)
+
+
+@register_method("mm-recon", config_type=MMReconMethodConfig,
+                 description="MM-Recon: diffusion completion of the ZED view from RGB, colourised depth and the partial cloud")
+def reconstruct_mm_recon(tree, masked, *, config: MMReconMethodConfig, debug: bool = False) -> Reconstruction:
+    """The multi-modal model: observed points kept, the unseen surface generated."""
+    return _reconstruct("mm-recon", tree, masked, config, debug)
+
+
+@register_method("rgb-only", config_type=MMReconMethodConfig,
+                 description="MM-Recon's RGB-only ablation (no depth or point tokens; anchors lifted with a predicted depth)")
+def reconstruct_rgb_only(tree, masked, *, config: MMReconMethodConfig, debug: bool = False) -> Reconstruction:
+    """The ablation: everything from the masked RGB; the ZED cloud only gives the scale."""
+    return _reconstruct("rgb-only", tree, masked, config, debug)
