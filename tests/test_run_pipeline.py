@@ -22,18 +22,21 @@ def broken_capture(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def run_output(sample_data, tiny_synth_trees, broken_capture, tmp_path_factory):
+def run_output(sample_data, broken_capture, tmp_path_factory):
+    """``datr run`` on the bundled real frame and a bundled synthetic tree, with a broken capture between them."""
     out = tmp_path_factory.mktemp("run")
-    code = main(["run", str(sample_data / "field_tree"), str(broken_capture), str(tiny_synth_trees[0]), "--out", str(out), "--no-progress"])
+    captures = [sample_data / "field_tree", broken_capture, sample_data / "synth" / "r2s_4_0000"]
+    code = main(["run", *map(str, captures), "--out", str(out), "--no-progress"])
     return code, out
 
 
-def test_run_writes_the_spreadsheet_with_a_status_per_tree(run_output, tiny_synth_trees):
+def test_run_writes_the_spreadsheet_with_a_status_per_tree(run_output):
     code, out = run_output
     assert code == 0  # some trees failed, not all
     for name in ("traits.xlsx", "traits.csv"):
         trees = read_trait_tables(out / name)["trees"].set_index("tree_id")
-        assert list(trees.index) == ["field_tree", "broken_tree", tiny_synth_trees[0].name]
+        assert list(trees.index) == ["field_tree", "broken_tree", "r2s_4_0000"]
+        assert trees.loc["r2s_4_0000", "status"] == "ok"
         assert trees.loc["field_tree", "status"] == "ok"
         assert trees.loc["broken_tree", "status"].startswith("failed: input:") and "rgb_0000.png" in trees.loc["broken_tree", "status"]
         assert np.isnan(trees.loc["broken_tree", "trunk_diameter_cm"])
