@@ -6,7 +6,7 @@ Instead:
 1. edge peeling: stereo block matching "fattens" branches — background pixels next to a
    nearer edge get the edge's depth, so every earlier stage keeps them. A mask boundary pixel
    whose colour continues the background (within ``peel_colour_difference`` Lab units of an
-   outside 4-neighbour: no image edge between them) is peeled, layer by layer, at most
+   outside 8-neighbour: no image edge between them) is peeled, layer by layer, at most
    ``max_edge_bleed_px`` layers (in pixels of the full 1920x1200 sensor, scaled to the frame).
    A branch pixel differs from the background beside it, so even a 1 px branch stays;
 2. the connected component holding the target trunk is the tree; other components are kept
@@ -86,7 +86,6 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
         Components found, kept, and growth rounds used.
     """
     import cv2
-    from scipy import ndimage
 
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     if count <= 1:
@@ -101,8 +100,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     for rounds in range(1, max_rounds + 1):
         tree = keep[labels] & mask
         distance = cv2.distanceTransform((~tree).astype(np.uint8), cv2.DIST_L2, 3)
-        gap = ndimage.minimum(distance, labels, index=np.arange(count))
-        near = (np.asarray(gap) <= max_gap_px) & ~keep
+        near = (np.bincount(labels[distance <= max_gap_px], minlength=count) > 0) & ~keep
         near[0] = False
         if not near.any():
             break
@@ -136,7 +134,7 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     layers : int
         Most boundary layers removed.
     max_difference : float
-        Largest Lab colour difference to an outside 4-neighbour for a pixel to be peeled.
+        Largest Lab colour difference to an outside 8-neighbour for a pixel to be peeled.
     far_ratio : float
         The outside neighbour must be at least this many times farther (or have no depth):
         only a depth edge onto a far background can have been fattened.
@@ -145,33 +143,44 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     -------
     ndarray of bool, shape (H, W)
     """
+    import cv2
+
     from datr_tools.mask.sky import lab_colours
 
     mask = np.asarray(mask, dtype=bool)
     if layers <= 0 or not mask.any():
         return mask.copy()
+    # Work inside the mask's bounding box (plus the pixels just outside it), on the pixels within
+    # `layers` of the boundary only, padded by one so that every neighbour exists.
     rows, cols = np.nonzero(mask)
-    top, bottom = max(rows.min() - 1, 0), min(rows.max() + 2, mask.shape[0])
-    left, right = max(cols.min() - 1, 0), min(cols.max() + 2, mask.shape[1])
-    window = mask[top:bottom, left:right].copy()
-    lab = lab_colours(rgb[top:bottom, left:right])
-    depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
-    # A pixel is peeled when it has an outside 4-neighbour of similar colour that lies far behind
-    # (fattening only spreads onto a far background); peeled pixels count as far background.
+    top, left = max(rows.min() - 1, 0), max(cols.min() - 1, 0)
+    bottom, right = min(rows.max() + 2, mask.shape[0]), min(cols.max() + 2, mask.shape[1])
+    window = np.pad(mask[top:bottom, left:right], 1)
+    band = window & ~cv2.erode(window.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=layers).astype(bool)
+    rows, cols = np.nonzero(band)
+    # NaN colours beyond the image: its border is no evidence of bleeding
+    lab = np.pad(lab_colours(rgb[top:bottom, left:right]), ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
+    box_depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
+    depth = np.pad(box_depth.astype(np.float32), 1, constant_values=np.inf)
+    colour = lab[rows, cols]
     offsets = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
-    alike = [np.linalg.norm(lab - np.roll(lab, (-dr, -dc), axis=(0, 1)), axis=-1) <= max_difference for dr, dc in offsets]
+    neighbours = [(rows + dr, cols + dc) for dr, dc in offsets]
+    alike = [((colour - lab[r, c]) ** 2).sum(axis=1) <= max_difference**2 for r, c in neighbours]
+    alive = np.ones(len(rows), dtype=bool)
     for _ in range(layers):
-        peel = np.zeros(window.shape, dtype=bool)
-        for (dr, dc), similar in zip(offsets, alike):
-            outside = ~np.roll(window, (-dr, -dc), axis=(0, 1))
-            behind = np.roll(depth, (-dr, -dc), axis=(0, 1)) >= far_ratio * depth
-            peel |= window & outside & behind & similar
+        own_depth = depth[rows, cols]
+        peel = np.zeros(len(rows), dtype=bool)
+        for (r, c), similar in zip(neighbours, alike):
+            # an outside neighbour of similar colour lying far behind (peeled pixels count as far)
+            peel |= similar & ~window[r, c] & (depth[r, c] >= far_ratio * own_depth)
+        peel &= alive
         if not peel.any():
             break
-        window &= ~peel
-        depth[peel] = np.inf
+        window[rows[peel], cols[peel]] = False
+        depth[rows[peel], cols[peel]] = np.inf
+        alive &= ~peel
     peeled = mask.copy()
-    peeled[top:bottom, left:right] = window
+    peeled[top:bottom, left:right] = window[1:-1, 1:-1]
     return peeled
 
 

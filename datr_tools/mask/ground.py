@@ -45,7 +45,7 @@ class GroundFilterConfig:
         False passes the mask through (for ablations, or frames without ground).
     """
 
-    min_height_m: float = 0.06
+    min_height_m: float = 0.03
     ransac_distance_m: float = 0.03
     ransac_iterations: int = 300
     max_tilt_deg: float = 35.0

@@ -1,4 +1,4 @@
-"""K-means by Lloyd iterations from given centres (deterministic; scipy's ``vq`` assigns)."""
+"""K-means by Lloyd iterations from given centres (deterministic; a k-d tree assigns)."""
 
 from __future__ import annotations
 
@@ -22,17 +22,17 @@ def kmeans(features: np.ndarray, centres: np.ndarray, iterations: int) -> tuple[
     labels : ndarray, shape (N,), int
         Index of each feature's centre.
     """
-    from scipy.cluster.vq import vq
+    from scipy.spatial import cKDTree
 
     features = np.asarray(features, dtype=np.float64)
     centres = np.asarray(centres, dtype=np.float64)
     for _ in range(iterations):
-        labels, _ = vq(features, centres)
+        labels = cKDTree(centres).query(features)[1]
         counts = np.bincount(labels, minlength=len(centres))
         used = counts > 0
         sums = np.stack([np.bincount(labels, weights=features[:, k], minlength=len(centres)) for k in range(features.shape[1])], axis=1)
         centres = sums[used] / counts[used, None]
-    labels, _ = vq(features, centres)
+    labels = cKDTree(centres).query(features)[1]
     used = np.bincount(labels, minlength=len(centres)) > 0
     renumber = np.cumsum(used) - 1
     return centres[used], renumber[labels]

@@ -53,9 +53,6 @@ class NeighbourFilterConfig:
         to the camera (a branch in front must not cut the trunk behind it in two).
     border_seed_distance_m : float
         Path length from an out-of-view neighbour trunk to the image border.
-    trunk_distance_weight : float
-        A cluster's score for a trunk is its shortest-path distance plus this times its
-        horizontal distance (across the up direction) from the trunk's base.
     max_lateral_offset_m : float
         Clusters no trunk reaches are kept only within this sideways distance of the target trunk.
     max_depthless_reach_m : float
@@ -66,10 +63,13 @@ class NeighbourFilterConfig:
         A column-profile peak is a trunk when it reaches this fraction of the highest peak.
     trunk_smoothing_m : float
         Width (metres at the tree's distance) of the window that smooths the column profile.
+    trunk_min_run_m : float
+        Only vertical runs of the mask at least this long can be trunks.
     remove_wires : bool
         Drop trellis wires first (:func:`wire_mask`): straight lines of thin pixels at least
         ``min_wire_length_m`` long and within ``max_wire_tilt_deg`` of the image rows; thin
-        means at most ``max_wire_width_m`` wide, so trunks and branches crossing a wire stay.
+        means at most ``max_wire_width_m`` wide, so trunks and branches crossing a wire stay;
+        along a wire only runs at least ``min_wire_run_fraction`` x ``min_wire_length_m`` long go.
     enabled : bool
         False passes the mask through (for ablations).
     """
@@ -81,22 +81,27 @@ class NeighbourFilterConfig:
     max_depth_step_m: float = 0.06
     max_occlusion_gap_m: float = 0.05
     border_seed_distance_m: float = 5.0
-    trunk_distance_weight: float = 0.0
     max_lateral_offset_m: float = 0.5
     max_depthless_reach_m: float = 0.01
     trunk_rows_fraction: float = 0.2
     trunk_min_peak_fraction: float = 0.3
     trunk_smoothing_m: float = 0.08
+    trunk_min_run_m: float = 0.15
     remove_wires: bool = True
-    min_wire_length_m: float = 0.5
-    max_wire_tilt_deg: float = 8.0
-    max_wire_width_m: float = 0.02
+    min_wire_length_m: float = 0.8
+    max_wire_tilt_deg: float = 4.0
+    max_wire_width_m: float = 0.03
+    min_wire_run_fraction: float = 0.1
     enabled: bool = True
 
 
 def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
-                ) -> tuple[int, list[int], int]:
-    """Trunk columns: peaks of the column profile of the lowest part of the mask.
+                ) -> tuple[int, list[int], int, int]:
+    """Trunk columns: peaks of the column profile of the lowest part of the mask's vertical structures.
+
+    Only vertical runs at least ``trunk_min_run_m`` long count (the mask opened with a vertical
+    line — for finding trunks only, the mask itself is not opened), so specks of ground or
+    horizontal branches near the bottom cannot pose as trunks.
 
     Parameters
     ----------
@@ -111,13 +116,20 @@ def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilte
     trunk_columns : list of int
         Columns of every trunk found (target included).
     lowest_row : int
-        The lowest row of the mask (near the trunk base).
+        The lowest row of the mask's vertical structures (near the trunk base).
+    band_top : int
+        The top row of the band where the trunks were found (their bases lie within it).
     """
+    import cv2
     from scipy import ndimage, signal
 
+    run = max(3, int(round(config.trunk_min_run_m * pixels_per_m)))
+    vertical = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((run, 1), np.uint8)).astype(bool)
+    if vertical.any():
+        mask = vertical
     rows = np.nonzero(mask.any(axis=1))[0]
     if rows.size == 0:
-        return mask.shape[1] // 2, [mask.shape[1] // 2], mask.shape[0] - 1
+        return mask.shape[1] // 2, [mask.shape[1] // 2], mask.shape[0] - 1, mask.shape[0] - 1
     top, bottom = rows[0], rows[-1]
     band_top = int(bottom - config.trunk_rows_fraction * (bottom - top + 1))
     profile = mask[band_top: bottom + 1].sum(axis=0).astype(np.float64)
@@ -127,7 +139,7 @@ def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilte
     if peaks.size == 0:
         peaks = np.array([int(np.argmax(profile))])
     target = int(peaks[np.argmin(np.abs(peaks - (mask.shape[1] - 1) / 2))])
-    return target, [int(p) for p in peaks], int(bottom)
+    return target, [int(p) for p in peaks], int(bottom), band_top
 
 
 def _pool(mask: np.ndarray, depth_m: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
@@ -160,8 +172,8 @@ def wire_mask(mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilter
     Thin pixels (farther than ``max_wire_width_m`` / 2 from any thick structure's core) vote in
     a standard Hough transform restricted to lines within ``max_wire_tilt_deg`` of the image rows;
     lines with at least ``min_wire_length_m`` worth of votes are wires. Along each line only runs
-    of thin pixels at least ``min_wire_length_m`` / 5 long are dropped (short specks that happen
-    to lie on the line stay).
+    of thin pixels at least ``min_wire_run_fraction`` x ``min_wire_length_m`` long are dropped
+    (short specks that happen to lie on the line stay).
     """
     import cv2
 
@@ -184,7 +196,7 @@ def wire_mask(mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilter
                  (int(round(x0 + reach * dx)), int(round(y0 + reach * dy))), 1, 3)
     candidate = (thin & along_lines.astype(bool)).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
-    long_runs = stats[:, cv2.CC_STAT_WIDTH] >= length_px / 5
+    long_runs = stats[:, cv2.CC_STAT_WIDTH] >= length_px * config.min_wire_run_fraction
     long_runs[0] = False
     return long_runs[labels]
 
@@ -200,17 +212,19 @@ def _offset_view(image: np.ndarray, dr: int, dc: int, span: tuple[int, int]) -> 
     return image[dr: dr + height - span_r, first_col: first_col + width - abs(span_c)]
 
 
-def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, max_step: float, max_gap_px: int):
+def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, max_step: float, max_gap_px: int,
+                   removed: np.ndarray):
     """Sparse graph of clusters that touch without a depth step, weighted by centroid distance.
 
     Two pixels touch when they are 8-neighbours, or when they lie up to ``max_gap_px`` + 1 apart
     along a row, column or diagonal and every pixel between them is nearer to the camera (an
-    occluder: a branch crossing in front must not cut the trunk behind it in two).
+    occluder: a branch crossing in front must not cut the trunk behind it in two) or was
+    ``removed`` (a trellis wire).
     """
     from scipy import sparse
 
     pairs = []
-    in_gap_depth = np.where(np.isfinite(depth), depth, np.inf)
+    in_gap_depth = np.where(removed, -np.inf, np.where(np.isfinite(depth), depth, np.inf))
     for ur, uc in ((0, 1), (1, -1), (1, 0), (1, 1)):
         for step in range(1, max_gap_px + 2):
             span = (ur * step, uc * step)
@@ -230,7 +244,7 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
 
 
 def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree_depth_m: float, *,
-                     up_camera: np.ndarray = (0.0, -1.0, 0.0), trust_depthless: bool = False,
+                     trust_depthless: bool = False,
                      config: NeighbourFilterConfig = NeighbourFilterConfig(), debug: bool = False) -> StageResult:
     """Keep the target tree's K-means clusters; drop neighbouring trees (see the module notes).
 
@@ -243,9 +257,6 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
         Mask after the previous stage.
     tree_depth_m : float
         Depth of the target tree (from the distance stage).
-    up_camera : (3,) array
-        Up direction in the camera frame (the ground plane's normal): distances to a trunk are
-        measured across it.
     trust_depthless : bool
         Follow the nearest pixel with depth at any distance (the input is a prior mask that
         vouches for its pixels without depth), not only within ``max_depthless_reach_m``.
@@ -266,7 +277,7 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     mask = np.asarray(mask, dtype=bool)
     depth_m = np.asarray(depth_m, dtype=np.float32)
     pixels_per_m = camera.fx / tree_depth_m
-    target_column, trunk_columns, lowest_row = find_trunks(mask, pixels_per_m, config=config)
+    target_column, trunk_columns, lowest_row, band_top = find_trunks(mask, pixels_per_m, config=config)
     info = {"enabled": config.enabled, "target_trunk_column_px": target_column, "trunk_columns_px": trunk_columns,
             "lowest_row_px": lowest_row}
     if not config.enabled or not mask.any():
@@ -288,29 +299,19 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     label_image = np.full(small_mask.shape, -1, dtype=np.int64)
     label_image[rows, cols] = labels
     max_gap_px = int(round(config.max_occlusion_gap_m / metres_per_cell))
-    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px)
+    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px, wires)
 
     # Trunk seeds: clusters of the lowest band near each trunk column; border seeds: clusters on
     # the left/right image edge. Each group gets its own shortest-path distances.
-    trunk_half_width = max(1, int(round(0.5 * config.trunk_smoothing_m * pixels_per_m / block)))
-    band_top = int((lowest_row - config.trunk_rows_fraction * (lowest_row - np.nonzero(mask.any(axis=1))[0][0])) / block)
-    centres_camera = np.stack([(centres[:, 0] / metres_per_cell * block - camera.cx) / camera.fx * centres[:, 2],
-                               (centres[:, 1] / metres_per_cell * block - camera.cy) / camera.fy * centres[:, 2],
-                               centres[:, 2]], axis=1)
-    up = np.asarray(up_camera, dtype=np.float64) / np.linalg.norm(up_camera)
     groups: list[tuple[str, np.ndarray]] = []
     scores = []
+    trunk_half_width = max(1, int(round(0.5 * config.trunk_smoothing_m * pixels_per_m / block)))
     for column in trunk_columns:
         c = column // block
-        seeds = label_image[band_top:, max(0, c - trunk_half_width): c + trunk_half_width + 1]
+        seeds = label_image[band_top // block:, max(0, c - trunk_half_width): c + trunk_half_width + 1]
         seeds = np.unique(seeds[seeds >= 0])
         groups.append(("target" if column == target_column else "neighbour", seeds))
-        if len(seeds) == 0:
-            scores.append(np.full(n_clusters, np.inf))
-            continue
-        offset = centres_camera - np.median(centres_camera[seeds], axis=0)
-        horizontal = np.linalg.norm(offset - (offset @ up)[:, None] * up, axis=1)
-        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.trunk_distance_weight * horizontal)
+        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) if len(seeds) else np.full(n_clusters, np.inf))
     for edge in (label_image[:, 0], label_image[:, -1]):
         seeds = np.unique(edge[edge >= 0])
         groups.append(("border", seeds))

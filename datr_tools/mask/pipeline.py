@@ -15,6 +15,7 @@ ablation. A frame that comes with a mask (DATR's RGBA) starts from it when ``use
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -27,7 +28,7 @@ from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.frames import Capture
 from datr_tools.mask.cleanup import CleanupConfig, clean_up
 from datr_tools.mask.distance import DistanceFilterConfig, distance_filter
-from datr_tools.mask.ground import GroundFilterConfig, expected_up, ground_filter
+from datr_tools.mask.ground import GroundFilterConfig, ground_filter
 from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter
 from datr_tools.mask.outputs import colourise_depth, masked_rgb_on_white, masked_rgba
 from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, sky_mask
@@ -184,25 +185,31 @@ class MaskedCapture:
         }
 
 
+def _timed(function, *args, **kwargs) -> StageResult:
+    """Run a stage and record its wall time (seconds) in its info."""
+    start = time.perf_counter()
+    result = function(*args, **kwargs)
+    return dataclasses.replace(result, info={**result.info, "seconds": round(time.perf_counter() - start, 4)})
+
+
 def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,
                sky_estimator: SkyEstimator | None = None) -> tuple[np.ndarray, tuple[StageResult, ...]]:
-    """Run the five stages; returns the initial mask and each stage's result."""
+    """Run the five stages; returns the initial mask and each stage's result (with its wall time)."""
     height, width = capture.shape
     use_prior = config.use_prior_mask and capture.prior_mask is not None
     initial = capture.prior_mask.copy() if use_prior else np.ones((height, width), dtype=bool)
-    distance = distance_filter(capture.depth_m, initial, config=config.distance, debug=debug)
+    distance = _timed(distance_filter, capture.depth_m, initial, config=config.distance, debug=debug)
     tree_depth = distance.info["tree_depth_m"]
-    sky = sky_mask(capture.rgb, capture.depth_m, capture.camera, distance.mask, config=config.sky,
-                   estimator=sky_estimator, debug=debug)
-    ground = ground_filter(capture.depth_m, capture.camera, sky.mask, config=config.ground, debug=debug)
-    plane = ground.info.get("plane")
-    up = np.asarray(plane[:3]) if plane is not None else expected_up(capture.camera)[0]
-    neighbours = neighbour_filter(capture.depth_m, capture.camera, ground.mask, tree_depth, up_camera=up,
-                                  trust_depthless=use_prior, config=config.neighbours, debug=debug)
+    sky = _timed(sky_mask, capture.rgb, capture.depth_m, capture.camera, distance.mask, config=config.sky,
+                 estimator=sky_estimator, debug=debug)
+    ground = _timed(ground_filter, capture.depth_m, capture.camera, sky.mask, config=config.ground, debug=debug)
+    # A prior mask vouches for its pixels without depth (DATR's sparse cloud-as-depth).
+    neighbours = _timed(neighbour_filter, capture.depth_m, capture.camera, ground.mask, tree_depth,
+                        trust_depthless=use_prior, config=config.neighbours, debug=debug)
     trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
-    sensor_scale = max(capture.shape) / max(ZED_X_MINI_SENSOR_PX)
-    cleanup = clean_up(neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel, pixels_per_m=capture.camera.fx / tree_depth,
-                       sensor_scale=sensor_scale, within=initial if use_prior else None, config=config.cleanup, debug=debug)
+    cleanup = _timed(clean_up, neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel,
+                     pixels_per_m=capture.camera.fx / tree_depth, sensor_scale=max(capture.shape) / max(ZED_X_MINI_SENSOR_PX),
+                     within=initial if use_prior else None, config=config.cleanup, debug=debug)
     return initial, (distance, sky, ground, neighbours, cleanup)
 
 

@@ -143,6 +143,7 @@ def _colour_clusters(colours: np.ndarray, count: int, min_sigma: float) -> tuple
     from datr_tools.mask.kmeans import kmeans
 
     colours = np.asarray(colours, dtype=np.float64)
+    colours = colours[:: max(1, len(colours) // 20000)]  # an even subsample is plenty for a few clusters
     order = np.argsort(colours[:, 0])
     start = colours[order[np.linspace(0, len(order) - 1, count).astype(int)]]
     centres, labels = kmeans(colours, start, 8)
@@ -152,7 +153,11 @@ def _colour_clusters(colours: np.ndarray, count: int, min_sigma: float) -> tuple
 
 def _nearest_cluster_sq(colours: np.ndarray, centres: np.ndarray, spreads: np.ndarray) -> np.ndarray:
     """Squared Mahalanobis distance (diagonal) of each colour to its nearest cluster."""
-    return np.min((((colours[:, None, :] - centres[None]) / spreads[None]) ** 2).sum(axis=-1), axis=1)
+    colours = np.asarray(colours, dtype=np.float32)
+    best = np.full(len(colours), np.inf, dtype=np.float32)
+    for centre, spread in zip(np.asarray(centres, np.float32), np.asarray(spreads, np.float32)):
+        np.minimum(best, (((colours - centre) / spread) ** 2).sum(axis=1), out=best)
+    return best
 
 
 # Colour look-up: 6 bits per RGB channel, so a decision is made once per colour, not per pixel.
@@ -228,7 +233,10 @@ class ColourSkyEstimator:
         near_colours = lab_small[near]
         near_colours = near_colours[_nearest_cluster_sq(near_colours, sky_centres, sky_spreads) > tolerance_sq]
 
-        table_lab = lab_colours(_lut_colours())
+        # Decide once per colour present in the frame (6 bits per channel), then look it up.
+        index = _lut_index(rgb)
+        present = np.nonzero(np.bincount(index.ravel(), minlength=2 ** (3 * _LUT_BITS)))[0]
+        table_lab = lab_colours(_lut_colours()[present])
         sky_sq = _nearest_cluster_sq(table_lab, sky_centres, sky_spreads)
         odds = np.ones(len(table_lab), dtype=np.float32)
         if len(near_colours) >= 10 * config.foreground_clusters:
@@ -238,9 +246,10 @@ class ColourSkyEstimator:
             odds[inside] = 1.0 / (1.0 + np.exp(np.clip((sky_sq[inside] - fg_sq) / 2, -50, 50)))
         else:
             fg_centres = np.zeros((0, 3))
-        without_depth = np.where(sky_sq <= tolerance_sq, odds, 0).astype(np.float32)
-        with_depth = np.where(sky_sq <= config.colour_tolerance_with_depth_sigma**2, odds, 0).astype(np.float32)
-        index = _lut_index(rgb)
+        without_depth = np.zeros(2 ** (3 * _LUT_BITS), dtype=np.float32)
+        with_depth = np.zeros(2 ** (3 * _LUT_BITS), dtype=np.float32)
+        without_depth[present] = np.where(sky_sq <= tolerance_sq, odds, 0)
+        with_depth[present] = np.where(sky_sq <= config.colour_tolerance_with_depth_sigma**2, odds, 0)
         probability = np.where(np.isfinite(depth_m), with_depth[index], without_depth[index])
         self.last_details.update({"sky_found": True, "sky_lab_centres": np.round(sky_centres, 1).tolist(),
                                   "foreground_lab_centres": np.round(fg_centres, 1).tolist()})

@@ -1,0 +1,67 @@
+"""Speed of background removal on a full-resolution (1920x1200) frame, stage by stage.
+
+    python benchmarks/bench_mask.py [--repeats 5] [--synth-tree DIR/<tree_id>]
+
+Without --synth-tree, one synthetic tree is rendered at full resolution (``datr synth --scale 1``)
+into a temporary folder. Times are wall clock and process CPU, median over the repeats after
+one warm-up run (imports, first allocations); reading the frame and writing the outputs are
+timed apart. The load average is printed because the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--synth-tree", type=Path, help="a datr synth tree folder (full resolution) to reuse")
+    parser.add_argument("--seed", type=int, default=4242)
+    args = parser.parse_args()
+
+    from datr_tools.cli import main as datr
+    from datr_tools.io.frames import load_synth_frame
+    from datr_tools.mask.pipeline import STAGES, mask_capture, save_masked_capture
+    from datr_tools.mask.sky import SkyMaskConfig, make_sky_estimator
+
+    with tempfile.TemporaryDirectory() as scratch:
+        tree = args.synth_tree
+        if tree is None:
+            datr(["synth", "--trees", "1", "--seed", str(args.seed), "--scale", "1.0", "--out", scratch])
+            tree = next(p for p in Path(scratch).iterdir() if (p / "frames").is_dir())
+        start = time.perf_counter()
+        capture = load_synth_frame(tree, 0)
+        read_s = time.perf_counter() - start
+        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; frame {capture.shape[1]}x{capture.shape[0]} ({tree.name})")
+        estimator = make_sky_estimator(SkyMaskConfig())
+        mask_capture(capture, sky_estimator=estimator)  # warm-up
+        walls, cpus, stage_seconds = [], [], {name: [] for name in STAGES}
+        for _ in range(args.repeats):
+            wall, cpu = time.perf_counter(), time.process_time()
+            masked = mask_capture(capture, sky_estimator=estimator)
+            walls.append(time.perf_counter() - wall)
+            cpus.append(time.process_time() - cpu)
+            for stage in masked.stages:
+                stage_seconds[stage.name].append(stage.info["seconds"])
+        start = time.perf_counter()
+        save_masked_capture(masked, Path(scratch) / "out")
+        write_s = time.perf_counter() - start
+    print(f"mask_capture: median {statistics.median(walls) * 1000:.0f} ms wall, {statistics.median(cpus) * 1000:.0f} ms CPU "
+          f"(min {min(walls) * 1000:.0f}, max {max(walls) * 1000:.0f} ms wall, n={len(walls)})")
+    for name, seconds in stage_seconds.items():
+        print(f"  {name:<11} median {statistics.median(seconds) * 1000:6.0f} ms wall")
+    others = statistics.median(walls) - sum(statistics.median(s) for s in stage_seconds.values())
+    print(f"  {'outputs':<11} median {others * 1000:6.0f} ms wall (cloud, tree frame, colourised depth)")
+    print(f"reading the frame {read_s * 1000:.0f} ms; writing the outputs {write_s * 1000:.0f} ms")
+    print(f"peak memory (max RSS): {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
