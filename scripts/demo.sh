@@ -14,3 +14,10 @@ TREE=$(ls -d "$OUT"/synth/r2s_2024_0000)
 echo "[demo] synthetic tree:     $TREE  (tree.ply, skeleton.json, traits.json, manifest.json)"
 echo "[demo] frames:             $TREE/frames  (rgb_, depth_ [uint16 mm], labels_, camera_, cloud_ XXXX)"
 "$PYTHON" -c "import json,sys; t=json.load(open(sys.argv[1])); print('[demo] ground truth:      ', {k: round(t[k], 3) if isinstance(t[k], float) else t[k] for k in ('trunk_diameter_cm', 'branch_count', 'tree_height_m')})" "$TREE/traits.json"
+
+# Traits: the real DATR field cloud (millimetres, camera frame) and the synthetic tree's mesh
+#    into one spreadsheet, with each tree's digital twin (QSM mesh, skeleton JSON/PLY).
+"$PYTHON" -m datr_tools traits sample_data/field_tree/point/frame_00001.ply --units mm --tree-id field_frame_00001 \
+    --out "$OUT/traits.xlsx" --export "$OUT/twins"
+"$PYTHON" -m datr_tools traits "$TREE/tree.ply" --units m --tree-id r2s_2024_0000 --out "$OUT/traits.xlsx" --export "$OUT/twins"
+echo "[demo] traits:             $OUT/traits.xlsx  (sheets trees, branches, variables, run); twins in $OUT/twins/"

@@ -278,7 +278,8 @@ def _chains(children, centres, reach, top, alive, continues, root) -> list[dict]
         while True:
             node = pieces[-1]
             kids = [k for k in children[node] if alive[k]]
-            ahead = [k for k in kids if continues[k]]
+            # the trunk goes on to the tree's top even across an occlusion gap it is not aimed at
+            ahead = kids if is_trunk else [k for k in kids if continues[k]]
             if not ahead:
                 queue.extend((kid, index, node) for kid in kids)
                 break

@@ -13,8 +13,8 @@ by more than ``width_tolerance`` the width is used.
 One slice can be spoiled: a branch leaving at that height, or a branch in front of the trunk
 hiding it from the camera. So slices are fitted every ``step_cm`` within ``window_cm`` of the
 measuring height (the trunk's taper over a few centimetres is well under a millimetre), the
-fits that cover too short an arc or hold too few inliers are dropped, and the trunk diameter
-is the median of the rest. The fit shown (:class:`TrunkFit`) is the one nearest the measuring
+fits that cover too short an arc, hold too few inliers or a much smaller share of inliers than
+the best slice are dropped, and the trunk diameter is the median of the rest. The fit shown (:class:`TrunkFit`) is the one nearest the measuring
 height among those within 2 % of that median.
 """
 
@@ -65,6 +65,11 @@ class TrunkFitConfig:
         visible half of the trunk (and so the circle) but hardly moves its silhouette.
     width_percentile : float
         The chord width runs between these percentiles of the points along the arc's major axis.
+    width_band_fraction : float
+        ... of the points within this fraction of the radius from the fitted circle.
+    relative_inlier_fraction : float
+        Slices whose inlier share is below this fraction of the best slice's are left out of
+        the median (a branch leaving there, or hiding the trunk).
     max_trials : int
         RANSAC iterations.
     model : {"circle", "ellipse"}
@@ -86,6 +91,8 @@ class TrunkFitConfig:
     clean_inlier_fraction: float = 0.8
     width_tolerance: float = 0.1
     width_percentile: float = 1.0
+    width_band_fraction: float = 0.3
+    relative_inlier_fraction: float = 0.5
     max_trials: int = 200
     model: str = "circle"
     seed: int = 0
@@ -201,6 +208,15 @@ def _fit_slice(xy: np.ndarray, search_m: float, config: TrunkFitConfig):
                             is_model_valid=plausible, rng=config.seed)
     if model is None or inliers is None or inliers.sum() < config.min_inliers:
         return None
+    # on an arc much cleaner than the RANSAC band, refit on the points within 3 robust sigmas:
+    # this drops the points just inside the surface (a branch's base, a mesh's inner faces)
+    residuals = np.abs(model.residuals(xy))
+    sigma = 1.4826 * float(np.median(residuals[inliers]))
+    tight = residuals <= max(3 * sigma, 0.1 * config.residual_mm / 1000)
+    if sigma < config.residual_mm / 4000 and config.min_inliers <= tight.sum() < inliers.sum():
+        refined = (CircleModel if circle else EllipseModel).from_estimate(xy[tight])
+        if refined and plausible(refined):
+            model, inliers = refined, tight
     return np.asarray(model.center, dtype=np.float64), radius_of(model), inliers, model.residuals(xy[inliers])
 
 
@@ -254,15 +270,20 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
         coverage = _arc_coverage_deg(xy[inliers] - centre)
         if coverage < config.min_arc_deg:
             continue
-        width = _chord_width(xy, config.width_percentile)
+        # the width of the points about the circle (a band, for noisy arcs), not of a branch leaving there
+        band = np.abs(np.linalg.norm(xy - centre, axis=1) - radius) <= max(config.width_band_fraction * radius, config.residual_mm / 1000)
+        width = _chord_width(xy[band], config.width_percentile)
         clean = inliers.mean() >= config.clean_inlier_fraction
         ring = coverage >= config.full_ring_deg or clean or abs(2 * radius - width) <= config.width_tolerance * width
         diameter = 2 * radius if ring else width
         diameters[key] = 100 * diameter
-        fits.append({"offset": offset, "xy": xy, "centre": centre, "radius": radius, "inliers": inliers,
+        fits.append({"offset": offset, "xy": xy, "centre": centre, "radius": radius, "inliers": inliers, "fraction": float(inliers.mean()),
                      "residuals": residuals, "coverage": coverage, "diameter": diameter, "circle": ring})
     if not fits:
         raise DatrInputError(f"no slice within {config.window_cm:g} cm of {100 * height_m:.0f} cm gives a trunk circle fit")
+    # slices spoilt by a branch leaving (or hiding the trunk) have a smaller share of points on their circle
+    best = max(f["fraction"] for f in fits)
+    fits = [f for f in fits if f["fraction"] >= config.relative_inlier_fraction * best]
     median = float(np.median([f["diameter"] for f in fits]))
     # show the slice nearest the measuring height among those close to the median
     shown = min(fits, key=lambda f: (abs(f["diameter"] - median) > 0.02 * median, abs(f["offset"]), abs(f["diameter"] - median)))
