@@ -239,3 +239,24 @@ def _markdown_table(table) -> str:
         lines.append(f"| {row.ablation} | {label} | {row.frames} | {row.iou:.3f} | {row.precision:.3f} | "
                      f"{row.recall:.3f} | {row.thin_recall:.3f} | {delta} |")
     return "\n".join(lines)
+
+
+def agreement_where_depth(predicted: np.ndarray, reference: np.ndarray, depth_m: np.ndarray) -> dict:
+    """Compare a mask with a reference mask (e.g. DATR's own alpha mask) on the pixels with depth.
+
+    A frame whose only depth is a projected cloud (DATR's release) has depth on part of its
+    reference mask only; masks made from depth can be judged there, and the reference pixels
+    without any depth show what depth alone cannot see.
+
+    Returns
+    -------
+    dict
+        ``reference_px``, ``reference_with_depth_fraction``, and on pixels with depth:
+        ``iou``, ``precision``, ``recall`` of ``predicted`` against ``reference``.
+    """
+    with_depth = np.isfinite(depth_m)
+    reference = np.asarray(reference, dtype=bool)
+    score = score_mask(np.asarray(predicted, dtype=bool) & with_depth, reference & with_depth)
+    return {"reference_px": int(reference.sum()),
+            "reference_with_depth_fraction": float((reference & with_depth).sum() / max(reference.sum(), 1)),
+            "iou": score.iou, "precision": score.precision, "recall": score.recall}

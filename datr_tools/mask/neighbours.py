@@ -277,7 +277,8 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     mask = np.asarray(mask, dtype=bool)
     depth_m = np.asarray(depth_m, dtype=np.float32)
     pixels_per_m = camera.fx / tree_depth_m
-    target_column, trunk_columns, lowest_row, band_top = find_trunks(mask, pixels_per_m, config=config)
+    # Trunks are looked for among pixels with depth: a frame's depthless background must not pose as one.
+    target_column, trunk_columns, lowest_row, band_top = find_trunks(mask & np.isfinite(depth_m), pixels_per_m, config=config)
     info = {"enabled": config.enabled, "target_trunk_column_px": target_column, "trunk_columns_px": trunk_columns,
             "lowest_row_px": lowest_row}
     if not config.enabled or not mask.any():
