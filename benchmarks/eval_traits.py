@@ -11,6 +11,10 @@ declared), and the extracted traits are compared with the ground truth:
   (``remesh``), denser and sparser sampling (``dense``, ``sparse``), 2 mm Gaussian noise
   (``noisy``), and the single side seen from 2.5 m with 3 mm noise (``side_noisy``).
 
+``--seed-skeletons`` evaluates instead the five real AppleQSM seed skeletons (raw: leaning
+trunks, zig-zag branches, branches at the measuring height) meshed by another mesher — the
+cylinder-frustum QSM mesher of ``datr_tools.export`` with 16 sides — under the same conditions.
+
 Run ``python benchmarks/eval_traits.py --trees 10`` (add ``--variants all`` for every condition).
 """
 
@@ -87,33 +91,53 @@ def variant_cloud(tree, variant: str, *, n_points: int, rng: np.random.Generator
     raise ValueError(f"unknown variant {variant!r}")
 
 
+def _evaluate_tree(tree, seed: int, variants, n_points: int, config: ExtractionConfig) -> list[dict]:
+    rows = []
+    truth = tree.traits
+    for variant in variants:
+        rng = np.random.default_rng([seed, len(variant)])
+        points = variant_cloud(tree, variant, n_points=n_points, rng=rng)
+        start = time.perf_counter()
+        try:
+            found = extract_traits(points, config=config).traits
+            estimate = (found.trunk_diameter_cm, found.branch_count, found.tree_height_m)
+        except Exception as error:  # report a failed tree, keep evaluating the others
+            print(f"tree {seed} {variant}: extraction failed: {error}", file=sys.stderr)
+            estimate = (np.nan, np.nan, np.nan)
+        rows.append({
+            "seed": seed, "mode": tree.mode, "variant": variant, "points": len(points),
+            "trunk_true_cm": truth.trunk_diameter_cm, "trunk_cm": estimate[0],
+            "branches_true": truth.branch_count, "branches": estimate[1],
+            "height_true_m": truth.tree_height_m, "height_m": estimate[2],
+            "seconds": time.perf_counter() - start,
+        })
+        print(f"tree {seed} ({tree.mode}) {variant:12s} {len(points):7d} pts  trunk {truth.trunk_diameter_cm:5.2f} -> {estimate[0]:5.2f} cm"
+              f"  branches {truth.branch_count:3d} -> {estimate[1]:3.0f}  height {truth.tree_height_m:4.2f} -> {estimate[2]:4.2f} m"
+              f"  {rows[-1]['seconds']:.1f} s", flush=True)
+    return rows
+
+
 def evaluate(n_trees: int, *, seed_start: int, variants, n_points: int, config: ExtractionConfig, tree_config: TreeConfig) -> pd.DataFrame:
     """One row per (tree, variant): ground truth, estimates, errors and seconds."""
     rows = []
     for k in range(n_trees):
-        seed = seed_start + k
-        tree = generate_tree(seed, tree_config)
-        truth = tree.traits
-        for variant in variants:
-            rng = np.random.default_rng([seed, len(variant)])
-            points = variant_cloud(tree, variant, n_points=n_points, rng=rng)
-            start = time.perf_counter()
-            try:
-                found = extract_traits(points, config=config).traits
-                estimate = (found.trunk_diameter_cm, found.branch_count, found.tree_height_m)
-            except Exception as error:  # report a failed tree, keep evaluating the others
-                print(f"tree {seed} {variant}: extraction failed: {error}", file=sys.stderr)
-                estimate = (np.nan, np.nan, np.nan)
-            rows.append({
-                "seed": seed, "mode": tree.mode, "variant": variant, "points": len(points),
-                "trunk_true_cm": truth.trunk_diameter_cm, "trunk_cm": estimate[0],
-                "branches_true": truth.branch_count, "branches": estimate[1],
-                "height_true_m": truth.tree_height_m, "height_m": estimate[2],
-                "seconds": time.perf_counter() - start,
-            })
-            print(f"tree {seed} ({tree.mode}) {variant:12s} {len(points):7d} pts  trunk {truth.trunk_diameter_cm:5.2f} -> {estimate[0]:5.2f} cm"
-                  f"  branches {truth.branch_count:3d} -> {estimate[1]:3.0f}  height {truth.tree_height_m:4.2f} -> {estimate[2]:4.2f} m"
-                  f"  {rows[-1]['seconds']:.1f} s", flush=True)
+        rows += _evaluate_tree(generate_tree(seed_start + k, tree_config), seed_start + k, variants, n_points, config)
+    return pd.DataFrame(rows)
+
+
+def evaluate_seed_skeletons(*, variants, n_points: int, config: ExtractionConfig, sides: int = 16) -> pd.DataFrame:
+    """:func:`evaluate` on the real seed skeletons meshed as cylinder frustums (QSM mesher)."""
+    from types import SimpleNamespace
+
+    from datr_tools.export.qsm import qsm_mesh
+    from datr_tools.synth.seeds import load_seed_skeleton, seed_paths
+    from datr_tools.traits.definitions import traits_from_skeleton
+
+    rows = []
+    for k, path in enumerate(seed_paths()):
+        skeleton = load_seed_skeleton(path)
+        tree = SimpleNamespace(skeleton=skeleton, mesh=qsm_mesh(skeleton, sides=sides), traits=traits_from_skeleton(skeleton), mode=path.stem)
+        rows += _evaluate_tree(tree, k, variants, n_points, config)
     return pd.DataFrame(rows)
 
 
@@ -144,11 +168,15 @@ def main(argv=None) -> int:
     parser.add_argument("--points", type=int, default=100_000, help="points of the complete clouds")
     parser.add_argument("--variants", default=",".join(MAIN_VARIANTS), help=f"comma list, or 'all' ({', '.join(ALL_VARIANTS)})")
     parser.add_argument("--mode", default="mixed", help="TreeConfig.mode of the synthetic trees")
+    parser.add_argument("--seed-skeletons", action="store_true", help="the five real seed skeletons, meshed as 16-sided cylinder frustums")
     parser.add_argument("--csv", type=Path, help="also write the per-tree results here")
     args = parser.parse_args(argv)
     variants = ALL_VARIANTS if args.variants == "all" else tuple(v.strip() for v in args.variants.split(","))
-    results = evaluate(args.trees, seed_start=args.seed_start, variants=variants, n_points=args.points,
-                       config=ExtractionConfig(), tree_config=TreeConfig(mode=args.mode))
+    if args.seed_skeletons:
+        results = evaluate_seed_skeletons(variants=variants, n_points=args.points, config=ExtractionConfig())
+    else:
+        results = evaluate(args.trees, seed_start=args.seed_start, variants=variants, n_points=args.points,
+                           config=ExtractionConfig(), tree_config=TreeConfig(mode=args.mode))
     if args.csv:
         results.to_csv(args.csv, index=False)
     summary = summarise(results)

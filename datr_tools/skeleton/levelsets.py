@@ -255,6 +255,7 @@ def _build_skeleton(points, piece, parent_piece, bridged, geodesic, config) -> S
             continues[node] = _ray_distance(centres[node], -direction[node], centres[parent])[0] <= radii[parent] + margin
     chains = _chains(children, centres, reach, top, alive, continues, root)
     chains = _reattach_to_trunk(chains, centres, radii, direction, bridged, margin, config.max_gap_cm / 100)
+    chains = _drop_trunk_fragments(chains, centres, radii, bridged, margin)
     return _emit(points, piece, chains, centres, radii, direction, beyond, geodesic)
 
 
@@ -316,6 +317,30 @@ def _reattach_to_trunk(chains: list[dict], centres, radii, direction, bridged, m
             if len(hits):
                 chain["parent"], chain["attachment"] = 0, int(trunk[hits[np.argmin(off_ray[hits])]])
     return chains
+
+
+def _drop_trunk_fragments(chains: list[dict], centres, radii, bridged, margin_m: float) -> list[dict]:
+    """Remove side chains reached across a gap that lie along the trunk: pieces of a trunk hidden
+    in part (behind a branch), not branches. Their own side chains hang from the trunk instead."""
+    trunk = np.array(chains[0]["pieces"])
+    dropped = set()
+    for index, chain in enumerate(chains[1:], start=1):
+        if chain["parent"] != 0 or not bridged[chain["pieces"][0]]:
+            continue
+        distance = np.linalg.norm(centres[chain["pieces"]][:, None, :] - centres[trunk][None, :, :], axis=2)
+        nearest = np.argmin(distance, axis=1)
+        if np.all(distance[np.arange(len(nearest)), nearest] <= radii[trunk[nearest]] + margin_m):
+            dropped.add(index)
+    if not dropped:
+        return chains
+    kept = [c for i, c in enumerate(chains) if i not in dropped]
+    renumber = {old: new for new, old in enumerate(i for i in range(len(chains)) if i not in dropped)}
+    for chain in kept[1:]:
+        if chain["parent"] in dropped:
+            nearest = int(np.argmin(np.linalg.norm(centres[trunk] - centres[chain["attachment"]], axis=1)))
+            chain["parent"], chain["attachment"] = 0, int(trunk[nearest])
+        chain["parent"] = renumber[chain["parent"]]
+    return kept
 
 
 def _emit(points, piece, chains, centres, radii, direction, beyond, geodesic) -> SkeletonResult:
