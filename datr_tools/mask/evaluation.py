@@ -234,7 +234,10 @@ def _markdown_table(table) -> str:
     lines = ["| ablation | stage | frames | IoU | precision | recall | thin-branch recall | ΔIoU |",
              "|---|---|---|---|---|---|---|---|"]
     for row in table.itertuples(index=False):
-        label = f"+ {row.stage}" if row.ablation == "cumulative" else f"all but {row.stage}"
+        if row.ablation == "cumulative":
+            label = "no stage (input)" if row.stage == "input" else f"+ {row.stage}"
+        else:
+            label = f"all but {row.stage}"
         delta = "" if row.delta_iou != row.delta_iou else f"{row.delta_iou:+.3f}"
         lines.append(f"| {row.ablation} | {label} | {row.frames} | {row.iou:.3f} | {row.precision:.3f} | "
                      f"{row.recall:.3f} | {row.thin_recall:.3f} | {delta} |")

@@ -1,8 +1,19 @@
-"""K-means by Lloyd iterations from given centres (deterministic; a k-d tree assigns)."""
+"""K-means by Lloyd iterations from given centres (deterministic)."""
 
 from __future__ import annotations
 
 import numpy as np
+
+
+def _nearest(features: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Index of each feature's nearest centre: brute force for a few centres, a k-d tree for many."""
+    if len(centres) <= 64:
+        from scipy.cluster.vq import vq
+
+        return vq(features, centres)[0]
+    from scipy.spatial import cKDTree
+
+    return cKDTree(centres).query(features)[1]
 
 
 def kmeans(features: np.ndarray, centres: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
@@ -22,17 +33,15 @@ def kmeans(features: np.ndarray, centres: np.ndarray, iterations: int) -> tuple[
     labels : ndarray, shape (N,), int
         Index of each feature's centre.
     """
-    from scipy.spatial import cKDTree
-
     features = np.asarray(features, dtype=np.float64)
     centres = np.asarray(centres, dtype=np.float64)
     for _ in range(iterations):
-        labels = cKDTree(centres).query(features)[1]
+        labels = _nearest(features, centres)
         counts = np.bincount(labels, minlength=len(centres))
         used = counts > 0
         sums = np.stack([np.bincount(labels, weights=features[:, k], minlength=len(centres)) for k in range(features.shape[1])], axis=1)
         centres = sums[used] / counts[used, None]
-    labels = cKDTree(centres).query(features)[1]
+    labels = _nearest(features, centres)
     used = np.bincount(labels, minlength=len(centres)) > 0
     renumber = np.cumsum(used) - 1
     return centres[used], renumber[labels]

@@ -80,7 +80,7 @@ class NeighbourFilterConfig:
     kmeans_iterations: int = 6
     max_depth_step_m: float = 0.06
     max_occlusion_gap_m: float = 0.05
-    border_seed_distance_m: float = 5.0
+    border_seed_distance_m: float = 1.0
     max_lateral_offset_m: float = 0.5
     max_depthless_reach_m: float = 0.01
     trunk_rows_fraction: float = 0.2
