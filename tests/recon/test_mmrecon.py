@@ -159,3 +159,11 @@ def test_bad_inputs_name_the_problem(view):
     with pytest.raises(DatrInputError, match="variant"):
         preset("tiny", variant="nerf")
     assert voxel_downsample(np.zeros((0, 3)), 0.01).shape == (0, 3)
+
+
+def test_sparse_completions_are_densified_by_further_draws(view, tiny_run):
+    model = load_model(tiny_run[0])
+    one = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=0)
+    dense = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=len(one.points_m) + 1)
+    assert len(dense.points_m) > len(one.points_m)
+    assert dense.observed.sum() == one.observed.sum()  # observed points are kept once

@@ -16,7 +16,7 @@ import numpy as np
 
 from datr_tools.camera import Camera
 from datr_tools.errors import DatrInputError
-from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
+from datr_tools.recon.mmrecon.inference import CanonicalSample, point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import prepare_inputs
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.scale import retrieve_scale
@@ -55,9 +55,24 @@ class MMReconResult:
     seconds: float = 0.0
 
 
+MIN_POINTS = 8192
+
+
+def _dense_completion(model: MMRecon, inputs, seed: int, min_points: int, device: str) -> CanonicalSample:
+    sample = sample_completion(model, inputs, seed=seed, device=device)
+    points, observed = [sample.points], [sample.observed]
+    for extra in range(1, 8):
+        if sum(len(p) for p in points) >= min_points:
+            break
+        more = sample_completion(model, inputs, seed=seed + 1000 * extra, device=device)
+        points.append(more.points[~more.observed])
+        observed.append(np.zeros((~more.observed).sum(), bool))
+    return CanonicalSample(np.concatenate(points), np.concatenate(observed))
+
+
 def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, camera: Camera,
                      partial_points_m: np.ndarray, *, camera_to_tree: np.ndarray | None = None, samples: int = 1,
-                     seed: int = 0, device: str = "cpu") -> MMReconResult:
+                     seed: int = 0, min_points: int = MIN_POINTS, device: str = "cpu") -> MMReconResult:
     """Complete one masked view with a trained model.
 
     Parameters
@@ -78,6 +93,9 @@ def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask:
         Its rotation turns the clouds upright for the heights (default: ``camera.pose``).
     samples : int
         K completions; their spread is the uncertainty.
+    min_points : int
+        A completion with fewer points gets the generated points of further draws added
+        (seeds ``seed + 1000 k + j``) until it has this many.
     seed : int
         Seed of sample 0 (sample k uses ``seed + k``).
     """
@@ -89,7 +107,7 @@ def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask:
         raise DatrInputError(f"the partial cloud has {len(partial)} valid points: too few for the scale retrieval")
     start = time.perf_counter()
     inputs = prepare_inputs(rgb, mask, camera, partial, model.config, depth_m=depth_m)
-    canonical = [sample_completion(model, inputs, seed=seed + k, device=device) for k in range(samples)]
+    canonical = [_dense_completion(model, inputs, seed + k, min_points, device) for k in range(samples)]
     upright = np.asarray(camera.pose if camera_to_tree is None else camera_to_tree, np.float64)[:3, :3]
     retrieved = retrieve_scale(canonical[0].points @ upright.T, reference_m=partial @ upright.T)
     samples_m = [retrieved.scale * c.points.astype(np.float64) for c in canonical]

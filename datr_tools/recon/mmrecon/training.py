@@ -8,6 +8,7 @@ and ``checkpoints/step_NNNNNN.pt`` snapshots. Everything loads with ``weights_on
 from __future__ import annotations
 
 import json
+import signal
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -226,11 +227,16 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
     rng = np.random.default_rng(seed + step)
     started = time.time()
     views: dict[int, CachedView] = {}
+    stop = []  # SIGTERM ends the run at the next step boundary, with a checkpoint
+    previous_handler = signal.signal(signal.SIGTERM, lambda *_: stop.append(True)) if _main_thread() else None
     log = open(out / "train_log.jsonl", "a")
     try:
         while step < config.steps:
             if time_limit_s is not None and time.time() - started > time_limit_s:
                 progress(f"time limit reached at step {step}")
+                break
+            if stop:
+                progress(f"stopped (SIGTERM) at step {step}")
                 break
             if step % 20 == 0 or len(views) < config.batch_trees:
                 _grow(views, cache, train_trees, config, make=step % make_view_every == 0 or len(views) < config.batch_trees)
@@ -259,8 +265,16 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
                 _checkpoint(model, optimizer, step, out)
     finally:
         log.close()
+        if previous_handler is not None:
+            signal.signal(signal.SIGTERM, previous_handler)
     _checkpoint(model, optimizer, step, out)
     return out
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 def _grow(views: dict, cache: Path, train_trees: int, config: MMReconConfig, *, make: bool) -> None:

@@ -121,6 +121,27 @@ def summarise_scores(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(table)
 
 
+PAPER_TARGETS = {"cd_l2_m": 0.0246, "trunk_diameter_cm_mae": 0.47, "branch_count_mae": 4.13}
+SUMMARY_COLUMNS = (
+    ("cd_l2_m", "CD-l2 (m)", "{:.4f}"), ("fscore_1cm", "F@1cm", "{:.3f}"), ("gt_uncovered_5cm", "GT > 5 cm", "{:.3f}"),
+    ("trunk_diameter_cm_mae", "trunk MAE (cm)", "{:.2f}"), ("trunk_diameter_cm_mape_pct", "trunk MAPE %", "{:.1f}"),
+    ("branch_count_mae", "branch MAE", "{:.2f}"), ("branch_count_mape_pct", "branch MAPE %", "{:.1f}"),
+    ("generated", "generated pts", "{:.0f}"), ("seconds", "s / tree", "{:.1f}"),
+)
+
+
+def summary_markdown(summary: pd.DataFrame) -> str:
+    """The summary as a Markdown table (with the paper's DATR row on R2S-Val for reference)."""
+    header = "| method | trees | " + " | ".join(title for _, title, _ in SUMMARY_COLUMNS) + " |"
+    lines = [header, "|" + "---|" * (2 + len(SUMMARY_COLUMNS))]
+    for _, row in summary.iterrows():
+        cells = [fmt.format(row[key]) if key in row and pd.notna(row[key]) else "-" for key, _, fmt in SUMMARY_COLUMNS]
+        lines.append(f"| {row['method']} | {int(row['trees'])} | " + " | ".join(cells) + " |")
+    paper = [f"{PAPER_TARGETS[key]}" if key in PAPER_TARGETS else "-" for key, _, _ in SUMMARY_COLUMNS]
+    lines.append("| paper DATR (R2S-Val, 30 trees) | 30 | " + " | ".join(paper) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     """``python -m datr_tools.recon.mmrecon.validate``: score checkpoints on validation trees."""
     import argparse
@@ -141,7 +162,9 @@ def main(argv=None) -> int:
                        progress=lambda row: print(row, flush=True))
     summary = summarise_scores(rows)
     write_csv_atomic(summary, out / "summary.csv")
-    print(summary.to_string())
+    with atomic_path(out / "summary.md") as tmp:
+        tmp.write_text(summary_markdown(summary))
+    print(summary_markdown(summary))
     return 0
 
 
