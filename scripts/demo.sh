@@ -15,6 +15,12 @@ echo "[demo] synthetic tree:     $TREE  (tree.ply, skeleton.json, traits.json, m
 echo "[demo] frames:             $TREE/frames  (rgb_, depth_ [uint16 mm], labels_, camera_, cloud_ XXXX)"
 "$PYTHON" -c "import json,sys; t=json.load(open(sys.argv[1])); print('[demo] ground truth:      ', {k: round(t[k], 3) if isinstance(t[k], float) else t[k] for k in ('trunk_diameter_cm', 'branch_count', 'tree_height_m')})" "$TREE/traits.json"
 
+# 2. Background removal: the synthetic capture view, and DATR's real frame (RGBA + ZED cloud).
+"$PYTHON" -m datr_tools mask --synth-tree "$TREE" --frame 0 --out "$OUT/mask/synth"
+"$PYTHON" -m datr_tools mask --rgb sample_data/field_tree/color/frame_00001.png \
+    --cloud sample_data/field_tree/point/frame_00001.ply --out "$OUT/mask/field"
+echo "[demo] masks:              $OUT/mask/{synth,field}  (mask.png, masked RGB, colourised depth, partial clouds, mask.json)"
+
 # Traits: the real DATR field cloud (millimetres, camera frame) and the synthetic tree's mesh
 #    into one spreadsheet, with each tree's digital twin (QSM mesh, skeleton JSON/PLY).
 "$PYTHON" -m datr_tools traits sample_data/field_tree/point/frame_00001.ply --units mm --tree-id field_frame_00001 \
