@@ -12,7 +12,7 @@ then judged against the capture view (:func:`classify_against_view`):
   into the capture view's depth per pixel, which averages the frames' independent stereo noise
   (the depth-map fusion of KinectFusion-style integration, in the capture view's image);
 - points behind that surface (flanks and backs of branches, parts hidden behind others) are
-  new: they are kept, voxel down-sampled (each voxel's mean);
+  new: they are kept where several frames agree (:func:`supported_voxel_means`), as voxel means;
 - points in front of it, outside its mask, or far from its cloud are not the target tree.
 
 The result, the averaged capture view plus the new points, is cleared of statistical outliers.
@@ -54,8 +54,10 @@ class ZedPlanarConfig:
     max_distance_from_view_m : float
         Points farther than this from the capture view's masked cloud are rejected (whatever
         stands behind the tree, such as the next row, projects into the mask too).
-    voxel_size_mm : float
-        Voxel of the down-sampling of the new points.
+    new_surface_voxel_mm : float
+        Voxel of the new points (those behind the capture view's surface).
+    new_surface_min_frames : int
+        A voxel of new points is kept when at least this many frames put a point in it.
     outlier_neighbours : int
         Neighbours of the final statistical outlier removal (0 skips it).
     outlier_std_ratio : float
@@ -67,13 +69,14 @@ class ZedPlanarConfig:
     free_space_margin_m: float = 0.05
     mask_dilation_px: int = 2
     max_distance_from_view_m: float = 0.10
-    voxel_size_mm: float = 5.0
+    new_surface_voxel_mm: float = 10.0
+    new_surface_min_frames: int = 3
     outlier_neighbours: int = 16
     outlier_std_ratio: float = 2.5
 
     def __post_init__(self):
-        if self.max_frames < 1 or self.voxel_size_mm <= 0 or self.same_surface_m <= 0:
-            raise DatrInputError("zed-planar needs max_frames >= 1, a positive voxel size and a positive same_surface_m")
+        if self.max_frames < 1 or self.new_surface_voxel_mm <= 0 or self.same_surface_m <= 0 or self.new_surface_min_frames < 1:
+            raise DatrInputError("zed-planar needs max_frames >= 1, new_surface_min_frames >= 1, a positive voxel and same_surface_m")
 
 
 def trajectory_mask_config(config):
@@ -129,12 +132,37 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
     return kind, rows, cols
 
 
-def _voxel_mean(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    import open3d as o3d
+def supported_voxel_means(point_sets: list[np.ndarray], voxel_m: float, min_frames: int) -> np.ndarray:
+    """Voxel means of the points of several frames, kept where at least ``min_frames`` frames put
+    a point into the voxel: surface seen again and again survives, stereo noise and what one
+    frame alone saw (a flying pixel, a sliver of background) does not.
 
-    if len(points) == 0:
+    Parameters
+    ----------
+    point_sets : list of ndarray, shape (N_k, 3)
+        One cloud per frame (same frame of reference).
+    voxel_m : float
+        Voxel edge.
+    min_frames : int
+        Distinct frames needed in a voxel.
+
+    Returns
+    -------
+    ndarray, shape (M, 3)
+        Mean of each supported voxel's points.
+    """
+    sizes = [len(p) for p in point_sets]
+    if sum(sizes) == 0:
         return np.zeros((0, 3))
-    return np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)).voxel_down_sample(voxel_m).points)
+    points = np.concatenate(point_sets)
+    frames = np.repeat(np.arange(len(point_sets)), sizes)
+    _, voxel, counts = np.unique(np.floor(points / voxel_m).astype(np.int64), axis=0, return_inverse=True, return_counts=True)
+    voxel = voxel.ravel()
+    pairs = np.unique(np.stack([voxel, frames], axis=1), axis=0)
+    support = np.bincount(pairs[:, 0], minlength=len(counts))
+    sums = np.stack([np.bincount(voxel, weights=points[:, k], minlength=len(counts)) for k in range(3)], axis=1)
+    keep = support >= min_frames
+    return sums[keep] / counts[keep, None]
 
 
 def _remove_outliers(points: np.ndarray, config: ZedPlanarConfig) -> np.ndarray:
@@ -174,7 +202,7 @@ def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool
     averaged = np.full(shape, np.nan)
     np.divide(depth_sum, depth_count, out=averaged, where=valid)
     surface, _ = masked.camera.unproject(averaged, valid)
-    behind = _voxel_mean(np.concatenate(new_points), config.voxel_size_mm / 1000)
+    behind = supported_voxel_means(new_points, config.new_surface_voxel_mm / 1000, config.new_surface_min_frames)
     points = _remove_outliers(np.concatenate([surface, behind]), config)
     if len(points) == 0:
         raise DatrInputError(f"tree {tree.tree_id}: zed-planar fused no point (empty masks)")

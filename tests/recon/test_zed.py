@@ -9,7 +9,15 @@ from datr_tools.evaluate.metrics import nearest_distances
 from datr_tools.io.clouds import read_cloud
 from datr_tools.mask.pipeline import mask_capture
 from datr_tools.recon import capture_sources, open_tree_captures, reconstruct
-from datr_tools.recon.zed_planar import BEHIND, REJECTED, SAME_SURFACE, ZedPlanarConfig, classify_against_view, evenly_spaced
+from datr_tools.recon.zed_planar import (
+    BEHIND,
+    REJECTED,
+    SAME_SURFACE,
+    ZedPlanarConfig,
+    classify_against_view,
+    evenly_spaced,
+    supported_voxel_means,
+)
 
 
 @pytest.fixture(scope="module")
@@ -88,3 +96,13 @@ def test_zed_planar_needs_a_trajectory(tree_and_mask):
 def test_evenly_spaced_keeps_both_ends():
     assert evenly_spaced(tuple(range(10)), 4) == (0, 3, 6, 9)
     assert evenly_spaced((1, 2), 5) == (1, 2)
+
+
+def test_supported_voxel_means_keep_what_several_frames_saw():
+    seen_by_three = np.array([[0.001, 0.002, 0.003]])
+    frames = [seen_by_three + 0.001 * k for k in range(3)] + [np.array([[0.5, 0.5, 0.5]])]  # the last: one frame only
+    means = supported_voxel_means(frames, voxel_m=0.01, min_frames=3)
+    np.testing.assert_allclose(means, [[0.002, 0.003, 0.004]])
+    # one frame putting three points in a voxel is still one frame
+    assert len(supported_voxel_means([np.repeat(seen_by_three, 3, axis=0)], voxel_m=0.01, min_frames=2)) == 0
+    assert supported_voxel_means([np.zeros((0, 3))], voxel_m=0.01, min_frames=1).shape == (0, 3)
