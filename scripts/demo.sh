@@ -27,3 +27,10 @@ echo "[demo] masks:              $OUT/mask/{synth,field}  (mask.png, masked RGB,
     --out "$OUT/traits.xlsx" --export "$OUT/twins"
 "$PYTHON" -m datr_tools traits "$TREE/tree.ply" --units m --tree-id r2s_2024_0000 --out "$OUT/traits.xlsx" --export "$OUT/twins"
 echo "[demo] traits:             $OUT/traits.xlsx  (sheets trees, branches, variables, run); twins in $OUT/twins/"
+
+# The whole pipeline (datr run): masking -> reconstruction (zed-single) -> scale -> traits on the real
+#    DATR frame, the bundled synthetic trees and the one made above; a spreadsheet with a status column,
+#    and per tree the reconstruction, QSM twin and a one-page figure (summary.png).
+"$PYTHON" -m datr_tools run sample_data/field_tree sample_data/synth/r2s_4_0000 sample_data/synth/r2s_4_0001 \
+    sample_data/synth/r2s_4_0002 "$TREE" --out "$OUT/run" --no-progress
+echo "[demo] pipeline:           $OUT/run/traits.xlsx (+ traits.csv); per tree $OUT/run/<tree_id>/ (reconstruction.ply, qsm/, summary.png)"
