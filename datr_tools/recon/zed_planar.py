@@ -50,7 +50,7 @@ class ZedPlanarConfig:
         A point this much nearer the capture camera than the nearest surface the capture view
         saw around its pixel lies in space the capture view saw empty: rejected.
     mask_dilation_px : int
-        Dilation of the capture view's mask (and min-filter of its depth) for that test.
+        Radius of the neighbourhood whose nearest seen surface bounds that test (stereo edges wander).
     max_distance_from_view_m : float
         Points farther than this from the capture view's masked cloud are rejected (whatever
         stands behind the tree, such as the next row, projects into the mask too).
@@ -95,11 +95,18 @@ def evenly_spaced(items: tuple, count: int) -> tuple:
 def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanarConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Judge points of another frame (capture camera frame) against the capture view.
 
+    A point of the tree, seen from the capture camera, falls on a tree pixel of the capture
+    view: either on the surface seen there (a re-observation) or behind it (hidden by the tree).
+    A point that falls beside the mask lay in space the capture view saw through to the
+    background (the halo that stereo "fattening" leaves around thin branches, for instance), a
+    point nearer than the surface seen around its pixel in space it saw empty, a point below
+    the ground clearance of the masking's ground stage on the ground: none of these is tree.
+
     Returns
     -------
     kind : ndarray of int, shape (N,)
-        ``SAME_SURFACE`` (re-observes the surface seen at its pixel), ``BEHIND`` (new surface
-        behind or beside what was seen) or ``REJECTED``.
+        ``SAME_SURFACE`` (within ``same_surface_m`` of the depth seen at its pixel), ``BEHIND``
+        (farther than that, on a tree pixel) or ``REJECTED``.
     rows, cols : ndarray of int, shape (N,)
         The capture-view pixel of each point (meaningful where not rejected).
     """
@@ -115,14 +122,14 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
 
     no_depth = np.float32(1e6)  # tree pixels without depth put no bound on what lies along them
     depth = np.where(masked.mask & np.isfinite(masked.capture.depth_m), masked.capture.depth_m, no_depth).astype(np.float32)
-    mask = masked.mask
     nearest = depth
     if config.mask_dilation_px > 0:
         kernel = np.ones((2 * config.mask_dilation_px + 1,) * 2, np.uint8)
-        mask = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool)
-        nearest = cv2.erode(depth, kernel)  # the nearest surface around each pixel
+        nearest = cv2.erode(depth, kernel)  # the nearest surface around each pixel: stereo edges wander
+    height = transform_points(masked.camera_to_tree, points)[:, 2]
     near_view = np.isfinite(cKDTree(masked.points_camera_m).query(points, k=1, distance_upper_bound=config.max_distance_from_view_m)[0])
-    candidate = inside & mask[rows, cols] & (z >= nearest[rows, cols] - config.free_space_margin_m) & near_view
+    candidate = (inside & masked.mask[rows, cols] & (z >= nearest[rows, cols] - config.free_space_margin_m)
+                 & (height >= masked.config.ground.min_height_m) & near_view)
 
     seen = depth[rows, cols]
     same = candidate & (seen < no_depth) & (np.abs(z - seen) <= config.same_surface_m)
