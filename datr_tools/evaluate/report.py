@@ -149,7 +149,7 @@ def write_report(summary: pd.DataFrame, per_tree: pd.DataFrame, out: str | Path,
     lines = [
         "# DATR Tools evaluation report",
         "",
-        f"{n_trees} validation trees. {data_description}".strip(),
+        f"{n_trees} trees. {data_description}".strip(),
         "",
         "Rows marked **(ours)** were measured by this run; rows marked *(published)* are copied from "
         f"{published.PAPER} and were measured by the paper's authors with their own pipeline (AppleQSM, their "
