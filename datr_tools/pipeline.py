@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -251,8 +250,6 @@ def failure_status(error: BaseException) -> str:
 def iter_tree_sources(paths: Iterable[str | Path]):
     """(tree_id, source, opener) for every tree in ``paths``; a path that is not a capture gives
     one entry whose opener raises its error (so a batch reports it and goes on)."""
-    from datr_tools.recon.capture import TreeCapture as _TreeCapture
-
     for path in paths:
         try:
             sources = capture_sources(path)
@@ -260,7 +257,7 @@ def iter_tree_sources(paths: Iterable[str | Path]):
             yield Path(path).name or str(path), Path(path), _raiser(error)
             continue
         for tree_id, source, view, trajectory in sources:
-            yield tree_id, source, (lambda t=tree_id, s=source, v=view, tr=trajectory: _TreeCapture(t, v.load(), tr, s))
+            yield tree_id, source, (lambda t=tree_id, s=source, v=view, tr=trajectory: TreeCapture(t, v.load(), tr, s))
 
 
 def _raiser(error: BaseException):
