@@ -21,6 +21,12 @@ echo "[demo] frames:             $TREE/frames  (rgb_, depth_ [uint16 mm], labels
     --cloud sample_data/field_tree/point/frame_00001.ply --out "$OUT/mask/field"
 echo "[demo] masks:              $OUT/mask/{synth,field}  (mask.png, masked RGB, colourised depth, partial clouds, mask.json)"
 
+# 3. Single-view reconstruction: MM-Recon (shipped CPU checkpoint) completes the real DATR frame; two
+#    samples give the per-point and per-trait uncertainty.
+"$PYTHON" -m datr_tools reconstruct sample_data/field_tree --out "$OUT/recon" --method mm-recon --samples 2 \
+    --uncertainty-out "$OUT/recon/uncertainty"
+echo "[demo] reconstruction:     $OUT/recon/<tree_id>/ (reconstruction.ply, reconstruction_mesh.ply); uncertainty in $OUT/recon/uncertainty/"
+
 # Traits: the real DATR field cloud (millimetres, camera frame) and the synthetic tree's mesh
 #    into one spreadsheet, with each tree's digital twin (QSM mesh, skeleton JSON/PLY).
 "$PYTHON" -m datr_tools traits sample_data/field_tree/point/frame_00001.ply --units mm --tree-id field_frame_00001 \
