@@ -288,7 +288,8 @@ def check_cloud(points: np.ndarray, *, path: str | Path | None = None, min_point
     return points
 
 
-def write_cloud(path: str | Path, points_m: np.ndarray, *, colors: np.ndarray | None = None) -> Path:
+def write_cloud(path: str | Path, points_m: np.ndarray, *, colors: np.ndarray | None = None,
+                single_precision: bool = False, comments: tuple[str, ...] = ()) -> Path:
     """Write a cloud in metres, atomically; PLY (binary, with a ``units m`` comment), XYZ or NPY.
 
     Parameters
@@ -296,24 +297,31 @@ def write_cloud(path: str | Path, points_m: np.ndarray, *, colors: np.ndarray | 
     points_m : ndarray, shape (N, 3)
         Points in metres.
     colors : ndarray, shape (N, 3), optional
-        Colours in [0, 1] (PLY only).
+        Colours (PLY only): uint8 as they are, floats in [0, 1] otherwise.
+    single_precision : bool
+        PLY coordinates as float32 (half the size; 0.1 mm resolution at 1 km) instead of float64.
+    comments : tuple of str
+        Extra PLY header comments (e.g. the frame the points are in).
     """
     path = Path(path)
     points = np.asarray(points_m, dtype=np.float64)
     suffix = path.suffix.lower()
     with atomic_path(path) as tmp:
         if suffix == ".ply":
-            fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
-            properties = "property double x\nproperty double y\nproperty double z\n"
+            kind, name = ("<f4", "float") if single_precision else ("<f8", "double")
+            fields = [("x", kind), ("y", kind), ("z", kind)]
+            properties = f"property {name} x\nproperty {name} y\nproperty {name} z\n"
             if colors is not None:
                 fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
                 properties += "property uchar red\nproperty uchar green\nproperty uchar blue\n"
             record = np.empty(len(points), dtype=fields)
             record["x"], record["y"], record["z"] = points.T
             if colors is not None:
-                rgb = np.clip(np.round(np.asarray(colors) * 255), 0, 255).astype(np.uint8)
+                colors = np.asarray(colors)
+                rgb = colors if colors.dtype == np.uint8 else np.clip(np.round(colors * 255), 0, 255).astype(np.uint8)
                 record["red"], record["green"], record["blue"] = rgb.T
-            header = f"ply\nformat binary_little_endian 1.0\ncomment units m\nelement vertex {len(points)}\n{properties}end_header\n"
+            extra = "".join(f"comment {comment}\n" for comment in comments)
+            header = f"ply\nformat binary_little_endian 1.0\ncomment units m\n{extra}element vertex {len(points)}\n{properties}end_header\n"
             with open(tmp, "wb") as handle:
                 handle.write(header.encode("ascii"))
                 handle.write(record.tobytes())

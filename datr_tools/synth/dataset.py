@@ -33,6 +33,7 @@ from datr_tools import __version__
 from datr_tools.camera import Camera
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.clouds import write_cloud
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
 from datr_tools.synth.render import RenderResult, render
 from datr_tools.synth.scene import LABELS, OrchardScene, SceneConfig, build_orchard_scene, tree_only_scene
@@ -47,6 +48,8 @@ from datr_tools.synth.views import (
     orbit_pose,
     trajectory_cameras,
 )
+
+ZED_CLOUD_COMMENT = "ZED-style cloud, camera frame (x right, y down, z forward)"
 
 SPLITS = ("train", "val")
 VIEW_SETS = ("zero123pp", "random")
@@ -124,23 +127,6 @@ def tree_seeds(n_trees: int, seed: int, *, split: str = "train") -> list[tuple[s
     return [(f"r2s_{seed}_{i:04d}", int(np.random.SeedSequence([seed, i]).generate_state(1)[0])) for i in range(n_trees)]
 
 
-def write_cloud_ply(path: str | Path, points_m: np.ndarray, colours: np.ndarray) -> Path:
-    """A binary PLY (float32 xyz in metres, uint8 RGB, ``comment units m``), written atomically."""
-    record = np.empty(len(points_m), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
-    record["x"], record["y"], record["z"] = np.asarray(points_m, dtype=np.float32).T
-    record["red"], record["green"], record["blue"] = np.asarray(colours, dtype=np.uint8).T
-    header = (
-        "ply\nformat binary_little_endian 1.0\ncomment units m\ncomment ZED-style cloud, camera frame (x right, y down, z forward)\n"
-        f"element vertex {len(record)}\nproperty float x\nproperty float y\nproperty float z\n"
-        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
-    )
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as handle:
-            handle.write(header.encode("ascii"))
-            handle.write(record.tobytes())
-    return Path(path)
-
-
 def _write_png(path: Path, image: np.ndarray) -> None:
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
@@ -174,7 +160,8 @@ def write_view(folder: Path, index: int, view: RenderResult, *, depth_m: np.ndar
         sub = np.zeros(depth_m.shape, bool)
         sub[::cloud_stride, ::cloud_stride] = True
         points, pixels = view.camera.unproject(depth_m, sub)
-        write_cloud_ply(folder / f"cloud_{name}.ply", points, view.rgb[pixels[:, 0], pixels[:, 1]])
+        write_cloud(folder / f"cloud_{name}.ply", points, colors=view.rgb[pixels[:, 0], pixels[:, 1]],
+                    single_precision=True, comments=(ZED_CLOUD_COMMENT,))
 
 
 def render_view_set(tree: SyntheticTree, kind: str, *, seed: int, size_px: int = 320, fov_deg: float = 30.0,
