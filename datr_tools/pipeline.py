@@ -343,38 +343,13 @@ def _trait_record(outcome: TreeOutcome):
     nan = float("nan")
     if result is None or result.extraction is None:
         method = "failed" if result is None else f"{result.reconstruction.method} reconstruction; traits failed"
-        return TreeRecord(outcome.tree_id, TreeTraits(nan, nan, nan, (), method=method), source_file=str(outcome.source or ""),
+        return TreeRecord(outcome.tree_id, TreeTraits(nan, nan, nan, (), method=method), status=outcome.status, source_file=str(outcome.source or ""),
                           scale_source="" if result is None else result.scale_source, scale_factor=nan if result is None else result.scale_factor)
     traits = result.extraction.traits
     traits = dataclasses.replace(traits, method=f"{result.reconstruction.method} reconstruction + {traits.method}")
     units = [note for note in result.masked.capture.notes if "unit" in note] or [f"capture depth in metres ({result.masked.capture.depth_source})"]
-    return TreeRecord(outcome.tree_id, traits, source_file=str(outcome.source or ""), scale_source=result.scale_source,
+    return TreeRecord(outcome.tree_id, traits, status=outcome.status, source_file=str(outcome.source or ""), scale_source=result.scale_source,
                       scale_factor=result.scale_factor, units_source="; ".join(units))
-
-
-def write_status_column(path: str | Path, statuses: dict[str, str]) -> Path:
-    """Put a ``status`` column (after ``tree_id``) into the tree table of a trait spreadsheet
-    written by :func:`datr_tools.export.write_trait_tables`; trees not in ``statuses`` keep theirs."""
-    import shutil
-
-    import pandas as pd
-
-    from datr_tools.export import read_trait_tables
-    from datr_tools.io.atomic import atomic_path
-
-    path = Path(path)
-    trees = read_trait_tables(path)["trees"]
-    old = trees.pop("status") if "status" in trees.columns else pd.Series([""] * len(trees))
-    status = [statuses.get(str(tree_id), "" if pd.isna(previous) else previous) for tree_id, previous in zip(trees["tree_id"], old)]
-    trees.insert(1, "status", status)
-    with atomic_path(path) as tmp:
-        if path.suffix.lower() == ".csv":
-            trees.to_csv(tmp, index=False)
-        else:
-            shutil.copyfile(path, tmp)
-            with pd.ExcelWriter(tmp, engine="openpyxl", mode="a", if_sheet_exists="replace") as writer:
-                trees.to_excel(writer, sheet_name="trees", index=False)
-    return path
 
 
 def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineConfig = PipelineConfig(), *,
@@ -426,5 +401,4 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
         for name in tables:
             write_trait_tables([_trait_record(outcome)], out / name, config=config.to_dict(),
                                run_info={"command": "datr run", "method": config.method})
-            write_status_column(out / name, {tree_id: outcome.status})
     return outcomes

@@ -22,12 +22,13 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.traits.definitions import BRANCH_VARIABLES, TREE_VARIABLES, TreeTraits
 
-METADATA_COLUMNS = ("tree_id", "source_file", "date", "method", "scale_source", "scale_factor", "units_source")
+METADATA_COLUMNS = ("tree_id", "status", "source_file", "date", "method", "scale_source", "scale_factor", "units_source")
 TREE_TRAIT_COLUMNS = tuple(TREE_VARIABLES)
 BRANCH_COLUMNS = ("tree_id", "branch_id", "order", "parent_branch_id", "counted", "length_cm", "basal_diameter_mm",
                   "crotch_angle_deg", "height_cm")
 METADATA_VARIABLES = {
     "tree_id": ("-", "Tree identifier (file stem unless given)."),
+    "status": ("-", "ok, or failed: <stage>: <reason> when the tree could not be processed (its traits are then empty)."),
     "source_file": ("-", "The cloud, mesh or capture the traits were extracted from."),
     "date": ("ISO 8601", "Date of the capture, or of the run when the capture date is unknown."),
     "method": ("-", "How the traits were obtained (the extraction method, or ground_truth)."),
@@ -48,6 +49,8 @@ class TreeRecord:
     ----------
     tree_id : str
     traits : TreeTraits
+    status : str
+        ``"ok"``, or why the tree failed (``"failed: <stage>: <reason>"``).
     source_file : str
     date : str
         ISO date; today when empty.
@@ -60,6 +63,7 @@ class TreeRecord:
 
     tree_id: str
     traits: TreeTraits
+    status: str = "ok"
     source_file: str = ""
     date: str = ""
     scale_source: str = ""
@@ -70,7 +74,7 @@ class TreeRecord:
     def tree_row(self) -> dict:
         summary = self.traits.summary()
         row = {
-            "tree_id": str(self.tree_id), "source_file": str(self.source_file), "date": self.date or _dt.date.today().isoformat(),
+            "tree_id": str(self.tree_id), "status": self.status, "source_file": str(self.source_file), "date": self.date or _dt.date.today().isoformat(),
             "method": summary.pop("method"), "scale_source": self.scale_source, "scale_factor": float(self.scale_factor),
             "units_source": self.units_source,
         }

@@ -23,7 +23,7 @@ def test_tables_have_the_contract_columns_and_rerun_updates_rows(tmp_path, suffi
     assert written["trees"] == out and out.exists()
     tables = read_trait_tables(out)
     trees, branches = tables["trees"], tables["branches"]
-    assert list(trees.columns[:6]) == ["tree_id", "source_file", "date", "method", "scale_source", "scale_factor"]
+    assert list(trees.columns[:7]) == ["tree_id", "status", "source_file", "date", "method", "scale_source", "scale_factor"]
     for column in ("tree_id", "trunk_diameter_cm", "branch_count", "tree_height_m"):
         assert column in trees.columns
     assert {"tree_id", "branch_id", "order", "length_cm", "basal_diameter_mm", "crotch_angle_deg", "height_cm"} <= set(branches.columns)
