@@ -167,3 +167,20 @@ def test_sparse_completions_are_densified_by_further_draws(view, tiny_run):
     dense = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=len(one.points_m) + 1)
     assert len(dense.points_m) > len(one.points_m)
     assert dense.observed.sum() == one.observed.sum()  # observed points are kept once
+
+
+def test_datr_train_command_runs_and_resumes(tmp_path):
+    from datr_tools.cli import main
+
+    out, cache = tmp_path / "run", tmp_path / "cache"
+    assert main(["train", "--config", "tiny", "--out", str(out), "--cache", str(cache), "--steps", "1", "--trees", "1"]) == 0
+    assert main(["train", "--config", "tiny", "--out", str(out), "--cache", str(cache), "--steps", "2", "--trees", "1", "--resume"]) == 0
+    assert torch.load(out / "train_state.pt", weights_only=True)["step"] == 2
+    assert MMReconConfig.load(out / "config.json").steps == 2
+    assert main(["train", "--config", "tiny"]) == 2  # no --out: an error message, not a traceback
+
+
+def test_gpu_size_configuration_builds():
+    model = MMRecon(preset("base"))
+    small = MMRecon(preset("small"))
+    assert sum(p.numel() for p in model.parameters()) > 5 * sum(p.numel() for p in small.parameters())
