@@ -9,11 +9,12 @@ from datr_tools.mask.distance import DistanceFilterConfig
 from datr_tools.mask.ground import GroundFilterConfig
 from datr_tools.mask.neighbours import NeighbourFilterConfig
 from datr_tools.mask.pipeline import STAGES, MaskConfig, MaskedCapture, mask_capture, save_masked_capture
+from datr_tools.mask.refine import RefineConfig
 from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, make_sky_estimator, register_sky_estimator
 from datr_tools.mask.tree_frame import TreeFrameConfig
 
 __all__ = [
     "STAGES", "CleanupConfig", "DistanceFilterConfig", "GroundFilterConfig", "MaskConfig", "MaskedCapture",
-    "NeighbourFilterConfig", "SkyEstimator", "SkyMaskConfig", "TreeFrameConfig", "make_sky_estimator", "mask_capture",
+    "NeighbourFilterConfig", "RefineConfig", "SkyEstimator", "SkyMaskConfig", "TreeFrameConfig", "make_sky_estimator", "mask_capture",
     "register_sky_estimator", "save_masked_capture",
 ]

@@ -56,6 +56,24 @@ def register(subparsers) -> None:
     evaluate.add_argument("--out", type=Path, required=True, help="output folder")
     evaluate.set_defaults(handler=run_mask_eval)
 
+    train = subparsers.add_parser(
+        "mask-train",
+        help="train the learned refinement stage of masking on datr synth frames",
+        description=("Mask every frame of the --synth-dir folders with the heuristic stages and train the refinement "
+                     "net on their ground-truth labels; writes OUT.pt (state dict), OUT.json and OUT_log.txt."),
+    )
+    train.add_argument("--synth-dir", type=Path, action="append", required=True, help="datr synth folder (repeatable)")
+    train.add_argument("--validation-dir", type=Path, action="append", default=[], help="datr synth folder scored after each epoch")
+    train.add_argument("--frames", type=int, default=1, help="frames per tree (default 1)")
+    train.add_argument("--epochs", type=int, default=10)
+    train.add_argument("--crops-per-frame", type=int, default=6, help="training windows per frame and epoch (default 6)")
+    train.add_argument("--crop-cells", type=int, default=96, help="window side in block-grid cells (default 96)")
+    train.add_argument("--learning-rate", type=float, default=5e-3)
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--config", type=Path, help="JSON with (part of) a MaskConfig for the heuristic stages")
+    train.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
+    train.set_defaults(handler=run_mask_train)
+
 
 def _load_config(args):
     from datr_tools.errors import DatrInputError
@@ -118,4 +136,23 @@ def run_mask_eval(args: argparse.Namespace) -> int:
     )
     print(result["table_markdown"])
     print(f"written: {', '.join(str(p) for p in result['paths'].values())}")
+    return 0
+
+
+def run_mask_train(args: argparse.Namespace) -> int:
+    import itertools
+    import shlex
+    import sys
+
+    from datr_tools.mask.evaluation import synth_frames
+    from datr_tools.mask.refine_training import train_refiner
+
+    def frames(folders):
+        return itertools.chain.from_iterable(synth_frames(folder, frames_per_tree=args.frames) for folder in folders)
+
+    train_refiner(frames(args.synth_dir), validation=frames(args.validation_dir), out_path=args.out.with_suffix(".pt"),
+                  epochs=args.epochs, crops_per_frame=args.crops_per_frame, crop_cells=args.crop_cells,
+                  learning_rate=args.learning_rate, seed=args.seed, config=_load_config(args),
+                  command="datr " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(f"written: {args.out.with_suffix('.pt')} (+ .json, _log.txt)")
     return 0

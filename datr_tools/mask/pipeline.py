@@ -6,7 +6,9 @@ Stages, in order (each one a function with its own configuration; see their modu
 2. ``sky`` — drop sky pixels (a pluggable :class:`~datr_tools.mask.sky.SkyEstimator`);
 3. ``ground`` — drop pixels on a RANSAC ground plane (:mod:`datr_tools.mask.ground`);
 4. ``neighbours`` — K-means clusters of neighbouring trees dropped (:mod:`datr_tools.mask.neighbours`);
-5. ``cleanup`` — keep components attached to the tree, fill small holes (:mod:`datr_tools.mask.cleanup`).
+5. ``cleanup`` — keep components attached to the tree, fill small holes (:mod:`datr_tools.mask.cleanup`);
+6. ``refine`` — a small learned net re-decides the ground stage's pixels from the stages' masks,
+   colour, depth and trunk geometry (:mod:`datr_tools.mask.refine`).
 
 The mask after stage k is the mask with stages 1..k applied, so one run gives the stage-by-stage
 ablation. A frame that comes with a mask (DATR's RGBA) starts from it when ``use_prior_mask``.
@@ -31,11 +33,12 @@ from datr_tools.mask.distance import DistanceFilterConfig, distance_filter
 from datr_tools.mask.ground import GroundFilterConfig, ground_filter
 from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter
 from datr_tools.mask.outputs import colourise_depth, masked_rgb_on_white, masked_rgba
+from datr_tools.mask.refine import RefineConfig, refine_mask
 from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, sky_mask
 from datr_tools.mask.stage import StageResult
 from datr_tools.mask.tree_frame import TreeFrameConfig, to_tree_frame, tree_frame_transform
 
-STAGES = ("distance", "sky", "ground", "neighbours", "cleanup")
+STAGES = ("distance", "sky", "ground", "neighbours", "cleanup", "refine")
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,8 @@ class MaskConfig:
     ----------
     use_prior_mask : bool
         Start from the frame's own mask (the alpha channel of DATR's RGBA frames) when it has one.
-    distance, sky, ground, neighbours, cleanup : stage configurations
+    distance, sky, ground, neighbours, cleanup, refine : stage configurations
+        (``refine.enabled = False`` gives the heuristic pipeline alone)
     tree_frame : TreeFrameConfig
     depth_colour_range_m : (near, far) or None
         Range of the depth colour map; the tree's 1st-99th depth percentile when None.
@@ -58,6 +62,7 @@ class MaskConfig:
     ground: GroundFilterConfig = field(default_factory=GroundFilterConfig)
     neighbours: NeighbourFilterConfig = field(default_factory=NeighbourFilterConfig)
     cleanup: CleanupConfig = field(default_factory=CleanupConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
     tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
     depth_colour_range_m: tuple[float, float] | None = None
 
@@ -194,7 +199,11 @@ def _timed(function, *args, **kwargs) -> StageResult:
 
 def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,
                sky_estimator: SkyEstimator | None = None) -> tuple[np.ndarray, tuple[StageResult, ...]]:
-    """Run the five stages; returns the initial mask and each stage's result (with its wall time)."""
+    """Run the six stages; returns the initial mask and each stage's result (with its wall time).
+
+    The learned refinement was trained on frames with dense stereo depth; a frame with a prior
+    mask (DATR's release: sparse cloud-as-depth, the mask given) keeps the clean-up mask.
+    """
     height, width = capture.shape
     use_prior = config.use_prior_mask and capture.prior_mask is not None
     initial = capture.prior_mask.copy() if use_prior else np.ones((height, width), dtype=bool)
@@ -210,7 +219,15 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
     cleanup = _timed(clean_up, neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel,
                      pixels_per_m=capture.camera.fx / tree_depth, sensor_scale=max(capture.shape) / max(ZED_X_MINI_SENSOR_PX),
                      within=initial if use_prior else None, config=config.cleanup, debug=debug)
-    return initial, (distance, sky, ground, neighbours, cleanup)
+    refine_config = dataclasses.replace(config.refine, enabled=config.refine.enabled and not use_prior)
+    refine = _timed(refine_mask, capture.rgb, capture.depth_m, ground.mask, neighbours.mask, cleanup.mask,
+                    pixels_per_m=capture.camera.fx / tree_depth, tree_depth_m=tree_depth,
+                    target_column_px=neighbours.info["target_trunk_column_px"],
+                    trunk_columns_px=neighbours.info["trunk_columns_px"], lowest_row_px=neighbours.info["lowest_row_px"],
+                    sensor_scale=max(capture.shape) / max(ZED_X_MINI_SENSOR_PX), config=refine_config, debug=debug)
+    if use_prior and config.refine.enabled:
+        refine = dataclasses.replace(refine, info={**refine.info, "skipped": "prior mask (sparse depth): clean-up mask kept"})
+    return initial, (distance, sky, ground, neighbours, cleanup, refine)
 
 
 def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,

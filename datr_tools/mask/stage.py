@@ -15,7 +15,7 @@ class StageResult:
     Attributes
     ----------
     name : str
-        Stage name (``"distance"``, ``"sky"``, ``"ground"``, ``"neighbours"``, ``"cleanup"``).
+        Stage name (``"distance"``, ``"sky"``, ``"ground"``, ``"neighbours"``, ``"cleanup"``, ``"refine"``).
     mask : ndarray of bool, shape (H, W)
         The tree mask after this stage (the input mask with this stage applied).
     info : mapping

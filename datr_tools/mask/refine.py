@@ -1,0 +1,277 @@
+"""Stage 6: learned refinement of the heuristic mask (a small fully-convolutional net).
+
+The heuristic stages leave three kinds of error: target branches that cross a neighbour's
+trunk at the same depth handed to the neighbour (and the converse), stereo bleeding over the
+back row's twigs, and trellis wires the Hough test misses. The refiner re-decides every
+*candidate* pixel (the mask after the ground stage, which holds almost all of the tree) from
+
+- a block grid of about ``working_px_per_m`` cells per metre at the tree's distance (the
+  neighbour stage's grid), with per cell: the fractions of candidate / neighbour-stage /
+  clean-up pixels, depth relative to the tree's (and how much of the cell has depth), mean
+  colour, sideways offset from the target trunk, height above the trunk base and distance
+  to the nearest other trunk (all in metres). A small U-Net (two poolings) turns them into
+  ``block_features`` features per cell;
+- per pixel: the three stage masks, colour, colour minus its local mean, depth relative to
+  the tree's and whether there is depth — combined with the pixel's cell features by a 1x1
+  head into the probability that the pixel is the target tree's.
+
+Pixels with probability ≥ ``threshold`` (0.6) stay. Inputs are metric (depth and sizes at the
+tree's distance) so one model serves every resolution. The shipped weights
+(``sample_data/mask/refine_net.pt``, a state dict read with ``weights_only=True``) were trained
+by ``datr mask-train`` on ``datr synth`` frames; see ``refine_net.json`` next to them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from datr_tools.errors import DatrInputError
+from datr_tools.mask.stage import StageResult
+
+BLOCK_CHANNELS = 11
+PIXEL_CHANNELS = 12
+CLEANUP_CHANNEL = 2
+DEPTH_RANGE_M = 0.5
+MAX_TRUNK_DISTANCE_M = 2.0
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Parameters of the learned refinement.
+
+    Attributes
+    ----------
+    weights : str
+        State-dict file of the net; ``""`` = the bundled ``sample_data/mask/refine_net.pt``.
+    threshold : float
+        Candidate pixels with a target probability at least this stay (0.6: the best of
+        0.3-0.7 on the validation seeds 800-809; 0.5 scores 0.003 IoU less there).
+    working_px_per_m : float
+        Resolution of the net's block grid at the tree's distance (pixels per metre); must match
+        the one the weights were trained with.
+    torch_threads : int
+        CPU threads for the net while it runs (restored after): the net is small, and on a
+        shared machine more threads spend more CPU time waiting than they save.
+    enabled : bool
+        False passes the clean-up mask through (the heuristic pipeline alone; for ablations).
+    """
+
+    weights: str = ""
+    threshold: float = 0.6
+    working_px_per_m: float = 100.0
+    torch_threads: int = 1
+    enabled: bool = True
+
+
+def _block_mean(image: np.ndarray, block: int) -> np.ndarray:
+    """Mean over ``block`` x ``block`` cells (zero-padded at the far edges) of a float32 (H, W) image."""
+    import cv2
+
+    height, width = image.shape
+    rows, cols = -(-height // block), -(-width // block)
+    padded = cv2.copyMakeBorder(image, 0, rows * block - height, 0, cols * block - width, cv2.BORDER_CONSTANT, value=0)
+    return cv2.resize(padded, (cols, rows), interpolation=cv2.INTER_AREA)
+
+
+def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
+                  cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
+                  trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0,
+                  working_px_per_m: float = 100.0) -> tuple[np.ndarray, np.ndarray, int]:
+    """The net's inputs for one frame.
+
+    Parameters
+    ----------
+    rgb : ndarray, shape (H, W, 3), uint8
+    depth_m : ndarray, shape (H, W), float, NaN where invalid
+    candidate, neighbour_mask, cleanup_mask : ndarray of bool, shape (H, W)
+        Masks after the ground, neighbour and clean-up stages.
+    pixels_per_m : float
+        Image scale at the tree's distance.
+    tree_depth_m : float
+    target_column_px, trunk_columns_px, lowest_row_px : trunk columns and base row (neighbour stage)
+    sensor_scale : float
+        Frame size relative to the 1920x1200 sensor (sizes the local colour window).
+    working_px_per_m : float
+
+    Returns
+    -------
+    block_inputs : ndarray, shape (11, h, w), float32
+    pixel_inputs : ndarray, shape (12, P), float32
+        Inputs of the P candidate pixels.
+    block : int
+        Pixels per cell side.
+    pixels : (rows, columns)
+        The candidate pixels, each an int array of shape (P,).
+    """
+    import cv2
+
+    height, width = candidate.shape
+    block = max(1, int(round(pixels_per_m / working_px_per_m)))
+    colour = rgb.astype(np.float32) / 255.0
+    has_depth = candidate & np.isfinite(depth_m)
+    relative = np.where(has_depth, np.clip((np.nan_to_num(depth_m) - tree_depth_m) / DEPTH_RANGE_M, -4, 4), 0).astype(np.float32)
+    window = max(3, 2 * int(round(2.5 * sensor_scale)) + 1)
+    local_mean = cv2.blur(colour, (window, window))
+    rows_px, cols_px = np.nonzero(candidate)
+    colour_at = colour[rows_px, cols_px].T
+    pixel_inputs = np.concatenate([
+        np.stack([np.ones(rows_px.size), neighbour_mask[rows_px, cols_px], cleanup_mask[rows_px, cols_px],
+                  has_depth[rows_px, cols_px], relative[rows_px, cols_px]]).astype(np.float32),
+        colour_at, (colour_at - local_mean[rows_px, cols_px].T) * 4.0, np.ones((1, rows_px.size), np.float32)])
+
+    full = [candidate, neighbour_mask, cleanup_mask, has_depth, relative, *colour.transpose(2, 0, 1)]
+    pooled = np.stack([_block_mean(np.asarray(image, dtype=np.float32), block) for image in full])
+    cell_has_depth = pooled[3]
+    pooled[4] = np.where(cell_has_depth > 0, pooled[4] / np.maximum(cell_has_depth, 1e-6), 0)
+    rows, cols = pooled.shape[1:]
+    centre_cols = (np.arange(cols) + 0.5) * block
+    centre_rows = (np.arange(rows) + 0.5) * block
+    offset = (centre_cols - target_column_px) / pixels_per_m
+    height_m = (lowest_row_px - centre_rows) / pixels_per_m
+    others = [c for c in trunk_columns_px if c != target_column_px]
+    other_distance = (np.min(np.abs(centre_cols[:, None] - np.asarray(others)[None]), axis=1) / pixels_per_m
+                      if others else np.full(cols, MAX_TRUNK_DISTANCE_M))
+    geometry = np.stack([np.broadcast_to(offset[None], (rows, cols)), np.broadcast_to(height_m[:, None], (rows, cols)),
+                         np.broadcast_to(np.minimum(other_distance, MAX_TRUNK_DISTANCE_M)[None], (rows, cols))])
+    block_inputs = np.concatenate([pooled, geometry.astype(np.float32)])
+    return (np.ascontiguousarray(block_inputs, dtype=np.float32), np.ascontiguousarray(pixel_inputs, dtype=np.float32),
+            block, (rows_px, cols_px))
+
+
+def build_refine_net(block_features: int = 8, width: int = 16):
+    """The refiner: a two-level U-Net on the block grid and a 1x1 per-pixel head (torch.nn.Module)."""
+    import torch
+    from torch import nn
+
+    def conv(cin, cout, dilation=1):
+        return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=dilation, dilation=dilation), nn.ReLU(inplace=True))
+
+    class RefineNet(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.block_features = block_features
+            self.enc1 = nn.Sequential(conv(BLOCK_CHANNELS, width), conv(width, width))
+            self.enc2 = nn.Sequential(conv(width, 2 * width), conv(2 * width, 2 * width))
+            self.enc3 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2), conv(2 * width, 2 * width, 4))
+            self.dec2 = conv(4 * width, 2 * width)
+            self.dec1 = nn.Sequential(conv(3 * width, width), nn.Conv2d(width, block_features, 1))
+            self.head = nn.Sequential(nn.Conv2d(block_features + PIXEL_CHANNELS, width, 1), nn.ReLU(inplace=True),
+                                      nn.Conv2d(width, 1, 1))
+            # The net learns corrections to the clean-up mask: it starts from that mask's decision.
+            self.cleanup_gain = nn.Parameter(torch.tensor(2.0))
+
+        def cells(self, block_inputs):
+            """Cell features, shape (N, block_features, h, w), from block inputs (N, 11, h, w)."""
+            f = nn.functional
+            h, w = block_inputs.shape[-2:]
+            padded_h, padded_w = -(-h // 4) * 4, -(-w // 4) * 4
+            x = f.pad(block_inputs, (0, padded_w - w, 0, padded_h - h))
+            e1 = self.enc1(x)
+            e2 = self.enc2(f.max_pool2d(e1, 2))
+            e3 = self.enc3(f.max_pool2d(e2, 2))
+            d2 = self.dec2(torch.cat([f.interpolate(e3, scale_factor=2.0, mode="nearest"), e2], 1))
+            d1 = self.dec1(torch.cat([f.interpolate(d2, scale_factor=2.0, mode="nearest"), e1], 1))
+            return d1[..., :h, :w]
+
+        def pixel_logits(self, cell_features, pixel_inputs):
+            """Logits of pixels: ``cell_features`` (N, F, P) gathered at them, ``pixel_inputs`` (N, 12, P)."""
+            correction = self.head(torch.cat([cell_features, pixel_inputs], 1)[..., None])[..., 0][:, 0]
+            return correction + self.cleanup_gain * (2 * pixel_inputs[:, CLEANUP_CHANNEL] - 1)
+
+    return RefineNet()
+
+
+def default_weights_path():
+    from datr_tools.sample_data import sample_path
+
+    return sample_path("mask", "refine_net.pt")
+
+
+_NETS: dict = {}
+
+
+def load_refine_net(path=None):
+    """The refiner with its weights (cached per file); ``path`` None = the bundled weights."""
+    import json
+    from pathlib import Path
+
+    import torch
+
+    path = Path(path) if path else default_weights_path()
+    key = (str(path.resolve()) if path.exists() else str(path), path.stat().st_mtime if path.exists() else 0)
+    if key in _NETS:
+        return _NETS[key]
+    if not path.exists():
+        raise DatrInputError("refinement weights not found", path)
+    config_path = path.with_suffix(".json")
+    architecture = json.loads(config_path.read_text()).get("architecture", {}) if config_path.exists() else {}
+    net = build_refine_net(**architecture)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        net.load_state_dict(state)
+    except Exception as error:  # noqa: BLE001 - any unreadable or mismatched file is a bad input
+        raise DatrInputError(f"cannot load the refinement weights ({type(error).__name__}: {error})", path) from None
+    net.eval()
+    _NETS[key] = net
+    return net
+
+
+def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *,
+                       threads: int | None = None) -> np.ndarray:
+    """Target probability of the pixels ``pixels`` = (rows, columns), with their inputs (12, P).
+
+    ``threads``: torch CPU threads while the net runs (the current setting when None).
+    """
+    import torch
+
+    if threads is not None:
+        previous = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            return refine_probability(net, block_inputs, pixel_inputs, block, pixels)
+        finally:
+            torch.set_num_threads(previous)
+    with torch.inference_mode():
+        cells = net.cells(torch.from_numpy(block_inputs)[None])[0]
+        rows, cols = pixels
+        gathered = cells[:, torch.from_numpy(rows // block), torch.from_numpy(cols // block)]
+        logits = net.pixel_logits(gathered[None], torch.from_numpy(pixel_inputs)[None])[0]
+        return torch.sigmoid(logits).numpy()
+
+
+def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
+                cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
+                trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0,
+                config: RefineConfig = RefineConfig(), debug: bool = False) -> StageResult:
+    """Re-decide the candidate pixels with the learned refiner (see the module notes).
+
+    Parameters are those of :func:`refine_inputs`, plus ``config``; ``debug`` keeps the
+    probability image (0 outside the candidates).
+
+    Returns
+    -------
+    StageResult
+        ``info``: the weights file, the working block, pixels added to and removed from the
+        clean-up mask.
+    """
+    cleanup_mask = np.asarray(cleanup_mask, dtype=bool)
+    if not config.enabled or not candidate.any():
+        return StageResult("refine", cleanup_mask, {"enabled": config.enabled})
+    net = load_refine_net(config.weights or None)
+    block_inputs, pixel_inputs, block, pixels = refine_inputs(
+        rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
+        target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
+        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m)
+    probability = refine_probability(net, block_inputs, pixel_inputs, block, pixels, threads=config.torch_threads)
+    refined = np.zeros(candidate.shape, dtype=bool)
+    refined[pixels] = probability >= config.threshold
+    info = {"enabled": True, "weights": config.weights or "sample_data/mask/refine_net.pt", "working_block_px": block,
+            "added_px": int((refined & ~cleanup_mask).sum()), "removed_px": int((cleanup_mask & ~refined).sum())}
+    debug_images = None
+    if debug:
+        image = np.zeros(candidate.shape, dtype=np.float32)
+        image[pixels] = probability
+        debug_images = {"probability": image}
+    return StageResult("refine", refined, info, debug_images)

@@ -1,0 +1,212 @@
+"""Training the learned refinement (:mod:`datr_tools.mask.refine`) on ``datr synth`` frames.
+
+Each frame is masked by the heuristic stages (refinement off); the net sees their masks,
+colour, depth and trunk geometry and learns the ground-truth label (``labels == 1``) of every
+candidate pixel (the mask after the ground stage) by binary cross-entropy, one window of one frame per step,
+frames shuffled and mirrored left-right at random. Deterministic for a given seed and data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from datr_tools.errors import DatrInputError
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingFrame:
+    """One frame's refinement inputs at its candidate pixels, and their labels."""
+
+    frame_id: str
+    block_inputs: np.ndarray
+    block: int
+    rows: np.ndarray
+    cols: np.ndarray
+    pixel_inputs: np.ndarray
+    labels: np.ndarray
+    cleanup_at_candidates: np.ndarray
+    truth_px: int
+
+
+def training_frame(frame_id, capture, truth, config) -> TrainingFrame:
+    """Run the heuristic stages on a frame and gather the refiner's inputs at its candidates."""
+    from datr_tools.camera import ZED_X_MINI_SENSOR_PX
+    from datr_tools.mask.pipeline import run_stages
+    from datr_tools.mask.refine import refine_inputs
+
+    heuristic = config.with_overrides(refine={"enabled": False})
+    _, stages = run_stages(capture, heuristic)
+    by_name = {stage.name: stage for stage in stages}
+    tree_depth = by_name["distance"].info["tree_depth_m"]
+    info = by_name["neighbours"].info
+    candidate = by_name["ground"].mask
+    block_inputs, pixel_inputs, block, (rows, cols) = refine_inputs(
+        capture.rgb, capture.depth_m, candidate, by_name["neighbours"].mask, by_name["cleanup"].mask,
+        pixels_per_m=capture.camera.fx / tree_depth, tree_depth_m=tree_depth, target_column_px=info["target_trunk_column_px"],
+        trunk_columns_px=info["trunk_columns_px"], lowest_row_px=info["lowest_row_px"],
+        sensor_scale=max(capture.shape) / max(ZED_X_MINI_SENSOR_PX), working_px_per_m=config.refine.working_px_per_m)
+    return TrainingFrame(frame_id, block_inputs, block, rows, cols, pixel_inputs,
+                         truth[rows, cols].astype(np.float32), by_name["cleanup"].mask[rows, cols], int(truth.sum()))
+
+
+def _mirrored(frame: TrainingFrame) -> TrainingFrame:
+    block_inputs = frame.block_inputs[:, :, ::-1].copy()
+    block_inputs[8] *= -1  # sideways offset from the target trunk
+    cells = block_inputs.shape[2]
+    cols = (cells - 1 - frame.cols // frame.block) * frame.block
+    return dataclasses.replace(frame, block_inputs=block_inputs, cols=cols)
+
+
+def _crop(frame: TrainingFrame, size: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A random ``size`` x ``size`` window of the block grid centred on a candidate pixel's cell.
+
+    Returns the window's block inputs, the chosen candidates' cell rows and columns in it, and
+    the chosen candidates' indices.
+    """
+    cell_rows, cell_cols = frame.rows // frame.block, frame.cols // frame.block
+    rows, cols = frame.block_inputs.shape[1:]
+    centre = rng.integers(len(cell_rows))
+    top = int(np.clip(cell_rows[centre] - size // 2, 0, max(0, rows - size)))
+    left = int(np.clip(cell_cols[centre] - size // 2, 0, max(0, cols - size)))
+    chosen = np.nonzero((cell_rows >= top) & (cell_rows < top + size) & (cell_cols >= left) & (cell_cols < left + size))[0]
+    return (np.ascontiguousarray(frame.block_inputs[:, top: top + size, left: left + size]),
+            cell_rows[chosen] - top, cell_cols[chosen] - left, chosen)
+
+
+def _iou_at(frames: list[TrainingFrame], probabilities: list[np.ndarray], threshold: float) -> float:
+    scores = []
+    for frame, p in zip(frames, probabilities):
+        kept = p >= threshold
+        overlap = float((kept & (frame.labels > 0.5)).sum())
+        scores.append(overlap / (kept.sum() + frame.truth_px - overlap))
+    return float(np.mean(scores))
+
+
+def predict_frames(net, frames: list[TrainingFrame]) -> list[np.ndarray]:
+    """Target probabilities at each frame's candidate pixels."""
+    from datr_tools.mask.refine import refine_probability
+
+    return [refine_probability(net, f.block_inputs, f.pixel_inputs, f.block, (f.rows, f.cols)) for f in frames]
+
+
+def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[TrainingFrame] = (), *, epochs: int = 10,
+                crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0, note=print,
+                start: float | None = None):
+    """Fit a fresh refiner to prepared frames; returns (net, architecture, loss per epoch, validation scores).
+
+    Each step sees one window of ``crop_cells`` x ``crop_cells`` cells of one frame (the
+    geometry inputs carry where the window lies); an epoch takes ``crops_per_frame`` windows
+    of every frame.
+    """
+    import torch
+
+    from datr_tools.mask.refine import build_refine_net
+
+    start = time.perf_counter() if start is None else start
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    architecture = {"block_features": 8, "width": 16}
+    net = build_refine_net(**architecture)
+    optimiser = torch.optim.Adam(net.parameters(), lr=learning_rate)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=epochs * len(train_frames) * crops_per_frame)
+    loss_function = torch.nn.BCEWithLogitsLoss()
+    losses = []
+    for epoch in range(epochs):
+        net.train()
+        total = 0.0
+        for index in rng.permutation(np.repeat(np.arange(len(train_frames)), crops_per_frame)):
+            frame = train_frames[index]
+            if rng.random() < 0.5:
+                frame = _mirrored(frame)
+            block_inputs, cell_rows, cell_cols, chosen = _crop(frame, crop_cells, rng)
+            cells = net.cells(torch.from_numpy(block_inputs)[None])[0]
+            gathered = cells[:, torch.from_numpy(cell_rows), torch.from_numpy(cell_cols)]
+            logits = net.pixel_logits(gathered[None], torch.from_numpy(frame.pixel_inputs[:, chosen])[None])[0]
+            loss = loss_function(logits, torch.from_numpy(frame.labels[chosen]))
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            schedule.step()
+            total += float(loss.detach())
+        losses.append(total / (len(train_frames) * crops_per_frame))
+        message = f"epoch {epoch + 1}/{epochs}: loss {losses[-1]:.4f}"
+        if validation_frames:
+            net.eval()
+            message += f", validation IoU {_iou_at(validation_frames, predict_frames(net, validation_frames), 0.5):.4f}"
+        note(message + f" ({time.perf_counter() - start:.0f} s)")
+    net.eval()
+    scores = {}
+    if validation_frames:
+        probabilities = predict_frames(net, validation_frames)
+        heuristic = [f.cleanup_at_candidates.astype(np.float32) for f in validation_frames]
+        scores = {"heuristic_iou": _iou_at(validation_frames, heuristic, 0.5),
+                  "refined_iou": _iou_at(validation_frames, probabilities, 0.5)}
+        note(f"validation mean IoU: heuristic (clean-up) {scores['heuristic_iou']:.4f}, refined {scores['refined_iou']:.4f}")
+    return net, architecture, losses, scores
+
+
+def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str | Path, epochs: int = 10,
+                  crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0, config=None,
+                  command: str = "", log=print) -> dict:
+    """Train the refiner and write its state dict, configuration and log.
+
+    Parameters
+    ----------
+    train, validation : iterables of (frame id, Capture, ground-truth mask)
+        (:func:`datr_tools.mask.evaluation.synth_frames`).
+    out_path : path
+        ``<name>.pt`` (state dict); ``<name>.json`` (architecture, inputs, data, scores, the
+        command) and ``<name>_log.txt`` are written next to it, atomically.
+    epochs, crops_per_frame, crop_cells, learning_rate, seed : training settings (:func:`fit_refiner`)
+    config : MaskConfig
+        The heuristic stages' configuration (defaults when None).
+
+    Returns
+    -------
+    dict
+        The written configuration (``validation`` IoU of the heuristic and refined masks on
+        candidates, training loss per epoch).
+    """
+    import torch
+
+    from datr_tools.io.atomic import atomic_path, write_json_atomic
+    from datr_tools.mask.pipeline import MaskConfig
+
+    config = config or MaskConfig()
+    out_path = Path(out_path)
+    lines: list[str] = []
+
+    def note(text):
+        lines.append(text)
+        log(text)
+
+    start = time.perf_counter()
+    train_frames = [training_frame(*item, config) for item in train]
+    validation_frames = [training_frame(*item, config) for item in validation]
+    if not train_frames:
+        raise DatrInputError("no training frames", out_path)
+    note(f"{len(train_frames)} training / {len(validation_frames)} validation frames prepared in {time.perf_counter() - start:.0f} s")
+    net, architecture, losses, scores = fit_refiner(train_frames, validation_frames, epochs=epochs,
+                                                    crops_per_frame=crops_per_frame, crop_cells=crop_cells,
+                                                    learning_rate=learning_rate, seed=seed, note=note, start=start)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out_path) as tmp:
+        torch.save(net.state_dict(), tmp)
+    record = {"architecture": architecture, "parameters": int(sum(p.numel() for p in net.parameters())),
+              "working_px_per_m": config.refine.working_px_per_m,
+              "training": {"epochs": epochs, "crops_per_frame": crops_per_frame, "crop_cells": crop_cells,
+                           "learning_rate": learning_rate, "seed": seed, "optimiser": "Adam, cosine schedule",
+                           "loss": "binary cross-entropy on candidate pixels (mask after the ground stage)",
+                           "frames": [f.frame_id for f in train_frames], "loss_per_epoch": losses},
+              "validation": {"frames": [f.frame_id for f in validation_frames], **scores},
+              "heuristic_config": {k: v for k, v in config.to_dict().items() if k != "refine"},
+              "command": command, "torch": torch.__version__}
+    write_json_atomic(out_path.with_suffix(".json"), record)
+    with atomic_path(out_path.with_name(out_path.stem + "_log.txt")) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return record

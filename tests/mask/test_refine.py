@@ -1,0 +1,80 @@
+"""The learned refinement stage: inputs, bundled weights, pass-through, training round trip."""
+
+import numpy as np
+import pytest
+
+from datr_tools.errors import DatrInputError
+from datr_tools.io.frames import load_synth_frame
+from datr_tools.mask.evaluation import read_tree_labels, score_mask
+from datr_tools.mask.pipeline import MaskConfig, mask_capture
+from datr_tools.mask.refine import load_refine_net, refine_inputs
+from datr_tools.mask.refine_training import fit_refiner, training_frame
+from datr_tools.sample_data import sample_path
+from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
+
+
+def test_inputs_are_metric_and_signed_about_the_target_trunk():
+    height, width = 40, 60
+    candidate = np.zeros((height, width), bool)
+    candidate[10:30, 20:40] = True
+    depth = np.full((height, width), 2.0, np.float32)
+    depth[10:20, 20:40] = 2.5
+    rgb = np.zeros((height, width, 3), np.uint8)
+    blocks, pixels, block, (rows, cols) = refine_inputs(rgb, depth, candidate, candidate, candidate, pixels_per_m=200.0, tree_depth_m=2.0,
+                                          target_column_px=30, trunk_columns_px=[30, 50], lowest_row_px=39,
+                                          working_px_per_m=100.0)
+    assert block == 2 and blocks.shape == (11, 20, 30) and pixels.shape == (12, candidate.sum())
+    assert np.array_equal(candidate[rows, cols], np.ones(rows.size, bool))
+    offset, height_m, other = blocks[8], blocks[9], blocks[10]
+    assert offset[0, 0] == pytest.approx((1 - 30) / 200.0) and offset[0, -1] > 0
+    assert height_m[-1, 0] == pytest.approx((39 - 39) / 200.0) and height_m[0, 0] > height_m[-1, 0]
+    assert other[0, 25] == pytest.approx(1 / 200.0)  # cell centre column 51, 1 px from the trunk at 50
+    at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols))}
+    assert pixels[4, at[15, 30]] == pytest.approx(0.5 / 0.5) and pixels[4, at[25, 30]] == 0
+    assert blocks[4, 7, 15] == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def bundled_frame():
+    tree = sample_path("synth", "r2s_4_0000")
+    return load_synth_frame(tree, 0), read_tree_labels(tree / "frames" / "labels_0000.png")
+
+
+def test_bundled_weights_improve_the_heuristic_mask(bundled_frame):
+    capture, truth = bundled_frame
+    masked = mask_capture(capture)
+    stage = masked.stage("refine")
+    assert stage.info["enabled"] and stage.info["added_px"] + stage.info["removed_px"] > 0
+    heuristic = score_mask(masked.stage_masks["cleanup"], truth)
+    refined = score_mask(masked.mask, truth)
+    assert refined.iou > heuristic.iou + 0.01 and refined.thin_recall > heuristic.thin_recall - 0.05
+    off = mask_capture(capture, MaskConfig().with_overrides(refine={"enabled": False}))
+    assert np.array_equal(off.mask, off.stage_masks["cleanup"])
+
+
+def test_prior_mask_frames_keep_the_cleanup_mask(orchard_frame):
+    capture, labels = orchard_frame
+    import dataclasses
+
+    with_prior = dataclasses.replace(capture, prior_mask=labels != 0)
+    masked = mask_capture(with_prior)
+    assert "skipped" in masked.stage("refine").info
+    assert np.array_equal(masked.mask, masked.stage_masks["cleanup"])
+
+
+def test_bad_weights_name_the_file(tmp_path, orchard_frame):
+    capture, _ = orchard_frame
+    bad = tmp_path / "net.pt"
+    bad.write_bytes(b"not a state dict")
+    with pytest.raises(DatrInputError, match="net.pt"):
+        load_refine_net(bad)
+    with pytest.raises(DatrInputError, match="not found"):
+        mask_capture(capture, MaskConfig().with_overrides(refine={"weights": str(tmp_path / "missing.pt")}))
+
+
+def test_training_learns_the_labels_of_a_frame(orchard_frame):
+    capture, labels = orchard_frame
+    frame = training_frame("orchard", capture, labels == 1, MaskConfig())
+    net, _, losses, scores = fit_refiner([frame], [frame], epochs=30, learning_rate=1e-2, note=lambda _: None)
+    assert losses[-1] < 0.7 * losses[0]
+    assert scores["refined_iou"] > 0.8
