@@ -31,7 +31,7 @@ from datr_tools.recon.base import config_as_dict
 from datr_tools.skeleton.preprocess import PreprocessConfig
 from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
 
-DEFAULT_METHOD = "zed-single"
+DEFAULT_METHOD = "mm-recon"
 
 
 def _default_extraction() -> ExtractionConfig:

@@ -34,7 +34,7 @@ echo "[demo] reconstruction:     $OUT/recon/<tree_id>/ (reconstruction.ply, reco
 "$PYTHON" -m datr_tools traits "$TREE/tree.ply" --units m --tree-id r2s_2024_0000 --out "$OUT/traits.xlsx" --export "$OUT/twins"
 echo "[demo] traits:             $OUT/traits.xlsx  (sheets trees, branches, variables, run); twins in $OUT/twins/"
 
-# The whole pipeline (datr run): masking -> reconstruction (zed-single) -> scale -> traits on the real
+# The whole pipeline (datr run): masking -> reconstruction (mm-recon, the default) -> scale -> traits on the real
 #    DATR frame, the bundled synthetic trees and the one made above; a spreadsheet with a status column,
 #    and per tree the reconstruction, QSM twin and a one-page figure (summary.png).
 "$PYTHON" -m datr_tools run sample_data/field_tree sample_data/synth/r2s_4_0000 sample_data/synth/r2s_4_0001 \

@@ -26,8 +26,16 @@ def run_output(sample_data, broken_capture, tmp_path_factory):
     """``datr run`` on the bundled real frame and a bundled synthetic tree, with a broken capture between them."""
     out = tmp_path_factory.mktemp("run")
     captures = [sample_data / "field_tree", broken_capture, sample_data / "synth" / "r2s_4_0000"]
-    code = main(["run", *map(str, captures), "--out", str(out), "--no-progress"])
+    code = main(["run", *map(str, captures), "--out", str(out), "--no-progress", "--method", "zed-single"])
     return code, out
+
+
+def test_mm_recon_is_the_default_method():
+    from datr_tools.cli import build_parser
+    from datr_tools.pipeline import PipelineConfig
+
+    assert PipelineConfig().method == "mm-recon"
+    assert build_parser().parse_args(["run", "capture", "--out", "out"]).method == "mm-recon"
 
 
 def test_run_writes_the_spreadsheet_with_a_status_per_tree(run_output):
