@@ -10,7 +10,6 @@ Conventions (the same everywhere in DATR Tools):
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import write_json_atomic
+from datr_tools.io.json_files import read_json_object
 
 # ZED X Mini with the 4 mm lens: a 1920x1200 sensor with 3.0 um pixels behind a 4.0 mm lens,
 # so f = 4.0 mm / 3.0 um = 1333.3 px (HFOV 71.5 deg, VFOV 48.5 deg in landscape), and a 50 mm
@@ -184,16 +184,7 @@ class Camera:
     @classmethod
     def load(cls, path: str | Path) -> "Camera":
         """Read a camera JSON written by :meth:`save` (``datr synth`` frames)."""
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise DatrInputError("camera file not found", path) from None
-        except (OSError, json.JSONDecodeError) as error:
-            raise DatrInputError(f"cannot read camera JSON ({error})", path) from None
-        if not isinstance(data, dict):
-            raise DatrInputError("camera JSON must be an object", path)
-        return cls.from_dict(data, source=path)
+        return cls.from_dict(read_json_object(path, what="camera"), source=path)
 
 
 def zed_x_mini_4mm(*, portrait: bool = True, resolution_scale: float = 1.0, pose: np.ndarray | None = None) -> Camera:

@@ -26,7 +26,6 @@ skips the pairs already in ``per_tree.csv``):
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import MetricConfig, geometry_scores
 from datr_tools.evaluate.report import GT_METHOD, summarise, write_csv_atomic, write_report
 from datr_tools.io.atomic import write_json_atomic
+from datr_tools.io.json_files import read_json_object
 
 GT_RESAMPLE = "gt_resample"
 PER_TREE_COLUMNS = (
@@ -90,10 +90,7 @@ def load_ground_truth(tree_dir: str | Path, *, points: int, seed: int) -> Ground
     traits_path = tree_dir / "traits.json"
     if not mesh_path.exists() or not traits_path.exists():
         raise DatrInputError("not a datr synth tree folder with ground truth (tree.ply, traits.json)", tree_dir)
-    try:
-        traits = json.loads(traits_path.read_text())
-    except (OSError, json.JSONDecodeError) as error:
-        raise DatrInputError(f"cannot read ground-truth traits ({error})", traits_path) from None
+    traits = read_json_object(traits_path, what="ground-truth traits")
     surface = read_cloud(mesh_path, units="m", mesh_points=points, seed=seed).points_m
     return GroundTruth(tree_dir.name, surface, traits, mesh_path)
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 
@@ -76,19 +75,12 @@ def register(subparsers) -> None:
 
 
 def _load_config(args):
-    from datr_tools.errors import DatrInputError
+    from datr_tools.io.json_files import read_json_object
     from datr_tools.mask.pipeline import MaskConfig
 
     if args.config is None:
         return MaskConfig()
-    try:
-        data = json.loads(Path(args.config).read_text())
-    except FileNotFoundError:
-        raise DatrInputError("configuration file not found", args.config) from None
-    except (OSError, json.JSONDecodeError) as error:
-        raise DatrInputError(f"cannot read the configuration JSON ({error})", args.config) from None
-    if not isinstance(data, dict):
-        raise DatrInputError("configuration JSON must be an object", args.config)
+    data = read_json_object(args.config, what="configuration")
     return MaskConfig.from_dict(data.get("config", data), source=args.config)
 
 

@@ -13,7 +13,6 @@ to it are primary (order 1); branches attached to primaries are order 2, and so 
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import write_json_atomic
+from datr_tools.io.json_files import read_json_object
 
 TRUNK_BRANCH_ID = 0
 
@@ -139,13 +139,7 @@ class TreeSkeleton:
 
     @classmethod
     def load(cls, path: str | Path) -> "TreeSkeleton":
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise DatrInputError("skeleton file not found", path) from None
-        except (OSError, json.JSONDecodeError) as error:
-            raise DatrInputError(f"cannot read skeleton JSON ({error})", path) from None
+        data = read_json_object(path, what="skeleton")
         missing = [k for k in ("positions_m", "radii_m", "parents", "branch_ids", "orders") if k not in data]
         if missing:
             raise DatrInputError(f"skeleton JSON lacks {', '.join(missing)}", path)

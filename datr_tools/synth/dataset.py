@@ -20,7 +20,6 @@ so an interrupted run keeps the finished trees and a rerun skips them.
 
 from __future__ import annotations
 
-import json
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,6 +33,7 @@ from datr_tools.camera import Camera
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.clouds import write_cloud
+from datr_tools.io.json_files import read_json_object
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
 from datr_tools.synth.render import RenderResult, render
 from datr_tools.synth.scene import LABELS, OrchardScene, SceneConfig, build_orchard_scene, tree_only_scene
@@ -332,10 +332,5 @@ def read_frame(folder: str | Path, index: int = 0) -> SynthFrame:
 
 def read_manifest(tree_dir: str | Path) -> dict:
     """A tree folder's ``manifest.json``."""
-    path = Path(tree_dir) / "manifest.json"
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DatrInputError("not a complete datr synth tree folder (no manifest.json)", path.parent) from None
-    except (OSError, json.JSONDecodeError) as error:
-        raise DatrInputError(f"cannot read manifest ({error})", path) from None
+    return read_json_object(Path(tree_dir) / "manifest.json", what="manifest",
+                            missing="not a complete datr synth tree folder (no manifest.json)")

@@ -9,13 +9,13 @@ point), ``branch_internode_ratio`` (where each branch leaves the trunk, 0-1 of i
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from datr_tools.errors import DatrInputError
+from datr_tools.io.json_files import read_json_object
 from datr_tools.skeleton.graph import TreeSkeleton
 
 CM = 0.01
@@ -65,14 +65,7 @@ def read_seed(path: str | Path) -> SeedTree:
         When the file is missing, is not JSON, or lacks the seed keys or has malformed arrays.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DatrInputError("seed skeleton file not found", path) from None
-    except (OSError, json.JSONDecodeError) as error:
-        raise DatrInputError(f"cannot read seed skeleton JSON ({error})", path) from None
-    if not isinstance(data, dict):
-        raise DatrInputError("seed skeleton JSON must be an object", path)
+    data = read_json_object(path, what="seed skeleton")
     missing = [key for key in SEED_KEYS if key not in data]
     if missing:
         raise DatrInputError(f"seed skeleton JSON lacks {', '.join(missing)}", path)

@@ -48,14 +48,12 @@ def run(args) -> int:
     from datr_tools.errors import DatrInputError
     from datr_tools.export import TreeRecord, export_qsm, write_trait_tables
     from datr_tools.io.clouds import read_cloud
+    from datr_tools.io.json_files import read_json_object
     from datr_tools.traits.extract import ExtractionConfig, extract_traits
 
     config = ExtractionConfig()
     if args.config:
-        try:
-            config = ExtractionConfig.from_dict(json.loads(Path(args.config).read_text()))
-        except (OSError, json.JSONDecodeError) as error:
-            raise DatrInputError(f"cannot read the configuration ({error})", args.config) from None
+        config = ExtractionConfig.from_dict(read_json_object(args.config, what="configuration"))
     config = dataclasses.replace(config, preprocess=dataclasses.replace(config.preprocess, up_axis=args.up))
     paths = [Path(p) for p in args.inputs]
     failed = 0

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 from datr_tools.errors import DatrInputError
+from datr_tools.io.json_files import read_json_object
 
 VARIANTS = ("mm-recon", "rgb-only")
 
@@ -109,12 +109,7 @@ class MMReconConfig:
 
     @classmethod
     def load(cls, path: str | Path) -> "MMReconConfig":
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as error:
-            raise DatrInputError(f"cannot read MM-Recon configuration ({error})", path) from None
-        return cls.from_dict(data, source=path)
+        return cls.from_dict(read_json_object(path, what="MM-Recon configuration"), source=path)
 
 
 PRESETS = {
