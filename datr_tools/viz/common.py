@@ -38,6 +38,14 @@ def screenshot(plotter: pv.Plotter) -> np.ndarray:
     return np.asarray(plotter.screenshot(return_img=True))
 
 
+def render_and_close(plotter: pv.Plotter) -> np.ndarray:
+    """:func:`screenshot` of a plotter that is no longer needed; the plotter is closed even on error."""
+    try:
+        return screenshot(plotter)
+    finally:
+        plotter.close()
+
+
 def show_plotter(plotter: pv.Plotter):
     """Show a plotter live where possible; otherwise return a static screenshot for the notebook.
 
@@ -48,6 +56,4 @@ def show_plotter(plotter: pv.Plotter):
         return plotter.show(jupyter_backend="trame" if _trame_available() else None)
     from PIL import Image
 
-    image = Image.fromarray(screenshot(plotter))
-    plotter.close()
-    return image
+    return Image.fromarray(render_and_close(plotter))

@@ -199,13 +199,9 @@ class MaskChecker:
 
     def render_cloud(self) -> np.ndarray:
         """The kept/dropped cloud rendered off screen, RGB uint8 (height, width, 3)."""
-        from datr_tools.viz.common import screenshot
+        from datr_tools.viz.common import render_and_close
 
-        plotter = cloud_plotter(self.masked, window_size=self.window_size)
-        try:
-            return screenshot(plotter)
-        finally:
-            plotter.close()
+        return render_and_close(cloud_plotter(self.masked, window_size=self.window_size))
 
     def summary_html(self) -> str:
         """Pixel counts after each stage, the chosen thresholds and any message, as HTML."""

@@ -157,13 +157,9 @@ class SkeletonChecker:
 
     def render(self) -> np.ndarray:
         """The current result rendered off screen, RGB uint8 (height, width, 3)."""
-        from datr_tools.viz.common import screenshot
+        from datr_tools.viz.common import render_and_close
 
-        plotter = skeleton_plotter(self.result, window_size=self.window_size)
-        try:
-            return screenshot(plotter)
-        finally:
-            plotter.close()
+        return render_and_close(skeleton_plotter(self.result, window_size=self.window_size))
 
     def png(self) -> bytes:
         """:meth:`render` as PNG bytes (what the image widget shows)."""
