@@ -45,6 +45,11 @@ class CaptureConfig:
         Robot speed along the row (2 mph = 0.894 m/s).
     fps : float
         Frame rate (15 fps: 5.96 cm between frames).
+    trajectory_stride : int
+        Every this many frames of the pass is a trajectory frame (2: 11.9 cm apart, so 20
+        frames span +-1.2 m along the row, about +-30 deg of azimuth at 2 m — the views a
+        planar reconstruction needs to see flanks and more of the crown; consecutive frames
+        at 6 cm see almost the same).
     """
 
     resolution_scale: float = 0.5
@@ -56,10 +61,13 @@ class CaptureConfig:
     roll_jitter_deg: float = 1.0
     speed_mph: float = 2.0
     fps: float = 15.0
+    trajectory_stride: int = 2
 
     def __post_init__(self):
         if not 0 < self.resolution_scale <= 2:
             raise DatrInputError(f"resolution scale must be in (0, 2], got {self.resolution_scale}")
+        if self.trajectory_stride < 1:
+            raise DatrInputError(f"trajectory stride must be at least 1 frame, got {self.trajectory_stride}")
 
     @property
     def frame_step_m(self) -> float:
@@ -106,12 +114,12 @@ def capture_camera(config: CaptureConfig = CaptureConfig(), *, seed: int) -> Cam
 
 
 def trajectory_cameras(capture: Camera, n_frames: int, config: CaptureConfig = CaptureConfig()) -> list[Camera]:
-    """The ``n_frames`` frames nearest the capture view in the same pass along the row.
+    """``n_frames`` frames of the same pass along the row around the capture view.
 
     The robot drives along +x at ``speed_mph``, grabbing a frame every ``1 / fps`` s; the
-    capture view is the frame abeam of the tree, and these are the frames k = -ceil(n/2) .. -1,
-    1 .. floor(n/2) of the pass around it, in time order, with its orientation (the robot
-    drives straight).
+    capture view is the frame abeam of the tree, and these are the frames
+    ``trajectory_stride`` x (k = -ceil(n/2) .. -1, 1 .. floor(n/2)) of the pass around it, in
+    time order, with its orientation (the robot drives straight).
     """
     if n_frames < 0:
         raise DatrInputError(f"number of trajectory frames must be non-negative, got {n_frames}")
@@ -119,7 +127,7 @@ def trajectory_cameras(capture: Camera, n_frames: int, config: CaptureConfig = C
     cameras = []
     for k in steps:
         pose = capture.pose.copy()
-        pose[0, 3] += k * config.frame_step_m
+        pose[0, 3] += k * config.trajectory_stride * config.frame_step_m
         cameras.append(capture.with_pose(pose))
     return cameras
 

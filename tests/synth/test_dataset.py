@@ -52,9 +52,10 @@ def test_layout_and_file_formats(written):
         cloud = o3d.io.read_point_cloud(str(tree_dir / "frames" / f"cloud_{index}.ply"))
         points = np.asarray(cloud.points)
         assert len(points) > 1000 and np.all(points[:, 2] > 0) and np.max(points[:, 2]) <= 8.0 + 1e-3  # metres
-    # The trajectory frame is the previous frame of the pass: 2 mph / 15 fps = 5.96 cm back along the row.
+    # The trajectory frame is two frames (the default stride) before the capture view in the pass:
+    # 2 x 2 mph / 15 fps = 11.9 cm back along the row.
     step = Camera.load(tree_dir / "frames" / "camera_0001.json").pose[:3, 3] - Camera.load(tree_dir / "frames" / "camera_0000.json").pose[:3, 3]
-    assert np.allclose(step, [-2 * 0.44704 / 15, 0, 0])
+    assert np.allclose(step, [-2 * 2 * 0.44704 / 15, 0, 0])
 
 
 def test_trunk_diameter_matches_a_section_of_tree_ply(written):
