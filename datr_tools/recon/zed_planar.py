@@ -13,7 +13,15 @@ then judged against the capture view (:func:`classify_against_view`):
   (the depth-map fusion of KinectFusion-style integration, in the capture view's image);
 - points behind that surface (flanks and backs of branches, parts hidden behind others) are
   new: they are kept where several frames agree (:func:`supported_voxel_means`), as voxel means;
-- points in front of it, outside its mask, or far from its cloud are not the target tree.
+- points in front of it, outside its mask, or far from its cloud are not the target tree;
+- points the capture view cannot judge — outside its image (flanks beside it, which frames
+  farther along the row see), or on pixels where it has neither tree nor depth (thin
+  branches whose stereo match failed there and that the masking dropped with the sky). Those
+  within ``max_crown_radius_m`` of the trunk axis, above the ground, are kept as voxel means
+  where several frames agree, and only where they connect to the tree
+  (:func:`connected_to_tree`: chains of points at most ``max_link_m`` apart reaching the
+  capture view's tree cloud) — the crown grows from the leader the view saw; a neighbour's
+  crown, not connected, stays out.
 
 The result, the averaged capture view plus the new points, is cleared of statistical outliers.
 Why depth fusion rather than a TSDF volume: open3d 0.20's ``ScalableTSDFVolume`` and
@@ -32,7 +40,7 @@ from datr_tools.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
 
-SAME_SURFACE, BEHIND, REJECTED = 0, 1, 2
+SAME_SURFACE, BEHIND, REJECTED, UNJUDGED = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -58,6 +66,12 @@ class ZedPlanarConfig:
         Voxel of the new points (those behind the capture view's surface).
     new_surface_min_frames : int
         A voxel of new points is kept when at least this many frames put a point in it.
+    max_crown_radius_m : float
+        Points the capture view cannot judge farther than this from the trunk axis
+        (horizontally, tree frame) are rejected: the next tree of the row stands 0.6-1.2 m away.
+    max_link_m : float
+        Points the capture view cannot judge are kept where a chain of points at most this far
+        apart links them to the capture view's tree cloud (0 keeps none of them).
     outlier_neighbours : int
         Neighbours of the final statistical outlier removal (0 skips it).
     outlier_std_ratio : float
@@ -71,6 +85,8 @@ class ZedPlanarConfig:
     max_distance_from_view_m: float = 0.10
     new_surface_voxel_mm: float = 10.0
     new_surface_min_frames: int = 3
+    max_crown_radius_m: float = 0.6
+    max_link_m: float = 0.04
     outlier_neighbours: int = 16
     outlier_std_ratio: float = 2.5
 
@@ -106,7 +122,9 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
     -------
     kind : ndarray of int, shape (N,)
         ``SAME_SURFACE`` (within ``same_surface_m`` of the depth seen at its pixel), ``BEHIND``
-        (farther than that, on a tree pixel) or ``REJECTED``.
+        (farther than that, on a tree pixel), ``UNJUDGED`` (in front of the camera, outside its
+        image or on a pixel without tree and without depth, above the ground and within
+        ``max_crown_radius_m`` of the trunk axis: the view cannot judge it) or ``REJECTED``.
     rows, cols : ndarray of int, shape (N,)
         The capture-view pixel of each point (meaningful where not rejected).
     """
@@ -126,7 +144,8 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
     if config.mask_dilation_px > 0:
         kernel = np.ones((2 * config.mask_dilation_px + 1,) * 2, np.uint8)
         nearest = cv2.erode(depth, kernel)  # the nearest surface around each pixel: stereo edges wander
-    height = transform_points(masked.camera_to_tree, points)[:, 2]
+    in_tree_frame = transform_points(masked.camera_to_tree, points)
+    height = in_tree_frame[:, 2]
     near_view = np.isfinite(cKDTree(masked.points_camera_m).query(points, k=1, distance_upper_bound=config.max_distance_from_view_m)[0])
     candidate = (inside & masked.mask[rows, cols] & (z >= nearest[rows, cols] - config.free_space_margin_m)
                  & (height >= masked.config.ground.min_height_m) & near_view)
@@ -136,6 +155,9 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
     kind = np.full(len(points), REJECTED, dtype=np.int64)
     kind[candidate] = BEHIND
     kind[same] = SAME_SURFACE
+    in_crown = np.hypot(in_tree_frame[:, 0], in_tree_frame[:, 1]) <= config.max_crown_radius_m
+    no_view = ~inside | (~masked.mask[rows, cols] & ~np.isfinite(masked.capture.depth_m[rows, cols]))
+    kind[(z > 0) & no_view & (height >= masked.config.ground.min_height_m) & in_crown] = UNJUDGED
     return kind, rows, cols
 
 
@@ -172,6 +194,34 @@ def supported_voxel_means(point_sets: list[np.ndarray], voxel_m: float, min_fram
     return sums[keep] / counts[keep, None]
 
 
+def connected_to_tree(candidates_m: np.ndarray, tree_m: np.ndarray, max_link_m: float) -> np.ndarray:
+    """Which candidate points a chain of points at most ``max_link_m`` apart (through other
+    candidates) links to the tree cloud.
+
+    Parameters
+    ----------
+    candidates_m : ndarray, shape (N, 3)
+    tree_m : ndarray, shape (M, 3)
+        The cloud already accepted as the tree (same frame, metres).
+    max_link_m : float
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    if len(candidates_m) == 0 or len(tree_m) == 0 or max_link_m <= 0:
+        return np.zeros(len(candidates_m), dtype=bool)
+    pairs = cKDTree(candidates_m).query_pairs(max_link_m, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(candidates_m),) * 2)
+    _, component = connected_components(graph, directed=False)
+    touching = np.isfinite(cKDTree(tree_m).query(candidates_m, k=1, distance_upper_bound=max_link_m)[0])
+    return np.isin(component, np.unique(component[touching]))
+
+
 def _remove_outliers(points: np.ndarray, config: ZedPlanarConfig) -> np.ndarray:
     import open3d as o3d
 
@@ -195,7 +245,7 @@ def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool
     valid = masked.mask & np.isfinite(masked.capture.depth_m)
     depth_sum = np.where(valid, masked.capture.depth_m, 0.0).astype(np.float64)
     depth_count = valid.astype(np.float64)
-    new_points, per_frame = [], []
+    new_points, unjudged_points, per_frame = [], [], []
     for files in evenly_spaced(tree.trajectory, config.max_frames):
         frame = files.load()
         points, _ = frame.camera.unproject(frame.depth_m, mask_capture(frame, mask_config).mask)
@@ -205,14 +255,19 @@ def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool
         np.add.at(depth_sum, (rows[same], cols[same]), in_capture[same, 2])
         np.add.at(depth_count, (rows[same], cols[same]), 1.0)
         new_points.append(in_capture[kind == BEHIND])
-        per_frame.append({"same_surface": int(same.sum()), "behind": int((kind == BEHIND).sum()), "rejected": int((kind == REJECTED).sum())})
+        unjudged_points.append(in_capture[kind == UNJUDGED])
+        per_frame.append({"same_surface": int(same.sum()), "behind": int((kind == BEHIND).sum()),
+                          "unjudged": int((kind == UNJUDGED).sum()), "rejected": int((kind == REJECTED).sum())})
     averaged = np.full(shape, np.nan)
     np.divide(depth_sum, depth_count, out=averaged, where=valid)
     surface, _ = masked.camera.unproject(averaged, valid)
-    behind = supported_voxel_means(new_points, config.new_surface_voxel_mm / 1000, config.new_surface_min_frames)
-    points = _remove_outliers(np.concatenate([surface, behind]), config)
+    voxel_m = config.new_surface_voxel_mm / 1000
+    behind = supported_voxel_means(new_points, voxel_m, config.new_surface_min_frames)
+    outside = supported_voxel_means(unjudged_points, voxel_m, config.new_surface_min_frames)
+    outside = outside[connected_to_tree(outside, np.concatenate([surface, behind]), config.max_link_m)]
+    points = _remove_outliers(np.concatenate([surface, behind, outside]), config)
     if len(points) == 0:
         raise DatrInputError(f"tree {tree.tree_id}: zed-planar fused no point (empty masks)")
-    debug_info = {"frames": per_frame, "observations_per_pixel": depth_count, "new_points": len(behind),
+    debug_info = {"frames": per_frame, "observations_per_pixel": depth_count, "new_points": len(behind), "unjudged_points": len(outside),
                   "mask_config": dataclasses.asdict(mask_config)}
     return Reconstruction(points_m=points, method="zed-planar", metric=True, debug=debug_info if debug else {})

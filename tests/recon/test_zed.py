@@ -13,8 +13,10 @@ from datr_tools.recon.zed_planar import (
     BEHIND,
     REJECTED,
     SAME_SURFACE,
+    UNJUDGED,
     ZedPlanarConfig,
     classify_against_view,
+    connected_to_tree,
     evenly_spaced,
     supported_voxel_means,
 )
@@ -83,6 +85,32 @@ def test_classify_against_view_by_hand(tree_and_mask):
     assert np.mean(classify_against_view(in_front, masked, config)[0] == REJECTED) > 0.9
     far_behind = seen * (1 + 1.0 / seen[:, 2:3])  # the next row: projects into the mask, far from the tree
     assert np.mean(classify_against_view(far_behind, masked, config)[0] == REJECTED) > 0.9
+
+
+def test_points_the_view_cannot_judge(tree_and_mask):
+    _, masked = tree_and_mask
+    config = ZedPlanarConfig()
+    tree_to_camera = np.linalg.inv(masked.camera_to_tree)
+    # the trunk axis above the top of the image (the crown the capture view cut off)
+    axis = transform_points(tree_to_camera, np.array([[0.0, 0.0, h] for h in np.arange(0.5, 20.0, 0.05)]))
+    rows = masked.camera.project(axis, world=False)[0][:, 1]
+    above_image = axis[np.argmax(rows < -5)]
+    assert rows.min() < -5
+    assert classify_against_view(above_image[None], masked, config)[0][0] == UNJUDGED
+    beside_the_row = above_image + transform_points(tree_to_camera, np.array([[2.0, 0, 0]]))[0] - tree_to_camera[:3, 3]
+    assert classify_against_view(beside_the_row[None], masked, config)[0][0] == REJECTED  # the next tree's
+    assert classify_against_view(-above_image[None], masked, config)[0][0] == REJECTED  # behind the camera
+
+
+def test_connected_to_tree_follows_chains_of_close_points():
+    tree = np.zeros((1, 3))
+    chain = np.array([[0.03, 0, 0], [0.06, 0, 0], [0.09, 0, 0]])  # 3 cm apart, from the tree outwards
+    island = np.array([[0.5, 0, 0], [0.52, 0, 0]])  # close to each other, 41 cm from the chain
+    kept = connected_to_tree(np.concatenate([chain, island]), tree, max_link_m=0.04)
+    np.testing.assert_array_equal(kept, [True, True, True, False, False])
+    assert not connected_to_tree(chain, tree, max_link_m=0.02).any()
+    assert not connected_to_tree(chain, tree, max_link_m=0.0).any()
+    assert connected_to_tree(np.zeros((0, 3)), tree, max_link_m=0.04).shape == (0,)
 
 
 def test_zed_planar_needs_a_trajectory(tree_and_mask):
