@@ -69,6 +69,8 @@ def register(subparsers) -> None:
     train.add_argument("--crop-cells", type=int, default=96, help="window side in block-grid cells (default 96)")
     train.add_argument("--learning-rate", type=float, default=5e-3)
     train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--thin-weight", type=float, default=1.0,
+                       help="loss weight of thin-branch pixels (ground truth <= 3 px wide; default 1)")
     train.add_argument("--config", type=Path, help="JSON with (part of) a MaskConfig for the heuristic stages")
     train.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
     train.set_defaults(handler=run_mask_train)
@@ -144,7 +146,7 @@ def run_mask_train(args: argparse.Namespace) -> int:
 
     train_refiner(frames(args.synth_dir), validation=frames(args.validation_dir), out_path=args.out.with_suffix(".pt"),
                   epochs=args.epochs, crops_per_frame=args.crops_per_frame, crop_cells=args.crop_cells,
-                  learning_rate=args.learning_rate, seed=args.seed, config=_load_config(args),
+                  learning_rate=args.learning_rate, seed=args.seed, thin_weight=args.thin_weight, config=_load_config(args),
                   command="datr " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     print(f"written: {args.out.with_suffix('.pt')} (+ .json, _log.txt)")
     return 0

@@ -12,10 +12,14 @@ back row's twigs, and trellis wires the Hough test misses. The refiner re-decide
   to the nearest other trunk (all in metres). A small U-Net (two poolings) turns them into
   ``block_features`` features per cell;
 - per pixel: the three stage masks, colour, colour minus its local mean, depth relative to
-  the tree's and whether there is depth — combined with the pixel's cell features by a 1x1
-  head into the probability that the pixel is the target tree's.
+  the tree's and whether there is depth, and (``context`` nets, the shipped one) the
+  full-resolution local context of :func:`pixel_context` (window means of the masks, distances
+  to their edges, colour gradient, local depth contrast) — combined with the pixel's cell
+  features by a per-pixel head (1x1 layers) into the probability that the pixel is the target
+  tree's. Thin branches are narrower than a cell: without the local context the head cannot
+  tell a branch pixel from the sky beside it.
 
-Pixels with probability ≥ ``threshold`` (0.6) stay. Inputs are metric (depth and sizes at the
+Pixels with probability ≥ ``threshold`` (0.5) stay. Inputs are metric (depth and sizes at the
 tree's distance) so one model serves every resolution. The shipped weights
 (``sample_data/mask/refine_net.pt``, a state dict read with ``weights_only=True``) were trained
 by ``datr mask-train`` on ``datr synth`` frames; see ``refine_net.json`` next to them.
@@ -32,9 +36,13 @@ from datr_tools.mask.stage import StageResult
 
 BLOCK_CHANNELS = 11
 PIXEL_CHANNELS = 12
+CONTEXT_CHANNELS = 10
 CLEANUP_CHANNEL = 2
 DEPTH_RANGE_M = 0.5
 MAX_TRUNK_DISTANCE_M = 2.0
+# Distances to a mask's edge saturate here (cm at the tree's distance): beyond, a pixel is
+# inside a trunk or far from the tree, and the exact distance does not matter.
+MAX_EDGE_DISTANCE_CM = 5.0
 
 
 @dataclass(frozen=True)
@@ -46,8 +54,9 @@ class RefineConfig:
     weights : str
         State-dict file of the net; ``""`` = the bundled ``sample_data/mask/refine_net.pt``.
     threshold : float
-        Candidate pixels with a target probability at least this stay (0.6: the best of
-        0.3-0.7 on the validation seeds 800-809; 0.5 scores 0.003 IoU less there).
+        Candidate pixels with a target probability at least this stay (0.5: the best of
+        0.3-0.7 for the shipped weights on the validation seeds 800-809; 0.4 and 0.6 score
+        0.002 IoU less there).
     working_px_per_m : float
         Resolution of the net's block grid at the tree's distance (pixels per metre); must match
         the one the weights were trained with.
@@ -59,7 +68,7 @@ class RefineConfig:
     """
 
     weights: str = ""
-    threshold: float = 0.6
+    threshold: float = 0.5
     working_px_per_m: float = 100.0
     torch_threads: int = 1
     enabled: bool = True
@@ -75,10 +84,48 @@ def _block_mean(image: np.ndarray, block: int) -> np.ndarray:
     return cv2.resize(padded, (cols, rows), interpolation=cv2.INTER_AREA)
 
 
+def _edge_distance(mask: np.ndarray, pixels_per_m: float) -> np.ndarray:
+    """Distance (cm at the tree's distance, saturated) of every ``mask`` pixel to the nearest pixel outside it."""
+    import cv2
+
+    distance = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
+    return np.minimum(distance * (100.0 / pixels_per_m), MAX_EDGE_DISTANCE_CM) / MAX_EDGE_DISTANCE_CM
+
+
+def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np.ndarray, has_depth: np.ndarray,
+                  relative_depth: np.ndarray, *, pixels_per_m: float, sensor_scale: float) -> list[np.ndarray]:
+    """Full-resolution local context of every pixel (10 float32 images of shape (H, W)).
+
+    Thin branches are 1-3 px wide at half resolution, narrower than a block cell, so the cell
+    features cannot tell a branch pixel from the sky beside it; these fixed filters (cheap at
+    full resolution, unlike learned convolutions on one CPU thread) can: the clean-up and
+    candidate masks averaged over a small and a larger window (3 and 7 px at half resolution,
+    scaled with the sensor so that they cover the same size at the tree at any resolution),
+    the has-depth fraction over the small window, the distance to the edge of the candidate and
+    clean-up masks inside them and to the clean-up mask outside it (cm at the tree's distance),
+    the colour gradient magnitude and relative depth minus its local mean.
+    """
+    import cv2
+
+    small = 2 * int(round(2.0 * sensor_scale)) + 1
+    large = 2 * int(round(6.0 * sensor_scale)) + 1
+    cleanup = cleanup_mask.astype(np.float32)
+    candidates = candidate.astype(np.float32)
+    # cv2 rather than numpy reductions: an order of magnitude faster on a 1920x1200 frame.
+    grey = cv2.transform(rgb_float, np.full((1, 3), 1.0 / 3.0, np.float32))
+    gradient = cv2.magnitude(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3))
+    depth_fraction = cv2.blur(has_depth.astype(np.float32), (small, small))
+    local_depth = cv2.blur(relative_depth, (small, small)) / np.maximum(depth_fraction, 1e-3)
+    return [cv2.blur(cleanup, (small, small)), cv2.blur(cleanup, (large, large)), cv2.blur(candidates, (small, small)),
+            cv2.blur(candidates, (large, large)), depth_fraction, _edge_distance(candidate, pixels_per_m),
+            _edge_distance(cleanup_mask, pixels_per_m), _edge_distance(~cleanup_mask, pixels_per_m),
+            np.where(has_depth, relative_depth - local_depth, 0).astype(np.float32), gradient]
+
+
 def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
                   cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
                   trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0,
-                  working_px_per_m: float = 100.0) -> tuple[np.ndarray, np.ndarray, int]:
+                  working_px_per_m: float = 100.0, context: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
     """The net's inputs for one frame.
 
     Parameters
@@ -94,11 +141,13 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
     sensor_scale : float
         Frame size relative to the 1920x1200 sensor (sizes the local colour window).
     working_px_per_m : float
+    context : bool
+        Add the 10 local-context images of :func:`pixel_context` to the pixel inputs.
 
     Returns
     -------
     block_inputs : ndarray, shape (11, h, w), float32
-    pixel_inputs : ndarray, shape (12, P), float32
+    pixel_inputs : ndarray, shape (12, P) or (22, P) with ``context``, float32
         Inputs of the P candidate pixels.
     block : int
         Pixels per cell side.
@@ -120,6 +169,11 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
         np.stack([np.ones(rows_px.size), neighbour_mask[rows_px, cols_px], cleanup_mask[rows_px, cols_px],
                   has_depth[rows_px, cols_px], relative[rows_px, cols_px]]).astype(np.float32),
         colour_at, (colour_at - local_mean[rows_px, cols_px].T) * 4.0, np.ones((1, rows_px.size), np.float32)])
+    if context:
+        images = pixel_context(colour, candidate, cleanup_mask, has_depth, relative, pixels_per_m=pixels_per_m,
+                               sensor_scale=sensor_scale)
+        flat = rows_px * width + cols_px
+        pixel_inputs = np.concatenate([pixel_inputs, np.stack([np.take(image, flat) for image in images])])
 
     full = [candidate, neighbour_mask, cleanup_mask, has_depth, relative, *colour.transpose(2, 0, 1)]
     pooled = np.stack([_block_mean(np.asarray(image, dtype=np.float32), block) for image in full])
@@ -140,8 +194,18 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
             block, (rows_px, cols_px))
 
 
-def build_refine_net(block_features: int = 8, width: int = 16):
-    """The refiner: a two-level U-Net on the block grid and a 1x1 per-pixel head (torch.nn.Module)."""
+def build_refine_net(block_features: int = 8, width: int = 16, context: bool = False, head_width: int = 16,
+                     head_layers: int = 1, poolings: int = 2):
+    """The refiner: a U-Net on the block grid and a per-pixel head (torch.nn.Module).
+
+    ``poolings`` (2 or 3): levels of the U-Net below the block grid; a third pooling widens the
+    cells' context towards whole branches (about 1 m) but scored no better on the validation
+    seeds (the shipped net has 2).
+    ``context``: the head also sees the local-context inputs (:func:`pixel_context`); the head
+    has ``head_layers`` hidden layers of ``head_width`` (1x1 convolutions: per pixel).
+    """
+    if poolings not in (2, 3):
+        raise DatrInputError(f"the refiner's U-Net has 2 or 3 poolings, got {poolings}")
     import torch
     from torch import nn
 
@@ -154,11 +218,24 @@ def build_refine_net(block_features: int = 8, width: int = 16):
             self.block_features = block_features
             self.enc1 = nn.Sequential(conv(BLOCK_CHANNELS, width), conv(width, width))
             self.enc2 = nn.Sequential(conv(width, 2 * width), conv(2 * width, 2 * width))
-            self.enc3 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2), conv(2 * width, 2 * width, 4))
+            self.poolings = poolings
+            if poolings == 3:
+                self.enc3 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width))
+                self.enc4 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2),
+                                          conv(2 * width, 2 * width, 4))
+                self.dec3 = conv(4 * width, 2 * width)
+            else:
+                self.enc3 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2),
+                                          conv(2 * width, 2 * width, 4))
             self.dec2 = conv(4 * width, 2 * width)
             self.dec1 = nn.Sequential(conv(3 * width, width), nn.Conv2d(width, block_features, 1))
-            self.head = nn.Sequential(nn.Conv2d(block_features + PIXEL_CHANNELS, width, 1), nn.ReLU(inplace=True),
-                                      nn.Conv2d(width, 1, 1))
+            self.context = context
+            inputs = block_features + PIXEL_CHANNELS + (CONTEXT_CHANNELS if context else 0)
+            layers = []
+            for _ in range(head_layers):
+                layers += [nn.Conv2d(inputs, head_width, 1), nn.ReLU(inplace=True)]
+                inputs = head_width
+            self.head = nn.Sequential(*layers, nn.Conv2d(inputs, 1, 1))
             # The net learns corrections to the clean-up mask: it starts from that mask's decision.
             self.cleanup_gain = nn.Parameter(torch.tensor(2.0))
 
@@ -166,17 +243,21 @@ def build_refine_net(block_features: int = 8, width: int = 16):
             """Cell features, shape (N, block_features, h, w), from block inputs (N, 11, h, w)."""
             f = nn.functional
             h, w = block_inputs.shape[-2:]
-            padded_h, padded_w = -(-h // 4) * 4, -(-w // 4) * 4
+            multiple = 2 ** self.poolings
+            padded_h, padded_w = -(-h // multiple) * multiple, -(-w // multiple) * multiple
             x = f.pad(block_inputs, (0, padded_w - w, 0, padded_h - h))
             e1 = self.enc1(x)
             e2 = self.enc2(f.max_pool2d(e1, 2))
             e3 = self.enc3(f.max_pool2d(e2, 2))
+            if self.poolings == 3:
+                e4 = self.enc4(f.max_pool2d(e3, 2))
+                e3 = self.dec3(torch.cat([f.interpolate(e4, scale_factor=2.0, mode="nearest"), e3], 1))
             d2 = self.dec2(torch.cat([f.interpolate(e3, scale_factor=2.0, mode="nearest"), e2], 1))
             d1 = self.dec1(torch.cat([f.interpolate(d2, scale_factor=2.0, mode="nearest"), e1], 1))
             return d1[..., :h, :w]
 
         def pixel_logits(self, cell_features, pixel_inputs):
-            """Logits of pixels: ``cell_features`` (N, F, P) gathered at them, ``pixel_inputs`` (N, 12, P)."""
+            """Logits of pixels: ``cell_features`` (N, F, P) gathered at them, ``pixel_inputs`` (N, 12 or 22, P)."""
             correction = self.head(torch.cat([cell_features, pixel_inputs], 1)[..., None])[..., 0][:, 0]
             return correction + self.cleanup_gain * (2 * pixel_inputs[:, CLEANUP_CHANNEL] - 1)
 
@@ -220,7 +301,7 @@ def load_refine_net(path=None):
 
 def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *,
                        threads: int | None = None) -> np.ndarray:
-    """Target probability of the pixels ``pixels`` = (rows, columns), with their inputs (12, P).
+    """Target probability of the pixels ``pixels`` = (rows, columns), with their inputs (12 or 22, P).
 
     ``threads``: torch CPU threads while the net runs (the current setting when None).
     """
@@ -263,7 +344,7 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
     block_inputs, pixel_inputs, block, pixels = refine_inputs(
         rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
         target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
-        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m)
+        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m, context=net.context)
     probability = refine_probability(net, block_inputs, pixel_inputs, block, pixels, threads=config.torch_threads)
     refined = np.zeros(candidate.shape, dtype=bool)
     refined[pixels] = probability >= config.threshold

@@ -17,6 +17,12 @@ import numpy as np
 
 from datr_tools.errors import DatrInputError
 
+# Thresholds scored on the validation frames after training (the stage's threshold is chosen there).
+VALIDATION_THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7)
+# The refiner trained by default: the block U-Net and a two-layer per-pixel head over the
+# local-context inputs (a third pooling scored no better on the validation seeds).
+ARCHITECTURE = {"block_features": 8, "width": 16, "context": True, "head_width": 24, "head_layers": 2, "poolings": 2}
+
 
 @dataclasses.dataclass(frozen=True)
 class TrainingFrame:
@@ -31,27 +37,41 @@ class TrainingFrame:
     labels: np.ndarray
     cleanup_at_candidates: np.ndarray
     truth_px: int
+    thin: np.ndarray | None = None
 
 
-def training_frame(frame_id, capture, truth, config) -> TrainingFrame:
-    """Run the heuristic stages on a frame and gather the refiner's inputs at its candidates."""
+def heuristic_stages(capture, config) -> dict:
+    """The heuristic stages' outputs the refiner's inputs are made of (arrays and trunk geometry)."""
     from datr_tools.camera import ZED_X_MINI_SENSOR_PX
     from datr_tools.mask.pipeline import run_stages
-    from datr_tools.mask.refine import refine_inputs
 
-    heuristic = config.with_overrides(refine={"enabled": False})
-    _, stages = run_stages(capture, heuristic)
+    _, stages = run_stages(capture, config.with_overrides(refine={"enabled": False}))
     by_name = {stage.name: stage for stage in stages}
     tree_depth = by_name["distance"].info["tree_depth_m"]
     info = by_name["neighbours"].info
-    candidate = by_name["ground"].mask
+    return {"rgb": capture.rgb, "depth_m": capture.depth_m, "candidate": by_name["ground"].mask,
+            "neighbour_mask": by_name["neighbours"].mask, "cleanup_mask": by_name["cleanup"].mask,
+            "pixels_per_m": capture.camera.fx / tree_depth, "tree_depth_m": tree_depth,
+            "target_column_px": info["target_trunk_column_px"], "trunk_columns_px": list(info["trunk_columns_px"]),
+            "lowest_row_px": info["lowest_row_px"], "sensor_scale": max(capture.shape) / max(ZED_X_MINI_SENSOR_PX)}
+
+
+def frame_from_stages(frame_id, stages: dict, truth, *, working_px_per_m: float = 100.0,
+                      context: bool = True) -> TrainingFrame:
+    """The refiner's inputs and labels at a frame's candidates, from :func:`heuristic_stages`."""
+    from datr_tools.mask.evaluation import thin_structure_mask
+    from datr_tools.mask.refine import refine_inputs
+
     block_inputs, pixel_inputs, block, (rows, cols) = refine_inputs(
-        capture.rgb, capture.depth_m, candidate, by_name["neighbours"].mask, by_name["cleanup"].mask,
-        pixels_per_m=capture.camera.fx / tree_depth, tree_depth_m=tree_depth, target_column_px=info["target_trunk_column_px"],
-        trunk_columns_px=info["trunk_columns_px"], lowest_row_px=info["lowest_row_px"],
-        sensor_scale=max(capture.shape) / max(ZED_X_MINI_SENSOR_PX), working_px_per_m=config.refine.working_px_per_m)
-    return TrainingFrame(frame_id, block_inputs, block, rows, cols, pixel_inputs,
-                         truth[rows, cols].astype(np.float32), by_name["cleanup"].mask[rows, cols], int(truth.sum()))
+        **stages, working_px_per_m=working_px_per_m, context=context)
+    return TrainingFrame(frame_id, block_inputs, block, rows, cols, pixel_inputs, truth[rows, cols].astype(np.float32),
+                         stages["cleanup_mask"][rows, cols], int(truth.sum()), thin_structure_mask(truth)[rows, cols])
+
+
+def training_frame(frame_id, capture, truth, config, *, context: bool = True) -> TrainingFrame:
+    """Run the heuristic stages on a frame and gather the refiner's inputs at its candidates."""
+    return frame_from_stages(frame_id, heuristic_stages(capture, config), truth,
+                             working_px_per_m=config.refine.working_px_per_m, context=context)
 
 
 def _mirrored(frame: TrainingFrame) -> TrainingFrame:
@@ -95,13 +115,16 @@ def predict_frames(net, frames: list[TrainingFrame]) -> list[np.ndarray]:
 
 
 def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[TrainingFrame] = (), *, epochs: int = 10,
-                crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0, note=print,
-                start: float | None = None):
+                crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0,
+                architecture: dict | None = None, thin_weight: float = 1.0, note=print, start: float | None = None):
     """Fit a fresh refiner to prepared frames; returns (net, architecture, loss per epoch, validation scores).
 
     Each step sees one window of ``crop_cells`` x ``crop_cells`` cells of one frame (the
     geometry inputs carry where the window lies); an epoch takes ``crops_per_frame`` windows
-    of every frame.
+    of every frame. ``architecture``: :func:`~datr_tools.mask.refine.build_refine_net`'s
+    options (:data:`ARCHITECTURE` when None; its ``context`` must match the frames' inputs).
+    ``thin_weight``: loss weight of thin-branch pixels (ground truth ≤ 3 px wide) relative to
+    the others, which are few and cheap to drop otherwise.
     """
     import torch
 
@@ -110,11 +133,11 @@ def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[Train
     start = time.perf_counter() if start is None else start
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    architecture = {"block_features": 8, "width": 16}
+    architecture = dict(ARCHITECTURE if architecture is None else architecture)
     net = build_refine_net(**architecture)
     optimiser = torch.optim.Adam(net.parameters(), lr=learning_rate)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=epochs * len(train_frames) * crops_per_frame)
-    loss_function = torch.nn.BCEWithLogitsLoss()
+    loss_function = torch.nn.BCEWithLogitsLoss(reduction="none")
     losses = []
     for epoch in range(epochs):
         net.train()
@@ -127,7 +150,12 @@ def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[Train
             cells = net.cells(torch.from_numpy(block_inputs)[None])[0]
             gathered = cells[:, torch.from_numpy(cell_rows), torch.from_numpy(cell_cols)]
             logits = net.pixel_logits(gathered[None], torch.from_numpy(frame.pixel_inputs[:, chosen])[None])[0]
-            loss = loss_function(logits, torch.from_numpy(frame.labels[chosen]))
+            pixel_loss = loss_function(logits, torch.from_numpy(frame.labels[chosen]))
+            if thin_weight != 1.0 and frame.thin is not None:
+                weights = torch.from_numpy(np.where(frame.thin[chosen], thin_weight, 1.0).astype(np.float32))
+                loss = (pixel_loss * weights).sum() / weights.sum()
+            else:
+                loss = pixel_loss.mean()
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -145,14 +173,17 @@ def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[Train
         probabilities = predict_frames(net, validation_frames)
         heuristic = [f.cleanup_at_candidates.astype(np.float32) for f in validation_frames]
         scores = {"heuristic_iou": _iou_at(validation_frames, heuristic, 0.5),
-                  "refined_iou": _iou_at(validation_frames, probabilities, 0.5)}
+                  "refined_iou": _iou_at(validation_frames, probabilities, 0.5),
+                  "refined_iou_by_threshold": {f"{t:.1f}": _iou_at(validation_frames, probabilities, t)
+                                               for t in VALIDATION_THRESHOLDS}}
         note(f"validation mean IoU: heuristic (clean-up) {scores['heuristic_iou']:.4f}, refined {scores['refined_iou']:.4f}")
+        note("refined IoU by threshold: " + ", ".join(f"{t} {v:.4f}" for t, v in scores["refined_iou_by_threshold"].items()))
     return net, architecture, losses, scores
 
 
 def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str | Path, epochs: int = 10,
-                  crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0, config=None,
-                  command: str = "", log=print) -> dict:
+                  crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0,
+                  thin_weight: float = 1.0, config=None, command: str = "", log=print) -> dict:
     """Train the refiner and write its state dict, configuration and log.
 
     Parameters
@@ -162,7 +193,7 @@ def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str |
     out_path : path
         ``<name>.pt`` (state dict); ``<name>.json`` (architecture, inputs, data, scores, the
         command) and ``<name>_log.txt`` are written next to it, atomically.
-    epochs, crops_per_frame, crop_cells, learning_rate, seed : training settings (:func:`fit_refiner`)
+    epochs, crops_per_frame, crop_cells, learning_rate, seed, thin_weight : training settings (:func:`fit_refiner`)
     config : MaskConfig
         The heuristic stages' configuration (defaults when None).
 
@@ -172,9 +203,6 @@ def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str |
         The written configuration (``validation`` IoU of the heuristic and refined masks on
         candidates, training loss per epoch).
     """
-    import torch
-
-    from datr_tools.io.atomic import atomic_path, write_json_atomic
     from datr_tools.mask.pipeline import MaskConfig
 
     config = config or MaskConfig()
@@ -186,14 +214,33 @@ def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str |
         log(text)
 
     start = time.perf_counter()
-    train_frames = [training_frame(*item, config) for item in train]
-    validation_frames = [training_frame(*item, config) for item in validation]
+    context = ARCHITECTURE["context"]
+    train_frames = [training_frame(*item, config, context=context) for item in train]
+    validation_frames = [training_frame(*item, config, context=context) for item in validation]
+    note(f"{len(train_frames)} training / {len(validation_frames)} validation frames prepared in {time.perf_counter() - start:.0f} s")
+    return fit_and_save_refiner(train_frames, validation_frames, out_path=out_path, epochs=epochs,
+                                crops_per_frame=crops_per_frame, crop_cells=crop_cells, learning_rate=learning_rate,
+                                seed=seed, thin_weight=thin_weight, config=config, command=command, note=note,
+                                lines=lines, start=start)
+
+
+def fit_and_save_refiner(train_frames: list[TrainingFrame], validation_frames: list[TrainingFrame], *,
+                         out_path: str | Path, epochs: int, crops_per_frame: int, crop_cells: int, learning_rate: float,
+                         seed: int, thin_weight: float, config, command: str, note, lines: list[str],
+                         start: float) -> dict:
+    """:func:`fit_refiner` on prepared frames, then write the weights, configuration and log
+    (see :func:`train_refiner`; ``lines`` are the log lines so far, ``note`` adds one)."""
+    import torch
+
+    from datr_tools.io.atomic import atomic_path, write_json_atomic
+
+    out_path = Path(out_path)
     if not train_frames:
         raise DatrInputError("no training frames", out_path)
-    note(f"{len(train_frames)} training / {len(validation_frames)} validation frames prepared in {time.perf_counter() - start:.0f} s")
     net, architecture, losses, scores = fit_refiner(train_frames, validation_frames, epochs=epochs,
                                                     crops_per_frame=crops_per_frame, crop_cells=crop_cells,
-                                                    learning_rate=learning_rate, seed=seed, note=note, start=start)
+                                                    learning_rate=learning_rate, seed=seed, thin_weight=thin_weight,
+                                                    note=note, start=start)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out_path) as tmp:
         torch.save(net.state_dict(), tmp)
@@ -202,6 +249,7 @@ def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str |
               "training": {"epochs": epochs, "crops_per_frame": crops_per_frame, "crop_cells": crop_cells,
                            "learning_rate": learning_rate, "seed": seed, "optimiser": "Adam, cosine schedule",
                            "loss": "binary cross-entropy on candidate pixels (mask after the ground stage)",
+                           "thin_weight": thin_weight,
                            "frames": [f.frame_id for f in train_frames], "loss_per_epoch": losses},
               "validation": {"frames": [f.frame_id for f in validation_frames], **scores},
               "heuristic_config": {k: v for k, v in config.to_dict().items() if k != "refine"},

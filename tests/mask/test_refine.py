@@ -7,7 +7,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import load_synth_frame
 from datr_tools.mask.evaluation import read_tree_labels, score_mask
 from datr_tools.mask.pipeline import MaskConfig, mask_capture
-from datr_tools.mask.refine import load_refine_net, refine_inputs
+from datr_tools.mask.refine import CONTEXT_CHANNELS, build_refine_net, load_refine_net, refine_inputs
 from datr_tools.mask.refine_training import fit_refiner, training_frame
 from datr_tools.sample_data import sample_path
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
@@ -32,6 +32,35 @@ def test_inputs_are_metric_and_signed_about_the_target_trunk():
     at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols))}
     assert pixels[4, at[15, 30]] == pytest.approx(0.5 / 0.5) and pixels[4, at[25, 30]] == 0
     assert blocks[4, 7, 15] == pytest.approx(1.0)
+
+
+def test_context_inputs_tell_a_thin_branch_from_a_trunk():
+    height, width = 40, 60
+    candidate = np.zeros((height, width), bool)
+    candidate[5:35, 10:22] = True  # a 12 px trunk
+    candidate[20, 30:55] = True  # a 1 px branch
+    depth = np.full((height, width), 2.0, np.float32)
+    rgb = np.zeros((height, width, 3), np.uint8)
+    _, pixels, _, (rows, cols) = refine_inputs(rgb, depth, candidate, candidate, candidate, pixels_per_m=200.0,
+                                               tree_depth_m=2.0, target_column_px=16, trunk_columns_px=[16],
+                                               lowest_row_px=34, sensor_scale=0.5, context=True)
+    assert pixels.shape == (12 + CONTEXT_CHANNELS, candidate.sum())
+    at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols))}
+    branch, trunk = at[20, 40], at[20, 16]
+    cleanup_small, candidate_edge = pixels[12], pixels[17]
+    assert cleanup_small[branch] == pytest.approx(3 / 9) and cleanup_small[trunk] == pytest.approx(1.0)
+    assert candidate_edge[branch] == pytest.approx(0.5 / 5.0, abs=0.01)  # 1 px = 0.5 cm to the edge
+    assert candidate_edge[trunk] > 5 * candidate_edge[branch]
+
+
+@pytest.mark.parametrize("poolings", [2, 3])
+def test_net_keeps_the_block_grid_shape(poolings):
+    import torch
+
+    net = build_refine_net(context=True, head_width=8, head_layers=2, poolings=poolings)
+    assert net.cells(torch.zeros(1, 11, 50, 37)).shape == (1, 8, 50, 37)
+    with pytest.raises(DatrInputError, match="poolings"):
+        build_refine_net(poolings=4)
 
 
 @pytest.fixture(scope="module")
