@@ -23,7 +23,7 @@ then judged against the capture view (:func:`classify_against_view`):
   capture view's tree cloud) — the crown grows from the leader the view saw; a neighbour's
   crown, not connected, stays out.
 
-The result, the averaged capture view plus the new points, is cleared of statistical outliers.
+The result is the averaged capture view plus the new points.
 Why depth fusion rather than a TSDF volume: open3d 0.20's ``ScalableTSDFVolume`` and
 ``VoxelBlockGrid`` returned no surface here even for a flat wall integrated five times, and a
 dense volume at the 5 mm a 1-3 cm branch needs does not fit a 3 m tree in memory.
@@ -73,7 +73,10 @@ class ZedPlanarConfig:
         Points the capture view cannot judge are kept where a chain of points at most this far
         apart links them to the capture view's tree cloud (0 keeps none of them).
     outlier_neighbours : int
-        Neighbours of the final statistical outlier removal (0 skips it).
+        Neighbours of an optional statistical outlier removal of the result (0, the default,
+        skips it: the new points already passed the several-frames test and the capture view's
+        own points are those ``zed-single`` keeps; on tuning trees the removal cost more
+        coverage, sparse twigs at the top of the frame, than it saved in noise).
     outlier_std_ratio : float
         Points farther from their neighbours than the mean + this many standard deviations go.
     """
@@ -87,7 +90,7 @@ class ZedPlanarConfig:
     new_surface_min_frames: int = 3
     max_crown_radius_m: float = 0.6
     max_link_m: float = 0.04
-    outlier_neighbours: int = 16
+    outlier_neighbours: int = 0
     outlier_std_ratio: float = 2.5
 
     def __post_init__(self):
