@@ -212,6 +212,11 @@ def zed_x_mini_4mm(*, portrait: bool = True, resolution_scale: float = 1.0, pose
     return camera if resolution_scale == 1.0 else camera.scaled(resolution_scale)
 
 
+def sensor_scale(shape: tuple[int, int]) -> float:
+    """Size of a (height, width) frame relative to the ZED X Mini's 1920x1200 sensor (long sides)."""
+    return max(shape) / max(ZED_X_MINI_SENSOR_PX)
+
+
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 rigid (or similarity) transform to points of shape (N, 3)."""
     transform = np.asarray(transform, dtype=np.float64)

@@ -29,7 +29,7 @@ from typing import Mapping
 
 import numpy as np
 
-from datr_tools.camera import ZED_X_MINI_SENSOR_PX, Camera, zed_x_mini_4mm
+from datr_tools.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
 
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -405,7 +405,7 @@ def nominal_camera(width: int, height: int, *, source: str | Path | None = None)
         )
     portrait = height > width
     camera = zed_x_mini_4mm(portrait=portrait)
-    return camera if camera.shape == (height, width) else camera.scaled(max(width, height) / ZED_X_MINI_SENSOR_PX[0])
+    return camera if camera.shape == (height, width) else camera.scaled(sensor_scale((height, width)))
 
 
 def _chamfer_2d(params: np.ndarray, points_xy: np.ndarray, mask_distance: np.ndarray, mask: np.ndarray, cap_px: float) -> float:

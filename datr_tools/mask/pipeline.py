@@ -24,7 +24,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from datr_tools.camera import ZED_X_MINI_SENSOR_PX, Camera
+from datr_tools.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.frames import Capture
@@ -216,15 +216,16 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
     neighbours = _timed(neighbour_filter, capture.depth_m, capture.camera, ground.mask, tree_depth,
                         trust_depthless=use_prior, config=config.neighbours, debug=debug)
     trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
+    frame_scale = sensor_scale(capture.shape)
     cleanup = _timed(clean_up, neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel,
-                     pixels_per_m=capture.camera.fx / tree_depth, sensor_scale=max(capture.shape) / max(ZED_X_MINI_SENSOR_PX),
+                     pixels_per_m=capture.camera.fx / tree_depth, sensor_scale=frame_scale,
                      within=initial if use_prior else None, config=config.cleanup, debug=debug)
     refine_config = dataclasses.replace(config.refine, enabled=config.refine.enabled and not use_prior)
     refine = _timed(refine_mask, capture.rgb, capture.depth_m, ground.mask, neighbours.mask, cleanup.mask,
                     pixels_per_m=capture.camera.fx / tree_depth, tree_depth_m=tree_depth,
                     target_column_px=neighbours.info["target_trunk_column_px"],
                     trunk_columns_px=neighbours.info["trunk_columns_px"], lowest_row_px=neighbours.info["lowest_row_px"],
-                    sensor_scale=max(capture.shape) / max(ZED_X_MINI_SENSOR_PX), config=refine_config, debug=debug)
+                    sensor_scale=frame_scale, config=refine_config, debug=debug)
     if use_prior and config.refine.enabled:
         refine = dataclasses.replace(refine, info={**refine.info, "skipped": "prior mask (sparse depth): clean-up mask kept"})
     return initial, (distance, sky, ground, neighbours, cleanup, refine)

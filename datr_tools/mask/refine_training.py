@@ -42,7 +42,7 @@ class TrainingFrame:
 
 def heuristic_stages(capture, config) -> dict:
     """The heuristic stages' outputs the refiner's inputs are made of (arrays and trunk geometry)."""
-    from datr_tools.camera import ZED_X_MINI_SENSOR_PX
+    from datr_tools.camera import sensor_scale
     from datr_tools.mask.pipeline import run_stages
 
     _, stages = run_stages(capture, config.with_overrides(refine={"enabled": False}))
@@ -53,7 +53,7 @@ def heuristic_stages(capture, config) -> dict:
             "neighbour_mask": by_name["neighbours"].mask, "cleanup_mask": by_name["cleanup"].mask,
             "pixels_per_m": capture.camera.fx / tree_depth, "tree_depth_m": tree_depth,
             "target_column_px": info["target_trunk_column_px"], "trunk_columns_px": list(info["trunk_columns_px"]),
-            "lowest_row_px": info["lowest_row_px"], "sensor_scale": max(capture.shape) / max(ZED_X_MINI_SENSOR_PX)}
+            "lowest_row_px": info["lowest_row_px"], "sensor_scale": sensor_scale(capture.shape)}
 
 
 def frame_from_stages(frame_id, stages: dict, truth, *, working_px_per_m: float = 100.0,
