@@ -20,8 +20,8 @@ then judged against the capture view (:func:`classify_against_view`):
   within ``max_crown_radius_m`` of the trunk axis, above the ground, are kept as voxel means
   where several frames agree, and only where they connect to the tree
   (:func:`connected_to_tree`: chains of points at most ``max_link_m`` apart reaching the
-  capture view's tree cloud) — the crown grows from the leader the view saw; a neighbour's
-  crown, not connected, stays out.
+  capture view's tree cloud) — the tree grows from what the view saw; a neighbour's
+  branches, not connected, stay out.
 
 The result is the averaged capture view plus the new points.
 Why depth fusion rather than a TSDF volume: open3d 0.20's ``ScalableTSDFVolume`` and
@@ -148,10 +148,10 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
         kernel = np.ones((2 * config.mask_dilation_px + 1,) * 2, np.uint8)
         nearest = cv2.erode(depth, kernel)  # the nearest surface around each pixel: stereo edges wander
     in_tree_frame = transform_points(masked.camera_to_tree, points)
-    height = in_tree_frame[:, 2]
+    above_ground = in_tree_frame[:, 2] >= masked.config.ground.min_height_m
     near_view = np.isfinite(cKDTree(masked.points_camera_m).query(points, k=1, distance_upper_bound=config.max_distance_from_view_m)[0])
     candidate = (inside & masked.mask[rows, cols] & (z >= nearest[rows, cols] - config.free_space_margin_m)
-                 & (height >= masked.config.ground.min_height_m) & near_view)
+                 & above_ground & near_view)
 
     seen = depth[rows, cols]
     same = candidate & (seen < no_depth) & (np.abs(z - seen) <= config.same_surface_m)
@@ -160,7 +160,7 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
     kind[same] = SAME_SURFACE
     in_crown = np.hypot(in_tree_frame[:, 0], in_tree_frame[:, 1]) <= config.max_crown_radius_m
     no_view = ~inside | (~masked.mask[rows, cols] & ~np.isfinite(masked.capture.depth_m[rows, cols]))
-    kind[(z > 0) & no_view & (height >= masked.config.ground.min_height_m) & in_crown] = UNJUDGED
+    kind[(z > 0) & no_view & above_ground & in_crown] = UNJUDGED
     return kind, rows, cols
 
 
@@ -266,11 +266,11 @@ def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool
     surface, _ = masked.camera.unproject(averaged, valid)
     voxel_m = config.new_surface_voxel_mm / 1000
     behind = supported_voxel_means(new_points, voxel_m, config.new_surface_min_frames)
-    outside = supported_voxel_means(unjudged_points, voxel_m, config.new_surface_min_frames)
-    outside = outside[connected_to_tree(outside, np.concatenate([surface, behind]), config.max_link_m)]
-    points = _remove_outliers(np.concatenate([surface, behind, outside]), config)
+    unjudged = supported_voxel_means(unjudged_points, voxel_m, config.new_surface_min_frames)
+    unjudged = unjudged[connected_to_tree(unjudged, np.concatenate([surface, behind]), config.max_link_m)]
+    points = _remove_outliers(np.concatenate([surface, behind, unjudged]), config)
     if len(points) == 0:
         raise DatrInputError(f"tree {tree.tree_id}: zed-planar fused no point (empty masks)")
-    debug_info = {"frames": per_frame, "observations_per_pixel": depth_count, "new_points": len(behind), "unjudged_points": len(outside),
+    debug_info = {"frames": per_frame, "observations_per_pixel": depth_count, "new_points": len(behind), "unjudged_points": len(unjudged),
                   "mask_config": dataclasses.asdict(mask_config)}
     return Reconstruction(points_m=points, method="zed-planar", metric=True, debug=debug_info if debug else {})

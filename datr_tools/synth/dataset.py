@@ -268,7 +268,7 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
         "traits": tree.traits.summary(),
         "frames": len(cameras),
         "capture_view": "0000",
-        "trajectory_step_m": config.capture.trajectory_stride * config.capture.frame_step_m,
+        "trajectory_step_m": config.capture.trajectory_step_m,
         "view_sets": view_files,
         "labels": LABELS,
         "scene": scene.parts,

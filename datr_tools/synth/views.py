@@ -48,8 +48,9 @@ class CaptureConfig:
     trajectory_stride : int
         Every this many frames of the pass is a trajectory frame (2: 11.9 cm apart, so 20
         frames span +-1.2 m along the row, about +-30 deg of azimuth at 2 m — the views a
-        planar reconstruction needs to see flanks and more of the crown; consecutive frames
-        at 6 cm see almost the same).
+        planar reconstruction needs to see flanks and hidden branches; consecutive frames at
+        6 cm see almost the same). A sideways move keeps depths along the optical axis, so no
+        frame sees more of the crown above the image than the capture view.
     """
 
     resolution_scale: float = 0.5
@@ -73,6 +74,11 @@ class CaptureConfig:
     def frame_step_m(self) -> float:
         """Distance the robot travels between two frames."""
         return self.speed_mph * MPH / self.fps
+
+    @property
+    def trajectory_step_m(self) -> float:
+        """Distance between two trajectory frames (``trajectory_stride`` frames of the pass)."""
+        return self.trajectory_stride * self.frame_step_m
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -127,7 +133,7 @@ def trajectory_cameras(capture: Camera, n_frames: int, config: CaptureConfig = C
     cameras = []
     for k in steps:
         pose = capture.pose.copy()
-        pose[0, 3] += k * config.trajectory_stride * config.frame_step_m
+        pose[0, 3] += k * config.trajectory_step_m
         cameras.append(capture.with_pose(pose))
     return cameras
 
