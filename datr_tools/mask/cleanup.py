@@ -62,6 +62,14 @@ class CleanupConfig:
     enabled: bool = True
 
 
+def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(top, left, bottom, right) of a mask's pixels, exclusive ends; None when it is empty."""
+    import cv2
+
+    left, top, width, height = cv2.boundingRect(np.ascontiguousarray(mask, dtype=np.uint8))
+    return None if width == 0 else (top, left, top + height, left + width)
+
+
 def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_px: float, max_rounds: int,
                         seed_box_px: int) -> tuple[np.ndarray, dict]:
     """The tree's connected component and the components within a gap of it.
@@ -87,18 +95,22 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     """
     import cv2
 
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if count <= 1:
+    box = _bounding_box(mask)
+    if box is None:
         return mask.copy(), {"components": 0, "kept_components": 0, "growth_rounds": 0}
-    row, col = seed_pixel
-    box = labels[max(0, row - seed_box_px): row + 1, max(0, col - seed_box_px // 2): col + seed_box_px // 2 + 1]
+    # Every component and every distance that matters lies inside the mask's bounding box.
+    top, left, bottom, right = box
+    crop = mask[top:bottom, left:right]
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(crop.astype(np.uint8), connectivity=8)
+    row, col = seed_pixel[0] - top, seed_pixel[1] - left
+    box = labels[max(0, row - seed_box_px): max(0, row + 1), max(0, col - seed_box_px // 2): max(0, col + seed_box_px // 2 + 1)]
     in_box = np.bincount(box.ravel(), minlength=count)
     in_box[0] = 0
     keep = np.zeros(count, dtype=bool)
     keep[int(np.argmax(in_box)) if in_box.any() else int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1] = True
     rounds = 0
     for rounds in range(1, max_rounds + 1):
-        tree = keep[labels] & mask
+        tree = keep[labels] & crop
         distance = cv2.distanceTransform((~tree).astype(np.uint8), cv2.DIST_L2, 3)
         near = (np.bincount(labels[distance <= max_gap_px], minlength=count) > 0) & ~keep
         near[0] = False
@@ -106,19 +118,30 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
             break
         keep |= near
     keep[0] = False
-    return keep[labels], {"components": int(count - 1), "kept_components": int(keep.sum()), "growth_rounds": rounds}
+    kept = np.zeros(mask.shape, dtype=bool)
+    kept[top: top + crop.shape[0], left: left + crop.shape[1]] = keep[labels]
+    return kept, {"components": int(count - 1), "kept_components": int(keep.sum()), "growth_rounds": rounds}
 
 
 def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
     """Fill background regions (4-connected) of at most ``max_hole_px`` that do not touch the border."""
     import cv2
 
-    count, labels, stats, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    box = _bounding_box(mask)
+    if box is None:
+        return mask.copy()
+    # Background beyond the mask's bounding box touches the border, and so does every region
+    # reaching the box's edge: the holes lie inside the box.
+    top, left, bottom, right = box
+    crop = mask[top:bottom, left:right]
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((~crop).astype(np.uint8), connectivity=4)
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
     small = stats[:, cv2.CC_STAT_AREA] <= max_hole_px
     small[0] = False
     small[border] = False
-    return mask | small[labels]
+    filled = mask.copy()
+    filled[top:bottom, left:right] |= small[labels]
+    return filled
 
 
 def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers: int, max_difference: float,
@@ -145,40 +168,45 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     """
     import cv2
 
-    from datr_tools.mask.sky import lab_colours
+    from datr_tools.mask.sky import lab_from_opencv
 
     mask = np.asarray(mask, dtype=bool)
     if layers <= 0 or not mask.any():
         return mask.copy()
-    # Work inside the mask's bounding box (plus the pixels just outside it), on the pixels within
-    # `layers` of the boundary only, padded by one so that every neighbour exists.
-    rows, cols = np.nonzero(mask)
-    top, left = max(rows.min() - 1, 0), max(cols.min() - 1, 0)
-    bottom, right = min(rows.max() + 2, mask.shape[0]), min(cols.max() + 2, mask.shape[1])
+    # Work inside the mask's bounding box (plus the pixels just outside it), padded by one so
+    # that every neighbour exists.
+    top, left, bottom, right = _bounding_box(mask)
+    top, left = max(top - 1, 0), max(left - 1, 0)
+    bottom, right = min(bottom + 1, mask.shape[0]), min(right + 1, mask.shape[1])
     window = np.pad(mask[top:bottom, left:right], 1)
-    band = window & ~cv2.erode(window.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=layers).astype(bool)
-    rows, cols = np.nonzero(band)
-    # NaN colours beyond the image: its border is no evidence of bleeding
-    lab = np.pad(lab_colours(rgb[top:bottom, left:right]), ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
+    # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
+    lab = np.pad(cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0)))
+    in_image = np.pad(np.ones(window.shape[0] - 2, bool)[:, None] & np.ones(window.shape[1] - 2, bool)[None], 1)
     box_depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
     depth = np.pad(box_depth.astype(np.float32), 1, constant_values=np.inf)
-    colour = lab[rows, cols]
+    width = window.shape[1]
     offsets = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
-    neighbours = [(rows + dr, cols + dc) for dr, dc in offsets]
-    alike = [((colour - lab[r, c]) ** 2).sum(axis=1) <= max_difference**2 for r, c in neighbours]
-    alive = np.ones(len(rows), dtype=bool)
+    # Layer 1 tests the boundary; a pixel can only become peelable once a neighbour was peeled,
+    # so each later layer tests just the mask pixels beside the previous layer's peeled ones.
+    boundary = window & ~cv2.erode(window.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    rows, cols = np.nonzero(boundary)
     for _ in range(layers):
-        own_depth = depth[rows, cols]
+        colour, own_depth = lab_from_opencv(lab[rows, cols]), depth[rows, cols]
         peel = np.zeros(len(rows), dtype=bool)
-        for (r, c), similar in zip(neighbours, alike):
+        for dr, dc in offsets:
+            r, c = rows + dr, cols + dc
             # an outside neighbour of similar colour lying far behind (peeled pixels count as far)
-            peel |= similar & ~window[r, c] & (depth[r, c] >= far_ratio * own_depth)
-        peel &= alive
+            test = ~window[r, c] & in_image[r, c] & (depth[r, c] >= far_ratio * own_depth) & ~peel
+            test[test] = ((colour[test] - lab_from_opencv(lab[r[test], c[test]])) ** 2).sum(axis=1) <= max_difference**2
+            peel |= test
         if not peel.any():
             break
-        window[rows[peel], cols[peel]] = False
-        depth[rows[peel], cols[peel]] = np.inf
-        alive &= ~peel
+        rows, cols = rows[peel], cols[peel]
+        window[rows, cols] = False
+        depth[rows, cols] = np.inf
+        beside = np.unique(np.concatenate([(rows + dr) * width + cols + dc for dr, dc in offsets]))
+        beside = beside[window.ravel()[beside]]
+        rows, cols = beside // width, beside % width
     peeled = mask.copy()
     peeled[top:bottom, left:right] = window[1:-1, 1:-1]
     return peeled

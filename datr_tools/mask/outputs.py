@@ -66,6 +66,7 @@ def colourise_depth(depth_m: np.ndarray, mask: np.ndarray, *, depth_range_m: tup
     depth_range_m : (float, float)
         The range used.
     """
+    import cv2
     from matplotlib import colormaps
 
     filled = fill_depth_from_nearest(depth_m, mask)
@@ -78,9 +79,10 @@ def colourise_depth(depth_m: np.ndarray, mask: np.ndarray, *, depth_range_m: tup
     else:
         near, far = (float(v) for v in depth_range_m)
     far = max(far, near + 1e-3)
-    table = (colormaps["jet"](np.linspace(0.0, 1.0, 256))[:, :3] * 255).round().astype(np.uint8)
-    index = np.zeros(mask.shape, dtype=np.int64)
-    index[inside] = np.clip(np.rint((filled[inside] - near) / (far - near) * 255), 0, 255).astype(np.int64)
-    colours = table[index]
-    alpha = np.where(inside, np.uint8(255), np.uint8(0))
-    return np.dstack([colours, alpha]).astype(np.uint8), (near, far)
+    table = (colormaps["jet"](np.linspace(0.0, 1.0, 256)) * 255).round().astype(np.uint8)
+    index = np.zeros(mask.shape, dtype=np.uint8)
+    index[inside] = np.clip(np.rint((filled[inside] - near) / (far - near) * 255), 0, 255).astype(np.uint8)
+    # cv2.LUT looks up each channel in its own column of the table: an order faster than fancy indexing.
+    rgba = cv2.LUT(cv2.merge([index] * 4), table.reshape(256, 1, 4))
+    rgba[..., 3] = np.where(inside, np.uint8(255), np.uint8(0))
+    return rgba, (near, far)

@@ -131,10 +131,13 @@ def lab_colours(rgb: np.ndarray) -> np.ndarray:
     import cv2
 
     flat = np.ascontiguousarray(rgb, dtype=np.uint8).reshape(-1, 1, 3)
-    lab = cv2.cvtColor(flat, cv2.COLOR_RGB2Lab).astype(np.float32).reshape(np.shape(rgb))
-    # OpenCV stores 8-bit Lab as L*255/100, a+128, b+128.
+    return lab_from_opencv(cv2.cvtColor(flat, cv2.COLOR_RGB2Lab).reshape(np.shape(rgb)))
+
+
+def lab_from_opencv(lab8: np.ndarray) -> np.ndarray:
+    """Lab colours (float32) from OpenCV's 8-bit Lab, which stores L*255/100, a+128, b+128."""
+    lab = np.asarray(lab8, dtype=np.float32) - np.array([0.0, 128.0, 128.0], np.float32)
     lab[..., 0] *= 100.0 / 255.0
-    lab[..., 1:] -= 128.0
     return lab
 
 
@@ -246,11 +249,13 @@ class ColourSkyEstimator:
             odds[inside] = 1.0 / (1.0 + np.exp(np.clip((sky_sq[inside] - fg_sq) / 2, -50, 50)))
         else:
             fg_centres = np.zeros((0, 3))
-        without_depth = np.zeros(2 ** (3 * _LUT_BITS), dtype=np.float32)
-        with_depth = np.zeros(2 ** (3 * _LUT_BITS), dtype=np.float32)
-        without_depth[present] = np.where(sky_sq <= tolerance_sq, odds, 0)
-        with_depth[present] = np.where(sky_sq <= config.colour_tolerance_with_depth_sigma**2, odds, 0)
-        probability = np.where(np.isfinite(depth_m), with_depth[index], without_depth[index])
+        # One table, colours without depth then with depth: one look-up per pixel.
+        colours = 2 ** (3 * _LUT_BITS)
+        table = np.zeros(2 * colours, dtype=np.float32)
+        table[present] = np.where(sky_sq <= tolerance_sq, odds, 0)
+        table[colours + present] = np.where(sky_sq <= config.colour_tolerance_with_depth_sigma**2, odds, 0)
+        index[np.isfinite(depth_m)] += colours
+        probability = table[index]
         self.last_details.update({"sky_found": True, "sky_lab_centres": np.round(sky_centres, 1).tolist(),
                                   "foreground_lab_centres": np.round(fg_centres, 1).tolist()})
         return probability.astype(np.float32)
