@@ -20,6 +20,9 @@ filter keeps them, and their branches cross the target's in the image. The stage
    the nearest sideways and within ``max_lateral_offset_m``;
 5. keeps the target's clusters; pixels without depth follow the nearest pixel with depth when
    it lies within ``max_depthless_reach_m`` (farther ones are sky or beyond the stereo range).
+
+The shortest-path lengths also go to the learned refinement (:func:`ownership_grids`): how
+much nearer the target trunk is than any other owner tells a sure cluster from a close call.
 """
 
 from __future__ import annotations
@@ -50,7 +53,10 @@ class NeighbourFilterConfig:
         Touching clusters are linked only where their pixels' depths differ by less than this.
     max_occlusion_gap_m : float
         Clusters also touch across a gap up to this wide when everything in the gap is nearer
-        to the camera (a branch in front must not cut the trunk behind it in two).
+        to the camera (a branch in front must not cut the trunk behind it in two). A branch
+        crossing obliquely covers more than its diameter: 5 cm let one wrapped round a trunk
+        1.6 m away cut the crown off it (seed 9400, tree 12); 8 cm keeps it, for -0.0004 clean-up
+        IoU on 40 training and validation frames.
     border_seed_distance_m : float
         Path length from an out-of-view neighbour trunk to the image border.
     max_lateral_offset_m : float
@@ -79,7 +85,7 @@ class NeighbourFilterConfig:
     cluster_depth_spacing_m: float = 0.06
     kmeans_iterations: int = 6
     max_depth_step_m: float = 0.06
-    max_occlusion_gap_m: float = 0.05
+    max_occlusion_gap_m: float = 0.08
     border_seed_distance_m: float = 1.0
     max_lateral_offset_m: float = 0.5
     max_depthless_reach_m: float = 0.01
@@ -243,6 +249,38 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
     return graph.maximum(graph.T)
 
 
+OWNERSHIP_SCALE_M = 1.0
+
+
+def ownership_grids(label_image: np.ndarray, to_target_m: np.ndarray, to_other_m: np.ndarray) -> dict[str, np.ndarray]:
+    """The refiner's view of cluster ownership, per working-grid cell (float32 images).
+
+    Parameters
+    ----------
+    label_image : ndarray of int, shape (h, w)
+        Cluster of each cell, -1 for cells without a cluster.
+    to_target_m, to_other_m : ndarray, shape (K,)
+        Shortest-path length of each cluster to the target trunk and to the nearest other owner
+        (a neighbour trunk or an image border), inf where none reaches it.
+
+    Returns
+    -------
+    dict
+        ``target_margin``: (other - target) / ``OWNERSHIP_SCALE_M`` clipped to [-1, 1] (1 when only
+        the target reaches the cluster, -1 when only another owner does, 0 without a cluster or
+        an owner); ``target_path``: target path length / ``OWNERSHIP_SCALE_M`` clipped to [0, 2]
+        (2 when the target does not reach it or the cell has no cluster).
+    """
+    with np.errstate(invalid="ignore"):
+        margin = np.clip((to_other_m - to_target_m) / OWNERSHIP_SCALE_M, -1.0, 1.0)
+    margin = np.where(np.isnan(margin), 0.0, margin)
+    path = np.clip(to_target_m / OWNERSHIP_SCALE_M, 0.0, 2.0)
+    has_cluster = label_image >= 0
+    index = np.maximum(label_image, 0)
+    return {"target_margin": np.where(has_cluster, margin[index], 0.0).astype(np.float32),
+            "target_path": np.where(has_cluster, path[index], 2.0).astype(np.float32)}
+
+
 def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree_depth_m: float, *,
                      trust_depthless: bool = False,
                      config: NeighbourFilterConfig = NeighbourFilterConfig(), debug: bool = False) -> StageResult:
@@ -269,7 +307,9 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     Returns
     -------
     StageResult
-        ``info``: trunk columns (full-resolution pixels), clusters, kept clusters.
+        ``info``: trunk columns (full-resolution pixels), clusters, kept clusters;
+        ``products``: the :func:`ownership_grids` on the working grid (absent when the stage
+        is disabled or finds too few pixels with depth).
     """
     import cv2
     from scipy.sparse.csgraph import dijkstra
@@ -319,6 +359,8 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
         scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.border_seed_distance_m
                       if len(seeds) else np.full(n_clusters, np.inf))
     scores = np.stack(scores)
+    is_target = np.array([kind == "target" for kind, _ in groups])
+    products = ownership_grids(label_image, scores[is_target].min(axis=0), scores[~is_target].min(axis=0))
     reached = np.isfinite(scores.min(axis=0))
     owner = np.where(reached, np.argmin(scores, axis=0), -1)
     keep_cluster = np.zeros(n_clusters, dtype=bool)
@@ -356,4 +398,4 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
         debug_images = {"cluster_labels": label_image, "cluster_owner": owner_image, "cluster_kept": kept_small, "wires": wires}
     else:
         debug_images = None
-    return StageResult("neighbours", mask & kept, info, debug_images)
+    return StageResult("neighbours", mask & kept, info, debug_images, products)
