@@ -225,7 +225,8 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
                     pixels_per_m=capture.camera.fx / tree_depth, tree_depth_m=tree_depth,
                     target_column_px=neighbours.info["target_trunk_column_px"],
                     trunk_columns_px=neighbours.info["trunk_columns_px"], lowest_row_px=neighbours.info["lowest_row_px"],
-                    sensor_scale=frame_scale, config=refine_config, debug=debug)
+                    sensor_scale=frame_scale, ownership=neighbours.products, before_ground=sky.mask,
+                    config=refine_config, debug=debug)
     if use_prior and config.refine.enabled:
         refine = dataclasses.replace(refine, info={**refine.info, "skipped": "prior mask (sparse depth): clean-up mask kept"})
     return initial, (distance, sky, ground, neighbours, cleanup, refine)

@@ -2,15 +2,19 @@
 
 The heuristic stages leave three kinds of error: target branches that cross a neighbour's
 trunk at the same depth handed to the neighbour (and the converse), stereo bleeding over the
-back row's twigs, and trellis wires the Hough test misses. The refiner re-decides every
-*candidate* pixel (the mask after the ground stage, which holds almost all of the tree) from
+back row's twigs, and trellis wires the Hough test misses; the ground cut also takes the
+trunk's foot. The refiner re-decides every *candidate* pixel (:func:`refine_candidates`: the
+mask after the ground stage, which holds almost all of the tree, and the box under the target
+trunk's lowest pixel) from
 
 - a block grid of about ``working_px_per_m`` cells per metre at the tree's distance (the
   neighbour stage's grid), with per cell: the fractions of candidate / neighbour-stage /
   clean-up pixels, depth relative to the tree's (and how much of the cell has depth), mean
-  colour, sideways offset from the target trunk, height above the trunk base and distance
-  to the nearest other trunk (all in metres). A small U-Net (two poolings) turns them into
-  ``block_features`` features per cell;
+  colour, sideways offset from the target trunk, height above the trunk base, distance
+  to the nearest other trunk (all in metres) and the neighbour stage's ownership margin and
+  path length to the target trunk (:func:`datr_tools.mask.neighbours.ownership_grids`: a
+  close call between two trunks is where that stage errs). A small U-Net (two poolings) turns
+  them into ``block_features`` features per cell;
 - per pixel: the three stage masks, colour, colour minus its local mean, depth relative to
   the tree's and whether there is depth, and (``context`` nets, the shipped one) the
   full-resolution local context of :func:`pixel_context` (window means of the masks, distances
@@ -19,7 +23,8 @@ back row's twigs, and trellis wires the Hough test misses. The refiner re-decide
   tree's. Thin branches are narrower than a cell: without the local context the head cannot
   tell a branch pixel from the sky beside it.
 
-Pixels with probability ≥ ``threshold`` (0.5) stay. Inputs are metric (depth and sizes at the
+Pixels with probability ≥ ``threshold`` (0.5) stay where they connect to the trunk's component
+across gaps of at most ``max_gap_m`` (3 cm). Inputs are metric (depth and sizes at the
 tree's distance) so one model serves every resolution. The shipped weights
 (``sample_data/mask/refine_net.pt``, a state dict read with ``weights_only=True``) were trained
 by ``datr mask-train`` on ``datr synth`` frames; see ``refine_net.json`` next to them.
@@ -32,9 +37,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from datr_tools.errors import DatrInputError
+from datr_tools.mask.cleanup import attached_components
 from datr_tools.mask.stage import StageResult
 
-BLOCK_CHANNELS = 11
+BLOCK_CHANNELS = 13
 PIXEL_CHANNELS = 12
 CONTEXT_CHANNELS = 10
 CLEANUP_CHANNEL = 2
@@ -56,13 +62,26 @@ class RefineConfig:
     threshold : float
         Candidate pixels with a target probability at least this stay (0.5: the best of
         0.3-0.7 for the shipped weights on the validation seeds 800-809; 0.4 and 0.6 score
-        0.002 IoU less there).
+        0.002 and 0.001 IoU less there).
     working_px_per_m : float
         Resolution of the net's block grid at the tree's distance (pixels per metre); must match
         the one the weights were trained with.
     torch_threads : int
         CPU threads for the net while it runs (restored after): the net is small, and on a
         shared machine more threads spend more CPU time waiting than they save.
+    trunk_foot_m : float
+        The net also re-decides the sky stage's pixels up to this far below the target trunk's
+        lowest pixel, across its width (:func:`refine_candidates`): the ground cut, 3 cm above
+        a plane fitted to noisy stereo, takes the trunk's foot with the soil. 0 disables it.
+    max_gap_m : float
+        After the net, only the components within this gap of the trunk's component stay
+        (:func:`~datr_tools.mask.cleanup.attached_components`, at most ``max_growth_rounds``
+        rounds, the trunk's component found in a ``trunk_box_m`` square above its base): the
+        net decides pixels one by one and leaves detached fragments of neighbours. 3 cm scored
+        best of 1-6 cm on the validation seeds 800-809 (0.903; 6 cm, the clean-up's gap: 0.899;
+        without: 0.897). 0 disables it.
+    max_growth_rounds : int
+    trunk_box_m : float
     enabled : bool
         False passes the clean-up mask through (the heuristic pipeline alone; for ablations).
     """
@@ -71,6 +90,10 @@ class RefineConfig:
     threshold: float = 0.5
     working_px_per_m: float = 100.0
     torch_threads: int = 1
+    trunk_foot_m: float = 0.08
+    max_gap_m: float = 0.03
+    max_growth_rounds: int = 4
+    trunk_box_m: float = 0.3
     enabled: bool = True
 
 
@@ -122,10 +145,71 @@ def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np
             np.where(has_depth, relative_depth - local_depth, 0).astype(np.float32), gradient]
 
 
+TRUNK_SEARCH_HALF_WIDTH_M = 0.1
+TRUNK_BOTTOM_SLICE_M = 0.02
+TRUNK_FOOT_MARGIN_M = 0.01
+
+
+def refine_candidates(ground_mask: np.ndarray, before_ground: np.ndarray | None, cleanup_mask: np.ndarray, *,
+                      target_column_px: int, pixels_per_m: float, trunk_foot_m: float) -> np.ndarray:
+    """The pixels the refiner decides: the ground stage's mask and the target trunk's foot.
+
+    The foot is the box from the lowest clean-up pixel within ``TRUNK_SEARCH_HALF_WIDTH_M`` of
+    the target trunk column down ``trunk_foot_m``, as wide as the trunk's lowest
+    ``TRUNK_BOTTOM_SLICE_M`` plus ``TRUNK_FOOT_MARGIN_M`` each side, where the sky stage's mask
+    (``before_ground``) has pixels.
+
+    Parameters
+    ----------
+    ground_mask, before_ground, cleanup_mask : ndarray of bool, shape (H, W)
+        Masks after the ground stage, before it (the sky stage's) and after the clean-up;
+        ``before_ground`` None gives the ground stage's mask alone.
+    target_column_px : int
+    pixels_per_m : float
+        Image scale at the tree's distance.
+    trunk_foot_m : float
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+    """
+    candidates = np.array(ground_mask, dtype=bool)
+    if before_ground is None or trunk_foot_m <= 0:
+        return candidates
+    half = int(round(TRUNK_SEARCH_HALF_WIDTH_M * pixels_per_m))
+    first = max(0, target_column_px - half)
+    band = cleanup_mask[:, first: target_column_px + half + 1]
+    rows = np.nonzero(band.any(axis=1))[0]
+    if rows.size == 0:
+        return candidates
+    lowest = int(rows[-1])
+    bottom = band[max(0, lowest - int(round(TRUNK_BOTTOM_SLICE_M * pixels_per_m))): lowest + 1]
+    cols = np.nonzero(bottom.any(axis=0))[0] + first
+    margin = int(round(TRUNK_FOOT_MARGIN_M * pixels_per_m))
+    left, right = max(0, cols[0] - margin), cols[-1] + margin + 1
+    below = slice(lowest + 1, lowest + 1 + int(round(trunk_foot_m * pixels_per_m)))
+    candidates[below, left:right] |= np.asarray(before_ground, dtype=bool)[below, left:right]
+    return candidates
+
+
+def _ownership_inputs(ownership: dict | None, shape: tuple[int, int]) -> np.ndarray:
+    """The ownership margin and target path grids on the block grid, shape (2, h, w)."""
+    import cv2
+
+    if ownership is None:
+        return np.stack([np.zeros(shape, np.float32), np.full(shape, 2.0, np.float32)])
+    grids = [ownership["target_margin"], ownership["target_path"]]
+    # Both stages grid the frame the same way by default; other working resolutions are resampled.
+    if grids[0].shape != shape:
+        grids = [cv2.resize(grid, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) for grid in grids]
+    return np.stack(grids).astype(np.float32)
+
+
 def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
                   cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
                   trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0,
-                  working_px_per_m: float = 100.0, context: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
+                  working_px_per_m: float = 100.0, context: bool = False,
+                  ownership: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """The net's inputs for one frame.
 
     Parameters
@@ -143,10 +227,13 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
     working_px_per_m : float
     context : bool
         Add the 10 local-context images of :func:`pixel_context` to the pixel inputs.
+    ownership : dict, optional
+        The neighbour stage's ``products`` (:func:`~datr_tools.mask.neighbours.ownership_grids`,
+        on its working grid). None (the stage was off) reads as "no cluster": margin 0, path 2.
 
     Returns
     -------
-    block_inputs : ndarray, shape (11, h, w), float32
+    block_inputs : ndarray, shape (13, h, w), float32
     pixel_inputs : ndarray, shape (12, P) or (22, P) with ``context``, float32
         Inputs of the P candidate pixels.
     block : int
@@ -189,7 +276,7 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
                       if others else np.full(cols, MAX_TRUNK_DISTANCE_M))
     geometry = np.stack([np.broadcast_to(offset[None], (rows, cols)), np.broadcast_to(height_m[:, None], (rows, cols)),
                          np.broadcast_to(np.minimum(other_distance, MAX_TRUNK_DISTANCE_M)[None], (rows, cols))])
-    block_inputs = np.concatenate([pooled, geometry.astype(np.float32)])
+    block_inputs = np.concatenate([pooled, geometry.astype(np.float32), _ownership_inputs(ownership, (rows, cols))])
     return (np.ascontiguousarray(block_inputs, dtype=np.float32), np.ascontiguousarray(pixel_inputs, dtype=np.float32),
             block, (rows_px, cols_px))
 
@@ -240,7 +327,7 @@ def build_refine_net(block_features: int = 8, width: int = 16, context: bool = F
             self.cleanup_gain = nn.Parameter(torch.tensor(2.0))
 
         def cells(self, block_inputs):
-            """Cell features, shape (N, block_features, h, w), from block inputs (N, 11, h, w)."""
+            """Cell features, shape (N, block_features, h, w), from block inputs (N, 13, h, w)."""
             f = nn.functional
             h, w = block_inputs.shape[-2:]
             multiple = 2 ** self.poolings
@@ -324,12 +411,14 @@ def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, 
 
 def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
                 cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
-                trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0,
-                config: RefineConfig = RefineConfig(), debug: bool = False) -> StageResult:
+                trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0, ownership: dict | None = None,
+                before_ground: np.ndarray | None = None, config: RefineConfig = RefineConfig(),
+                debug: bool = False) -> StageResult:
     """Re-decide the candidate pixels with the learned refiner (see the module notes).
 
-    Parameters are those of :func:`refine_inputs`, plus ``config``; ``debug`` keeps the
-    probability image (0 outside the candidates).
+    Parameters are those of :func:`refine_inputs` (``candidate`` = the ground stage's mask),
+    plus ``before_ground`` (the sky stage's mask, for the trunk's foot: :func:`refine_candidates`)
+    and ``config``; ``debug`` keeps the probability image (0 outside the candidates).
 
     Returns
     -------
@@ -341,18 +430,26 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
     if not config.enabled or not candidate.any():
         return StageResult("refine", cleanup_mask, {"enabled": config.enabled})
     net = load_refine_net(config.weights or None)
+    candidate = refine_candidates(candidate, before_ground, cleanup_mask, target_column_px=target_column_px,
+                                  pixels_per_m=pixels_per_m, trunk_foot_m=config.trunk_foot_m)
     block_inputs, pixel_inputs, block, pixels = refine_inputs(
         rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
         target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
-        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m, context=net.context)
+        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m, context=net.context, ownership=ownership)
     probability = refine_probability(net, block_inputs, pixel_inputs, block, pixels, threads=config.torch_threads)
-    refined = np.zeros(candidate.shape, dtype=bool)
-    refined[pixels] = probability >= config.threshold
+    decided = np.zeros(candidate.shape, dtype=bool)
+    decided[pixels] = probability >= config.threshold
+    refined = decided
+    if config.max_gap_m > 0:
+        refined, _ = attached_components(decided, (lowest_row_px, target_column_px), config.max_gap_m * pixels_per_m,
+                                         config.max_growth_rounds,
+                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))))
     info = {"enabled": True, "weights": config.weights or "sample_data/mask/refine_net.pt", "working_block_px": block,
-            "added_px": int((refined & ~cleanup_mask).sum()), "removed_px": int((cleanup_mask & ~refined).sum())}
+            "added_px": int((refined & ~cleanup_mask).sum()), "removed_px": int((cleanup_mask & ~refined).sum()),
+            "detached_px": int((decided & ~refined).sum())}
     debug_images = None
     if debug:
         image = np.zeros(candidate.shape, dtype=np.float32)
         image[pixels] = probability
-        debug_images = {"probability": image}
+        debug_images = {"probability": image, "detached": decided & ~refined}
     return StageResult("refine", refined, info, debug_images)

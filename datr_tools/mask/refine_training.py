@@ -41,19 +41,26 @@ class TrainingFrame:
 
 
 def heuristic_stages(capture, config) -> dict:
-    """The heuristic stages' outputs the refiner's inputs are made of (arrays and trunk geometry)."""
+    """The heuristic stages' outputs the refiner's inputs are made of (arrays and trunk geometry);
+    ``candidate`` holds the pixels the refiner decides (:func:`~datr_tools.mask.refine.refine_candidates`)."""
     from datr_tools.camera import sensor_scale
     from datr_tools.mask.pipeline import run_stages
+
+    from datr_tools.mask.refine import refine_candidates
 
     _, stages = run_stages(capture, config.with_overrides(refine={"enabled": False}))
     by_name = {stage.name: stage for stage in stages}
     tree_depth = by_name["distance"].info["tree_depth_m"]
     info = by_name["neighbours"].info
-    return {"rgb": capture.rgb, "depth_m": capture.depth_m, "candidate": by_name["ground"].mask,
+    candidate = refine_candidates(by_name["ground"].mask, by_name["sky"].mask, by_name["cleanup"].mask,
+                                  target_column_px=info["target_trunk_column_px"],
+                                  pixels_per_m=capture.camera.fx / tree_depth, trunk_foot_m=config.refine.trunk_foot_m)
+    return {"rgb": capture.rgb, "depth_m": capture.depth_m, "candidate": candidate,
             "neighbour_mask": by_name["neighbours"].mask, "cleanup_mask": by_name["cleanup"].mask,
             "pixels_per_m": capture.camera.fx / tree_depth, "tree_depth_m": tree_depth,
             "target_column_px": info["target_trunk_column_px"], "trunk_columns_px": list(info["trunk_columns_px"]),
-            "lowest_row_px": info["lowest_row_px"], "sensor_scale": sensor_scale(capture.shape)}
+            "lowest_row_px": info["lowest_row_px"], "sensor_scale": sensor_scale(capture.shape),
+            "ownership": by_name["neighbours"].products}
 
 
 def frame_from_stages(frame_id, stages: dict, truth, *, working_px_per_m: float = 100.0,
@@ -248,7 +255,7 @@ def fit_and_save_refiner(train_frames: list[TrainingFrame], validation_frames: l
               "working_px_per_m": config.refine.working_px_per_m,
               "training": {"epochs": epochs, "crops_per_frame": crops_per_frame, "crop_cells": crop_cells,
                            "learning_rate": learning_rate, "seed": seed, "optimiser": "Adam, cosine schedule",
-                           "loss": "binary cross-entropy on candidate pixels (mask after the ground stage)",
+                           "loss": "binary cross-entropy on candidate pixels (the ground stage's mask and the trunk's foot)",
                            "thin_weight": thin_weight,
                            "frames": [f.frame_id for f in train_frames], "loss_per_epoch": losses},
               "validation": {"frames": [f.frame_id for f in validation_frames], **scores},

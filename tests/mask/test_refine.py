@@ -7,7 +7,8 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import load_synth_frame
 from datr_tools.mask.evaluation import read_tree_labels, score_mask
 from datr_tools.mask.pipeline import MaskConfig, mask_capture
-from datr_tools.mask.refine import CONTEXT_CHANNELS, build_refine_net, load_refine_net, refine_inputs
+from datr_tools.mask.refine import (BLOCK_CHANNELS, CONTEXT_CHANNELS, build_refine_net, load_refine_net,
+                                    refine_candidates, refine_inputs)
 from datr_tools.mask.refine_training import fit_refiner, training_frame
 from datr_tools.sample_data import sample_path
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
@@ -23,7 +24,7 @@ def test_inputs_are_metric_and_signed_about_the_target_trunk():
     blocks, pixels, block, (rows, cols) = refine_inputs(rgb, depth, candidate, candidate, candidate, pixels_per_m=200.0, tree_depth_m=2.0,
                                           target_column_px=30, trunk_columns_px=[30, 50], lowest_row_px=39,
                                           working_px_per_m=100.0)
-    assert block == 2 and blocks.shape == (11, 20, 30) and pixels.shape == (12, candidate.sum())
+    assert block == 2 and blocks.shape == (13, 20, 30) and pixels.shape == (12, candidate.sum())
     assert np.array_equal(candidate[rows, cols], np.ones(rows.size, bool))
     offset, height_m, other = blocks[8], blocks[9], blocks[10]
     assert offset[0, 0] == pytest.approx((1 - 30) / 200.0) and offset[0, -1] > 0
@@ -32,6 +33,22 @@ def test_inputs_are_metric_and_signed_about_the_target_trunk():
     at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols))}
     assert pixels[4, at[15, 30]] == pytest.approx(0.5 / 0.5) and pixels[4, at[25, 30]] == 0
     assert blocks[4, 7, 15] == pytest.approx(1.0)
+    assert (blocks[11] == 0).all() and (blocks[12] == 2).all()  # no neighbour stage: no ownership
+
+
+def test_ownership_grids_reach_the_block_grid_at_any_working_resolution():
+    height, width = 40, 60
+    candidate = np.ones((height, width), bool)
+    depth = np.full((height, width), 2.0, np.float32)
+    margin = np.zeros((20, 30), np.float32)
+    margin[:, 15:] = 0.5
+    ownership = {"target_margin": margin, "target_path": np.ones((20, 30), np.float32)}
+    for working_px_per_m, cells in ((100.0, (20, 30)), (50.0, (10, 15))):
+        blocks, *_ = refine_inputs(np.zeros((height, width, 3), np.uint8), depth, candidate, candidate, candidate,
+                                   pixels_per_m=200.0, tree_depth_m=2.0, target_column_px=30, trunk_columns_px=[30],
+                                   lowest_row_px=39, working_px_per_m=working_px_per_m, ownership=ownership)
+        assert blocks.shape[1:] == cells
+        assert blocks[11, :, 0].max() == 0 and blocks[11, :, -1].min() == 0.5 and (blocks[12] == 1).all()
 
 
 def test_context_inputs_tell_a_thin_branch_from_a_trunk():
@@ -53,12 +70,30 @@ def test_context_inputs_tell_a_thin_branch_from_a_trunk():
     assert candidate_edge[trunk] > 5 * candidate_edge[branch]
 
 
+def test_refine_candidates_add_the_trunk_foot_the_ground_cut_took():
+    height, width = 60, 40
+    cleanup = np.zeros((height, width), bool)
+    cleanup[5:50, 18:22] = True  # the trunk, cut 3 cm above the ground at row 49
+    ground = cleanup.copy()
+    ground[10, 30:35] = True
+    sky = np.ones((height, width), bool)
+    sky[55:, :] = False
+    candidates = refine_candidates(ground, sky, cleanup, target_column_px=20, pixels_per_m=100.0, trunk_foot_m=0.08)
+    added = candidates & ~ground
+    assert added[50:55, 17:23].all() and not added[:50].any() and not added[55:].any()
+    assert not added[:, :17].any() and not added[:, 23:].any()
+    assert np.array_equal(refine_candidates(ground, sky, cleanup, target_column_px=20, pixels_per_m=100.0,
+                                            trunk_foot_m=0.0), ground)
+    assert np.array_equal(refine_candidates(ground, None, cleanup, target_column_px=20, pixels_per_m=100.0,
+                                            trunk_foot_m=0.08), ground)
+
+
 @pytest.mark.parametrize("poolings", [2, 3])
 def test_net_keeps_the_block_grid_shape(poolings):
     import torch
 
     net = build_refine_net(context=True, head_width=8, head_layers=2, poolings=poolings)
-    assert net.cells(torch.zeros(1, 11, 50, 37)).shape == (1, 8, 50, 37)
+    assert net.cells(torch.zeros(1, BLOCK_CHANNELS, 50, 37)).shape == (1, 8, 50, 37)
     with pytest.raises(DatrInputError, match="poolings"):
         build_refine_net(poolings=4)
 
@@ -79,6 +114,9 @@ def test_bundled_weights_improve_the_heuristic_mask(bundled_frame):
     assert refined.iou > heuristic.iou + 0.01 and refined.thin_recall > heuristic.thin_recall - 0.05
     off = mask_capture(capture, MaskConfig().with_overrides(refine={"enabled": False}))
     assert np.array_equal(off.mask, off.stage_masks["cleanup"])
+    unattached = mask_capture(capture, MaskConfig().with_overrides(refine={"max_gap_m": 0.0}))
+    assert (unattached.mask >= masked.mask).all()
+    assert (unattached.mask & ~masked.mask).sum() == stage.info["detached_px"]
 
 
 def test_prior_mask_frames_keep_the_cleanup_mask(orchard_frame):
