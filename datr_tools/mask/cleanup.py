@@ -181,7 +181,7 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     window = np.pad(mask[top:bottom, left:right], 1)
     # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
     lab = np.pad(cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0)))
-    in_image = np.pad(np.ones(window.shape[0] - 2, bool)[:, None] & np.ones(window.shape[1] - 2, bool)[None], 1)
+    in_image = np.pad(np.ones((bottom - top, right - left), bool), 1)
     box_depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
     depth = np.pad(box_depth.astype(np.float32), 1, constant_values=np.inf)
     width = window.shape[1]
