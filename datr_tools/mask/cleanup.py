@@ -62,6 +62,10 @@ class CleanupConfig:
     enabled: bool = True
 
 
+# The smallest cost per pixel of axis-wise travel in OpenCV's 3x3 L2 distance transform.
+CHAMFER_AXIS_STEP = 0.955
+
+
 def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     """(top, left, bottom, right) of a mask's pixels, exclusive ends; None when it is empty."""
     import cv2
@@ -108,15 +112,26 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     in_box[0] = 0
     keep = np.zeros(count, dtype=bool)
     keep[int(np.argmax(in_box)) if in_box.any() else int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1] = True
+    # Round k only needs the distances to the components added in round k - 1 (those within the
+    # gap of earlier ones are kept already), and a path of length <= max_gap_px stays within
+    # ``reach`` of them: each round works in their bounding box grown by it.
+    reach = int(max_gap_px / CHAMFER_AXIS_STEP) + 2
+    added = keep.copy()
     rounds = 0
     for rounds in range(1, max_rounds + 1):
-        tree = keep[labels] & crop
-        distance = cv2.distanceTransform((~tree).astype(np.uint8), cv2.DIST_L2, 3)
-        near = (np.bincount(labels[distance <= max_gap_px], minlength=count) > 0) & ~keep
+        labels_added = np.nonzero(added)[0]
+        first_row = max(0, int(stats[labels_added, cv2.CC_STAT_TOP].min()) - reach)
+        first_col = max(0, int(stats[labels_added, cv2.CC_STAT_LEFT].min()) - reach)
+        end_row = int((stats[labels_added, cv2.CC_STAT_TOP] + stats[labels_added, cv2.CC_STAT_HEIGHT]).max()) + reach
+        end_col = int((stats[labels_added, cv2.CC_STAT_LEFT] + stats[labels_added, cv2.CC_STAT_WIDTH]).max()) + reach
+        region = labels[first_row:end_row, first_col:end_col]
+        distance = cv2.distanceTransform((~added[region]).astype(np.uint8), cv2.DIST_L2, 3)
+        near = (np.bincount(region[distance <= max_gap_px], minlength=count) > 0) & ~keep
         near[0] = False
         if not near.any():
             break
         keep |= near
+        added = near
     keep[0] = False
     kept = np.zeros(mask.shape, dtype=bool)
     kept[top: top + crop.shape[0], left: left + crop.shape[1]] = keep[labels]

@@ -3,7 +3,12 @@
 The ground plane is fitted by RANSAC (open3d ``segment_plane``) to the unprojected depth of the
 lower image, accepting only planes whose normal lies within ``max_tilt_deg`` of the expected
 up direction (the camera's -y axis, or the world z axis seen through the camera pose when the
-frame has one). Pixels whose point lies less than ``min_height_m`` above the plane are dropped.
+frame has one), then refitted by least squares to its inliers until they no longer change.
+Pixels whose point lies less than ``min_height_m`` above the plane are dropped.
+
+open3d's RANSAC runs on several threads and, even seeded, does not draw the same hypotheses
+twice: the refit makes the plane (and the mask) the same on every run, and better than the best
+three-point hypothesis.
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ import numpy as np
 
 from datr_tools.camera import Camera
 from datr_tools.mask.stage import StageResult
+
+WIDE_REFIT_FACTOR = 3.0
 
 
 @dataclass(frozen=True)
@@ -40,7 +47,10 @@ class GroundFilterConfig:
     min_inliers : int
         A plane needs at least this many inlier samples.
     seed : int
-        Seed of open3d's RANSAC (deterministic results).
+        Seed of open3d's RANSAC (its multi-threaded draws still vary: the least-squares refit
+        makes the result repeatable).
+    max_refits : int
+        Least-squares refits to the inliers at most (they stop when the inliers stop changing).
     enabled : bool
         False passes the mask through (for ablations, or frames without ground).
     """
@@ -55,6 +65,7 @@ class GroundFilterConfig:
     max_attempts: int = 3
     min_inliers: int = 200
     seed: int = 0
+    max_refits: int = 10
     enabled: bool = True
 
 
@@ -63,6 +74,45 @@ def expected_up(camera: Camera) -> tuple[np.ndarray, str]:
     if not np.allclose(camera.pose, np.eye(4)):
         return camera.pose[:3, :3].T @ np.array([0.0, 0.0, 1.0]), "camera pose (world z)"
     return np.array([0.0, -1.0, 0.0]), "camera -y (level camera assumed)"
+
+
+def refit_plane(points: np.ndarray, plane: np.ndarray, distance_m: float, max_refits: int) -> tuple[np.ndarray, int]:
+    """Least-squares refit of a plane to the points near it: first within ``WIDE_REFIT_FACTOR``
+    times ``distance_m``, then within ``distance_m``, each repeated until the inliers stop changing.
+
+    The wide band makes two nearby starting planes (RANSAC's varying draws) gather the same
+    points, so the result does not depend on which one came out.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3), float, metres
+    plane : ndarray, shape (4,)
+        (a, b, c, d) with a unit normal; the refitted normal keeps its orientation.
+    distance_m : float
+    max_refits : int
+        Refits per band at most.
+
+    Returns
+    -------
+    plane : ndarray, shape (4,)
+    inliers : int
+        Points within ``distance_m`` of the returned plane.
+    """
+    for band in (WIDE_REFIT_FACTOR * distance_m, distance_m):
+        inliers = np.abs(points @ plane[:3] + plane[3]) <= band
+        for _ in range(max_refits):
+            if inliers.sum() < 3:
+                break
+            centre = points[inliers].mean(axis=0)
+            offsets = points[inliers] - centre
+            normal = np.linalg.eigh(offsets.T @ offsets)[1][:, 0]  # the scatter's least direction
+            normal = normal if normal @ plane[:3] >= 0 else -normal
+            plane = np.concatenate([normal, [-normal @ centre]])
+            refitted = np.abs(points @ plane[:3] + plane[3]) <= band
+            if np.array_equal(refitted, inliers):
+                break
+            inliers = refitted
+    return plane, int((np.abs(points @ plane[:3] + plane[3]) <= distance_m).sum())
 
 
 def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilterConfig = GroundFilterConfig()):
@@ -104,7 +154,9 @@ def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilte
             plane = -plane
         tilt = float(np.degrees(np.arccos(np.clip(plane[:3] @ up, -1, 1))))
         if tilt <= config.max_tilt_deg:
-            info.update({"inliers": len(inliers), "tilt_from_prior_deg": tilt})
+            plane, inlier_count = refit_plane(np.asarray(cloud.points), plane, config.ransac_distance_m, config.max_refits)
+            tilt = float(np.degrees(np.arccos(np.clip(plane[:3] @ up, -1, 1))))
+            info.update({"inliers": inlier_count, "ransac_inliers": len(inliers), "tilt_from_prior_deg": tilt})
             return plane, info
         cloud = cloud.select_by_index(inliers, invert=True)
     info["inliers"] = 0

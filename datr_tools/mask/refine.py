@@ -98,26 +98,29 @@ class RefineConfig:
 
 
 def _block_mean(image: np.ndarray, block: int) -> np.ndarray:
-    """Mean over ``block`` x ``block`` cells (zero-padded at the far edges) of a float32 (H, W) image."""
+    """Mean over ``block`` x ``block`` cells (zero-padded at the far edges) of a float32 (H, W) or (H, W, C) image."""
     import cv2
 
-    height, width = image.shape
+    height, width = image.shape[:2]
     rows, cols = -(-height // block), -(-width // block)
-    padded = cv2.copyMakeBorder(image, 0, rows * block - height, 0, cols * block - width, cv2.BORDER_CONSTANT, value=0)
-    return cv2.resize(padded, (cols, rows), interpolation=cv2.INTER_AREA)
+    if rows * block != height or cols * block != width:
+        image = cv2.copyMakeBorder(image, 0, rows * block - height, 0, cols * block - width, cv2.BORDER_CONSTANT, value=0)
+    return cv2.resize(image, (cols, rows), interpolation=cv2.INTER_AREA)
 
 
-def _edge_distance(mask: np.ndarray, pixels_per_m: float) -> np.ndarray:
-    """Distance (cm at the tree's distance, saturated) of every ``mask`` pixel to the nearest pixel outside it."""
+def _edge_distance(mask: np.ndarray, pixels_per_m: float, at: np.ndarray) -> np.ndarray:
+    """Distance (cm at the tree's distance, saturated, over its saturation) of the pixels ``at``
+    (flat indices) of ``mask`` to the nearest pixel outside it."""
     import cv2
 
-    distance = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3)
+    distance = np.take(cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3), at)
     return np.minimum(distance * (100.0 / pixels_per_m), MAX_EDGE_DISTANCE_CM) / MAX_EDGE_DISTANCE_CM
 
 
 def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np.ndarray, has_depth: np.ndarray,
-                  relative_depth: np.ndarray, *, pixels_per_m: float, sensor_scale: float) -> list[np.ndarray]:
-    """Full-resolution local context of every pixel (10 float32 images of shape (H, W)).
+                  relative_depth: np.ndarray, *, pixels_per_m: float, sensor_scale: float,
+                  at: np.ndarray | None = None) -> np.ndarray:
+    """Full-resolution local context of the pixels ``at`` (10 float32 values each).
 
     Thin branches are 1-3 px wide at half resolution, narrower than a block cell, so the cell
     features cannot tell a branch pixel from the sky beside it; these fixed filters (cheap at
@@ -127,22 +130,37 @@ def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np
     the has-depth fraction over the small window, the distance to the edge of the candidate and
     clean-up masks inside them and to the clean-up mask outside it (cm at the tree's distance),
     the colour gradient magnitude and relative depth minus its local mean.
+
+    Parameters
+    ----------
+    rgb_float : ndarray, shape (H, W, 3), float32 in [0, 1]
+    candidate, cleanup_mask, has_depth : ndarray of bool, shape (H, W)
+    relative_depth : ndarray, shape (H, W), float32
+    at : ndarray of int, shape (P,), optional
+        Flat indices (row * W + column) of the pixels; every pixel when None.
+
+    Returns
+    -------
+    ndarray, shape (10, P), float32
     """
     import cv2
 
+    if at is None:
+        at = np.arange(candidate.size)
     small = 2 * int(round(2.0 * sensor_scale)) + 1
     large = 2 * int(round(6.0 * sensor_scale)) + 1
     cleanup = cleanup_mask.astype(np.float32)
     candidates = candidate.astype(np.float32)
-    # cv2 rather than numpy reductions: an order of magnitude faster on a 1920x1200 frame.
+    # cv2 filters on the whole image (an order of magnitude faster than numpy's), the rest at the pixels only.
     grey = cv2.transform(rgb_float, np.full((1, 3), 1.0 / 3.0, np.float32))
-    gradient = cv2.magnitude(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3))
-    depth_fraction = cv2.blur(has_depth.astype(np.float32), (small, small))
-    local_depth = cv2.blur(relative_depth, (small, small)) / np.maximum(depth_fraction, 1e-3)
-    return [cv2.blur(cleanup, (small, small)), cv2.blur(cleanup, (large, large)), cv2.blur(candidates, (small, small)),
-            cv2.blur(candidates, (large, large)), depth_fraction, _edge_distance(candidate, pixels_per_m),
-            _edge_distance(cleanup_mask, pixels_per_m), _edge_distance(~cleanup_mask, pixels_per_m),
-            np.where(has_depth, relative_depth - local_depth, 0).astype(np.float32), gradient]
+    gradient = np.take(cv2.magnitude(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)), at)
+    depth_fraction = np.take(cv2.blur(has_depth.astype(np.float32), (small, small)), at)
+    local_depth = np.take(cv2.blur(relative_depth, (small, small)), at) / np.maximum(depth_fraction, 1e-3)
+    depth_contrast = np.where(np.take(has_depth, at), np.take(relative_depth, at) - local_depth, 0).astype(np.float32)
+    return np.stack([np.take(cv2.blur(cleanup, (small, small)), at), np.take(cv2.blur(cleanup, (large, large)), at),
+                     np.take(cv2.blur(candidates, (small, small)), at), np.take(cv2.blur(candidates, (large, large)), at),
+                     depth_fraction, _edge_distance(candidate, pixels_per_m, at), _edge_distance(cleanup_mask, pixels_per_m, at),
+                     _edge_distance(~cleanup_mask, pixels_per_m, at), depth_contrast, gradient])
 
 
 TRUNK_SEARCH_HALF_WIDTH_M = 0.1
@@ -226,7 +244,7 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
         Frame size relative to the 1920x1200 sensor (sizes the local colour window).
     working_px_per_m : float
     context : bool
-        Add the 10 local-context images of :func:`pixel_context` to the pixel inputs.
+        Add the 10 local-context values of :func:`pixel_context` to the pixel inputs.
     ownership : dict, optional
         The neighbour stage's ``products`` (:func:`~datr_tools.mask.neighbours.ownership_grids`,
         on its working grid). None (the stage was off) reads as "no cluster": margin 0, path 2.
@@ -247,23 +265,26 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
     block = max(1, int(round(pixels_per_m / working_px_per_m)))
     colour = rgb.astype(np.float32) / 255.0
     has_depth = candidate & np.isfinite(depth_m)
-    relative = np.where(has_depth, np.clip((np.nan_to_num(depth_m) - tree_depth_m) / DEPTH_RANGE_M, -4, 4), 0).astype(np.float32)
+    relative = np.zeros(candidate.shape, np.float32)
+    relative[has_depth] = np.clip((depth_m[has_depth] - tree_depth_m) / DEPTH_RANGE_M, -4, 4)
     window = max(3, 2 * int(round(2.5 * sensor_scale)) + 1)
     local_mean = cv2.blur(colour, (window, window))
     rows_px, cols_px = np.nonzero(candidate)
-    colour_at = colour[rows_px, cols_px].T
+    flat = rows_px * width + cols_px
+    colour_at = np.take(colour.reshape(-1, 3), flat, axis=0).T
     pixel_inputs = np.concatenate([
-        np.stack([np.ones(rows_px.size), neighbour_mask[rows_px, cols_px], cleanup_mask[rows_px, cols_px],
-                  has_depth[rows_px, cols_px], relative[rows_px, cols_px]]).astype(np.float32),
-        colour_at, (colour_at - local_mean[rows_px, cols_px].T) * 4.0, np.ones((1, rows_px.size), np.float32)])
+        np.stack([np.ones(rows_px.size), np.take(neighbour_mask, flat), np.take(cleanup_mask, flat),
+                  np.take(has_depth, flat), np.take(relative, flat)]).astype(np.float32),
+        colour_at, (colour_at - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0,
+        np.ones((1, rows_px.size), np.float32)])
     if context:
-        images = pixel_context(colour, candidate, cleanup_mask, has_depth, relative, pixels_per_m=pixels_per_m,
-                               sensor_scale=sensor_scale)
-        flat = rows_px * width + cols_px
-        pixel_inputs = np.concatenate([pixel_inputs, np.stack([np.take(image, flat) for image in images])])
+        pixel_inputs = np.concatenate([pixel_inputs, pixel_context(
+            colour, candidate, cleanup_mask, has_depth, relative, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale,
+            at=flat)])
 
-    full = [candidate, neighbour_mask, cleanup_mask, has_depth, relative, *colour.transpose(2, 0, 1)]
-    pooled = np.stack([_block_mean(np.asarray(image, dtype=np.float32), block) for image in full])
+    masks = [candidate, neighbour_mask, cleanup_mask, has_depth]
+    pooled = np.concatenate([np.stack([_block_mean(image.astype(np.float32), block) for image in masks]),
+                             _block_mean(relative, block)[None], _block_mean(colour, block).transpose(2, 0, 1)])
     cell_has_depth = pooled[3]
     pooled[4] = np.where(cell_has_depth > 0, pooled[4] / np.maximum(cell_has_depth, 1e-6), 0)
     rows, cols = pooled.shape[1:]
@@ -402,9 +423,11 @@ def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, 
         finally:
             torch.set_num_threads(previous)
     with torch.inference_mode():
-        cells = net.cells(torch.from_numpy(block_inputs)[None])[0]
+        # channels-last: a third faster convolutions on the CPU, the same numbers
+        cells = net.cells(torch.from_numpy(block_inputs)[None].contiguous(memory_format=torch.channels_last))[0]
         rows, cols = pixels
-        gathered = cells[:, torch.from_numpy(rows // block), torch.from_numpy(cols // block)]
+        cell_index = torch.from_numpy((rows // block) * cells.shape[-1] + cols // block)
+        gathered = torch.index_select(cells.reshape(cells.shape[0], -1), 1, cell_index)
         logits = net.pixel_logits(gathered[None], torch.from_numpy(pixel_inputs)[None])[0]
         return torch.sigmoid(logits).numpy()
 

@@ -8,7 +8,7 @@ from datr_tools.io.frames import load_synth_frame
 from datr_tools.mask.evaluation import read_tree_labels, score_mask
 from datr_tools.mask.pipeline import MaskConfig, mask_capture
 from datr_tools.mask.refine import (BLOCK_CHANNELS, CONTEXT_CHANNELS, build_refine_net, load_refine_net,
-                                    refine_candidates, refine_inputs)
+                                    pixel_context, refine_candidates, refine_inputs)
 from datr_tools.mask.refine_training import fit_refiner, training_frame
 from datr_tools.sample_data import sample_path
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
@@ -68,6 +68,20 @@ def test_context_inputs_tell_a_thin_branch_from_a_trunk():
     assert cleanup_small[branch] == pytest.approx(3 / 9) and cleanup_small[trunk] == pytest.approx(1.0)
     assert candidate_edge[branch] == pytest.approx(0.5 / 5.0, abs=0.01)  # 1 px = 0.5 cm to the edge
     assert candidate_edge[trunk] > 5 * candidate_edge[branch]
+
+
+def test_context_at_some_pixels_is_the_context_of_the_whole_image_there():
+    rng = np.random.default_rng(1)
+    candidate = rng.random((30, 40)) > 0.5
+    cleanup = candidate & (rng.random((30, 40)) > 0.3)
+    has_depth = candidate & (rng.random((30, 40)) > 0.2)
+    relative = np.where(has_depth, rng.normal(0, 0.2, (30, 40)), 0).astype(np.float32)
+    colour = rng.random((30, 40, 3)).astype(np.float32)
+    options = dict(pixels_per_m=200.0, sensor_scale=0.5)
+    everywhere = pixel_context(colour, candidate, cleanup, has_depth, relative, **options)
+    at = np.flatnonzero(candidate)
+    np.testing.assert_allclose(pixel_context(colour, candidate, cleanup, has_depth, relative, at=at, **options),
+                               everywhere[:, at], atol=1e-6)
 
 
 def test_refine_candidates_add_the_trunk_foot_the_ground_cut_took():

@@ -7,7 +7,7 @@ from datr_tools.camera import zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.cleanup import CleanupConfig, attached_components, clean_up, fill_small_holes, peel_bleeding
 from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth, distance_filter
-from datr_tools.mask.ground import GroundFilterConfig, fit_ground_plane, ground_filter, height_above_plane
+from datr_tools.mask.ground import GroundFilterConfig, fit_ground_plane, ground_filter, height_above_plane, refit_plane
 from datr_tools.mask.kmeans import kmeans
 from datr_tools.mask.neighbours import NeighbourFilterConfig, find_trunks, neighbour_filter, ownership_grids, wire_mask
 from datr_tools.mask.sky import (
@@ -116,6 +116,26 @@ def test_ground_plane_and_filter(orchard_frame):
     assert result.mask[labels == 1].mean() > 0.95
 
 
+def test_ground_plane_is_the_same_on_every_run(orchard_frame):
+    capture, _ = orchard_frame
+    planes = [fit_ground_plane(capture.depth_m, capture.camera)[0] for _ in range(3)]
+    assert all(np.array_equal(plane, planes[0]) for plane in planes)
+
+
+def test_plane_refit_converges_from_nearby_starts_and_ignores_what_stands_on_it():
+    rng = np.random.default_rng(0)
+    ground = np.column_stack([rng.uniform(-2, 2, 3000), 1.2 + rng.normal(0, 0.005, 3000), rng.uniform(1, 6, 3000)])
+    standing = np.column_stack([rng.uniform(-0.1, 0.1, 600), rng.uniform(-0.5, 1.1, 600), rng.uniform(1.9, 2.1, 600)])
+    points = np.concatenate([ground, standing])
+    truth = np.array([0.0, -1.0, 0.0, 1.2])
+    tilted = np.array([0.0, -np.cos(0.02), np.sin(0.02), 1.2])  # a RANSAC draw 1.1 degrees off
+    shifted = truth + [0, 0, 0, 0.008]
+    (first, inliers), (second, _) = (refit_plane(points, start, 0.03, 10) for start in (tilted, shifted))
+    assert np.array_equal(first, second)
+    np.testing.assert_allclose(first, truth, atol=2e-3)
+    assert 2990 <= inliers <= 3000 + 40  # the ground, and only the foot of what stands on it
+
+
 def test_ground_filter_without_ground_passes_the_mask():
     camera = zed_x_mini_4mm(resolution_scale=0.1)
     depth = np.full(camera.shape, np.nan, np.float32)
@@ -192,6 +212,21 @@ def test_cleanup_keeps_thin_branches_attached_and_drops_specks():
     result = clean_up(mask, rgb=rgb, depth_m=np.full((100, 100), 2.0, np.float32), trunk_pixel=(94, 50),
                       pixels_per_m=200.0, config=CleanupConfig(max_edge_bleed_px=0))
     assert result.mask[40, 53:90].all() and not result.mask[5:8, 5:8].any() and result.mask[70, 50]
+
+
+def test_attached_components_follow_a_chain_of_fragments_round_by_round():
+    mask = np.zeros((60, 200), bool)
+    mask[10:58, 10:14] = True                      # trunk
+    for start in (22, 62, 102, 142):               # fragments 9 px apart, each reached from the last
+        mask[30, start:start + 32] = True
+    mask[38, 176:184] = True                       # reached from the last fragment only (8.9 px)
+    tree = mask.copy()
+    mask[5:8, 185:190] = True                      # a speck 23 px from it
+    grown, info = attached_components(mask, (57, 12), max_gap_px=9.0, max_rounds=6, seed_box_px=10)
+    assert np.array_equal(grown, tree)
+    assert info["growth_rounds"] == 6 and info["kept_components"] == 6
+    short, _ = attached_components(mask, (57, 12), max_gap_px=9.0, max_rounds=2, seed_box_px=10)
+    assert short[30, 62:94].all() and not short[30, 102:].any()
 
 
 def test_peeling_removes_bleeding_but_not_a_one_pixel_branch():
