@@ -150,15 +150,17 @@ def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilte
 
 def _pool(mask: np.ndarray, depth_m: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
     """Block-pool a mask (any) and its depth (nearest valid masked depth)."""
-    height, width = mask.shape
-    rows, cols = -(-height // block) * block, -(-width // block) * block
-    padded_mask = np.zeros((rows, cols), dtype=bool)
-    padded_mask[:height, :width] = mask
-    padded_depth = np.full((rows, cols), np.inf, dtype=np.float32)
-    padded_depth[:height, :width] = np.where(mask & np.isfinite(depth_m), depth_m, np.inf)
-    shape = (rows // block, block, cols // block, block)
-    small_mask = padded_mask.reshape(shape).any(axis=(1, 3))
-    small_depth = padded_depth.reshape(shape).min(axis=(1, 3))
+    import cv2
+
+    # Dilation / erosion anchored at a block's corner and read at the corners pools the blocks
+    # (partial blocks at the far edges see only the image); cv2's morphology is several times
+    # faster than numpy's strided reductions.
+    kernel = np.ones((block, block), np.uint8)
+    valid_depth = np.where(mask & np.isfinite(depth_m), depth_m, np.inf).astype(np.float32)
+    small_depth = np.ascontiguousarray(cv2.erode(valid_depth, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                                                 borderValue=np.inf)[::block, ::block])
+    small_mask = cv2.dilate(np.ascontiguousarray(mask, dtype=bool).view(np.uint8), kernel, anchor=(0, 0),
+                            borderType=cv2.BORDER_CONSTANT, borderValue=0)[::block, ::block].astype(bool)
     small_depth[~np.isfinite(small_depth)] = np.nan
     return small_mask, small_depth
 
