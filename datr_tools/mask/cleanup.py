@@ -199,29 +199,31 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     in_image = np.pad(np.ones((bottom - top, right - left), bool), 1)
     box_depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
     depth = np.pad(box_depth.astype(np.float32), 1, constant_values=np.inf)
+    # Flat indices into the padded box: a neighbour is one addition away.
     width = window.shape[1]
-    offsets = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+    steps = np.array([dr * width + dc for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))])
+    window_flat, depth_flat, in_image_flat, lab_flat = window.ravel(), depth.ravel(), in_image.ravel(), lab.reshape(-1, 3)
     # Layer 1 tests the boundary; a pixel can only become peelable once a neighbour was peeled,
     # so each later layer tests just the mask pixels beside the previous layer's peeled ones.
     boundary = window & ~cv2.erode(window.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
-    rows, cols = np.nonzero(boundary)
+    at = np.flatnonzero(boundary)
     for _ in range(layers):
-        colour, own_depth = lab_from_opencv(lab[rows, cols]), depth[rows, cols]
-        peel = np.zeros(len(rows), dtype=bool)
-        for dr, dc in offsets:
-            r, c = rows + dr, cols + dc
+        colour, far_limit = lab_from_opencv(lab_flat[at]), far_ratio * depth_flat[at]
+        peel = np.zeros(len(at), dtype=bool)
+        for step in steps:
+            beside = at + step
             # an outside neighbour of similar colour lying far behind (peeled pixels count as far)
-            test = ~window[r, c] & in_image[r, c] & (depth[r, c] >= far_ratio * own_depth) & ~peel
-            test[test] = ((colour[test] - lab_from_opencv(lab[r[test], c[test]])) ** 2).sum(axis=1) <= max_difference**2
+            test = ~window_flat[beside] & in_image_flat[beside] & (depth_flat[beside] >= far_limit) & ~peel
+            test[test] = ((colour[test] - lab_from_opencv(lab_flat[beside[test]])) ** 2).sum(axis=1) <= max_difference**2
             peel |= test
         if not peel.any():
             break
-        rows, cols = rows[peel], cols[peel]
-        window[rows, cols] = False
-        depth[rows, cols] = np.inf
-        beside = np.unique(np.concatenate([(rows + dr) * width + cols + dc for dr, dc in offsets]))
-        beside = beside[window.ravel()[beside]]
-        rows, cols = beside // width, beside % width
+        at = at[peel]
+        window_flat[at] = False
+        depth_flat[at] = np.inf
+        next_to_peeled = np.zeros(window_flat.size, dtype=bool)
+        next_to_peeled[(at[:, None] + steps).ravel()] = True
+        at = np.flatnonzero(next_to_peeled & window_flat)
     peeled = mask.copy()
     peeled[top:bottom, left:right] = window[1:-1, 1:-1]
     return peeled
