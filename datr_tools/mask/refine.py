@@ -263,20 +263,20 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
 
     height, width = candidate.shape
     block = max(1, int(round(pixels_per_m / working_px_per_m)))
-    colour = rgb.astype(np.float32) / 255.0
+    colour = np.divide(rgb, np.float32(255.0), dtype=np.float32)
     has_depth = candidate & np.isfinite(depth_m)
     relative = np.zeros(candidate.shape, np.float32)
     relative[has_depth] = np.clip((depth_m[has_depth] - tree_depth_m) / DEPTH_RANGE_M, -4, 4)
     window = max(3, 2 * int(round(2.5 * sensor_scale)) + 1)
     local_mean = cv2.blur(colour, (window, window))
-    rows_px, cols_px = np.nonzero(candidate)
-    flat = rows_px * width + cols_px
-    colour_at = np.take(colour.reshape(-1, 3), flat, axis=0).T
-    pixel_inputs = np.concatenate([
-        np.stack([np.ones(rows_px.size), np.take(neighbour_mask, flat), np.take(cleanup_mask, flat),
-                  np.take(has_depth, flat), np.take(relative, flat)]).astype(np.float32),
-        colour_at, (colour_at - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0,
-        np.ones((1, rows_px.size), np.float32)])
+    flat = np.flatnonzero(candidate)
+    rows_px, cols_px = np.divmod(flat, width)
+    pixel_inputs = np.empty((PIXEL_CHANNELS, flat.size), np.float32)
+    pixel_inputs[[0, 11]] = 1.0
+    for channel, image in enumerate((neighbour_mask, cleanup_mask, has_depth, relative), start=1):
+        pixel_inputs[channel] = np.take(image, flat)
+    pixel_inputs[5:8] = np.take(colour.reshape(-1, 3), flat, axis=0).T
+    pixel_inputs[8:11] = (pixel_inputs[5:8] - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0
     if context:
         pixel_inputs = np.concatenate([pixel_inputs, pixel_context(
             colour, candidate, cleanup_mask, has_depth, relative, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale,
