@@ -98,14 +98,18 @@ def refit_plane(points: np.ndarray, plane: np.ndarray, distance_m: float, max_re
     inliers : int
         Points within ``distance_m`` of the returned plane.
     """
+    points = np.ascontiguousarray(points, dtype=np.float64)
     for band in (WIDE_REFIT_FACTOR * distance_m, distance_m):
         inliers = np.abs(points @ plane[:3] + plane[3]) <= band
         for _ in range(max_refits):
             if inliers.sum() < 3:
                 break
-            centre = points[inliers].mean(axis=0)
-            offsets = points[inliers] - centre
-            normal = np.linalg.eigh(offsets.T @ offsets)[1][:, 0]  # the scatter's least direction
+            # Centre and scatter by matrix products over all points: selecting the inliers costs more.
+            weights = inliers.astype(np.float64)
+            count = weights.sum()
+            centre = weights @ points / count
+            scatter = points.T @ (points * weights[:, None]) - count * np.outer(centre, centre)
+            normal = np.linalg.eigh(scatter)[1][:, 0]  # the scatter's least direction
             normal = normal if normal @ plane[:3] >= 0 else -normal
             plane = np.concatenate([normal, [-normal @ centre]])
             refitted = np.abs(points @ plane[:3] + plane[3]) <= band
