@@ -76,6 +76,16 @@ def expected_up(camera: Camera) -> tuple[np.ndarray, str]:
     return np.array([0.0, -1.0, 0.0]), "camera -y (level camera assumed)"
 
 
+def _distances(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Unsigned distances (metres) of points (N, 3) to a plane (a, b, c, d) with a unit normal."""
+    return np.abs(points @ plane[:3] + plane[3])
+
+
+def _tilt_deg(normal: np.ndarray, up: np.ndarray) -> float:
+    """Angle (degrees) between two unit vectors."""
+    return float(np.degrees(np.arccos(np.clip(normal @ up, -1, 1))))
+
+
 def refit_plane(points: np.ndarray, plane: np.ndarray, distance_m: float, max_refits: int) -> tuple[np.ndarray, int]:
     """Least-squares refit of a plane to the points near it: first within ``WIDE_REFIT_FACTOR``
     times ``distance_m``, then within ``distance_m``, each repeated until the inliers stop changing.
@@ -100,7 +110,7 @@ def refit_plane(points: np.ndarray, plane: np.ndarray, distance_m: float, max_re
     """
     points = np.ascontiguousarray(points, dtype=np.float64)
     for band in (WIDE_REFIT_FACTOR * distance_m, distance_m):
-        inliers = np.abs(points @ plane[:3] + plane[3]) <= band
+        inliers = _distances(points, plane) <= band
         for _ in range(max_refits):
             if inliers.sum() < 3:
                 break
@@ -112,11 +122,11 @@ def refit_plane(points: np.ndarray, plane: np.ndarray, distance_m: float, max_re
             normal = np.linalg.eigh(scatter)[1][:, 0]  # the scatter's least direction
             normal = normal if normal @ plane[:3] >= 0 else -normal
             plane = np.concatenate([normal, [-normal @ centre]])
-            refitted = np.abs(points @ plane[:3] + plane[3]) <= band
+            refitted = _distances(points, plane) <= band
             if np.array_equal(refitted, inliers):
                 break
             inliers = refitted
-    return plane, int((np.abs(points @ plane[:3] + plane[3]) <= distance_m).sum())
+    return plane, int((_distances(points, plane) <= distance_m).sum())
 
 
 def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilterConfig = GroundFilterConfig()):
@@ -156,11 +166,9 @@ def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilte
         plane /= np.linalg.norm(plane[:3])
         if plane[:3] @ up < 0:
             plane = -plane
-        tilt = float(np.degrees(np.arccos(np.clip(plane[:3] @ up, -1, 1))))
-        if tilt <= config.max_tilt_deg:
+        if _tilt_deg(plane[:3], up) <= config.max_tilt_deg:
             plane, inlier_count = refit_plane(np.asarray(cloud.points), plane, config.ransac_distance_m, config.max_refits)
-            tilt = float(np.degrees(np.arccos(np.clip(plane[:3] @ up, -1, 1))))
-            info.update({"inliers": inlier_count, "ransac_inliers": len(inliers), "tilt_from_prior_deg": tilt})
+            info.update({"inliers": inlier_count, "ransac_inliers": len(inliers), "tilt_from_prior_deg": _tilt_deg(plane[:3], up)})
             return plane, info
         cloud = cloud.select_by_index(inliers, invert=True)
     info["inliers"] = 0

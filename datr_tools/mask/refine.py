@@ -62,7 +62,7 @@ class RefineConfig:
     threshold : float
         Candidate pixels with a target probability at least this stay (0.5: the best of
         0.3-0.7 for the shipped weights on the validation seeds 800-809; 0.4 and 0.6 score
-        0.002 and 0.001 IoU less there).
+        0.003 and 0.002 IoU less there).
     working_px_per_m : float
         Resolution of the net's block grid at the tree's distance (pixels per metre); must match
         the one the weights were trained with.
@@ -78,8 +78,9 @@ class RefineConfig:
         (:func:`~datr_tools.mask.cleanup.attached_components`, at most ``max_growth_rounds``
         rounds, the trunk's component found in a ``trunk_box_m`` square above its base): the
         net decides pixels one by one and leaves detached fragments of neighbours. 3 cm scored
-        best of 1-6 cm on the validation seeds 800-809 (0.903; 6 cm, the clean-up's gap: 0.899;
-        without: 0.897). 0 disables it.
+        best of 1-6 cm for the shipped weights on the validation seeds 800-809 (0.906, better
+        on 8 of the 10 frames; 4 cm 0.906, 6 cm, the clean-up's gap: 0.904; without: 0.902).
+        0 disables it.
     max_growth_rounds : int
     trunk_box_m : float
     enabled : bool
