@@ -156,7 +156,7 @@ def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[Train
             block_inputs, cell_rows, cell_cols, chosen = _crop(frame, crop_cells, rng)
             cells = net.cells(torch.from_numpy(block_inputs)[None])[0]
             gathered = cells[:, torch.from_numpy(cell_rows), torch.from_numpy(cell_cols)]
-            logits = net.pixel_logits(gathered[None], torch.from_numpy(frame.pixel_inputs[:, chosen])[None])[0]
+            logits = net.pixel_logits(gathered, torch.from_numpy(frame.pixel_inputs[:, chosen]))
             pixel_loss = loss_function(logits, torch.from_numpy(frame.labels[chosen]))
             if thin_weight != 1.0 and frame.thin is not None:
                 weights = torch.from_numpy(np.where(frame.thin[chosen], thin_weight, 1.0).astype(np.float32))

@@ -112,6 +112,25 @@ def test_net_keeps_the_block_grid_shape(poolings):
         build_refine_net(poolings=4)
 
 
+@pytest.mark.parametrize("head_layers", [1, 2])
+def test_chunked_head_is_the_one_by_one_convolution_head(head_layers):
+    import torch
+
+    from datr_tools.mask.refine import HEAD_CHUNK_PX, PIXEL_CHANNELS
+
+    torch.manual_seed(0)
+    net = build_refine_net(context=True, head_width=8, head_layers=head_layers)
+    pixels = 2 * HEAD_CHUNK_PX + 17  # two whole chunks and a short one
+    cells = torch.randn(8, pixels, requires_grad=True)
+    inputs = torch.randn(PIXEL_CHANNELS + CONTEXT_CHANNELS, pixels)
+    convolved = net.head(torch.cat([cells, inputs])[None, ..., None])[0, 0, :, 0]
+    expected = convolved + net.cleanup_gain * (2 * inputs[2] - 1)
+    logits = net.pixel_logits(cells, inputs)
+    assert torch.allclose(logits, expected, atol=1e-5)
+    expected_gradient = torch.autograd.grad(expected.square().sum(), cells)[0]
+    assert torch.allclose(torch.autograd.grad(logits.square().sum(), cells)[0], expected_gradient, atol=1e-4)
+
+
 @pytest.fixture(scope="module")
 def bundled_frame():
     tree = sample_path("synth", "r2s_4_0000")
