@@ -54,6 +54,10 @@ class MaskConfig:
     tree_frame : TreeFrameConfig
     depth_colour_range_m : (near, far) or None
         Range of the depth colour map; the tree's 1st-99th depth percentile when None.
+    threads : int
+        CPU threads for a frame's independent computations
+        (:func:`~datr_tools.mask.concurrency.run_concurrently`); the outputs are the same for
+        any number. Set 1 when frames are masked in parallel processes.
     """
 
     use_prior_mask: bool = True
@@ -65,6 +69,7 @@ class MaskConfig:
     refine: RefineConfig = field(default_factory=RefineConfig)
     tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
     depth_colour_range_m: tuple[float, float] | None = None
+    threads: int = 2
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -226,7 +231,7 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
                     target_column_px=neighbours.info["target_trunk_column_px"],
                     trunk_columns_px=neighbours.info["trunk_columns_px"], lowest_row_px=neighbours.info["lowest_row_px"],
                     sensor_scale=frame_scale, ownership=neighbours.products, before_ground=sky.mask,
-                    config=refine_config, debug=debug)
+                    config=refine_config, threads=config.threads, debug=debug)
     if use_prior and config.refine.enabled:
         refine = dataclasses.replace(refine, info={**refine.info, "skipped": "prior mask (sparse depth): clean-up mask kept"})
     return initial, (distance, sky, ground, neighbours, cleanup, refine)

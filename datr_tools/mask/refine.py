@@ -32,12 +32,14 @@ by ``datr mask-train`` on ``datr synth`` frames; see ``refine_net.json`` next to
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.cleanup import attached_components
+from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
 
 BLOCK_CHANNELS = 13
@@ -121,7 +123,7 @@ def _edge_distance(mask: np.ndarray, pixels_per_m: float, at: np.ndarray) -> np.
 
 def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np.ndarray, has_depth: np.ndarray,
                   relative_depth: np.ndarray, *, pixels_per_m: float, sensor_scale: float,
-                  at: np.ndarray | None = None) -> np.ndarray:
+                  at: np.ndarray | None = None, threads: int = 1) -> np.ndarray:
     """Full-resolution local context of the pixels ``at`` (10 float32 values each).
 
     Thin branches are 1-3 px wide at half resolution, narrower than a block cell, so the cell
@@ -140,6 +142,8 @@ def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np
     relative_depth : ndarray, shape (H, W), float32
     at : ndarray of int, shape (P,), optional
         Flat indices (row * W + column) of the pixels; every pixel when None.
+    threads : int
+        CPU threads (:func:`~datr_tools.mask.concurrency.run_concurrently`).
 
     Returns
     -------
@@ -151,18 +155,27 @@ def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np
         at = np.arange(candidate.size)
     small = 2 * int(round(2.0 * sensor_scale)) + 1
     large = 2 * int(round(6.0 * sensor_scale)) + 1
-    cleanup = cleanup_mask.astype(np.float32)
-    candidates = candidate.astype(np.float32)
-    # cv2 filters on the whole image (an order of magnitude faster than numpy's), the rest at the pixels only.
-    grey = cv2.transform(rgb_float, np.full((1, 3), 1.0 / 3.0, np.float32))
-    gradient = np.take(cv2.magnitude(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)), at)
-    depth_fraction = np.take(cv2.blur(has_depth.astype(np.float32), (small, small)), at)
-    local_depth = np.take(cv2.blur(relative_depth, (small, small)), at) / np.maximum(depth_fraction, 1e-3)
-    depth_contrast = np.where(np.take(has_depth, at), np.take(relative_depth, at) - local_depth, 0).astype(np.float32)
-    return np.stack([np.take(cv2.blur(cleanup, (small, small)), at), np.take(cv2.blur(cleanup, (large, large)), at),
-                     np.take(cv2.blur(candidates, (small, small)), at), np.take(cv2.blur(candidates, (large, large)), at),
-                     depth_fraction, _edge_distance(candidate, pixels_per_m, at), _edge_distance(cleanup_mask, pixels_per_m, at),
-                     _edge_distance(~cleanup_mask, pixels_per_m, at), depth_contrast, gradient])
+    context = np.empty((CONTEXT_CHANNELS, at.size), np.float32)
+
+    # cv2 filters on the whole image (an order of magnitude faster than numpy's), the rest at
+    # the pixels only; two groups of about the same cost, each writing its own rows.
+    def mask_windows():
+        for row, (mask, window) in enumerate([(cleanup_mask, small), (cleanup_mask, large), (candidate, small),
+                                              (candidate, large)]):
+            context[row] = np.take(cv2.blur(mask.astype(np.float32), (window, window)), at)
+        context[6] = _edge_distance(cleanup_mask, pixels_per_m, at)
+        context[7] = _edge_distance(~cleanup_mask, pixels_per_m, at)
+
+    def depth_and_colour():
+        context[4] = depth_fraction = np.take(cv2.blur(has_depth.astype(np.float32), (small, small)), at)
+        local_depth = np.take(cv2.blur(relative_depth, (small, small)), at) / np.maximum(depth_fraction, 1e-3)
+        context[8] = np.where(np.take(has_depth, at), np.take(relative_depth, at) - local_depth, 0)
+        context[5] = _edge_distance(candidate, pixels_per_m, at)
+        grey = cv2.transform(rgb_float, np.full((1, 3), 1.0 / 3.0, np.float32))
+        context[9] = np.take(cv2.magnitude(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)), at)
+
+    run_concurrently([mask_windows, depth_and_colour], threads=threads)
+    return context
 
 
 TRUNK_SEARCH_HALF_WIDTH_M = 0.1
@@ -225,11 +238,71 @@ def _ownership_inputs(ownership: dict | None, shape: tuple[int, int]) -> np.ndar
     return np.stack(grids).astype(np.float32)
 
 
+def _frame_arrays(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, tree_depth_m: float):
+    """Colour in [0, 1] (float32), where the candidates have depth, and their depth relative to the tree's."""
+    colour = np.divide(rgb, np.float32(255.0), dtype=np.float32)
+    has_depth = candidate & np.isfinite(depth_m)
+    relative = np.zeros(candidate.shape, np.float32)
+    relative[has_depth] = np.clip((depth_m[has_depth] - tree_depth_m) / DEPTH_RANGE_M, -4, 4)
+    return colour, has_depth, relative
+
+
+def _pixel_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarray, candidate: np.ndarray,
+                  neighbour_mask: np.ndarray, cleanup_mask: np.ndarray, *, pixels_per_m: float, sensor_scale: float,
+                  context: bool, threads: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """The candidate pixels' inputs (12 or 22, P) and their (rows, columns)."""
+    import cv2
+
+    window = max(3, 2 * int(round(2.5 * sensor_scale)) + 1)
+    local_mean = cv2.blur(colour, (window, window))
+    flat = np.flatnonzero(candidate)
+    pixels = np.divmod(flat, candidate.shape[1])
+    pixel_inputs = np.empty((PIXEL_CHANNELS + (CONTEXT_CHANNELS if context else 0), flat.size), np.float32)
+    pixel_inputs[[0, 11]] = 1.0
+    for channel, image in enumerate((neighbour_mask, cleanup_mask, has_depth, relative), start=1):
+        pixel_inputs[channel] = np.take(image, flat)
+    pixel_inputs[5:8] = np.take(colour.reshape(-1, 3), flat, axis=0).T
+    pixel_inputs[8:11] = (pixel_inputs[5:8] - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0
+    if context:
+        pixel_inputs[PIXEL_CHANNELS:] = pixel_context(colour, candidate, cleanup_mask, has_depth, relative,
+                                                      pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, at=flat,
+                                                      threads=threads)
+    return pixel_inputs, pixels
+
+
+def _block_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarray, candidate: np.ndarray,
+                  neighbour_mask: np.ndarray, cleanup_mask: np.ndarray, *, block: int, pixels_per_m: float,
+                  target_column_px: int, trunk_columns_px: list[int], lowest_row_px: int,
+                  ownership: dict | None) -> np.ndarray:
+    """The block grid's inputs, shape (13, h, w), float32."""
+    masks = [candidate, neighbour_mask, cleanup_mask, has_depth]
+    pooled = np.concatenate([np.stack([_block_mean(image.astype(np.float32), block) for image in masks]),
+                             _block_mean(relative, block)[None], _block_mean(colour, block).transpose(2, 0, 1)])
+    cell_has_depth = pooled[3]
+    pooled[4] = np.where(cell_has_depth > 0, pooled[4] / np.maximum(cell_has_depth, 1e-6), 0)
+    rows, cols = pooled.shape[1:]
+    centre_cols = (np.arange(cols) + 0.5) * block
+    centre_rows = (np.arange(rows) + 0.5) * block
+    offset = (centre_cols - target_column_px) / pixels_per_m
+    height_m = (lowest_row_px - centre_rows) / pixels_per_m
+    others = [c for c in trunk_columns_px if c != target_column_px]
+    other_distance = (np.min(np.abs(centre_cols[:, None] - np.asarray(others)[None]), axis=1) / pixels_per_m
+                      if others else np.full(cols, MAX_TRUNK_DISTANCE_M))
+    geometry = np.stack([np.broadcast_to(offset[None], (rows, cols)), np.broadcast_to(height_m[:, None], (rows, cols)),
+                         np.broadcast_to(np.minimum(other_distance, MAX_TRUNK_DISTANCE_M)[None], (rows, cols))])
+    block_inputs = np.concatenate([pooled, geometry.astype(np.float32), _ownership_inputs(ownership, (rows, cols))])
+    return np.ascontiguousarray(block_inputs, dtype=np.float32)
+
+
+def _working_block(pixels_per_m: float, working_px_per_m: float) -> int:
+    return max(1, int(round(pixels_per_m / working_px_per_m)))
+
+
 def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
                   cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
                   trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0,
                   working_px_per_m: float = 100.0, context: bool = False,
-                  ownership: dict | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+                  ownership: dict | None = None, threads: int = 1) -> tuple[np.ndarray, np.ndarray, int, tuple]:
     """The net's inputs for one frame.
 
     Parameters
@@ -250,6 +323,8 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
     ownership : dict, optional
         The neighbour stage's ``products`` (:func:`~datr_tools.mask.neighbours.ownership_grids`,
         on its working grid). None (the stage was off) reads as "no cluster": margin 0, path 2.
+    threads : int
+        CPU threads (:func:`~datr_tools.mask.concurrency.run_concurrently`; the same inputs for any).
 
     Returns
     -------
@@ -261,47 +336,15 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
     pixels : (rows, columns)
         The candidate pixels, each an int array of shape (P,).
     """
-    import cv2
-
-    height, width = candidate.shape
-    block = max(1, int(round(pixels_per_m / working_px_per_m)))
-    colour = np.divide(rgb, np.float32(255.0), dtype=np.float32)
-    has_depth = candidate & np.isfinite(depth_m)
-    relative = np.zeros(candidate.shape, np.float32)
-    relative[has_depth] = np.clip((depth_m[has_depth] - tree_depth_m) / DEPTH_RANGE_M, -4, 4)
-    window = max(3, 2 * int(round(2.5 * sensor_scale)) + 1)
-    local_mean = cv2.blur(colour, (window, window))
-    flat = np.flatnonzero(candidate)
-    rows_px, cols_px = np.divmod(flat, width)
-    pixel_inputs = np.empty((PIXEL_CHANNELS, flat.size), np.float32)
-    pixel_inputs[[0, 11]] = 1.0
-    for channel, image in enumerate((neighbour_mask, cleanup_mask, has_depth, relative), start=1):
-        pixel_inputs[channel] = np.take(image, flat)
-    pixel_inputs[5:8] = np.take(colour.reshape(-1, 3), flat, axis=0).T
-    pixel_inputs[8:11] = (pixel_inputs[5:8] - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0
-    if context:
-        pixel_inputs = np.concatenate([pixel_inputs, pixel_context(
-            colour, candidate, cleanup_mask, has_depth, relative, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale,
-            at=flat)])
-
-    masks = [candidate, neighbour_mask, cleanup_mask, has_depth]
-    pooled = np.concatenate([np.stack([_block_mean(image.astype(np.float32), block) for image in masks]),
-                             _block_mean(relative, block)[None], _block_mean(colour, block).transpose(2, 0, 1)])
-    cell_has_depth = pooled[3]
-    pooled[4] = np.where(cell_has_depth > 0, pooled[4] / np.maximum(cell_has_depth, 1e-6), 0)
-    rows, cols = pooled.shape[1:]
-    centre_cols = (np.arange(cols) + 0.5) * block
-    centre_rows = (np.arange(rows) + 0.5) * block
-    offset = (centre_cols - target_column_px) / pixels_per_m
-    height_m = (lowest_row_px - centre_rows) / pixels_per_m
-    others = [c for c in trunk_columns_px if c != target_column_px]
-    other_distance = (np.min(np.abs(centre_cols[:, None] - np.asarray(others)[None]), axis=1) / pixels_per_m
-                      if others else np.full(cols, MAX_TRUNK_DISTANCE_M))
-    geometry = np.stack([np.broadcast_to(offset[None], (rows, cols)), np.broadcast_to(height_m[:, None], (rows, cols)),
-                         np.broadcast_to(np.minimum(other_distance, MAX_TRUNK_DISTANCE_M)[None], (rows, cols))])
-    block_inputs = np.concatenate([pooled, geometry.astype(np.float32), _ownership_inputs(ownership, (rows, cols))])
-    return (np.ascontiguousarray(block_inputs, dtype=np.float32), np.ascontiguousarray(pixel_inputs, dtype=np.float32),
-            block, (rows_px, cols_px))
+    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m)
+    masks = (candidate, neighbour_mask, cleanup_mask)
+    block = _working_block(pixels_per_m, working_px_per_m)
+    block_inputs, (pixel_inputs, pixels) = run_concurrently([
+        lambda: _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
+                              trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership),
+        lambda: _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, context=context,
+                              threads=threads)], threads=threads)
+    return block_inputs, pixel_inputs, block, pixels
 
 
 def build_refine_net(block_features: int = 8, width: int = 16, context: bool = False, head_width: int = 16,
@@ -425,41 +468,65 @@ def load_refine_net(path=None):
     return net
 
 
+@contextmanager
+def _torch_threads(threads: int | None):
+    """torch's CPU threads for the calling thread (torch counts them per thread) while inside."""
+    import torch
+
+    previous = torch.get_num_threads()
+    if threads is not None:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def cell_features(net, block_inputs: np.ndarray, *, threads: int | None = None):
+    """The U-Net's cell features (torch.Tensor, shape (F, h, w)) from block inputs (13, h, w).
+
+    ``threads``: torch CPU threads while the net runs (the current setting when None).
+    """
+    import torch
+
+    with _torch_threads(threads), torch.inference_mode():
+        # channels-last: a third faster convolutions on the CPU, the same numbers
+        return net.cells(torch.from_numpy(block_inputs)[None].contiguous(memory_format=torch.channels_last))[0]
+
+
+def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, *, threads: int | None = None) -> np.ndarray:
+    """Target probability (P,) of the pixels ``pixels`` = (rows, columns) from the cell features
+    (:func:`cell_features`) and their inputs (12 or 22, P)."""
+    import torch
+
+    with _torch_threads(threads), torch.inference_mode():
+        rows, cols = pixels
+        cell_index = torch.from_numpy((rows // block) * cells.shape[-1] + cols // block)
+        gathered = torch.index_select(cells.reshape(cells.shape[0], -1), 1, cell_index)
+        return torch.sigmoid(net.pixel_logits(gathered, torch.from_numpy(pixel_inputs))).numpy()
+
+
 def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *,
                        threads: int | None = None) -> np.ndarray:
     """Target probability of the pixels ``pixels`` = (rows, columns), with their inputs (12 or 22, P).
 
     ``threads``: torch CPU threads while the net runs (the current setting when None).
     """
-    import torch
-
-    if threads is not None:
-        previous = torch.get_num_threads()
-        torch.set_num_threads(threads)
-        try:
-            return refine_probability(net, block_inputs, pixel_inputs, block, pixels)
-        finally:
-            torch.set_num_threads(previous)
-    with torch.inference_mode():
-        # channels-last: a third faster convolutions on the CPU, the same numbers
-        cells = net.cells(torch.from_numpy(block_inputs)[None].contiguous(memory_format=torch.channels_last))[0]
-        rows, cols = pixels
-        cell_index = torch.from_numpy((rows // block) * cells.shape[-1] + cols // block)
-        gathered = torch.index_select(cells.reshape(cells.shape[0], -1), 1, cell_index)
-        logits = net.pixel_logits(gathered, torch.from_numpy(pixel_inputs))
-        return torch.sigmoid(logits).numpy()
+    return pixel_probability(net, cell_features(net, block_inputs, threads=threads), pixel_inputs, block, pixels,
+                             threads=threads)
 
 
 def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
                 cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
                 trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0, ownership: dict | None = None,
                 before_ground: np.ndarray | None = None, config: RefineConfig = RefineConfig(),
-                debug: bool = False) -> StageResult:
+                threads: int = 1, debug: bool = False) -> StageResult:
     """Re-decide the candidate pixels with the learned refiner (see the module notes).
 
     Parameters are those of :func:`refine_inputs` (``candidate`` = the ground stage's mask),
-    plus ``before_ground`` (the sky stage's mask, for the trunk's foot: :func:`refine_candidates`)
-    and ``config``; ``debug`` keeps the probability image (0 outside the candidates).
+    plus ``before_ground`` (the sky stage's mask, for the trunk's foot: :func:`refine_candidates`),
+    ``config`` and ``threads`` (CPU threads for independent work; the same mask for any number);
+    ``debug`` keeps the probability image (0 outside the candidates).
 
     Returns
     -------
@@ -473,11 +540,17 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
     net = load_refine_net(config.weights or None)
     candidate = refine_candidates(candidate, before_ground, cleanup_mask, target_column_px=target_column_px,
                                   pixels_per_m=pixels_per_m, trunk_foot_m=config.trunk_foot_m)
-    block_inputs, pixel_inputs, block, pixels = refine_inputs(
-        rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
-        target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
-        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m, context=net.context, ownership=ownership)
-    probability = refine_probability(net, block_inputs, pixel_inputs, block, pixels, threads=config.torch_threads)
+    # The inputs of refine_inputs, with the U-Net running while the pixels' inputs are computed.
+    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m)
+    masks = (candidate, neighbour_mask, cleanup_mask)
+    block = _working_block(pixels_per_m, config.working_px_per_m)
+    block_inputs = _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
+                                 trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership)
+    cells, (pixel_inputs, pixels) = run_concurrently([
+        lambda: cell_features(net, block_inputs, threads=config.torch_threads),
+        lambda: _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, context=net.context,
+                              threads=threads)], threads=threads)
+    probability = pixel_probability(net, cells, pixel_inputs, block, pixels, threads=config.torch_threads)
     decided = np.zeros(candidate.shape, dtype=bool)
     decided[pixels] = probability >= config.threshold
     refined = decided

@@ -1,0 +1,28 @@
+"""Independent computations of one frame on several CPU threads."""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable, Sequence
+
+
+def run_concurrently(tasks: Sequence[Callable[[], Any]], *, threads: int) -> list:
+    """The results of ``tasks`` (callables without arguments), in their order.
+
+    numpy, OpenCV and torch release the interpreter lock in their array work, so tasks on
+    separate threads run on separate cores: on the 2-core development machine two threads
+    halve the wall time of two equal OpenCV tasks, which OpenCV's own parallel loops do not.
+    Tasks must not write to shared arrays; the results are then the same for any ``threads``.
+
+    Parameters
+    ----------
+    tasks : sequence of callables
+    threads : int
+        Threads to use, the caller's included; 1 or less runs the tasks one after the other.
+    """
+    if threads <= 1 or len(tasks) < 2:
+        return [task() for task in tasks]
+    with ThreadPoolExecutor(max_workers=min(threads, len(tasks)) - 1) as pool:
+        futures = [pool.submit(task) for task in tasks[1:]]
+        first = tasks[0]()
+        return [first] + [future.result() for future in futures]
