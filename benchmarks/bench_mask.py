@@ -5,7 +5,11 @@
 Without --synth-tree, one synthetic tree is rendered at full resolution (``datr synth --scale 1``)
 into a temporary folder. Times are wall clock and process CPU, median over the repeats after
 one warm-up run (imports, first allocations); reading the frame and writing the outputs are
-timed apart. The load average is printed because the machine is shared.
+timed apart. Stage times are each stage's own wall time: the distance, sky and ground stages
+run side by side (``MaskConfig.threads``), so they add up to more than the stages' wall time,
+which is timed apart (``run_stages``); the outputs (cloud, tree frame, colourised depth) are the
+rest. The load average and the time of a fixed reference workload are printed because the
+machine is shared and its speed varies from hour to hour.
 """
 
 from __future__ import annotations
@@ -19,16 +23,33 @@ import time
 from pathlib import Path
 
 
+def reference_workload_ms() -> float:
+    """Median time of a fixed mix of OpenCV filtering and interpreted Python (one thread)."""
+    import cv2
+    import numpy as np
+
+    image = np.random.default_rng(0).random((1200, 1920), dtype=np.float32)
+    times = []
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(5):
+            cv2.blur(image, (13, 13))
+        sum(range(1_000_000))
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1000
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--synth-tree", type=Path, help="a datr synth tree folder (full resolution) to reuse")
     parser.add_argument("--seed", type=int, default=4242)
+    parser.add_argument("--threads", type=int, default=2, help="MaskConfig.threads")
     args = parser.parse_args()
 
     from datr_tools.cli import main as datr
     from datr_tools.io.frames import load_synth_frame
-    from datr_tools.mask.pipeline import STAGES, mask_capture, save_masked_capture
+    from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, run_stages, save_masked_capture
     from datr_tools.mask.sky import SkyMaskConfig, make_sky_estimator
 
     with tempfile.TemporaryDirectory() as scratch:
@@ -41,24 +62,32 @@ def main() -> None:
         read_s = time.perf_counter() - start
         print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; frame {capture.shape[1]}x{capture.shape[0]} ({tree.name})")
         estimator = make_sky_estimator(SkyMaskConfig())
-        mask_capture(capture, sky_estimator=estimator)  # warm-up
-        walls, cpus, stage_seconds = [], [], {name: [] for name in STAGES}
+        config = MaskConfig(threads=args.threads)
+        print(f"reference workload before: {reference_workload_ms():.0f} ms")
+        mask_capture(capture, config, sky_estimator=estimator)  # warm-up
+        walls, cpus, stage_walls, stage_seconds = [], [], [], {name: [] for name in STAGES}
         for _ in range(args.repeats):
             wall, cpu = time.perf_counter(), time.process_time()
-            masked = mask_capture(capture, sky_estimator=estimator)
+            masked = mask_capture(capture, config, sky_estimator=estimator)
             walls.append(time.perf_counter() - wall)
             cpus.append(time.process_time() - cpu)
             for stage in masked.stages:
                 stage_seconds[stage.name].append(stage.info["seconds"])
+            wall = time.perf_counter()
+            run_stages(capture, config, sky_estimator=estimator)
+            stage_walls.append(time.perf_counter() - wall)
+        print(f"reference workload after: {reference_workload_ms():.0f} ms")
         start = time.perf_counter()
         save_masked_capture(masked, Path(scratch) / "out")
         write_s = time.perf_counter() - start
-    print(f"mask_capture: median {statistics.median(walls) * 1000:.0f} ms wall, {statistics.median(cpus) * 1000:.0f} ms CPU "
-          f"(min {min(walls) * 1000:.0f}, max {max(walls) * 1000:.0f} ms wall, n={len(walls)})")
+    print(f"mask_capture ({args.threads} threads): median {statistics.median(walls) * 1000:.0f} ms wall, "
+          f"{statistics.median(cpus) * 1000:.0f} ms CPU (min {min(walls) * 1000:.0f}, max {max(walls) * 1000:.0f} ms wall, "
+          f"n={len(walls)})")
+    print(f"  stages      median {statistics.median(stage_walls) * 1000:6.0f} ms wall (run_stages), each:")
     for name, seconds in stage_seconds.items():
-        print(f"  {name:<11} median {statistics.median(seconds) * 1000:6.0f} ms wall")
-    others = statistics.median(walls) - sum(statistics.median(s) for s in stage_seconds.values())
-    print(f"  {'outputs':<11} median {others * 1000:6.0f} ms wall (cloud, tree frame, colourised depth)")
+        print(f"    {name:<11} median {statistics.median(seconds) * 1000:6.0f} ms wall")
+    others = statistics.median(walls) - statistics.median(stage_walls)
+    print(f"  outputs     median {others * 1000:6.0f} ms wall (cloud, tree frame, colourised depth)")
     print(f"reading the frame {read_s * 1000:.0f} ms; writing the outputs {write_s * 1000:.0f} ms")
     print(f"peak memory (max RSS): {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 

@@ -118,14 +118,16 @@ class Camera:
         pixels : ndarray, shape (N, 2), int
             (row, column) of each point.
         """
-        depth_m = np.asarray(depth_m, dtype=np.float64)
+        depth_m = np.asarray(depth_m)
         if depth_m.shape != self.shape:
             raise DatrInputError(f"depth has shape {depth_m.shape}, camera expects {self.shape}")
-        valid = np.isfinite(depth_m) & (depth_m > 0)
+        # Tested in the depth's own type (float32 depth is not copied to float64 as a whole).
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(depth_m) & (depth_m > 0)
         if mask is not None:
             valid &= np.asarray(mask, dtype=bool)
         rows, cols = np.nonzero(valid)
-        z = depth_m[rows, cols]
+        z = depth_m[rows, cols].astype(np.float64)
         points = np.stack([(cols - self.cx) / self.fx * z, (rows - self.cy) / self.fy * z, z], axis=1)
         if world:
             points = transform_points(self.pose, points)

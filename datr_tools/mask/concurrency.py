@@ -17,12 +17,12 @@ def run_concurrently(tasks: Sequence[Callable[[], Any]], *, threads: int) -> lis
     Parameters
     ----------
     tasks : sequence of callables
+        Started in this order, each on the first thread free.
     threads : int
-        Threads to use, the caller's included; 1 or less runs the tasks one after the other.
+        Worker threads; 1 or less runs the tasks one after the other on the caller's.
     """
     if threads <= 1 or len(tasks) < 2:
         return [task() for task in tasks]
-    with ThreadPoolExecutor(max_workers=min(threads, len(tasks)) - 1) as pool:
-        futures = [pool.submit(task) for task in tasks[1:]]
-        first = tasks[0]()
-        return [first] + [future.result() for future in futures]
+    with ThreadPoolExecutor(max_workers=min(threads, len(tasks))) as pool:
+        futures = [pool.submit(task) for task in tasks]
+        return [future.result() for future in futures]

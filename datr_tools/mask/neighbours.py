@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datr_tools.camera import Camera
+from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.kmeans import kmeans
 from datr_tools.mask.stage import StageResult
 
@@ -168,8 +169,9 @@ def _pool(mask: np.ndarray, depth_m: np.ndarray, block: int) -> tuple[np.ndarray
 def _grid_centres(features: np.ndarray, spacing: np.ndarray) -> np.ndarray:
     """Mean of the features in each occupied cell of a regular grid (the K-means start)."""
     cells = np.floor(features / spacing).astype(np.int64)
-    _, cell_index = np.unique(cells, axis=0, return_inverse=True)
-    cell_index = cell_index.ravel()
+    cells -= cells.min(axis=0)
+    # One integer per cell, in the cells' lexicographic order (a 1-D unique is several times faster).
+    _, cell_index = np.unique(np.ravel_multi_index(cells.T, cells.max(axis=0) + 1), return_inverse=True)
     counts = np.bincount(cell_index)
     return np.stack([np.bincount(cell_index, weights=features[:, k]) / counts for k in range(features.shape[1])], axis=1)
 
@@ -221,7 +223,7 @@ def _offset_view(image: np.ndarray, dr: int, dc: int, span: tuple[int, int]) -> 
 
 
 def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, max_step: float, max_gap_px: int,
-                   removed: np.ndarray):
+                   removed: np.ndarray, threads: int = 1):
     """Sparse graph of clusters that touch without a depth step, weighted by centroid distance.
 
     Two pixels touch when they are 8-neighbours, or when they lie up to ``max_gap_px`` + 1 apart
@@ -231,9 +233,11 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
     """
     from scipy import sparse
 
-    pairs = []
     in_gap_depth = np.where(removed, -np.inf, np.where(np.isfinite(depth), depth, np.inf))
-    for ur, uc in ((0, 1), (1, -1), (1, 0), (1, 1)):
+
+    def touching(ur: int, uc: int) -> list[np.ndarray]:
+        """Label pairs that touch along direction (ur, uc)."""
+        pairs = []
         for step in range(1, max_gap_px + 2):
             span = (ur * step, uc * step)
             a, b = _offset_view(labels, 0, 0, span), _offset_view(labels, *span, span)
@@ -244,7 +248,10 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
                 for between in range(1, step):
                     linked &= _offset_view(in_gap_depth, ur * between, uc * between, span) < in_front_of
             pairs.append(np.stack([a[linked], b[linked]], axis=1))
-    pairs = np.unique(np.concatenate(pairs), axis=0)
+        return pairs
+
+    directions = run_concurrently([lambda d=d: touching(*d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))], threads=threads)
+    pairs = np.unique(np.concatenate([pair for direction in directions for pair in direction]), axis=0)
     weights = np.linalg.norm(centres[pairs[:, 0]] - centres[pairs[:, 1]], axis=1) + 1e-6
     n = len(centres)
     graph = sparse.coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
@@ -284,8 +291,8 @@ def ownership_grids(label_image: np.ndarray, to_target_m: np.ndarray, to_other_m
 
 
 def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree_depth_m: float, *,
-                     trust_depthless: bool = False,
-                     config: NeighbourFilterConfig = NeighbourFilterConfig(), debug: bool = False) -> StageResult:
+                     trust_depthless: bool = False, config: NeighbourFilterConfig = NeighbourFilterConfig(),
+                     threads: int = 1, debug: bool = False) -> StageResult:
     """Keep the target tree's K-means clusters; drop neighbouring trees (see the module notes).
 
     Parameters
@@ -301,6 +308,8 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
         Follow the nearest pixel with depth at any distance (the input is a prior mask that
         vouches for its pixels without depth), not only within ``max_depthless_reach_m``.
     config : NeighbourFilterConfig
+    threads : int
+        CPU threads (the same result for any number).
     debug : bool
         Also return, on the working grid, the cluster labels (-1 outside the mask), each
         cluster's owner (0 unreached, 1 target, 2 neighbour trunk, 3 image border), the kept
@@ -337,12 +346,12 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     features = np.stack([cols * metres_per_cell, rows * metres_per_cell, small_depth[rows, cols]], axis=1).astype(np.float64)
     spacing = np.array([config.cluster_spacing_m, config.cluster_spacing_m, config.cluster_depth_spacing_m])
     start = _grid_centres(features, spacing)
-    centres, labels = kmeans(features, start, config.kmeans_iterations)
+    centres, labels = kmeans(features, start, config.kmeans_iterations, threads=threads)
     n_clusters = len(centres)
     label_image = np.full(small_mask.shape, -1, dtype=np.int64)
     label_image[rows, cols] = labels
     max_gap_px = int(round(config.max_occlusion_gap_m / metres_per_cell))
-    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px, wires)
+    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px, wires, threads)
 
     # Trunk seeds: clusters of the lowest band near each trunk column; border seeds: clusters on
     # the left/right image edge. Each group gets its own shortest-path distances.

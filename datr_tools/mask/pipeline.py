@@ -29,6 +29,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.frames import Capture
 from datr_tools.mask.cleanup import CleanupConfig, clean_up
+from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.distance import DistanceFilterConfig, distance_filter
 from datr_tools.mask.ground import GroundFilterConfig, ground_filter
 from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter
@@ -212,14 +213,20 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
     height, width = capture.shape
     use_prior = config.use_prior_mask and capture.prior_mask is not None
     initial = capture.prior_mask.copy() if use_prior else np.ones((height, width), dtype=bool)
-    distance = _timed(distance_filter, capture.depth_m, initial, config=config.distance, debug=debug)
+    # The first three stages each drop pixels found from the whole frame, whatever the mask
+    # before them, so they run side by side on the initial mask and are chained afterwards.
+    distance, sky, ground = run_concurrently([
+        lambda: _timed(distance_filter, capture.depth_m, initial, config=config.distance, debug=debug),
+        lambda: _timed(sky_mask, capture.rgb, capture.depth_m, capture.camera, initial, config=config.sky,
+                       estimator=sky_estimator, debug=debug),
+        lambda: _timed(ground_filter, capture.depth_m, capture.camera, initial, config=config.ground, debug=debug),
+    ], threads=config.threads)
+    sky = dataclasses.replace(sky, mask=distance.mask & sky.mask)
+    ground = dataclasses.replace(ground, mask=sky.mask & ground.mask)
     tree_depth = distance.info["tree_depth_m"]
-    sky = _timed(sky_mask, capture.rgb, capture.depth_m, capture.camera, distance.mask, config=config.sky,
-                 estimator=sky_estimator, debug=debug)
-    ground = _timed(ground_filter, capture.depth_m, capture.camera, sky.mask, config=config.ground, debug=debug)
     # A prior mask vouches for its pixels without depth (DATR's sparse cloud-as-depth).
     neighbours = _timed(neighbour_filter, capture.depth_m, capture.camera, ground.mask, tree_depth,
-                        trust_depthless=use_prior, config=config.neighbours, debug=debug)
+                        trust_depthless=use_prior, config=config.neighbours, threads=config.threads, debug=debug)
     trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
     frame_scale = sensor_scale(capture.shape)
     cleanup = _timed(clean_up, neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel,
@@ -257,18 +264,25 @@ def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: 
     """
     initial, stages = run_stages(capture, config, debug=debug, sky_estimator=sky_estimator)
     mask = stages[-1].mask
-    points, pixels = capture.camera.unproject(capture.depth_m, mask)
     plane_list = stages[2].info.get("plane")
     plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)
-    camera_to_tree, frame_info = tree_frame_transform(points, capture.camera, plane, config=config.tree_frame)
-    depth_colour, colour_range = colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m)
+
+    def cloud_and_tree_frame():
+        points, pixels = capture.camera.unproject(capture.depth_m, mask)
+        return points, pixels, tree_frame_transform(points, capture.camera, plane, config=config.tree_frame)
+
+    (points, pixels, (camera_to_tree, frame_info)), (depth_colour, colour_range), on_white, with_alpha = run_concurrently([
+        cloud_and_tree_frame,
+        lambda: colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m),
+        lambda: masked_rgb_on_white(capture.rgb, mask),
+        lambda: masked_rgba(capture.rgb, mask)], threads=config.threads)
     return MaskedCapture(
         capture=capture,
         mask=mask,
         stages=stages,
         initial_mask=initial,
-        masked_rgb_white=masked_rgb_on_white(capture.rgb, mask),
-        masked_rgba=masked_rgba(capture.rgb, mask),
+        masked_rgb_white=on_white,
+        masked_rgba=with_alpha,
         depth_colour_rgba=depth_colour,
         depth_colour_range_m=colour_range,
         points_camera_m=points,

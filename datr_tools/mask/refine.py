@@ -172,7 +172,9 @@ def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np
         context[8] = np.where(np.take(has_depth, at), np.take(relative_depth, at) - local_depth, 0)
         context[5] = _edge_distance(candidate, pixels_per_m, at)
         grey = cv2.transform(rgb_float, np.full((1, 3), 1.0 / 3.0, np.float32))
-        context[9] = np.take(cv2.magnitude(cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)), at)
+        # the magnitude at the pixels only (cv2.magnitude rounds differently with the arrays' alignment)
+        along_x, along_y = (np.take(cv2.Sobel(grey, cv2.CV_32F, dx, 1 - dx, ksize=3), at) for dx in (1, 0))
+        context[9] = np.sqrt(along_x * along_x + along_y * along_y)
 
     run_concurrently([mask_windows, depth_and_colour], threads=threads)
     return context

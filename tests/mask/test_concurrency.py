@@ -20,8 +20,7 @@ def test_results_come_back_in_the_order_of_the_tasks(threads):
         return run
 
     assert run_concurrently([task(k) for k in range(5)], threads=threads) == list(range(5))
-    # one thread: all on the caller's; more: the second task and those after it on workers
-    assert (len(set(names)) == 1) == (threads == 1)
+    assert (names == [threading.current_thread().name] * 5) == (threads == 1)
 
 
 def test_an_error_in_any_task_reaches_the_caller():
