@@ -5,11 +5,12 @@
 Without --synth-tree, one synthetic tree is rendered at full resolution (``datr synth --scale 1``)
 into a temporary folder. Times are wall clock and process CPU, median over the repeats after
 one warm-up run (imports, first allocations); reading the frame and writing the outputs are
-timed apart. Stage times are each stage's own wall time: the distance, sky and ground stages
-run side by side (``MaskConfig.threads``), so they add up to more than the stages' wall time,
-which is timed apart (``run_stages``); the outputs (cloud, tree frame, colourised depth) are the
-rest. The load average and the time of a fixed reference workload are printed because the
-machine is shared and its speed varies from hour to hour.
+timed apart. ``mask_capture`` is timed as its two parts, ``run_stages`` and
+``assemble_masked_capture`` (cloud, tree frame, masked images, colourised depth). Stage times are
+each stage's own wall time: the distance, sky and ground stages run side by side
+(``MaskConfig.threads``), so they add up to more than the stages' wall time. The load average
+and the time of a fixed reference workload are printed because the machine is shared and its
+speed varies from hour to hour.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def main() -> None:
 
     from datr_tools.cli import main as datr
     from datr_tools.io.frames import load_synth_frame
-    from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, run_stages, save_masked_capture
+    from datr_tools.mask.pipeline import STAGES, MaskConfig, assemble_masked_capture, mask_capture, run_stages, save_masked_capture
     from datr_tools.mask.sky import SkyMaskConfig, make_sky_estimator
 
     with tempfile.TemporaryDirectory() as scratch:
@@ -65,17 +66,18 @@ def main() -> None:
         config = MaskConfig(threads=args.threads)
         print(f"reference workload before: {reference_workload_ms():.0f} ms")
         mask_capture(capture, config, sky_estimator=estimator)  # warm-up
-        walls, cpus, stage_walls, stage_seconds = [], [], [], {name: [] for name in STAGES}
+        walls, cpus, stage_walls, output_walls, stage_seconds = [], [], [], [], {name: [] for name in STAGES}
         for _ in range(args.repeats):
             wall, cpu = time.perf_counter(), time.process_time()
-            masked = mask_capture(capture, config, sky_estimator=estimator)
+            initial, stages = run_stages(capture, config, sky_estimator=estimator)
+            stages_done = time.perf_counter()
+            masked = assemble_masked_capture(capture, initial, stages, config)
             walls.append(time.perf_counter() - wall)
             cpus.append(time.process_time() - cpu)
+            stage_walls.append(stages_done - wall)
+            output_walls.append(time.perf_counter() - stages_done)
             for stage in masked.stages:
                 stage_seconds[stage.name].append(stage.info["seconds"])
-            wall = time.perf_counter()
-            run_stages(capture, config, sky_estimator=estimator)
-            stage_walls.append(time.perf_counter() - wall)
         print(f"reference workload after: {reference_workload_ms():.0f} ms")
         start = time.perf_counter()
         save_masked_capture(masked, Path(scratch) / "out")
@@ -83,11 +85,10 @@ def main() -> None:
     print(f"mask_capture ({args.threads} threads): median {statistics.median(walls) * 1000:.0f} ms wall, "
           f"{statistics.median(cpus) * 1000:.0f} ms CPU (min {min(walls) * 1000:.0f}, max {max(walls) * 1000:.0f} ms wall, "
           f"n={len(walls)})")
-    print(f"  stages      median {statistics.median(stage_walls) * 1000:6.0f} ms wall (run_stages), each:")
+    print(f"  stages      median {statistics.median(stage_walls) * 1000:6.0f} ms wall (run_stages); each stage:")
     for name, seconds in stage_seconds.items():
         print(f"    {name:<11} median {statistics.median(seconds) * 1000:6.0f} ms wall")
-    others = statistics.median(walls) - statistics.median(stage_walls)
-    print(f"  outputs     median {others * 1000:6.0f} ms wall (cloud, tree frame, colourised depth)")
+    print(f"  outputs     median {statistics.median(output_walls) * 1000:6.0f} ms wall (assemble_masked_capture)")
     print(f"reading the frame {read_s * 1000:.0f} ms; writing the outputs {write_s * 1000:.0f} ms")
     print(f"peak memory (max RSS): {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 

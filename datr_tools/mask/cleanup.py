@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.mask.concurrency import run_concurrently
+
 from datr_tools.mask.stage import StageResult
 
 
@@ -74,8 +76,32 @@ def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     return None if width == 0 else (top, left, top + height, left + width)
 
 
+def within_gap(mask: np.ndarray, max_gap_px: float, *, threads: int = 1) -> np.ndarray:
+    """Pixels whose distance (OpenCV's 3x3 chamfer L2 transform) to ``mask`` is at most ``max_gap_px``.
+
+    A chamfer path no longer than the gap spans fewer than ``max_gap_px / CHAMFER_AXIS_STEP + 2``
+    rows, so horizontal strips that overlap by that many rows give the same answer as the whole
+    image, and ``threads`` strips are transformed side by side.
+    """
+    import cv2
+
+    height = mask.shape[0]
+    reach = int(max_gap_px / CHAMFER_AXIS_STEP) + 2
+    bounds = np.linspace(0, height, max(1, min(threads, height // (4 * reach) + 1)) + 1).astype(int)
+    near = np.empty(mask.shape, dtype=bool)
+
+    def strip(first: int, end: int) -> None:
+        top, bottom = max(0, first - reach), min(height, end + reach)
+        distance = cv2.distanceTransform((~mask[top:bottom]).astype(np.uint8), cv2.DIST_L2, 3)
+        near[first:end] = distance[first - top: end - top] <= max_gap_px
+
+    run_concurrently([lambda first=first, end=end: strip(first, end) for first, end in zip(bounds[:-1], bounds[1:])],
+                     threads=threads)
+    return near
+
+
 def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_px: float, max_rounds: int,
-                        seed_box_px: int) -> tuple[np.ndarray, dict]:
+                        seed_box_px: int, *, threads: int = 1) -> tuple[np.ndarray, dict]:
     """The tree's connected component and the components within a gap of it.
 
     The tree's component is the one with the most pixels in the ``seed_box_px`` square just
@@ -90,6 +116,8 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
         Largest gap (pixels) between the tree and a component that still belongs to it.
     max_rounds : int
         Growth rounds.
+    threads : int
+        CPU threads (:func:`within_gap`; the same result for any number).
 
     Returns
     -------
@@ -125,8 +153,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
         end_row = int((stats[labels_added, cv2.CC_STAT_TOP] + stats[labels_added, cv2.CC_STAT_HEIGHT]).max()) + reach
         end_col = int((stats[labels_added, cv2.CC_STAT_LEFT] + stats[labels_added, cv2.CC_STAT_WIDTH]).max()) + reach
         region = labels[first_row:end_row, first_col:end_col]
-        distance = cv2.distanceTransform((~added[region]).astype(np.uint8), cv2.DIST_L2, 3)
-        near = (np.bincount(region[distance <= max_gap_px], minlength=count) > 0) & ~keep
+        near = (np.bincount(region[within_gap(added[region], max_gap_px, threads=threads)], minlength=count) > 0) & ~keep
         near[0] = False
         if not near.any():
             break
@@ -231,7 +258,7 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
 
 def clean_up(mask: np.ndarray, *, rgb: np.ndarray, depth_m: np.ndarray, trunk_pixel: tuple[int, int], pixels_per_m: float,
              sensor_scale: float = 1.0, within: np.ndarray | None = None, config: CleanupConfig = CleanupConfig(),
-             debug: bool = False) -> StageResult:
+             threads: int = 1, debug: bool = False) -> StageResult:
     """Keep the tree's connected components and fill small holes.
 
     Parameters
@@ -251,6 +278,8 @@ def clean_up(mask: np.ndarray, *, rgb: np.ndarray, depth_m: np.ndarray, trunk_pi
     within : ndarray of bool, shape (H, W), optional
         Hole filling never adds pixels outside this mask (a frame's own prior mask).
     config : CleanupConfig
+    threads : int
+        CPU threads (the same result for any number).
     debug : bool
         Also return the dropped components and the filled holes.
 
@@ -266,7 +295,7 @@ def clean_up(mask: np.ndarray, *, rgb: np.ndarray, depth_m: np.ndarray, trunk_pi
     max_gap_px = config.max_gap_m * pixels_per_m
     max_hole_px = int(round(config.max_hole_area_cm2 * 1e-4 * pixels_per_m**2))
     attached, info = attached_components(peeled, trunk_pixel, max_gap_px, config.max_growth_rounds,
-                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))))
+                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))), threads=threads)
     filled = fill_small_holes(attached, max_hole_px)
     if within is not None:
         filled &= within

@@ -251,9 +251,11 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
         return pairs
 
     directions = run_concurrently([lambda d=d: touching(*d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))], threads=threads)
-    pairs = np.unique(np.concatenate([pair for direction in directions for pair in direction]), axis=0)
-    weights = np.linalg.norm(centres[pairs[:, 0]] - centres[pairs[:, 1]], axis=1) + 1e-6
     n = len(centres)
+    # The distinct pairs as one integer each (a 1-D unique is several times faster than by rows).
+    keys = np.unique(np.concatenate([pair[:, 0] * n + pair[:, 1] for direction in directions for pair in direction]))
+    pairs = np.stack(np.divmod(keys, n), axis=1)
+    weights = np.linalg.norm(centres[pairs[:, 0]] - centres[pairs[:, 1]], axis=1) + 1e-6
     graph = sparse.coo_matrix((weights, (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
     return graph.maximum(graph.T)
 

@@ -218,7 +218,7 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
     distance, sky, ground = run_concurrently([
         lambda: _timed(distance_filter, capture.depth_m, initial, config=config.distance, debug=debug),
         lambda: _timed(sky_mask, capture.rgb, capture.depth_m, capture.camera, initial, config=config.sky,
-                       estimator=sky_estimator, debug=debug),
+                       estimator=sky_estimator, threads=config.threads, debug=debug),
         lambda: _timed(ground_filter, capture.depth_m, capture.camera, initial, config=config.ground, debug=debug),
     ], threads=config.threads)
     sky = dataclasses.replace(sky, mask=distance.mask & sky.mask)
@@ -231,7 +231,8 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
     frame_scale = sensor_scale(capture.shape)
     cleanup = _timed(clean_up, neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel,
                      pixels_per_m=capture.camera.fx / tree_depth, sensor_scale=frame_scale,
-                     within=initial if use_prior else None, config=config.cleanup, debug=debug)
+                     within=initial if use_prior else None, config=config.cleanup, threads=config.threads,
+                     debug=debug)
     refine_config = dataclasses.replace(config.refine, enabled=config.refine.enabled and not use_prior)
     refine = _timed(refine_mask, capture.rgb, capture.depth_m, ground.mask, neighbours.mask, cleanup.mask,
                     pixels_per_m=capture.camera.fx / tree_depth, tree_depth_m=tree_depth,
@@ -263,6 +264,13 @@ def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: 
     MaskedCapture
     """
     initial, stages = run_stages(capture, config, debug=debug, sky_estimator=sky_estimator)
+    return assemble_masked_capture(capture, initial, stages, config)
+
+
+def assemble_masked_capture(capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...],
+                            config: MaskConfig = MaskConfig()) -> MaskedCapture:
+    """The reconstruction inputs from the stages' results (:func:`run_stages`): the cloud in the
+    camera and tree frames, the masked images and the colourised depth."""
     mask = stages[-1].mask
     plane_list = stages[2].info.get("plane")
     plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)

@@ -484,28 +484,37 @@ def _torch_threads(threads: int | None):
         torch.set_num_threads(previous)
 
 
-def cell_features(net, block_inputs: np.ndarray, *, threads: int | None = None):
+def cell_features(net, block_inputs: np.ndarray, *, torch_threads: int | None = None):
     """The U-Net's cell features (torch.Tensor, shape (F, h, w)) from block inputs (13, h, w).
 
-    ``threads``: torch CPU threads while the net runs (the current setting when None).
+    ``torch_threads``: torch CPU threads while the net runs (the current setting when None).
     """
     import torch
 
-    with _torch_threads(threads), torch.inference_mode():
+    with _torch_threads(torch_threads), torch.inference_mode():
         # channels-last: a third faster convolutions on the CPU, the same numbers
         return net.cells(torch.from_numpy(block_inputs)[None].contiguous(memory_format=torch.channels_last))[0]
 
 
-def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, *, threads: int | None = None) -> np.ndarray:
+def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, *, torch_threads: int | None = None,
+                      threads: int = 1) -> np.ndarray:
     """Target probability (P,) of the pixels ``pixels`` = (rows, columns) from the cell features
-    (:func:`cell_features`) and their inputs (12 or 22, P)."""
+    (:func:`cell_features`) and their inputs (12 or 22, P); ``threads`` parts of the pixels run
+    side by side, each with ``torch_threads`` torch threads."""
     import torch
 
-    with _torch_threads(threads), torch.inference_mode():
-        rows, cols = pixels
-        cell_index = torch.from_numpy((rows // block) * cells.shape[-1] + cols // block)
-        gathered = torch.index_select(cells.reshape(cells.shape[0], -1), 1, cell_index)
-        return torch.sigmoid(net.pixel_logits(gathered, torch.from_numpy(pixel_inputs))).numpy()
+    rows, cols = pixels
+    cell_index = (rows // block) * cells.shape[-1] + cols // block
+    flat_cells = cells.reshape(cells.shape[0], -1)
+
+    def probability(part: slice) -> np.ndarray:
+        with _torch_threads(torch_threads), torch.inference_mode():
+            gathered = torch.index_select(flat_cells, 1, torch.from_numpy(cell_index[part]))
+            return torch.sigmoid(net.pixel_logits(gathered, torch.from_numpy(pixel_inputs[:, part]))).numpy()
+
+    bounds = np.linspace(0, len(rows), max(1, threads) + 1).astype(int)
+    parts = [slice(start, end) for start, end in zip(bounds[:-1], bounds[1:])]
+    return np.concatenate(run_concurrently([lambda part=part: probability(part) for part in parts], threads=threads))
 
 
 def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *,
@@ -514,8 +523,8 @@ def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, 
 
     ``threads``: torch CPU threads while the net runs (the current setting when None).
     """
-    return pixel_probability(net, cell_features(net, block_inputs, threads=threads), pixel_inputs, block, pixels,
-                             threads=threads)
+    return pixel_probability(net, cell_features(net, block_inputs, torch_threads=threads), pixel_inputs, block, pixels,
+                             torch_threads=threads)
 
 
 def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
@@ -546,20 +555,24 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
     arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m)
     masks = (candidate, neighbour_mask, cleanup_mask)
     block = _working_block(pixels_per_m, config.working_px_per_m)
-    block_inputs = _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
-                                 trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership)
-    cells, (pixel_inputs, pixels) = run_concurrently([
-        lambda: cell_features(net, block_inputs, threads=config.torch_threads),
-        lambda: _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, context=net.context,
-                              threads=threads)], threads=threads)
-    probability = pixel_probability(net, cells, pixel_inputs, block, pixels, threads=config.torch_threads)
+
+    def cells():
+        block_inputs = _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
+                                     trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership)
+        return cell_features(net, block_inputs, torch_threads=config.torch_threads)
+
+    cell_grid, (pixel_inputs, pixels) = run_concurrently([
+        cells, lambda: _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale,
+                                     context=net.context, threads=threads)], threads=threads)
+    probability = pixel_probability(net, cell_grid, pixel_inputs, block, pixels, torch_threads=config.torch_threads,
+                                    threads=threads)
     decided = np.zeros(candidate.shape, dtype=bool)
     decided[pixels] = probability >= config.threshold
     refined = decided
     if config.max_gap_m > 0:
         refined, _ = attached_components(decided, (lowest_row_px, target_column_px), config.max_gap_m * pixels_per_m,
                                          config.max_growth_rounds,
-                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))))
+                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))), threads=threads)
     info = {"enabled": True, "weights": config.weights or "sample_data/mask/refine_net.pt", "working_block_px": block,
             "added_px": int((refined & ~cleanup_mask).sum()), "removed_px": int((cleanup_mask & ~refined).sum()),
             "detached_px": int((decided & ~refined).sum())}

@@ -17,6 +17,8 @@ Built in:
 
 from __future__ import annotations
 
+import inspect
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Protocol, runtime_checkable
@@ -25,6 +27,7 @@ import numpy as np
 
 from datr_tools.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
 
 
@@ -96,7 +99,8 @@ class SkyEstimator(Protocol):
 
     ``sky_probability(rgb, depth_m, camera)`` takes the (H, W, 3) uint8 RGB image, the (H, W)
     float32 depth in metres (NaN invalid) and the camera, and returns an (H, W) float32 array
-    in [0, 1]. ``details`` (optional) returns a dict of JSON-able facts about the last call.
+    in [0, 1]; an estimator whose method also takes a keyword ``threads`` is given the CPU
+    threads it may use. ``details`` (optional) returns a dict of JSON-able facts about the last call.
     """
 
     name: str
@@ -221,7 +225,9 @@ class ColourSkyEstimator:
         far_or_invalid = ~np.isfinite(depth_small) | (depth_small >= config.seed_min_depth_m)
         return rows & (l_small >= config.seed_min_lightness) & (texture <= config.seed_max_texture) & far_or_invalid
 
-    def sky_probability(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera) -> np.ndarray:
+    def _colour_models(self, rgb: np.ndarray, depth_m: np.ndarray):
+        """The sky and foreground colour clusters (centres, spreads), from the frame at ``working_scale``;
+        None when the frame shows too little sky."""
         import cv2
 
         config = self.config
@@ -230,39 +236,49 @@ class ColourSkyEstimator:
         lab_small = lab_colours(cv2.resize(np.ascontiguousarray(rgb), small_size, interpolation=cv2.INTER_AREA))
         depth_small = cv2.resize(np.nan_to_num(depth_m, nan=np.inf, posinf=np.inf), small_size, interpolation=cv2.INTER_NEAREST)
         seeds = self._seeds(lab_small, depth_small)
-        self.last_details = {"seed_fraction": float(seeds.mean())}
+        details = {"seed_fraction": float(seeds.mean())}
         if seeds.mean() < config.min_seed_fraction or seeds.sum() < 10 * config.sky_clusters:
-            self.last_details["sky_found"] = False
-            return np.zeros((height, width), dtype=np.float32)
-        sky_centres, sky_spreads = _colour_clusters(lab_small[seeds], config.sky_clusters, config.min_colour_sigma)
-        tolerance_sq = config.colour_tolerance_sigma**2
+            return None, {**details, "sky_found": False}
+        sky = _colour_clusters(lab_small[seeds], config.sky_clusters, config.min_colour_sigma)
         near = np.isfinite(depth_small) & (depth_small < config.seed_min_depth_m)
         near_colours = lab_small[near]
-        near_colours = near_colours[_nearest_cluster_sq(near_colours, sky_centres, sky_spreads) > tolerance_sq]
+        near_colours = near_colours[_nearest_cluster_sq(near_colours, *sky) > config.colour_tolerance_sigma**2]
+        foreground = (_colour_clusters(near_colours, config.foreground_clusters, config.min_colour_sigma)
+                      if len(near_colours) >= 10 * config.foreground_clusters else None)
+        return (sky, foreground), details
 
-        # Decide once per colour present in the frame (6 bits per channel), then look it up.
-        index = _lut_index(rgb)
-        present = np.nonzero(np.bincount(index.ravel(), minlength=2 ** (3 * _LUT_BITS)))[0]
-        table_lab = lab_colours(_lut_colours()[present])
+    def sky_probability(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, *, threads: int = 1) -> np.ndarray:
+        config = self.config
+        colours = 2 ** (3 * _LUT_BITS)
+
+        def frame_colours():
+            # Decide once per colour present in the frame (6 bits per channel), then look it up.
+            index = _lut_index(rgb)
+            present = np.nonzero(np.bincount(index.ravel(), minlength=colours))[0]
+            return index, present, lab_colours(_lut_colours()[present])
+
+        (models, details), (index, present, table_lab) = run_concurrently(
+            [lambda: self._colour_models(rgb, depth_m), frame_colours], threads=threads)
+        self.last_details = details
+        if models is None:
+            return np.zeros(rgb.shape[:2], dtype=np.float32)
+        (sky_centres, sky_spreads), foreground = models
+        tolerance_sq = config.colour_tolerance_sigma**2
         sky_sq = _nearest_cluster_sq(table_lab, sky_centres, sky_spreads)
         odds = np.ones(len(table_lab), dtype=np.float32)
-        if len(near_colours) >= 10 * config.foreground_clusters:
-            fg_centres, fg_spreads = _colour_clusters(near_colours, config.foreground_clusters, config.min_colour_sigma)
+        if foreground is not None:
             inside = sky_sq <= tolerance_sq
-            fg_sq = _nearest_cluster_sq(table_lab[inside], fg_centres, fg_spreads)
+            fg_sq = _nearest_cluster_sq(table_lab[inside], *foreground)
             odds[inside] = 1.0 / (1.0 + np.exp(np.clip((sky_sq[inside] - fg_sq) / 2, -50, 50)))
-        else:
-            fg_centres = np.zeros((0, 3))
         # One table, colours without depth then with depth: one look-up per pixel.
-        colours = 2 ** (3 * _LUT_BITS)
         table = np.zeros(2 * colours, dtype=np.float32)
         table[present] = np.where(sky_sq <= tolerance_sq, odds, 0)
         table[colours + present] = np.where(sky_sq <= config.colour_tolerance_with_depth_sigma**2, odds, 0)
         index[np.isfinite(depth_m)] += colours
-        probability = table[index]
+        fg_centres = np.zeros((0, 3)) if foreground is None else foreground[0]
         self.last_details.update({"sky_found": True, "sky_lab_centres": np.round(sky_centres, 1).tolist(),
                                   "foreground_lab_centres": np.round(fg_centres, 1).tolist()})
-        return probability.astype(np.float32)
+        return table[index]
 
 
 class DepthProSkyEstimator:
@@ -308,7 +324,7 @@ register_sky_estimator("depth_pro", DepthProSkyEstimator)
 
 
 def sky_mask(rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, mask: np.ndarray, *,
-             config: SkyMaskConfig = SkyMaskConfig(), estimator: SkyEstimator | None = None,
+             config: SkyMaskConfig = SkyMaskConfig(), estimator: SkyEstimator | None = None, threads: int = 1,
              debug: bool = False) -> StageResult:
     """Drop sky pixels from a mask.
 
@@ -323,6 +339,8 @@ def sky_mask(rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, mask: np.ndar
     config : SkyMaskConfig
     estimator : SkyEstimator, optional
         An estimator instance (reused across frames); ``make_sky_estimator(config)`` by default.
+    threads : int
+        CPU threads, for an estimator that takes them (the same result for any number).
     debug : bool
         Also return the sky probability image.
 
@@ -335,7 +353,9 @@ def sky_mask(rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, mask: np.ndar
     if not config.enabled:
         return StageResult("sky", mask, {"enabled": False})
     estimator = make_sky_estimator(config) if estimator is None else estimator
-    probability = np.asarray(estimator.sky_probability(rgb, depth_m, camera), dtype=np.float32)
+    takes_threads = "threads" in inspect.signature(estimator.sky_probability).parameters
+    probability = estimator.sky_probability(rgb, depth_m, camera, **({"threads": threads} if takes_threads else {}))
+    probability = np.asarray(probability, dtype=np.float32)
     if probability.shape != mask.shape:
         raise DatrInputError(f"sky estimator '{estimator.name}' returned shape {probability.shape}, expected {mask.shape}")
     sky = probability > config.max_sky_probability

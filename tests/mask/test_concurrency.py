@@ -44,3 +44,16 @@ def test_pixel_context_is_the_same_on_one_or_two_threads():
     one, two = (pixel_context(colour, candidate, cleanup, has_depth, relative, pixels_per_m=150.0, sensor_scale=0.5,
                               at=at, threads=threads) for threads in (1, 2))
     assert np.array_equal(one, two)
+
+
+@pytest.mark.parametrize("max_gap_px", [1.0, 6.5, 20.0])
+def test_strips_of_the_gap_test_agree_with_the_whole_image(max_gap_px):
+    import cv2
+
+    from datr_tools.mask.cleanup import within_gap
+
+    mask = np.random.default_rng(5).random((300, 80)) < 0.002
+    whole = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 3) <= max_gap_px
+    assert whole.any() and not whole.all()
+    for threads in (1, 2, 3):
+        assert np.array_equal(within_gap(mask, max_gap_px, threads=threads), whole)

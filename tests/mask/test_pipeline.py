@@ -86,6 +86,15 @@ def test_synthetic_frame_tree_frame_matches_the_world(sample_data):
     assert np.abs(np.median(world[:, 0] - estimated[:, 0])) < 0.05
 
 
+def test_one_or_two_threads_give_the_same_outputs(sample_data):
+    capture = load_synth_frame(sample_path("synth", "r2s_4_0002"), 0)
+    one, two = (mask_capture(capture, MaskConfig(threads=threads)) for threads in (1, 2))
+    for stage_one, stage_two in zip(one.stages, two.stages):
+        assert np.array_equal(stage_one.mask, stage_two.mask), stage_one.name
+    for name in ("masked_rgb_white", "masked_rgba", "depth_colour_rgba", "points_camera_m", "camera_to_tree"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+
+
 def test_datr_release_frame_honours_its_alpha_mask(sample_data):
     capture = load_capture(sample_path("field_tree", "color", "frame_00001.png"),
                            cloud=sample_path("field_tree", "point", "frame_00001.ply"))
