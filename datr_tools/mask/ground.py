@@ -151,7 +151,7 @@ def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilte
     sample[first_row::stride, ::stride] = True
     with np.errstate(invalid="ignore"):
         sample &= np.isfinite(depth_m) & (depth_m <= config.max_ground_depth_m)
-    points, _ = camera.unproject(np.where(sample, depth_m, np.nan))
+    points, _ = camera.unproject(depth_m, sample)
     info = {"up_prior": up_source, "samples": int(len(points)), "attempts": 0}
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     o3d.utility.random.seed(int(config.seed))

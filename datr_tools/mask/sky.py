@@ -176,8 +176,8 @@ _LUT_BITS = 6
 
 
 def _lut_index(rgb: np.ndarray) -> np.ndarray:
-    shift = 8 - _LUT_BITS
-    r, g, b = (np.asarray(rgb[..., k], dtype=np.int32) >> shift for k in range(3))
+    levels = np.right_shift(rgb, 8 - _LUT_BITS)  # shifted while still 8-bit: half the work
+    r, g, b = (levels[..., k].astype(np.int32) for k in range(3))
     return (r << (2 * _LUT_BITS)) | (g << _LUT_BITS) | b
 
 
@@ -234,7 +234,9 @@ class ColourSkyEstimator:
         height, width = rgb.shape[:2]
         small_size = (max(1, int(round(width * config.working_scale))), max(1, int(round(height * config.working_scale))))
         lab_small = lab_colours(cv2.resize(np.ascontiguousarray(rgb), small_size, interpolation=cv2.INTER_AREA))
-        depth_small = cv2.resize(np.nan_to_num(depth_m, nan=np.inf, posinf=np.inf), small_size, interpolation=cv2.INTER_NEAREST)
+        # nearest-neighbour resizing copies values, so NaN can be replaced after it, on the small image
+        depth_small = np.nan_to_num(cv2.resize(np.asarray(depth_m, np.float32), small_size, interpolation=cv2.INTER_NEAREST),
+                                    nan=np.inf, posinf=np.inf)
         seeds = self._seeds(lab_small, depth_small)
         details = {"seed_fraction": float(seeds.mean())}
         if seeds.mean() < config.min_seed_fraction or seeds.sum() < 10 * config.sky_clusters:
@@ -274,7 +276,7 @@ class ColourSkyEstimator:
         table = np.zeros(2 * colours, dtype=np.float32)
         table[present] = np.where(sky_sq <= tolerance_sq, odds, 0)
         table[colours + present] = np.where(sky_sq <= config.colour_tolerance_with_depth_sigma**2, odds, 0)
-        index[np.isfinite(depth_m)] += colours
+        index += np.isfinite(depth_m).view(np.uint8).astype(np.int32) * colours
         fg_centres = np.zeros((0, 3)) if foreground is None else foreground[0]
         self.last_details.update({"sky_found": True, "sky_lab_centres": np.round(sky_centres, 1).tolist(),
                                   "foreground_lab_centres": np.round(fg_centres, 1).tolist()})
