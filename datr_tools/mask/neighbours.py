@@ -330,15 +330,20 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     mask = np.asarray(mask, dtype=bool)
     depth_m = np.asarray(depth_m, dtype=np.float32)
     pixels_per_m = camera.fx / tree_depth_m
-    # Trunks are looked for among pixels with depth: a frame's depthless background must not pose as one.
-    target_column, trunk_columns, lowest_row, band_top = find_trunks(mask & np.isfinite(depth_m), pixels_per_m, config=config)
+    block = max(1, int(round(pixels_per_m / config.working_px_per_m)))
+    clustering = config.enabled and mask.any()
+    # Trunks are looked for among pixels with depth: a frame's depthless background must not pose
+    # as one. The working grid is pooled meanwhile.
+    trunks, pooled = run_concurrently([
+        lambda: find_trunks(mask & np.isfinite(depth_m), pixels_per_m, config=config),
+        lambda: _pool(mask, depth_m, block) if clustering else None], threads=threads)
+    target_column, trunk_columns, lowest_row, band_top = trunks
     info = {"enabled": config.enabled, "target_trunk_column_px": target_column, "trunk_columns_px": trunk_columns,
             "lowest_row_px": lowest_row}
-    if not config.enabled or not mask.any():
+    if not clustering:
         return StageResult("neighbours", mask, info)
 
-    block = max(1, int(round(pixels_per_m / config.working_px_per_m)))
-    small_mask, small_depth = _pool(mask, depth_m, block)
+    small_mask, small_depth = pooled
     metres_per_cell = block / pixels_per_m
     wires = wire_mask(small_mask, metres_per_cell, config=config) if config.remove_wires else np.zeros(small_mask.shape, bool)
     small_mask &= ~wires
