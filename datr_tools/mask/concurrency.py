@@ -12,7 +12,8 @@ def run_concurrently(tasks: Sequence[Callable[[], Any]], *, threads: int) -> lis
     numpy, OpenCV and torch release the interpreter lock in their array work, so tasks on
     separate threads run on separate cores: on the 2-core development machine two threads
     halve the wall time of two equal OpenCV tasks, which OpenCV's own parallel loops do not.
-    Tasks must not write to shared arrays; the results are then the same for any ``threads``.
+    Tasks must not write to the same array elements; the results are then the same for any
+    ``threads``.
 
     Parameters
     ----------

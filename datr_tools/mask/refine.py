@@ -149,35 +149,41 @@ def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np
     -------
     ndarray, shape (10, P), float32
     """
+    at = np.arange(candidate.size) if at is None else at
+    context = np.empty((CONTEXT_CHANNELS, at.size), np.float32)
+    run_concurrently(_context_tasks(rgb_float, candidate, cleanup_mask, has_depth, relative_depth, pixels_per_m=pixels_per_m,
+                                    sensor_scale=sensor_scale, at=at, out=context), threads=threads)
+    return context
+
+
+def _context_tasks(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np.ndarray, has_depth: np.ndarray,
+                   relative_depth: np.ndarray, *, pixels_per_m: float, sensor_scale: float, at: np.ndarray,
+                   out: np.ndarray) -> list:
+    """:func:`pixel_context` as two tasks of about the same cost, each writing its own rows of ``out`` (10, P)."""
     import cv2
 
-    if at is None:
-        at = np.arange(candidate.size)
     small = 2 * int(round(2.0 * sensor_scale)) + 1
     large = 2 * int(round(6.0 * sensor_scale)) + 1
-    context = np.empty((CONTEXT_CHANNELS, at.size), np.float32)
 
-    # cv2 filters on the whole image (an order of magnitude faster than numpy's), the rest at
-    # the pixels only; two groups of about the same cost, each writing its own rows.
+    # cv2 filters on the whole image (an order of magnitude faster than numpy's), the rest at the pixels only.
     def mask_windows():
         for row, (mask, window) in enumerate([(cleanup_mask, small), (cleanup_mask, large), (candidate, small),
                                               (candidate, large)]):
-            context[row] = np.take(cv2.blur(mask.astype(np.float32), (window, window)), at)
-        context[6] = _edge_distance(cleanup_mask, pixels_per_m, at)
-        context[7] = _edge_distance(~cleanup_mask, pixels_per_m, at)
+            out[row] = np.take(cv2.blur(mask.astype(np.float32), (window, window)), at)
+        out[6] = _edge_distance(cleanup_mask, pixels_per_m, at)
+        out[7] = _edge_distance(~cleanup_mask, pixels_per_m, at)
 
     def depth_and_colour():
-        context[4] = depth_fraction = np.take(cv2.blur(has_depth.astype(np.float32), (small, small)), at)
+        out[4] = depth_fraction = np.take(cv2.blur(has_depth.astype(np.float32), (small, small)), at)
         local_depth = np.take(cv2.blur(relative_depth, (small, small)), at) / np.maximum(depth_fraction, 1e-3)
-        context[8] = np.where(np.take(has_depth, at), np.take(relative_depth, at) - local_depth, 0)
-        context[5] = _edge_distance(candidate, pixels_per_m, at)
+        out[8] = np.where(np.take(has_depth, at), np.take(relative_depth, at) - local_depth, 0)
+        out[5] = _edge_distance(candidate, pixels_per_m, at)
         grey = cv2.transform(rgb_float, np.full((1, 3), 1.0 / 3.0, np.float32))
         # the magnitude at the pixels only (cv2.magnitude rounds differently with the arrays' alignment)
         along_x, along_y = (np.take(cv2.Sobel(grey, cv2.CV_32F, dx, 1 - dx, ksize=3), at) for dx in (1, 0))
-        context[9] = np.sqrt(along_x * along_x + along_y * along_y)
+        out[9] = np.sqrt(along_x * along_x + along_y * along_y)
 
-    run_concurrently([mask_windows, depth_and_colour], threads=threads)
-    return context
+    return [mask_windows, depth_and_colour]
 
 
 TRUNK_SEARCH_HALF_WIDTH_M = 0.1
@@ -255,20 +261,22 @@ def _pixel_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarra
     """The candidate pixels' inputs (12 or 22, P) and their (rows, columns)."""
     import cv2
 
-    window = max(3, 2 * int(round(2.5 * sensor_scale)) + 1)
-    local_mean = cv2.blur(colour, (window, window))
     flat = np.flatnonzero(candidate)
-    pixels = np.divmod(flat, candidate.shape[1])
     pixel_inputs = np.empty((PIXEL_CHANNELS + (CONTEXT_CHANNELS if context else 0), flat.size), np.float32)
-    pixel_inputs[[0, 11]] = 1.0
-    for channel, image in enumerate((neighbour_mask, cleanup_mask, has_depth, relative), start=1):
-        pixel_inputs[channel] = np.take(image, flat)
-    pixel_inputs[5:8] = np.take(colour.reshape(-1, 3), flat, axis=0).T
-    pixel_inputs[8:11] = (pixel_inputs[5:8] - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0
-    if context:
-        pixel_inputs[PIXEL_CHANNELS:] = pixel_context(colour, candidate, cleanup_mask, has_depth, relative,
-                                                      pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, at=flat,
-                                                      threads=threads)
+
+    def own_inputs():
+        window = max(3, 2 * int(round(2.5 * sensor_scale)) + 1)
+        local_mean = cv2.blur(colour, (window, window))
+        pixel_inputs[[0, 11]] = 1.0
+        for channel, image in enumerate((neighbour_mask, cleanup_mask, has_depth, relative), start=1):
+            pixel_inputs[channel] = np.take(image, flat)
+        pixel_inputs[5:8] = np.take(colour.reshape(-1, 3), flat, axis=0).T
+        pixel_inputs[8:11] = (pixel_inputs[5:8] - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0
+        return np.divmod(flat, candidate.shape[1])
+
+    context_tasks = _context_tasks(colour, candidate, cleanup_mask, has_depth, relative, pixels_per_m=pixels_per_m,
+                                   sensor_scale=sensor_scale, at=flat, out=pixel_inputs[PIXEL_CHANNELS:]) if context else []
+    pixels = run_concurrently([own_inputs, *context_tasks], threads=threads)[0]
     return pixel_inputs, pixels
 
 
