@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera
+from datr_tools.camera import Camera, sensor_scale
 from datr_tools.mask.stage import StageResult
 
 WIDE_REFIT_FACTOR = 3.0
@@ -40,8 +40,10 @@ class GroundFilterConfig:
         The plane is fitted to the lower part of the image (this fraction of the rows).
     max_ground_depth_m : float
         Only points nearer than this are used for the fit (far stereo depth is too noisy).
-    sample_stride_px : int
-        Fit on every n-th pixel in both directions.
+    sample_stride_sensor_px : float
+        Fit on every n-th pixel in both directions, n in pixels of the 1920x1200 sensor (scaled
+        with the frame: every 4th pixel of a 960x600 frame), so that the fit sees as many
+        samples at any resolution.
     max_attempts : int
         Planes tried (each rejected plane's inliers are removed before the next).
     min_inliers : int
@@ -61,7 +63,7 @@ class GroundFilterConfig:
     max_tilt_deg: float = 35.0
     search_rows_fraction: float = 0.5
     max_ground_depth_m: float = 8.0
-    sample_stride_px: int = 4
+    sample_stride_sensor_px: float = 8.0
     max_attempts: int = 3
     min_inliers: int = 200
     seed: int = 0
@@ -145,7 +147,7 @@ def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilte
 
     up, up_source = expected_up(camera)
     height, width = depth_m.shape
-    stride = max(1, int(config.sample_stride_px))
+    stride = max(1, int(round(config.sample_stride_sensor_px * sensor_scale(depth_m.shape))))
     first_row = int(height * (1 - config.search_rows_fraction))
     sample = np.zeros(depth_m.shape, dtype=bool)
     sample[first_row::stride, ::stride] = True

@@ -25,7 +25,7 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from datr_tools.camera import Camera
+from datr_tools.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
@@ -65,8 +65,10 @@ class SkyMaskConfig:
         ``colour``: colour clusters of the seeds (the sky model).
     foreground_clusters : int
         ``colour``: colour clusters of the pixels with near depth (the foreground model).
-    working_scale : float
-        ``colour``: resolution at which seeds and the colour model are fitted.
+    working_scale_of_sensor : float
+        ``colour``: resolution at which seeds and the colour model are fitted, relative to the
+        1920x1200 sensor (240x150 px for any frame size, at most the frame's own), so that the
+        model sees the same image at every resolution.
     depth_pro_checkpoint : str or None
         ``depth_pro``: path of the local DepthPro checkpoint (``depth_pro.pt``).
     depth_pro_sky_depth_m : float
@@ -87,7 +89,7 @@ class SkyMaskConfig:
     min_seed_fraction: float = 0.002
     sky_clusters: int = 6
     foreground_clusters: int = 8
-    working_scale: float = 0.25
+    working_scale_of_sensor: float = 0.125
     depth_pro_checkpoint: str | None = None
     depth_pro_sky_depth_m: float = 40.0
     enabled: bool = True
@@ -191,7 +193,7 @@ class ColourSkyEstimator:
     """Offline sky estimator: sky colours against foreground colours, decided per pixel.
 
     1. Seeds: smooth (``seed_max_texture``), light (``seed_min_lightness``) pixels whose depth is
-       invalid or at least ``seed_min_depth_m`` away, at ``working_scale``.
+       invalid or at least ``seed_min_depth_m`` away, at ``working_scale_of_sensor``.
     2. Sky model: ``sky_clusters`` K-means clusters of the seeds' Lab colours (blue sky, haze,
        clouds), each with its per-channel spread (at least ``min_colour_sigma``).
     3. Foreground model: ``foreground_clusters`` clusters of the colours of pixels with depth
@@ -226,13 +228,14 @@ class ColourSkyEstimator:
         return rows & (l_small >= config.seed_min_lightness) & (texture <= config.seed_max_texture) & far_or_invalid
 
     def _colour_models(self, rgb: np.ndarray, depth_m: np.ndarray):
-        """The sky and foreground colour clusters (centres, spreads), from the frame at ``working_scale``;
+        """The sky and foreground colour clusters (centres, spreads), from the frame at ``working_scale_of_sensor``;
         None when the frame shows too little sky."""
         import cv2
 
         config = self.config
         height, width = rgb.shape[:2]
-        small_size = (max(1, int(round(width * config.working_scale))), max(1, int(round(height * config.working_scale))))
+        scale = min(1.0, config.working_scale_of_sensor / sensor_scale(rgb.shape[:2]))
+        small_size = (max(1, int(round(width * scale))), max(1, int(round(height * scale))))
         lab_small = lab_colours(cv2.resize(np.ascontiguousarray(rgb), small_size, interpolation=cv2.INTER_AREA))
         # nearest-neighbour resizing copies values, so NaN can be replaced after it, on the small image
         depth_small = np.nan_to_num(cv2.resize(np.asarray(depth_m, np.float32), small_size, interpolation=cv2.INTER_NEAREST),
