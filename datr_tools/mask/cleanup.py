@@ -187,7 +187,7 @@ def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
 
 
 def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers: int, max_difference: float,
-                  far_ratio: float) -> np.ndarray:
+                  far_ratio: float, *, threads: int = 1) -> np.ndarray:
     """Peel mask boundary pixels that continue the background's colour (see the module notes).
 
     Parameters
@@ -203,6 +203,8 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     far_ratio : float
         The outside neighbour must be at least this many times farther (or have no depth):
         only a depth edge onto a far background can have been fattened.
+    threads : int
+        CPU threads (the same result for any number).
 
     Returns
     -------
@@ -221,11 +223,17 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     top, left = max(top - 1, 0), max(left - 1, 0)
     bottom, right = min(bottom + 1, mask.shape[0]), min(right + 1, mask.shape[1])
     window = np.pad(mask[top:bottom, left:right], 1)
-    # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
-    lab = np.pad(cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0)))
     in_image = np.pad(np.ones((bottom - top, right - left), bool), 1)
-    box_depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
-    depth = np.pad(box_depth.astype(np.float32), 1, constant_values=np.inf)
+
+    def box_lab():
+        # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
+        return np.pad(cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0)))
+
+    def box_depth():
+        depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
+        return np.pad(depth.astype(np.float32), 1, constant_values=np.inf)
+
+    lab, depth = run_concurrently([box_lab, box_depth], threads=threads)
     # Flat indices into the padded box: a neighbour is one addition away.
     width = window.shape[1]
     steps = np.array([dr * width + dc for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))])
@@ -291,7 +299,8 @@ def clean_up(mask: np.ndarray, *, rgb: np.ndarray, depth_m: np.ndarray, trunk_pi
     if not config.enabled:
         return StageResult("cleanup", mask, {"enabled": False})
     layers = int(round(config.max_edge_bleed_px * sensor_scale))
-    peeled = peel_bleeding(mask, rgb, depth_m, layers, config.peel_colour_difference, config.peel_far_ratio)
+    peeled = peel_bleeding(mask, rgb, depth_m, layers, config.peel_colour_difference, config.peel_far_ratio,
+                           threads=threads)
     max_gap_px = config.max_gap_m * pixels_per_m
     max_hole_px = int(round(config.max_hole_area_cm2 * 1e-4 * pixels_per_m**2))
     attached, info = attached_components(peeled, trunk_pixel, max_gap_px, config.max_growth_rounds,

@@ -246,12 +246,16 @@ def _ownership_inputs(ownership: dict | None, shape: tuple[int, int]) -> np.ndar
     return np.stack(grids).astype(np.float32)
 
 
-def _frame_arrays(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, tree_depth_m: float):
+def _frame_arrays(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, tree_depth_m: float, *, threads: int = 1):
     """Colour in [0, 1] (float32), where the candidates have depth, and their depth relative to the tree's."""
-    colour = np.divide(rgb, np.float32(255.0), dtype=np.float32)
-    has_depth = candidate & np.isfinite(depth_m)
-    relative = np.zeros(candidate.shape, np.float32)
-    relative[has_depth] = np.clip((depth_m[has_depth] - tree_depth_m) / DEPTH_RANGE_M, -4, 4)
+    def depths():
+        has_depth = candidate & np.isfinite(depth_m)
+        relative = np.zeros(candidate.shape, np.float32)
+        relative[has_depth] = np.clip((depth_m[has_depth] - tree_depth_m) / DEPTH_RANGE_M, -4, 4)
+        return has_depth, relative
+
+    colour, (has_depth, relative) = run_concurrently([lambda: np.divide(rgb, np.float32(255.0), dtype=np.float32), depths],
+                                                     threads=threads)
     return colour, has_depth, relative
 
 
@@ -346,7 +350,7 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
     pixels : (rows, columns)
         The candidate pixels, each an int array of shape (P,).
     """
-    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m)
+    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m, threads=threads)
     masks = (candidate, neighbour_mask, cleanup_mask)
     block = _working_block(pixels_per_m, working_px_per_m)
     block_inputs, (pixel_inputs, pixels) = run_concurrently([
@@ -560,7 +564,7 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
     candidate = refine_candidates(candidate, before_ground, cleanup_mask, target_column_px=target_column_px,
                                   pixels_per_m=pixels_per_m, trunk_foot_m=config.trunk_foot_m)
     # The inputs of refine_inputs, with the U-Net running while the pixels' inputs are computed.
-    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m)
+    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m, threads=threads)
     masks = (candidate, neighbour_mask, cleanup_mask)
     block = _working_block(pixels_per_m, config.working_px_per_m)
 
