@@ -76,28 +76,40 @@ def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     return None if width == 0 else (top, left, top + height, left + width)
 
 
-def within_gap(mask: np.ndarray, max_gap_px: float, *, threads: int = 1) -> np.ndarray:
-    """Pixels whose distance (OpenCV's 3x3 chamfer L2 transform) to ``mask`` is at most ``max_gap_px``.
+def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, *, threads: int = 1) -> np.ndarray:
+    """Which labels have a pixel within ``max_gap_px`` of a pixel whose label is a seed.
 
-    A chamfer path no longer than the gap spans fewer than ``max_gap_px / CHAMFER_AXIS_STEP + 2``
-    rows, so horizontal strips that overlap by that many rows give the same answer as the whole
-    image, and ``threads`` strips are transformed side by side.
+    Distances are OpenCV's 3x3 chamfer L2 transform. A chamfer path no longer than the gap spans
+    fewer than ``max_gap_px / CHAMFER_AXIS_STEP + 2`` rows, so horizontal strips that overlap by
+    that many rows give the same answer as the whole image; ``threads`` strips are worked on side
+    by side.
+
+    Parameters
+    ----------
+    labels : ndarray of int, shape (H, W)
+        Labels 0..K-1 of the pixels.
+    seeds : ndarray of bool, shape (K,)
+    max_gap_px : float
+
+    Returns
+    -------
+    ndarray of bool, shape (K,)
     """
     import cv2
 
-    height = mask.shape[0]
+    height = labels.shape[0]
     reach = int(max_gap_px / CHAMFER_AXIS_STEP) + 2
     bounds = np.linspace(0, height, max(1, min(threads, height // (4 * reach) + 1)) + 1).astype(int)
-    near = np.empty(mask.shape, dtype=bool)
 
-    def strip(first: int, end: int) -> None:
+    def strip(first: int, end: int) -> np.ndarray:
         top, bottom = max(0, first - reach), min(height, end + reach)
-        distance = cv2.distanceTransform((~mask[top:bottom]).astype(np.uint8), cv2.DIST_L2, 3)
-        near[first:end] = distance[first - top: end - top] <= max_gap_px
+        distance = cv2.distanceTransform((~seeds[labels[top:bottom]]).astype(np.uint8), cv2.DIST_L2, 3)
+        own = slice(first - top, end - top)
+        return np.bincount(labels[top:bottom][own][distance[own] <= max_gap_px], minlength=len(seeds)) > 0
 
-    run_concurrently([lambda first=first, end=end: strip(first, end) for first, end in zip(bounds[:-1], bounds[1:])],
-                     threads=threads)
-    return near
+    strips = run_concurrently([lambda first=first, end=end: strip(first, end) for first, end in zip(bounds[:-1], bounds[1:])],
+                              threads=threads)
+    return np.logical_or.reduce(strips)
 
 
 def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_px: float, max_rounds: int,
@@ -117,7 +129,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     max_rounds : int
         Growth rounds.
     threads : int
-        CPU threads (:func:`within_gap`; the same result for any number).
+        CPU threads (:func:`labels_within_gap`; the same result for any number).
 
     Returns
     -------
@@ -153,7 +165,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
         end_row = int((stats[labels_added, cv2.CC_STAT_TOP] + stats[labels_added, cv2.CC_STAT_HEIGHT]).max()) + reach
         end_col = int((stats[labels_added, cv2.CC_STAT_LEFT] + stats[labels_added, cv2.CC_STAT_WIDTH]).max()) + reach
         region = labels[first_row:end_row, first_col:end_col]
-        near = (np.bincount(region[within_gap(added[region], max_gap_px, threads=threads)], minlength=count) > 0) & ~keep
+        near = labels_within_gap(region, added, max_gap_px, threads=threads) & ~keep
         near[0] = False
         if not near.any():
             break

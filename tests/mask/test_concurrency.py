@@ -50,10 +50,16 @@ def test_pixel_context_is_the_same_on_one_or_two_threads():
 def test_strips_of_the_gap_test_agree_with_the_whole_image(max_gap_px):
     import cv2
 
-    from datr_tools.mask.cleanup import within_gap
+    from datr_tools.mask.cleanup import labels_within_gap
 
-    mask = np.random.default_rng(5).random((300, 80)) < 0.002
-    whole = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 3) <= max_gap_px
-    assert whole.any() and not whole.all()
+    rng = np.random.default_rng(5)
+    rows, cols = np.mgrid[:300, :80]
+    labels = 1 + (rows // 20) * 4 + cols // 20  # 60 blocks of 20 x 20 px, each a sparse label
+    labels[rng.random(labels.shape) < 0.9] = 0  # background
+    seeds = np.zeros(61, bool)
+    seeds[[6, 31]] = True
+    distance = cv2.distanceTransform((~seeds[labels]).astype(np.uint8), cv2.DIST_L2, 3)
+    whole = np.bincount(labels[distance <= max_gap_px], minlength=61) > 0
+    assert whole[seeds].all() and 3 < whole.sum() < 61  # the seeds, the background and some others
     for threads in (1, 2, 3):
-        assert np.array_equal(within_gap(mask, max_gap_px, threads=threads), whole)
+        assert np.array_equal(labels_within_gap(labels, seeds, max_gap_px, threads=threads), whole)
