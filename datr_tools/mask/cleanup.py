@@ -103,7 +103,7 @@ def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, 
 
     def strip(first: int, end: int) -> np.ndarray:
         top, bottom = max(0, first - reach), min(height, end + reach)
-        distance = cv2.distanceTransform((~seeds[labels[top:bottom]]).astype(np.uint8), cv2.DIST_L2, 3)
+        distance = cv2.distanceTransform((~seeds[labels[top:bottom]]).view(np.uint8), cv2.DIST_L2, 3)
         own = slice(first - top, end - top)
         return np.bincount(labels[top:bottom][own][distance[own] <= max_gap_px], minlength=len(seeds)) > 0
 
@@ -188,7 +188,7 @@ def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
     # reaching the box's edge: the holes lie inside the box.
     top, left, bottom, right = box
     crop = mask[top:bottom, left:right]
-    count, labels, stats, _ = cv2.connectedComponentsWithStats((~crop).astype(np.uint8), connectivity=4)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats((~crop).view(np.uint8), connectivity=4)
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
     small = stats[:, cv2.CC_STAT_AREA] <= max_hole_px
     small[0] = False

@@ -47,7 +47,7 @@ def fill_depth_from_nearest(depth_m: np.ndarray, mask: np.ndarray) -> np.ndarray
     filled[with_depth] = depth_m[with_depth]
     missing = mask & ~with_depth
     if missing.any():
-        _, nearest = cv2.distanceTransformWithLabels((~with_depth).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
+        _, nearest = cv2.distanceTransformWithLabels((~with_depth).view(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
         # DIST_LABEL_PIXEL numbers the zero pixels 1..N in raster order, the order of np.nonzero.
         values = np.concatenate([[np.nan], depth_m[with_depth]]).astype(np.float32)
         filled[missing] = values[nearest[missing]]

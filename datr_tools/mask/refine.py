@@ -112,12 +112,23 @@ def _block_mean(image: np.ndarray, block: int) -> np.ndarray:
     return cv2.resize(image, (cols, rows), interpolation=cv2.INTER_AREA)
 
 
+def _window_mean(mask: np.ndarray, window: int) -> np.ndarray:
+    """Fraction of a bool (H, W) mask in the ``window`` x ``window`` square around each pixel, float32.
+
+    A box filter of the 8-bit mask: the float blur of the mask within a float32 rounding
+    (1e-7), in half the time.
+    """
+    import cv2
+
+    return cv2.boxFilter(np.ascontiguousarray(mask, dtype=bool).view(np.uint8), cv2.CV_32F, (window, window))
+
+
 def _edge_distance(mask: np.ndarray, pixels_per_m: float, at: np.ndarray) -> np.ndarray:
     """Distance (cm at the tree's distance, saturated, over its saturation) of the pixels ``at``
     (flat indices) of ``mask`` to the nearest pixel outside it."""
     import cv2
 
-    distance = np.take(cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 3), at)
+    distance = np.take(cv2.distanceTransform(np.ascontiguousarray(mask, dtype=bool).view(np.uint8), cv2.DIST_L2, 3), at)
     return np.minimum(distance * (100.0 / pixels_per_m), MAX_EDGE_DISTANCE_CM) / MAX_EDGE_DISTANCE_CM
 
 
@@ -169,12 +180,12 @@ def _context_tasks(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: n
     def mask_windows():
         for row, (mask, window) in enumerate([(cleanup_mask, small), (cleanup_mask, large), (candidate, small),
                                               (candidate, large)]):
-            out[row] = np.take(cv2.blur(mask.astype(np.float32), (window, window)), at)
+            out[row] = np.take(_window_mean(mask, window), at)
         out[6] = _edge_distance(cleanup_mask, pixels_per_m, at)
         out[7] = _edge_distance(~cleanup_mask, pixels_per_m, at)
 
     def depth_and_colour():
-        out[4] = depth_fraction = np.take(cv2.blur(has_depth.astype(np.float32), (small, small)), at)
+        out[4] = depth_fraction = np.take(_window_mean(has_depth, small), at)
         local_depth = np.take(cv2.blur(relative_depth, (small, small)), at) / np.maximum(depth_fraction, 1e-3)
         out[8] = np.where(np.take(has_depth, at), np.take(relative_depth, at) - local_depth, 0)
         out[5] = _edge_distance(candidate, pixels_per_m, at)
