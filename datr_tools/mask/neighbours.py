@@ -234,19 +234,26 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
     from scipy import sparse
 
     in_gap_depth = np.where(removed, -np.inf, np.where(np.isfinite(depth), depth, np.inf))
+    height, width = labels.shape
+    reach = max_gap_px + 2
+    padded_gap_depth = np.pad(in_gap_depth, reach, constant_values=-np.inf)
 
     def touching(ur: int, uc: int) -> list[np.ndarray]:
         """Label pairs that touch along direction (ur, uc)."""
         pairs = []
+        # farthest[r, c]: the largest gap depth between (r, c) and its partner, over the steps so far
+        farthest = np.full(labels.shape, -np.inf)
         for step in range(1, max_gap_px + 2):
             span = (ur * step, uc * step)
             a, b = _offset_view(labels, 0, 0, span), _offset_view(labels, *span, span)
             da, db = _offset_view(depth, 0, 0, span), _offset_view(depth, *span, span)
             with np.errstate(invalid="ignore"):
                 linked = (a >= 0) & (b >= 0) & (a != b) & (np.abs(da - db) <= max_step)
-                in_front_of = np.fmin(da, db) - max_step
-                for between in range(1, step):
-                    linked &= _offset_view(in_gap_depth, ur * between, uc * between, span) < in_front_of
+                if step > 1:
+                    # every pixel between nearer than both ends: the farthest of them is
+                    shift_r, shift_c = reach + ur * (step - 1), reach + uc * (step - 1)
+                    np.maximum(farthest, padded_gap_depth[shift_r: shift_r + height, shift_c: shift_c + width], out=farthest)
+                    linked &= _offset_view(farthest, 0, 0, span) < np.fmin(da, db) - max_step
             pairs.append(np.stack([a[linked], b[linked]], axis=1))
         return pairs
 
