@@ -46,6 +46,8 @@ def main() -> None:
     parser.add_argument("--synth-tree", type=Path, help="a datr synth tree folder (full resolution) to reuse")
     parser.add_argument("--seed", type=int, default=4242)
     parser.add_argument("--threads", type=int, default=2, help="MaskConfig.threads")
+    parser.add_argument("--alternate-threads", action="store_true",
+                        help="also time 1 and --threads threads alternately (--repeats each), in this process")
     args = parser.parse_args()
 
     from datr_tools.cli import main as datr
@@ -79,6 +81,15 @@ def main() -> None:
             for stage in masked.stages:
                 stage_seconds[stage.name].append(stage.info["seconds"])
         print(f"reference workload after: {reference_workload_ms():.0f} ms")
+        if args.alternate_threads:
+            alternating = {1: [], args.threads: []}
+            for _ in range(args.repeats):
+                for threads in alternating:
+                    wall = time.perf_counter()
+                    mask_capture(capture, MaskConfig(threads=threads), sky_estimator=estimator)
+                    alternating[threads].append(time.perf_counter() - wall)
+            print("alternately: " + ", ".join(f"{threads} thread(s) median {statistics.median(walls_) * 1000:.0f} ms wall"
+                                              for threads, walls_ in alternating.items()))
         start = time.perf_counter()
         save_masked_capture(masked, Path(scratch) / "out")
         write_s = time.perf_counter() - start
