@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from datr_tools.mask.concurrency import run_concurrently
-
 from datr_tools.mask.stage import StageResult
 
 
@@ -68,6 +67,11 @@ class CleanupConfig:
 CHAMFER_AXIS_STEP = 0.955
 
 
+def _chamfer_reach(max_gap_px: float) -> int:
+    """Rows (or columns) a chamfer path no longer than ``max_gap_px`` can span, with a margin."""
+    return int(max_gap_px / CHAMFER_AXIS_STEP) + 2
+
+
 def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     """(top, left, bottom, right) of a mask's pixels, exclusive ends; None when it is empty."""
     import cv2
@@ -80,8 +84,8 @@ def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, 
     """Which labels have a pixel within ``max_gap_px`` of a pixel whose label is a seed.
 
     Distances are OpenCV's 3x3 chamfer L2 transform. A chamfer path no longer than the gap spans
-    fewer than ``max_gap_px / CHAMFER_AXIS_STEP + 2`` rows, so horizontal strips that overlap by
-    that many rows give the same answer as the whole image; ``threads`` strips are worked on side
+    fewer than :func:`_chamfer_reach` rows, so horizontal strips that overlap by that many rows
+    give the same answer as the whole image; ``threads`` strips are worked on side
     by side.
 
     Parameters
@@ -98,7 +102,7 @@ def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, 
     import cv2
 
     height = labels.shape[0]
-    reach = int(max_gap_px / CHAMFER_AXIS_STEP) + 2
+    reach = _chamfer_reach(max_gap_px)
     bounds = np.linspace(0, height, max(1, min(threads, height // (4 * reach) + 1)) + 1).astype(int)
 
     def strip(first: int, end: int) -> np.ndarray:
@@ -155,7 +159,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     # Round k only needs the distances to the components added in round k - 1 (those within the
     # gap of earlier ones are kept already), and a path of length <= max_gap_px stays within
     # ``reach`` of them: each round works in their bounding box grown by it.
-    reach = int(max_gap_px / CHAMFER_AXIS_STEP) + 2
+    reach = _chamfer_reach(max_gap_px)
     added = keep.copy()
     rounds = 0
     for rounds in range(1, max_rounds + 1):

@@ -319,8 +319,24 @@ def _block_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarra
     return np.ascontiguousarray(block_inputs, dtype=np.float32)
 
 
-def _working_block(pixels_per_m: float, working_px_per_m: float) -> int:
-    return max(1, int(round(pixels_per_m / working_px_per_m)))
+def _input_tasks(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
+                 cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
+                 trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float, working_px_per_m: float,
+                 context: bool, ownership: dict | None, threads: int):
+    """The working block and two tasks that make :func:`refine_inputs`' block and pixel inputs."""
+    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m, threads=threads)
+    masks = (candidate, neighbour_mask, cleanup_mask)
+    block = max(1, int(round(pixels_per_m / working_px_per_m)))
+
+    def block_inputs():
+        return _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
+                             trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership)
+
+    def pixel_inputs():
+        return _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, context=context,
+                             threads=threads)
+
+    return block, block_inputs, pixel_inputs
 
 
 def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
@@ -361,14 +377,11 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
     pixels : (rows, columns)
         The candidate pixels, each an int array of shape (P,).
     """
-    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m, threads=threads)
-    masks = (candidate, neighbour_mask, cleanup_mask)
-    block = _working_block(pixels_per_m, working_px_per_m)
-    block_inputs, (pixel_inputs, pixels) = run_concurrently([
-        lambda: _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
-                              trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership),
-        lambda: _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, context=context,
-                              threads=threads)], threads=threads)
+    block, block_task, pixel_task = _input_tasks(
+        rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
+        target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
+        sensor_scale=sensor_scale, working_px_per_m=working_px_per_m, context=context, ownership=ownership, threads=threads)
+    block_inputs, (pixel_inputs, pixels) = run_concurrently([block_task, pixel_task], threads=threads)
     return block_inputs, pixel_inputs, block, pixels
 
 
@@ -541,13 +554,13 @@ def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, 
 
 
 def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *,
-                       threads: int | None = None) -> np.ndarray:
+                       torch_threads: int | None = None) -> np.ndarray:
     """Target probability of the pixels ``pixels`` = (rows, columns), with their inputs (12 or 22, P).
 
-    ``threads``: torch CPU threads while the net runs (the current setting when None).
+    ``torch_threads``: torch CPU threads while the net runs (the current setting when None).
     """
-    return pixel_probability(net, cell_features(net, block_inputs, torch_threads=threads), pixel_inputs, block, pixels,
-                             torch_threads=threads)
+    return pixel_probability(net, cell_features(net, block_inputs, torch_threads=torch_threads), pixel_inputs, block,
+                             pixels, torch_threads=torch_threads)
 
 
 def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
@@ -574,19 +587,14 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
     net = load_refine_net(config.weights or None)
     candidate = refine_candidates(candidate, before_ground, cleanup_mask, target_column_px=target_column_px,
                                   pixels_per_m=pixels_per_m, trunk_foot_m=config.trunk_foot_m)
-    # The inputs of refine_inputs, with the U-Net running while the pixels' inputs are computed.
-    arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m, threads=threads)
-    masks = (candidate, neighbour_mask, cleanup_mask)
-    block = _working_block(pixels_per_m, config.working_px_per_m)
-
-    def cells():
-        block_inputs = _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
-                                     trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership)
-        return cell_features(net, block_inputs, torch_threads=config.torch_threads)
-
+    block, block_task, pixel_task = _input_tasks(
+        rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
+        target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
+        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m, context=net.context, ownership=ownership,
+        threads=threads)
+    # The U-Net runs on its block inputs while the pixels' inputs are computed.
     cell_grid, (pixel_inputs, pixels) = run_concurrently([
-        cells, lambda: _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale,
-                                     context=net.context, threads=threads)], threads=threads)
+        lambda: cell_features(net, block_task(), torch_threads=config.torch_threads), pixel_task], threads=threads)
     probability = pixel_probability(net, cell_grid, pixel_inputs, block, pixels, torch_threads=config.torch_threads,
                                     threads=threads)
     decided = np.zeros(candidate.shape, dtype=bool)

@@ -18,7 +18,6 @@ Built in:
 from __future__ import annotations
 
 import inspect
-
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Protocol, runtime_checkable
