@@ -42,6 +42,28 @@ from datr_tools.mask.tree_frame import TreeFrameConfig, to_tree_frame, tree_fram
 STAGES = ("distance", "sky", "ground", "neighbours", "cleanup", "refine")
 
 
+def _typed(value: Any, annotation: str, key: str, source: str | Path | None) -> Any:
+    """A configuration value checked against its field's annotation (``float | None``,
+    ``tuple[float, float]``, ...): numbers become floats where floats are expected, a wrong
+    type is a clear error naming the key."""
+    kinds = [kind.strip() for kind in str(annotation).split("|")]
+    if value is None and "None" in kinds:
+        return None
+    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if "bool" in kinds and isinstance(value, bool):
+        return value
+    if "int" in kinds and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if "float" in kinds and is_number:
+        return float(value)
+    if "str" in kinds and isinstance(value, str):
+        return value
+    if any(kind.startswith("tuple[float") for kind in kinds) and isinstance(value, (list, tuple)):
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return tuple(float(v) for v in value)
+    raise DatrInputError(f"mask configuration '{key}' must be {annotation}, got {value!r}", source)
+
+
 @dataclass(frozen=True)
 class MaskConfig:
     """The whole masking configuration: one dataclass per stage.
@@ -88,15 +110,14 @@ class MaskConfig:
             if dataclasses.is_dataclass(default):
                 if not isinstance(value, Mapping):
                     raise DatrInputError(f"mask configuration '{name}' must be an object", source)
-                known = {f.name for f in dataclasses.fields(default)}
-                bad = set(value) - known
+                fields = {f.name: f.type for f in dataclasses.fields(default)}
+                bad = set(value) - set(fields)
                 if bad:
                     raise DatrInputError(f"unknown keys in mask configuration '{name}': {', '.join(sorted(bad))}", source)
-                values[name] = dataclasses.replace(default, **value)
-            elif name == "depth_colour_range_m" and value is not None:
-                values[name] = tuple(float(v) for v in value)
+                values[name] = dataclasses.replace(default, **{key: _typed(item, fields[key], f"{name}.{key}", source)
+                                                               for key, item in value.items()})
             else:
-                values[name] = value
+                values[name] = _typed(value, sections[name].type, name, source)
         return cls(**values)
 
     def with_overrides(self, **sections: Mapping[str, Any]) -> "MaskConfig":

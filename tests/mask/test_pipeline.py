@@ -135,6 +135,11 @@ def test_config_round_trip_and_overrides(tmp_path):
         MaskConfig.from_dict({"sky": {"colour_tol": 1}})
     with pytest.raises(DatrInputError, match="unknown mask configuration keys: skyy"):
         MaskConfig.from_dict({"skyy": {}})
+    assert MaskConfig.from_dict({"ground": {"min_height_m": 0}}).ground.min_height_m == 0.0  # ints pass as floats
+    for bad, key in (({"threads": "two"}, "threads"), ({"refine": {"threshold": "x"}}, "refine.threshold"),
+                     ({"use_prior_mask": 1}, "use_prior_mask"), ({"depth_colour_range_m": [1, "a"]}, "depth_colour_range_m")):
+        with pytest.raises(DatrInputError, match=f"mask configuration '{key}' must be"):
+            MaskConfig.from_dict(bad)
 
 
 def test_disabled_stages_pass_the_mask(orchard_frame):
