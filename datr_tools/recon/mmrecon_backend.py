@@ -1,10 +1,17 @@
 """``mm-recon`` and ``rgb-only``: MM-Recon behind the reconstruction interface.
 
-Both return the completed tree in the capture view's camera frame, made metric by scale
-retrieval about the camera centre (``metric=False``, so the pipeline's own scale retrieval
-in the tree frame confirms it: its factor is ~1), and a mesh (marching cubes on the distance
-field of the cloud). With ``samples`` K > 1 the uncertainty is measured from K completions:
-per point (mean distance to the nearest point of the other samples) and per trait (mean and
+Both return the completed tree in the capture view's camera frame and a mesh (marching cubes
+on the distance field of the cloud); the metres come from
+:func:`datr_tools.recon.mmrecon.reconstruct.reconstruct_view`, which rescales nothing:
+
+- ``mm-recon`` is a metric capture (``metric=True``): the masked ZED cloud, unchanged, then the
+  generated points, canonical offsets times the partial cloud's median depth.
+- ``rgb-only`` measures nothing in 3-D (``metric=False``): its generated points times the median
+  observed depth in the mask, made metric by the pipeline's one scale retrieval
+  (:func:`datr_tools.pipeline.reconstruct_tree`).
+
+With ``samples`` K > 1 the uncertainty is measured from K completions: per point (mean distance
+to the nearest point of the other samples; 0 for observed points) and per trait (mean and
 standard deviation of trunk diameter and branch count over the samples, through
 :func:`datr_tools.traits.extract_traits`). It is returned in ``Reconstruction.debug`` and,
 with ``uncertainty_out``, written there as ``uncertainty.json`` and ``point_spread.npy``.
@@ -100,13 +107,14 @@ def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: 
         raise DatrInputError(f"the checkpoint is a {model.config.variant!r} model, not {method!r}", folder)
     capture = masked.capture
     result = reconstruct_view(model, capture.rgb, capture.depth_m, masked.mask, capture.camera, masked.points_camera_m,
-                              camera_to_tree=masked.camera_to_tree, samples=config.samples, seed=config.seed, device=config.device)
+                              samples=config.samples, seed=config.seed, device=config.device)
     vertices = faces = None
     if config.mesh_voxel_mm > 0:
         vertices, faces = mesh_from_points(result.points_m, voxel_m=config.mesh_voxel_mm / 1000)
-    extras = {"observed": result.observed, "point_spread_m": result.point_spread_m, "scale": result.scale,
+    extras = {"observed": result.observed, "point_spread_m": result.point_spread_m, "metres_per_unit": result.metres_per_unit,
               "scale_source": result.scale_source}
     if config.samples > 1:
+        # rgb-only samples are not rescaled to H_ZED here: their trait spread is relative, in roughly metres
         extras["traits"] = trait_spread([transform_points(masked.camera_to_tree, s) for s in result.samples_m])
         if config.uncertainty_out:
             out = Path(config.uncertainty_out)
@@ -117,19 +125,19 @@ def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: 
             })
             with atomic_path(out / "point_spread.npy") as tmp:
                 np.save(tmp, result.point_spread_m)
-    return Reconstruction(points_m=result.points_m, method=method, metric=False, mesh_vertices_m=vertices, mesh_faces=faces,
+    return Reconstruction(points_m=result.points_m, method=method, metric=result.metric, mesh_vertices_m=vertices, mesh_faces=faces,
                           debug={**extras, "samples_m": result.samples_m} if debug else extras)
 
 
 @register_method("mm-recon", config_type=MMReconMethodConfig,
                  description="MM-Recon: diffusion completion of the ZED view from RGB, colourised depth and the partial cloud")
 def reconstruct_mm_recon(tree, masked, *, config: MMReconMethodConfig, debug: bool = False) -> Reconstruction:
-    """The multi-modal model: observed points kept, the unseen surface generated."""
+    """The multi-modal model: the masked ZED cloud kept as measured, the unseen surface generated in its metres."""
     return _reconstruct("mm-recon", tree, masked, config, debug)
 
 
 @register_method("rgb-only", config_type=MMReconMethodConfig,
                  description="MM-Recon's RGB-only ablation (no depth or point tokens; anchors lifted with a predicted depth)")
 def reconstruct_rgb_only(tree, masked, *, config: MMReconMethodConfig, debug: bool = False) -> Reconstruction:
-    """The ablation: everything from the masked RGB; the ZED cloud only gives the scale."""
+    """The ablation: everything from the masked RGB; not metric (the pipeline's scale retrieval makes it so)."""
     return _reconstruct("rgb-only", tree, masked, config, debug)

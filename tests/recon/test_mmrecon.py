@@ -14,7 +14,6 @@ from datr_tools.recon.mmrecon.inputs import assign_targets, prepare_inputs, voxe
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.recon.mmrecon.reconstruct import mesh_from_points, reconstruct_view
 from datr_tools.recon.mmrecon.scene import synthetic_view
-from datr_tools.scale import retrieve_scale
 from datr_tools.recon.mmrecon.training import load_model, make_cached_view, train, training_loss
 
 
@@ -121,17 +120,33 @@ def test_resume_continues_from_the_saved_step(tiny_run):
         train(preset("tiny", steps=4, width=16), out, cache_dir=cache, train_trees=2, resume=True, progress=lambda _: None)
 
 
-def test_reconstruction_is_metric_and_uncertain_where_generated(view, tiny_run):
+def test_reconstruction_keeps_the_partial_cloud_and_puts_generated_points_in_its_metres(view, tiny_run):
     model = load_model(tiny_run[0])
-    result = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=2)
-    assert len(result.samples_m) == 2 and result.points_m.shape == result.points_canonical.shape
-    # scale retrieval: the reconstruction is as tall as the ZED cloud, and sits where the camera saw it
-    assert result.scale == pytest.approx(retrieve_scale(result.points_canonical @ view.camera.pose[:3, :3].T,
-                                                        reference_m=view.partial_points @ view.camera.pose[:3, :3].T).scale)
-    assert np.allclose(result.points_m, result.scale * result.points_canonical)
-    observed_depth = np.median(result.points_m[result.observed, 2])
-    assert observed_depth == pytest.approx(np.median(view.partial_points[:, 2]), rel=0.2)
+    result = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=2, min_points=0)
+    partial = view.partial_points[np.isfinite(view.partial_points).all(1) & (view.partial_points[:, 2] > 0)]
+    assert result.metric and len(result.samples_m) == 2 and len(partial) > 500
+    # the observed points are the measured cloud itself, leading every sample, not its voxel anchors
+    assert result.observed.sum() == len(partial) and result.observed[:len(partial)].all()
+    for sample in result.samples_m:
+        assert np.array_equal(sample[:len(partial)], partial)
+    # the generated points are the model's canonical output times the median depth: no height-ratio rescaling
+    inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, model.config, depth_m=view.depth_m)
+    assert result.metres_per_unit == inputs.depth_scale_m == pytest.approx(np.median(partial[:, 2]))
+    canonical = sample_completion(model, inputs, seed=0)
+    generated = canonical.points[~canonical.observed]
+    assert len(generated) > 0 and np.allclose(result.points_m[~result.observed], inputs.depth_scale_m * generated)
+    assert "metric capture" in result.scale_source
     assert np.all(result.point_spread_m[result.observed] == 0)
+
+
+def test_rgb_only_reconstruction_is_not_metric_and_is_not_rescaled(view):
+    model = MMRecon(preset("tiny", variant="rgb-only")).eval()
+    result = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=0)
+    assert not result.metric and not result.observed.any()
+    inputs = prepare_inputs(view.rgb, view.mask, view.camera, None, model.config, depth_m=view.depth_m)
+    assert result.metres_per_unit == inputs.depth_scale_m == pytest.approx(np.median(view.depth_m[view.mask & (view.depth_m > 0)]))
+    assert np.allclose(result.points_m, inputs.depth_scale_m * sample_completion(model, inputs, seed=0).points)
+    assert "scale retrieval" in result.scale_source and "pipeline" in result.scale_source
 
 
 def test_point_spread_is_zero_for_identical_samples():
@@ -166,7 +181,8 @@ def test_sparse_completions_are_densified_by_further_draws(view, tiny_run):
     one = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=0)
     dense = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=len(one.points_m) + 1)
     assert len(dense.points_m) > len(one.points_m)
-    assert dense.observed.sum() == one.observed.sum()  # observed points are kept once
+    assert dense.observed.sum() == one.observed.sum() == len(view.partial_points)  # observed points are kept once
+    assert np.array_equal(dense.points_m[:len(one.points_m)], one.points_m)  # further draws only add generated points
 
 
 def test_datr_train_command_runs_and_resumes(tmp_path):

@@ -4,14 +4,18 @@ import json
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
+from datr_tools.camera import transform_points
 from datr_tools.cli import main
+from datr_tools.io.clouds import read_cloud
 from datr_tools.mask.pipeline import mask_capture
+from datr_tools.pipeline import PipelineConfig, _scale_to_zed, reconstruct_tree
 from datr_tools.recon import available_methods, open_tree_captures, reconstruct
+from datr_tools.recon.mmrecon.inference import sample_completion
 from datr_tools.recon.mmrecon.inputs import prepare_inputs
 from datr_tools.recon.mmrecon.training import load_model
 from datr_tools.recon.mmrecon_backend import MMReconMethodConfig, shipped_checkpoint
-from datr_tools.scale import retrieve_scale
 
 
 @pytest.fixture(scope="module")
@@ -34,25 +38,58 @@ def test_shipped_checkpoints_load_with_weights_only(method):
     assert size_mb < 25
 
 
-def test_mm_recon_keeps_the_observed_cloud_and_is_metric(synthetic):
+def _kept_within_1mm(inputs_m: np.ndarray, output_m: np.ndarray) -> float:
+    """Share of the input points that have an output point within 1 mm."""
+    return float(np.mean(cKDTree(output_m).query(inputs_m)[0] <= 1e-3))
+
+
+def test_mm_recon_keeps_the_masked_cloud_as_measured_and_is_metric(synthetic):
     tree, masked = synthetic
     recon = reconstruct(tree, masked, method="mm-recon", config=MMReconMethodConfig(samples=2), debug=True)
-    observed = recon.points_m[recon.debug["observed"]]
+    assert recon.metric
+    observed, partial = recon.debug["observed"], masked.points_camera_m
+    assert _kept_within_1mm(partial, recon.points_m) == 1.0
+    assert observed.sum() == len(partial) and np.array_equal(recon.points_m[observed], partial)  # bit for bit
+    assert (~observed).sum() > 0 and len(recon.points_m) > len(partial)
+    # generated points: sample 0's first draw, canonical offsets times the median depth, nothing retrieved
     model = load_model(shipped_checkpoint("mm-recon"))
-    inputs = prepare_inputs(tree.view.rgb, masked.mask, tree.view.camera, masked.points_camera_m, model.config, depth_m=tree.view.depth_m)
-    # the kept points are the voxel-downsampled observation, back in metres
-    assert np.allclose(observed, inputs.anchors * recon.debug["scale"], atol=1e-5)
-    assert recon.debug["scale"] == pytest.approx(inputs.depth_scale_m, rel=0.15)
-    assert (~recon.debug["observed"]).sum() > 0 and len(recon.points_m) >= 8192
-    # the pipeline's own scale retrieval finds the result already metric
-    from datr_tools.camera import transform_points
-
-    again = retrieve_scale(transform_points(masked.camera_to_tree, recon.points_m), reference_m=masked.points_tree_m)
-    assert again.scale == pytest.approx(1.0, abs=0.1)
+    inputs = prepare_inputs(tree.view.rgb, masked.mask, tree.view.camera, partial, model.config, depth_m=tree.view.depth_m)
+    assert recon.debug["metres_per_unit"] == inputs.depth_scale_m
+    first = sample_completion(model, inputs, seed=0)
+    first = inputs.depth_scale_m * first.points[~first.observed]
+    assert np.allclose(recon.points_m[~observed][:len(first)], first)
+    for sample in recon.debug["samples_m"]:
+        assert np.array_equal(sample[:len(partial)], partial)
     assert recon.has_mesh
     spread = recon.debug["point_spread_m"]
-    assert np.all(spread[recon.debug["observed"]] == 0) and spread.max() > 0
+    assert np.all(spread[observed] == 0) and spread.max() > 0
     assert set(recon.debug["traits"]) >= {"trunk_diameter_cm", "branch_count", "samples"}
+
+
+def test_the_pipeline_keeps_mm_recon_metres_and_says_so(synthetic):
+    tree, _ = synthetic
+    result = reconstruct_tree(tree, PipelineConfig(method="mm-recon"))
+    assert result.status == "ok" and result.scale_factor == 1.0 and result.scale_source.startswith("metric capture (mm-recon")
+    assert np.array_equal(result.points_tree_m, transform_points(result.camera_to_tree, result.reconstruction.points_m))
+    assert _kept_within_1mm(result.masked.points_tree_m, result.points_tree_m) == 1.0
+
+
+def test_rgb_only_is_scaled_once_by_the_pipeline(synthetic):
+    tree, _ = synthetic
+    result = reconstruct_tree(tree, PipelineConfig(method="rgb-only"))
+    recon = result.reconstruction
+    assert not recon.metric and result.status == "ok"
+    unscaled = transform_points(result.camera_to_tree, recon.points_m)
+    scale, source = _scale_to_zed(unscaled, result.masked)
+    assert result.scale_factor == scale and result.scale_source == source and "H_rec" in source
+    assert abs(scale - 1) > 1e-3  # (1.025 here) so that applying it twice or never misses the 1e-9 m tolerance below
+    assert np.allclose(result.points_tree_m, scale * unscaled, rtol=0, atol=1e-9)
+    assert np.allclose(result.mesh_tree_m[0], scale * transform_points(result.camera_to_tree, recon.mesh_vertices_m), rtol=0, atol=1e-9)
+    # and the method itself did not rescale: its points are the model's canonical output times the mask's median depth
+    model = load_model(shipped_checkpoint("rgb-only"))
+    inputs = prepare_inputs(tree.view.rgb, result.masked.mask, tree.view.camera, None, model.config, depth_m=tree.view.depth_m)
+    first = sample_completion(model, inputs, seed=0).points
+    assert np.allclose(recon.points_m[:len(first)], inputs.depth_scale_m * first)
 
 
 def test_reconstruct_command_on_the_field_frame(sample_data, tmp_path):
@@ -64,6 +101,12 @@ def test_reconstruct_command_on_the_field_frame(sample_data, tmp_path):
     assert len(written) == 1
     record = json.loads((written[0].parent / "reconstruction.json").read_text())
     assert record["method"] == "mm-recon" and record["method_config"]["samples"] == 2
+    assert record["metric_as_reconstructed"] and record["scale_factor"] == 1.0 and "observed points kept as measured" in record["scale_source"]
+    # the real frame's masked cloud is in the written reconstruction as measured, with generated points added
+    masked = mask_capture(open_tree_captures(sample_data / "field_tree")[0].view)
+    cloud = read_cloud(written[0], units="m").points_m
+    assert _kept_within_1mm(masked.points_tree_m, cloud) == 1.0
+    assert len(cloud) > len(masked.points_tree_m) and record["points"] == len(cloud)
     uncertainty = json.loads((tmp_path / "unc" / "uncertainty.json").read_text())
     assert uncertainty["samples"] == 2 and "trunk_diameter_cm" in uncertainty["traits"]
     assert np.load(tmp_path / "unc" / "point_spread.npy").ndim == 1

@@ -1,10 +1,13 @@
-"""MM-Recon on one view: K completions, the scale-free result and its metric version, a mesh.
+"""MM-Recon on one view: K completions in metres, their per-point spread, a mesh.
 
-Metric scale follows the paper (equation 5): s = H_ZED / H_rec, the tree height of the ZED
-partial cloud over the height of the reconstruction (:func:`datr_tools.scale.retrieve_scale`,
-both clouds turned upright with the camera-to-tree rotation), applied uniformly about the
-camera centre: the canonical frame is the camera frame up to scale, so this puts the tree
-where the camera saw it.
+The canonical frame is the camera frame divided by ``ModelInputs.depth_scale_m``
+(:mod:`datr_tools.recon.mmrecon.inputs`), so metres are the canonical result times that factor:
+no scale is retrieved here. For ``mm-recon`` the factor is the median depth of the measured
+partial cloud, which makes the output metric: the partial cloud itself is returned as measured
+and the generated points are put in the same metres. ``rgb-only`` measures nothing in 3-D; its
+factor is the median observed depth inside the mask, which only puts the generated tree roughly
+where the camera saw it, and the pipeline's scale retrieval (s = H_ZED / H_rec, once, in the
+tree frame: :func:`datr_tools.pipeline.reconstruct_tree`) makes it metric.
 """
 
 from __future__ import annotations
@@ -16,64 +19,78 @@ import numpy as np
 
 from datr_tools.camera import Camera
 from datr_tools.errors import DatrInputError
-from datr_tools.recon.mmrecon.inference import CanonicalSample, point_spread, sample_completion
-from datr_tools.recon.mmrecon.inputs import prepare_inputs
+from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
+from datr_tools.recon.mmrecon.inputs import ModelInputs, prepare_inputs
 from datr_tools.recon.mmrecon.model import MMRecon
-from datr_tools.scale import retrieve_scale
+
 
 @dataclass(frozen=True)
 class MMReconResult:
-    """A completed tree from one view.
+    """A completed tree from one view, camera frame (x right, y down, z forward).
 
     Attributes
     ----------
-    points_canonical : ndarray, shape (N, 3), float32
-        Sample 0 in the scale-free canonical frame (camera frame up to scale).
     points_m : ndarray, shape (N, 3), float64
-        Sample 0 in metres, camera frame, after scale retrieval.
+        Sample 0: the observed points (``mm-recon``: every valid point of the partial cloud,
+        unchanged; ``rgb-only``: none) then the generated points, canonical x ``metres_per_unit``.
     observed : ndarray, shape (N,), bool
-        Kept observed points (mm-recon) versus generated ones.
+        True for the observed points (the first ``observed.sum()`` rows of every sample).
     point_spread_m : ndarray, shape (N,), float32
-        Per-point uncertainty (metres): mean distance to the nearest point of the other samples.
-    samples_m : list of ndarray
-        All K samples in metres, camera frame (sample 0 first).
-    scale : float
-        The scale factor s = H_ZED / H_rec applied to the canonical points.
+        Per-point uncertainty of sample 0 (metres): mean distance to the nearest point of each
+        other sample; 0 for observed points, which every sample shares.
+    samples_m : list of ndarray, each shape (N_k, 3), float64
+        All K samples (sample 0 first), each the same observed points then its own generated ones.
+    metres_per_unit : float
+        Metres per canonical unit applied to the generated points (``ModelInputs.depth_scale_m``).
+    metric : bool
+        True when the output is in metres as measured (``mm-recon``); False when it still needs
+        scale retrieval (``rgb-only``).
     scale_source : str
-        How the scale retrieval measured the heights.
+        How the metres were obtained.
     seconds : float
         Wall time of the K samples.
     """
 
-    points_canonical: np.ndarray
     points_m: np.ndarray
     observed: np.ndarray
     point_spread_m: np.ndarray
+    metres_per_unit: float
+    metric: bool
+    scale_source: str
     samples_m: list = field(default_factory=list)
-    scale: float = 1.0
-    scale_source: str = ""
     seconds: float = 0.0
 
 
 MIN_POINTS = 8192
 
 
-def _dense_completion(model: MMRecon, inputs, seed: int, min_points: int, device: str) -> CanonicalSample:
-    sample = sample_completion(model, inputs, seed=seed, device=device)
-    points, observed = [sample.points], [sample.observed]
-    for extra in range(1, 8):
-        if sum(len(p) for p in points) >= min_points:
+def _generated_points(model: MMRecon, inputs: ModelInputs, seed: int, min_points: int, device: str) -> np.ndarray:
+    """The generated points of one completion, without its anchors.
+
+    Draws with seeds ``seed + 1000 j`` (j = 0, 1, ..., 7) add theirs until the model's own
+    completion (its input anchors, none for ``rgb-only``, plus the generated points) has
+    ``min_points``: density is judged at the model's ~1 cm resolution, not by the size of the
+    measured cloud that ``reconstruct_view`` keeps.
+
+    Returns
+    -------
+    ndarray, shape (G, 3), float32
+        Canonical frame.
+    """
+    anchors = len(inputs.anchors)
+    generated = []
+    for extra in range(8):
+        if extra and anchors + sum(len(p) for p in generated) >= min_points:
             break
-        more = sample_completion(model, inputs, seed=seed + 1000 * extra, device=device)
-        points.append(more.points[~more.observed])
-        observed.append(np.zeros((~more.observed).sum(), bool))
-    return CanonicalSample(np.concatenate(points), np.concatenate(observed))
+        sample = sample_completion(model, inputs, seed=seed + 1000 * extra, device=device)
+        generated.append(sample.points[~sample.observed])
+    return np.concatenate(generated)
 
 
 def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, camera: Camera,
-                     partial_points_m: np.ndarray, *, camera_to_tree: np.ndarray | None = None, samples: int = 1,
-                     seed: int = 0, min_points: int = MIN_POINTS, device: str = "cpu") -> MMReconResult:
-    """Complete one masked view with a trained model.
+                     partial_points_m: np.ndarray, *, samples: int = 1, seed: int = 0, min_points: int = MIN_POINTS,
+                     device: str = "cpu") -> MMReconResult:
+    """Complete one masked view with a trained model; nothing is rescaled here.
 
     Parameters
     ----------
@@ -82,39 +99,51 @@ def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask:
     rgb : ndarray, shape (H, W, 3), uint8
         The frame's RGB (outside ``mask`` ignored).
     depth_m : ndarray, shape (H, W)
-        The frame's metric depth (0 or NaN invalid); the colourised-depth input is made from it.
+        The frame's metric depth (0 or NaN invalid): the colourised-depth input of ``mm-recon``
+        and, through its median inside the mask, the metres per canonical unit of ``rgb-only``.
     mask : ndarray, shape (H, W), bool
     camera : Camera
         Intrinsics of the images.
-    partial_points_m : ndarray, shape (N, 3)
-        The ZED partial cloud in the camera frame, metres: the model's input (mm-recon) and
-        H_ZED of the scale retrieval (both variants).
-    camera_to_tree : ndarray, shape (4, 4), optional
-        Its rotation turns the clouds upright for the heights (default: ``camera.pose``).
+    partial_points_m : ndarray, shape (P, 3)
+        The masked ZED cloud in the camera frame, metres. ``mm-recon``: the model's input, and
+        its valid points (finite, z > 0) lead every sample unchanged; ``rgb-only``: not read.
     samples : int
         K completions; their spread is the uncertainty.
-    min_points : int
-        A completion with fewer points gets the generated points of further draws added
-        (seeds ``seed + 1000 k + j``) until it has this many.
     seed : int
         Seed of sample 0 (sample k uses ``seed + k``).
+    min_points : int
+        A completion whose anchors and generated points number fewer gets the generated points
+        of further draws added (seeds ``seed + k + 1000 j``) until it has this many.
+    device : str
+        torch device.
+
+    Returns
+    -------
+    MMReconResult
+        Camera frame; metres when ``metric`` (``mm-recon``), roughly metres awaiting the
+        pipeline's scale retrieval otherwise (``rgb-only``).
     """
     if samples < 1:
         raise DatrInputError("samples must be at least 1")
-    partial = np.asarray(partial_points_m, np.float64)
-    partial = partial[np.isfinite(partial).all(1) & (partial[:, 2] > 0)]
-    if len(partial) < 50:
-        raise DatrInputError(f"the partial cloud has {len(partial)} valid points: too few for the scale retrieval")
     start = time.perf_counter()
-    inputs = prepare_inputs(rgb, mask, camera, partial, model.config, depth_m=depth_m)
-    canonical = [_dense_completion(model, inputs, seed + k, min_points, device) for k in range(samples)]
-    upright = np.asarray(camera.pose if camera_to_tree is None else camera_to_tree, np.float64)[:3, :3]
-    retrieved = retrieve_scale(canonical[0].points @ upright.T, reference_m=partial @ upright.T)
-    samples_m = [retrieved.scale * c.points.astype(np.float64) for c in canonical]
+    inputs = prepare_inputs(rgb, mask, camera, partial_points_m, model.config, depth_m=depth_m)
+    metres = float(inputs.depth_scale_m)
+    if model.config.uses_depth:
+        partial = np.asarray(partial_points_m, np.float64)
+        kept = partial[np.isfinite(partial).all(1) & (partial[:, 2] > 0)]  # the points prepare_inputs measured
+        source = (f"metric capture: canonical x {metres:.4g} m (median depth of the partial cloud); "
+                  "observed points kept as measured")
+    else:
+        kept = np.zeros((0, 3))
+        source = (f"not metric: canonical x {metres:.4g} m (median observed depth in the mask) only places the tree; "
+                  "scale retrieval (s = H_ZED / H_rec) is left to the pipeline")
+    samples_m = [np.concatenate([kept, metres * _generated_points(model, inputs, seed + k, min_points, device).astype(np.float64)])
+                 for k in range(samples)]
+    observed = np.zeros(len(samples_m[0]), bool)
+    observed[:len(kept)] = True
     return MMReconResult(
-        points_canonical=canonical[0].points, points_m=samples_m[0], observed=canonical[0].observed,
-        point_spread_m=point_spread(samples_m), samples_m=samples_m, scale=float(retrieved.scale),
-        scale_source=str(retrieved.source), seconds=time.perf_counter() - start,
+        points_m=samples_m[0], observed=observed, point_spread_m=point_spread(samples_m), metres_per_unit=metres,
+        metric=model.config.uses_depth, scale_source=source, samples_m=samples_m, seconds=time.perf_counter() - start,
     )
 
 
