@@ -11,8 +11,10 @@ A frame becomes one :class:`Capture`, the input of the masking stage. The reader
 - Camera: the camera JSON of ``datr synth`` (:meth:`datr_tools.camera.Camera.load`). A frame
   without one gets the nominal ZED X Mini 4 mm intrinsics (:func:`datr_tools.camera.zed_x_mini_4mm`)
   when its size is a ZED X Mini size; when it also has a ZED cloud and an alpha mask, the
-  intrinsics are fitted so that the cloud projects onto the mask (:func:`fit_intrinsics_to_mask`),
-  because DATR's released clouds do not follow the nominal principal point.
+  intrinsics are read from the cloud's pixel lattice (:func:`lattice_intrinsics`: exact for a
+  back-projected depth map, as DATR's released clouds are) or, for a cloud that is not on a
+  lattice, fitted so that it projects onto the mask (:func:`fit_intrinsics_to_mask`), because
+  DATR's released clouds do not follow the nominal focal length and principal point.
 - ZED clouds (PLY, camera frame) in metres or millimetres: a declared unit (argument, or a PLY
   header comment ``comment unit mm``) or the rule of :func:`infer_cloud_unit`; the unit used and
   why is reported in :attr:`Capture.notes`.
@@ -506,6 +508,93 @@ def fit_intrinsics_to_mask(points_m: np.ndarray, mask: np.ndarray, *, initial: C
     return IntrinsicsFit(camera=camera, inside_fraction=inside_fraction, mask_coverage=coverage)
 
 
+def _lattice_axis(ratios: np.ndarray, tolerance_px: float) -> tuple[float, float] | None:
+    """Focal length f and offset o with ``f * ratios + o`` integers (within ``tolerance_px``), when
+    the ratios x/z (or y/z) of a back-projected depth map lie on a regular lattice; else None.
+    ``o`` is determined up to an integer (the first lattice column is at o = -f * min(ratios))."""
+    values = np.unique(np.round(ratios, 12))
+    if len(values) < 20:
+        return None
+    gaps = np.diff(values)
+    step = float(np.min(gaps[gaps > 1e-9]))
+    index = np.round((values - values[0]) / step)
+    if np.abs((values - values[0]) / step - index).max() > 0.05:
+        return None
+    # least squares over every lattice value: the step to ~1e-9 of a pixel
+    design = np.stack([np.ones_like(index), index], axis=1)
+    (start, step), *_ = np.linalg.lstsq(design, values, rcond=None)
+    focal = 1.0 / step
+    if np.abs(values - design @ np.array([start, step])).max() * focal > tolerance_px:
+        return None
+    return float(focal), float(-focal * start)
+
+
+def lattice_intrinsics(points_m: np.ndarray, mask: np.ndarray, *, initial: Camera | None = None,
+                       tolerance_px: float = 0.01) -> IntrinsicsFit | None:
+    """The exact intrinsics of a cloud that is a back-projected depth map (as ZED clouds are).
+
+    Such a cloud's points satisfy u = fx x / z + cx, v = fy y / z + cy for integer pixels (u, v),
+    so the distinct values of x / z are spaced by exactly 1 / fx (and y / z by 1 / fy): both focal
+    lengths and the sub-pixel parts of the principal point follow from the spacing; the whole
+    pixels of the principal point are the shift that puts the most points inside ``mask``.
+
+    Parameters
+    ----------
+    points_m : ndarray, shape (N, 3)
+        Camera-frame cloud (metres or any unit: only ratios are used), OpenCV axes, z > 0.
+    mask : ndarray of bool, shape (H, W)
+        The image region the cloud belongs to (DATR's alpha mask).
+    initial : Camera, optional
+        Camera whose baseline, depth scale and pose are kept (nominal ZED X Mini by default).
+    tolerance_px : float
+        Largest distance from the lattice, in pixels, of any point.
+
+    Returns
+    -------
+    IntrinsicsFit or None
+        None when the cloud is not on a pixel lattice (filtered, resampled or noisy in x and y).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    height, width = mask.shape
+    points = np.asarray(points_m, dtype=np.float64)
+    points = points[np.isfinite(points).all(axis=1) & (points[:, 2] > 0)]
+    if len(points) < 100 or mask.sum() < 100:
+        return None
+    ratios = points[:, :2] / points[:, 2:3]
+    axes = [_lattice_axis(ratios[:, k], tolerance_px) for k in (0, 1)]
+    if axes[0] is None or axes[1] is None:
+        return None
+    (fx, offset_x), (fy, offset_y) = axes
+    pixels = [np.rint(f * ratios[:, k] + offset).astype(np.int64) for k, (f, offset) in enumerate(axes)]
+    # whole-pixel shifts: the column (row) histogram of the points against the mask's
+    shifts = []
+    for k, size in ((0, width), (1, height)):
+        counts = np.bincount(pixels[k] - pixels[k].min())
+        profile = mask.sum(axis=k).astype(np.float64)
+        if len(counts) > size:
+            return None
+        score = np.correlate(profile, counts.astype(np.float64), mode="valid")
+        shifts.append(int(np.argmax(score)) - int(pixels[k].min()))
+
+    def inside_of(shift_x: int, shift_y: int) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        cols, rows = pixels[0] + shift_x, pixels[1] + shift_y
+        inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
+        fraction = float(np.mean(inside & mask[np.clip(rows, 0, height - 1), np.clip(cols, 0, width - 1)]))
+        return fraction, cols, rows, inside
+
+    # the profiles leave a pixel or two open (a mask is wider than its valid depth): the 2-D test decides
+    candidates = [(shifts[0] + dx, shifts[1] + dy) for dx in range(-2, 3) for dy in range(-2, 3)]
+    inside_fraction, cols, rows, inside = max((inside_of(*shift) for shift in candidates), key=lambda found: found[0])
+    shifts = [int(cols[0] - pixels[0][0]), int(rows[0] - pixels[1][0])]
+    base = initial if initial is not None else nominal_camera(width, height) if is_zed_frame_size(width, height) else None
+    if base is None:
+        base = Camera(fx=fx, fy=fy, cx=0.0, cy=0.0, width=width, height=height)
+    camera = replace(base, fx=fx, fy=fy, cx=offset_x + shifts[0], cy=offset_y + shifts[1], width=width, height=height)
+    occupied = np.zeros(mask.shape, dtype=bool)
+    occupied[rows[inside], cols[inside]] = True
+    return IntrinsicsFit(camera=camera, inside_fraction=inside_fraction, mask_coverage=float(occupied[mask].mean()))
+
+
 def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: str | Path | None = None,
                  cloud: str | Path | None = None, cloud_unit: str | None = None,
                  intrinsics: str = "auto") -> Capture:
@@ -561,11 +650,15 @@ def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: st
             raise DatrInputError("fitting intrinsics needs a ZED cloud and an RGBA image with an alpha mask", rgb_path)
         cam = nominal_camera(width, height, source=rgb_path)
         if intrinsics == "fit" or (intrinsics == "auto" and fit_possible):
-            fit = fit_intrinsics_to_mask(zed_cloud.points_m, alpha_mask, initial=cam)
+            fit = lattice_intrinsics(zed_cloud.points_m, alpha_mask, initial=cam)
+            how = "read from the cloud's pixel lattice"
+            if fit is None or fit.inside_fraction < 0.99:
+                fit = fit_intrinsics_to_mask(zed_cloud.points_m, alpha_mask, initial=cam)
+                how = "fitted so that the cloud projects onto the alpha mask"
             cam = fit.camera
             notes.append(
-                f"no camera JSON: intrinsics fitted so that the cloud projects onto the alpha mask "
-                f"(fx={cam.fx:.1f}, fy={cam.fy:.1f}, cx={cam.cx:.1f}, cy={cam.cy:.1f} px; "
+                f"no camera JSON: intrinsics {how} "
+                f"(fx={cam.fx:.2f}, fy={cam.fy:.2f}, cx={cam.cx:.2f}, cy={cam.cy:.2f} px; "
                 f"{100 * fit.inside_fraction:.1f}% of points inside the mask)"
             )
         else:
