@@ -214,6 +214,29 @@ def zed_x_mini_4mm(*, portrait: bool = True, resolution_scale: float = 1.0, pose
     return camera if resolution_scale == 1.0 else camera.scaled(resolution_scale)
 
 
+# The projection of DATR's released field frames (1200 wide, 1920 high), read exactly from the
+# pixel lattice of their clouds (:func:`datr_tools.io.frames.lattice_intrinsics`): the ZED SDK's
+# rectified focal length, and a principal point that is not the portrait image's centre.
+DATR_RELEASE_FOCAL_PX = 1262.2804
+DATR_RELEASE_PRINCIPAL_PX = (941.1611, 582.8265)
+
+
+def zed_x_mini_release(*, resolution_scale: float = 1.0, pose: np.ndarray | None = None) -> Camera:
+    """The camera of DATR's released portrait field frames (see ``DATR_RELEASE_*``).
+
+    Parameters
+    ----------
+    resolution_scale : float
+        Image size relative to 1200x1920 (0.5 gives 600x960).
+    pose : ndarray, shape (4, 4), optional
+        Camera-to-world transform; identity by default.
+    """
+    width, height = ZED_X_MINI_SENSOR_PX[::-1]
+    camera = Camera(fx=DATR_RELEASE_FOCAL_PX, fy=DATR_RELEASE_FOCAL_PX, cx=DATR_RELEASE_PRINCIPAL_PX[0],
+                    cy=DATR_RELEASE_PRINCIPAL_PX[1], width=width, height=height, pose=np.eye(4) if pose is None else pose)
+    return camera if resolution_scale == 1.0 else camera.scaled(resolution_scale)
+
+
 def sensor_scale(shape: tuple[int, int]) -> float:
     """Size of a (height, width) frame relative to the ZED X Mini's 1920x1200 sensor (long sides)."""
     return max(shape) / max(ZED_X_MINI_SENSOR_PX)

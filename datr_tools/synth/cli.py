@@ -21,8 +21,9 @@ def register(subparsers) -> None:
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--frames", type=int, default=1, help="frames per tree: the capture view 0000 plus trajectory frames along the row")
     parser.add_argument("--scale", type=float, default=0.5, help="resolution relative to the 1920x1200 sensor (0.5: 600x960 portrait)")
-    parser.add_argument("--split", choices=("train", "val"), default="train",
-                        help="val: the frozen 30-tree validation split (fixed seeds, --seed ignored)")
+    parser.add_argument("--split", choices=("train", "val2", "val"), default="train",
+                        help="val2: the frozen 30-tree validation split of the current data engine; val: the first frozen "
+                             "split, made with the first engine's trees, camera and stereo model (fixed seeds, --seed ignored)")
     parser.add_argument("--mode", choices=("real2sim", "procedural", "mixed"), default="real2sim", help="tree generator mode")
     parser.add_argument("--sky", choices=("random", "clear", "overcast"), default="random", help="sky of the scenes")
     parser.add_argument("--view-sets", default="", help="comma-separated training view sets to add: zero123pp, random")
@@ -31,6 +32,9 @@ def register(subparsers) -> None:
     parser.add_argument("--cloud-stride", type=int, default=1, help="keep every n-th pixel (both directions) in the ZED clouds")
     parser.add_argument("--disparity-noise", type=float, default=None, help="stereo disparity noise sigma_d in full-sensor pixels (default 0.2)")
     parser.add_argument("--no-shadows", action="store_true", help="no cast sun shadows (faster)")
+    parser.add_argument("--release-form", action="store_true",
+                        help="also write each capture view as DATR releases its field frames: DIR/release/<tree_id>/"
+                             "color/frame_0000.png (RGBA, alpha = tree mask) and point/frame_0000.ply (ZED cloud, mm, camera frame)")
     parser.add_argument("--overwrite", action="store_true", help="rewrite trees already complete in --out")
     parser.set_defaults(handler=run)
 
@@ -47,7 +51,7 @@ def run(args) -> int:
 
     if args.scale <= 0 or args.scale > 2:
         raise DatrInputError(f"--scale must be in (0, 2], got {args.scale}")
-    n_trees = args.trees if args.trees is not None else (VAL_TREES if args.split == "val" else 1)
+    n_trees = args.trees if args.trees is not None else (VAL_TREES if args.split != "train" else 1)
     stereo = StereoConfig() if args.disparity_noise is None else StereoConfig(disparity_noise_px=args.disparity_noise)
     config = SynthConfig(
         tree=TreeConfig(mode=args.mode),
@@ -60,6 +64,7 @@ def run(args) -> int:
         view_size_px=args.view_size,
         random_views=args.random_views,
         shadows=not args.no_shadows,
+        release_form=args.release_form,
     )
 
     def report(tree_dir):

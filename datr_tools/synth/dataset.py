@@ -13,15 +13,23 @@ Layout of one tree, ``DIR/<tree_id>/``::
     frames/cloud_XXXX.ply     ZED-style cloud of the valid depth: metres, camera frame, RGB
     views/<set>/...           optional training view sets (same four files per view, no cloud)
 
+With ``release_form`` the capture view is also written in DATR's release form into
+``DIR/release/<tree_id>/`` (:mod:`datr_tools.synth.release`: masked RGBA, ZED cloud in
+millimetres), which ``datr run DIR/release/*`` reads like a real field frame.
+
 Frame 0000 is the capture view (robot abeam of the tree); 0001.. are the trajectory along
 the row. A tree folder appears only once complete (written under a hidden name, then renamed),
 so an interrupted run keeps the finished trees and a rerun skips them.
+
+Splits: ``train`` (trees of a run seed), ``val2`` (R2S-Val-2: 30 frozen trees made with the
+current data engine: field realism) and ``val`` (R2S-Val: the first frozen 30 trees, made with
+the first engine's configuration, :meth:`SynthConfig.v1`, so that older figures stay comparable).
 """
 
 from __future__ import annotations
 
 import shutil
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -35,6 +43,7 @@ from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.clouds import write_cloud
 from datr_tools.io.json_files import read_json_object
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
+from datr_tools.synth.release import RELEASE_FOLDER, ReleaseConfig, write_release_frame
 from datr_tools.synth.render import RenderResult, render
 from datr_tools.synth.scene import LABELS, OrchardScene, SceneConfig, build_orchard_scene, tree_only_scene
 from datr_tools.synth.stereo import StereoConfig, simulate_stereo
@@ -51,12 +60,13 @@ from datr_tools.synth.views import (
 
 ZED_CLOUD_COMMENT = "ZED-style cloud, camera frame (x right, y down, z forward)"
 
-SPLITS = ("train", "val")
+SPLITS = ("train", "val", "val2")
 VIEW_SETS = ("zero123pp", "random")
-# The frozen validation split (R2S-Val: 30 trees). Its tree seeds lie above every training
-# seed (training seeds are 32-bit), so no training run can draw a validation tree.
+# The frozen validation splits (30 trees each). Their tree seeds lie above every training seed
+# (training seeds are 32-bit), so no training run can draw a validation tree.
 VAL_TREES = 30
 VAL_SEED_BASE = 2**32
+VAL_SPLITS = {"val": ("r2s_val", VAL_SEED_BASE), "val2": ("r2s_val2", VAL_SEED_BASE + 1000)}
 
 
 @dataclass(frozen=True)
@@ -80,6 +90,10 @@ class SynthConfig:
         Views in the ``"random"`` set (the paper's LRM set: 32).
     shadows : bool
         Cast sun shadows on clear days.
+    release_form : bool
+        Also write the capture view in DATR's release form (``DIR/release/<tree_id>/``).
+    release : ReleaseConfig
+        How the release form's mask is made.
     """
 
     tree: TreeConfig = field(default_factory=TreeConfig)
@@ -93,6 +107,8 @@ class SynthConfig:
     view_fov_deg: float = 30.0
     random_views: int = 32
     shadows: bool = True
+    release_form: bool = False
+    release: ReleaseConfig = field(default_factory=ReleaseConfig)
 
     def __post_init__(self):
         if self.frames < 1:
@@ -106,22 +122,31 @@ class SynthConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def v1(self) -> "SynthConfig":
+        """This configuration with the first data engine's trees, camera and stereo model (the
+        frozen split ``val``); resolution, frames and outputs are kept."""
+        return replace(self, tree=TreeConfig.v1(mode=self.tree.mode),
+                       capture=CaptureConfig.v1(resolution_scale=self.capture.resolution_scale, portrait=self.capture.portrait),
+                       stereo=StereoConfig.v1(disparity_noise_px=self.stereo.disparity_noise_px))
+
 
 def tree_seeds(n_trees: int, seed: int, *, split: str = "train") -> list[tuple[str, int]]:
     """(tree_id, tree seed) of the trees of a run.
 
     ``train``: tree i of run seed S has the 32-bit seed drawn by ``SeedSequence([S, i])`` and
-    the id ``r2s_<S>_<i:04d>``. ``val``: the frozen split, tree i (0-29) has seed
-    ``2**32 + i`` and the id ``r2s_val_<i:02d>`` whatever the run seed.
+    the id ``r2s_<S>_<i:04d>``. ``val``: the first frozen split, tree i (0-29) has seed
+    ``2**32 + i`` and the id ``r2s_val_<i:02d>`` whatever the run seed; ``val2``: seed
+    ``2**32 + 1000 + i``, id ``r2s_val2_<i:02d>``.
     """
     if split not in SPLITS:
-        raise DatrInputError(f"split must be train or val, got {split!r}")
+        raise DatrInputError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
     if n_trees < 1:
         raise DatrInputError(f"number of trees must be at least 1, got {n_trees}")
-    if split == "val":
+    if split in VAL_SPLITS:
         if n_trees > VAL_TREES:
             raise DatrInputError(f"the validation split has {VAL_TREES} trees, asked for {n_trees}")
-        return [(f"r2s_val_{i:02d}", VAL_SEED_BASE + i) for i in range(n_trees)]
+        prefix, base = VAL_SPLITS[split]
+        return [(f"{prefix}_{i:02d}", base + i) for i in range(n_trees)]
     if seed < 0:
         raise DatrInputError(f"seed must be non-negative, got {seed}")
     return [(f"r2s_{seed}_{i:04d}", int(np.random.SeedSequence([seed, i]).generate_state(1)[0])) for i in range(n_trees)]
@@ -210,7 +235,7 @@ def render_capture(tree: SyntheticTree, scene: OrchardScene, cameras: list[Camer
     raycaster = scene.raycasting_scene()
     for index, camera in enumerate(cameras):
         view = render(scene, camera, raycaster=raycaster, shadows=config.shadows, sensor_seed=seed + index)
-        yield index, view, simulate_stereo(view.depth_m, camera, config.stereo, seed=seed + 1000 * index)
+        yield index, view, simulate_stereo(view.depth_m, camera, config.stereo, seed=seed + 1000 * index, labels=view.labels)
 
 
 def robot_cameras(tree: SyntheticTree, config: SynthConfig, *, seed: int) -> list[Camera]:
@@ -228,7 +253,9 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
     """
     out_dir = Path(out_dir)
     final = out_dir / tree_id
-    if (final / "manifest.json").exists() and not overwrite:
+    release = out_dir / RELEASE_FOLDER / tree_id
+    complete = (final / "manifest.json").exists() and (not config.release_form or (release / "point").is_dir())
+    if complete and not overwrite:
         return final
     partial = out_dir / f".{tree_id}.partial"
     shutil.rmtree(partial, ignore_errors=True)
@@ -250,6 +277,11 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
             "max_range_m": config.stereo.max_range_m,
         }
         write_view(frames, index, view, depth_m=stereo.depth_m, stereo=stereo_record, cloud_stride=config.cloud_stride)
+        if index == 0 and config.release_form:
+            release_partial = out_dir / RELEASE_FOLDER / f".{tree_id}.partial"
+            shutil.rmtree(release_partial, ignore_errors=True)
+            write_release_frame(release_partial, view.rgb, depth_to_png_units(stereo.depth_m, view.camera), view.labels,
+                                view.camera, seed=tree_seed, config=config.release)
     view_files = {}
     for kind in config.view_sets:
         views = render_view_set(tree, kind, seed=tree_seed, size_px=config.view_size_px, fov_deg=config.view_fov_deg,
@@ -264,6 +296,7 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
         "split": split,
         "mode": tree.mode,
         "source": tree.source,
+        "tree_features": tree.features(),
         "dropped_branches": tree.dropped_branches,
         "traits": tree.traits.summary(),
         "frames": len(cameras),
@@ -276,6 +309,12 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
         "config": config.to_dict(),
         "datr_tools_version": __version__,
     }
+    if config.release_form:
+        # the release folder first: a tree folder with its manifest is a finished tree
+        if release.exists():
+            shutil.rmtree(release)
+        release_partial.rename(release)
+        manifest["release"] = str(Path(RELEASE_FOLDER) / tree_id)
     write_json_atomic(partial / "manifest.json", manifest)
     if final.exists():
         shutil.rmtree(final)
@@ -287,6 +326,8 @@ def synthesize(out_dir: str | Path, n_trees: int, seed: int, config: SynthConfig
                split: str = "train", overwrite: bool = False, progress=None) -> list[Path]:
     """Write ``n_trees`` trees of a run (see :func:`tree_seeds`) and the run's ``config.json``."""
     trees = tree_seeds(n_trees, seed, split=split)
+    if split == "val":
+        config = config.v1()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "config.json", {"split": split, "seed": seed, "n_trees": n_trees, **config.to_dict()})

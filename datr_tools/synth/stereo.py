@@ -14,7 +14,21 @@ Model (each part switchable through :class:`StereoConfig`):
   the far background.
 - **Sky**: textureless sky has no disparity: invalid (0), except spurious blobs near the
   branches that get a wrong, nearby-looking depth (as ZED's fill-in does).
+- **Edge loss**: the outer ``edge_loss_px`` (full-sensor pixels, varied per region) of a
+  foreground edge have no depth where the disparity jumps by at least ``edge_jump_px`` across
+  the edge (the matching window straddles the edge and fails its checks); DATR's field frames
+  lose 1-3.5 px of each trunk edge.
+- **Flying pixels**: on thin structures (narrower than ``thin_width_px``), a share
+  ``flying_fraction`` of those edge pixels gets a depth between the edge's and the background's
+  instead (mixed matches), which puts points behind thin branches along the viewing rays.
+- **Strays**: patches of thin structures (``stray_fraction`` of their pixels) matched to the
+  background behind, pushed back by ``stray_push_m``; and, on a share ``foot_stray_probability``
+  of frames, patches at the feet of trunks (tree pixels near the ground) pushed back by
+  ``foot_push_m`` — the small clusters below and behind the trunk base of the field clouds.
 - **Range**: depth outside [``min_range_m``, ``max_range_m``] is invalid.
+
+Every effect draws its randomness from its own stream, so switching one off leaves the others
+as they were (``StereoConfig.v1()`` is the first model: noise, fattening and sky only).
 """
 
 from __future__ import annotations
@@ -46,16 +60,43 @@ class StereoConfig:
         Share of the sky near branches that gets spurious depth (the rest is invalid).
     sky_spurious_reach_px : float
         How far from a branch (full-sensor pixels) spurious sky depth reaches.
+    edge_loss_px : tuple of float
+        Range of the foreground edge band without depth (full-sensor pixels; (0, 0) disables it).
+    edge_jump_px : float
+        Disparity jump (full-sensor pixels) across an edge that makes its band lose depth.
+    flying_fraction : float
+        Share of the edge band given a depth between the edge's and the background's.
+    stray_fraction : float
+        Share of the pixels of thin structures (narrower than ``thin_width_px``) in stray patches.
+    thin_width_px : float
+        Structures narrower than this (full-sensor pixels) are thin.
+    stray_push_m : tuple of float
+        Range of the push back of a stray patch.
+    foot_stray_probability : float
+        Chance that a frame has stray patches at the feet of its trunks ...
+    foot_reach_px : float
+        ... on the tree pixels within this many full-sensor pixels of the ground ...
+    foot_push_m : tuple of float
+        ... pushed back by this much.
     min_range_m, max_range_m : float
         Valid depth range.
     """
 
-    disparity_noise_px: float = 0.20
+    disparity_noise_px: float = 0.10
     noise_correlation_px: float = 2.0
     fattening_px: float = 6.0
     fattening_depth_ratio: float = 1.3
     sky_spurious_fraction: float = 0.25
     sky_spurious_reach_px: float = 40.0
+    edge_loss_px: tuple[float, float] = (2.0, 4.0)
+    edge_jump_px: float = 2.0
+    flying_fraction: float = 0.15
+    stray_fraction: float = 0.025
+    thin_width_px: float = 14.0
+    stray_push_m: tuple[float, float] = (0.08, 0.35)
+    foot_stray_probability: float = 0.5
+    foot_reach_px: float = 30.0
+    foot_push_m: tuple[float, float] = (0.15, 0.40)
     min_range_m: float = 0.3
     max_range_m: float = 8.0
 
@@ -64,9 +105,22 @@ class StereoConfig:
             raise DatrInputError("StereoConfig: noise, fattening and spurious fraction must be non-negative (fraction <= 1)")
         if not 0 < self.min_range_m < self.max_range_m:
             raise DatrInputError("StereoConfig: need 0 < min_range_m < max_range_m")
+        for name in ("edge_loss_px", "stray_push_m", "foot_push_m"):
+            low, high = getattr(self, name)
+            if not 0 <= low <= high:
+                raise DatrInputError(f"StereoConfig.{name} must be (low, high) with 0 <= low <= high, got {(low, high)}")
+        for name in ("flying_fraction", "stray_fraction", "foot_stray_probability"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise DatrInputError(f"StereoConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def v1(cls, **changes) -> "StereoConfig":
+        """The first stereo model (frozen split ``val``): noise, edge fattening and sky only."""
+        return cls(**{"edge_loss_px": (0.0, 0.0), "flying_fraction": 0.0, "stray_fraction": 0.0,
+                      "foot_stray_probability": 0.0, **changes})
 
     def disparity_noise_for(self, camera: Camera) -> float:
         """sigma_d in pixels of ``camera``'s image (scaled from the full sensor by its width)."""
@@ -87,12 +141,21 @@ class StereoDepth:
         Sky pixels given a spurious depth.
     sigma_d_px : float
         Disparity noise used, in pixels of this image.
+    edge_lost : ndarray of bool, shape (H, W)
+        Foreground edge pixels left without depth.
+    flying : ndarray of bool, shape (H, W)
+        Edge pixels given a depth between the edge's and the background's.
+    stray : ndarray of bool, shape (H, W)
+        Pixels of stray patches (thin structures and trunk feet) pushed back.
     """
 
     depth_m: np.ndarray
     fattened: np.ndarray
     spurious: np.ndarray
     sigma_d_px: float
+    edge_lost: np.ndarray
+    flying: np.ndarray
+    stray: np.ndarray
 
 
 def _scale_of(camera: Camera) -> float:
@@ -125,7 +188,54 @@ def _blobs(rng: np.random.Generator, shape, size_px: float, fraction: float) -> 
     return field > np.quantile(field, 1 - fraction)
 
 
-def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = StereoConfig(), *, seed: int) -> StereoDepth:
+def _disc(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def _edge_band(near: np.ndarray, hit: np.ndarray, reach_px: tuple[float, float], jump: float,
+               rng: np.random.Generator, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Foreground pixels within a reach (varied by region over ``reach_px``) of a pixel whose
+    inverse depth is at least ``jump`` (1/m) smaller (or sky), and the farthest depth there."""
+    radii = sorted({max(1, int(round(r))) for r in np.linspace(*reach_px, 3)})
+    far = np.where(hit, near, np.float32(1e6)).astype(np.float32)
+    region = _correlated_normal(rng, near.shape, 30 * scale)
+    levels = np.digitize(region, np.quantile(region, np.linspace(0, 1, len(radii) + 1)[1:-1]))
+    band = np.zeros(near.shape, bool)
+    farthest = np.zeros(near.shape, np.float32)
+    with np.errstate(divide="ignore"):
+        inverse = np.where(hit, 1.0 / near, 0.0).astype(np.float32)
+    for level, radius in enumerate(radii):
+        grown = cv2.dilate(far, _disc(radius))
+        here = (levels == level) & hit & (cv2.erode(inverse, _disc(radius)) <= inverse - jump)
+        band |= here
+        farthest[here] = grown[here]
+    return band, farthest
+
+
+def _thin(hit: np.ndarray, width_px: float) -> np.ndarray:
+    """Pixels of structures narrower than ``width_px`` (no pixel within reach lies deeper inside)."""
+    from scipy.ndimage import distance_transform_edt
+
+    half = width_px / 2
+    half_width = distance_transform_edt(hit).astype(np.float32)
+    return hit & (cv2.dilate(half_width, _disc(max(1, int(round(half))))) <= half)
+
+
+def _stray_patches(mask: np.ndarray, fraction: float, push_m: tuple[float, float], size_px: float,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Smooth patches covering ``fraction`` of ``mask`` and each pixel's push back (metres)."""
+    if fraction <= 0 or not mask.any():
+        return np.zeros(mask.shape, bool), np.zeros(mask.shape, np.float32)
+    field = _correlated_normal(rng, mask.shape, max(size_px, 1.0))
+    patches = mask & (field > np.quantile(field[mask], 1 - fraction))
+    # one push per patch, nearly constant within it: a patch is one wrong match
+    level = 0.5 + 0.5 * np.tanh(_correlated_normal(rng, mask.shape, max(4 * size_px, 1.0)))
+    push = (push_m[0] + (push_m[1] - push_m[0]) * level).astype(np.float32)
+    return patches, push
+
+
+def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = StereoConfig(), *, seed: int,
+                    labels: np.ndarray | None = None) -> StereoDepth:
     """ZED-like depth from an exact depth image.
 
     Parameters
@@ -136,7 +246,10 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
         Gives f (``fx``), the baseline and the resolution scale.
     config : StereoConfig
     seed : int
-        Seed of the noise, fattening regions and sky blobs.
+        Seed of the noise, fattening regions, sky blobs, edge bands and stray patches.
+    labels : ndarray, shape (H, W), uint8, optional
+        The scene's labels (:data:`datr_tools.synth.scene.LABELS`): where trunks meet the
+        ground, for the stray patches at trunk feet (none without labels).
 
     Returns
     -------
@@ -149,6 +262,16 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
     scale = _scale_of(camera)
     hit = np.isfinite(depth_m) & (depth_m > 0)
     near = np.where(hit, depth_m, np.float32(np.inf))
+    edge_lost = flying = stray = np.zeros(depth_m.shape, bool)
+    realism = np.random.default_rng([int(seed), 7])
+    with_edges = config.edge_loss_px[1] * scale >= 0.5
+    if with_edges:
+        # a disparity jump of j sensor pixels is a jump of j / (f B) in inverse depth (f at any scale: j scales with it)
+        jump = config.edge_jump_px * scale / (camera.fx * camera.baseline_m)
+        band, farthest = _edge_band(near, hit, (config.edge_loss_px[0] * scale, config.edge_loss_px[1] * scale),
+                                    jump, realism, scale)
+        flying = band & _thin(hit, config.thin_width_px * scale) & (realism.random(depth_m.shape) < config.flying_fraction)
+        edge_lost = band & ~flying
 
     fattened = np.zeros(depth_m.shape, bool)
     out = near.copy()
@@ -176,6 +299,28 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
         push = 1.0 + 0.5 * np.abs(_correlated_normal(rng, depth_m.shape, 15 * scale))
         out[spurious] = depth_m[rows[spurious], cols[spurious]] * push[spurious]
 
+    if with_edges:
+        # a mixed match lands between the edge and what lies behind it (at most 0.6 m behind)
+        front = near[flying]
+        behind = np.minimum(farthest[flying], front + np.float32(0.6))
+        out[flying] = front + realism.uniform(0.15, 0.85, int(flying.sum())).astype(np.float32) * (behind - front)
+        out[edge_lost] = np.inf
+    strays = np.random.default_rng([int(seed), 11])
+    if config.stray_fraction > 0 and hit.any():
+        stray, push = _stray_patches(_thin(hit, config.thin_width_px * scale) & np.isfinite(out), config.stray_fraction,
+                                     config.stray_push_m, 6 * scale, strays)
+        out[stray] += push[stray]
+    if labels is not None and config.foot_stray_probability > 0 and strays.random() < config.foot_stray_probability:
+        from scipy.ndimage import distance_transform_edt
+
+        from datr_tools.synth.scene import LABELS
+
+        trees = np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"]])
+        feet = trees & np.isfinite(out) & (distance_transform_edt(labels != LABELS["ground"]) <= config.foot_reach_px * scale)
+        foot_stray, push = _stray_patches(feet, 0.3, config.foot_push_m, 8 * scale, strays)
+        out[foot_stray] += push[foot_stray]
+        stray = stray | foot_stray
+
     valid = np.isfinite(out)
     sigma_d = config.disparity_noise_for(camera)
     if sigma_d > 0:
@@ -190,4 +335,7 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
         fattened=fattened & valid,
         spurious=spurious & valid,
         sigma_d_px=float(sigma_d),
+        edge_lost=edge_lost,
+        flying=flying & valid,
+        stray=stray & valid,
     )

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera, zed_x_mini_4mm
+from datr_tools.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
 from datr_tools.errors import DatrInputError
 
 MPH = 0.44704  # m/s
@@ -31,8 +31,12 @@ class CaptureConfig:
         Image size relative to the 1920x1200 sensor (0.5: 600x960 portrait).
     portrait : bool
         Portrait frames as in DATR's field data.
+    intrinsics : {"release", "nominal"}
+        ``"release"``: the projection of DATR's released portrait frames
+        (:func:`~datr_tools.camera.zed_x_mini_release`: f = 1262.28 px, principal point off
+        centre); ``"nominal"``: the nominal ZED X Mini 4 mm camera (f = 1333.3 px, centred).
     distance_range_m : tuple of float
-        Camera distance from the row line (the issue's 1.5-2.5 m).
+        Camera distance from the row line (DATR's field frames: trunks 1.36-1.49 m away).
     height_range_m : tuple of float
         Camera height above the ground.
     base_row_fraction_range : tuple of float
@@ -55,9 +59,10 @@ class CaptureConfig:
 
     resolution_scale: float = 0.5
     portrait: bool = True
-    distance_range_m: tuple[float, float] = (1.5, 2.5)
+    intrinsics: str = "release"
+    distance_range_m: tuple[float, float] = (1.3, 1.6)
     height_range_m: tuple[float, float] = (0.9, 1.4)
-    base_row_fraction_range: tuple[float, float] = (0.86, 0.95)
+    base_row_fraction_range: tuple[float, float] = (0.84, 0.90)
     yaw_jitter_deg: float = 2.0
     roll_jitter_deg: float = 1.0
     speed_mph: float = 2.0
@@ -67,6 +72,10 @@ class CaptureConfig:
     def __post_init__(self):
         if not 0 < self.resolution_scale <= 2:
             raise DatrInputError(f"resolution scale must be in (0, 2], got {self.resolution_scale}")
+        if self.intrinsics not in ("release", "nominal"):
+            raise DatrInputError(f"capture intrinsics must be 'release' or 'nominal', got {self.intrinsics!r}")
+        if self.intrinsics == "release" and not self.portrait:
+            raise DatrInputError("the release intrinsics are those of portrait frames")
         if self.trajectory_stride < 1:
             raise DatrInputError(f"trajectory stride must be at least 1 frame, got {self.trajectory_stride}")
 
@@ -82,6 +91,12 @@ class CaptureConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def v1(cls, **changes) -> "CaptureConfig":
+        """The capture of the first data engine (frozen split ``val``): nominal intrinsics,
+        1.5-2.5 m from the row, trunk bases 5-14 % of the image height above the bottom."""
+        return cls(**{"intrinsics": "nominal", "distance_range_m": (1.5, 2.5), "base_row_fraction_range": (0.86, 0.95), **changes})
 
 
 def look_at(eye, target, *, up=(0.0, 0.0, 1.0), roll_deg: float = 0.0) -> np.ndarray:
@@ -105,7 +120,10 @@ def look_at(eye, target, *, up=(0.0, 0.0, 1.0), roll_deg: float = 0.0) -> np.nda
 def capture_camera(config: CaptureConfig = CaptureConfig(), *, seed: int) -> Camera:
     """The capture view: the robot abeam of the target tree, looking across the row (+y)."""
     rng = np.random.default_rng([int(seed), 3])
-    camera = zed_x_mini_4mm(portrait=config.portrait, resolution_scale=config.resolution_scale)
+    if config.intrinsics == "release":
+        camera = zed_x_mini_release(resolution_scale=config.resolution_scale)
+    else:
+        camera = zed_x_mini_4mm(portrait=config.portrait, resolution_scale=config.resolution_scale)
     distance = rng.uniform(*config.distance_range_m)
     height = rng.uniform(*config.height_range_m)
     base_row = rng.uniform(*config.base_row_fraction_range) * camera.height

@@ -81,7 +81,7 @@ def synthetic_view(tree_seed: int, *, gt_surface_points: int = GT_SURFACE_POINTS
     scene = build_orchard_scene(tree, config.scene, seed=tree_seed)
     camera = capture_camera(config.capture, seed=tree_seed)
     rendered = render(scene, camera, shadows=config.shadows, sensor_seed=tree_seed)
-    stereo = simulate_stereo(rendered.depth_m, camera, config.stereo, seed=tree_seed)
+    stereo = simulate_stereo(rendered.depth_m, camera, config.stereo, seed=tree_seed, labels=rendered.labels)
     mask = rendered.labels == LABELS["target_tree"]
     depth = np.where(mask, stereo.depth_m, 0).astype(np.float32)
     mask &= depth > 0
