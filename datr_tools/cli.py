@@ -35,9 +35,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Options whose values may start with "-" (an axis such as -y): argparse would read "--up -y" as
+# two options, so such a value is joined to its option before parsing ("--up=-y").
+NEGATIVE_VALUE_OPTIONS = ("--up", "--reference-up")
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``argv`` with ``OPTION -VALUE`` written ``OPTION=-VALUE`` for the options of ``NEGATIVE_VALUE_OPTIONS``."""
+    joined, k = [], 0
+    while k < len(argv):
+        if argv[k] in NEGATIVE_VALUE_OPTIONS and k + 1 < len(argv) and argv[k + 1].startswith("-") and not argv[k + 1].startswith("--"):
+            joined.append(f"{argv[k]}={argv[k + 1]}")
+            k += 2
+        else:
+            joined.append(argv[k])
+            k += 1
+    return joined
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     if not hasattr(args, "handler"):
         parser.print_help()
         return 2

@@ -30,13 +30,15 @@ from datr_tools.recon import Reconstruction, TreeCapture, capture_sources, get_m
 from datr_tools.recon.base import config_as_dict
 from datr_tools.skeleton.preprocess import PreprocessConfig
 from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
+from datr_tools.traits.view import CameraView
 
 DEFAULT_METHOD = "mm-recon"
 
 
 def _default_extraction() -> ExtractionConfig:
-    # The tree frame from masking is already z up (ground plane): declare it, do not re-detect.
-    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z"))
+    # The tree frame from masking is already z up (ground plane, camera pose or trunk axis):
+    # declare it, do not re-detect or turn it.
+    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False))
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,9 @@ class TreeResult:
     scale_factor : float
         s applied to the reconstruction (1 for metric methods).
     scale_source : str
-        Where the scale came from (``"metric sensor"`` or the scale retrieval's description).
+        Where the metres came from: ``"metric sensor"`` (``zed-single``, ``zed-planar``), the
+        metric capture of ``mm-recon`` (:data:`METRIC_SOURCES`), or the scale retrieval with its
+        factor and heights.
     extraction : ExtractionResult or None
         Traits, skeleton and trunk fit; None when trait extraction failed.
     status : str
@@ -126,12 +130,36 @@ class TreeResult:
         return transform_points(tree_to_world, self.points_tree_m)
 
 
+METRIC_SOURCES = {"mm-recon": "metric capture (mm-recon: observed points kept as measured, generated points in the camera's metres)"}
+"""Where the metres of a metric method come from, by method; any other metric method is a ``"metric sensor"``."""
+
+
+def capture_view(masked: MaskedCapture) -> CameraView:
+    """What the capture camera saw (mask, depth, camera) for trait extraction in the tree frame."""
+    return CameraView(masked.mask, masked.camera, masked.capture.depth_m, masked.camera_to_tree)
+
+
 def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture) -> tuple[float, str]:
-    """s = H_ZED / H_rec against the masked ZED cloud, both in the tree frame (z up)."""
+    """Scale retrieval s = H_ZED / H_rec against the masked ZED cloud, both in the tree frame (z up).
+
+    Parameters
+    ----------
+    points_tree_m : ndarray, shape (N, 3)
+        The reconstruction in the tree frame, in its own (not metric) unit.
+    masked : MaskedCapture
+        Its ``points_tree_m`` (metres) gives H_ZED.
+
+    Returns
+    -------
+    scale : float
+        s, to multiply ``points_tree_m`` by (about the tree frame's origin, the trunk base).
+    source : str
+        s and the two heights it came from.
+    """
     from datr_tools.scale import ScaleConfig, retrieve_scale
 
     result = retrieve_scale(points_tree_m, masked.points_tree_m, config=ScaleConfig(reference_up_axis="+z", reconstruction_up_axis="+z"))
-    return float(result.scale), result.source
+    return float(result.scale), f"scale retrieval (s = H_ZED / H_rec = {result.scale:.4g}; {result.source})"
 
 
 class StageError(RuntimeError):
@@ -155,7 +183,12 @@ def _open_one(capture: TreeCapture | str | Path) -> TreeCapture:
 def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False) -> TreeResult:
     """Masking, reconstruction and scale retrieval of one tree (no traits: ``extraction`` is None).
 
-    Parameters are those of :func:`run_tree`; a failed scale retrieval is reported in ``status``.
+    Parameters are those of :func:`run_tree`. The reconstruction is moved to the tree frame; a
+    method that is not metric (``Reconstruction.metric`` False, e.g. ``rgb-only``) is scaled
+    there once by s = H_ZED / H_rec (:func:`_scale_to_zed`), the only scale retrieval of the
+    pipeline; a metric one (``zed-single``, ``zed-planar``, ``mm-recon``) keeps its metres
+    (``scale_factor`` 1, ``scale_source`` saying where they came from). A failed scale retrieval
+    is reported in ``status``.
     """
     capture = _open_one(capture)
     seconds = {}
@@ -176,12 +209,12 @@ def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig =
     mesh = None
     if recon.has_mesh:
         mesh = (transform_points(masked.camera_to_tree, recon.mesh_vertices_m), recon.mesh_faces)
-    scale, scale_source, status = 1.0, "metric sensor", "ok"
-    if not recon.metric:
+    scale, scale_source, status = 1.0, METRIC_SOURCES.get(recon.method, "metric sensor"), "ok"
+    if not recon.metric:  # the one place where a reconstruction is rescaled
         try:
             scale, scale_source = _scale_to_zed(points, masked)
         except Exception as error:
-            status = f"failed: scale: {error}"
+            scale_source, status = "scale retrieval failed (not metric)", f"failed: scale: {error}"
         points = points * scale
         mesh = None if mesh is None else (mesh[0] * scale, mesh[1])
     seconds["scale"] = time.perf_counter() - clock
@@ -219,7 +252,7 @@ def run_tree(capture: TreeCapture | str | Path, config: PipelineConfig = Pipelin
     clock = time.perf_counter()
     extraction, status = None, "ok"
     try:
-        extraction = extract_traits(result.points_tree_m, config=config.traits, debug=debug)
+        extraction = extract_traits(result.points_tree_m, config=config.traits, view=capture_view(result.masked), debug=debug)
     except Exception as error:
         status = f"failed: traits: {error}"
     traits_seconds = time.perf_counter() - clock

@@ -1,21 +1,25 @@
 """The ground-aligned tree frame of a partial cloud: z up, trunk base at the origin.
 
-Axes: z is the ground plane's upward normal (the camera's expected up when no ground was
-found); x is the camera's x axis (right, along the row) projected onto the ground; y = z × x
-points away from the camera. The origin is the trunk base: on the ground plane, below the
-trunk's axis. The trunk's axis is estimated from the lowest ``trunk_slice_m`` of tree points:
-sideways, the median of their x; in depth, the median of their y pushed back by half the
+Axes: z is the ground plane's upward normal; without a ground plane, world up through the
+camera pose when the frame has one, else the axis of the trunk
+(:func:`~datr_tools.skeleton.trunk_axis.trunk_axis`, started from the camera's -y: a frame of
+DATR's release has neither ground nor pose). x is the camera's x axis (right, along the row)
+projected across z; y = z × x points away from the camera. The origin is the trunk base: on the
+ground plane, or without one at the foot of the tree's main structure (strays below it ignored),
+below the trunk's axis. The trunk's axis is estimated from the lowest ``trunk_slice_m`` of tree
+points: sideways, the median of their x; in depth, the median of their y pushed back by half the
 slice's width, because the camera sees only the trunk's front surface.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from datr_tools.camera import Camera, transform_points
 from datr_tools.mask.ground import expected_up
+from datr_tools.skeleton.trunk_axis import TrunkAxisConfig, trunk_axis, trunk_foot
 
 
 @dataclass(frozen=True)
@@ -28,10 +32,13 @@ class TreeFrameConfig:
         Height of the slice above the lowest tree point that locates the trunk.
     max_trunk_radius_m : float
         Upper bound on the trunk radius estimated from the slice width.
+    trunk : TrunkAxisConfig
+        The trunk's foot and axis (used without a ground plane).
     """
 
     trunk_slice_m: float = 0.3
     max_trunk_radius_m: float = 0.08
+    trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
 
 
 def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_plane: np.ndarray | None, *,
@@ -62,6 +69,14 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
         up, up_source = expected_up(camera)
         offset = None
     up = up / np.linalg.norm(up)
+    if len(points) >= 10:
+        foot, above = trunk_foot(points, up, config.trunk)
+        if offset is None and np.allclose(camera.pose, np.eye(4)):
+            axis = trunk_axis(points[above], up, foot, config.trunk)
+            if axis is not None:
+                up, up_source = axis, "trunk axis (no ground plane, no camera pose)"
+                foot, above = trunk_foot(points, up, config.trunk)
+        points = points[above]
     x_axis = np.array([1.0, 0.0, 0.0]) - up[0] * up
     x_axis /= np.linalg.norm(x_axis)
     y_axis = np.cross(up, x_axis)

@@ -320,12 +320,13 @@ def _reattach_to_trunk(chains: list[dict], centres, radii, direction, bridged, m
 
 
 def _drop_trunk_fragments(chains: list[dict], centres, radii, bridged, margin_m: float) -> list[dict]:
-    """Remove side chains reached across a gap that lie along the trunk: pieces of a trunk hidden
-    in part (behind a branch), not branches. Their own side chains hang from the trunk instead."""
+    """Remove side chains of the trunk that lie along it: pieces of a trunk hidden in part
+    (behind a branch, reached across a gap) or split in two by a knot or a gap in the depth, not
+    branches. Their own side chains hang from the trunk instead."""
     trunk = np.array(chains[0]["pieces"])
     dropped = set()
     for index, chain in enumerate(chains[1:], start=1):
-        if chain["parent"] != 0 or not bridged[chain["pieces"][0]]:
+        if chain["parent"] != 0:
             continue
         distance = np.linalg.norm(centres[chain["pieces"]][:, None, :] - centres[trunk][None, :, :], axis=2)
         nearest = np.argmin(distance, axis=1)

@@ -10,12 +10,22 @@ Steps, in order (each one is a field of :class:`PreprocessConfig`):
 4. the up axis (``up_axis``), by this stated rule unless declared (``"+z"``, ``"-y"``...):
    the normal of a RANSAC ground plane when one is found at an end of the tree; else, when the
    principal axis lies within ``snap_to_file_axis_deg`` of the input's z axis, +z (z-up input:
-   scanners, LAS files, world frames); else the input axis nearest the principal axis (or the
-   principal axis itself when none is that near), pointing so that the thicker end — the
-   trunk base, not the leader's top — is down;
+   scanners, LAS files, world frames); else, when it lies that near the input's y axis and
+   the cloud lies in front of the origin (a camera-frame cloud: OpenCV's y points down), -y;
+   else the input axis nearest the principal axis (or the principal axis itself when none is
+   that near), pointing so that the thicker end — the trunk base, not the leader's top — is
+   down;
 5. ground removal: points within ``ground_distance_mm`` of the plane or below it;
-6. translation: the lowest remaining point is at z = 0 and the centre of the lowest
-   ``base_slice_cm`` of points at x = y = 0.
+6. the trunk's foot (:func:`~datr_tools.skeleton.trunk_axis.trunk_foot`): the lowest point of
+   the main structure (clusters holding at least ``trunk.min_fraction`` of the points); points
+   below it are strays and go. Unless the up axis came from a ground plane, it is then refined
+   to the trunk's own axis (``refine_up_to_trunk``), so that a declared axis and the one found
+   give the same tree frame, and heights run along the trunk;
+7. translation: the foot is at z = 0 and the centre of the lowest ``base_slice_cm`` of points
+   at x = y = 0.
+
+Trait extraction checks the result once more on the skeleton: a trunk thicker at its top than
+at its base is a tree upside down (:func:`datr_tools.traits.extract.extract_traits`).
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ import numpy as np
 from datr_tools.errors import DatrInputError
 from datr_tools.io.clouds import check_cloud
 from datr_tools.skeleton.neighbours import components, gap_links, knn_graph
+from datr_tools.skeleton.trunk_axis import TrunkAxisConfig, trunk_axis, trunk_foot
 
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 UP_AXIS_CHOICES = ("auto", "ground", "pca", *AXES)
@@ -64,6 +75,10 @@ class PreprocessConfig:
         Clusters farther than this from the tree are dropped.
     base_slice_cm : float
         Height of the bottom slice whose centre becomes x = y = 0.
+    refine_up_to_trunk : bool
+        Turn the up axis (declared or found, not a ground plane's) to the trunk's axis.
+    trunk : TrunkAxisConfig
+        The trunk's foot and axis.
     seed : int
         Seed of the RANSAC ground search.
     """
@@ -80,6 +95,8 @@ class PreprocessConfig:
     cluster_gap_cm: float = 3.0
     max_gap_cm: float = 30.0
     base_slice_cm: float = 3.0
+    refine_up_to_trunk: bool = True
+    trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
     seed: int = 0
 
     def __post_init__(self):
@@ -102,7 +119,8 @@ class PreprocessResult:
     ground_plane : ndarray, shape (4,), or None
         The ground plane ``a x + b y + c z + d = 0`` in the input frame, unit normal pointing up.
     counts : dict
-        Points left after each step (``input``, ``voxel``, ``outliers``, ``ground``, ``clusters``).
+        Points left after each step (``input``, ``voxel``, ``outliers``, ``clusters``, ``ground``,
+        ``foot``: strays below the trunk's foot dropped).
     """
 
     points_m: np.ndarray
@@ -213,11 +231,20 @@ def find_up_axis(points: np.ndarray, config: PreprocessConfig = PreprocessConfig
     if angle <= config.snap_to_file_axis_deg:
         if config.up_axis == "auto" and nearest == 2:
             return np.array([0.0, 0.0, 1.0]), None, f"input axis +z (principal axis {angle:.1f} deg from z; z-up input)"
+        if config.up_axis == "auto" and nearest == 1 and _in_front_of_a_camera(points):
+            return np.array([0.0, -1.0, 0.0]), None, f"input axis -y (principal axis {angle:.1f} deg from y; a camera-frame cloud, y down)"
         axis = np.eye(3)[nearest]
         axis = _thick_end_down(points, axis, config.end_slab_cm / 100)
         name = ("+" if axis[nearest] > 0 else "-") + "xyz"[nearest]
         return axis, None, f"input axis {name} (principal axis {angle:.1f} deg from it; thicker end down)"
     return _thick_end_down(points, axis, config.end_slab_cm / 100), None, "principal axis (thicker end down)"
+
+
+def _in_front_of_a_camera(points: np.ndarray) -> bool:
+    """True for a cloud seen by a camera at the origin looking along +z (OpenCV camera frame)."""
+    z = points[:, 2]
+    return bool(np.mean(z > 0) >= 0.99 and np.median(z) > 0.3
+                and np.percentile(np.abs(points[:, :2]) / np.maximum(z, 1e-9)[:, None], 99) < 2.0)
 
 
 def _connected_to_largest(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
@@ -228,7 +255,8 @@ def _connected_to_largest(points: np.ndarray, config: PreprocessConfig) -> np.nd
     return check_cloud(points[np.isin(labels, linked)])
 
 
-def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = PreprocessConfig()) -> PreprocessResult:
+def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = PreprocessConfig(),
+                     up: np.ndarray | None = None, up_source: str = "given") -> PreprocessResult:
     """Clean a tree cloud and move it to the tree frame (metres, z up, trunk base at the origin).
 
     Parameters
@@ -237,6 +265,9 @@ def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = Preproc
         The tree's points in metres, in any frame (camera, world, scanner). Not modified.
     config : PreprocessConfig
         See the module docstring.
+    up : ndarray, shape (3,), optional
+        An up direction in the input frame to use instead of ``config.up_axis`` (refined to the
+        trunk's axis like a declared one); ``up_source`` says where it came from.
 
     Returns
     -------
@@ -259,12 +290,33 @@ def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = Preproc
 
     points = _connected_to_largest(points, config)
     counts["clusters"] = len(points)
-    up, plane, up_source = find_up_axis(points, config)
+    if up is None:
+        up, plane, up_source = find_up_axis(points, config)
+    else:
+        up, plane = np.asarray(up, dtype=np.float64) / np.linalg.norm(up), None
     if plane is not None:
         points = points[points @ plane[:3] + plane[3] > config.ground_distance_mm / 1000]
         check_cloud(points)
         points = _connected_to_largest(points, config)
     counts["ground"] = len(points)
+    foot, above = trunk_foot(points, up, config.trunk)
+    if config.refine_up_to_trunk and plane is None:
+        first = up
+        # twice: slabs across a first guess far from the trunk's axis cut it obliquely
+        for _ in range(2):
+            axis = trunk_axis(points[above], up, foot, config.trunk)
+            if axis is None:
+                break
+            up = axis
+            foot, above = trunk_foot(points, up, config.trunk)
+        turn = float(np.degrees(np.arccos(np.clip(up @ first, -1, 1))))
+        if turn > config.trunk.max_refine_deg:  # wandered off (from a crown, not a trunk): keep the first guess
+            up, turn = first, 0.0
+            foot, above = trunk_foot(points, up, config.trunk)
+        if turn > 0:
+            up_source = f"{up_source}; refined to the trunk axis ({turn:.1f} deg)"
+    points = check_cloud(points[above])
+    counts["foot"] = len(points)
     rotation = rotation_to_z(up)
     rotated = points @ rotation.T
 

@@ -22,7 +22,11 @@ def register(subparsers) -> None:
     parser.add_argument("--units", choices=("mm", "cm", "m"), help="units of the inputs when the files do not state them")
     parser.add_argument("--tree-id", help="tree_id of the single INPUT (default: the file stem)")
     parser.add_argument("--date", default="", help="capture date (ISO); default: today")
-    parser.add_argument("--up", default="auto", choices=UP_AXIS_CHOICES, help="up axis of the inputs (-y for camera-frame clouds)")
+    parser.add_argument("--up", default="auto", choices=UP_AXIS_CHOICES,
+                        help="up axis of the inputs (-y for camera-frame clouds); checked against the trunk, refined to its axis")
+    parser.add_argument("--mask", metavar="RGBA",
+                        help="the frame's tree mask (an RGBA image with the mask in alpha, or a mask PNG) for a single INPUT "
+                             "that is a ZED cloud; default: color/<stem>.png beside point/<stem>.ply (DATR's release layout)")
     parser.add_argument("--config", help="an ExtractionConfig JSON (as saved in the run sheet) to use instead of the defaults")
     parser.add_argument("--export", metavar="DIR", help="also write each tree's digital twin (QSM mesh, skeleton JSON/PLY) to DIR/<tree_id>/")
     parser.set_defaults(handler=run)
@@ -37,6 +41,27 @@ def _tree_ids(paths, tree_id):
         return [tree_id]
     stems = [p.stem for p in paths]
     return [f"{p.parent.name}_{p.stem}" if stems.count(p.stem) > 1 else p.stem for p in paths]
+
+
+def single_view_of(points_m, path, mask_path=None):
+    """The camera view of a cloud that is a ZED depth map back-projected (else None): with the
+    frame's mask from ``mask_path``, or from DATR's release layout (``color/<stem>.png`` beside
+    ``point/<stem>.ply``), or rebuilt from the points."""
+    from datr_tools.errors import DatrInputError
+    from datr_tools.io.frames import read_rgb
+    from datr_tools.traits.view import view_from_cloud
+
+    if mask_path is None and path.parent.name == "point":
+        sibling = path.parent.parent / "color" / f"{path.stem}.png"
+        mask_path = sibling if sibling.is_file() else None
+    mask = None
+    if mask_path is not None:
+        rgb, alpha = read_rgb(mask_path)
+        mask = alpha if alpha is not None else rgb.max(axis=2) > 127
+    view = view_from_cloud(points_m, mask=mask)
+    if view is None and mask_path is not None and view_from_cloud(points_m) is not None:
+        raise DatrInputError(f"the cloud does not project onto the mask of {mask_path}", path)
+    return view
 
 
 def run(args) -> int:
@@ -56,11 +81,14 @@ def run(args) -> int:
         config = ExtractionConfig.from_dict(read_json_object(args.config, what="configuration"))
     config = dataclasses.replace(config, preprocess=dataclasses.replace(config.preprocess, up_axis=args.up))
     paths = [Path(p) for p in args.inputs]
+    if args.mask and len(paths) != 1:
+        raise DatrInputError("--mask belongs to one cloud: give a single INPUT")
     failed = 0
     for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id)):
         try:
             cloud = read_cloud(path, units=args.units)
-            result = extract_traits(cloud.points_m, config=config)
+            view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
+            result = extract_traits(cloud.points_m, config=config, view=view)
         except DatrInputError as error:
             print(f"datr traits: {tree_id}: {error if error.path else f'{path}: {error}'}", file=sys.stderr)
             failed += 1

@@ -16,11 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from datr_tools.errors import DatrInputError
-from datr_tools.skeleton.graph import TreeSkeleton
+from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 from datr_tools.skeleton.levelsets import SkeletonConfig, skeletonize
 from datr_tools.skeleton.preprocess import PreprocessConfig, preprocess_cloud
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
 from datr_tools.traits.trunk import TrunkFit, TrunkFitConfig, fit_trunk_section
+from datr_tools.traits.view import CameraView, strays_behind
 
 METHOD = "geodesic level-set skeleton + RANSAC trunk circle"
 
@@ -49,10 +50,9 @@ class ExtractionConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "ExtractionConfig":
         """The configuration saved by :meth:`to_dict` (missing fields take their defaults)."""
-        parts = {"preprocess": PreprocessConfig, "skeleton": SkeletonConfig, "trunk": TrunkFitConfig, "traits": TraitConfig}
         try:
-            return cls(**{name: kind(**data.get(name, {})) for name, kind in parts.items()})
-        except TypeError as error:
+            return _dataclass_from_dict(cls, data)
+        except (TypeError, AttributeError) as error:
             raise DatrInputError(f"bad extraction configuration ({error})") from None
 
     def with_values(self, **values) -> "ExtractionConfig":
@@ -64,6 +64,17 @@ class ExtractionConfig:
                 raise DatrInputError(f"unknown extraction option {name!r}")
             config = dataclasses.replace(config, **{part: dataclasses.replace(getattr(config, part), **{key: value})})
         return config
+
+
+def _dataclass_from_dict(kind: type, data: dict):
+    """``kind(**data)`` with the fields that are dataclasses built from their own dicts."""
+    defaults = kind()
+    values = {}
+    for name, value in dict(data).items():
+        default = getattr(defaults, name)
+        values[name] = _dataclass_from_dict(type(default), value) if dataclasses.is_dataclass(default) else (
+            tuple(value) if isinstance(default, tuple) else value)
+    return kind(**values)
 
 
 @dataclass(frozen=True)
@@ -102,7 +113,8 @@ class ExtractionResult:
     debug: dict | None = None
 
 
-def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = ExtractionConfig(), debug: bool = False) -> ExtractionResult:
+def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = ExtractionConfig(), view: CameraView | None = None,
+                   debug: bool = False) -> ExtractionResult:
     """Extract tree traits from a point cloud of one tree.
 
     Parameters
@@ -112,6 +124,12 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
         ``config.preprocess.up_axis`` says). Not modified.
     config : ExtractionConfig
         Thresholds of every step.
+    view : CameraView, optional
+        What the camera saw of a single-view capture (mask, depth, camera), with
+        ``camera_to_points`` mapping its camera frame to the frame of ``points_m``: strays
+        behind the tree along the camera's rays are dropped first
+        (:func:`~datr_tools.traits.view.strays_behind`) and the trunk is measured on its
+        silhouette.
     debug : bool
         Keep the per-point skeleton assignment and geodesic distances.
 
@@ -120,11 +138,23 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
     ExtractionResult
     """
     points = np.asarray(points_m, dtype=np.float64)
+    if view is not None:
+        points = points[~strays_behind(points, view)]
     prepared = preprocess_cloud(points, config=config.preprocess)
     fitted = skeletonize(prepared.points_m, config=config.skeleton)
+    upside_down, evidence = _thick_at_the_top(fitted.skeleton)
+    if upside_down:
+        if config.preprocess.up_axis not in ("auto", "pca"):
+            raise DatrInputError(f"the declared up axis {config.preprocess.up_axis} stands the tree on its head ({evidence}); "
+                                 "declare the opposite axis, or let the up axis be found (auto)")
+        down = prepared.transform[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+        prepared = preprocess_cloud(points, config=config.preprocess, up=down,
+                                    up_source=f"the opposite of {prepared.up_source} ({evidence})")
+        fitted = skeletonize(prepared.points_m, config=config.skeleton)
     skeleton = fitted.skeleton
     height_m = config.traits.trunk_diameter_height_cm / 100
-    trunk = fit_trunk_section(prepared.to_tree_frame(points), skeleton, height_m=height_m, config=config.trunk)
+    tree_view = None if view is None else view.moved(prepared.transform)
+    trunk = fit_trunk_section(prepared.to_tree_frame(points), skeleton, height_m=height_m, view=tree_view, config=config.trunk)
     from_skeleton = traits_from_skeleton(skeleton, config.traits, method=METHOD)
     traits = dataclasses.replace(
         from_skeleton,
@@ -133,6 +163,19 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
     )
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
     return ExtractionResult(traits, skeleton, trunk, prepared.points_m, prepared.transform, prepared.up_source, config, prepared.counts, extra)
+
+
+def _thick_at_the_top(skeleton: TreeSkeleton, *, ratio: float = 1.5, min_length_m: float = 0.5) -> tuple[bool, str]:
+    """Whether the skeleton's trunk is much thicker at its top than at its base (a tree upside
+    down: trunks taper upwards), and the radii compared (median over each quarter of its length)."""
+    nodes = skeleton.branch_nodes(TRUNK_BRANCH_ID)
+    heights = skeleton.positions_m[nodes, 2] - skeleton.positions_m[nodes[0], 2]
+    if len(nodes) < 8 or heights.max() < min_length_m:
+        return False, ""
+    quarter = heights.max() / 4
+    base = float(np.median(skeleton.radii_m[nodes][heights <= quarter]))
+    top = float(np.median(skeleton.radii_m[nodes][heights >= heights.max() - quarter]))
+    return top > ratio * base, f"trunk radius {100 * top:.1f} cm at its top, {100 * base:.1f} cm at its base"
 
 
 def extract_traits_from_file(path: str | Path, *, units: str | None = None, config: ExtractionConfig = ExtractionConfig(), debug: bool = False) -> ExtractionResult:

@@ -1,32 +1,47 @@
-"""Trunk diameter from RANSAC circle (or ellipse) fits on thin slices of raw points.
+"""Trunk diameter: a profile from 10 to 50 cm, three estimators, junctions avoided, an uncertainty.
 
-A slice is cut across the trunk axis (a line fitted to the skeleton's trunk nodes around the
-measuring height), keeps only points near the axis (so that most of a branch leaving there
-stays out), and is projected on the plane across the axis. RANSAC (scikit-image) fits a circle
-to the projected points; an arc — the half of the trunk one camera sees — determines the
-circle as well as the full ring does when the points are clean. On an open arc the circle is
-checked against the arc's chord width (the trunk's visible width) unless the arc is clean
-(most points on the circle): stereo depth noise, which lies along the viewing rays, flattens
-or bulges the arc and so the circle, but hardly moves the silhouette; when the two disagree
-by more than ``width_tolerance`` the width is used.
+At every height of the profile (``profile_from_cm`` to ``profile_to_cm`` above the trunk base,
+every ``profile_step_cm``) the trunk axis is a line fitted to the skeleton's trunk nodes, and up
+to three estimators measure the diameter across it:
 
-One slice can be spoiled: a branch leaving at that height, or a branch in front of the trunk
-hiding it from the camera. So slices are fitted every ``step_cm`` within ``window_cm`` of the
-measuring height (the trunk's taper over a few centimetres is well under a millimetre), the
-fits that cover too short an arc, hold too few inliers or a much smaller share of inliers than
-the best slice are dropped, and the trunk diameter is the median of the rest. The fit shown (:class:`TrunkFit`) is the one nearest the measuring
-height among those within 2 % of that median.
+- ``circle``: a RANSAC circle (scikit-image) on a thin slice of raw points across the axis. It
+  is trusted when the slice's points ring the trunk (``full_ring_deg``: complete clouds, fused
+  trajectories, completed reconstructions), or when a one-sided arc is clean (most points on
+  the circle, noise-free surfaces).
+- ``silhouette``: the width of the camera's mask across the trunk's image axis times depth over
+  focal length (:func:`datr_tools.traits.view.silhouette_width`), when a
+  :class:`~datr_tools.traits.view.CameraView` comes with the points. From one view this is what
+  the camera measures well; the depth of the front surface is not (stereo noise along the
+  viewing rays bends the visible arc, so a circle fitted to it can be far off).
+- ``extent``: the slice's extent across the viewing direction (across the line from the camera
+  when a view is known, else the slice's major axis), plus the sensor's edge loss for a stereo
+  view (the outer pixels of each edge have no depth).
+
+The estimator used at a height is the first that applies of: silhouette, ring circle, clean arc
+circle, extent (with a view, the silhouette is what was measured; a ring of points around a
+single view's trunk is partly generated, by a completion method). Heights spoiled by a branch junction (a skeleton branch attached within
+``junction_clearance_cm`` plus its radius) or by a swelling (a value more than
+``swelling_ratio`` above the trend of the clean heights: a knot, a branch's base seen toward the
+camera, the graft union) are set aside. The diameter at the measuring height is the median of
+the clean heights within ``band_cm`` of it, or, when none is clean there, the trend of the clean
+heights evaluated there (``interpolated``). Its uncertainty combines the pixel size and mask
+edge error, the depth noise, the scatter of the clean heights and the disagreement of the
+silhouette and the 3-D extent.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 from datr_tools.skeleton.levelsets import plane_basis
+from datr_tools.traits.view import CameraView, silhouette_width
+
+ESTIMATORS = ("circle", "silhouette", "extent")
 
 
 @dataclass(frozen=True)
@@ -35,41 +50,52 @@ class TrunkFitConfig:
 
     Attributes
     ----------
+    profile_from_cm, profile_to_cm, profile_step_cm : float
+        Heights above the trunk base of the diameter profile.
+    band_cm : float
+        Clean heights within this distance of the measuring height give its diameter directly.
     slice_thickness_cm : float
-        Thickness of each slice along the trunk axis.
-    window_cm : float
-        Slices are cut within this distance of the measuring height (0: one slice) ...
-    step_cm : float
-        ... every this many centimetres.
+        Thickness of each slice of points along the trunk axis (circle and extent).
     axis_span_cm : float
-        The trunk axis is a line fitted to the skeleton's trunk nodes this close to the height.
+        The trunk axis at a height is a line fitted to the skeleton's trunk nodes this close to it.
     search_radius_cm : float
-        Points farther than this from the skeleton's trunk axis are left out of the slice ...
+        Points farther than this from the skeleton's trunk axis are left out of a slice ...
     search_radius_factor : float
         ... unless this many skeleton radii is larger.
     residual_mm : float
         RANSAC inlier distance from the circle.
     min_inliers : int
-        A slice fit with fewer inliers is dropped ...
+        A circle with fewer inliers is not used ...
     min_arc_deg : float
-        ... and so is one whose inliers cover a shorter arc around the centre.
+        ... nor one whose inliers cover a shorter arc around its centre.
     full_ring_deg : float
-        A fit whose inliers cover at least this arc is a closed ring: its circle is the diameter.
+        A circle whose inliers cover at least this arc rings the trunk: it is the diameter.
     clean_inlier_fraction : float
-        A fit with at least this share of the slice's points as inliers is a clean arc: its
-        circle is the diameter, however short the arc.
+        A one-sided arc with at least this share of the slice's points on its circle (and an RMS
+        residual under ``clean_rms_mm``) is clean: its circle is the diameter.
+    clean_rms_mm : float
+        See ``clean_inlier_fraction``.
     width_tolerance : float
-        On a noisy open arc (one side of the trunk), the circle is kept when its diameter
-        agrees with the arc's chord width within this fraction; otherwise the chord width is
-        the diameter. Stereo depth noise lies along the viewing rays: it flattens or bulges the
-        visible half of the trunk (and so the circle) but hardly moves its silhouette.
-    width_percentile : float
-        The chord width runs between these percentiles of the points along the arc's major axis.
-    width_band_fraction : float
-        ... of the points within this fraction of the radius from the fitted circle.
-    relative_inlier_fraction : float
-        Slices whose inlier share is below this fraction of the best slice's are left out of
-        the median (a branch leaving there, or hiding the trunk).
+        Without a view, a noisy open arc's circle is used when it agrees with the slice's extent
+        within this fraction; otherwise the extent is the diameter.
+    extent_percentile : float
+        The extent runs between this percentile and its complement of the slice's points.
+    junction_clearance_cm : float
+        A height within this distance plus a branch's basal radius of that branch's attachment
+        on the trunk is a junction ...
+    junction_branch_cm : float
+        ... for branches at least this long.
+    swelling_ratio : float
+        A value more than this fraction above the trend of the clean heights is a swelling.
+    mask_edge_error_px : float
+        Standard error of a segmentation mask's edge (pixels, each side).
+    sensor_edge_loss_px : float
+        Pixels without stereo depth at each edge of a stem (the ZED X Mini's; added to 3-D
+        extents and valid-depth masks of a single stereo view) ...
+    sensor_edge_loss_spread_px : float
+        ... and its spread from frame to frame (one standard deviation, pixels per edge).
+    min_depth_noise_mm : float
+        Floor of the depth uncertainty of the axis.
     max_trials : int
         RANSAC iterations.
     model : {"circle", "ellipse"}
@@ -78,9 +104,11 @@ class TrunkFitConfig:
         RANSAC seed.
     """
 
+    profile_from_cm: float = 10.0
+    profile_to_cm: float = 50.0
+    profile_step_cm: float = 2.0
+    band_cm: float = 2.0
     slice_thickness_cm: float = 2.0
-    window_cm: float = 5.0
-    step_cm: float = 1.0
     axis_span_cm: float = 15.0
     search_radius_cm: float = 8.0
     search_radius_factor: float = 2.0
@@ -89,10 +117,16 @@ class TrunkFitConfig:
     min_arc_deg: float = 75.0
     full_ring_deg: float = 270.0
     clean_inlier_fraction: float = 0.8
+    clean_rms_mm: float = 0.5
     width_tolerance: float = 0.1
-    width_percentile: float = 1.0
-    width_band_fraction: float = 0.3
-    relative_inlier_fraction: float = 0.5
+    extent_percentile: float = 1.0
+    junction_clearance_cm: float = 3.0
+    junction_branch_cm: float = 10.0
+    swelling_ratio: float = 0.12
+    mask_edge_error_px: float = 0.5
+    sensor_edge_loss_px: float = 3.0
+    sensor_edge_loss_spread_px: float = 1.0
+    min_depth_noise_mm: float = 2.0
     max_trials: int = 200
     model: str = "circle"
     seed: int = 0
@@ -100,45 +134,97 @@ class TrunkFitConfig:
     def __post_init__(self):
         if self.model not in ("circle", "ellipse"):
             raise DatrInputError(f"trunk fit model must be 'circle' or 'ellipse', got {self.model!r}")
+        if not 0 <= self.profile_from_cm < self.profile_to_cm or self.profile_step_cm <= 0:
+            raise DatrInputError("trunk profile needs 0 <= profile_from_cm < profile_to_cm and profile_step_cm > 0")
+
+
+@dataclass(frozen=True)
+class ProfilePoint:
+    """The trunk measured at one height.
+
+    Attributes
+    ----------
+    height_cm : float
+        Height above the trunk base.
+    diameter_cm : float
+        The estimate used there (NaN when no estimator gave one).
+    estimator : str
+        Which estimator gave ``diameter_cm`` (``""`` when none).
+    circle_cm, silhouette_cm, extent_cm : float
+        Every estimator's value (NaN when it did not apply); ``extent_cm`` as measured, before
+        the sensor's edge loss is added for the ``extent`` estimator.
+    arc_coverage_deg : float
+        Angle around the circle's centre covered by its inliers (NaN without a circle).
+    depth_noise_mm : float
+        Depth noise across the trunk in the view (NaN without one).
+    edge_loss_px : float
+        Mask pixels without depth at the trunk's edges, mean of the two sides (NaN without a view).
+    spoiled : str
+        ``""`` for a clean height, else why it was set aside (``"junction"``, ``"swelling"``).
+    """
+
+    height_cm: float
+    diameter_cm: float
+    estimator: str
+    circle_cm: float
+    silhouette_cm: float
+    extent_cm: float
+    arc_coverage_deg: float
+    depth_noise_mm: float
+    edge_loss_px: float
+    spoiled: str
 
 
 @dataclass(frozen=True)
 class TrunkFit:
-    """A fitted trunk section.
+    """The trunk diameter at the measuring height and how it was measured.
 
     Attributes
     ----------
     diameter_cm : float
-        The trunk diameter: median of the accepted slices' diameters (each the fitted circle's —
-        for an ellipse twice the mean semi-axis — or, on an open arc that disagrees with it, the
-        chord width).
+        The trunk diameter at the measuring height.
+    uncertainty_cm : float
+        One standard deviation of ``diameter_cm`` (pixel size, depth noise, profile scatter,
+        estimator disagreement).
+    estimator : str
+        The estimator of the heights that gave the value (``circle``, ``silhouette``, ``extent``).
+    interpolated : bool
+        No clean height lay within ``band_cm``: the value is the trend of the clean heights.
+    junction_near : bool
+        A junction or swelling lies within ``band_cm`` of the measuring height.
+    silhouette_3d_difference_cm : float
+        Silhouette minus 3-D extent near the measuring height (NaN unless both were measured).
+    profile : tuple of ProfilePoint
+        Every height of the profile.
     height_m : float
-        Height above the base of the slice shown (the accepted fit nearest the measuring height
-        among those within 2 % of the median).
+        The measuring height above the base.
     slice_diameter_cm : float
-        Diameter of the circle fitted to the slice shown.
+        Diameter of the circle shown for the slice at the measuring height (for the views).
     centre_m : ndarray, shape (3,)
-        Centre of the fitted circle in the tree frame.
+        Centre of that circle (the axis point when no circle was found), tree frame.
     axis : ndarray, shape (3,)
-        Unit trunk axis at the slice (the slice plane's normal).
+        Unit trunk axis there (the slice plane's normal).
     basis : ndarray, shape (2, 3)
         Unit vectors spanning the slice plane; ``slice_xy_m`` are coordinates along them.
     slice_xy_m : ndarray, shape (K, 2)
         The slice's points in the slice plane, relative to ``centre_m``.
     inliers : ndarray, shape (K,), bool
-        RANSAC inliers.
+        The circle's inliers.
     arc_coverage_deg : float
-        Angle around the centre covered by inliers (360 for a full ring, ~180 for one side).
+        Arc covered by the inliers of the slice at the measuring height (0 without a circle).
     rms_residual_mm : float
-        RMS distance of the inliers from the fitted curve.
+        RMS distance of those inliers from the circle (NaN without a circle).
     method : str
         How the diameter was measured, in words.
-    slice_diameters_cm : dict
-        Height above the base (cm, rounded) -> diameter of every slice fitted (nan where the
-        fit was dropped).
     """
 
     diameter_cm: float
+    uncertainty_cm: float
+    estimator: str
+    interpolated: bool
+    junction_near: bool
+    silhouette_3d_difference_cm: float
+    profile: tuple[ProfilePoint, ...]
     height_m: float
     slice_diameter_cm: float
     centre_m: np.ndarray
@@ -149,13 +235,27 @@ class TrunkFit:
     arc_coverage_deg: float
     rms_residual_mm: float
     method: str
-    slice_diameters_cm: dict
+
+    @property
+    def slice_diameters_cm(self) -> dict:
+        """Height above the base (cm) -> the diameter used there (NaN where none)."""
+        return {p.height_cm: p.diameter_cm for p in self.profile}
 
     def circle_points_m(self, count: int = 64) -> np.ndarray:
-        """Points on the fitted circle in the tree frame, shape (count, 3) (for drawing)."""
+        """Points on the shown circle in the tree frame, shape (count, 3) (for drawing)."""
         angle = np.linspace(0, 2 * np.pi, count)
         ring = 0.005 * self.slice_diameter_cm * np.stack([np.cos(angle), np.sin(angle)], axis=1)
         return self.centre_m + ring @ self.basis
+
+    def to_dict(self) -> dict:
+        """The measurement as JSON-ready values (what ``traits.json`` keeps under ``trunk``)."""
+        return {
+            "diameter_cm": self.diameter_cm, "uncertainty_cm": self.uncertainty_cm, "estimator": self.estimator,
+            "interpolated": self.interpolated, "junction_near": self.junction_near,
+            "silhouette_3d_difference_cm": self.silhouette_3d_difference_cm, "height_m": self.height_m,
+            "arc_coverage_deg": self.arc_coverage_deg, "method": self.method,
+            "profile": [vars(p) for p in self.profile],
+        }
 
 
 def trunk_axis_line(skeleton: TreeSkeleton, height_m: float, *, span_m: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -203,9 +303,12 @@ def _fit_slice(xy: np.ndarray, search_m: float, config: TrunkFitConfig):
 
     if len(xy) < max(config.min_inliers, 5):
         return None
-    model, inliers = ransac(xy, CircleModel if circle else EllipseModel, min_samples=3 if circle else 5,
-                            residual_threshold=config.residual_mm / 1000, max_trials=config.max_trials,
-                            is_model_valid=plausible, rng=config.seed)
+    with warnings.catch_warnings():
+        # a degenerate draw is skipped by RANSAC; its warning says nothing about the result
+        warnings.simplefilter("ignore", UserWarning)
+        model, inliers = ransac(xy, CircleModel if circle else EllipseModel, min_samples=3 if circle else 5,
+                                residual_threshold=config.residual_mm / 1000, max_trials=config.max_trials,
+                                is_model_valid=plausible, rng=config.seed)
     if model is None or inliers is None or inliers.sum() < config.min_inliers:
         return None
     # on an arc much cleaner than the RANSAC band, refit on the points within 3 robust sigmas:
@@ -220,94 +323,242 @@ def _fit_slice(xy: np.ndarray, search_m: float, config: TrunkFitConfig):
     return np.asarray(model.center, dtype=np.float64), radius_of(model), inliers, model.residuals(xy[inliers])
 
 
-def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m: float, config: TrunkFitConfig = TrunkFitConfig()) -> TrunkFit:
-    """Trunk diameter ``height_m`` above the base from RANSAC fits on slices of raw points.
+@dataclass
+class _Slice:
+    """One height's measurements before the profile is judged."""
+
+    height_m: float
+    point: np.ndarray
+    axis: np.ndarray
+    basis: np.ndarray
+    xy: np.ndarray
+    circle: tuple | None = None
+    coverage: float = float("nan")
+    inlier_fraction: float = 0.0
+    rms_mm: float = float("nan")
+    values: dict = field(default_factory=dict)
+    depth_noise_mm: float = float("nan")
+    edge_loss_px: float = float("nan")
+    pixel_m: float = float("nan")
+    raw_extent_m: float = float("nan")
+
+
+def _extent_direction(point: np.ndarray, axis: np.ndarray, xy: np.ndarray, basis: np.ndarray, view: CameraView | None) -> np.ndarray:
+    """Unit direction in the slice plane (2-D, along ``basis``) across which the extent is read:
+    perpendicular to the line from the camera when the view is known, else the points' major axis."""
+    if view is not None:
+        ray = point - view.camera_centre
+        across = np.cross(axis, ray)
+        if np.linalg.norm(across) > 1e-9:
+            direction = basis @ across
+            return direction / np.linalg.norm(direction)
+    centred = xy - xy.mean(axis=0)
+    return np.linalg.svd(centred, full_matrices=False)[2][0]
+
+
+def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, view: CameraView | None,
+                   config: TrunkFitConfig) -> _Slice:
+    point, axis, skeleton_radius = trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)
+    basis = plane_basis(axis)
+    search = max(config.search_radius_cm / 100, config.search_radius_factor * skeleton_radius)
+    relative = points - point
+    along = relative @ axis
+    near = np.abs(along) <= config.slice_thickness_cm / 200
+    lateral = relative[near] - np.outer(along[near], axis)
+    xy = lateral[np.linalg.norm(lateral, axis=1) <= search] @ basis.T
+    found = _Slice(height_m, point, axis, basis, xy)
+    edge_loss_m = 0.0
+    if view is not None:
+        seen = silhouette_width(view, point, axis, reach_m=max(0.12, 3 * search))
+        if seen is not None and not seen.touches_edge:
+            found.pixel_m = view.pixel_size_m(seen.axis_depth_m)
+            found.depth_noise_mm = 1000 * seen.depth_noise_m
+            found.edge_loss_px = float(np.mean(seen.edge_loss_px))
+            edge_loss_m = 2 * config.sensor_edge_loss_px * found.pixel_m
+            found.values["silhouette"] = seen.width_m + (edge_loss_m if view.mask_kind == "valid_depth" else 0.0)
+        elif len(xy):
+            depth = float(np.linalg.norm(point - view.camera_centre))
+            found.pixel_m = view.pixel_size_m(depth)
+            edge_loss_m = 2 * config.sensor_edge_loss_px * found.pixel_m
+    if len(xy) >= config.min_inliers:
+        across = xy @ _extent_direction(point, axis, xy, basis, view)
+        found.raw_extent_m = float(np.percentile(across, 100 - config.extent_percentile) - np.percentile(across, config.extent_percentile))
+        found.values["extent"] = found.raw_extent_m + edge_loss_m
+        circle = _fit_slice(xy, search, config)
+        if circle is not None:
+            centre, radius, inliers, residuals = circle
+            coverage = _arc_coverage_deg(xy[inliers] - centre)
+            if coverage >= config.min_arc_deg:
+                found.circle, found.coverage = circle, coverage
+                found.inlier_fraction = float(inliers.mean())
+                found.rms_mm = 1000 * float(np.sqrt(np.mean(residuals ** 2)))
+                found.values["circle"] = 2 * radius
+    return found
+
+
+def _choose(found: _Slice, config: TrunkFitConfig, with_view: bool) -> str:
+    """The estimator used at a height (see the module docstring), ``""`` when none applies."""
+    values = found.values
+    if "silhouette" in values:
+        return "silhouette"
+    if "circle" in values and found.coverage >= config.full_ring_deg:
+        return "circle"
+    if with_view:
+        return "extent" if "extent" in values else ""
+    if "circle" in values:
+        clean = found.inlier_fraction >= config.clean_inlier_fraction and found.rms_mm <= config.clean_rms_mm
+        agrees = "extent" in values and abs(values["circle"] - values["extent"]) <= config.width_tolerance * values["extent"]
+        if clean or agrees:
+            return "circle"
+    return "extent" if "extent" in values else ""
+
+
+def _junction_heights(skeleton: TreeSkeleton, config: TrunkFitConfig) -> list[tuple[float, float]]:
+    """(height above the base, reach) of every branch of at least ``junction_branch_cm`` attached
+    to the trunk (metres); shorter side chains of a noisy skeleton are not junctions."""
+    base_z = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0], 2]
+    junctions = []
+    for branch in np.unique(skeleton.branch_ids):
+        if branch == TRUNK_BRANCH_ID or skeleton.parent_branch(int(branch)) != TRUNK_BRANCH_ID:
+            continue
+        attachment = skeleton.attachment_node(int(branch))
+        polyline = skeleton.positions_m[np.concatenate([[attachment], skeleton.branch_nodes(int(branch))])]
+        if np.linalg.norm(np.diff(polyline, axis=0), axis=1).sum() < config.junction_branch_cm / 100:
+            continue
+        reach = float(skeleton.radii_m[skeleton.branch_nodes(int(branch))[0]]) + config.junction_clearance_cm / 100
+        junctions.append((float(skeleton.positions_m[attachment, 2] - base_z), reach))
+    return junctions
+
+
+def _trend(heights: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Coefficients (slope, intercept) of a Theil-Sen line through (height, value): robust to a
+    few swollen or junction values among them."""
+    from scipy.stats import theilslopes
+
+    if len(heights) < 3 or np.ptp(heights) < 1e-6:
+        return np.array([0.0, float(np.median(values))])
+    slope, intercept, _, _ = theilslopes(values, heights)
+    return np.array([slope, intercept])
+
+
+def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m: float, view: CameraView | None = None,
+                      config: TrunkFitConfig = TrunkFitConfig()) -> TrunkFit:
+    """The trunk diameter ``height_m`` above the base from a profile of estimates (module docstring).
 
     Parameters
     ----------
     points_m : ndarray, shape (N, 3)
         Tree-frame points (metres), at full resolution preferably; outliers are tolerated.
     skeleton : TreeSkeleton
-        Gives the trunk axis and a first radius there.
+        Gives the trunk axis, its base and the branch junctions.
     height_m : float
         Measuring height above the trunk base.
+    view : CameraView, optional
+        The camera's mask and depth, its ``camera_to_points`` mapping to the tree frame of
+        ``points_m``: enables the silhouette estimator and the view-aligned extent.
     config : TrunkFitConfig
 
     Returns
     -------
     TrunkFit
-        The median diameter of the accepted slices and the slice nearest it.
 
     Raises
     ------
     DatrInputError
-        When the trunk is lower than ``height_m`` or no slice gives an acceptable fit.
+        When the trunk is lower than the measuring height or no height gives an estimate.
     """
     points = np.asarray(points_m, dtype=np.float64)
-    point, axis, skeleton_radius = trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)
-    basis = plane_basis(axis)
-    search = max(config.search_radius_cm / 100, config.search_radius_factor * skeleton_radius)
-    relative = points - point
-    along = relative @ axis
-    window = config.window_cm / 100
-    candidate = (np.abs(along) <= window + config.slice_thickness_cm / 200)
-    relative, along = relative[candidate], along[candidate]
-    lateral = relative - np.outer(along, axis)
-    candidate = np.linalg.norm(lateral, axis=1) <= search
-    xy_all, along = (lateral[candidate] @ basis.T), along[candidate]
+    trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)  # the trunk must reach the height
+    top = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID), 2].max() - skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0], 2]
+    heights = np.arange(config.profile_from_cm, config.profile_to_cm + config.profile_step_cm / 2, config.profile_step_cm) / 100
+    heights = np.union1d(heights[heights <= top], [height_m])
+    slices = [_measure_slice(points, skeleton, float(h), view, config) for h in heights]
+    chosen = [_choose(s, config, view is not None) for s in slices]
+    values = np.array([s.values[c] if c else np.nan for s, c in zip(slices, chosen)])
+    if not np.isfinite(values).any():
+        raise DatrInputError(f"no height between {config.profile_from_cm:g} and {config.profile_to_cm:g} cm gives a trunk diameter")
 
-    steps = int(round(window / (config.step_cm / 100))) if config.step_cm > 0 else 0
-    offsets = np.concatenate([[0.0], *[[k, -k] for k in range(1, steps + 1)]]) * config.step_cm / 100 if steps else np.array([0.0])
-    fits, diameters = [], {}
-    for offset in offsets:
-        xy = xy_all[np.abs(along - offset) <= config.slice_thickness_cm / 200]
-        key = round(100 * float(height_m + offset), 1)
-        diameters[key] = float("nan")
-        found = _fit_slice(xy, search, config)
-        if found is None:
-            continue
-        centre, radius, inliers, residuals = found
-        coverage = _arc_coverage_deg(xy[inliers] - centre)
-        if coverage < config.min_arc_deg:
-            continue
-        # the width of the points about the circle (a band, for noisy arcs), not of a branch leaving there
-        band = np.abs(np.linalg.norm(xy - centre, axis=1) - radius) <= max(config.width_band_fraction * radius, config.residual_mm / 1000)
-        width = _chord_width(xy[band], config.width_percentile)
-        clean = inliers.mean() >= config.clean_inlier_fraction
-        ring = coverage >= config.full_ring_deg or clean or abs(2 * radius - width) <= config.width_tolerance * width
-        diameter = 2 * radius if ring else width
-        diameters[key] = 100 * diameter
-        fits.append({"offset": offset, "xy": xy, "centre": centre, "radius": radius, "inliers": inliers, "fraction": float(inliers.mean()),
-                     "residuals": residuals, "coverage": coverage, "diameter": diameter, "circle": ring})
-    if not fits:
-        raise DatrInputError(f"no slice within {config.window_cm:g} cm of {100 * height_m:.0f} cm gives a trunk circle fit")
-    # slices spoilt by a branch leaving (or hiding the trunk) have a smaller share of points on their circle
-    best = max(f["fraction"] for f in fits)
-    fits = [f for f in fits if f["fraction"] >= config.relative_inlier_fraction * best]
-    median = float(np.median([f["diameter"] for f in fits]))
-    # show the slice nearest the measuring height among those close to the median
-    shown = min(fits, key=lambda f: (abs(f["diameter"] - median) > 0.02 * median, abs(f["offset"]), abs(f["diameter"] - median)))
-    circles = sum(f["circle"] for f in fits)
+    spoiled = [""] * len(heights)
+    junctions = _junction_heights(skeleton, config)
+    for k, h in enumerate(heights):
+        if any(abs(h - at) <= reach for at, reach in junctions):
+            spoiled[k] = "junction"
+    clean = np.isfinite(values) & np.array([not s for s in spoiled])
+    judged = clean if clean.sum() >= 3 else np.isfinite(values)
+    trend = _trend(heights[judged], values[judged])
+    for k in np.flatnonzero(clean):
+        if values[k] > (1 + config.swelling_ratio) * np.polyval(trend, heights[k]):
+            spoiled[k] = "swelling"
+    clean = np.isfinite(values) & np.array([not s for s in spoiled])
+    if clean.sum() >= 3:
+        trend = _trend(heights[clean], values[clean])
+
+    in_band = np.abs(heights - height_m) <= config.band_cm / 100 + 1e-9
+    direct = clean & in_band
+    used = direct if direct.any() else clean if clean.any() else np.isfinite(values)
+    interpolated = not direct.any()
+    if direct.any():
+        diameter = float(np.median(values[direct]))
+        scatter = float(np.std(values[direct]) / np.sqrt(direct.sum())) if direct.sum() > 1 else 0.0
+    else:
+        diameter = float(np.polyval(trend, height_m))
+        residual = values[used] - np.polyval(trend, heights[used])
+        scatter = float(np.std(residual) * np.sqrt(1 + 1 / max(used.sum(), 1))) if used.sum() > 2 else float(np.nanstd(values[used]))
+    estimators = [chosen[k] for k in np.flatnonzero(used)]
+    estimator = max(set(estimators), key=estimators.count)
+
+    def near(name: str) -> float:
+        found = [s.values[name] for s, b in zip(slices, in_band) if b and name in s.values]
+        return float(np.median(found)) if found else float("nan")
+
+    difference = near("silhouette") - near("extent")
+    pixel = np.nanmedian([s.pixel_m for s in slices]) if any(np.isfinite(s.pixel_m) for s in slices) else np.nan
+    parts = [scatter]
+    if estimator == "silhouette" and np.isfinite(pixel):
+        kind_error = config.mask_edge_error_px if view.mask_kind == "segmentation" else config.sensor_edge_loss_spread_px
+        parts.append(np.sqrt(2) * kind_error * pixel)
+    if estimator == "extent" and view is not None and np.isfinite(pixel):
+        parts.append(np.sqrt(2) * config.sensor_edge_loss_spread_px * pixel)
+    if estimator != "circle" and np.isfinite(difference):
+        parts.append(0.5 * abs(difference))
+    noise = [s.depth_noise_mm for s in slices if np.isfinite(s.depth_noise_mm)]
+    if estimator == "silhouette":
+        depth = np.nanmedian([np.linalg.norm(s.point - view.camera_centre) for s in slices])
+        parts.append(diameter * max(np.median(noise) if noise else 0.0, config.min_depth_noise_mm) / 1000 / depth)
+    uncertainty = float(np.sqrt(np.sum(np.square(parts))))
+
+    profile = tuple(ProfilePoint(
+        height_cm=round(100 * float(h), 2), diameter_cm=100 * float(v) if np.isfinite(v) else float("nan"), estimator=c,
+        circle_cm=100 * s.values.get("circle", np.nan), silhouette_cm=100 * s.values.get("silhouette", np.nan),
+        extent_cm=100 * s.raw_extent_m, arc_coverage_deg=float(s.coverage),
+        depth_noise_mm=float(s.depth_noise_mm), edge_loss_px=s.edge_loss_px, spoiled=why,
+    ) for h, v, c, s, why in zip(heights, values, chosen, slices, spoiled))
+    shown = slices[int(np.argmin(np.abs(heights - height_m)))]
+    if shown.circle is not None:
+        centre2d, radius, inliers, residuals = shown.circle
+        shown_fit = (shown.point + centre2d @ shown.basis, 200 * radius, shown.xy - centre2d, inliers,
+                     shown.coverage, 1000 * float(np.sqrt(np.mean(residuals ** 2))))
+    else:
+        shown_fit = (shown.point, 100 * diameter, shown.xy, np.zeros(len(shown.xy), bool), 0.0, float("nan"))
+    how = (f"{'trend of' if interpolated else 'median of'} {int(used.sum())} clean heights "
+           f"{'between ' + format(100 * heights[used].min(), 'g') + ' and ' + format(100 * heights[used].max(), 'g') + ' cm' if interpolated else 'within ' + format(config.band_cm, 'g') + ' cm'}"
+           f" of {100 * height_m:g} cm by {estimator}")
     return TrunkFit(
-        diameter_cm=100 * median,
-        height_m=float(height_m + shown["offset"] * axis[2]),
-        slice_diameter_cm=200 * shown["radius"],
-        centre_m=point + shown["offset"] * axis + shown["centre"] @ basis,
-        axis=axis,
-        basis=basis,
-        slice_xy_m=shown["xy"] - shown["centre"],
-        inliers=shown["inliers"],
-        arc_coverage_deg=shown["coverage"],
-        rms_residual_mm=1000 * float(np.sqrt(np.mean(shown["residuals"] ** 2))),
-        method=(f"median over {len(fits)} slices of {config.slice_thickness_cm:g} cm within {config.window_cm:g} cm: "
-                f"{circles} RANSAC {config.model} fits, {len(fits) - circles} chord widths"),
-        slice_diameters_cm=diameters,
+        diameter_cm=100 * diameter,
+        uncertainty_cm=100 * uncertainty,
+        estimator=estimator,
+        interpolated=interpolated,
+        junction_near=bool(any(s and b for s, b in zip(spoiled, in_band))),
+        silhouette_3d_difference_cm=100 * difference,
+        profile=profile,
+        height_m=float(height_m),
+        slice_diameter_cm=float(shown_fit[1]),
+        centre_m=np.asarray(shown_fit[0]),
+        axis=shown.axis,
+        basis=shown.basis,
+        slice_xy_m=shown_fit[2],
+        inliers=shown_fit[3],
+        arc_coverage_deg=float(shown_fit[4]),
+        rms_residual_mm=float(shown_fit[5]),
+        method=how,
     )
-
-
-def _chord_width(xy: np.ndarray, percentile: float) -> float:
-    """Extent of slice points along their major axis (robust percentiles): the visible width."""
-    centred = xy - xy.mean(axis=0)
-    major = np.linalg.svd(centred, full_matrices=False)[2][0]
-    along = centred @ major
-    return float(np.percentile(along, 100 - percentile) - np.percentile(along, percentile))
