@@ -37,8 +37,8 @@ DEFAULT_METHOD = "mm-recon"
 
 def _default_extraction() -> ExtractionConfig:
     # The tree frame from masking is already z up (ground plane, camera pose or trunk axis):
-    # declare it, do not re-detect or turn it.
-    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False))
+    # declare it, do not re-detect, turn or question it.
+    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False, check_upright=False))
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,8 @@ class TreeResult:
     extraction : ExtractionResult or None
         Traits, skeleton and trunk fit; None when trait extraction failed.
     status : str
-        ``"ok"``, or ``"failed: <stage>: <message>"``.
+        ``"ok"``, ``"warn: <warnings>"`` (traits measured, with the quality warnings of
+        :class:`~datr_tools.traits.definitions.TraitQuality`) or ``"failed: <stage>: <message>"``.
     seconds : dict
         Wall time per stage (``mask``, ``recon``, ``scale``, ``traits``) and ``total``.
     """
@@ -253,6 +254,7 @@ def run_tree(capture: TreeCapture | str | Path, config: PipelineConfig = Pipelin
     extraction, status = None, "ok"
     try:
         extraction = extract_traits(result.points_tree_m, config=config.traits, view=capture_view(result.masked), debug=debug)
+        status = extraction.traits.quality.status
     except Exception as error:
         status = f"failed: traits: {error}"
     traits_seconds = time.perf_counter() - clock

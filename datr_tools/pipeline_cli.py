@@ -38,9 +38,10 @@ def run(args: argparse.Namespace) -> int:
     width = max(len(o.tree_id) for o in outcomes)
     for outcome in outcomes:
         traits = None if outcome.result is None or outcome.result.extraction is None else outcome.result.extraction.traits
-        summary = "" if traits is None else (f"  trunk {traits.trunk_diameter_cm:.2f} cm, {traits.branch_count} branches, "
-                                             f"height {traits.tree_height_m:.2f} m")
-        print(f"{outcome.tree_id:<{width}}  {outcome.status}{summary}")
-    failed = sum(o.status != "ok" for o in outcomes)
-    print(f"{len(outcomes) - failed} of {len(outcomes)} trees ok; spreadsheet: {args.out}/traits.xlsx")
+        summary = "" if traits is None else (f"trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm, "
+                                             f"{traits.branch_count} branches, height {traits.tree_height_m:.2f} m  ")
+        print(f"{outcome.tree_id:<{width}}  {summary}[{outcome.status}]")
+    failed = sum(o.status.startswith("failed") for o in outcomes)
+    warned = sum(o.status.startswith("warn") for o in outcomes)
+    print(f"{len(outcomes) - failed} of {len(outcomes)} trees measured ({warned} with warnings); spreadsheet: {args.out}/traits.xlsx")
     return 1 if failed == len(outcomes) else 0

@@ -30,6 +30,12 @@ def register(subparsers) -> None:
     parser.add_argument("--scale", type=float, default=0.5, help="resolution of generated frames relative to 1920x1200")
     parser.add_argument("--points", type=int, default=8192, help="points per cloud in every geometric metric")
     parser.add_argument("--no-figures", action="store_true", help="skip the per-tree overlay figures")
+    parser.add_argument("--release-form", action="store_true",
+                        help="score the traits of each method on the release-form frames of --data (datr synth --release-form): "
+                             "trunk, branch count on uncut trees, height, truncation flags, branch diameter and crotch angle, "
+                             "worst tree and agreement between methods")
+    parser.add_argument("--runs", default="", metavar="LABEL=DIR,...",
+                        help="with --release-form: also score these existing run folders (datr run DIR/release/* --out DIR)")
     parser.set_defaults(handler=run)
 
 
@@ -71,6 +77,8 @@ def run(args) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
         raise DatrInputError("--methods is empty")
+    if args.release_form:
+        return run_release(args, methods)
     if args.trees < 1:
         raise DatrInputError(f"--trees must be at least 1, got {args.trees}")
     folders, description = evaluation_trees(args)
@@ -81,5 +89,31 @@ def run(args) -> int:
                            progress=lambda tree_id, method: (bar.set_postfix_str(f"{tree_id} {method}"), bar.update(1)))
     columns = ["method", "n_ok", "cd_l2_m", "jsd", "fscore_1cm", "trunk_mae_cm", "branch_mae", "seconds_per_tree"]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(f"report: {args.out}/report.md")
+    return 0
+
+
+def run_release(args, methods: list[str]) -> int:
+    """``datr evaluate --release-form``: traits of each method on release-form frames."""
+    from datr_tools.errors import DatrInputError
+    from datr_tools.evaluate.release import evaluate_release, score_runs
+
+    if args.data is None:
+        raise DatrInputError("--release-form scores a saved data set: give --data DIR (made by datr synth --release-form)")
+    extra = {}
+    for item in filter(None, (part.strip() for part in args.runs.split(","))):
+        label, _, folder = item.partition("=")
+        if not folder:
+            raise DatrInputError(f"--runs takes LABEL=DIR, got {item!r}")
+        extra[label] = folder
+    summary = evaluate_release(args.data, methods, args.out)
+    if extra:
+        from pathlib import Path
+
+        runs = {m: Path(args.out) / "runs" / m for m in methods}
+        summary = score_runs(args.data, {**runs, **extra}, args.out)
+    columns = ["method", "n_measured", "trunk_diameter_cm_mae", "trunk_diameter_cm_worst", "branch_count_uncut_mae", "tree_height_m_mae",
+               "truncated_recall", "truncated_precision", "branch_diameter_rel_error", "crotch_mae_deg"]
+    print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
     print(f"report: {args.out}/report.md")
     return 0

@@ -6,7 +6,7 @@ the whole pipeline (:func:`datr_tools.pipeline.run_tree`) runs on the capture vi
 reconstruction is put in the world frame through the capture camera's pose (the same known
 transform for every method; no ground-truth geometry is used to place it) and scored against
 points sampled on the ground-truth mesh (:func:`datr_tools.evaluate.metrics.geometry_scores`);
-its traits are compared with the ground truth's. The ``gt`` method is the ground truth itself:
+its traits are compared with the ground truth's (:func:`ground_truth_traits`). The ``gt`` method is the ground truth itself:
 a second, independent sample of the mesh for the geometry (the floor of CD at the point
 count), and the ground-truth cloud through the trait extractor for the traits (the paper's
 R2S-Val row).
@@ -36,7 +36,7 @@ import pandas as pd
 
 from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import MetricConfig, geometry_scores
-from datr_tools.evaluate.report import GT_METHOD, summarise, write_csv_atomic, write_report
+from datr_tools.evaluate.report import GT_METHOD, method_agreement, summarise, write_csv_atomic, write_report
 from datr_tools.io.atomic import write_json_atomic
 from datr_tools.io.json_files import read_json_object
 
@@ -90,9 +90,22 @@ def load_ground_truth(tree_dir: str | Path, *, points: int, seed: int) -> Ground
     traits_path = tree_dir / "traits.json"
     if not mesh_path.exists() or not traits_path.exists():
         raise DatrInputError("not a datr synth tree folder with ground truth (tree.ply, traits.json)", tree_dir)
-    traits = read_json_object(traits_path, what="ground-truth traits")
+    traits = ground_truth_traits(tree_dir)
     surface = read_cloud(mesh_path, units="m", mesh_points=points, seed=seed).points_m
     return GroundTruth(tree_dir.name, surface, traits, mesh_path)
+
+
+def ground_truth_traits(tree_dir: str | Path) -> dict:
+    """The ground-truth traits of a ``datr synth`` tree: its skeleton (``skeleton.json``) through
+    today's trait definitions, so that truth and estimate cannot drift apart when a definition
+    changes; ``traits.json`` (as written) for a folder without a skeleton."""
+    from datr_tools.skeleton.graph import TreeSkeleton
+    from datr_tools.traits.definitions import traits_from_skeleton
+
+    tree_dir = Path(tree_dir)
+    if (tree_dir / "skeleton.json").exists():
+        return traits_from_skeleton(TreeSkeleton.load(tree_dir / "skeleton.json"), method="ground_truth").to_dict()
+    return read_json_object(tree_dir / "traits.json", what="ground-truth traits")
 
 
 def tree_folders(data_dir: str | Path) -> list[Path]:
@@ -169,8 +182,9 @@ def score_method(tree_dir: Path, gt: GroundTruth, pipeline_config, *, config: Ev
         return {"status": "failed", "error": failure_status(error), "n_points": 0, **_trait_columns(None)}, None, None
     world = result.points_world_m()
     scores = geometry_scores(world, gt.surface_m, config=config.metrics)
+    failed = result.status.startswith("failed")
     row = {
-        "status": "ok" if result.status == "ok" else "failed", "error": "" if result.status == "ok" else result.status,
+        "status": "failed" if failed else "ok", "error": result.status if failed else "",
         "n_points": len(world), **scores.as_row(),
         **_trait_columns(None if result.extraction is None else result.extraction.traits),
         "scale_factor": result.scale_factor, "seconds_mask": result.seconds["mask"], "seconds_recon": result.seconds["recon"],
@@ -246,6 +260,7 @@ def evaluate(tree_dirs: Iterable[str | Path], methods: Iterable[str], out: str |
     per_tree = per_tree[per_tree["tree_id"].astype(str).isin([p.name for p in tree_dirs])].reindex(columns=list(PER_TREE_COLUMNS))
     summary = summarise(per_tree)
     write_csv_atomic(summary, out / "summary.csv")
+    write_csv_atomic(method_agreement(per_tree), out / "agreement.csv")
     figures = {m: sorted(Path("figures", m, p.name) for p in (out / "figures" / m).glob("*.png")) for m in [GT_METHOD, *methods]
                if (out / "figures" / m).is_dir()}
     write_report(summary, per_tree, out, metric_config=config.metrics, data_description=data_description, tree_figures=figures)

@@ -233,8 +233,8 @@ def geometry_scores(reconstruction: np.ndarray, ground_truth: np.ndarray, *, con
 
 
 def error_statistics(estimates, truths) -> dict:
-    """Error statistics of one trait over trees: MAE, std and 75th percentile of the absolute
-    errors, and the same of the absolute percentage errors.
+    """Error statistics of one trait over trees: MAE, std, 75th percentile and maximum (the worst
+    tree) of the absolute errors, and the first three of the absolute percentage errors.
 
     Trees whose estimate is NaN (extraction failed) are left out and counted in ``n_failed``;
     trees with a zero true value are left out of the percentage errors.
@@ -242,7 +242,7 @@ def error_statistics(estimates, truths) -> dict:
     Returns
     -------
     dict
-        ``mae``, ``mae_std``, ``mae_p75``, ``mape_pct``, ``mape_std_pct``, ``mape_p75_pct``,
+        ``mae``, ``mae_std``, ``mae_p75``, ``mae_max``, ``mape_pct``, ``mape_std_pct``, ``mape_p75_pct``,
         ``n`` (trees with an estimate) and ``n_failed``; NaN statistics when no tree has one.
     """
     estimates = np.asarray(estimates, dtype=np.float64)
@@ -262,7 +262,7 @@ def error_statistics(estimates, truths) -> dict:
     mae, mae_std, mae_p75 = stats(absolute)
     mape, mape_std, mape_p75 = stats(percent)
     return {
-        "mae": mae, "mae_std": mae_std, "mae_p75": mae_p75,
+        "mae": mae, "mae_std": mae_std, "mae_p75": mae_p75, "mae_max": float(absolute.max()) if len(absolute) else float("nan"),
         "mape_pct": mape, "mape_std_pct": mape_std, "mape_p75_pct": mape_p75,
         "n": int(valid.sum()), "n_failed": int(np.sum(~np.isfinite(estimates) & np.isfinite(truths))),
     }

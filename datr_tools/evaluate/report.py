@@ -55,11 +55,26 @@ def summarise(per_tree: pd.DataFrame) -> pd.DataFrame:
             row[f"{prefix}_mae{unit}"] = stats["mae"]
             row[f"{prefix}_mae_std{unit}"] = stats["mae_std"]
             row[f"{prefix}_mae_p75{unit}"] = stats["mae_p75"]
+            row[f"{prefix}_mae_max{unit}"] = stats["mae_max"]
             row[f"{prefix}_mape_pct"] = stats["mape_pct"]
             row[f"{prefix}_mape_std_pct"] = stats["mape_std_pct"]
             row[f"{prefix}_mape_p75_pct"] = stats["mape_p75_pct"]
             row[f"{prefix}_n_failed"] = stats["n_failed"]
         row["seconds_per_tree"] = _mean_std(group["seconds_total"])[0]
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def method_agreement(per_tree: pd.DataFrame) -> pd.DataFrame:
+    """Per tree, how far the methods (``gt`` left out) disagree: the spread (largest less
+    smallest estimate) of trunk diameter, branch count and height over the methods that gave one."""
+    measured = per_tree[per_tree["method"] != GT_METHOD]
+    rows = []
+    for tree_id, group in measured.groupby("tree_id", sort=False):
+        row = {"tree_id": tree_id, "methods": int(group["method"].nunique())}
+        for prefix, estimate, _, unit in TRAITS:
+            values = group[estimate].astype(float).dropna()
+            row[f"{prefix}_spread{unit}"] = float(values.max() - values.min()) if len(values) > 1 else float("nan")
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -86,16 +101,17 @@ def _label(method: str) -> str:
 
 def _trait_table(summary: pd.DataFrame, prefix: str, published_rows: dict, digits: int) -> str:
     u = next(unit for name, _, _, unit in TRAITS if name == prefix)
-    header = ["method", f"MAE ({u[1:] or 'count'}) mean", "std", "75th", "MAPE % mean", "std", "75th", "failed / trees"]
+    header = ["method", f"MAE ({u[1:] or 'count'}) mean", "std", "75th", "worst tree", "MAPE % mean", "std", "75th", "failed / trees"]
     rows = []
     for _, r in summary.iterrows():
         rows.append([f"**{_label(r['method'])}** (ours)"] + [
             _cell(r[f"{prefix}_mae{u}"], digits), _cell(r[f"{prefix}_mae_std{u}"], digits), _cell(r[f"{prefix}_mae_p75{u}"], digits),
+            _cell(r[f"{prefix}_mae_max{u}"], digits),
             _cell(r[f"{prefix}_mape_pct"], 2), _cell(r[f"{prefix}_mape_std_pct"], 2), _cell(r[f"{prefix}_mape_p75_pct"], 2),
             f"{int(r[f'{prefix}_n_failed'])} / {int(r['n_trees'])}",
         ])
     for name, p in published_rows.items():
-        rows.append([f"{name} *(published)*"] + [_cell(p[k], digits) for k in ("mae", "mae_std", "mae_p75")]
+        rows.append([f"{name} *(published)*"] + [_cell(p[k], digits) for k in ("mae", "mae_std", "mae_p75")] + ["–"]
                     + [_cell(p[k], 2) for k in ("mape_pct", "mape_std_pct", "mape_p75_pct")] + ["– / 30"])
     return _table(header, rows)
 
@@ -193,6 +209,13 @@ def write_report(summary: pd.DataFrame, per_tree: pd.DataFrame, out: str | Path,
         "![branch MAE](figures/bar_branch_mae.png)",
         "",
     ]
+    agreement = method_agreement(per_tree)
+    if len(agreement) and agreement["methods"].max() > 1:
+        spread = [[prefix, _cell(agreement[f"{prefix}_spread{unit}"].mean(), 2), _cell(agreement[f"{prefix}_spread{unit}"].max(), 2)]
+                  for prefix, _, _, unit in TRAITS]
+        lines += ["## Agreement between methods on the same tree", "",
+                  "Spread (largest less smallest estimate over the methods) per tree, mean and worst tree "
+                  "(`agreement.csv` has every tree).", "", _table(["trait", "mean spread", "worst tree"], spread), ""]
     failures = per_tree[per_tree["status"] != "ok"]
     if len(failures):
         lines += ["## Failures", "", _table(["tree", "method", "status", "error"],

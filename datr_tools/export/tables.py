@@ -20,15 +20,16 @@ import pandas as pd
 from datr_tools import __version__
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
-from datr_tools.traits.definitions import BRANCH_VARIABLES, TREE_VARIABLES, TreeTraits
+from datr_tools.traits.definitions import BRANCH_VARIABLES, QUALITY_VARIABLES, TREE_VARIABLES, TreeTraits
 
 METADATA_COLUMNS = ("tree_id", "status", "source_file", "date", "method", "scale_source", "scale_factor", "units_source")
 TREE_TRAIT_COLUMNS = tuple(TREE_VARIABLES)
+QUALITY_COLUMNS = tuple(QUALITY_VARIABLES)
 BRANCH_COLUMNS = ("tree_id", "branch_id", "order", "parent_branch_id", "counted", "length_cm", "basal_diameter_mm",
-                  "crotch_angle_deg", "height_cm")
+                  "crotch_angle_deg", "height_cm", "basal_diameter_source")
 METADATA_VARIABLES = {
     "tree_id": ("-", "Tree identifier (file stem unless given)."),
-    "status": ("-", "ok, or failed: <stage>: <reason> when the tree could not be processed (its traits are then empty)."),
+    "status": ("-", "ok; warn: <warnings> when the traits were measured but need a look (see warnings); or failed: <stage>: <reason> when the tree could not be processed (its traits are then empty)."),
     "source_file": ("-", "The cloud, mesh or capture the traits were extracted from."),
     "date": ("ISO 8601", "Date of the capture, or of the run when the capture date is unknown."),
     "method": ("-", "How the traits were obtained (the extraction method, or ground_truth)."),
@@ -38,6 +39,7 @@ METADATA_VARIABLES = {
     "branch_id": ("-", "Branch identifier within the tree's skeleton (0 is the trunk)."),
     "parent_branch_id": ("-", "Branch the branch leaves from (0 = the trunk)."),
     "counted": ("bool", "True for the primary branches counted in branch_count."),
+    "basal_diameter_source": ("-", "How basal_diameter_mm was measured: silhouette (the camera's mask across the branch), extent (the branch's points across the view), skeleton (the skeleton's radii), capped (measured thicker than its parent: set to the parent's diameter)."),
 }
 
 
@@ -50,7 +52,7 @@ class TreeRecord:
     tree_id : str
     traits : TreeTraits
     status : str
-        ``"ok"``, or why the tree failed (``"failed: <stage>: <reason>"``).
+        ``"ok"``, ``"warn: <warnings>"``, or why the tree failed (``"failed: <stage>: <reason>"``).
     source_file : str
     date : str
         ISO date; today when empty.
@@ -79,6 +81,7 @@ class TreeRecord:
             "units_source": self.units_source,
         }
         row.update({name: summary[name] for name in TREE_TRAIT_COLUMNS})
+        row.update({name: summary.get(name, "") for name in QUALITY_COLUMNS})
         return row
 
     def branch_rows(self) -> list[dict]:
@@ -97,6 +100,7 @@ def _variables(records: Sequence[TreeRecord], old: pd.DataFrame | None = None) -
 
     rows = [{"variable": name, "table": "trees", "unit": unit, "definition": text, "method": ""} for name, (unit, text) in METADATA_VARIABLES.items() if name in METADATA_COLUMNS]
     rows += [{"variable": name, "table": "trees", "unit": unit, "definition": text, "method": methods(name)} for name, (unit, text) in TREE_VARIABLES.items()]
+    rows += [{"variable": name, "table": "trees", "unit": unit, "definition": text, "method": ""} for name, (unit, text) in QUALITY_VARIABLES.items()]
     rows += [{"variable": name, "table": "branches", "unit": unit, "definition": text, "method": ""} for name, (unit, text) in METADATA_VARIABLES.items() if name in BRANCH_COLUMNS]
     rows += [{"variable": name, "table": "branches", "unit": unit, "definition": text, "method": methods(name)} for name, (unit, text) in BRANCH_VARIABLES.items()]
     return pd.DataFrame(rows, columns=["variable", "table", "unit", "definition", "method"])
@@ -178,7 +182,7 @@ def write_trait_tables(records: Sequence[TreeRecord], path: str | Path, *, confi
     ids = [str(r.tree_id) for r in records]
     if len(set(ids)) != len(ids):
         raise DatrInputError(f"tree_id repeated among the trees written: {sorted({i for i in ids if ids.count(i) > 1})}", path)
-    trees = pd.DataFrame([r.tree_row() for r in records], columns=list(METADATA_COLUMNS + TREE_TRAIT_COLUMNS))
+    trees = pd.DataFrame([r.tree_row() for r in records], columns=list(METADATA_COLUMNS + TREE_TRAIT_COLUMNS + QUALITY_COLUMNS))
     branches = pd.DataFrame([row for r in records for row in r.branch_rows()], columns=list(BRANCH_COLUMNS))
     old = read_trait_tables(path) if path.exists() else {}
     trees = _merge(old.get("trees"), trees, ids)

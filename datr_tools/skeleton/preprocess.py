@@ -18,9 +18,10 @@ Steps, in order (each one is a field of :class:`PreprocessConfig`):
 5. ground removal: points within ``ground_distance_mm`` of the plane or below it;
 6. the trunk's foot (:func:`~datr_tools.skeleton.trunk_axis.trunk_foot`): the lowest point of
    the main structure (clusters holding at least ``trunk.min_fraction`` of the points); points
-   below it are strays and go. Unless the up axis came from a ground plane, it is then refined
-   to the trunk's own axis (``refine_up_to_trunk``), so that a declared axis and the one found
-   give the same tree frame, and heights run along the trunk;
+   below it are strays and go. Unless the up axis came from a ground plane or is the input's z
+   axis (gravity in scanner and world frames), it is then refined to the trunk's own axis
+   (``refine_up_to_trunk``), so that a declared axis and the one found give the same tree
+   frame, and heights run along the trunk;
 7. translation: the foot is at z = 0 and the centre of the lowest ``base_slice_cm`` of points
    at x = y = 0.
 
@@ -77,6 +78,9 @@ class PreprocessConfig:
         Height of the bottom slice whose centre becomes x = y = 0.
     refine_up_to_trunk : bool
         Turn the up axis (declared or found, not a ground plane's) to the trunk's axis.
+    check_upright : bool
+        Trait extraction checks on the skeleton that the trunk tapers upwards: a tree found
+        upside down is turned over (found up axis) or refused (declared one).
     trunk : TrunkAxisConfig
         The trunk's foot and axis.
     seed : int
@@ -96,6 +100,7 @@ class PreprocessConfig:
     max_gap_cm: float = 30.0
     base_slice_cm: float = 3.0
     refine_up_to_trunk: bool = True
+    check_upright: bool = True
     trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
     seed: int = 0
 
@@ -300,7 +305,9 @@ def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = Preproc
         points = _connected_to_largest(points, config)
     counts["ground"] = len(points)
     foot, above = trunk_foot(points, up, config.trunk)
-    if config.refine_up_to_trunk and plane is None:
+    # a file's z axis is taken as gravity (scanners, LAS, world frames); other axes only say
+    # which way the tree stands and are turned onto the trunk
+    if config.refine_up_to_trunk and plane is None and abs(up[2]) < 1 - 1e-9:
         first = up
         # twice: slabs across a first guess far from the trunk's axis cut it obliquely
         for _ in range(2):

@@ -130,7 +130,9 @@ def capture_camera(config: CaptureConfig = CaptureConfig(), *, seed: int) -> Cam
     # The base, seen at elevation atan(-h / d), lands on row v when the pitch is that angle
     # plus atan((v - cy) / fy).
     pitch = np.arctan2(-height, distance) + np.arctan((base_row - camera.cy) / camera.fy)
-    yaw = np.radians(rng.normal(0, config.yaw_jitter_deg))
+    # turned so that the trunk lands on the image's middle column whatever the principal point
+    # (the release camera's lies right of the middle, its trees are framed in the middle)
+    yaw = np.arctan((camera.cx - (camera.width - 1) / 2) / camera.fx) + np.radians(rng.normal(0, config.yaw_jitter_deg))
     eye = np.array([rng.normal(0, 0.03), -distance, height])
     forward = np.array([np.sin(yaw) * np.cos(pitch), np.cos(yaw) * np.cos(pitch), np.sin(pitch)])
     pose = look_at(eye, eye + forward, roll_deg=rng.normal(0, config.roll_jitter_deg))

@@ -29,8 +29,8 @@ class TraitConfig:
     basal_diameter_offset_cm : float
         Branch basal diameter is taken this far along the branch beyond the parent's surface.
     crotch_segment_cm : float
-        Crotch angle: the branch direction runs from the attachment point to the branch
-        centreline point this far along the branch (or its tip if shorter).
+        Crotch angle: the branch direction is the axis of a line fitted to the branch's
+        centreline over this length from the attachment (or to its tip if shorter).
     """
 
     trunk_diameter_height_cm: float = 30.0
@@ -41,7 +41,10 @@ class TraitConfig:
 
 @dataclass(frozen=True)
 class BranchTraits:
-    """Traits of one branch (units in the names)."""
+    """Traits of one branch (units in the names); ``basal_diameter_source`` says how the basal
+    diameter was measured (``skeleton``: the skeleton's radii; ``silhouette``: the camera's mask
+    across the branch; ``extent``: the branch's points across the view; ``capped``: measured
+    thicker than its parent, set to the parent's)."""
 
     branch_id: int
     order: int
@@ -51,11 +54,70 @@ class BranchTraits:
     crotch_angle_deg: float
     height_cm: float
     counted: bool
+    basal_diameter_source: str = "skeleton"
+
+
+@dataclass(frozen=True)
+class TraitQuality:
+    """How far a tree's measured traits can be trusted.
+
+    Attributes
+    ----------
+    height_truncated : bool or None
+        The tree reaches the top edge of the camera's frame, so that its height and branch count
+        are lower bounds; None when no camera frame is known (a cloud or mesh alone).
+    trunk_uncertainty_cm : float
+        One standard deviation of ``trunk_diameter_cm``.
+    trunk_estimator : str
+        ``silhouette``, ``circle`` or ``extent`` (:mod:`datr_tools.traits.trunk`).
+    trunk_arc_coverage_deg : float
+        Arc of the trunk's slice at the measuring height covered by a fitted circle (0 without one).
+    trunk_silhouette_3d_difference_cm : float
+        Silhouette width less the 3-D extent near the measuring height (NaN without both).
+    trunk_junction_near : bool
+        A branch junction or swelling lies near the measuring height.
+    trunk_interpolated : bool
+        The trunk diameter is the trend of the clean heights, not a measurement at the height.
+    warnings : tuple of str
+        Everything a user should know before using the values.
+    """
+
+    height_truncated: bool | None = None
+    trunk_uncertainty_cm: float = float("nan")
+    trunk_estimator: str = ""
+    trunk_arc_coverage_deg: float = float("nan")
+    trunk_silhouette_3d_difference_cm: float = float("nan")
+    trunk_junction_near: bool = False
+    trunk_interpolated: bool = False
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def status(self) -> str:
+        """``"ok"``, or ``"warn: <warnings>"``."""
+        return "warn: " + "; ".join(self.warnings) if self.warnings else "ok"
+
+    def columns(self) -> dict:
+        """The flags as the tree table's columns (:data:`QUALITY_VARIABLES`)."""
+        truncated = "unknown" if self.height_truncated is None else bool(self.height_truncated)
+        return {
+            "height_truncated": truncated,
+            "trunk_diameter_uncertainty_cm": self.trunk_uncertainty_cm,
+            "trunk_estimator": self.trunk_estimator,
+            "trunk_arc_coverage_deg": self.trunk_arc_coverage_deg,
+            "trunk_silhouette_3d_difference_cm": self.trunk_silhouette_3d_difference_cm,
+            "trunk_junction_near": self.trunk_junction_near,
+            "trunk_interpolated": self.trunk_interpolated,
+            "warnings": "; ".join(self.warnings),
+        }
 
 
 @dataclass(frozen=True)
 class TreeTraits:
-    """Traits of one tree, with the per-branch table and how they were obtained."""
+    """Traits of one tree, with the per-branch table and how they were obtained.
+
+    ``quality`` comes with measured traits (None for ground truth); ``trunk`` holds the trunk
+    measurement (profile, estimators) as plain values for ``traits.json``.
+    """
 
     trunk_diameter_cm: float
     branch_count: int
@@ -63,12 +125,14 @@ class TreeTraits:
     branches: tuple[BranchTraits, ...]
     method: str
     config: TraitConfig = field(default_factory=TraitConfig)
+    quality: TraitQuality | None = None
+    trunk: dict | None = None
 
     def summary(self) -> dict:
         """Per-tree traits as a flat dict (what ``traits.json`` and the tree table hold)."""
         primaries = [b for b in self.branches if b.order == 1 and b.counted]
         mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
-        return {
+        summary = {
             "trunk_diameter_cm": self.trunk_diameter_cm,
             "branch_count": self.branch_count,
             "tree_height_m": self.tree_height_m,
@@ -77,23 +141,41 @@ class TreeTraits:
             "mean_crotch_angle_deg": mean([b.crotch_angle_deg for b in primaries]),
             "method": self.method,
         }
+        if self.quality is not None:
+            summary.update(self.quality.columns())
+        return summary
 
     def to_dict(self) -> dict:
-        return {**self.summary(), "branches": [asdict(b) for b in self.branches], "config": asdict(self.config)}
+        data = {**self.summary(), "branches": [asdict(b) for b in self.branches], "config": asdict(self.config)}
+        if self.quality is not None:
+            data["status"] = self.quality.status
+        if self.trunk is not None:
+            data["trunk"] = self.trunk
+        return data
 
 
 TREE_VARIABLES = {
     "trunk_diameter_cm": ("cm", "Trunk diameter at trunk_diameter_height_cm (30 cm) above the trunk base."),
-    "branch_count": ("count", "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long."),
-    "tree_height_m": ("m", "Height of the highest point of the tree above the trunk base."),
+    "branch_count": ("count", "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long; a lower bound where height_truncated."),
+    "tree_height_m": ("m", "Height of the highest point of the tree above the trunk base; a lower bound where height_truncated."),
     "mean_branch_length_cm": ("cm", "Mean length_cm of the counted primary branches."),
     "mean_branch_diameter_mm": ("mm", "Mean basal_diameter_mm of the counted primary branches."),
     "mean_crotch_angle_deg": ("deg", "Mean crotch_angle_deg of the counted primary branches."),
 }
+QUALITY_VARIABLES = {
+    "height_truncated": ("bool", "The tree reaches the top edge of the camera's frame: tree_height_m and branch_count are lower bounds (unknown without a camera frame)."),
+    "trunk_diameter_uncertainty_cm": ("cm", "One standard deviation of trunk_diameter_cm: pixel size and mask edge, depth noise, scatter of the clean heights, disagreement of the estimators."),
+    "trunk_estimator": ("-", "How trunk_diameter_cm was measured: silhouette (mask width x depth / focal length), circle (RANSAC circle ringing the trunk) or extent (3-D extent across the view)."),
+    "trunk_arc_coverage_deg": ("deg", "Arc of the trunk slice at 30 cm covered by a fitted circle's inliers (0 without one)."),
+    "trunk_silhouette_3d_difference_cm": ("cm", "Silhouette width less the 3-D extent across the view near 30 cm (the two estimators' disagreement)."),
+    "trunk_junction_near": ("bool", "A branch junction or a swelling (knot, graft union) lies within 2 cm of the measuring height."),
+    "trunk_interpolated": ("bool", "trunk_diameter_cm is the trend of the clean heights of the 10-50 cm profile, not a measurement at 30 cm."),
+    "warnings": ("-", "What to check before using the row (also in status: warn: ...)."),
+}
 BRANCH_VARIABLES = {
     "length_cm": ("cm", "Arc length of the branch centreline from its attachment point on the parent branch to its tip (main axis only)."),
-    "basal_diameter_mm": ("mm", "Branch diameter basal_diameter_offset_cm (2 cm) beyond the surface of the parent branch."),
-    "crotch_angle_deg": ("deg", "Angle between the parent branch's upward axis at the attachment and the branch direction over its first crotch_segment_cm (10 cm)."),
+    "basal_diameter_mm": ("mm", "Branch diameter basal_diameter_offset_cm (2 cm) beyond the surface of the parent branch; at most the parent's diameter."),
+    "crotch_angle_deg": ("deg", "Angle between the parent branch's upward axis at the attachment and the axis of a line fitted to the branch's first crotch_segment_cm (10 cm) of centreline."),
     "height_cm": ("cm", "Height of the attachment point above the trunk base."),
     "order": ("-", "Branch order: 1 attached to the trunk, 2 attached to a primary branch."),
 }
@@ -108,15 +190,38 @@ def _point_at_arc(polyline: np.ndarray, arc: np.ndarray, s: float) -> np.ndarray
     return np.array([np.interp(s, arc, polyline[:, k]) for k in range(3)])
 
 
-def _parent_axis(skeleton: TreeSkeleton, node: int) -> np.ndarray:
-    """Unit tangent of the parent branch at ``node``, pointing away from the root."""
-    parent = int(skeleton.parents[node])
-    children = [c for c in np.flatnonzero(skeleton.parents == node) if skeleton.branch_ids[c] == skeleton.branch_ids[node]]
-    ahead = skeleton.positions_m[children[0]] if children else skeleton.positions_m[node]
-    behind = skeleton.positions_m[parent] if parent >= 0 and skeleton.branch_ids[parent] == skeleton.branch_ids[node] else skeleton.positions_m[node]
-    axis = ahead - behind
-    norm = np.linalg.norm(axis)
-    return np.array([0.0, 0.0, 1.0]) if norm == 0 else axis / norm
+def _parent_axis(skeleton: TreeSkeleton, node: int, span_m: float = 0.05) -> np.ndarray:
+    """Unit axis of the parent branch at ``node`` (a line fitted to its nodes within ``span_m``
+    of it along the branch), pointing away from the root."""
+    branch = int(skeleton.branch_ids[node])
+    nodes = skeleton.branch_nodes(branch)
+    if branch != TRUNK_BRANCH_ID:
+        nodes = np.concatenate([[skeleton.attachment_node(branch)], nodes])
+    polyline = skeleton.positions_m[nodes]
+    arc = _arc_lengths(polyline)
+    here = arc[int(np.flatnonzero(nodes == node)[0])]
+    near = polyline[np.abs(arc - here) <= span_m]
+    if len(near) < 2 or arc[-1] <= 0:
+        return np.array([0.0, 0.0, 1.0])
+    axis = np.linalg.svd(near - near.mean(axis=0), full_matrices=False)[2][0]
+    return axis if axis @ (polyline[-1] - polyline[0]) >= 0 else -axis
+
+
+def initial_direction(polyline: np.ndarray, segment_m: float) -> np.ndarray:
+    """Unit direction of a branch's first ``segment_m``: the axis of a line fitted (least
+    squares) to its centreline there, pointing away from its start; NaN for a branch of no length.
+
+    A line fitted to the whole segment, rather than the chord to one point, does not swing with
+    a single noisy node of an extracted skeleton.
+    """
+    arc = _arc_lengths(polyline)
+    if arc[-1] <= 0:
+        return np.full(3, np.nan)
+    end = min(arc[-1], segment_m)
+    samples = np.stack([_point_at_arc(polyline, arc, t) for t in np.linspace(0.0, end, 11)])
+    centred = samples - samples.mean(axis=0)
+    direction = np.linalg.svd(centred, full_matrices=False)[2][0]
+    return direction if direction @ (samples[-1] - samples[0]) >= 0 else -direction
 
 
 def trunk_diameter_at(skeleton: TreeSkeleton, height_m: float) -> float:
@@ -146,10 +251,9 @@ def branch_traits(skeleton: TreeSkeleton, branch_id: int, config: TraitConfig = 
     basal_s = min(length, float(skeleton.radii_m[attachment]) + config.basal_diameter_offset_cm / 100)
     basal_radius = float(np.interp(basal_s, arc[1:], radii[1:])) if len(arc) > 1 else float(radii[-1])
 
-    direction = _point_at_arc(polyline, arc, min(length, config.crotch_segment_cm / 100)) - polyline[0]
-    norm = np.linalg.norm(direction)
+    direction = initial_direction(polyline, config.crotch_segment_cm / 100)
     axis = _parent_axis(skeleton, attachment)
-    angle = float(np.degrees(np.arccos(np.clip(direction @ axis / norm, -1, 1)))) if norm > 0 else float("nan")
+    angle = float(np.degrees(np.arccos(np.clip(direction @ axis, -1, 1)))) if np.all(np.isfinite(direction)) else float("nan")
 
     order = skeleton.branch_order(branch_id)
     return BranchTraits(

@@ -19,11 +19,13 @@ from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 from datr_tools.skeleton.levelsets import SkeletonConfig, skeletonize
 from datr_tools.skeleton.preprocess import PreprocessConfig, preprocess_cloud
+from datr_tools.traits.branches import BranchMeasureConfig, measure_branches
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
+from datr_tools.traits.quality import QualityConfig, assess_quality
 from datr_tools.traits.trunk import TrunkFit, TrunkFitConfig, fit_trunk_section
 from datr_tools.traits.view import CameraView, strays_behind
 
-METHOD = "geodesic level-set skeleton + RANSAC trunk circle"
+METHOD = "geodesic level-set skeleton; trunk from a 10-50 cm diameter profile"
 
 
 @dataclass(frozen=True)
@@ -37,12 +39,18 @@ class ExtractionConfig:
     trunk : TrunkFitConfig
     traits : TraitConfig
         The trait definitions (defaults: those of the ground truth).
+    branches : BranchMeasureConfig
+        Per-branch measurement on the camera's view.
+    quality : QualityConfig
+        When a tree gets a warning.
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
     skeleton: SkeletonConfig = field(default_factory=SkeletonConfig)
     trunk: TrunkFitConfig = field(default_factory=TrunkFitConfig)
     traits: TraitConfig = field(default_factory=TraitConfig)
+    branches: BranchMeasureConfig = field(default_factory=BranchMeasureConfig)
+    quality: QualityConfig = field(default_factory=QualityConfig)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -142,7 +150,7 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
         points = points[~strays_behind(points, view)]
     prepared = preprocess_cloud(points, config=config.preprocess)
     fitted = skeletonize(prepared.points_m, config=config.skeleton)
-    upside_down, evidence = _thick_at_the_top(fitted.skeleton)
+    upside_down, evidence = _thick_at_the_top(fitted, prepared.points_m) if config.preprocess.check_upright else (False, "")
     if upside_down:
         if config.preprocess.up_axis not in ("auto", "pca"):
             raise DatrInputError(f"the declared up axis {config.preprocess.up_axis} stands the tree on its head ({evidence}); "
@@ -154,28 +162,57 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
     skeleton = fitted.skeleton
     height_m = config.traits.trunk_diameter_height_cm / 100
     tree_view = None if view is None else view.moved(prepared.transform)
-    trunk = fit_trunk_section(prepared.to_tree_frame(points), skeleton, height_m=height_m, view=tree_view, config=config.trunk)
+    raw_tree = prepared.to_tree_frame(points)
+    trunk = fit_trunk_section(raw_tree, skeleton, height_m=height_m, view=tree_view, config=config.trunk)
     from_skeleton = traits_from_skeleton(skeleton, config.traits, method=METHOD)
+    branches = measure_branches(from_skeleton.branches, skeleton, trunk_diameter_m=trunk.diameter_cm / 100,
+                                points_m=raw_tree, view=tree_view, traits=config.traits, config=config.branches)
     traits = dataclasses.replace(
         from_skeleton,
         trunk_diameter_cm=trunk.diameter_cm,
         tree_height_m=float(prepared.points_m[:, 2].max()),
+        branches=branches,
+        quality=assess_quality(trunk, branches, tree_view, config.quality),
+        trunk=trunk.to_dict(),
     )
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
     return ExtractionResult(traits, skeleton, trunk, prepared.points_m, prepared.transform, prepared.up_source, config, prepared.counts, extra)
 
 
-def _thick_at_the_top(skeleton: TreeSkeleton, *, ratio: float = 1.5, min_length_m: float = 0.5) -> tuple[bool, str]:
-    """Whether the skeleton's trunk is much thicker at its top than at its base (a tree upside
-    down: trunks taper upwards), and the radii compared (median over each quarter of its length)."""
+def _thick_at_the_top(fitted, points: np.ndarray, *, ratio: float = 1.5, weak_ratio: float = 1.2, crotch_deg: float = 95.0,
+                      min_length_m: float = 0.5) -> tuple[bool, str]:
+    """Whether the tree stands upside down, and the evidence.
+
+    Trunks taper upwards and branches leave them upwards: the tree is upside down when its
+    trunk is ``ratio`` times wider at its top than at its base, or ``weak_ratio`` times wider
+    and its counted primaries leave at a median crotch angle above ``crotch_deg`` (pointing
+    down). Widths are the median over each quarter of the trunk's length of its nodes' point
+    widths (the 5-95 % extent across the trunk, which one view measures as well as a complete
+    cloud, unlike a circle fitted to a noisy half arc)."""
+    skeleton = fitted.skeleton
     nodes = skeleton.branch_nodes(TRUNK_BRANCH_ID)
     heights = skeleton.positions_m[nodes, 2] - skeleton.positions_m[nodes[0], 2]
     if len(nodes) < 8 or heights.max() < min_length_m:
         return False, ""
+    widths = np.full(len(nodes), np.nan)
+    order = np.argsort(fitted.point_nodes, kind="stable")
+    bounds = np.searchsorted(fitted.point_nodes[order], [nodes, nodes + 1])
+    for k in range(len(nodes)):
+        lateral = points[order[bounds[0, k]:bounds[1, k]], :2]
+        if len(lateral) >= 5:
+            centred = lateral - lateral.mean(axis=0)
+            across = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+            widths[k] = np.percentile(across, 95) - np.percentile(across, 5)
     quarter = heights.max() / 4
-    base = float(np.median(skeleton.radii_m[nodes][heights <= quarter]))
-    top = float(np.median(skeleton.radii_m[nodes][heights >= heights.max() - quarter]))
-    return top > ratio * base, f"trunk radius {100 * top:.1f} cm at its top, {100 * base:.1f} cm at its base"
+    base, top = (np.nanmedian(widths[part]) if np.isfinite(widths[part]).any() else np.nan
+                 for part in (heights <= quarter, heights >= heights.max() - quarter))
+    if not (np.isfinite(base) and np.isfinite(top)):
+        return False, ""
+    angles = [b.crotch_angle_deg for b in traits_from_skeleton(skeleton).branches if b.counted and np.isfinite(b.crotch_angle_deg)]
+    crotch = float(np.median(angles)) if angles else float("nan")
+    upside_down = top > ratio * base or (top > weak_ratio * base and crotch > crotch_deg)
+    return bool(upside_down), (f"trunk {100 * top:.1f} cm wide at its top, {100 * base:.1f} cm at its base; "
+                               f"median crotch angle {crotch:.0f} deg")
 
 
 def extract_traits_from_file(path: str | Path, *, units: str | None = None, config: ExtractionConfig = ExtractionConfig(), debug: bool = False) -> ExtractionResult:

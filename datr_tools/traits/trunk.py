@@ -291,8 +291,6 @@ def _arc_coverage_deg(xy: np.ndarray) -> float:
 
 def _fit_slice(xy: np.ndarray, search_m: float, config: TrunkFitConfig):
     """RANSAC circle/ellipse on slice points (2-D, relative to the axis): (centre, radius, inliers, residuals) or None."""
-    from skimage.measure import CircleModel, EllipseModel, ransac
-
     circle = config.model == "circle"
 
     def radius_of(model) -> float:
@@ -304,11 +302,18 @@ def _fit_slice(xy: np.ndarray, search_m: float, config: TrunkFitConfig):
     if len(xy) < max(config.min_inliers, 5):
         return None
     with warnings.catch_warnings():
-        # a degenerate draw is skipped by RANSAC; its warning says nothing about the result
-        warnings.simplefilter("ignore", UserWarning)
-        model, inliers = ransac(xy, CircleModel if circle else EllipseModel, min_samples=3 if circle else 5,
-                                residual_threshold=config.residual_mm / 1000, max_trials=config.max_trials,
-                                is_model_valid=plausible, rng=config.seed)
+        # degenerate draws are skipped by RANSAC (and a degenerate refit is refused below); their
+        # warnings say nothing about the result
+        warnings.simplefilter("ignore")
+        return _ransac_slice(xy, search_m, config, circle, radius_of, plausible)
+
+
+def _ransac_slice(xy, search_m, config, circle, radius_of, plausible):
+    from skimage.measure import CircleModel, EllipseModel, ransac
+
+    model, inliers = ransac(xy, CircleModel if circle else EllipseModel, min_samples=3 if circle else 5,
+                            residual_threshold=config.residual_mm / 1000, max_trials=config.max_trials,
+                            is_model_valid=plausible, rng=config.seed)
     if model is None or inliers is None or inliers.sum() < config.min_inliers:
         return None
     # on an arc much cleaner than the RANSAC band, refit on the points within 3 robust sigmas:

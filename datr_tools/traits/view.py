@@ -295,13 +295,13 @@ def silhouette_width(view: CameraView, centre: np.ndarray, axis: np.ndarray, *, 
     axis_depth = front + 0.5 * width_px * pixel
     noise = [_quadratic_residual(d[0], d[1]) for d in valid if len(d[1]) >= 6]
     noise = [n for n in noise if np.isfinite(n)]
-    losses = [d[2] for d in valid] or [(np.nan, np.nan)]
+    losses = [d[2] for d in valid if np.all(np.isfinite(d[2]))] or [(np.nan, np.nan)]
     return SilhouetteWidth(
         width_m=width_px * view.pixel_size_m(axis_depth),
         width_px=width_px,
         axis_depth_m=axis_depth,
         depth_noise_m=float(np.median(noise)) if noise else float("nan"),
-        edge_loss_px=(float(np.nanmedian([loss[0] for loss in losses])), float(np.nanmedian([loss[1] for loss in losses]))),
+        edge_loss_px=(float(np.median([loss[0] for loss in losses])), float(np.median([loss[1] for loss in losses]))),
         touches_edge=bool(touches),
     )
 

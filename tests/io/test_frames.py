@@ -10,6 +10,7 @@ from datr_tools.io.frames import (
     Capture,
     cloud_to_depth,
     fit_intrinsics_to_mask,
+    lattice_intrinsics,
     infer_cloud_unit,
     load_capture,
     load_synth_frame,
@@ -237,6 +238,43 @@ def test_cloud_to_depth_keeps_the_nearest_point():
     assert np.isfinite(depth).sum() == 1
 
 
+def _lattice_cloud(camera: Camera, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A depth map back-projected at some pixels of ``camera`` (as a ZED writes its cloud) and its mask."""
+    rng = np.random.default_rng(seed)
+    mask = np.zeros(camera.shape, bool)
+    mask[40:150, 30:60] = True
+    mask[60:70, 60:100] = True
+    depth = np.where(mask, np.round(rng.uniform(1300, 1500, camera.shape)) / 1000, np.nan)  # whole millimetres
+    points, _ = camera.unproject(depth, mask)
+    return points, mask
+
+
+def test_intrinsics_read_off_the_pixel_lattice():
+    true_camera = Camera(fx=131.3, fy=127.9, cx=79.37, cy=61.81, width=120, height=192)
+    points, mask = _lattice_cloud(true_camera)
+    fit = lattice_intrinsics(points, mask)
+    assert fit.inside_fraction == 1.0 and fit.mask_coverage == 1.0
+    for name in ("fx", "fy", "cx", "cy"):
+        assert getattr(fit.camera, name) == pytest.approx(getattr(true_camera, name), abs=1e-6), name
+    jittered = points + np.random.default_rng(1).normal(0, 1e-4, points.shape)  # not a depth map any more
+    assert lattice_intrinsics(jittered, mask) is None
+
+
+def test_view_of_a_lattice_cloud_in_any_axis_orientation():
+    from datr_tools.traits.view import view_from_cloud
+
+    camera = Camera(fx=131.3, fy=127.9, cx=79.37, cy=61.81, width=120, height=192)
+    points, mask = _lattice_cloud(camera)
+    view = view_from_cloud(points, mask=mask)
+    assert view.mask_kind == "segmentation" and view.frame_known and view.camera.fx == pytest.approx(131.3)
+    upside_down = points * [1, -1, -1]  # turned 180 degrees about x
+    rebuilt = view_from_cloud(upside_down)
+    assert rebuilt.mask_kind == "valid_depth" and not rebuilt.frame_known
+    assert rebuilt.mask.sum() == mask.sum() and rebuilt.camera.fy == pytest.approx(127.9)
+    np.testing.assert_allclose(rebuilt.camera_to_points[:3, :3], np.diag([1.0, -1.0, -1.0]))
+    assert view_from_cloud(points + np.random.default_rng(2).normal(0, 1e-4, points.shape)) is None
+
+
 def test_intrinsics_fitted_from_cloud_and_mask(tmp_path):
     true_camera = Camera(fx=130.0, fy=128.0, cx=75.0, cy=70.0, width=120, height=192)
     near, far = _blob_cloud(true_camera, depth_m=1.2, n=8000), _blob_cloud(true_camera, depth_m=2.0, n=8000, seed=1)
@@ -253,11 +291,13 @@ def test_datr_release_frame(sample_data):
     capture = load_capture(sample_data / "field_tree/color/frame_00001.png", cloud=sample_data / "field_tree/point/frame_00001.ply")
     assert capture.depth_source == "cloud" and capture.prior_mask is not None
     assert capture.camera.shape == (1920, 1200)
-    # the fitted intrinsics put the cloud on the alpha mask (the nominal ones do not)
+    # the intrinsics read off the cloud's pixel lattice put every point on the alpha mask, one per pixel
     valid = np.isfinite(capture.depth_m)
-    assert (valid & capture.prior_mask).sum() / valid.sum() > 0.98
+    assert (valid & capture.prior_mask).sum() == valid.sum() == len(capture.cloud_m)
+    assert (capture.camera.fx, capture.camera.fy) == pytest.approx((1262.2804, 1262.2804), abs=1e-3)
+    assert (capture.camera.cx, capture.camera.cy) == pytest.approx((941.1611, 582.8265), abs=1e-3)
     assert 0.9 < np.nanmedian(capture.depth_m) < 2.0
-    assert any("fitted" in note for note in capture.notes) and any("inferred mm" in note for note in capture.notes)
+    assert any("pixel lattice" in note for note in capture.notes) and any("inferred mm" in note for note in capture.notes)
     nominal = load_capture(sample_data / "field_tree/color/frame_00001.png", cloud=sample_data / "field_tree/point/frame_00001.ply",
                            intrinsics="nominal")
     nominal_valid = np.isfinite(nominal.depth_m)

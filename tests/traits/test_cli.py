@@ -52,3 +52,13 @@ def test_datr_traits_argument_errors(tree_file, tmp_path, capsys):
     assert "single INPUT" in capsys.readouterr().err
     assert main(["traits", str(folder / "tree8.npy"), "--out", str(tmp_path / "t.csv")]) == 2
     assert "units" in capsys.readouterr().err
+
+
+def test_datr_traits_on_the_field_cloud_with_a_written_negative_axis(sample_data, tmp_path, capsys):
+    cloud = str(sample_data / "field_tree" / "point" / "frame_00001.ply")
+    assert main(["traits", cloud, "--units", "mm", "--up", "-y", "--out", str(tmp_path / "t.csv")]) == 0
+    assert "(silhouette)" in capsys.readouterr().out  # the release layout's colour frame gave the mask
+    row = read_trait_tables(tmp_path / "t.csv")["trees"].iloc[0]
+    assert row["status"].startswith("warn: height_truncated") and row["height_truncated"] == True  # noqa: E712
+    assert main(["traits", cloud, "--units", "mm", "--up", "+y", "--out", str(tmp_path / "u.csv")]) == 2
+    assert "stands the tree on its head" in capsys.readouterr().err

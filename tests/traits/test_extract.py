@@ -67,3 +67,57 @@ def test_configuration_round_trip_and_dotted_changes():
         ExtractionConfig().with_values(**{"skeleton.nope": 1})
     with pytest.raises(DatrInputError, match="bad extraction configuration"):
         ExtractionConfig.from_dict({"trunk": {"nope": 1}})
+
+
+def test_strays_below_the_foot_do_not_move_the_base(tree):
+    points, _ = _sample(tree, 20000, seed=4)
+    # a patch of wrong depth 15 cm below and 10 cm behind the base, as a failed stereo match leaves it
+    stray = np.random.default_rng(5).uniform(-0.02, 0.02, (400, 3)) * [1, 1, 0.5] + [0.03, 0.10, -0.15]
+    clean = extract_traits(points)
+    with_stray = extract_traits(np.concatenate([points, stray]))
+    assert with_stray.counts["foot"] < with_stray.counts["ground"]
+    assert with_stray.traits.trunk_diameter_cm == pytest.approx(clean.traits.trunk_diameter_cm, abs=0.02)
+    assert with_stray.traits.tree_height_m == pytest.approx(clean.traits.tree_height_m, abs=0.01)
+
+
+def test_a_tree_stored_upside_down_is_turned_over_or_a_declared_axis_refused(tree):
+    points, _ = _sample(tree, 20000, seed=6)
+    upright = extract_traits(points).traits
+    flipped = points * [1, -1, -1]  # turned 180 degrees about x: the trunk at the top, z still "up"
+    found = extract_traits(flipped)
+    assert "opposite" in found.up_source
+    assert found.traits.trunk_diameter_cm == pytest.approx(upright.trunk_diameter_cm, abs=0.2)
+    assert found.traits.tree_height_m == pytest.approx(upright.tree_height_m, abs=0.03)
+    from datr_tools.skeleton.preprocess import PreprocessConfig
+
+    with pytest.raises(DatrInputError, match="stands the tree on its head"):
+        extract_traits(flipped, config=ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z")))
+
+
+def test_measured_traits_carry_their_quality(tree):
+    points, _ = _sample(tree, 20000, seed=7)
+    traits = extract_traits(points).traits
+    quality = traits.quality
+    assert quality.height_truncated is None  # no camera frame: unknown, not false
+    assert quality.trunk_estimator == "circle" and 0 <= quality.trunk_uncertainty_cm < 0.1
+    row = traits.summary()
+    assert row["height_truncated"] == "unknown" and row["trunk_estimator"] == "circle"
+    record = traits.to_dict()
+    assert record["status"] == quality.status and record["trunk"]["profile"][0]["height_cm"] == 10
+    assert tree.traits.quality is None and "status" not in tree.traits.to_dict()  # ground truth
+
+
+def test_the_real_field_frame_agrees_with_itself_however_it_is_read(sample_data):
+    """datr traits on the raw cloud: its own mask (release layout), the cloud alone turned upside down."""
+    from datr_tools.io.frames import read_rgb, read_zed_cloud
+    from datr_tools.traits.view import view_from_cloud
+
+    points = read_zed_cloud(sample_data / "field_tree" / "point" / "frame_00001.ply").points_m
+    _, alpha = read_rgb(sample_data / "field_tree" / "color" / "frame_00001.png")
+    with_mask = extract_traits(points, view=view_from_cloud(points, mask=alpha))
+    flipped = points * [1, -1, -1]
+    alone = extract_traits(flipped, view=view_from_cloud(flipped))
+    assert with_mask.trunk.estimator == "silhouette" and with_mask.traits.quality.height_truncated is True
+    assert alone.traits.quality.height_truncated is None
+    assert abs(with_mask.traits.trunk_diameter_cm - alone.traits.trunk_diameter_cm) < 0.3
+    assert with_mask.traits.tree_height_m == pytest.approx(alone.traits.tree_height_m, abs=0.03)

@@ -73,6 +73,7 @@ def score_views(models: dict, indices, out_csv: str | Path, *, cache_dir: str | 
     indices : iterable of int
         Validation trees (0-29).
     """
+    from datr_tools.scale import retrieve_scale
     from datr_tools.traits.definitions import traits_from_skeleton
 
     out_csv = Path(out_csv)
@@ -92,6 +93,9 @@ def score_views(models: dict, indices, out_csv: str | Path, *, cache_dir: str | 
             else:
                 result = reconstruct_view(models[name], view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=samples)
                 points, generated = result.points_m, int((~result.observed).sum())
+                if not result.metric:  # as the pipeline does: s = H_ZED / H_rec, both upright
+                    upright = view.camera.pose[:3, :3]
+                    points = points * retrieve_scale(points @ upright.T, reference_m=view.partial_points @ upright.T).scale
             seconds = time.perf_counter() - t0
             row = {"view": i, "method": name, "points": len(points), "generated": generated, "seconds": round(seconds, 2),
                    **geometry_scores(points, view.gt_points.astype(np.float64)).as_row(),
