@@ -142,7 +142,7 @@ def evaluate_seed_skeletons(*, variants, n_points: int, config: ExtractionConfig
 
 
 def summarise(results: pd.DataFrame) -> pd.DataFrame:
-    """MAE (and MAPE, 75th percentile) per variant for trunk diameter, branch count and height."""
+    """MAE, worst tree (and MAPE, 75th percentile) per variant for trunk diameter, branch count and height."""
     rows = []
     for variant, group in results.groupby("variant", sort=False):
         trunk = error_statistics(group["trunk_cm"], group["trunk_true_cm"])
@@ -151,12 +151,12 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
         target = TARGETS.get(variant, (np.nan, np.nan))
         rows.append({
             "variant": variant, "trees": trunk["n"], "failed": trunk["n_failed"],
-            "trunk_mae_cm": trunk["mae"], "trunk_mape_pct": trunk["mape_pct"], "trunk_p75_cm": trunk["mae_p75"],
-            "trunk_target_cm": target[0],
-            "branch_mae": branches["mae"], "branch_mape_pct": branches["mape_pct"], "branch_p75": branches["mae_p75"],
-            "branch_target": target[1],
+            "trunk_mae_cm": trunk["mae"], "trunk_worst_cm": trunk["mae_max"], "trunk_mape_pct": trunk["mape_pct"],
+            "trunk_p75_cm": trunk["mae_p75"], "trunk_target_cm": target[0],
+            "branch_mae": branches["mae"], "branch_worst": branches["mae_max"], "branch_mape_pct": branches["mape_pct"],
+            "branch_p75": branches["mae_p75"], "branch_target": target[1],
             "branch_bias": float(np.nanmean(group["branches"] - group["branches_true"])),
-            "height_mae_m": height["mae"], "mean_seconds": float(group["seconds"].mean()),
+            "height_mae_m": height["mae"], "height_worst_m": height["mae_max"], "mean_seconds": float(group["seconds"].mean()),
         })
     return pd.DataFrame(rows)
 

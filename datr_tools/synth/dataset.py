@@ -127,7 +127,7 @@ class SynthConfig:
         frozen split ``val``); resolution, frames and outputs are kept."""
         return replace(self, tree=TreeConfig.v1(mode=self.tree.mode),
                        capture=CaptureConfig.v1(resolution_scale=self.capture.resolution_scale, portrait=self.capture.portrait),
-                       stereo=StereoConfig.v1(disparity_noise_px=self.stereo.disparity_noise_px))
+                       stereo=StereoConfig.v1())
 
 
 def tree_seeds(n_trees: int, seed: int, *, split: str = "train") -> list[tuple[str, int]]:

@@ -65,7 +65,9 @@ class StereoConfig:
     edge_jump_px : float
         Disparity jump (full-sensor pixels) across an edge that makes its band lose depth.
     flying_fraction : float
-        Share of the edge band given a depth between the edge's and the background's.
+        Share of the edge band given a depth between the edge's and the background's ...
+    flying_reach_m : float
+        ... at most this far behind the edge.
     stray_fraction : float
         Share of the pixels of thin structures (narrower than ``thin_width_px``) in stray patches.
     thin_width_px : float
@@ -91,6 +93,7 @@ class StereoConfig:
     edge_loss_px: tuple[float, float] = (2.0, 4.0)
     edge_jump_px: float = 2.0
     flying_fraction: float = 0.15
+    flying_reach_m: float = 0.35
     stray_fraction: float = 0.025
     thin_width_px: float = 14.0
     stray_push_m: tuple[float, float] = (0.08, 0.35)
@@ -118,8 +121,8 @@ class StereoConfig:
 
     @classmethod
     def v1(cls, **changes) -> "StereoConfig":
-        """The first stereo model (frozen split ``val``): noise, edge fattening and sky only."""
-        return cls(**{"edge_loss_px": (0.0, 0.0), "flying_fraction": 0.0, "stray_fraction": 0.0,
+        """The first stereo model (frozen split ``val``): noise (sigma_d 0.2 px), edge fattening and sky only."""
+        return cls(**{"disparity_noise_px": 0.20, "edge_loss_px": (0.0, 0.0), "flying_fraction": 0.0, "stray_fraction": 0.0,
                       "foot_stray_probability": 0.0, **changes})
 
     def disparity_noise_for(self, camera: Camera) -> float:
@@ -212,13 +215,14 @@ def _edge_band(near: np.ndarray, hit: np.ndarray, reach_px: tuple[float, float],
     return band, farthest
 
 
-def _thin(hit: np.ndarray, width_px: float) -> np.ndarray:
-    """Pixels of structures narrower than ``width_px`` (no pixel within reach lies deeper inside)."""
+def _thin(structure: np.ndarray, width_px: float) -> np.ndarray:
+    """Pixels of ``structure`` (bool) on parts narrower than ``width_px``: no pixel of it within
+    half the width lies deeper inside it."""
     from scipy.ndimage import distance_transform_edt
 
     half = width_px / 2
-    half_width = distance_transform_edt(hit).astype(np.float32)
-    return hit & (cv2.dilate(half_width, _disc(max(1, int(round(half))))) <= half)
+    inside = distance_transform_edt(structure).astype(np.float32)
+    return structure & (cv2.dilate(inside, _disc(max(1, int(round(half))))) < half + 0.5)
 
 
 def _stray_patches(mask: np.ndarray, fraction: float, push_m: tuple[float, float], size_px: float,
@@ -248,8 +252,9 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
     seed : int
         Seed of the noise, fattening regions, sky blobs, edge bands and stray patches.
     labels : ndarray, shape (H, W), uint8, optional
-        The scene's labels (:data:`datr_tools.synth.scene.LABELS`): where trunks meet the
-        ground, for the stray patches at trunk feet (none without labels).
+        The scene's labels (:data:`datr_tools.synth.scene.LABELS`): the trees whose thin
+        branches carry flying pixels and strays, and where trunks meet the ground, for the
+        stray patches at trunk feet (without labels: structures against the sky, no feet).
 
     Returns
     -------
@@ -265,12 +270,17 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
     edge_lost = flying = stray = np.zeros(depth_m.shape, bool)
     realism = np.random.default_rng([int(seed), 7])
     with_edges = config.edge_loss_px[1] * scale >= 0.5
+    # a disparity jump of j sensor pixels is a jump of j / (f B) in inverse depth (f at any scale: j scales with it)
+    jump = config.edge_jump_px * scale / (camera.fx * camera.baseline_m)
+    # thin structures: the trees' branches (by label), or anything against the sky without labels
+    from datr_tools.synth.scene import LABELS
+
+    trees = hit if labels is None else np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"], LABELS["back_row_tree"]])
+    thin = _thin(trees, config.thin_width_px * scale)
     if with_edges:
-        # a disparity jump of j sensor pixels is a jump of j / (f B) in inverse depth (f at any scale: j scales with it)
-        jump = config.edge_jump_px * scale / (camera.fx * camera.baseline_m)
         band, farthest = _edge_band(near, hit, (config.edge_loss_px[0] * scale, config.edge_loss_px[1] * scale),
                                     jump, realism, scale)
-        flying = band & _thin(hit, config.thin_width_px * scale) & (realism.random(depth_m.shape) < config.flying_fraction)
+        flying = band & thin & (realism.random(depth_m.shape) < config.flying_fraction)
         edge_lost = band & ~flying
 
     fattened = np.zeros(depth_m.shape, bool)
@@ -300,23 +310,20 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
         out[spurious] = depth_m[rows[spurious], cols[spurious]] * push[spurious]
 
     if with_edges:
-        # a mixed match lands between the edge and what lies behind it (at most 0.6 m behind)
+        # a mixed match lands between the edge and what lies behind it (at most flying_reach_m behind)
         front = near[flying]
-        behind = np.minimum(farthest[flying], front + np.float32(0.6))
+        behind = np.minimum(farthest[flying], front + np.float32(config.flying_reach_m))
         out[flying] = front + realism.uniform(0.15, 0.85, int(flying.sum())).astype(np.float32) * (behind - front)
         out[edge_lost] = np.inf
     strays = np.random.default_rng([int(seed), 11])
     if config.stray_fraction > 0 and hit.any():
-        stray, push = _stray_patches(_thin(hit, config.thin_width_px * scale) & np.isfinite(out), config.stray_fraction,
+        stray, push = _stray_patches(thin & np.isfinite(out) & ~flying, config.stray_fraction,
                                      config.stray_push_m, 6 * scale, strays)
         out[stray] += push[stray]
     if labels is not None and config.foot_stray_probability > 0 and strays.random() < config.foot_stray_probability:
         from scipy.ndimage import distance_transform_edt
 
-        from datr_tools.synth.scene import LABELS
-
-        trees = np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"]])
-        feet = trees & np.isfinite(out) & (distance_transform_edt(labels != LABELS["ground"]) <= config.foot_reach_px * scale)
+        feet = np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"]]) & np.isfinite(out) & (distance_transform_edt(labels != LABELS["ground"]) <= config.foot_reach_px * scale)
         foot_stray, push = _stray_patches(feet, 0.3, config.foot_push_m, 8 * scale, strays)
         out[foot_stray] += push[foot_stray]
         stray = stray | foot_stray

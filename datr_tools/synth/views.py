@@ -62,7 +62,7 @@ class CaptureConfig:
     intrinsics: str = "release"
     distance_range_m: tuple[float, float] = (1.3, 1.6)
     height_range_m: tuple[float, float] = (0.9, 1.4)
-    base_row_fraction_range: tuple[float, float] = (0.84, 0.90)
+    base_row_fraction_range: tuple[float, float] = (0.82, 0.88)
     yaw_jitter_deg: float = 2.0
     roll_jitter_deg: float = 1.0
     speed_mph: float = 2.0

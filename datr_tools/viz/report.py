@@ -154,12 +154,16 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
             skeleton_axis.plot(screen[[parent, child], 0], screen[[parent, child], 1], color=colour,
                                linewidth=2.0 if branch == 0 else 1.0)
         traits = extraction.traits
+        quality = traits.quality
+        bound = " (lower bound: cut by the frame)" if quality.height_truncated else ""
         skeleton_axis.set_title("skeleton (trunk black)")
         skeleton_axis.text(0.02, 0.98, "\n".join([
-            f"trunk diameter {traits.trunk_diameter_cm:.2f} cm",
-            f"primary branches {traits.branch_count}",
-            f"height {traits.tree_height_m:.2f} m",
+            f"trunk diameter {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm ({quality.trunk_estimator}"
+            f"{', interpolated' if quality.trunk_interpolated else ''})",
+            f"primary branches {traits.branch_count}{bound}",
+            f"height {traits.tree_height_m:.2f} m{bound}",
             f"scale {result.scale_factor:.3f} ({result.scale_source})",
         ]), transform=skeleton_axis.transAxes, va="top", fontsize=9, bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0})
-    figure.suptitle(f"{result.tree_id} — {result.status}")
+    status = result.status if len(result.status) <= 110 else result.status[:107] + "..."
+    figure.suptitle(f"{result.tree_id} — {status}", fontsize=10)
     return save_figure(figure, path)

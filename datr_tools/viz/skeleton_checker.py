@@ -111,10 +111,11 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
 
 def summary_text(result: ExtractionResult) -> str:
     """The main traits of a result in one short text block."""
-    traits = result.traits
-    return (f"trunk {traits.trunk_diameter_cm:.2f} cm at {100 * result.trunk.height_m:.0f} cm "
-            f"(arc {result.trunk.arc_coverage_deg:.0f} deg)\nprimary branches {traits.branch_count}\n"
-            f"height {traits.tree_height_m:.2f} m")
+    traits, quality = result.traits, result.traits.quality
+    bound = " (lower bound)" if quality.height_truncated else ""
+    return (f"trunk {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm at {100 * result.trunk.height_m:.0f} cm "
+            f"({quality.trunk_estimator}, arc {result.trunk.arc_coverage_deg:.0f} deg)\nprimary branches {traits.branch_count}{bound}\n"
+            f"height {traits.tree_height_m:.2f} m{bound}\n{quality.status}")
 
 
 class SkeletonChecker:
@@ -125,16 +126,20 @@ class SkeletonChecker:
     points_m : ndarray, shape (N, 3)
         The tree cloud in metres (any frame; see ``config.preprocess.up_axis``).
     config : ExtractionConfig
+    view : CameraView, optional
+        The camera's view of a single-view capture (silhouette trunk, strays, truncation).
     window_size : (int, int)
         Size of the rendered view.
     """
 
-    def __init__(self, points_m: np.ndarray, *, config: ExtractionConfig = ExtractionConfig(), window_size: tuple[int, int] = (700, 800)):
+    def __init__(self, points_m: np.ndarray, *, config: ExtractionConfig = ExtractionConfig(), view=None,
+                 window_size: tuple[int, int] = (700, 800)):
         self.points_m = np.asarray(points_m, dtype=np.float64)
         self.config = config
+        self.view = view
         self.window_size = window_size
         self.message = ""
-        self.result = extract_traits(self.points_m, config=config)
+        self.result = extract_traits(self.points_m, config=config, view=view)
 
     def update(self, option: str, value) -> ExtractionResult:
         """Set one threshold (a dotted :class:`ExtractionConfig` field) and extract again.
@@ -144,7 +149,7 @@ class SkeletonChecker:
         """
         config = self.config.with_values(**{option: value})
         try:
-            self.result = extract_traits(self.points_m, config=config)
+            self.result = extract_traits(self.points_m, config=config, view=self.view)
         except DatrInputError as error:
             self.message = f"{option} = {value}: {error}"
             return self.result

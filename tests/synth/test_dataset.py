@@ -77,10 +77,12 @@ def test_tree_depth_lies_on_the_mesh_within_the_noise_model(written):
     for index in (0, 1):
         frame = read_frame(tree_dir / "frames", index)
         tree = (frame.labels == LABELS["target_tree"]) & (frame.depth_m > 0)
-        # Edge bleeding: tree pixels within the fattening reach of anything else (kept apart
-        # below, though fattening only moves farther pixels and the tree is the nearest thing).
+        # Away from edges (fattening reach): no flying pixel or stray patch, which the model puts
+        # on thin structures only, so the depth is the surface's within the noise.
         others = cv2.dilate((frame.labels != LABELS["target_tree"]).astype(np.uint8), np.ones((2 * reach + 1,) * 2, np.uint8)) > 0
-        for pixels_used in (tree & ~others, tree):
+        foot = int(np.ceil(StereoConfig().foot_reach_px * SCALE)) + 1  # where the trunk's foot may carry a stray patch
+        feet = cv2.dilate((frame.labels == LABELS["ground"]).astype(np.uint8), np.ones((2 * foot + 1,) * 2, np.uint8)) > 0
+        for pixels_used in (tree & ~others & ~feet,):
             assert pixels_used.sum() > 200
             points, pixels = frame.camera.unproject(frame.depth_m, pixels_used, world=True)
             distance = scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
@@ -123,8 +125,8 @@ def test_labels_agree_with_geometry(rendered):
 
 def test_rendered_depth_error_follows_sigma_z(rendered):
     _, _, view = rendered
-    stereo = simulate_stereo(view.depth_m, view.camera, seed=3)
-    clean = (view.depth_m > 0) & (stereo.depth_m > 0) & ~stereo.fattened & ~stereo.spurious
+    stereo = simulate_stereo(view.depth_m, view.camera, seed=3, labels=view.labels)
+    clean = (view.depth_m > 0) & (stereo.depth_m > 0) & ~stereo.fattened & ~stereo.spurious & ~stereo.flying & ~stereo.stray
     z, error = view.depth_m[clean], (stereo.depth_m - view.depth_m)[clean]
     checked = 0
     for low, high in ((1.5, 2.5), (2.5, 4.0), (4.0, 6.0)):
@@ -174,3 +176,46 @@ def test_bad_arguments_exit_with_a_message(tmp_path, capsys):
     assert "frames must be at least 1" in capsys.readouterr().err
     assert main(["synth", "--split", "val", "--trees", "31", "--out", str(tmp_path)]) == 2
     assert main(["synth", "--trees", "1", "--view-sets", "360", "--out", str(tmp_path)]) == 2
+
+
+def test_second_validation_split_is_frozen_and_apart_from_the_first():
+    first, second = tree_seeds(30, 0, split="val"), tree_seeds(30, 7, split="val2")
+    assert second == tree_seeds(30, 0, split="val2") and second[0][0] == "r2s_val2_00"
+    assert not {s for _, s in first} & {s for _, s in second}
+
+
+def test_the_first_split_is_made_with_the_first_engine(tmp_path):
+    from dataclasses import replace
+
+    from datr_tools.synth.dataset import synthesize
+
+    config = replace(SynthConfig(shadows=False), capture=replace(SynthConfig().capture, resolution_scale=0.1))
+    (tree_dir,) = synthesize(tmp_path, 1, 0, config, split="val")
+    written = json.loads((tmp_path / "config.json").read_text())
+    assert written["capture"]["intrinsics"] == "nominal" and written["stereo"]["stray_fraction"] == 0
+    assert written["tree"]["young_fraction"] == 0
+
+
+def test_release_form_is_read_back_like_a_field_frame(tmp_path):
+    """datr synth --release-form: the masked RGBA and the ZED cloud (mm, camera frame) of the capture
+    view, whose intrinsics the reader recovers exactly from the cloud's pixel lattice."""
+    from datr_tools.io.frames import load_capture
+    from datr_tools.recon import open_tree_captures
+
+    assert main(["synth", "--trees", "1", "--seed", "5", "--scale", "0.25", "--release-form", "--no-shadows", "--out", str(tmp_path)]) == 0
+    (release,) = (tmp_path / "release").iterdir()
+    truth = Camera.load(tmp_path / release.name / "frames" / "camera_0000.json")
+    assert (release / "color" / "frame_0000.png").exists() and (release / "masked_depth_colormap").is_dir()
+    header = (release / "point" / "frame_0000.ply").read_bytes()[:400]
+    assert b"property double x" in header and b"units" not in header
+    capture = load_capture(release / "color" / "frame_0000.png", cloud=release / "point" / "frame_0000.ply")
+    assert any("inferred mm" in note for note in capture.notes) and any("pixel lattice" in note for note in capture.notes)
+    for name in ("fx", "fy", "cx", "cy"):
+        assert getattr(capture.camera, name) == pytest.approx(getattr(truth, name), abs=1e-6)
+    labels = cv2.imread(str(tmp_path / release.name / "frames" / "labels_0000.png"), cv2.IMREAD_UNCHANGED)
+    tree = labels == LABELS["target_tree"]
+    assert (capture.prior_mask & ~tree).sum() == 0 and capture.prior_mask.sum() > 0.8 * tree.sum()
+    assert np.isfinite(capture.depth_m[capture.prior_mask]).mean() < 1.0  # edges without depth, as in the field
+    (opened,) = open_tree_captures(release)
+    assert opened.tree_id == release.name == "r2s_5_0000"
+    assert json.loads((tmp_path / release.name / "manifest.json").read_text())["release"] == "release/r2s_5_0000"

@@ -74,3 +74,45 @@ def test_same_seed_same_depth():
 def test_wrong_shape_is_rejected():
     with pytest.raises(DatrInputError, match="shape"):
         simulate_stereo(np.ones((10, 10)), CAMERA, seed=0)
+
+
+FULL = zed_x_mini_4mm()  # the edge band is a few full-sensor pixels: test it at full resolution
+
+
+def _trunk_and_branch():
+    """A 60-px trunk and an 8-px branch at 1.4 m in front of a background 4 m away."""
+    depth = np.full(FULL.shape, 4.0, np.float32)
+    depth[:, 600:660] = 1.4
+    depth[400:408, 660:900] = 1.4
+    return depth
+
+
+def test_foreground_edges_lose_their_depth_and_thin_structures_fly_and_stray():
+    depth = _trunk_and_branch()
+    config = StereoConfig(disparity_noise_px=0, fattening_px=0, sky_spurious_fraction=0, foot_stray_probability=0)
+    labels = np.where(depth < 2, 1, 3).astype(np.uint8)  # the tree, the ground behind it
+    result = simulate_stereo(depth, FULL, config, seed=8, labels=labels)
+    row = result.depth_m[1000, 590:670]
+    lost = np.flatnonzero(row[10:70] == 0)  # columns of the trunk without depth
+    assert 0 < len(lost) <= 2 * 4 + 2 and set(lost) <= set(range(0, 5)) | set(range(55, 60))
+    assert np.all(row[10 + 5:10 + 55] == pytest.approx(1.4))  # the trunk's inside keeps its depth
+    assert not result.flying[:, 600:660].any()  # the trunk is not thin: no flying pixels there
+    branch = result.flying[390:420, 700:880]
+    assert branch.any()
+    flying = result.depth_m[result.flying]
+    assert np.all((flying > 1.4) & (flying < 1.4 + config.flying_reach_m + 1e-6))  # between the edge and what lies behind
+    strays = result.depth_m[result.stray]
+    assert result.stray.any() and np.all((strays >= 1.4 + 0.08 - 1e-4) & (strays <= 1.4 + 0.35 + 1e-4))
+
+
+def test_the_first_stereo_model_is_kept():
+    depth = _trunk_and_branch()
+    old = simulate_stereo(depth, FULL, StereoConfig.v1(), seed=9)
+    assert not (old.edge_lost.any() or old.flying.any() or old.stray.any())
+    noise_only = StereoConfig.v1(fattening_px=0, sky_spurious_fraction=0)
+    a = simulate_stereo(depth, FULL, noise_only, seed=9).depth_m
+    b = simulate_stereo(depth, FULL, StereoConfig(fattening_px=0, sky_spurious_fraction=0, disparity_noise_px=0.2, edge_loss_px=(0, 0),
+                                                  flying_fraction=0, stray_fraction=0, foot_stray_probability=0), seed=9).depth_m
+    assert np.array_equal(a, b)
+    with pytest.raises(DatrInputError, match="edge_loss_px"):
+        StereoConfig(edge_loss_px=(3.0, 1.0))
