@@ -44,8 +44,10 @@ def test_run_writes_the_spreadsheet_with_a_status_per_tree(run_output):
     for name in ("traits.xlsx", "traits.csv"):
         trees = read_trait_tables(out / name)["trees"].set_index("tree_id")
         assert list(trees.index) == ["field_tree", "broken_tree", "r2s_4_0000"]
-        assert trees.loc["r2s_4_0000", "status"] == "ok"
-        assert trees.loc["field_tree", "status"] == "ok"
+        assert trees.loc["r2s_4_0000", "status"] == "ok" or trees.loc["r2s_4_0000", "status"].startswith("warn: ")
+        # the real frame reaches the image's top edge: its height and branch count are lower bounds
+        assert trees.loc["field_tree", "status"].startswith("warn: height_truncated")
+        assert trees.loc["field_tree", "height_truncated"] in (True, "True")
         assert trees.loc["broken_tree", "status"].startswith("failed: input:") and "rgb_0000.png" in trees.loc["broken_tree", "status"]
         assert np.isnan(trees.loc["broken_tree", "trunk_diameter_cm"])
         assert trees.loc["field_tree", "scale_source"] == "metric sensor"

@@ -196,7 +196,7 @@ def score_method(tree_dir: Path, gt: GroundTruth, pipeline_config, *, config: Ev
 def read_per_tree(path: Path) -> pd.DataFrame:
     if not path.exists():
         return pd.DataFrame(columns=list(PER_TREE_COLUMNS))
-    frame = pd.read_csv(path, keep_default_na=True)
+    frame = pd.read_csv(path, keep_default_na=True, dtype={"error": str, "status": str, "tree_id": str, "method": str})
     frame["error"] = frame["error"].fillna("")
     return frame
 

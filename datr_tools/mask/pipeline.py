@@ -11,7 +11,9 @@ Stages, in order (each one a function with its own configuration; see their modu
    colour, depth and trunk geometry (:mod:`datr_tools.mask.refine`).
 
 The mask after stage k is the mask with stages 1..k applied, so one run gives the stage-by-stage
-ablation. A frame that comes with a mask (DATR's RGBA) starts from it when ``use_prior_mask``.
+ablation. A frame that comes with a mask (DATR's RGBA) starts from it when ``use_prior_mask``;
+such a mask is DATR's own masking output, so the ground and neighbour stages keep all its pixels
+(and find no ground plane for the tree frame), and the learned refinement is skipped.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from datr_tools.mask.stage import StageResult
 from datr_tools.mask.tree_frame import TreeFrameConfig, to_tree_frame, tree_frame_transform
 
 STAGES = ("distance", "sky", "ground", "neighbours", "cleanup", "refine")
+PRIOR_MASK_KEPT = "prior mask (DATR's own masking): every pixel kept"
 
 
 def _typed(value: Any, annotation: str, key: str, source: str | Path | None) -> Any:
@@ -243,11 +246,20 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
         lambda: _timed(ground_filter, capture.depth_m, capture.camera, initial, config=config.ground, debug=debug),
     ], threads=config.threads)
     sky = dataclasses.replace(sky, mask=distance.mask & sky.mask)
-    ground = dataclasses.replace(ground, mask=sky.mask & ground.mask)
+    if use_prior:
+        # A prior mask is the output of DATR's own masking (depth, sky, ground, neighbours): its
+        # cloud holds no ground, and re-deciding ground and neighbours finds them in the tree
+        # itself (planes in a trunk, a scaffold branch taken for a neighbour). Those two stages
+        # still run for what they measure (the trunk's image position), and keep every pixel.
+        ground = dataclasses.replace(ground, mask=sky.mask, info={**ground.info, "plane": None, "skipped": PRIOR_MASK_KEPT})
+    else:
+        ground = dataclasses.replace(ground, mask=sky.mask & ground.mask)
     tree_depth = distance.info["tree_depth_m"]
     # A prior mask vouches for its pixels without depth (DATR's sparse cloud-as-depth).
     neighbours = _timed(neighbour_filter, capture.depth_m, capture.camera, ground.mask, tree_depth,
                         trust_depthless=use_prior, config=config.neighbours, threads=config.threads, debug=debug)
+    if use_prior:
+        neighbours = dataclasses.replace(neighbours, mask=ground.mask, info={**neighbours.info, "skipped": PRIOR_MASK_KEPT})
     trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
     frame_scale = sensor_scale(capture.shape)
     cleanup = _timed(clean_up, neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel,

@@ -1,12 +1,11 @@
-"""Where a tree stands in its cloud: the foot of its trunk, the trunk's axis, which end is the base.
+"""Where a tree stands in its cloud: the foot of its trunk and the trunk's axis.
 
-Stereo clouds carry strays: small clusters of wrong depth below and behind the trunk's foot and
-behind thin branches. Taking the lowest point as the base lets one of them move the base (and
-with it every height, the trunk diameter at 30 cm first). Here the base is the foot of the
-**main structure** — the clusters (points chained by gaps under ``gap_m``) that hold at least
-``min_fraction`` of the points, or the largest — and the up direction can be refined to the
-axis of the trunk above it. Which end of an axis is the base is judged from the crown: branches
-spread wide at the top, the trunk stands alone at the bottom.
+Stereo clouds carry strays: clusters of wrong depth below and behind the trunk's foot and behind
+thin branches. Taking the lowest point as the base lets one of them move the base (and with it
+every height, the trunk diameter at 30 cm first). Here the base is the foot of the **main
+structure** (:func:`trunk_foot`: clusters holding a share of the points; a single view's strays
+are removed before, with the camera's help: :func:`datr_tools.traits.view.strays_behind`), and
+the up direction can be refined to the axis of the trunk above it (:func:`trunk_axis`).
 """
 
 from __future__ import annotations
@@ -52,16 +51,13 @@ class TrunkAxisConfig:
     end_fraction: float = 0.2
 
 
-def main_structure(points: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
-    """Boolean (N,): the points of the clusters that make up the tree, strays left out.
-
-    Clusters are the points linked by gaps under ``gap_m`` (every pair that close, not only
-    nearest neighbours, so that a dense cloud links across a gap as a sparse one does), found
-    on cells of a third of the gap; a cluster's size is its share of the points.
-    """
+def clusters(points: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
+    """Cluster label (N,) of each point: points linked by gaps under ``gap_m`` (every pair that
+    close, not only nearest neighbours, so that a dense cloud links across a gap as a sparse one
+    does), found on cells of a third of the gap."""
     points = np.asarray(points, dtype=np.float64)
-    if len(points) < 3:
-        return np.ones(len(points), bool)
+    if len(points) < 2:
+        return np.zeros(len(points), np.int64)
     cell = config.gap_m / 3
     keys, inverse = np.unique(np.floor(points / cell).astype(np.int64), axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
@@ -69,27 +65,32 @@ def main_structure(points: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig
     # cell centres within the gap plus a cell diagonal hold points within about the gap
     pairs = cKDTree(centres).query_pairs(config.gap_m + cell * np.sqrt(3) / 2, output_type="ndarray")
     graph = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(keys), len(keys)))
-    labels = components(graph)[inverse]
-    counts = np.bincount(labels)
-    keep = (counts >= config.min_fraction * len(points)) | (counts == counts.max())
+    return components(graph)[inverse]
+
+
+def main_structure(points: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
+    """Boolean (N,): the points of the clusters (:func:`clusters`) that make up the tree — those
+    holding at least ``min_fraction`` of the points, and the largest — strays left out."""
+    labels = clusters(points, config)
+    counts = np.bincount(labels) if len(labels) else np.zeros(1, int)
+    keep = (counts >= config.min_fraction * len(labels)) | (counts == counts.max())
     return keep[labels]
 
 
 def trunk_foot(points: np.ndarray, up: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) -> tuple[float, np.ndarray]:
-    """Height (along ``up``) of the trunk's foot and the points kept: the main structure and
-    whatever is not below its foot (points below the foot of a tree are strays).
+    """Height (along ``up``) of the trunk's foot and the points kept: the main structure's lowest
+    point, and whatever is not below it (points below the foot of a tree are strays).
 
     Returns
     -------
     foot_height : float
-        The lowest height of the main structure, in the units of ``points`` along unit ``up``.
+        In the units of ``points``, along unit ``up``.
     keep : ndarray of bool, shape (N,)
     """
     points = np.asarray(points, dtype=np.float64)
     up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
     heights = points @ up
-    main = main_structure(points, config)
-    foot = float(heights[main].min())
+    foot = float(heights[main_structure(points, config)].min())
     return foot, heights >= foot
 
 
@@ -121,31 +122,3 @@ def trunk_axis(points: np.ndarray, up: np.ndarray, foot_height: float, config: T
     if np.degrees(np.arccos(np.clip(direction @ up, -1, 1))) > config.max_refine_deg:
         return None
     return direction
-
-
-def base_end_evidence(points: np.ndarray, axis: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) -> tuple[float, str]:
-    """How strongly the low end of ``axis`` looks like the tree's base rather than its crown.
-
-    Compares the lateral spread (90th percentile of the distance from the end's own median
-    line) of the main structure's points in the lowest and the highest ``end_fraction`` of its
-    height: the crown spreads, the trunk does not.
-
-    Returns
-    -------
-    score : float
-        log2(spread at the high end / spread at the low end): positive when the low end is the
-        base; |score| < 1 is weak evidence.
-    description : str
-    """
-    points = np.asarray(points, dtype=np.float64)
-    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
-    points = points[main_structure(points, config)]
-    heights = points @ axis
-    low, high = heights.min(), heights.max()
-    span = config.end_fraction * (high - low)
-    spreads = []
-    for end in (heights <= low + span, heights >= high - span):
-        lateral = points[end] - np.outer(heights[end], axis)
-        spreads.append(float(np.percentile(np.linalg.norm(lateral - np.median(lateral, axis=0), axis=1), 90)) if end.sum() >= 5 else 0.0)
-    score = float(np.log2(max(spreads[1], 1e-4) / max(spreads[0], 1e-4)))
-    return score, f"spread {100 * spreads[0]:.0f} cm at the low end, {100 * spreads[1]:.0f} cm at the high end"

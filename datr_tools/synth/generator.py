@@ -172,7 +172,7 @@ class TreeConfig:
     trunk_diameter_range_cm: tuple[float, float] = (3.0, 6.5)
     primary_count_range: tuple[int, int] = (15, 45)
     young_fraction: float = 0.4
-    young_height_range_m: tuple[float, float] = (2.0, 3.0)
+    young_height_range_m: tuple[float, float] = (1.5, 2.8)
     young_trunk_diameter_range_cm: tuple[float, float] = (2.5, 4.5)
     young_primary_count_range: tuple[int, int] = (6, 20)
     young_branch_length_factor_range: tuple[float, float] = (0.5, 1.0)

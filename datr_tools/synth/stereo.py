@@ -78,6 +78,8 @@ class StereoConfig:
         Chance that a frame has stray patches at the feet of its trunks ...
     foot_reach_px : float
         ... on the tree pixels within this many full-sensor pixels of the ground ...
+    foot_stray_fraction : float
+        ... covering this share of them ...
     foot_push_m : tuple of float
         ... pushed back by this much.
     min_range_m, max_range_m : float
@@ -99,6 +101,7 @@ class StereoConfig:
     stray_push_m: tuple[float, float] = (0.08, 0.35)
     foot_stray_probability: float = 0.5
     foot_reach_px: float = 30.0
+    foot_stray_fraction: float = 0.15
     foot_push_m: tuple[float, float] = (0.15, 0.40)
     min_range_m: float = 0.3
     max_range_m: float = 8.0
@@ -112,7 +115,7 @@ class StereoConfig:
             low, high = getattr(self, name)
             if not 0 <= low <= high:
                 raise DatrInputError(f"StereoConfig.{name} must be (low, high) with 0 <= low <= high, got {(low, high)}")
-        for name in ("flying_fraction", "stray_fraction", "foot_stray_probability"):
+        for name in ("flying_fraction", "stray_fraction", "foot_stray_probability", "foot_stray_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise DatrInputError(f"StereoConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
 
@@ -324,7 +327,7 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
         from scipy.ndimage import distance_transform_edt
 
         feet = np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"]]) & np.isfinite(out) & (distance_transform_edt(labels != LABELS["ground"]) <= config.foot_reach_px * scale)
-        foot_stray, push = _stray_patches(feet, 0.3, config.foot_push_m, 8 * scale, strays)
+        foot_stray, push = _stray_patches(feet, config.foot_stray_fraction, config.foot_push_m, 8 * scale, strays)
         out[foot_stray] += push[foot_stray]
         stray = stray | foot_stray
 

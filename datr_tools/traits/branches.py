@@ -51,7 +51,7 @@ class BranchMeasureConfig:
     extent_radius_cm : float
         Points within this distance of the branch's centreline make its extent.
     sensor_edge_loss_px : float
-        Pixels without depth at each edge of a stem (added to an extent from a single view).
+        Full-sensor pixels without depth at each edge of a stem (added to an extent from a single view).
     """
 
     min_side_angle_deg: float = 15.0
@@ -116,7 +116,7 @@ def _extent_diameter(points: np.ndarray, view: CameraView, polyline: np.ndarray,
         if near.sum() < 8 or np.linalg.norm(across) < 1e-9:
             continue
         values = lateral[near] @ (across / np.linalg.norm(across))
-        pixel = view.pixel_size_m(float(np.linalg.norm(at - view.camera_centre)))
+        pixel = view.sensor_pixel_size_m(float(np.linalg.norm(at - view.camera_centre)))
         widths.append(float(np.percentile(values, 98) - np.percentile(values, 2)) + 2 * config.sensor_edge_loss_px * pixel)
     return float(np.median(widths)) if widths else None
 

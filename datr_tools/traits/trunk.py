@@ -19,14 +19,16 @@ to three estimators measure the diameter across it:
 
 The estimator used at a height is the first that applies of: silhouette, ring circle, clean arc
 circle, extent (with a view, the silhouette is what was measured; a ring of points around a
-single view's trunk is partly generated, by a completion method). Heights spoiled by a branch junction (a skeleton branch attached within
-``junction_clearance_cm`` plus its radius) or by a swelling (a value more than
-``swelling_ratio`` above the trend of the clean heights: a knot, a branch's base seen toward the
-camera, the graft union) are set aside. The diameter at the measuring height is the median of
-the clean heights within ``band_cm`` of it, or, when none is clean there, the trend of the clean
-heights evaluated there (``interpolated``). Its uncertainty combines the pixel size and mask
-edge error, the depth noise, the scatter of the clean heights and the disagreement of the
-silhouette and the 3-D extent.
+single view's trunk is partly generated, by a completion method). Heights spoiled by a branch
+junction (a skeleton branch attached within ``junction_clearance_cm`` plus its radius) or by a
+swelling (a value more than ``swelling_ratio`` above the trend of the clean heights: a knot, a
+branch's base seen toward the camera, the graft union) are set aside. The diameter at the
+measuring height is the median of the clean heights within ``band_cm`` of it, or, when none is
+clean there, interpolated from the clean heights within ``interpolation_reach_cm``
+(``interpolated``: a line where they lie on both sides, clamped to their values; their median
+where they lie on one side). Its uncertainty combines the pixel size and mask edge error, the
+depth noise, the scatter of the clean heights and the disagreement of the silhouette and the
+3-D extent.
 """
 
 from __future__ import annotations
@@ -87,11 +89,14 @@ class TrunkFitConfig:
         ... for branches at least this long.
     swelling_ratio : float
         A value more than this fraction above the trend of the clean heights is a swelling.
+    interpolation_reach_cm : float
+        Without a clean height within ``band_cm``, the clean heights this close to the measuring
+        height (at least the nearest one) give its diameter.
     mask_edge_error_px : float
         Standard error of a segmentation mask's edge (pixels, each side).
     sensor_edge_loss_px : float
-        Pixels without stereo depth at each edge of a stem (the ZED X Mini's; added to 3-D
-        extents and valid-depth masks of a single stereo view) ...
+        Full-sensor pixels without stereo depth at each edge of a stem (the ZED X Mini's; added
+        to 3-D extents and valid-depth masks of a single stereo view) ...
     sensor_edge_loss_spread_px : float
         ... and its spread from frame to frame (one standard deviation, pixels per edge).
     min_depth_noise_mm : float
@@ -123,6 +128,7 @@ class TrunkFitConfig:
     junction_clearance_cm: float = 3.0
     junction_branch_cm: float = 10.0
     swelling_ratio: float = 0.12
+    interpolation_reach_cm: float = 12.0
     mask_edge_error_px: float = 0.5
     sensor_edge_loss_px: float = 3.0
     sensor_edge_loss_spread_px: float = 1.0
@@ -189,7 +195,7 @@ class TrunkFit:
     estimator : str
         The estimator of the heights that gave the value (``circle``, ``silhouette``, ``extent``).
     interpolated : bool
-        No clean height lay within ``band_cm``: the value is the trend of the clean heights.
+        No clean height lay within ``band_cm``: the value is interpolated from clean heights near it.
     junction_near : bool
         A junction or swelling lies within ``band_cm`` of the measuring height.
     silhouette_3d_difference_cm : float
@@ -345,6 +351,7 @@ class _Slice:
     depth_noise_mm: float = float("nan")
     edge_loss_px: float = float("nan")
     pixel_m: float = float("nan")
+    sensor_pixel_m: float = float("nan")
     raw_extent_m: float = float("nan")
 
 
@@ -377,14 +384,16 @@ def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, 
         seen = silhouette_width(view, point, axis, reach_m=max(0.12, 3 * search))
         if seen is not None and not seen.touches_edge:
             found.pixel_m = view.pixel_size_m(seen.axis_depth_m)
+            found.sensor_pixel_m = view.sensor_pixel_size_m(seen.axis_depth_m)
             found.depth_noise_mm = 1000 * seen.depth_noise_m
             found.edge_loss_px = float(np.mean(seen.edge_loss_px))
-            edge_loss_m = 2 * config.sensor_edge_loss_px * found.pixel_m
+            edge_loss_m = 2 * config.sensor_edge_loss_px * found.sensor_pixel_m
             found.values["silhouette"] = seen.width_m + (edge_loss_m if view.mask_kind == "valid_depth" else 0.0)
         elif len(xy):
             depth = float(np.linalg.norm(point - view.camera_centre))
             found.pixel_m = view.pixel_size_m(depth)
-            edge_loss_m = 2 * config.sensor_edge_loss_px * found.pixel_m
+            found.sensor_pixel_m = view.sensor_pixel_size_m(depth)
+            edge_loss_m = 2 * config.sensor_edge_loss_px * found.sensor_pixel_m
     if len(xy) >= config.min_inliers:
         across = xy @ _extent_direction(point, axis, xy, basis, view)
         found.raw_extent_m = float(np.percentile(across, 100 - config.extent_percentile) - np.percentile(across, config.extent_percentile))
@@ -500,15 +509,26 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
 
     in_band = np.abs(heights - height_m) <= config.band_cm / 100 + 1e-9
     direct = clean & in_band
-    used = direct if direct.any() else clean if clean.any() else np.isfinite(values)
     interpolated = not direct.any()
     if direct.any():
+        used = direct
         diameter = float(np.median(values[direct]))
         scatter = float(np.std(values[direct]) / np.sqrt(direct.sum())) if direct.sum() > 1 else 0.0
     else:
-        diameter = float(np.polyval(trend, height_m))
-        residual = values[used] - np.polyval(trend, heights[used])
-        scatter = float(np.std(residual) * np.sqrt(1 + 1 / max(used.sum(), 1))) if used.sum() > 2 else float(np.nanstd(values[used]))
+        # the nearest clean heights: a line through them where they lie on both sides of the
+        # measuring height, their median where they lie on one side only (no extrapolated slope)
+        pool = clean if clean.any() else np.isfinite(values)
+        distance = np.abs(heights - height_m)
+        used = pool & (distance <= max(config.interpolation_reach_cm / 100, np.min(distance[pool]) + 1e-9))
+        both_sides = (heights[used] < height_m).any() and (heights[used] > height_m).any()
+        if both_sides and used.sum() >= 3:
+            line = _trend(heights[used], values[used])
+            diameter = float(np.clip(np.polyval(line, height_m), values[used].min(), values[used].max()))
+            residual = values[used] - np.polyval(line, heights[used])
+        else:
+            diameter = float(np.median(values[used]))
+            residual = values[used] - diameter
+        scatter = float(np.std(residual) * np.sqrt(1 + 1 / used.sum())) if used.sum() > 1 else 0.0
     estimators = [chosen[k] for k in np.flatnonzero(used)]
     estimator = max(set(estimators), key=estimators.count)
 
@@ -517,13 +537,15 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
         return float(np.median(found)) if found else float("nan")
 
     difference = near("silhouette") - near("extent")
-    pixel = np.nanmedian([s.pixel_m for s in slices]) if any(np.isfinite(s.pixel_m) for s in slices) else np.nan
+    measured = [s for s in slices if np.isfinite(s.pixel_m)]
+    pixel = float(np.median([s.pixel_m for s in measured])) if measured else np.nan
+    sensor_pixel = float(np.median([s.sensor_pixel_m for s in measured])) if measured else np.nan
     parts = [scatter]
     if estimator == "silhouette" and np.isfinite(pixel):
-        kind_error = config.mask_edge_error_px if view.mask_kind == "segmentation" else config.sensor_edge_loss_spread_px
-        parts.append(np.sqrt(2) * kind_error * pixel)
+        edge = config.mask_edge_error_px * pixel if view.mask_kind == "segmentation" else config.sensor_edge_loss_spread_px * sensor_pixel
+        parts.append(np.sqrt(2) * edge)
     if estimator == "extent" and view is not None and np.isfinite(pixel):
-        parts.append(np.sqrt(2) * config.sensor_edge_loss_spread_px * pixel)
+        parts.append(np.sqrt(2) * config.sensor_edge_loss_spread_px * sensor_pixel)
     if estimator != "circle" and np.isfinite(difference):
         parts.append(0.5 * abs(difference))
     noise = [s.depth_noise_mm for s in slices if np.isfinite(s.depth_noise_mm)]
@@ -545,9 +567,9 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
                      shown.coverage, 1000 * float(np.sqrt(np.mean(residuals ** 2))))
     else:
         shown_fit = (shown.point, 100 * diameter, shown.xy, np.zeros(len(shown.xy), bool), 0.0, float("nan"))
-    how = (f"{'trend of' if interpolated else 'median of'} {int(used.sum())} clean heights "
-           f"{'between ' + format(100 * heights[used].min(), 'g') + ' and ' + format(100 * heights[used].max(), 'g') + ' cm' if interpolated else 'within ' + format(config.band_cm, 'g') + ' cm'}"
-           f" of {100 * height_m:g} cm by {estimator}")
+    span = f"{100 * heights[used].min():g}-{100 * heights[used].max():g} cm"
+    how = (f"interpolated from {int(used.sum())} clean heights at {span}" if interpolated
+           else f"median of {int(used.sum())} clean heights within {config.band_cm:g} cm") + f" of {100 * height_m:g} cm, by {estimator}"
     return TrunkFit(
         diameter_cm=100 * diameter,
         uncertainty_cm=100 * uncertainty,

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera, transform_points
+from datr_tools.camera import Camera, sensor_scale, transform_points
 from datr_tools.errors import DatrInputError
 
 # What the mask's edges are: a segmentation follows the stem's outline; a valid-depth mask (the
@@ -89,6 +89,12 @@ class CameraView:
         """Size of one pixel (metres) on a surface ``depth_m`` from the camera."""
         return float(depth_m) / float(np.sqrt(self.camera.fx * self.camera.fy))
 
+    def sensor_pixel_size_m(self, depth_m: float) -> float:
+        """Size of one pixel of the full 1920x1200 sensor (metres) at ``depth_m``: the unit of the
+        stereo matcher's edge loss, whatever the image's resolution (an image rebuilt from a cloud
+        is taken at full resolution)."""
+        return self.pixel_size_m(depth_m) * (sensor_scale(self.camera.shape) if self.frame_known else 1.0)
+
 
 def _axis_rotations() -> list[np.ndarray]:
     """The 24 rotations that map coordinate axes onto coordinate axes (identity first)."""
@@ -151,15 +157,16 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
     return None
 
 
-def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, reach_px: int = 6) -> np.ndarray:
-    """Boolean (N,): the points of small clusters that lie behind the tree along the camera's rays.
+def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 8.0) -> np.ndarray:
+    """Boolean (N,): the points of the smaller clusters that lie behind the tree along the camera's rays.
 
     A stereo match that fails on a thin branch or at a trunk's foot puts a patch of pixels at the
-    depth of what lies behind: in the image the patch touches the tree, in 3-D it floats 10-45 cm
-    behind it. Points outside the main structure
-    (:func:`~datr_tools.skeleton.trunk_axis.main_structure`) whose depth exceeds by ``jump_m``
-    the nearest depth of the main structure within ``reach_px`` pixels are such strays; small
-    clusters at the tree's own depth (pieces of branches cut off by an occluder) are kept.
+    depth of what lies behind: in the image the patch is part of the tree, in 3-D it floats 10-45
+    cm behind it, a cluster of its own. The local front of the tree is, at each pixel, the
+    nearest of the median depths of the blocks (``block_px`` full-sensor pixels) around it;
+    points outside the largest cluster (:func:`~datr_tools.skeleton.trunk_axis.clusters`) more
+    than ``jump_m`` behind it are strays. Pieces of branches cut off by an occluder lie at the
+    tree's own depth and are kept.
 
     Parameters
     ----------
@@ -169,28 +176,35 @@ def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.0
     """
     import cv2
 
-    from datr_tools.skeleton.trunk_axis import main_structure
+    from datr_tools.skeleton.trunk_axis import clusters
 
     points = np.asarray(points_m, dtype=np.float64)
-    main = main_structure(points)
-    if main.all():
+    labels = clusters(points)
+    others = labels != np.argmax(np.bincount(labels))
+    if not others.any():
         return np.zeros(len(points), bool)
     camera = view.camera
     local = transform_points(view.points_to_camera, points)
     z = local[:, 2]
-    ahead = z > 0
-    cols = np.full(len(points), -1)
-    rows = np.full(len(points), -1)
-    cols[ahead] = np.rint(camera.fx * local[ahead, 0] / z[ahead] + camera.cx).astype(np.int64)
-    rows[ahead] = np.rint(camera.fy * local[ahead, 1] / z[ahead] + camera.cy).astype(np.int64)
-    inside = ahead & (cols >= 0) & (cols < camera.width) & (rows >= 0) & (rows < camera.height)
-    front = np.full(camera.shape, np.inf, np.float32)
-    tree = inside & main
-    np.minimum.at(front, (rows[tree], cols[tree]), z[tree].astype(np.float32))
-    front = cv2.erode(np.where(np.isfinite(front), front, np.float32(1e6)), np.ones((2 * reach_px + 1, 2 * reach_px + 1), np.uint8))
-    candidate = inside & ~main
+    inside = z > 0
+    cols, rows = np.full(len(points), -1), np.full(len(points), -1)
+    cols[inside] = np.rint(camera.fx * local[inside, 0] / z[inside] + camera.cx).astype(np.int64)
+    rows[inside] = np.rint(camera.fy * local[inside, 1] / z[inside] + camera.cy).astype(np.int64)
+    inside &= (cols >= 0) & (cols < camera.width) & (rows >= 0) & (rows < camera.height)
+    block = max(2, int(round(block_px * (sensor_scale(camera.shape) if view.frame_known else 1.0))))
+    shape = (-(-camera.height // block), -(-camera.width // block))
+    # median depth of each block: sort the points by block, take the middle one of each
+    key = (rows[inside] // block) * shape[1] + cols[inside] // block
+    order = np.lexsort((z[inside], key))
+    sorted_key = key[order]
+    starts = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
+    ends = np.r_[starts[1:], len(sorted_key)]
+    medians = np.full(shape[0] * shape[1], 1e6, np.float32)
+    medians[sorted_key[starts]] = z[inside][order][(starts + ends - 1) // 2]
+    front = cv2.erode(medians.reshape(shape), np.ones((3, 3), np.uint8))
     stray = np.zeros(len(points), bool)
-    stray[candidate] = z[candidate] > front[rows[candidate], cols[candidate]] + jump_m
+    candidate = inside & others
+    stray[candidate] = z[candidate] > front[rows[candidate] // block, cols[candidate] // block] + jump_m
     return stray
 
 

@@ -107,7 +107,7 @@ def test_a_junction_at_the_height_is_avoided_and_flagged():
     points = _cylinder(180)
     fit = fit_trunk_section(points, _trunk_skeleton(branch_at=0.3), height_m=0.3, view=_view(swollen))
     assert fit.junction_near and fit.interpolated
-    assert "trend" in fit.method
+    assert "interpolated" in fit.method
     assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.15)
     assert {p.spoiled for p in fit.profile if abs(p.height_cm - 30) <= 2} == {"junction"}
 
