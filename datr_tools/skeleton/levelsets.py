@@ -285,13 +285,36 @@ def _chains(children, centres, reach, top, alive, continues, root) -> list[dict]
                 queue.extend((kid, index, node) for kid in kids)
                 break
             if is_trunk:
-                main = max(ahead, key=lambda k: top[k])
+                main = _trunk_continuation(ahead, pieces, centres, top)
             else:
                 main = max(ahead, key=lambda k: reach[k] + float(np.linalg.norm(centres[k] - centres[node])))
             queue.extend((kid, index, node) for kid in kids if kid != main)
             pieces.append(main)
         chains.append({"pieces": pieces, "parent": parent_chain, "attachment": attachment})
     return chains
+
+
+TRUNK_TIE_M = 0.2  # subtrees whose tops lie this close are equally high: the straighter one is the trunk
+
+
+def _trunk_continuation(kids: list[int], path: list[int], centres, top) -> int:
+    """The child that continues the trunk: the one reaching highest; among those reaching about as
+    high (a crown cut by the frame's top edge, where every branch reaches it), the one that
+    continues the trunk's direction over its last ten pieces."""
+    highest = max(top[k] for k in kids)
+    tied = [k for k in kids if top[k] >= highest - TRUNK_TIE_M]
+    if len(tied) == 1:
+        return tied[0]
+    heading = centres[path[-1]] - centres[path[max(0, len(path) - 10)]]
+    if np.linalg.norm(heading) < 1e-9:
+        heading = np.array([0.0, 0.0, 1.0])
+    heading = heading / np.linalg.norm(heading)
+
+    def alignment(kid: int) -> float:
+        step = centres[kid] - centres[path[-1]]
+        return float(step @ heading / max(np.linalg.norm(step), 1e-12))
+
+    return max(tied, key=alignment)
 
 
 def _reattach_to_trunk(chains: list[dict], centres, radii, direction, bridged, margin_m: float, max_gap_m: float) -> list[dict]:

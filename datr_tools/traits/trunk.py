@@ -1,8 +1,9 @@
 """Trunk diameter: a profile from 10 to 50 cm, three estimators, junctions avoided, an uncertainty.
 
 At every height of the profile (``profile_from_cm`` to ``profile_to_cm`` above the trunk base,
-every ``profile_step_cm``) the trunk axis is a line fitted to the skeleton's trunk nodes, and up
-to three estimators measure the diameter across it:
+every ``profile_step_cm``) the trunk axis is followed up the points from the skeleton's base
+(:func:`trunk_centreline`; the skeleton's trunk nodes where too few points are found), and up to
+three estimators measure the diameter across it:
 
 - ``circle``: a RANSAC circle (scikit-image) on a thin slice of raw points across the axis. It
   is trusted when the slice's points ring the trunk (``full_ring_deg``: complete clouds, fused
@@ -89,6 +90,9 @@ class TrunkFitConfig:
         ... for branches at least this long.
     swelling_ratio : float
         A value more than this fraction above the trend of the clean heights is a swelling.
+    union_top_cm : float
+        Heights below this are set aside as a graft union when they are, together, swollen
+        against the heights above the measuring height.
     interpolation_reach_cm : float
         Without a clean height within ``band_cm``, the clean heights this close to the measuring
         height (at least the nearest one) give its diameter.
@@ -128,6 +132,7 @@ class TrunkFitConfig:
     junction_clearance_cm: float = 3.0
     junction_branch_cm: float = 10.0
     swelling_ratio: float = 0.12
+    union_top_cm: float = 25.0
     interpolation_reach_cm: float = 12.0
     mask_edge_error_px: float = 0.5
     sensor_edge_loss_px: float = 3.0
@@ -368,9 +373,53 @@ def _extent_direction(point: np.ndarray, axis: np.ndarray, xy: np.ndarray, basis
     return np.linalg.svd(centred, full_matrices=False)[2][0]
 
 
+def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float, step_m: float = 0.02,
+                     reach_m: float = 0.06, window: int = 5):
+    """The trunk's axis near the base, followed up the points themselves, or None.
+
+    From the skeleton's base, slab by slab (``step_m`` thick) up to ``top_m``, the centre is the
+    median of the slab's points within ``reach_m`` of the centre below (a branch leaving the
+    trunk, or a skeleton that strays onto one, does not pull it), then smoothed by a running
+    median over ``window`` slabs.
+
+    Returns
+    -------
+    callable or None
+        ``line(height_m) -> (point (3,), unit direction (3,))``; None when fewer than five slabs
+        hold points.
+    """
+    base = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0]]
+    heights, centres = [], []
+    centre = base[:2].copy()
+    for low in np.arange(base[2], base[2] + top_m, step_m):
+        slab = points[(points[:, 2] >= low) & (points[:, 2] < low + step_m)]
+        slab = slab[np.linalg.norm(slab[:, :2] - centre, axis=1) <= reach_m]
+        if len(slab) < 5:
+            continue
+        centre = np.median(slab[:, :2], axis=0)
+        heights.append(low + step_m / 2 - base[2])
+        centres.append(centre)
+    if len(centres) < 5:
+        return None
+    heights, centres = np.asarray(heights), np.asarray(centres)
+    half = window // 2
+    smooth = np.array([np.median(centres[max(0, k - half):k + half + 1], axis=0) for k in range(len(centres))])
+
+    def line(height_m: float) -> tuple[np.ndarray, np.ndarray]:
+        xy = np.array([np.interp(height_m, heights, smooth[:, k]) for k in range(2)])
+        ahead = np.array([np.interp(height_m + 0.05, heights, smooth[:, k]) for k in range(2)])
+        behind = np.array([np.interp(height_m - 0.05, heights, smooth[:, k]) for k in range(2)])
+        direction = np.array([*(ahead - behind), 0.1])
+        return np.array([*xy, base[2] + height_m]), direction / np.linalg.norm(direction)
+
+    return line
+
+
 def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, view: CameraView | None,
-                   config: TrunkFitConfig) -> _Slice:
+                   config: TrunkFitConfig, centreline=None) -> _Slice:
     point, axis, skeleton_radius = trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)
+    if centreline is not None:
+        point, axis = centreline(height_m)
     basis = plane_basis(axis)
     search = max(config.search_radius_cm / 100, config.search_radius_factor * skeleton_radius)
     relative = points - point
@@ -486,7 +535,8 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     top = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID), 2].max() - skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0], 2]
     heights = np.arange(config.profile_from_cm, config.profile_to_cm + config.profile_step_cm / 2, config.profile_step_cm) / 100
     heights = np.union1d(heights[heights <= top], [height_m])
-    slices = [_measure_slice(points, skeleton, float(h), view, config) for h in heights]
+    centreline = trunk_centreline(points, skeleton, top_m=config.profile_to_cm / 100 + config.axis_span_cm / 100)
+    slices = [_measure_slice(points, skeleton, float(h), view, config, centreline) for h in heights]
     chosen = [_choose(s, config, view is not None) for s in slices]
     values = np.array([s.values[c] if c else np.nan for s, c in zip(slices, chosen)])
     if not np.isfinite(values).any():
@@ -497,6 +547,14 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     for k, h in enumerate(heights):
         if any(abs(h - at) <= reach for at, reach in junctions):
             spoiled[k] = "junction"
+    clean = np.isfinite(values) & np.array([not s for s in spoiled])
+    # a graft union: the lowest heights swollen against those above the measuring height
+    low, high = clean & (heights < config.union_top_cm / 100), clean & (heights > height_m)
+    if low.sum() >= 2 and high.sum() >= 2:
+        above = float(np.median(values[high]))
+        if np.median(values[low]) > (1 + config.swelling_ratio) * above:
+            for k in np.flatnonzero(low & (values > (1 + config.swelling_ratio / 2) * above)):
+                spoiled[k] = "swelling"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
     judged = clean if clean.sum() >= 3 else np.isfinite(values)
     trend = _trend(heights[judged], values[judged])
