@@ -67,6 +67,20 @@ def _typed(value: Any, annotation: str, key: str, source: str | Path | None) -> 
     raise DatrInputError(f"mask configuration '{key}' must be {annotation}, got {value!r}", source)
 
 
+def _field_value(default: Any, value: Any, annotation: str, key: str, source: str | Path | None) -> Any:
+    """A stage field's value from JSON: a nested configuration from its object, else :func:`_typed`."""
+    if dataclasses.is_dataclass(default):
+        if not isinstance(value, Mapping):
+            raise DatrInputError(f"mask configuration '{key}' must be an object", source)
+        fields = {f.name: f.type for f in dataclasses.fields(default)}
+        bad = set(value) - set(fields)
+        if bad:
+            raise DatrInputError(f"unknown keys in mask configuration '{key}': {', '.join(sorted(bad))}", source)
+        return dataclasses.replace(default, **{k: _field_value(getattr(default, k), v, fields[k], f"{key}.{k}", source)
+                                               for k, v in value.items()})
+    return _typed(value, annotation, key, source)
+
+
 @dataclass(frozen=True)
 class MaskConfig:
     """The whole masking configuration: one dataclass per stage.
@@ -107,21 +121,8 @@ class MaskConfig:
         unknown = set(data) - set(sections)
         if unknown:
             raise DatrInputError(f"unknown mask configuration keys: {', '.join(sorted(unknown))}", source)
-        values = {}
-        for name, value in data.items():
-            default = getattr(cls(), name)
-            if dataclasses.is_dataclass(default):
-                if not isinstance(value, Mapping):
-                    raise DatrInputError(f"mask configuration '{name}' must be an object", source)
-                fields = {f.name: f.type for f in dataclasses.fields(default)}
-                bad = set(value) - set(fields)
-                if bad:
-                    raise DatrInputError(f"unknown keys in mask configuration '{name}': {', '.join(sorted(bad))}", source)
-                values[name] = dataclasses.replace(default, **{key: _typed(item, fields[key], f"{name}.{key}", source)
-                                                               for key, item in value.items()})
-            else:
-                values[name] = _typed(value, sections[name].type, name, source)
-        return cls(**values)
+        defaults = cls()
+        return cls(**{name: _field_value(getattr(defaults, name), value, sections[name].type, name, source) for name, value in data.items()})
 
     def with_overrides(self, **sections: Mapping[str, Any]) -> "MaskConfig":
         """A copy with some stage fields replaced: ``config.with_overrides(distance={"max_depth_m": 3})``."""

@@ -38,8 +38,6 @@ class TrunkAxisConfig:
         See ``axis_step_m``.
     max_refine_deg : float
         A trunk axis farther than this from the first guess of up is not used.
-    end_fraction : float
-        Share of the tree's height at each end compared to tell the base from the crown.
     """
 
     gap_m: float = 0.03
@@ -48,7 +46,6 @@ class TrunkAxisConfig:
     axis_step_m: float = 0.05
     axis_radius_m: float = 0.08
     max_refine_deg: float = 30.0
-    end_fraction: float = 0.2
 
 
 def clusters(points: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:

@@ -81,8 +81,9 @@ def test_classify_against_view_by_hand(tree_and_mask):
     behind = seen * (1 + 0.06 / seen[:, 2:3])  # 6 cm farther along the same rays
     assert np.mean(classify_against_view(behind, masked, config)[0] == BEHIND) > 0.9
     in_front = seen * (1 - 0.2 / seen[:, 2:3])  # 20 cm nearer: space the view saw empty
-    # (a few pass where a nearer branch covers a neighbouring pixel: the test is conservative)
-    assert np.mean(classify_against_view(in_front, masked, config)[0] == REJECTED) > 0.9
+    # (a few pass where a nearer branch covers a neighbouring pixel, and the stereo model's strays,
+    # pushed 10-35 cm back, land on the tree again: the test is conservative)
+    assert np.mean(classify_against_view(in_front, masked, config)[0] == REJECTED) > 0.85
     far_behind = seen * (1 + 1.0 / seen[:, 2:3])  # the next row: projects into the mask, far from the tree
     assert np.mean(classify_against_view(far_behind, masked, config)[0] == REJECTED) > 0.9
 

@@ -42,7 +42,7 @@ def _cylinder(arc_deg=360.0, n=6000, seed=0, depth_noise=0.0, squash=1.0, radius
 def _view(radius_of_height=lambda z: RADIUS, edge_px=0):
     """The camera's view of the trunk: its silhouette (pixel centres whose ray passes within the
     radius of the axis) and the front surface's depth, ``edge_px`` pixels of each edge without depth."""
-    camera = Camera(fx=1262.0, fy=1262.0, cx=300.0, cy=400.0, width=600, height=800)
+    camera = Camera(fx=1262.0, fy=1262.0, cx=600.0, cy=700.0, width=1200, height=1920)  # a full-resolution frame
     # camera frame: x right = tree x, y down = -tree z, z forward = tree y; camera at (0, -D, 0.3)
     camera_to_tree = np.array([[1.0, 0, 0, 0], [0, 0, 1, -DISTANCE], [0, -1, 0, 0.3], [0, 0, 0, 1]])
     rays = camera.pixel_rays()  # z = 1
