@@ -36,9 +36,10 @@ DEFAULT_METHOD = "mm-recon"
 
 
 def _default_extraction() -> ExtractionConfig:
-    # The tree frame from masking is already z up (ground plane, camera pose or trunk axis):
-    # declare it, do not re-detect, turn or question it.
-    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False, check_upright=False))
+    # The tree frame from masking is already z up (ground plane, camera pose or trunk axis) with
+    # its origin at the trunk's base, found on the capture's own points: every method's
+    # reconstruction is measured in that one frame (not re-detected, turned, questioned or moved).
+    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False, check_upright=False, keep_origin=True))
 
 
 @dataclass(frozen=True)

@@ -309,9 +309,12 @@ def assemble_masked_capture(capture: Capture, initial: np.ndarray, stages: tuple
     plane_list = stages[2].info.get("plane")
     plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)
 
+    neighbours = stages[3].info
+    trunk_pixel = (neighbours["lowest_row_px"], neighbours["target_trunk_column_px"]) if "lowest_row_px" in neighbours else None
+
     def cloud_and_tree_frame():
         points, pixels = capture.camera.unproject(capture.depth_m, mask)
-        return points, pixels, tree_frame_transform(points, capture.camera, plane, config=config.tree_frame)
+        return points, pixels, tree_frame_transform(points, capture.camera, plane, trunk_pixel=trunk_pixel, config=config.tree_frame)
 
     (points, pixels, (camera_to_tree, frame_info)), (depth_colour, colour_range), on_white, with_alpha = run_concurrently([
         cloud_and_tree_frame,

@@ -5,7 +5,8 @@ camera pose when the frame has one, else the axis of the trunk
 (:func:`~datr_tools.skeleton.trunk_axis.trunk_axis`, started from the camera's -y: a frame of
 DATR's release has neither ground nor pose). x is the camera's x axis (right, along the row)
 projected across z; y = z × x points away from the camera. The origin is the trunk base: on the
-ground plane, or without one at the foot of the tree's main structure (strays below it ignored),
+ground plane, or without one at the foot of the tree's main structure (the view's strays, patches
+of wrong depth behind the tree, left out: :func:`~datr_tools.skeleton.trunk_axis.strays_behind`),
 below the trunk's axis. The trunk's axis is estimated from the lowest ``trunk_slice_m`` of tree
 points: sideways, the median of their x; in depth, the median of their y pushed back by half the
 slice's width, because the camera sees only the trunk's front surface.
@@ -17,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datr_tools.camera import Camera, transform_points
+from datr_tools.camera import Camera, sensor_scale, transform_points
 from datr_tools.mask.ground import expected_up
-from datr_tools.skeleton.trunk_axis import TrunkAxisConfig, trunk_axis, trunk_foot
+from datr_tools.skeleton.trunk_axis import TrunkAxisConfig, strays_behind, trunk_axis, trunk_foot
 
 
 @dataclass(frozen=True)
@@ -32,16 +33,39 @@ class TreeFrameConfig:
         Height of the slice above the lowest tree point that locates the trunk.
     max_trunk_radius_m : float
         Upper bound on the trunk radius estimated from the slice width.
+    foot_window_px : float
+        Points projecting within this many full-sensor pixels of the trunk's lowest pixel (and
+        not above it by more) seed the trunk ...
+    trunk_reach_m : float
+        ... whose foot and axis are found among the points this close to the seed's vertical.
     trunk : TrunkAxisConfig
         The trunk's foot and axis (used without a ground plane).
     """
 
     trunk_slice_m: float = 0.3
     max_trunk_radius_m: float = 0.08
+    foot_window_px: float = 60.0
+    trunk_reach_m: float = 0.15
     trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
 
 
+def _trunk_region(points: np.ndarray, camera: Camera, trunk_pixel: tuple[int, int], up: np.ndarray,
+                  config: TreeFrameConfig) -> np.ndarray:
+    """Boolean (N,): the points within ``trunk_reach_m`` of the line along ``up`` through the
+    trunk's foot as the image shows it (the points projecting near the trunk's lowest pixels)."""
+    rows, cols = trunk_pixel
+    scale = sensor_scale(camera.shape)
+    uv, z = camera.project(points, world=False)
+    near_foot = (np.abs(uv[:, 0] - cols) <= config.foot_window_px * scale) & (uv[:, 1] >= rows - config.foot_window_px * scale) & (z > 0)
+    if near_foot.sum() < 5:
+        return np.ones(len(points), bool)
+    seed = np.median(points[near_foot], axis=0)
+    lateral = points - seed - np.outer((points - seed) @ up, up)
+    return np.linalg.norm(lateral, axis=1) <= config.trunk_reach_m
+
+
 def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_plane: np.ndarray | None, *,
+                         trunk_pixel: tuple[int, int] | None = None,
                          config: TreeFrameConfig = TreeFrameConfig()) -> tuple[np.ndarray, dict]:
     """The camera-to-tree transform of a partial tree cloud.
 
@@ -52,6 +76,10 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
     camera : Camera
     ground_plane : ndarray, shape (4,), or None
         (a, b, c, d) in the camera frame with an upward unit normal (from the ground stage).
+    trunk_pixel : (row, column), optional
+        The trunk's lowest pixel in the image (from the neighbour stage): the foot and axis are
+        then looked for among the points near the trunk, so that a drooping branch or a lone
+        twig lower in the frame is not taken for the foot.
 
     Returns
     -------
@@ -70,13 +98,18 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
         offset = None
     up = up / np.linalg.norm(up)
     if len(points) >= 10:
-        foot, above = trunk_foot(points, up, config.trunk)
+        points = points[~strays_behind(points, camera, sensor_scale=sensor_scale(camera.shape), config=config.trunk)]
+        trunk = np.ones(len(points), bool) if trunk_pixel is None else _trunk_region(points, camera, trunk_pixel, up, config)
+        foot, _ = trunk_foot(points[trunk], up, config.trunk)
         if offset is None and np.allclose(camera.pose, np.eye(4)):
-            axis = trunk_axis(points[above], up, foot, config.trunk)
+            heights = points @ up
+            axis = trunk_axis(points[trunk & (heights >= foot)], up, foot, config.trunk)
             if axis is not None:
                 up, up_source = axis, "trunk axis (no ground plane, no camera pose)"
-                foot, above = trunk_foot(points, up, config.trunk)
-        points = points[above]
+                if trunk_pixel is not None:
+                    trunk = _trunk_region(points, camera, trunk_pixel, up, config)
+                foot, _ = trunk_foot(points[trunk], up, config.trunk)
+        points = points[(points @ up >= foot) & trunk]
     x_axis = np.array([1.0, 0.0, 0.0]) - up[0] * up
     x_axis /= np.linalg.norm(x_axis)
     y_axis = np.cross(up, x_axis)

@@ -2,8 +2,8 @@
 
 The cloud (tree frame: metres, z up, base at the origin) becomes a k-nearest-neighbour graph;
 clusters of the graph separated by less than ``max_gap_cm`` are bridged through their closest
-points (occlusion gaps of a one-sided view). Dijkstra from the lowest points gives every point
-its geodesic distance from the base. Points are binned by that distance into level sets of
+points (occlusion gaps of a one-sided view). Dijkstra from the points at the base (the tree
+frame's origin) gives every point its geodesic distance from the base. Points are binned by that distance into level sets of
 width ``level_width_cm``; the connected pieces of each level set are the skeleton's nodes, and
 each piece hangs from the piece that holds the Dijkstra predecessor of its nearest-to-base point.
 That tree of pieces is the skeleton: a node sits at the centre of a circle fitted to its piece
@@ -41,7 +41,9 @@ class SkeletonConfig:
     level_width_cm : float
         Width of the geodesic level sets (the skeleton's node spacing).
     base_height_cm : float
-        Points this close to the lowest point are the sources of the geodesic distance.
+        Points this close above the base (the point nearest the origin) ...
+    base_reach_cm : float
+        ... and this close to it are the sources of the geodesic distance.
     min_twig_length_cm : float
         Side chains reaching less than this beyond the parent branch's surface are pruned.
     min_fit_points : int
@@ -57,6 +59,7 @@ class SkeletonConfig:
     max_gap_cm: float = 30.0
     level_width_cm: float = 2.0
     base_height_cm: float = 2.0
+    base_reach_cm: float = 15.0
     min_twig_length_cm: float = 2.5
     min_fit_points: int = 8
     junction_margin_cm: float = 3.0
@@ -124,7 +127,7 @@ def skeletonize(points_m: np.ndarray, *, config: SkeletonConfig = SkeletonConfig
     Parameters
     ----------
     points_m : ndarray, shape (N, 3)
-        The tree in the tree frame (metres, z up, trunk base lowest), e.g. from
+        The tree in the tree frame (metres, z up, trunk base at the origin), e.g. from
         :func:`~datr_tools.skeleton.preprocess.preprocess_cloud`. Not modified.
     config : SkeletonConfig
 
@@ -139,14 +142,17 @@ def skeletonize(points_m: np.ndarray, *, config: SkeletonConfig = SkeletonConfig
         raise DatrInputError(f"too few points to skeletonise ({n})")
     graph = knn_graph(points, neighbours=config.neighbours, max_edge_m=config.max_edge_cm / 100)
     labels = components(graph)
-    lowest = int(np.argmin(points[:, 2]))
-    links = gap_links(points, labels, start=int(labels[lowest]), max_gap_m=config.max_gap_cm / 100)
+    # the trunk's base is the tree frame's origin (preprocessing put it there), not necessarily the
+    # lowest point: a drooping branch may reach the ground beside the trunk
+    root = int(np.argmin(np.linalg.norm(points, axis=1)))
+    links = gap_links(points, labels, start=int(labels[root]), max_gap_m=config.max_gap_cm / 100)
     if links:
         i, j, d = (np.array(v) for v in zip(*links))
         bridges = sparse.coo_matrix((np.maximum(d, 1e-9), (i, j)), shape=(n, n)).tocsr()
         graph = graph.maximum(bridges).maximum(bridges.T).tocsr()
 
-    sources = np.flatnonzero((points[:, 2] <= points[lowest, 2] + config.base_height_cm / 100) & (labels == labels[lowest]))
+    near_base = np.linalg.norm(points - points[root], axis=1) <= config.base_reach_cm / 100
+    sources = np.flatnonzero((points[:, 2] <= points[root, 2] + config.base_height_cm / 100) & (labels == labels[root]) & near_base)
     geodesic, predecessors, _ = csgraph.dijkstra(graph, directed=False, indices=sources, min_only=True, return_predecessors=True)
     reached = np.isfinite(geodesic)
 
@@ -381,10 +387,10 @@ def _emit(points, piece, chains, centres, radii, direction, beyond, geodesic) ->
         orders.append(order)
         return len(positions) - 1
 
-    # the trunk starts at the base: the root piece's centre dropped to the lowest point
+    # the trunk starts at the base: the root piece's centre dropped to the base's height
     trunk = chains[0]["pieces"]
     base = centres[trunk[0]].copy()
-    base[2] = points[:, 2].min()
+    base[2] = min(base[2], 0.0)
     queue = [0]
     branch = 0
     while queue:

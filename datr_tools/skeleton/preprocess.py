@@ -23,7 +23,8 @@ Steps, in order (each one is a field of :class:`PreprocessConfig`):
    (``refine_up_to_trunk``), so that a declared axis and the one found give the same tree
    frame, and heights run along the trunk;
 7. translation: the foot is at z = 0 and the centre of the lowest ``base_slice_cm`` of points
-   at x = y = 0.
+   at x = y = 0 — unless the input's origin is the base already (``keep_origin``: the pipeline's
+   tree frame, from the capture's own points, shared by every reconstruction method).
 
 Trait extraction checks the result once more on the skeleton: a trunk thicker at its top than
 at its base is a tree upside down (:func:`datr_tools.traits.extract.extract_traits`).
@@ -81,6 +82,12 @@ class PreprocessConfig:
     check_upright : bool
         Trait extraction checks on the skeleton that the trunk tapers upwards: a tree found
         upside down is turned over (found up axis) or refused (declared one).
+    keep_origin : bool
+        The input's origin is the trunk's base already (a tree frame made from the capture's
+        own points): keep it instead of finding the foot, and drop points more than
+        ``below_origin_cm`` below it (a completion's points under the ground).
+    below_origin_cm : float
+        See ``keep_origin``.
     trunk : TrunkAxisConfig
         The trunk's foot and axis.
     seed : int
@@ -101,6 +108,8 @@ class PreprocessConfig:
     base_slice_cm: float = 3.0
     refine_up_to_trunk: bool = True
     check_upright: bool = True
+    keep_origin: bool = False
+    below_origin_cm: float = 1.0
     trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
     seed: int = 0
 
@@ -260,6 +269,18 @@ def _connected_to_largest(points: np.ndarray, config: PreprocessConfig) -> np.nd
     return check_cloud(points[np.isin(labels, linked)])
 
 
+def _kept_frame(points: np.ndarray, up: np.ndarray, up_source: str, plane, counts: dict, config: PreprocessConfig) -> PreprocessResult:
+    """The result for an input whose origin is the trunk's base: turned up, not moved."""
+    rotation = rotation_to_z(up)
+    rotated = points @ rotation.T
+    rotated = check_cloud(rotated[rotated[:, 2] >= -config.below_origin_cm / 100])
+    counts["foot"] = len(rotated)
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    rotated.setflags(write=False)
+    return PreprocessResult(rotated, transform, f"{up_source}; base at the input's origin", plane, counts)
+
+
 def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = PreprocessConfig(),
                      up: np.ndarray | None = None, up_source: str = "given") -> PreprocessResult:
     """Clean a tree cloud and move it to the tree frame (metres, z up, trunk base at the origin).
@@ -304,6 +325,9 @@ def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = Preproc
         check_cloud(points)
         points = _connected_to_largest(points, config)
     counts["ground"] = len(points)
+    if config.keep_origin:
+        # the input's frame already stands on the trunk's foot: points below it are not the tree
+        return _kept_frame(points, up, up_source, plane, counts, config)
     foot, above = trunk_foot(points, up, config.trunk)
     # a file's z axis is taken as gravity (scanners, LAS, world frames); other axes only say
     # which way the tree stands and are turned onto the trunk

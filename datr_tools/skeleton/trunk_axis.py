@@ -119,3 +119,54 @@ def trunk_axis(points: np.ndarray, up: np.ndarray, foot_height: float, config: T
     if np.degrees(np.arccos(np.clip(direction @ up, -1, 1))) > config.max_refine_deg:
         return None
     return direction
+
+
+def strays_behind(points_camera_m: np.ndarray, camera, *, sensor_scale: float = 1.0, jump_m: float = 0.05,
+                  block_px: float = 8.0, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
+    """Boolean (N,): the points of the smaller clusters that lie behind the tree along the camera's rays.
+
+    A stereo match that fails on a thin branch or at a trunk's foot puts a patch of pixels at the
+    depth of what lies behind: in the image the patch is part of the tree, in 3-D it floats 10-45
+    cm behind it, a cluster of its own (and, at the foot, below it). The local front of the tree
+    is, at each pixel, the nearest of the median depths of the blocks (``block_px`` full-sensor
+    pixels) around it; points outside the largest cluster (:func:`clusters`) more than ``jump_m``
+    behind it are strays. Pieces of branches cut off by an occluder lie at the tree's own depth
+    and are kept.
+
+    Parameters
+    ----------
+    points_camera_m : ndarray, shape (N, 3)
+        The view's points in its camera frame (metres, OpenCV axes).
+    camera : datr_tools.camera.Camera
+        The view's intrinsics.
+    sensor_scale : float
+        The image's size relative to the full sensor (the block's unit).
+    """
+    import cv2
+
+    points = np.asarray(points_camera_m, dtype=np.float64)
+    labels = clusters(points, config)
+    others = labels != np.argmax(np.bincount(labels)) if len(labels) else np.zeros(0, bool)
+    if not others.any():
+        return np.zeros(len(points), bool)
+    z = points[:, 2]
+    inside = z > 0
+    cols, rows = np.full(len(points), -1), np.full(len(points), -1)
+    cols[inside] = np.rint(camera.fx * points[inside, 0] / z[inside] + camera.cx).astype(np.int64)
+    rows[inside] = np.rint(camera.fy * points[inside, 1] / z[inside] + camera.cy).astype(np.int64)
+    inside &= (cols >= 0) & (cols < camera.width) & (rows >= 0) & (rows < camera.height)
+    block = max(2, int(round(block_px * sensor_scale)))
+    shape = (-(-camera.height // block), -(-camera.width // block))
+    # median depth of each block: the points sorted by block then depth, the middle one of each
+    key = (rows[inside] // block) * shape[1] + cols[inside] // block
+    order = np.lexsort((z[inside], key))
+    sorted_key = key[order]
+    starts = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
+    ends = np.r_[starts[1:], len(sorted_key)]
+    medians = np.full(shape[0] * shape[1], 1e6, np.float32)
+    medians[sorted_key[starts]] = z[inside][order][(starts + ends - 1) // 2]
+    front = cv2.erode(medians.reshape(shape), np.ones((3, 3), np.uint8))
+    stray = np.zeros(len(points), bool)
+    candidate = inside & others
+    stray[candidate] = z[candidate] > front[rows[candidate] // block, cols[candidate] // block] + jump_m
+    return stray

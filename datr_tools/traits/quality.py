@@ -36,7 +36,7 @@ class QualityConfig:
         Silhouette and 3-D extent differing by more is a warning.
     """
 
-    top_margin_px: int = 2
+    top_margin_px: int = 1
     trunk_range_cm: tuple[float, float] = (1.0, 15.0)
     crotch_range_deg: tuple[float, float] = (10.0, 150.0)
     max_trunk_uncertainty_cm: float = 0.5

@@ -158,54 +158,13 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
 
 
 def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 8.0) -> np.ndarray:
-    """Boolean (N,): the points of the smaller clusters that lie behind the tree along the camera's rays.
+    """Boolean (N,): the strays of a single stereo view among ``points_m`` (the view's points frame);
+    see :func:`datr_tools.skeleton.trunk_axis.strays_behind`."""
+    from datr_tools.skeleton.trunk_axis import strays_behind as behind
 
-    A stereo match that fails on a thin branch or at a trunk's foot puts a patch of pixels at the
-    depth of what lies behind: in the image the patch is part of the tree, in 3-D it floats 10-45
-    cm behind it, a cluster of its own. The local front of the tree is, at each pixel, the
-    nearest of the median depths of the blocks (``block_px`` full-sensor pixels) around it;
-    points outside the largest cluster (:func:`~datr_tools.skeleton.trunk_axis.clusters`) more
-    than ``jump_m`` behind it are strays. Pieces of branches cut off by an occluder lie at the
-    tree's own depth and are kept.
-
-    Parameters
-    ----------
-    points_m : ndarray, shape (N, 3)
-        Points in the view's points frame (metres).
-    view : CameraView
-    """
-    import cv2
-
-    from datr_tools.skeleton.trunk_axis import clusters
-
-    points = np.asarray(points_m, dtype=np.float64)
-    labels = clusters(points)
-    others = labels != np.argmax(np.bincount(labels))
-    if not others.any():
-        return np.zeros(len(points), bool)
-    camera = view.camera
-    local = transform_points(view.points_to_camera, points)
-    z = local[:, 2]
-    inside = z > 0
-    cols, rows = np.full(len(points), -1), np.full(len(points), -1)
-    cols[inside] = np.rint(camera.fx * local[inside, 0] / z[inside] + camera.cx).astype(np.int64)
-    rows[inside] = np.rint(camera.fy * local[inside, 1] / z[inside] + camera.cy).astype(np.int64)
-    inside &= (cols >= 0) & (cols < camera.width) & (rows >= 0) & (rows < camera.height)
-    block = max(2, int(round(block_px * (sensor_scale(camera.shape) if view.frame_known else 1.0))))
-    shape = (-(-camera.height // block), -(-camera.width // block))
-    # median depth of each block: sort the points by block, take the middle one of each
-    key = (rows[inside] // block) * shape[1] + cols[inside] // block
-    order = np.lexsort((z[inside], key))
-    sorted_key = key[order]
-    starts = np.flatnonzero(np.r_[True, sorted_key[1:] != sorted_key[:-1]])
-    ends = np.r_[starts[1:], len(sorted_key)]
-    medians = np.full(shape[0] * shape[1], 1e6, np.float32)
-    medians[sorted_key[starts]] = z[inside][order][(starts + ends - 1) // 2]
-    front = cv2.erode(medians.reshape(shape), np.ones((3, 3), np.uint8))
-    stray = np.zeros(len(points), bool)
-    candidate = inside & others
-    stray[candidate] = z[candidate] > front[rows[candidate] // block, cols[candidate] // block] + jump_m
-    return stray
+    local = transform_points(view.points_to_camera, np.asarray(points_m, dtype=np.float64))
+    scale = sensor_scale(view.camera.shape) if view.frame_known else 1.0
+    return behind(local, view.camera, sensor_scale=scale, jump_m=jump_m, block_px=block_px)
 
 
 @dataclass(frozen=True)
