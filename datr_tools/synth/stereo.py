@@ -94,9 +94,9 @@ class StereoConfig:
     sky_spurious_reach_px: float = 40.0
     edge_loss_px: tuple[float, float] = (2.0, 4.0)
     edge_jump_px: float = 2.0
-    flying_fraction: float = 0.15
+    flying_fraction: float = 0.08
     flying_reach_m: float = 0.35
-    stray_fraction: float = 0.025
+    stray_fraction: float = 0.02
     thin_width_px: float = 14.0
     stray_push_m: tuple[float, float] = (0.08, 0.35)
     foot_stray_probability: float = 0.5

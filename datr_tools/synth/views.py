@@ -60,7 +60,7 @@ class CaptureConfig:
     resolution_scale: float = 0.5
     portrait: bool = True
     intrinsics: str = "release"
-    distance_range_m: tuple[float, float] = (1.3, 1.6)
+    distance_range_m: tuple[float, float] = (1.33, 1.52)
     height_range_m: tuple[float, float] = (0.9, 1.4)
     base_row_fraction_range: tuple[float, float] = (0.82, 0.88)
     yaw_jitter_deg: float = 2.0
