@@ -324,14 +324,17 @@ def _trunk_continuation(kids: list[int], path: list[int], centres, top) -> int:
 
 
 def _reattach_to_trunk(chains: list[dict], centres, radii, direction, bridged, margin_m: float, max_gap_m: float) -> list[dict]:
-    """Hang from the trunk the branches that left it but were found on another branch.
+    """Hang each branch from what it left: the trunk for branches found on another branch, the
+    branch it continues for pieces found across a gap.
 
-    Two cases: a branch forking off another branch right at the trunk's surface (two branches
-    that part late), and a branch whose base is hidden (reached across a gap) whose line, drawn
-    back from its first piece, meets the trunk within the gap limit.
+    Three cases: a branch forking off another branch right at the trunk's surface (two branches
+    that part late) hangs from the trunk; a piece reached across a gap (its base hidden) whose
+    line, drawn back from its first piece, meets the tip of an earlier branch before the trunk
+    continues that branch (a branch pointing at the camera, broken into pieces, is one branch);
+    otherwise one whose line meets the trunk within the gap limit hangs from the trunk.
     """
     trunk = np.array(chains[0]["pieces"])
-    for chain in chains[1:]:
+    for index, chain in enumerate(chains[1:], start=1):
         if chain["parent"] == 0 and not bridged[chain["pieces"][0]]:
             continue
         first = chain["pieces"][0]
@@ -340,11 +343,22 @@ def _reattach_to_trunk(chains: list[dict], centres, radii, direction, bridged, m
         if chain["parent"] > 0 and distance[nearest] <= radii[trunk[nearest]] + margin_m:
             chain["parent"], chain["attachment"] = 0, int(trunk[nearest])
             continue
-        if bridged[first]:
-            off_ray, along = _ray_distance(centres[first], -direction[first], centres[trunk])
-            hits = np.flatnonzero((off_ray <= radii[trunk] + margin_m) & (along <= max_gap_m + radii[trunk]))
-            if len(hits):
-                chain["parent"], chain["attachment"] = 0, int(trunk[hits[np.argmin(off_ray[hits])]])
+        if not bridged[first]:
+            continue
+        off_ray, along = _ray_distance(centres[first], -direction[first], centres[trunk])
+        hits = np.flatnonzero((off_ray <= radii[trunk] + margin_m) & (along <= max_gap_m + radii[trunk]))
+        trunk_along = float(along[hits].min()) if len(hits) else np.inf
+        # earlier chains only: a continuation comes after what it continues, and no cycle forms
+        tips = np.array([c["pieces"][-1] for c in chains[1:index]], dtype=np.int64)
+        if len(tips):
+            tip_off, tip_along = _ray_distance(centres[first], -direction[first], centres[tips])
+            met = np.flatnonzero((tip_off <= radii[tips] + margin_m) & (tip_along <= max_gap_m) & (tip_along < trunk_along))
+            if len(met):
+                best = int(met[np.argmin(tip_along[met])])
+                chain["parent"], chain["attachment"] = best + 1, int(tips[best])
+                continue
+        if len(hits):
+            chain["parent"], chain["attachment"] = 0, int(trunk[hits[np.argmin(off_ray[hits])]])
     return chains
 
 

@@ -122,7 +122,7 @@ def trunk_axis(points: np.ndarray, up: np.ndarray, foot_height: float, config: T
 
 
 def strays_behind(points_camera_m: np.ndarray, camera, *, sensor_scale: float = 1.0, jump_m: float = 0.05,
-                  block_px: float = 8.0, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
+                  block_px: float = 16.0, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
     """Boolean (N,): the points of the smaller clusters that lie behind the tree along the camera's rays.
 
     A stereo match that fails on a thin branch or at a trunk's foot puts a patch of pixels at the

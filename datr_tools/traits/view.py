@@ -157,7 +157,7 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
     return None
 
 
-def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 8.0) -> np.ndarray:
+def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 16.0) -> np.ndarray:
     """Boolean (N,): the strays of a single stereo view among ``points_m`` (the view's points frame);
     see :func:`datr_tools.skeleton.trunk_axis.strays_behind`."""
     from datr_tools.skeleton.trunk_axis import strays_behind as behind
