@@ -84,3 +84,30 @@ def test_declared_axis_and_far_clutter(tree_points):
     assert np.abs(result.points_m[:, :2]).max() < 1.5  # the cluster 2.8 m away was dropped
     with pytest.raises(DatrInputError, match="up_axis"):
         PreprocessConfig(up_axis="up")
+
+
+def test_strays_behind_the_tree_along_the_rays_are_found():
+    from datr_tools.camera import Camera
+    from datr_tools.skeleton.trunk_axis import strays_behind
+
+    camera = Camera(fx=1262.0, fy=1262.0, cx=600.0, cy=960.0, width=1200, height=1920)
+    rng = np.random.default_rng(0)
+    trunk = np.stack([rng.uniform(-0.03, 0.03, 20000), rng.uniform(-0.5, 0.5, 20000), np.full(20000, 1.4)], axis=1)
+    patch = trunk[(trunk[:, 1] > 0.40) & (trunk[:, 0] > 0)][:300] * (1 + 0.25 / 1.4)  # pushed 25 cm back along the rays
+    twig = np.stack([np.full(300, 0.2), np.linspace(-0.1, 0.1, 300), np.full(300, 1.41)], axis=1)  # apart, at the tree's depth
+    points = np.concatenate([trunk, patch, twig])
+    stray = strays_behind(points, camera)
+    assert stray[len(trunk):len(trunk) + len(patch)].all()
+    assert not stray[:len(trunk)].any() and not stray[len(trunk) + len(patch):].any()
+
+
+def test_the_foot_is_the_main_structures_and_a_declared_axis_is_turned_onto_the_trunk(tree_points):
+    points, height = tree_points
+    tilt = np.radians(8)
+    lean = np.array([[1, 0, 0], [0, np.cos(tilt), -np.sin(tilt)], [0, np.sin(tilt), np.cos(tilt)]])
+    camera = _camera_frame(points @ lean.T)  # a camera pitched by 8 degrees: -y is not the trunk's axis
+    declared = preprocess_cloud(camera, config=PreprocessConfig(up_axis="-y"))
+    found = preprocess_cloud(camera)
+    assert "refined to the trunk axis" in declared.up_source and "refined to the trunk axis" in found.up_source
+    np.testing.assert_allclose(declared.transform[:3, :3], found.transform[:3, :3], atol=1e-6)
+    assert declared.points_m[:, 2].max() == pytest.approx(height, abs=0.03)

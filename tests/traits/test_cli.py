@@ -62,3 +62,11 @@ def test_datr_traits_on_the_field_cloud_with_a_written_negative_axis(sample_data
     assert row["status"].startswith("warn: height_truncated") and row["height_truncated"] == True  # noqa: E712
     assert main(["traits", cloud, "--units", "mm", "--up", "+y", "--out", str(tmp_path / "u.csv")]) == 2
     assert "stands the tree on its head" in capsys.readouterr().err
+
+
+def test_option_values_starting_with_a_dash_are_joined():
+    from datr_tools.cli import join_negative_values
+
+    assert join_negative_values(["traits", "a.ply", "--up", "-y", "--out", "t.csv"]) == ["traits", "a.ply", "--up=-y", "--out", "t.csv"]
+    assert join_negative_values(["scale", "r.ply", "--reference-up", "-z", "--up", "+y"]) == ["scale", "r.ply", "--reference-up=-z", "--up", "+y"]
+    assert join_negative_values(["traits", "--up", "--out"]) == ["traits", "--up", "--out"]
