@@ -122,16 +122,18 @@ def trunk_axis(points: np.ndarray, up: np.ndarray, foot_height: float, config: T
 
 
 def strays_behind(points_camera_m: np.ndarray, camera, *, sensor_scale: float = 1.0, jump_m: float = 0.05,
-                  block_px: float = 16.0, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
+                  block_px: float = 16.0, min_behind: float = 0.7, median_step_m: float = 0.10,
+                  config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
     """Boolean (N,): the points of the smaller clusters that lie behind the tree along the camera's rays.
 
     A stereo match that fails on a thin branch or at a trunk's foot puts a patch of pixels at the
     depth of what lies behind: in the image the patch is part of the tree, in 3-D it floats 10-45
     cm behind it, a cluster of its own (and, at the foot, below it). The local front of the tree
     is, at each pixel, the nearest of the median depths of the blocks (``block_px`` full-sensor
-    pixels) around it; points outside the largest cluster (:func:`clusters`) more than ``jump_m``
-    behind it are strays. Pieces of branches cut off by an occluder lie at the tree's own depth
-    and are kept.
+    pixels) around it; the clusters other than the largest (:func:`clusters`) whose points lie,
+    for at least ``min_behind`` of them, more than ``jump_m`` behind it, and by ``median_step_m``
+    at their median, are strays. Pieces of the tree that a nearer branch hides in part lie behind
+    the front only near that branch, and not by much: they are kept.
 
     Parameters
     ----------
@@ -166,7 +168,14 @@ def strays_behind(points_camera_m: np.ndarray, camera, *, sensor_scale: float = 
     medians = np.full(shape[0] * shape[1], 1e6, np.float32)
     medians[sorted_key[starts]] = z[inside][order][(starts + ends - 1) // 2]
     front = cv2.erode(medians.reshape(shape), np.ones((3, 3), np.uint8))
-    stray = np.zeros(len(points), bool)
+    step = np.zeros(len(points))
     candidate = inside & others
-    stray[candidate] = z[candidate] > front[rows[candidate] // block, cols[candidate] // block] + jump_m
-    return stray
+    step[candidate] = z[candidate] - front[rows[candidate] // block, cols[candidate] // block]
+    # whole clusters: a patch of wrong depth lies far behind the front all over; a piece of the tree
+    # that a nearer branch hides in part lies behind it only near that branch, and not by much
+    counts = np.bincount(labels, minlength=labels.max() + 1)
+    share = np.bincount(labels, weights=step > jump_m, minlength=labels.max() + 1) / counts
+    order = np.lexsort((step, labels))
+    starts = np.searchsorted(labels[order], np.arange(labels.max() + 1))
+    median_step = step[order][np.minimum(starts + counts // 2, len(order) - 1)]
+    return others & (share[labels] >= min_behind) & (median_step[labels] >= median_step_m)

@@ -22,7 +22,7 @@ The estimator used at a height is the first that applies of: silhouette, ring ci
 circle, extent (with a view, the silhouette is what was measured; a ring of points around a
 single view's trunk is partly generated, by a completion method). Heights spoiled by a branch
 junction (a skeleton branch attached within ``junction_clearance_cm`` plus its radius) or by a
-swelling (a value more than ``swelling_ratio`` above the trend of the clean heights: a knot, a
+swelling (a value more than ``swelling_ratio`` above the median of the clean heights: a knot, a
 branch's base seen toward the camera, the graft union) are set aside. The diameter at the
 measuring height is the median of the clean heights within ``band_cm`` of it, or, when none is
 clean there, interpolated from the clean heights within ``interpolation_reach_cm``
@@ -87,15 +87,24 @@ class TrunkFitConfig:
         A height within this distance plus a branch's basal radius of that branch's attachment
         on the trunk is a junction ...
     junction_branch_cm : float
-        ... for branches at least this long.
+        ... for branches at least this long; heights down to ``junction_below_cm`` further
+        below the attachment are junctions too (an upward branch widens the trunk below the
+        point where it parts from it).
     swelling_ratio : float
-        A value more than this fraction above the trend of the clean heights is a swelling.
+        A value more than this fraction above the median of the clean heights is a swelling.
     union_top_cm : float
         Heights below this are set aside as a graft union when they are, together, swollen
         against the heights above the measuring height.
     interpolation_reach_cm : float
         Without a clean height within ``band_cm``, the clean heights this close to the measuring
         height (at least the nearest one) give its diameter.
+    silhouette_agreement : tuple of float
+        A silhouette narrower than the first factor times the slice's raw 3-D extent, or wider
+        than the second times its extent with the edge loss, is not the trunk's (a branch in
+        front of it, or leaving sideways): that height falls back on the extent ...
+    min_front_fraction : float
+        ... when the slice holds at least this share of the points the silhouette's pixels would
+        give (the trunk's front was seen); with fewer, the extent is not used there.
     mask_edge_error_px : float
         Standard error of a segmentation mask's edge (pixels, each side).
     sensor_edge_loss_px : float
@@ -131,9 +140,12 @@ class TrunkFitConfig:
     extent_percentile: float = 1.0
     junction_clearance_cm: float = 3.0
     junction_branch_cm: float = 10.0
+    junction_below_cm: float = 3.0
     swelling_ratio: float = 0.12
     union_top_cm: float = 25.0
     interpolation_reach_cm: float = 12.0
+    silhouette_agreement: tuple[float, float] = (0.75, 1.6)
+    min_front_fraction: float = 0.3
     mask_edge_error_px: float = 0.5
     sensor_edge_loss_px: float = 3.0
     sensor_edge_loss_spread_px: float = 1.0
@@ -163,7 +175,8 @@ class ProfilePoint:
         Which estimator gave ``diameter_cm`` (``""`` when none).
     circle_cm, silhouette_cm, extent_cm : float
         Every estimator's value (NaN when it did not apply); ``extent_cm`` as measured, before
-        the sensor's edge loss is added for the ``extent`` estimator.
+        the sensor's edge loss is added for the ``extent`` estimator; ``silhouette_cm`` also
+        when it was set aside for disagreeing with the extent (``estimator`` says what was used).
     arc_coverage_deg : float
         Angle around the circle's centre covered by its inliers (NaN without a circle).
     depth_noise_mm : float
@@ -204,7 +217,8 @@ class TrunkFit:
     junction_near : bool
         A junction or swelling lies within ``band_cm`` of the measuring height.
     silhouette_3d_difference_cm : float
-        Silhouette minus 3-D extent near the measuring height (NaN unless both were measured).
+        Silhouette minus 3-D extent (with the edge loss) on the heights the value came from
+        (NaN unless both were measured there).
     profile : tuple of ProfilePoint
         Every height of the profile.
     height_m : float
@@ -358,6 +372,7 @@ class _Slice:
     pixel_m: float = float("nan")
     sensor_pixel_m: float = float("nan")
     raw_extent_m: float = float("nan")
+    silhouette_rejected_m: float = float("nan")
 
 
 def _extent_direction(point: np.ndarray, axis: np.ndarray, xy: np.ndarray, basis: np.ndarray, view: CameraView | None) -> np.ndarray:
@@ -380,7 +395,7 @@ def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float
     From the skeleton's base, slab by slab (``step_m`` thick) up to ``top_m``, the centre is the
     median of the slab's points within ``reach_m`` of the centre below (a branch leaving the
     trunk, or a skeleton that strays onto one, does not pull it), then smoothed by a running
-    median over ``window`` slabs.
+    median over ``window`` slabs; the direction is that of a line fitted through the centres.
 
     Returns
     -------
@@ -404,13 +419,14 @@ def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float
     heights, centres = np.asarray(heights), np.asarray(centres)
     half = window // 2
     smooth = np.array([np.median(centres[max(0, k - half):k + half + 1], axis=0) for k in range(len(centres))])
+    # the direction of the whole stretch (a line through the centres): across a trunk a few
+    # centimetres wide, a local direction tilted by the centres' scatter widens every measurement
+    slope = np.polyfit(heights, smooth, 1)[0]
+    direction = np.array([*slope, 1.0]) / np.linalg.norm([*slope, 1.0])
 
     def line(height_m: float) -> tuple[np.ndarray, np.ndarray]:
         xy = np.array([np.interp(height_m, heights, smooth[:, k]) for k in range(2)])
-        ahead = np.array([np.interp(height_m + 0.05, heights, smooth[:, k]) for k in range(2)])
-        behind = np.array([np.interp(height_m - 0.05, heights, smooth[:, k]) for k in range(2)])
-        direction = np.array([*(ahead - behind), 0.1])
-        return np.array([*xy, base[2] + height_m]), direction / np.linalg.norm(direction)
+        return np.array([*xy, base[2] + height_m]), direction
 
     return line
 
@@ -456,6 +472,19 @@ def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, 
                 found.inlier_fraction = float(inliers.mean())
                 found.rms_mm = 1000 * float(np.sqrt(np.mean(residuals ** 2)))
                 found.values["circle"] = 2 * radius
+    if "silhouette" in found.values and "extent" in found.values:
+        # where the camera saw the trunk's front (the slice holds about the points its silhouette
+        # would give), a mask run much narrower than those points (the line crossed a branch in
+        # front) or much wider (a branch leaving sideways) is not the trunk's; where it did not
+        # (a branch in front hides it), the points say nothing and the silhouette stands
+        width, extent = found.values["silhouette"], found.values["extent"]
+        thickness_px = config.slice_thickness_cm / 100 / found.pixel_m
+        seen_front = len(xy) >= config.min_front_fraction * (width / found.pixel_m) * thickness_px
+        if not seen_front:
+            del found.values["extent"]
+        elif width < config.silhouette_agreement[0] * found.raw_extent_m or width > config.silhouette_agreement[1] * extent:
+            del found.values["silhouette"]
+            found.silhouette_rejected_m = width
     return found
 
 
@@ -545,7 +574,9 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     spoiled = [""] * len(heights)
     junctions = _junction_heights(skeleton, config)
     for k, h in enumerate(heights):
-        if any(abs(h - at) <= reach for at, reach in junctions):
+        # a branch leaving upwards parts from the trunk above its attachment on the axis, and
+        # widens the trunk below the point where the skeleton finds it
+        if any(-reach - config.junction_below_cm / 100 <= h - at <= reach for at, reach in junctions):
             spoiled[k] = "junction"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
     # a graft union: the lowest heights swollen against those above the measuring height
@@ -556,14 +587,14 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
             for k in np.flatnonzero(low & (values > (1 + config.swelling_ratio / 2) * above)):
                 spoiled[k] = "swelling"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
+    # over 40 cm a trunk tapers by a few per cent: a run of swollen heights is judged against
+    # the level of the clean ones, which a line through them would follow
     judged = clean if clean.sum() >= 3 else np.isfinite(values)
-    trend = _trend(heights[judged], values[judged])
+    level = float(np.median(values[judged]))
     for k in np.flatnonzero(clean):
-        if values[k] > (1 + config.swelling_ratio) * np.polyval(trend, heights[k]):
+        if values[k] > (1 + config.swelling_ratio) * level:
             spoiled[k] = "swelling"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
-    if clean.sum() >= 3:
-        trend = _trend(heights[clean], values[clean])
 
     in_band = np.abs(heights - height_m) <= config.band_cm / 100 + 1e-9
     direct = clean & in_band
@@ -590,11 +621,10 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     estimators = [chosen[k] for k in np.flatnonzero(used)]
     estimator = max(set(estimators), key=estimators.count)
 
-    def near(name: str) -> float:
-        found = [s.values[name] for s, b in zip(slices, in_band) if b and name in s.values]
-        return float(np.median(found)) if found else float("nan")
-
-    difference = near("silhouette") - near("extent")
+    # the two estimators compared on the heights the value came from, where both measured
+    both = [k for k in np.flatnonzero(used) if {"silhouette", "extent"} <= set(slices[k].values)]
+    difference = (float(np.median([slices[k].values["silhouette"] - slices[k].values["extent"] for k in both]))
+                  if both else float("nan"))
     measured = [s for s in slices if np.isfinite(s.pixel_m)]
     pixel = float(np.median([s.pixel_m for s in measured])) if measured else np.nan
     sensor_pixel = float(np.median([s.sensor_pixel_m for s in measured])) if measured else np.nan
@@ -614,7 +644,8 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
 
     profile = tuple(ProfilePoint(
         height_cm=round(100 * float(h), 2), diameter_cm=100 * float(v) if np.isfinite(v) else float("nan"), estimator=c,
-        circle_cm=100 * s.values.get("circle", np.nan), silhouette_cm=100 * s.values.get("silhouette", np.nan),
+        circle_cm=100 * s.values.get("circle", np.nan),
+        silhouette_cm=100 * s.values.get("silhouette", s.silhouette_rejected_m),
         extent_cm=100 * s.raw_extent_m, arc_coverage_deg=float(s.coverage),
         depth_noise_mm=float(s.depth_noise_mm), edge_loss_px=s.edge_loss_px, spoiled=why,
     ) for h, v, c, s, why in zip(heights, values, chosen, slices, spoiled))

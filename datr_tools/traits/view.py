@@ -157,14 +157,15 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
     return None
 
 
-def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 16.0) -> np.ndarray:
+def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 16.0,
+                  min_behind: float = 0.7) -> np.ndarray:
     """Boolean (N,): the strays of a single stereo view among ``points_m`` (the view's points frame);
     see :func:`datr_tools.skeleton.trunk_axis.strays_behind`."""
     from datr_tools.skeleton.trunk_axis import strays_behind as behind
 
     local = transform_points(view.points_to_camera, np.asarray(points_m, dtype=np.float64))
     scale = sensor_scale(view.camera.shape) if view.frame_known else 1.0
-    return behind(local, view.camera, sensor_scale=scale, jump_m=jump_m, block_px=block_px)
+    return behind(local, view.camera, sensor_scale=scale, jump_m=jump_m, block_px=block_px, min_behind=min_behind)
 
 
 @dataclass(frozen=True)
@@ -174,8 +175,8 @@ class SilhouetteWidth:
     Attributes
     ----------
     width_m : float
-        Edge-to-edge width at the axis depth (metres); for a ``valid_depth`` mask, before any
-        edge-loss correction.
+        The stem's diameter seen (metres): the distances of the two edge rays from its axis; for
+        a ``valid_depth`` mask, before any edge-loss correction.
     width_px : float
         The same in pixels.
     axis_depth_m : float
@@ -202,15 +203,18 @@ def _project(camera: Camera, point: np.ndarray) -> np.ndarray:
 
 
 def silhouette_width(view: CameraView, centre: np.ndarray, axis: np.ndarray, *, reach_m: float = 0.12,
-                     step_px: float = 0.25, band_px: int = 2, max_gap_px: float = 1.0) -> SilhouetteWidth | None:
+                     step_px: float = 0.25, band_px: int = 2, max_gap_px: float = 1.0,
+                     own_depth_m: float = 0.05) -> SilhouetteWidth | None:
     """The width of the mask across a stem at one point of its axis.
 
     The axis point and direction (in the view's points frame) are projected into the image; the
     mask is sampled along the image normal of the axis through that point (``2 * band_px + 1``
     parallel lines one pixel apart along the axis, median taken), and the run of mask pixels
-    holding the axis point (gaps up to ``max_gap_px`` bridged) gives the width. The depth of the
-    axis is the median valid depth inside the run plus half the width (the camera sees the front
-    surface); pixels convert to metres at that depth.
+    holding the axis point (gaps up to ``max_gap_px`` bridged) gives the edges. The depth of the
+    axis is the median of the valid depths inside the run within ``own_depth_m`` of the axis
+    point's (a branch crossing in front is nearer) plus half the width (the camera sees the front
+    surface); the edges are rays tangent to the stem, and its diameter is the sum of their
+    distances from the axis at that depth (exact for a cylinder, off the optical axis too).
 
     Parameters
     ----------
@@ -263,20 +267,39 @@ def silhouette_width(view: CameraView, centre: np.ndarray, axis: np.ndarray, *, 
         return None
     width_px = float(np.median([stop - start + step_px for start, stop in runs]))
     valid = [d for d in depths if len(d[1])]
-    front = float(np.median(np.concatenate([d[1] for d in valid]))) if valid else float(centre_c[2])
-    pixel = view.pixel_size_m(front)
-    axis_depth = front + 0.5 * width_px * pixel
+    # the stem's own front: depths near the axis point's (a branch crossing in front of the stem
+    # lies in the run too, nearer)
+    own = np.concatenate([d[1] for d in valid]) if valid else np.zeros(0)
+    own = own[np.abs(own - centre_c[2]) <= own_depth_m]
+    front = float(np.median(own)) if len(own) else float(centre_c[2])
+    axis_depth = front + 0.5 * width_px * view.pixel_size_m(front)
+    # the silhouette's two edges are rays tangent to the stem: the diameter is the sum of their
+    # distances from its axis (off the optical axis a stem looks wider in pixels than D f / z)
+    edges = [np.median([start for start, _ in runs]) - step_px / 2, np.median([stop for _, stop in runs]) + step_px / 2]
+    axis_point = centre_c * axis_depth / centre_c[2]
+    width_m = sum(_ray_to_line(camera, centre_px + t * normal, axis_point, direction_c) for t in edges)
     noise = [_quadratic_residual(d[0], d[1]) for d in valid if len(d[1]) >= 6]
     noise = [n for n in noise if np.isfinite(n)]
     losses = [d[2] for d in valid if np.all(np.isfinite(d[2]))] or [(np.nan, np.nan)]
     return SilhouetteWidth(
-        width_m=width_px * view.pixel_size_m(axis_depth),
+        width_m=float(width_m),
         width_px=width_px,
         axis_depth_m=axis_depth,
         depth_noise_m=float(np.median(noise)) if noise else float("nan"),
         edge_loss_px=(float(np.median([loss[0] for loss in losses])), float(np.median([loss[1] for loss in losses]))),
         touches_edge=bool(touches),
     )
+
+
+def _ray_to_line(camera: Camera, pixel: np.ndarray, point: np.ndarray, direction: np.ndarray) -> float:
+    """Distance (metres) between the camera ray through ``pixel`` (u, v) and the line through
+    ``point`` along ``direction`` (camera frame)."""
+    ray = np.array([(pixel[0] - camera.cx) / camera.fx, (pixel[1] - camera.cy) / camera.fy, 1.0])
+    normal = np.cross(ray, direction)
+    norm = np.linalg.norm(normal)
+    if norm < 1e-12:
+        return float(np.linalg.norm(np.cross(point, ray)) / np.linalg.norm(ray))
+    return float(abs(point @ normal) / norm)
 
 
 def _run_at_centre(on: np.ndarray, centre: int, max_gap: int) -> tuple[int, int] | None:
