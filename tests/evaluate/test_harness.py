@@ -33,7 +33,7 @@ def test_summary_has_one_row_per_method_and_the_gt_row(report):
 
 def test_per_tree_rows_and_clouds_reproduce_the_reported_chamfer(report, tiny_synth_trees):
     out, _ = report
-    per_tree = pd.read_csv(out / "per_tree.csv")
+    per_tree = pd.read_csv(out / "per_tree.csv", dtype={"error": str})
     assert len(per_tree) == 2 * 3 and set(per_tree["status"]) <= {"ok", "failed"}
     assert (per_tree[per_tree["method"] == "gt"]["status"] == "ok").all()
     failed = per_tree[per_tree["status"] == "failed"]
