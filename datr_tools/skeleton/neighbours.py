@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
@@ -44,34 +46,57 @@ def components(graph: sparse.spmatrix) -> np.ndarray:
 def gap_links(points: np.ndarray, labels: np.ndarray, *, start: int, max_gap_m: float) -> list[tuple[int, int, float]]:
     """Chain clusters to cluster ``start`` across gaps of at most ``max_gap_m``.
 
-    Grows the set of reached clusters from ``start``: each round links every unreached cluster
-    that has a point within ``max_gap_m`` of the clusters reached in the previous round, through
-    its closest pair of points.
+    Each cluster is linked through the shortest gap to the clusters linked before it, nearest
+    first (Prim's order: the links form a minimum spanning tree of the clusters, with the gap
+    between two clusters the distance of their closest pair of points). A fragment beside the
+    upper trunk is so linked to the upper trunk, not to a farther cluster met first.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3)
+        Metres.
+    labels : ndarray, shape (N,), int
+        Cluster of each point (e.g. :func:`components`).
+    start : int
+        The cluster the chain grows from.
+    max_gap_m : float
+        Longest gap bridged, metres.
 
     Returns
     -------
     list of (i, j, distance_m)
-        One link per reached cluster other than ``start``: point ``i`` in the reached set,
-        point ``j`` in the newly linked cluster. Clusters never reached get no link.
+        One link per reached cluster other than ``start``, in the order they were linked: point
+        ``i`` in an earlier cluster, point ``j`` in the newly linked one. Clusters never reached
+        get no link.
     """
+    points = np.asarray(points, dtype=np.float64)
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(int(labels.max()) + 2))
+    pending = labels != start
+    gap = np.full(len(points), np.inf)
+    source = np.full(len(points), -1, dtype=np.int64)
+    queue: list[tuple[float, int]] = []
+
+    def link_from(label: int) -> None:
+        members = order[bounds[label]:bounds[label + 1]]
+        lower, upper = points[members].min(axis=0) - max_gap_m, points[members].max(axis=0) + max_gap_m
+        near = np.flatnonzero(pending & np.all((points >= lower) & (points <= upper), axis=1))
+        if not len(near):
+            return
+        distance, nearest = cKDTree(points[members]).query(points[near], distance_upper_bound=max_gap_m)
+        better = distance < gap[near]
+        for j, d, k in zip(near[better], distance[better], nearest[better]):
+            gap[j], source[j] = d, members[k]
+            heapq.heappush(queue, (float(d), int(j)))
+
+    link_from(int(start))
     links = []
-    reached = set([int(start)])
-    frontier = np.flatnonzero(labels == start)
-    pending = np.flatnonzero(labels != start)
-    while len(pending) and len(frontier):
-        distance, nearest = cKDTree(points[frontier]).query(points[pending], distance_upper_bound=max_gap_m)
-        close = np.isfinite(distance)
-        if not close.any():
-            break
-        new_frontier = []
-        candidates, candidate_distance, candidate_nearest = pending[close], distance[close], nearest[close]
-        for label in np.unique(labels[candidates]):
-            members = labels[candidates] == label
-            best = int(np.argmin(candidate_distance[members]))
-            j = int(candidates[members][best])
-            links.append((int(frontier[candidate_nearest[members][best]]), j, float(candidate_distance[members][best])))
-            reached.add(int(label))
-            new_frontier.append(np.flatnonzero(labels == label))
-        frontier = np.concatenate(new_frontier)
-        pending = pending[~np.isin(labels[pending], list(reached))]
+    while queue:
+        distance, j = heapq.heappop(queue)
+        if not pending[j] or distance > gap[j]:
+            continue
+        links.append((int(source[j]), j, distance))
+        label = int(labels[j])
+        pending[order[bounds[label]:bounds[label + 1]]] = False
+        link_from(label)
     return links
