@@ -113,6 +113,7 @@ def run_release(args, methods: list[str]) -> int:
         runs = {m: Path(args.out) / "runs" / m for m in methods}
         summary = score_runs(args.data, {**runs, **extra}, args.out)
     columns = ["method", "n_measured", "trunk_diameter_cm_mae", "trunk_diameter_cm_worst", "branch_count_uncut_mae", "tree_height_m_mae",
+               "tree_height_m_uncut_mae",
                "truncated_recall", "truncated_precision", "branch_diameter_rel_error", "crotch_mae_deg"]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
     print(f"report: {args.out}/report.md")

@@ -7,7 +7,8 @@ release frames (:func:`datr_tools.pipeline.run_trees`, into ``REPORT/runs/<metho
 trait table is scored against the ground truth:
 
 - ``trunk_diameter_cm``, ``tree_height_m``: absolute errors (height on every tree: a truncated
-  tree's height is a lower bound, and the error says by how much);
+  tree's height is a lower bound, and the error says by how much), and height again on the trees
+  not cut by the frame;
 - ``branch_count``: absolute errors on the trees **not** cut by the frame (on a cut tree the
   count is a lower bound);
 - ``height_truncated``: recall and precision against the truth (the target tree's label reaches
@@ -150,6 +151,8 @@ def summarise_release(per_tree: pd.DataFrame) -> pd.DataFrame:
             stats = error_statistics(group[column], group[f"gt_{column}"])
             row[f"{column}_mae"], row[f"{column}_worst"] = stats["mae"], stats["mae_max"]
         uncut = group[~group["gt_height_truncated"].astype(bool)]
+        stats = error_statistics(uncut["tree_height_m"], uncut["gt_tree_height_m"])
+        row["tree_height_m_uncut_mae"], row["tree_height_m_uncut_worst"] = stats["mae"], stats["mae_max"]
         stats = error_statistics(uncut["branch_count"], uncut["gt_branch_count"])
         row.update(branch_count_uncut_trees=len(uncut), branch_count_uncut_mae=stats["mae"], branch_count_uncut_worst=stats["mae_max"],
                    branch_count_uncut_bias=float(np.nanmean(uncut["branch_count"] - uncut["gt_branch_count"])) if len(uncut) else np.nan)
@@ -190,7 +193,7 @@ def _cell(value, digits: int) -> str:
 
 def write_release_report(summary: pd.DataFrame, agreement: pd.DataFrame, per_tree: pd.DataFrame, out: Path) -> Path:
     """``out/report.md``: the summary table, the agreement between methods and the failures."""
-    header = ["method", "measured", "trunk MAE (cm)", "worst", "branch MAE, uncut (trees)", "worst", "height MAE (m)", "worst",
+    header = ["method", "measured", "trunk MAE (cm)", "worst", "branch MAE, uncut (trees)", "worst", "height MAE (m)", "worst", "height MAE, uncut (m)",
               "truncated recall", "precision", "branch diam. rel. error", "worst", "crotch MAE (deg)", "worst", "trunk within 2σ"]
     lines = ["# Traits on release-form frames", "",
              "Each method ran the whole pipeline on DATR-release-form synthetic frames (masked RGBA + ZED cloud in mm); "
@@ -200,7 +203,7 @@ def write_release_report(summary: pd.DataFrame, agreement: pd.DataFrame, per_tre
         lines.append("| " + " | ".join([
             str(r.method), f"{r.n_measured}/{r.n_trees}", _cell(r.trunk_diameter_cm_mae, 3), _cell(r.trunk_diameter_cm_worst, 2),
             f"{_cell(r.branch_count_uncut_mae, 2)} ({r.branch_count_uncut_trees})", _cell(r.branch_count_uncut_worst, 0),
-            _cell(r.tree_height_m_mae, 3), _cell(r.tree_height_m_worst, 2), _cell(r.truncated_recall, 2), _cell(r.truncated_precision, 2),
+            _cell(r.tree_height_m_mae, 3), _cell(r.tree_height_m_worst, 2), _cell(r.tree_height_m_uncut_mae, 3), _cell(r.truncated_recall, 2), _cell(r.truncated_precision, 2),
             _cell(r.branch_diameter_rel_error, 2), _cell(r.branch_diameter_rel_worst, 2), _cell(r.crotch_mae_deg, 1),
             _cell(r.crotch_worst_deg, 1), _cell(getattr(r, "trunk_within_2_sigma", np.nan), 2)]) + " |")
     if len(agreement) and agreement["methods"].max() > 1:

@@ -72,6 +72,8 @@ class NeighbourFilterConfig:
         Width (metres at the tree's distance) of the window that smooths the column profile.
     trunk_min_run_m : float
         Only vertical runs of the mask at least this long can be trunks.
+    trunk_max_gap_m : float
+        Gaps bridged along a trunk's vertical run (:func:`trunk_run_bottom`).
     remove_wires : bool
         Drop trellis wires first (:func:`wire_mask`): straight lines of thin pixels at least
         ``min_wire_length_m`` long and within ``max_wire_tilt_deg`` of the image rows; thin
@@ -94,6 +96,7 @@ class NeighbourFilterConfig:
     trunk_min_peak_fraction: float = 0.3
     trunk_smoothing_m: float = 0.08
     trunk_min_run_m: float = 0.15
+    trunk_max_gap_m: float = 0.05
     remove_wires: bool = True
     min_wire_length_m: float = 0.8
     max_wire_tilt_deg: float = 4.0
@@ -147,6 +150,40 @@ def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilte
         peaks = np.array([int(np.argmax(profile))])
     target = int(peaks[np.argmin(np.abs(peaks - (mask.shape[1] - 1) / 2))])
     return target, [int(p) for p in peaks], int(bottom), band_top
+
+
+def trunk_run_bottom(mask: np.ndarray, column: int, pixels_per_m: float, *,
+                     config: NeighbourFilterConfig = NeighbourFilterConfig()) -> int:
+    """Lowest row of the trunk's own vertical run at ``column``: the foot as the image shows it
+    when a branch drooping in front of the trunk reaches lower in the image than the foot.
+
+    The longest run of rows holding vertical structure (as in :func:`find_trunks`) within the
+    smoothing window of ``column``, gaps up to ``trunk_max_gap_m`` bridged, followed down in the
+    mask itself (the vertical opening cuts a trunk where a branch crosses it) over half that width.
+    """
+    import cv2
+
+    run = max(3, int(round(config.trunk_min_run_m * pixels_per_m)))
+    window = max(3, int(round(config.trunk_smoothing_m * pixels_per_m)))
+    gap = max(1, int(round(config.trunk_max_gap_m * pixels_per_m)))
+    vertical = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((run, 1), np.uint8)).astype(bool)
+    labels, lengths = _row_runs(vertical, column, window, gap)
+    if lengths.size == 0:
+        return mask.shape[0] - 1
+    bottom = int(np.nonzero(labels == int(np.argmax(lengths)) + 1)[0][-1])
+    unopened, _ = _row_runs(mask, column, window // 2, gap)
+    return int(np.nonzero(unopened == unopened[bottom])[0][-1]) if unopened[bottom] else bottom
+
+
+def _row_runs(mask: np.ndarray, column: int, width_px: int, max_gap_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """Runs of rows holding ``mask`` pixels in the band of columns ``column`` ± ``width_px``, gaps
+    up to ``max_gap_px`` rows bridged: (label per row, 0 outside runs; length of each run)."""
+    from scipy import ndimage
+
+    occupied = mask[:, max(0, column - width_px): column + width_px + 1].any(axis=1)
+    bridged = ndimage.binary_closing(np.pad(occupied, max_gap_px), np.ones(max_gap_px + 1, bool))[max_gap_px:-max_gap_px]
+    labels, _ = ndimage.label(bridged)
+    return labels, np.bincount(labels)[1:]
 
 
 def _pool(mask: np.ndarray, depth_m: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
@@ -300,7 +337,8 @@ def ownership_grids(label_image: np.ndarray, to_target_m: np.ndarray, to_other_m
 
 
 def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree_depth_m: float, *,
-                     trust_depthless: bool = False, config: NeighbourFilterConfig = NeighbourFilterConfig(),
+                     trust_depthless: bool = False, single_tree: bool = False,
+                     config: NeighbourFilterConfig = NeighbourFilterConfig(),
                      threads: int = 1, debug: bool = False) -> StageResult:
     """Keep the target tree's K-means clusters; drop neighbouring trees (see the module notes).
 
@@ -316,6 +354,10 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     trust_depthless : bool
         Follow the nearest pixel with depth at any distance (the input is a prior mask that
         vouches for its pixels without depth), not only within ``max_depthless_reach_m``.
+    single_tree : bool
+        The mask holds the target tree only (a prior mask): ``info`` also gives
+        ``trunk_run_bottom_px`` (:func:`trunk_run_bottom`), the tree frame's second guess at
+        the trunk's foot.
     config : NeighbourFilterConfig
     threads : int
         CPU threads (the same result for any number).
@@ -347,6 +389,8 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     target_column, trunk_columns, lowest_row, band_top = trunks
     info = {"enabled": config.enabled, "target_trunk_column_px": target_column, "trunk_columns_px": trunk_columns,
             "lowest_row_px": lowest_row}
+    if single_tree:
+        info["trunk_run_bottom_px"] = trunk_run_bottom(mask & np.isfinite(depth_m), target_column, pixels_per_m, config=config)
     if not clustering:
         return StageResult("neighbours", mask, info)
 

@@ -258,7 +258,7 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
     tree_depth = distance.info["tree_depth_m"]
     # A prior mask vouches for its pixels without depth (DATR's sparse cloud-as-depth).
     neighbours = _timed(neighbour_filter, capture.depth_m, capture.camera, ground.mask, tree_depth,
-                        trust_depthless=use_prior, config=config.neighbours, threads=config.threads, debug=debug)
+                        trust_depthless=use_prior, single_tree=use_prior, config=config.neighbours, threads=config.threads, debug=debug)
     if use_prior:
         neighbours = dataclasses.replace(neighbours, mask=ground.mask, info={**neighbours.info, "skipped": PRIOR_MASK_KEPT})
     trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
@@ -311,10 +311,12 @@ def assemble_masked_capture(capture: Capture, initial: np.ndarray, stages: tuple
 
     neighbours = stages[3].info
     trunk_pixel = (neighbours["lowest_row_px"], neighbours["target_trunk_column_px"]) if "lowest_row_px" in neighbours else None
+    run_foot = (neighbours["trunk_run_bottom_px"], neighbours["target_trunk_column_px"]) if "trunk_run_bottom_px" in neighbours else None
 
     def cloud_and_tree_frame():
         points, pixels = capture.camera.unproject(capture.depth_m, mask)
-        return points, pixels, tree_frame_transform(points, capture.camera, plane, trunk_pixel=trunk_pixel, config=config.tree_frame)
+        return points, pixels, tree_frame_transform(points, capture.camera, plane, trunk_pixel=trunk_pixel,
+                                                    second_trunk_pixel=run_foot, config=config.tree_frame)
 
     (points, pixels, (camera_to_tree, frame_info)), (depth_colour, colour_range), on_white, with_alpha = run_concurrently([
         cloud_and_tree_frame,

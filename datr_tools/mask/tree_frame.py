@@ -50,13 +50,17 @@ class TreeFrameConfig:
 
 
 def _trunk_region(points: np.ndarray, camera: Camera, trunk_pixel: tuple[int, int], up: np.ndarray,
-                  config: TreeFrameConfig) -> np.ndarray:
+                  config: TreeFrameConfig, *, foot_is_lowest: bool = True) -> np.ndarray:
     """Boolean (N,): the points within ``trunk_reach_m`` of the line along ``up`` through the
-    trunk's foot as the image shows it (the points projecting near the trunk's lowest pixels)."""
+    trunk's foot as the image shows it (the points projecting near the trunk's lowest pixels;
+    unless ``foot_is_lowest``, not much lower: other structures reach below it)."""
     rows, cols = trunk_pixel
     scale = sensor_scale(camera.shape)
     uv, z = camera.project(points, world=False)
-    near_foot = (np.abs(uv[:, 0] - cols) <= config.foot_window_px * scale) & (uv[:, 1] >= rows - config.foot_window_px * scale) & (z > 0)
+    window = config.foot_window_px * scale
+    near_foot = (np.abs(uv[:, 0] - cols) <= window) & (uv[:, 1] >= rows - window) & (z > 0)
+    if not foot_is_lowest:
+        near_foot &= uv[:, 1] <= rows + window / 4
     if near_foot.sum() < 5:
         return np.ones(len(points), bool)
     seed = np.median(points[near_foot], axis=0)
@@ -65,7 +69,7 @@ def _trunk_region(points: np.ndarray, camera: Camera, trunk_pixel: tuple[int, in
 
 
 def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_plane: np.ndarray | None, *,
-                         trunk_pixel: tuple[int, int] | None = None,
+                         trunk_pixel: tuple[int, int] | None = None, second_trunk_pixel: tuple[int, int] | None = None,
                          config: TreeFrameConfig = TreeFrameConfig()) -> tuple[np.ndarray, dict]:
     """The camera-to-tree transform of a partial tree cloud.
 
@@ -80,6 +84,11 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
         The trunk's lowest pixel in the image (from the neighbour stage): the foot and axis are
         then looked for among the points near the trunk, so that a drooping branch or a lone
         twig lower in the frame is not taken for the foot.
+    second_trunk_pixel : (row, column), optional
+        Another guess at the trunk's lowest pixel (the bottom of the trunk's own vertical run,
+        for a frame with one tree), tried when no trunk axis is found from ``trunk_pixel``
+        (only without ground plane and pose): a seed on a branch drooping to the ground beside the
+        trunk gives no straight vertical structure.
 
     Returns
     -------
@@ -99,16 +108,22 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
     up = up / np.linalg.norm(up)
     if len(points) >= 10:
         points = points[~strays_behind(points, camera, sensor_scale=sensor_scale(camera.shape), config=config.trunk)]
-        trunk = np.ones(len(points), bool) if trunk_pixel is None else _trunk_region(points, camera, trunk_pixel, up, config)
-        foot, _ = trunk_foot(points[trunk], up, config.trunk)
-        if offset is None and np.allclose(camera.pose, np.eye(4)):
-            heights = points @ up
-            axis = trunk_axis(points[trunk & (heights >= foot)], up, foot, config.trunk)
+        found = None
+        seeds = [(trunk_pixel, True)] + ([(second_trunk_pixel, False)] if second_trunk_pixel not in (None, trunk_pixel) else [])
+        for pixel, lowest in seeds:
+            trunk = np.ones(len(points), bool) if pixel is None else _trunk_region(points, camera, pixel, up, config, foot_is_lowest=lowest)
+            foot, _ = trunk_foot(points[trunk], up, config.trunk)
+            if offset is not None or not np.allclose(camera.pose, np.eye(4)):
+                found = (up, up_source, trunk, foot)
+                break
+            axis = trunk_axis(points[trunk & (points @ up >= foot)], up, foot, config.trunk)
             if axis is not None:
-                up, up_source = axis, "trunk axis (no ground plane, no camera pose)"
-                if trunk_pixel is not None:
-                    trunk = _trunk_region(points, camera, trunk_pixel, up, config)
-                foot, _ = trunk_foot(points[trunk], up, config.trunk)
+                trunk = np.ones(len(points), bool) if pixel is None else _trunk_region(points, camera, pixel, axis, config,
+                                                                                       foot_is_lowest=lowest)
+                found = (axis, "trunk axis (no ground plane, no camera pose)", trunk, trunk_foot(points[trunk], axis, config.trunk)[0])
+                break
+            found = found or (up, up_source, trunk, foot)
+        up, up_source, trunk, foot = found
         points = points[(points @ up >= foot) & trunk]
     x_axis = np.array([1.0, 0.0, 0.0]) - up[0] * up
     x_axis /= np.linalg.norm(x_axis)

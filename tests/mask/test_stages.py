@@ -9,7 +9,8 @@ from datr_tools.mask.cleanup import CleanupConfig, attached_components, clean_up
 from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth, distance_filter
 from datr_tools.mask.ground import GroundFilterConfig, fit_ground_plane, ground_filter, height_above_plane, refit_plane
 from datr_tools.mask.kmeans import kmeans
-from datr_tools.mask.neighbours import NeighbourFilterConfig, find_trunks, neighbour_filter, ownership_grids, wire_mask
+from datr_tools.mask.neighbours import (NeighbourFilterConfig, find_trunks, neighbour_filter, ownership_grids, trunk_run_bottom,
+                                        wire_mask)
 from datr_tools.mask.sky import (
     ColourSkyEstimator,
     SkyMaskConfig,
@@ -240,3 +241,41 @@ def test_peeling_removes_bleeding_but_not_a_one_pixel_branch():
     assert not peeled[:, 16:19].any() and not peeled[:, 20:23].any()
     near_background = np.where(mask, 2.0, 2.2).astype(np.float32)  # background right behind: no bleeding there
     assert peel_bleeding(mask, rgb, near_background, 3, 12.0, 1.3).sum() == mask.sum()
+
+
+
+def test_the_trunks_own_run_ends_at_its_foot_below_a_crossing_branch():
+    mask = np.zeros((1920, 1200), bool)
+    mask[0:1600, 590:620] = True                      # trunk
+    mask[1300:1330, 400:900] = True                   # a branch crossing it
+    vertical_gap = mask.copy()
+    vertical_gap[1330:1360, 590:620] = False          # no depth just below the crossing (edge loss)
+    mask[1450:1800, 700:715] = True                   # a branch drooping beside the trunk, lower than its foot
+    vertical_gap[1450:1800, 700:715] = True
+    assert trunk_run_bottom(vertical_gap, 605, 900.0) == 1599
+    target, _, lowest, _ = find_trunks(vertical_gap, 900.0)
+    assert lowest == 1799                             # the whole mask's lowest vertical structure
+
+
+def test_the_tree_frame_tries_the_trunks_own_foot_when_the_first_seed_gives_no_trunk_axis():
+    from datr_tools.mask.tree_frame import tree_frame_transform
+
+    camera = zed_x_mini_4mm(resolution_scale=0.5)
+    rng = np.random.default_rng(0)
+    down = np.linspace(-0.9, 0.6, 1500)                                  # camera y points down: the foot at y = 0.6
+    trunk = np.stack([rng.uniform(-0.015, 0.015, down.size), down, 1.4 + rng.uniform(0, 0.005, down.size)], axis=1)
+    t = np.linspace(0, 1, 200)[:, None]
+    joint, bend, tip = np.array([0.0, 0.2, 1.4]), np.array([0.15, 0.35, 1.38]), np.array([0.45, 0.7, 1.38])
+    branch = np.concatenate([joint + t * (bend - joint), bend + t * (tip - bend)])  # droops 40 deg, lower than the foot
+    points = np.concatenate([trunk, branch])
+
+    def pixel(point):
+        (u, v), = camera.project(np.array([point]), world=False)[0]
+        return int(round(v)), int(round(u))
+
+    _, alone = tree_frame_transform(points, camera, None, trunk_pixel=pixel(tip))
+    _, info = tree_frame_transform(points, camera, None, trunk_pixel=pixel(tip), second_trunk_pixel=pixel([0.0, 0.6, 1.4]))
+    assert alone["base_camera_m"][1] > 0.65                                 # seeded on the branch's tip
+    base = np.asarray(info["base_camera_m"])
+    assert base[1] == pytest.approx(0.6, abs=0.02) and abs(base[0]) < 0.03
+    assert info["up_source"].startswith("trunk axis")
