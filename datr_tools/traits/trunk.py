@@ -21,7 +21,9 @@ three estimators measure the diameter across it:
 The estimator used at a height is the first that applies of: silhouette, ring circle, clean arc
 circle, extent (with a view, the silhouette is what was measured; a ring of points around a
 single view's trunk is partly generated, by a completion method). Heights spoiled by a branch
-junction (a skeleton branch attached within ``junction_clearance_cm`` plus its radius) or by a
+junction (a skeleton branch attached within ``junction_clearance_cm`` plus its radius), by a
+branch across the trunk (the silhouette wider than the points by more than the agreement
+allows: the branch widens the mask and hides part of the trunk's points) or by a
 swelling (a value more than ``swelling_ratio`` above the median of the clean heights: a knot, a
 branch's base seen toward the camera, the graft union) are set aside. The diameter at the
 measuring height is the median of the clean heights within ``band_cm`` of it, or, when none is
@@ -184,7 +186,8 @@ class ProfilePoint:
     edge_loss_px : float
         Mask pixels without depth at the trunk's edges, mean of the two sides (NaN without a view).
     spoiled : str
-        ``""`` for a clean height, else why it was set aside (``"junction"``, ``"swelling"``).
+        ``""`` for a clean height, else why it was set aside (``"junction"``, ``"branch across"``,
+        ``"swelling"``).
     """
 
     height_cm: float
@@ -578,6 +581,12 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
         # widens the trunk below the point where the skeleton finds it
         if any(-reach - config.junction_below_cm / 100 <= h - at <= reach for at, reach in junctions):
             spoiled[k] = "junction"
+    for k, found in enumerate(slices):
+        # the mask wider than the points across it: a branch in front or beside the trunk, which
+        # also hides part of the trunk's points, so that no estimator is the trunk's there
+        if not spoiled[k] and np.isfinite(found.silhouette_rejected_m) and "extent" in found.values \
+                and found.silhouette_rejected_m > config.silhouette_agreement[1] * found.values["extent"]:
+            spoiled[k] = "branch across"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
     # a graft union: the lowest heights swollen against those above the measuring height
     low, high = clean & (heights < config.union_top_cm / 100), clean & (heights > height_m)

@@ -119,6 +119,16 @@ def test_a_swelling_without_a_junction_is_set_aside():
     assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.15)
 
 
+def test_a_branch_across_the_trunk_is_set_aside_not_measured_by_the_points_it_leaves():
+    across = lambda z: RADIUS * (2.0 if abs(z - 0.3) < 0.06 else 1.0)  # noqa: E731 (the mask widened by a branch in front)
+    points = _cylinder(180, n=60000)
+    hidden = (np.abs(points[:, 2] - 0.3) < 0.06) & (points[:, 0] > RADIUS / 2)   # the branch hides a side of the trunk
+    fit = fit_trunk_section(points[~hidden], _trunk_skeleton(), height_m=0.3, view=_view(across))
+    near = [p for p in fit.profile if abs(p.height_cm - 30) <= 4]
+    assert {p.spoiled for p in near} == {"branch across"} and fit.interpolated
+    assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.15)
+
+
 def test_ellipse_model_and_errors():
     fit = fit_trunk_section(_cylinder(360), _trunk_skeleton(), height_m=0.3, config=TrunkFitConfig(model="ellipse"))
     assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.01)
