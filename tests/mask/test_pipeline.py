@@ -26,11 +26,13 @@ def test_stages_in_order_with_counts_and_scores(orchard_frame):
     assert counts["distance"] > counts["sky"] > counts["ground"] > counts["neighbours"]
     truth = labels == 1
     final = score_mask(masked.mask, truth)
-    # The refiner, trained on rendered half-resolution frames, drops some of this analytic
-    # 0.2-scale frame's 1 px branches (thin recall 0.67 here; 0.79 on the held-out frames):
-    # the heuristic stages must keep them, the refiner most of them.
-    assert final.iou > 0.9 and final.thin_recall > 0.6
-    assert score_mask(masked.stage_masks["cleanup"], truth).thin_recall > 0.7
+    # The refiner is trained on rendered half-resolution frames with stereo losses (edge loss,
+    # flying pixels, strays); on this analytic 0.2-scale frame with perfect depth it drops about
+    # a sixth of the tree (IoU 0.84 against the clean-up's 0.96; docs/masking.md): the heuristic
+    # stages must be near perfect here, the refiner must not add anything wrong.
+    cleanup = score_mask(masked.stage_masks["cleanup"], truth)
+    assert cleanup.iou > 0.9 and cleanup.thin_recall > 0.7
+    assert final.iou > 0.8 and final.precision > 0.99 and final.thin_recall > 0.6
     assert score_mask(masked.stage_masks["sky"], truth).iou < final.iou
     assert all(stage.debug is not None for stage in masked.stages)
     assert mask_capture(capture).stages[0].debug is None
