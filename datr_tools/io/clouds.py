@@ -108,6 +108,71 @@ def _ply_has_faces(path: Path) -> bool:
     return False
 
 
+_PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+                   "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def check_ply_body(path: str | Path) -> None:
+    """Refuse a PLY file whose body holds fewer vertices than its header declares.
+
+    A truncated binary PLY is otherwise read with the missing vertices as (0, 0, 0) points.
+    For a binary body the vertex block's size in bytes is checked (elements before it of fixed
+    row size included); for an ASCII body, the number of lines.
+
+    Raises
+    ------
+    DatrInputError
+        Naming the file, the vertices declared and what the file holds.
+    """
+    path = Path(path)
+    with open(path, "rb") as handle:
+        if handle.readline().strip() != b"ply":
+            raise DatrInputError("not a PLY file (no 'ply' magic)", path)
+        file_format, elements = None, []
+        for _ in range(10_000):
+            line = handle.readline()
+            if not line:
+                raise DatrInputError("PLY header has no end_header line", path)
+            parts = line.decode("ascii", "replace").split()
+            if not parts or parts[0] in ("comment", "obj_info"):
+                continue
+            if parts[0] == "end_header":
+                break
+            if parts[0] == "format" and len(parts) >= 2:
+                file_format = parts[1]
+            elif parts[0] == "element" and len(parts) == 3:
+                try:
+                    elements.append([parts[1], int(parts[2]), 0])
+                except ValueError:
+                    raise DatrInputError(f"PLY header: element count {parts[2]!r} is not a number", path) from None
+            elif parts[0] == "property" and elements:
+                # a list property has no fixed row size: the size check stops before its element
+                elements[-1][2] = None if parts[1] == "list" or elements[-1][2] is None else elements[-1][2] + _PLY_TYPE_BYTES.get(parts[1], 0)
+        body_start = handle.tell()
+    names = [name for name, _, _ in elements]
+    if "vertex" not in names:
+        return
+    vertices = elements[names.index("vertex")][1]
+    if file_format == "ascii":
+        with open(path, "rb") as handle:
+            handle.seek(body_start)
+            lines = sum(1 for line in handle if line.strip())
+        before = sum(count for _, count, _ in elements[:names.index("vertex")])
+        if lines < before + vertices:
+            raise DatrInputError(f"truncated PLY: the header declares {vertices} vertices, the body holds "
+                                 f"{max(lines - before, 0)} lines of them", path)
+        return
+    sizes = [count * row for _, count, row in elements[:names.index("vertex") + 1]]
+    if any(size is None for size in sizes):
+        return
+    held = path.stat().st_size - body_start
+    if held < sum(sizes):
+        row = elements[names.index("vertex")][2]
+        complete = max(held - sum(sizes[:-1]), 0) // row if row else 0
+        raise DatrInputError(f"truncated PLY: the header declares {vertices} vertices, the file holds {complete} "
+                             f"({held} of {sum(sizes)} body bytes)", path)
+
+
 def _las_units(path: Path) -> str | None:
     import laspy
 
@@ -136,6 +201,8 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     if suffix in (".ply", ".pcd"):
         import open3d as o3d
 
+        if suffix == ".ply":
+            check_ply_body(path)
         cloud = o3d.io.read_point_cloud(str(path))
         colors = np.asarray(cloud.colors) if cloud.has_colors() else None
         return np.asarray(cloud.points), colors

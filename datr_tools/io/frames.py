@@ -347,6 +347,9 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
         raise DatrInputError(f"cannot read the cloud ({error})", path) from None
     if header != b"ply":
         raise DatrInputError("not a PLY file (no 'ply' magic)", path)
+    from datr_tools.io.clouds import check_ply_body
+
+    check_ply_body(path)
     cloud = o3d.io.read_point_cloud(str(path), format="ply")
     raw = np.asarray(cloud.points, dtype=np.float64)
     if raw.size == 0:

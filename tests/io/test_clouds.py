@@ -118,3 +118,33 @@ def test_bad_inputs_name_the_file(tmp_path, points):
     (tmp_path / "bad.txt").write_text("1 2\n3 4\n")
     with pytest.raises(DatrInputError, match="3 columns"):
         read_cloud(tmp_path / "bad.txt", units="m")
+
+
+def test_a_truncated_ply_is_refused_not_read_as_zero_points(tmp_path):
+    import open3d as o3d
+
+    points = np.random.default_rng(0).uniform(0.5, 2.0, (1000, 3))
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    for binary in (True, False):
+        path = tmp_path / f"tree_{binary}.ply"
+        o3d.io.write_point_cloud(str(path), cloud, write_ascii=not binary)
+        np.testing.assert_allclose(read_cloud(path, units="m").points_m, points, atol=1e-4)  # ASCII: 6 digits
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+        with pytest.raises(DatrInputError, match=r"truncated PLY: the header declares 1000 vertices") as caught:
+            read_cloud(path, units="m")
+        assert path.name in str(caught.value)
+
+
+def test_a_truncated_zed_cloud_is_refused(tmp_path):
+    import open3d as o3d
+
+    from datr_tools.io.frames import read_zed_cloud
+
+    points = np.random.default_rng(0).uniform(500, 2000, (400, 3))
+    path = tmp_path / "frame.ply"
+    o3d.io.write_point_cloud(str(path), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)))
+    assert len(read_zed_cloud(path, unit="mm").points_m) == 400
+    path.write_bytes(path.read_bytes()[:-100])
+    with pytest.raises(DatrInputError, match="truncated PLY"):
+        read_zed_cloud(path, unit="mm")
