@@ -49,11 +49,14 @@ class TreeFrameConfig:
     trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
 
 
-def _trunk_region(points: np.ndarray, camera: Camera, trunk_pixel: tuple[int, int], up: np.ndarray,
+def _trunk_region(points: np.ndarray, camera: Camera, trunk_pixel: tuple[int, int] | None, up: np.ndarray,
                   config: TreeFrameConfig, *, foot_is_lowest: bool = True) -> np.ndarray:
     """Boolean (N,): the points within ``trunk_reach_m`` of the line along ``up`` through the
     trunk's foot as the image shows it (the points projecting near the trunk's lowest pixels;
-    unless ``foot_is_lowest``, not much lower: other structures reach below it)."""
+    unless ``foot_is_lowest``, not much lower: other structures reach below it); every point
+    without a ``trunk_pixel``."""
+    if trunk_pixel is None:
+        return np.ones(len(points), bool)
     rows, cols = trunk_pixel
     scale = sensor_scale(camera.shape)
     uv, z = camera.project(points, world=False)
@@ -111,15 +114,14 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
         found = None
         seeds = [(trunk_pixel, True)] + ([(second_trunk_pixel, False)] if second_trunk_pixel not in (None, trunk_pixel) else [])
         for pixel, lowest in seeds:
-            trunk = np.ones(len(points), bool) if pixel is None else _trunk_region(points, camera, pixel, up, config, foot_is_lowest=lowest)
+            trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=lowest)
             foot, _ = trunk_foot(points[trunk], up, config.trunk)
             if offset is not None or not np.allclose(camera.pose, np.eye(4)):
                 found = (up, up_source, trunk, foot)
                 break
             axis = trunk_axis(points[trunk & (points @ up >= foot)], up, foot, config.trunk)
             if axis is not None:
-                trunk = np.ones(len(points), bool) if pixel is None else _trunk_region(points, camera, pixel, axis, config,
-                                                                                       foot_is_lowest=lowest)
+                trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=lowest)
                 found = (axis, "trunk axis (no ground plane, no camera pose)", trunk, trunk_foot(points[trunk], axis, config.trunk)[0])
                 break
             found = found or (up, up_source, trunk, foot)
