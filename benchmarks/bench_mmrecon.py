@@ -1,6 +1,6 @@
 """Speed and memory of MM-Recon inference and of one training step.
 
-    python benchmarks/bench_mmrecon.py [--samples 1] [--repeats 2] [--checkpoint-dir sample_data/mmrecon]
+    python benchmarks/bench_mmrecon.py [--samples 1] [--repeats 2] [--checkpoint-dir datr_tools/data/mmrecon]
 
 Per method (mm-recon, rgb-only) on the bundled synthetic tree and the real field frame: wall
 and process-CPU seconds of one reconstruction (K samples, scale retrieval and mesh included;
@@ -39,7 +39,7 @@ def main() -> None:
     from datr_tools.recon.mmrecon.config import preset
     from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar
     from datr_tools.recon.mmrecon.model import MMRecon
-    from datr_tools.recon.mmrecon.training import make_cached_view, training_loss
+    from datr_tools.training.mmrecon import make_cached_view, training_loss
     from datr_tools.recon.mmrecon_backend import MMReconMethodConfig
     from datr_tools.sample_data import sample_path
 

@@ -23,7 +23,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from datr_tools.camera import transform_points
+from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
 from datr_tools.recon import Reconstruction, TreeCapture, capture_sources, get_method, open_tree_captures, reconstruct
@@ -162,6 +162,78 @@ def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture) -> tuple[flo
 
     result = retrieve_scale(points_tree_m, masked.points_tree_m, config=ScaleConfig(reference_up_axis="+z", reconstruction_up_axis="+z"))
     return float(result.scale), f"scale retrieval (s = H_ZED / H_rec = {result.scale:.4g}; {result.source})"
+
+
+def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
+    """Mean and standard deviation of trunk diameter and branch count over K samples.
+
+    Parameters
+    ----------
+    samples_tree_m : list of ndarray, shape (N_k, 3)
+        The samples of one reconstruction in the tree frame (metres for a metric method; the
+        method's own unit, roughly metres, for one that is not).
+
+    Returns
+    -------
+    dict
+        ``samples``, ``failed_extractions`` and, for ``trunk_diameter_cm`` and
+        ``branch_count``, ``{"mean", "std"}`` (NaN when no sample could be measured).
+    """
+    values: dict[str, list[float]] = {"trunk_diameter_cm": [], "branch_count": []}
+    failures = 0
+    for points in samples_tree_m:
+        try:
+            traits = extract_traits(points).traits
+        except DatrInputError:
+            failures += 1
+            continue
+        values["trunk_diameter_cm"].append(traits.trunk_diameter_cm)
+        values["branch_count"].append(traits.branch_count)
+    summary: dict[str, Any] = {"samples": len(samples_tree_m), "failed_extractions": failures}
+    for name, found in values.items():
+        found_array = np.asarray(found, float)
+        summary[name] = {"mean": float(np.nanmean(found_array)) if len(found_array) else float("nan"),
+                         "std": float(np.nanstd(found_array)) if len(found_array) else float("nan")}
+    return summary
+
+
+def sample_uncertainty(result: TreeResult) -> dict | None:
+    """The spread of a reconstruction made of K > 1 samples (``mm-recon``, ``rgb-only``); None otherwise.
+
+    Returns ``method``, ``tree_id``, ``samples``, ``traits`` (:func:`trait_spread` of the samples
+    moved to the tree frame, before any scale retrieval) and ``point_spread_m`` (mean and 95th
+    percentile of the per-point spread, metres).
+    """
+    samples = result.reconstruction.debug.get("samples_m")
+    if samples is None or len(samples) < 2:
+        return None
+    spread = result.reconstruction.debug["point_spread_m"]
+    return {"method": result.reconstruction.method, "tree_id": result.tree_id, "samples": len(samples),
+            "traits": trait_spread([transform_points(result.camera_to_tree, s) for s in samples]),
+            "point_spread_m": {"mean": float(spread.mean()), "p95": float(np.percentile(spread, 95))}}
+
+
+def write_sample_uncertainty(result: TreeResult, out: str | Path) -> dict[str, Path]:
+    """Write :func:`sample_uncertainty` as ``out/uncertainty.json`` and the per-point spread
+    (metres, one value per reconstruction point) as ``out/point_spread.npy``, atomically.
+
+    Raises
+    ------
+    DatrInputError
+        When the reconstruction has fewer than two samples.
+    """
+    from datr_tools.io.atomic import atomic_path, write_json_atomic
+
+    summary = sample_uncertainty(result)
+    if summary is None:
+        raise DatrInputError(f"{result.reconstruction.method}: the uncertainty needs at least 2 samples", out)
+    out = Path(out)
+    record = {**summary, "point_spread_file": "point_spread.npy (per point of the reconstruction, metres; 0 for kept observed points)"}
+    paths = {"uncertainty": write_json_atomic(out / "uncertainty.json", record)}
+    with atomic_path(out / "point_spread.npy") as tmp:
+        np.save(tmp, result.reconstruction.debug["point_spread_m"])
+    paths["point_spread"] = out / "point_spread.npy"
+    return paths
 
 
 class StageError(RuntimeError):
@@ -354,7 +426,7 @@ def write_tree_outputs(result: TreeResult, folder: str | Path) -> dict[str, Path
     one-page figure ``summary.png`` (input, mask, reconstruction, skeleton with traits)."""
     from datr_tools.export import export_qsm
     from datr_tools.io.atomic import write_json_atomic
-    from datr_tools.viz.report import tree_sheet_figure
+    from datr_tools.export.figures import tree_sheet_figure
 
     folder = Path(folder)
     paths = write_reconstruction(result, folder)

@@ -137,7 +137,7 @@ def _save_scored(out: Path, method: str, tree_id: str, scores, whole_world_m: np
     if whole_world_m is not None:
         write_cloud(out / "recon" / method / f"{tree_id}.ply", whole_world_m)
     if figures:
-        from datr_tools.viz.report import overlay_figure
+        from datr_tools.export.figures import overlay_figure
 
         overlay_figure(scores.reconstruction_points, scores.ground_truth_points, forward_xy=forward_xy,
                        title=f"{tree_id} — {method}", path=out / "figures" / method / f"{tree_id}.png")
@@ -145,7 +145,7 @@ def _save_scored(out: Path, method: str, tree_id: str, scores, whole_world_m: np
 
 def _camera_forward_xy(tree_dir: Path) -> np.ndarray:
     """Horizontal viewing direction of the capture camera (azimuth 0 of the figures)."""
-    from datr_tools.camera import Camera
+    from datr_tools.io.camera import Camera
 
     forward = Camera.load(tree_dir / "frames" / "camera_0000.json").pose[:3, 2]
     return forward[:2] if np.linalg.norm(forward[:2]) > 1e-6 else np.array([0.0, 1.0])

@@ -90,11 +90,11 @@ def measure_release_frame(folder: str | Path) -> dict:
     dict
         ``frame`` (the folder name) and every name of :data:`FIGURES`.
     """
-    from datr_tools.camera import transform_points
+    from datr_tools.io.camera import transform_points
     from datr_tools.mask.tree_frame import tree_frame_transform
     from datr_tools.pipeline import PipelineConfig
     from datr_tools.recon.capture import capture_sources
-    from datr_tools.skeleton.trunk_axis import main_structure
+    from datr_tools.geometry.trunk_axis import main_structure
     from datr_tools.traits.extract import extract_traits
     from datr_tools.traits.view import CameraView
 

@@ -55,7 +55,7 @@ def release_ground_truth(tree_dir: str | Path) -> dict:
     """The truth a release frame's traits are scored against (module docstring)."""
     import cv2
 
-    from datr_tools.camera import Camera
+    from datr_tools.io.camera import Camera
     from datr_tools.evaluate.harness import ground_truth_traits
     from datr_tools.skeleton.graph import TreeSkeleton
     from datr_tools.synth.scene import LABELS

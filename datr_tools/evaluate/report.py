@@ -135,7 +135,7 @@ def write_report(summary: pd.DataFrame, per_tree: pd.DataFrame, out: str | Path,
     tree_figures : dict, optional
         Per method, the per-tree overlay figures to link (relative to ``out``).
     """
-    from datr_tools.viz.report import metric_bar_chart
+    from datr_tools.export.figures import metric_bar_chart
 
     out = Path(out)
     figures = out / "figures"

@@ -8,8 +8,8 @@ A frame becomes one :class:`Capture`, the input of the masking stage. The reader
   millimetres), float NPY in metres, EXR (float metres) when the installed OpenCV can read EXR.
   0, NaN, inf and negative values are invalid. In memory, depth is float32 metres with NaN
   for invalid pixels (so that no comparison ever mistakes an invalid pixel for a near one).
-- Camera: the camera JSON of ``datr synth`` (:meth:`datr_tools.camera.Camera.load`). A frame
-  without one gets the nominal ZED X Mini 4 mm intrinsics (:func:`datr_tools.camera.zed_x_mini_4mm`)
+- Camera: the camera JSON of ``datr synth`` (:meth:`datr_tools.io.camera.Camera.load`). A frame
+  without one gets the nominal ZED X Mini 4 mm intrinsics (:func:`datr_tools.io.camera.zed_x_mini_4mm`)
   when its size is a ZED X Mini size; when it also has a ZED cloud and an alpha mask, the
   intrinsics are read from the cloud's pixel lattice (:func:`lattice_intrinsics`: exact for a
   back-projected depth map, as DATR's released clouds are) or, for a cloud that is not on a
@@ -31,7 +31,7 @@ from typing import Mapping
 
 import numpy as np
 
-from datr_tools.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
+from datr_tools.io.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
 
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")

@@ -1,7 +1,7 @@
 """Background removal: tree masks from field frames, stage by stage, and reconstruction's inputs.
 
 ``mask_capture(capture, config) -> MaskedCapture`` is the entry point (``datr mask`` on the
-command line); ``datr_tools.mask.evaluation`` scores masks against synthetic ground truth.
+command line); ``datr_tools.evaluate.masks`` scores masks against synthetic ground truth.
 """
 
 from datr_tools.mask.cleanup import CleanupConfig

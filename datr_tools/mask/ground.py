@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera, sensor_scale
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.mask.stage import StageResult
 
 WIDE_REFIT_FACTOR = 3.0

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.kmeans import kmeans
 from datr_tools.mask.stage import StageResult

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from datr_tools.camera import Camera, sensor_scale
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.frames import Capture

@@ -26,7 +26,7 @@ trunk's lowest pixel) from
 Pixels with probability ≥ ``threshold`` (0.5) stay where they connect to the trunk's component
 across gaps of at most ``max_gap_m`` (3 cm). Inputs are metric (depth and sizes at the
 tree's distance) so one model serves every resolution. The shipped weights
-(``sample_data/mask/refine_net.pt``, a state dict read with ``weights_only=True``) were trained
+(``datr_tools/data/mask_refiner/refine_net.pt``, a state dict read with ``weights_only=True``) were trained
 by ``datr mask-train`` on ``datr synth`` frames; see ``refine_net.json`` next to them.
 """
 
@@ -61,7 +61,7 @@ class RefineConfig:
     Attributes
     ----------
     weights : str
-        State-dict file of the net; ``""`` = the bundled ``sample_data/mask/refine_net.pt``.
+        State-dict file of the net; ``""`` = the bundled ``datr_tools/data/mask_refiner/refine_net.pt``.
     threshold : float
         Candidate pixels with a target probability at least this stay (0.5: the best of
         0.3-0.7 for the shipped weights on the validation seeds 800-809; 0.4 and 0.6 score
@@ -472,9 +472,9 @@ def build_refine_net(block_features: int = 8, width: int = 16, context: bool = F
 
 
 def default_weights_path():
-    from datr_tools.sample_data import sample_path
+    from datr_tools.data import packaged_path
 
-    return sample_path("mask", "refine_net.pt")
+    return packaged_path("mask_refiner", "refine_net.pt")
 
 
 _NETS: dict = {}
@@ -604,7 +604,7 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
         refined, _ = attached_components(decided, (lowest_row_px, target_column_px), config.max_gap_m * pixels_per_m,
                                          config.max_growth_rounds,
                                          seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))), threads=threads)
-    info = {"enabled": True, "weights": config.weights or "sample_data/mask/refine_net.pt", "working_block_px": block,
+    info = {"enabled": True, "weights": config.weights or "datr_tools/data/mask_refiner/refine_net.pt", "working_block_px": block,
             "added_px": int((refined & ~cleanup_mask).sum()), "removed_px": int((cleanup_mask & ~refined).sum()),
             "detached_px": int((decided & ~refined).sum())}
     debug_images = None

@@ -24,7 +24,7 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from datr_tools.camera import Camera, sensor_scale
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult

@@ -2,11 +2,11 @@
 
 Axes: z is the ground plane's upward normal; without a ground plane, world up through the
 camera pose when the frame has one, else the axis of the trunk
-(:func:`~datr_tools.skeleton.trunk_axis.trunk_axis`, started from the camera's -y: a frame of
+(:func:`~datr_tools.geometry.trunk_axis.trunk_axis`, started from the camera's -y: a frame of
 DATR's release has neither ground nor pose). x is the camera's x axis (right, along the row)
 projected across z; y = z × x points away from the camera. The origin is the trunk base: on the
 ground plane, or without one at the foot of the tree's main structure (the view's strays, patches
-of wrong depth behind the tree, left out: :func:`~datr_tools.skeleton.trunk_axis.strays_behind`),
+of wrong depth behind the tree, left out: :func:`~datr_tools.geometry.trunk_axis.strays_behind`),
 below the trunk's axis. The trunk's axis is estimated from the lowest ``trunk_slice_m`` of tree
 points: sideways, the median of their x; in depth, the median of their y pushed back by half the
 slice's width, because the camera sees only the trunk's front surface.
@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datr_tools.camera import Camera, sensor_scale, transform_points
+from datr_tools.io.camera import Camera, sensor_scale, transform_points
 from datr_tools.mask.ground import expected_up
-from datr_tools.skeleton.trunk_axis import TrunkAxisConfig, strays_behind, trunk_axis, trunk_foot
+from datr_tools.geometry.trunk_axis import TrunkAxisConfig, strays_behind, trunk_axis, trunk_foot
 
 
 @dataclass(frozen=True)

@@ -10,11 +10,10 @@ on the distance field of the cloud); the metres come from
   observed depth in the mask, made metric by the pipeline's one scale retrieval
   (:func:`datr_tools.pipeline.reconstruct_tree`).
 
-With ``samples`` K > 1 the uncertainty is measured from K completions: per point (mean distance
-to the nearest point of the other samples; 0 for observed points) and per trait (mean and
-standard deviation of trunk diameter and branch count over the samples, through
-:func:`datr_tools.traits.extract_traits`). It is returned in ``Reconstruction.debug`` and,
-with ``uncertainty_out``, written there as ``uncertainty.json`` and ``point_spread.npy``.
+With ``samples`` K > 1 the K completions are returned in ``Reconstruction.debug``
+(``samples_m``) with the per-point spread (``point_spread_m``: mean distance to the nearest
+point of the other samples; 0 for observed points); the per-trait spread over the samples is
+measured by the pipeline (:func:`datr_tools.pipeline.sample_uncertainty`).
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ class MMReconMethodConfig:
     ----------
     checkpoint : str
         Checkpoint folder (``model.pt`` + ``config.json``); empty: the shipped one in
-        ``sample_data/mmrecon/<method>``.
+        ``datr_tools/data/mmrecon/<method>``.
     samples : int
         K completions; K > 1 measures the uncertainty.
     seed : int
@@ -46,8 +45,6 @@ class MMReconMethodConfig:
         torch device.
     mesh_voxel_mm : float
         Grid step of the mesh (0: no mesh).
-    uncertainty_out : str
-        Folder for ``uncertainty.json`` and ``point_spread.npy`` (empty: not written).
     """
 
     checkpoint: str = ""
@@ -55,48 +52,23 @@ class MMReconMethodConfig:
     seed: int = 0
     device: str = "cpu"
     mesh_voxel_mm: float = 6.0
-    uncertainty_out: str = ""
 
 
 def shipped_checkpoint(method: str) -> Path:
-    """The checkpoint folder shipped in ``sample_data/mmrecon/`` for ``method``."""
-    from datr_tools.sample_data import sample_path
+    """The checkpoint folder shipped in ``datr_tools/data/mmrecon/`` for ``method``."""
+    from datr_tools.data import packaged_path
 
-    return sample_path("mmrecon", method)
+    return packaged_path("mmrecon", method)
 
 
 @lru_cache(maxsize=4)
 def _load(folder: str, device: str):
-    from datr_tools.recon.mmrecon.training import load_model
+    from datr_tools.recon.mmrecon.checkpoint import load_model
 
     return load_model(folder, device=device)
 
 
-def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
-    """Mean and standard deviation of trunk diameter and branch count over K metric samples (tree frame)."""
-    from datr_tools.traits import extract_traits
-
-    values = {"trunk_diameter_cm": [], "branch_count": []}
-    failures = 0
-    for points in samples_tree_m:
-        try:
-            traits = extract_traits(points).traits
-        except DatrInputError:
-            failures += 1
-            continue
-        values["trunk_diameter_cm"].append(traits.trunk_diameter_cm)
-        values["branch_count"].append(traits.branch_count)
-    summary = {"samples": len(samples_tree_m), "failed_extractions": failures}
-    for name, found in values.items():
-        found = np.asarray(found, float)
-        summary[name] = {"mean": float(np.nanmean(found)) if len(found) else float("nan"),
-                         "std": float(np.nanstd(found)) if len(found) else float("nan")}
-    return summary
-
-
 def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: bool) -> Reconstruction:
-    from datr_tools.camera import transform_points
-    from datr_tools.io.atomic import atomic_path, write_json_atomic
     from datr_tools.recon.mmrecon.reconstruct import mesh_from_points, reconstruct_view
 
     if config.samples < 1:
@@ -113,20 +85,10 @@ def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: 
         vertices, faces = mesh_from_points(result.points_m, voxel_m=config.mesh_voxel_mm / 1000)
     extras = {"observed": result.observed, "point_spread_m": result.point_spread_m, "metres_per_unit": result.metres_per_unit,
               "scale_source": result.scale_source}
-    if config.samples > 1:
-        # rgb-only samples are not rescaled to H_ZED here: their trait spread is relative, in roughly metres
-        extras["traits"] = trait_spread([transform_points(masked.camera_to_tree, s) for s in result.samples_m])
-        if config.uncertainty_out:
-            out = Path(config.uncertainty_out)
-            write_json_atomic(out / "uncertainty.json", {
-                "method": method, "tree_id": tree.tree_id, "samples": config.samples, "traits": extras["traits"],
-                "point_spread_m": {"mean": float(result.point_spread_m.mean()), "p95": float(np.percentile(result.point_spread_m, 95))},
-                "point_spread_file": "point_spread.npy (per point of the reconstruction, metres; 0 for kept observed points)",
-            })
-            with atomic_path(out / "point_spread.npy") as tmp:
-                np.save(tmp, result.point_spread_m)
+    if config.samples > 1 or debug:
+        extras["samples_m"] = result.samples_m
     return Reconstruction(points_m=result.points_m, method=method, metric=result.metric, mesh_vertices_m=vertices, mesh_faces=faces,
-                          debug={**extras, "samples_m": result.samples_m} if debug else extras)
+                          debug=extras)
 
 
 @register_method("mm-recon", config_type=MMReconMethodConfig,

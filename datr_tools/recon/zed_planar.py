@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.camera import transform_points
+from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
 

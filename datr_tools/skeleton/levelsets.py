@@ -23,7 +23,7 @@ from scipy.sparse import csgraph
 
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TreeSkeleton
-from datr_tools.skeleton.neighbours import components, gap_links, knn_graph
+from datr_tools.geometry.neighbours import components, gap_links, knn_graph
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ Steps, in order (each one is a field of :class:`PreprocessConfig`):
    that near), pointing so that the thicker end — the trunk base, not the leader's top — is
    down;
 5. ground removal: points within ``ground_distance_mm`` of the plane or below it;
-6. the trunk's foot (:func:`~datr_tools.skeleton.trunk_axis.trunk_foot`): the lowest point of
+6. the trunk's foot (:func:`~datr_tools.geometry.trunk_axis.trunk_foot`): the lowest point of
    the main structure (clusters holding at least ``trunk.min_fraction`` of the points); points
    below it are strays and go. Unless the up axis came from a ground plane or is the input's z
    axis (gravity in scanner and world frames), it is then refined to the trunk's own axis
@@ -38,8 +38,8 @@ import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.clouds import check_cloud
-from datr_tools.skeleton.neighbours import components, gap_links, knn_graph
-from datr_tools.skeleton.trunk_axis import TrunkAxisConfig, trunk_axis, trunk_foot
+from datr_tools.geometry.neighbours import components, gap_links, knn_graph
+from datr_tools.geometry.trunk_axis import TrunkAxisConfig, trunk_axis, trunk_foot
 
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 UP_AXIS_CHOICES = ("auto", "ground", "pca", *AXES)

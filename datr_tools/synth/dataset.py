@@ -37,7 +37,7 @@ import numpy as np
 import trimesh
 
 from datr_tools import __version__
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.clouds import write_cloud

@@ -161,7 +161,7 @@ class TreeConfig:
     trunk_sides, branch_sides, twig_sides : int
         Mesh ring resolution (see :func:`datr_tools.synth.mesh.tube_mesh`).
     seed_folder : str, optional
-        Seed skeleton folder; the bundled ``sample_data/seeds`` by default.
+        Seed skeleton folder; the bundled ``datr_tools/data/seeds`` by default.
     traits : TraitConfig
         Trait definitions used for the ground truth.
     """

@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from datr_tools.camera import Camera, sensor_scale
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.io.atomic import atomic_path
 from datr_tools.synth.scene import LABELS
 

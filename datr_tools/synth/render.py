@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.synth.scene import LABELS, MATERIALS, OrchardScene
 
 _NOISE_SIZE = 256

@@ -1,4 +1,4 @@
-"""The real AppleQSM skeletons that seed the Real2Sim generator (``sample_data/seeds/*.json``).
+"""The real AppleQSM skeletons that seed the Real2Sim generator (``datr_tools/data/seeds/*.json``).
 
 A seed file holds one real tall-spindle tree in centimetres: ``trunk_radius`` (base radius),
 ``trunk_points`` (centreline, base first), ``branch_points`` (one centreline polyline per
@@ -93,11 +93,11 @@ def read_seed(path: str | Path) -> SeedTree:
 
 
 def seed_paths(folder: str | Path | None = None) -> list[Path]:
-    """The seed JSON files (``sample_data/seeds/tree*.json`` by default), sorted by name."""
+    """The seed JSON files (``datr_tools/data/seeds/tree*.json`` by default), sorted by name."""
     if folder is None:
-        from datr_tools.sample_data import sample_path
+        from datr_tools.data import packaged_path
 
-        folder = sample_path("seeds")
+        folder = packaged_path("seeds")
     paths = sorted(Path(folder).glob("*.json"))
     if not paths:
         raise DatrInputError("no seed skeleton JSON files in folder", folder)
@@ -126,7 +126,7 @@ def load_seed_skeleton(path: str | Path, *, trunk_taper: float = -0.4) -> TreeSk
     Parameters
     ----------
     path : str or Path
-        A seed file (``sample_data/seeds/treeN.json``, centimetres).
+        A seed file (``datr_tools/data/seeds/treeN.json``, centimetres).
     trunk_taper : float
         Relative radius change from trunk base to top (the seeds carry only the base radius).
 

@@ -38,7 +38,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
 
 

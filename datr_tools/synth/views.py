@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
+from datr_tools.io.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
 from datr_tools.errors import DatrInputError
 
 MPH = 0.44704  # m/s
@@ -33,7 +33,7 @@ class CaptureConfig:
         Portrait frames as in DATR's field data.
     intrinsics : {"release", "nominal"}
         ``"release"``: the projection of DATR's released portrait frames
-        (:func:`~datr_tools.camera.zed_x_mini_release`: f = 1262.28 px, principal point off
+        (:func:`~datr_tools.io.camera.zed_x_mini_release`: f = 1262.28 px, principal point off
         centre); ``"nominal"``: the nominal ZED X Mini 4 mm camera (f = 1333.3 px, centred).
     distance_range_m : tuple of float
         Camera distance from the row line (DATR's field frames: trunks 1.36-1.49 m away).

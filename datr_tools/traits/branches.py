@@ -87,7 +87,7 @@ def _skeleton_diameter(skeleton: TreeSkeleton, branch: int, offsets_m: list[floa
 def _silhouette_diameter(view: CameraView, polyline: np.ndarray, offsets: list[float], parent_m: float,
                          config: BranchMeasureConfig) -> float | None:
     """Median mask width across the branch at the offsets (None when no run is the branch's own)."""
-    from datr_tools.camera import transform_points
+    from datr_tools.io.camera import transform_points
 
     widths = []
     for s in offsets:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera, sensor_scale, transform_points
+from datr_tools.io.camera import Camera, sensor_scale, transform_points
 from datr_tools.errors import DatrInputError
 
 # What the mask's edges are: a segmentation follows the stem's outline; a valid-depth mask (the
@@ -160,8 +160,8 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
 def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 16.0,
                   min_behind: float = 0.7) -> np.ndarray:
     """Boolean (N,): the strays of a single stereo view among ``points_m`` (the view's points frame);
-    see :func:`datr_tools.skeleton.trunk_axis.strays_behind`."""
-    from datr_tools.skeleton.trunk_axis import strays_behind as behind
+    see :func:`datr_tools.geometry.trunk_axis.strays_behind`."""
+    from datr_tools.geometry.trunk_axis import strays_behind as behind
 
     local = transform_points(view.points_to_camera, np.asarray(points_m, dtype=np.float64))
     scale = sensor_scale(view.camera.shape) if view.frame_known else 1.0

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from datr_tools.camera import Camera, zed_x_mini_4mm
+from datr_tools.io.camera import Camera, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import (
     Capture,

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from datr_tools.camera import zed_x_mini_4mm
+from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.io.frames import Capture
 
 CAMERA_HEIGHT_M = 1.2

@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
-from datr_tools.camera import transform_points
+from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import Capture, load_capture, load_synth_frame
-from datr_tools.mask.evaluation import read_tree_labels, score_mask, thin_structure_mask
+from datr_tools.evaluate.masks import read_tree_labels, score_mask, thin_structure_mask
 from datr_tools.mask.outputs import colourise_depth, fill_depth_from_nearest
 from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, save_masked_capture
 from datr_tools.sample_data import sample_path
@@ -163,7 +163,7 @@ def test_depth_fill_and_colour_range():
 
 
 def test_capture_without_tree_depth_is_refused():
-    from datr_tools.camera import zed_x_mini_4mm
+    from datr_tools.io.camera import zed_x_mini_4mm
 
     camera = zed_x_mini_4mm(resolution_scale=0.1)
     capture = Capture(rgb=np.zeros((*camera.shape, 3), np.uint8), depth_m=np.full(camera.shape, np.nan), camera=camera)

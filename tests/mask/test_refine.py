@@ -5,11 +5,11 @@ import pytest
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import load_synth_frame
-from datr_tools.mask.evaluation import read_tree_labels, score_mask
+from datr_tools.evaluate.masks import read_tree_labels, score_mask
 from datr_tools.mask.pipeline import MaskConfig, mask_capture
 from datr_tools.mask.refine import (BLOCK_CHANNELS, CONTEXT_CHANNELS, build_refine_net, load_refine_net,
                                     pixel_context, refine_candidates, refine_inputs)
-from datr_tools.mask.refine_training import fit_refiner, training_frame
+from datr_tools.training.mask_refiner import fit_refiner, training_frame
 from datr_tools.sample_data import sample_path
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 

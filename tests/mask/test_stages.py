@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from datr_tools.camera import zed_x_mini_4mm
+from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.cleanup import CleanupConfig, attached_components, clean_up, fill_small_holes, peel_bleeding
 from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth, distance_filter
@@ -58,7 +58,7 @@ def test_sky_estimator_separates_sky_from_bark(orchard_frame):
 def test_sky_stage_keeps_one_pixel_branches(orchard_frame):
     capture, labels = orchard_frame
     result = sky_mask(capture.rgb, capture.depth_m, capture.camera, np.ones(capture.shape, bool), debug=True)
-    from datr_tools.mask.evaluation import thin_structure_mask
+    from datr_tools.evaluate.masks import thin_structure_mask
 
     target = labels == 1
     thin = thin_structure_mask(target)

@@ -13,8 +13,9 @@ from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import assign_targets, prepare_inputs, voxel_downsample
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.recon.mmrecon.reconstruct import mesh_from_points, reconstruct_view
-from datr_tools.recon.mmrecon.scene import synthetic_view
-from datr_tools.recon.mmrecon.training import load_model, make_cached_view, train, training_loss
+from datr_tools.training.mmrecon_views import synthetic_view
+from datr_tools.recon.mmrecon.checkpoint import load_model
+from datr_tools.training.mmrecon import make_cached_view, train, training_loss
 
 
 

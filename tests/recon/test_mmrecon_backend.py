@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from datr_tools.camera import transform_points
+from datr_tools.io.camera import transform_points
 from datr_tools.cli import main
 from datr_tools.io.clouds import read_cloud
 from datr_tools.mask.pipeline import mask_capture
-from datr_tools.pipeline import PipelineConfig, _scale_to_zed, reconstruct_tree
+from datr_tools.pipeline import PipelineConfig, _scale_to_zed, reconstruct_tree, trait_spread
 from datr_tools.recon import available_methods, open_tree_captures, reconstruct
 from datr_tools.recon.mmrecon.inference import sample_completion
 from datr_tools.recon.mmrecon.inputs import prepare_inputs
-from datr_tools.recon.mmrecon.training import load_model
+from datr_tools.recon.mmrecon.checkpoint import load_model
 from datr_tools.recon.mmrecon_backend import MMReconMethodConfig, shipped_checkpoint
 
 
@@ -63,7 +63,7 @@ def test_mm_recon_keeps_the_masked_cloud_as_measured_and_is_metric(synthetic):
     assert recon.has_mesh
     spread = recon.debug["point_spread_m"]
     assert np.all(spread[observed] == 0) and spread.max() > 0
-    assert set(recon.debug["traits"]) >= {"trunk_diameter_cm", "branch_count", "samples"}
+    assert set(trait_spread([transform_points(masked.camera_to_tree, s) for s in recon.debug["samples_m"]])) >= {"trunk_diameter_cm", "branch_count", "samples"}
 
 
 def test_the_pipeline_keeps_mm_recon_metres_and_says_so(synthetic):

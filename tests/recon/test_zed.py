@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from datr_tools.camera import transform_points
+from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import nearest_distances
 from datr_tools.io.clouds import read_cloud

@@ -87,8 +87,8 @@ def test_declared_axis_and_far_clutter(tree_points):
 
 
 def test_strays_behind_the_tree_along_the_rays_are_found():
-    from datr_tools.camera import Camera
-    from datr_tools.skeleton.trunk_axis import strays_behind
+    from datr_tools.io.camera import Camera
+    from datr_tools.geometry.trunk_axis import strays_behind
 
     camera = Camera(fx=1262.0, fy=1262.0, cx=600.0, cy=960.0, width=1200, height=1920)
     rng = np.random.default_rng(0)

@@ -6,7 +6,7 @@ import open3d as o3d
 import pytest
 import trimesh
 
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.cli import main
 from datr_tools.skeleton import TreeSkeleton
 from datr_tools.synth.dataset import SynthConfig, VAL_SEED_BASE, read_frame, render_view_set, robot_cameras, tree_seeds

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from datr_tools.data import PACKAGED_DATA_DIR
 from datr_tools.errors import DatrInputError
 from datr_tools.synth.mesh import section_diameter, tube_mesh
 from datr_tools.synth.seeds import load_seed_skeleton, read_seed
@@ -12,12 +13,12 @@ from datr_tools.traits.definitions import trunk_diameter_at
 
 
 @pytest.fixture(scope="module")
-def seed_skeleton(sample_data):
-    return load_seed_skeleton(sample_data / "seeds" / "tree2.json")
+def seed_skeleton():
+    return load_seed_skeleton(PACKAGED_DATA_DIR / "seeds" / "tree2.json")
 
 
-def test_seed_skeleton_is_metric_and_rooted(sample_data, seed_skeleton):
-    raw = json.loads((sample_data / "seeds" / "tree2.json").read_text())
+def test_seed_skeleton_is_metric_and_rooted(seed_skeleton):
+    raw = json.loads((PACKAGED_DATA_DIR / "seeds" / "tree2.json").read_text())
     assert np.allclose(seed_skeleton.positions_m[0], 0.0)
     assert seed_skeleton.positions_m[:, 2].max() == pytest.approx(np.max(np.asarray(raw["trunk_points"])[:, 2]) / 100)
     assert len(np.unique(seed_skeleton.branch_ids)) == len(raw["branch_points"]) + 1

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from datr_tools.camera import zed_x_mini_4mm
+from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
 from datr_tools.synth.stereo import StereoConfig, depth_sigma_m, simulate_stereo
 

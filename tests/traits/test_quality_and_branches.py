@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.skeleton import TreeSkeleton
 from datr_tools.traits.branches import measure_branches
 from datr_tools.traits.definitions import BranchTraits, TraitQuality

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton import TreeSkeleton
 from datr_tools.traits.trunk import TrunkFitConfig, fit_trunk_section

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datr_tools.camera import Camera
+from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import ModelInputs, prepare_inputs
@@ -95,7 +95,7 @@ def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask:
     Parameters
     ----------
     model : MMRecon
-        From :func:`~datr_tools.recon.mmrecon.training.load_model`.
+        From :func:`~datr_tools.training.mmrecon.load_model`.
     rgb : ndarray, shape (H, W, 3), uint8
         The frame's RGB (outside ``mask`` ignored).
     depth_m : ndarray, shape (H, W)

@@ -172,14 +172,12 @@ def ablation_table(records: list[dict]):
 
 
 def generate_synthetic_frames(out_dir: str | Path, *, trees: int, seed: int, frames: int, scale: float) -> Path:
-    """Run ``datr synth`` into ``out_dir`` (the data engine's command-line contract)."""
-    from datr_tools.cli import main
+    """Write ``trees`` synthetic trees (training split, the data engine's defaults) into ``out_dir``."""
+    from datr_tools.synth.dataset import SynthConfig, synthesize
+    from datr_tools.synth.views import CaptureConfig
 
     out_dir = Path(out_dir)
-    code = main(["synth", "--trees", str(trees), "--seed", str(seed), "--out", str(out_dir),
-                 "--frames", str(frames), "--scale", str(scale)])
-    if code != 0:
-        raise DatrInputError(f"datr synth failed (exit {code})", out_dir)
+    synthesize(out_dir, trees, seed, SynthConfig(capture=CaptureConfig(resolution_scale=scale), frames=frames))
     return out_dir
 
 

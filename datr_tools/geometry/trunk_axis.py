@@ -16,7 +16,7 @@ import numpy as np
 from scipy import sparse
 from scipy.spatial import cKDTree
 
-from datr_tools.skeleton.neighbours import components
+from datr_tools.geometry.neighbours import components
 
 
 @dataclass(frozen=True)
@@ -139,7 +139,7 @@ def strays_behind(points_camera_m: np.ndarray, camera, *, sensor_scale: float = 
     ----------
     points_camera_m : ndarray, shape (N, 3)
         The view's points in its camera frame (metres, OpenCV axes).
-    camera : datr_tools.camera.Camera
+    camera : datr_tools.io.camera.Camera
         The view's intrinsics.
     sensor_scale : float
         The image's size relative to the full sensor (the block's unit).

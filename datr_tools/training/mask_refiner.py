@@ -43,7 +43,7 @@ class TrainingFrame:
 def heuristic_stages(capture, config) -> dict:
     """The heuristic stages' outputs the refiner's inputs are made of (arrays and trunk geometry);
     ``candidate`` holds the pixels the refiner decides (:func:`~datr_tools.mask.refine.refine_candidates`)."""
-    from datr_tools.camera import sensor_scale
+    from datr_tools.io.camera import sensor_scale
     from datr_tools.mask.pipeline import run_stages
     from datr_tools.mask.refine import refine_candidates
 
@@ -66,7 +66,7 @@ def heuristic_stages(capture, config) -> dict:
 def frame_from_stages(frame_id, stages: dict, truth, *, working_px_per_m: float = 100.0,
                       context: bool = True) -> TrainingFrame:
     """The refiner's inputs and labels at a frame's candidates, from :func:`heuristic_stages`."""
-    from datr_tools.mask.evaluation import thin_structure_mask
+    from datr_tools.evaluate.masks import thin_structure_mask
     from datr_tools.mask.refine import refine_inputs
 
     block_inputs, pixel_inputs, block, (rows, cols) = refine_inputs(
@@ -196,7 +196,7 @@ def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str |
     Parameters
     ----------
     train, validation : iterables of (frame id, Capture, ground-truth mask)
-        (:func:`datr_tools.mask.evaluation.synth_frames`).
+        (:func:`datr_tools.evaluate.masks.synth_frames`).
     out_path : path
         ``<name>.pt`` (state dict); ``<name>.json`` (architecture, inputs, data, scores, the
         command) and ``<name>_log.txt`` are written next to it, atomically.

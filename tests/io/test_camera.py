@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from datr_tools.camera import Camera, zed_x_mini_4mm
+from datr_tools.io.camera import Camera, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
 
 

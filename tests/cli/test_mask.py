@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from datr_tools.cli import main
-from datr_tools.mask.evaluation import ablation_records, ablation_table, run_mask_evaluation, synth_frames
+from datr_tools.evaluate.masks import ablation_records, ablation_table, run_mask_evaluation, synth_frames
 from datr_tools.mask.pipeline import STAGES
 from datr_tools.sample_data import sample_path
-from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
+from tests.mask.orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 
 @pytest.fixture

@@ -22,8 +22,9 @@ from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.recon.mmrecon.config import MMReconConfig
 from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar, q_sample
 from datr_tools.recon.mmrecon.inputs import assign_targets, lift_mask_pixels, prepare_inputs, voxel_downsample
+from datr_tools.recon.mmrecon.checkpoint import save_model
 from datr_tools.recon.mmrecon.model import MMRecon
-from datr_tools.recon.mmrecon.scene import synthetic_view
+from datr_tools.training.mmrecon_views import synthetic_view
 
 # The run seed of the training trees (the data engine's ``tree_seeds(n, TRAIN_RUN_SEED, split="train")``);
 # its validation split (seeds 2**32 + i) is never trained on.
@@ -169,30 +170,6 @@ def training_loss(model: MMRecon, views: list[CachedView], rng: np.random.Genera
         losses["diffusion"] = F.mse_loss(eps.float(), noise)
     losses["total"] = sum(losses.values())
     return losses
-
-
-def save_model(model: MMRecon, folder: Path) -> None:
-    """``model.pt`` (plain state dict) and ``config.json``, atomically."""
-    folder.mkdir(parents=True, exist_ok=True)
-    with atomic_path(folder / "model.pt") as tmp:
-        torch.save(model.state_dict(), tmp)
-    write_json_atomic(folder / "config.json", model.config.to_dict())
-
-
-def load_model(folder: str | Path, *, device: str = "cpu") -> MMRecon:
-    """Load a checkpoint folder (or a ``model.pt`` with ``config.json`` beside it) with ``weights_only=True``."""
-    folder = Path(folder)
-    weights = folder if folder.suffix == ".pt" else folder / "model.pt"
-    config_path = weights.parent / "config.json"
-    if not weights.exists() or not config_path.exists():
-        raise DatrInputError("not an MM-Recon checkpoint (needs model.pt and config.json)", folder)
-    model = MMRecon(MMReconConfig.load(config_path))
-    try:
-        state = torch.load(weights, map_location=device, weights_only=True)
-        model.load_state_dict(state)
-    except (RuntimeError, OSError, ValueError) as error:
-        raise DatrInputError(f"cannot load MM-Recon weights ({error})", weights) from None
-    return model.to(device).eval()
 
 
 def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | None = None, train_trees: int = 1000,

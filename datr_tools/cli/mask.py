@@ -122,7 +122,7 @@ def run_mask(args: argparse.Namespace) -> int:
 
 
 def run_mask_eval(args: argparse.Namespace) -> int:
-    from datr_tools.mask.evaluation import run_mask_evaluation
+    from datr_tools.evaluate.masks import run_mask_evaluation
 
     result = run_mask_evaluation(
         args.out, trees=args.trees, seed=args.seed, frames=args.frames, scale=args.scale,
@@ -138,8 +138,8 @@ def run_mask_train(args: argparse.Namespace) -> int:
     import shlex
     import sys
 
-    from datr_tools.mask.evaluation import synth_frames
-    from datr_tools.mask.refine_training import train_refiner
+    from datr_tools.evaluate.masks import synth_frames
+    from datr_tools.training.mask_refiner import train_refiner
 
     def frames(folders):
         return itertools.chain.from_iterable(synth_frames(folder, frames_per_tree=args.frames) for folder in folders)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.camera import Camera, transform_points
+from datr_tools.io.camera import Camera, transform_points
 from datr_tools.skeleton.graph import TreeSkeleton
 
 GT_SURFACE_POINTS = 60000

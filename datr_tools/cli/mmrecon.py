@@ -45,7 +45,7 @@ def run(args) -> int:
 
     from datr_tools.errors import DatrInputError
     from datr_tools.recon.mmrecon.config import MMReconConfig, preset
-    from datr_tools.recon.mmrecon.training import build_cache, train
+    from datr_tools.training.mmrecon import build_cache, train
 
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from datr_tools.camera import Camera, transform_points
+from datr_tools.io.camera import Camera, transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import geometry_scores
 from datr_tools.evaluate.report import write_csv_atomic
 from datr_tools.io.atomic import atomic_path
 from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.recon.mmrecon.reconstruct import reconstruct_view
-from datr_tools.recon.mmrecon.scene import TrainingView, synthetic_view
+from datr_tools.training.mmrecon_views import TrainingView, synthetic_view
 
 
 def validation_view(index: int, *, cache_dir: str | Path | None = None) -> TrainingView:
@@ -147,10 +147,10 @@ def summary_markdown(summary: pd.DataFrame) -> str:
 
 
 def main(argv=None) -> int:
-    """``python -m datr_tools.recon.mmrecon.validate``: score checkpoints on validation trees."""
+    """``python -m datr_tools.training.mmrecon_validation``: score checkpoints on validation trees."""
     import argparse
 
-    from datr_tools.recon.mmrecon.training import load_model
+    from datr_tools.recon.mmrecon.checkpoint import load_model
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", required=True, help="report folder (per_view.csv, summary.csv)")

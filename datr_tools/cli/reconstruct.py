@@ -42,6 +42,8 @@ def register(subparsers) -> None:
     )
     parser.add_argument("capture", metavar="CAPTURE", help="a datr synth tree folder, a DATR frame folder (color/, point/) or an RGB frame")
     parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--uncertainty-out", default=None, metavar="DIR",
+                        help="with --samples K > 1: write the spread over the samples to DIR/uncertainty.json and DIR/point_spread.npy")
     add_method_arguments(parser, default=DEFAULT_METHOD)
     parser.set_defaults(handler=run)
 
@@ -98,7 +100,7 @@ def method_config_from_args(method: str, args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from datr_tools.pipeline import PipelineConfig, StageError, reconstruct_tree, write_reconstruction
+    from datr_tools.pipeline import PipelineConfig, StageError, reconstruct_tree, write_reconstruction, write_sample_uncertainty
     from datr_tools.recon import open_tree_captures
 
     config = PipelineConfig(method=args.method, recon=method_config_from_args(args.method, args))
@@ -109,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
         except StageError as error:
             raise error.error from None  # bad input prints as an error message (exit 2); a bug keeps its traceback
         paths = write_reconstruction(result, Path(args.out) / tree.tree_id)
+        if args.uncertainty_out:
+            write_sample_uncertainty(result, args.uncertainty_out)
         print(f"{tree.tree_id}: {len(result.points_tree_m)} points, scale {result.scale_factor:.4g} ({result.scale_source}), "
               f"{result.status} -> {paths['reconstruction']}")
         failures += result.status != "ok"

@@ -15,14 +15,14 @@ from datr_tools import __version__
 from datr_tools.errors import DatrInputError
 
 COMMAND_MODULES = (
-    "datr_tools.recon.mmrecon.cli",
-    "datr_tools.synth.cli",
-    "datr_tools.mask.cli",
-    "datr_tools.recon.cli",
-    "datr_tools.pipeline_cli",
-    "datr_tools.evaluate.cli",
-    "datr_tools.traits.cli",
-    "datr_tools.scale.cli",
+    "datr_tools.cli.mmrecon",
+    "datr_tools.cli.synth",
+    "datr_tools.cli.mask",
+    "datr_tools.cli.reconstruct",
+    "datr_tools.cli.run",
+    "datr_tools.cli.evaluate",
+    "datr_tools.cli.traits",
+    "datr_tools.cli.scale",
 )
 
 

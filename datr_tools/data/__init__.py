@@ -1,0 +1,30 @@
+"""Files shipped inside the package (so that an installed wheel works on its defaults).
+
+- ``mask_refiner/``: the mask refiner's weights (``refine_net.pt``), configuration and training log.
+- ``mmrecon/``: the MM-Recon and ``rgb-only`` checkpoints, the model card and its figures.
+- ``seeds/``: the AppleQSM skeletons of five real trees that seed the Real2Sim generator
+  (``ATTRIBUTION.md`` says where they come from).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from datr_tools.errors import DatrInputError
+
+PACKAGED_DATA_DIR = Path(__file__).resolve().parent
+"""The folder of the packaged files (inside the installed package)."""
+
+
+def packaged_path(*parts: str) -> Path:
+    """A shipped file or folder, e.g. ``packaged_path("mmrecon", "mm-recon")``.
+
+    Raises
+    ------
+    DatrInputError
+        When it is missing (a broken installation).
+    """
+    path = PACKAGED_DATA_DIR.joinpath(*parts)
+    if not path.exists():
+        raise DatrInputError("packaged file not found (reinstall datr-tools)", path)
+    return path
