@@ -19,15 +19,16 @@ import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
-from datr_tools.recon import Reconstruction, TreeCapture, capture_sources, get_method, open_tree_captures, reconstruct
-from datr_tools.recon.base import config_as_dict
+from datr_tools.recon import Reconstruction, TreeCapture, available_methods, capture_sources, get_method, open_tree_captures, reconstruct
+from datr_tools.scale.retrieval import ScaleConfig
 from datr_tools.skeleton.preprocess import PreprocessConfig
 from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
 from datr_tools.traits.view import CameraView
@@ -42,17 +43,25 @@ def _default_extraction() -> ExtractionConfig:
     return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False, check_upright=False, keep_origin=True))
 
 
+def _default_scale() -> ScaleConfig:
+    # Both clouds are in the capture view's tree frame (z up) when the pipeline retrieves a scale.
+    return ScaleConfig(reference_up_axis="+z", reconstruction_up_axis="+z")
+
+
 @dataclass(frozen=True)
-class PipelineConfig:
+class PipelineConfig(Config):
     """Configuration of the whole pipeline (saved as ``config.json`` next to the outputs).
 
     Attributes
     ----------
     method : str
         Reconstruction method (a name of :func:`datr_tools.recon.available_methods`).
-    recon : dataclass or None
-        The method's configuration; None takes its defaults.
+    recon : Config or None
+        The method's configuration; None is replaced by its defaults.
     mask : MaskConfig
+    scale : ScaleConfig
+        Scale retrieval for methods that are not metric; both up axes are ``+z`` because the
+        clouds are in the tree frame.
     traits : ExtractionConfig
         Trait extraction; the up axis is declared ``+z`` because the tree frame is z up.
     """
@@ -60,21 +69,36 @@ class PipelineConfig:
     method: str = DEFAULT_METHOD
     recon: Any = None
     mask: MaskConfig = field(default_factory=MaskConfig)
+    scale: ScaleConfig = field(default_factory=_default_scale)
     traits: ExtractionConfig = field(default_factory=_default_extraction)
 
     def __post_init__(self):
         entry = get_method(self.method)
-        if self.recon is not None and not isinstance(self.recon, entry.config_type):
+        if self.recon is None:
+            object.__setattr__(self, "recon", entry.config_type())  # frozen: filled once, at construction
+        elif not isinstance(self.recon, entry.config_type):
             raise DatrInputError(f"method {self.method!r} takes a {entry.config_type.__name__}, got {type(self.recon).__name__}")
 
-    @property
-    def recon_config(self):
-        """The method's configuration (its defaults when ``recon`` is None)."""
-        return get_method(self.method).config_type() if self.recon is None else self.recon
-
     def to_dict(self) -> dict:
-        return {"method": self.method, "recon": config_as_dict(self.recon_config), "mask": self.mask.to_dict(),
-                "traits": self.traits.to_dict()}
+        return {"method": self.method, "recon": self.recon.to_dict(), "mask": self.mask.to_dict(),
+                "scale": self.scale.to_dict(), "traits": self.traits.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | Path | None = None) -> "PipelineConfig":
+        """Read a configuration (a run's ``config.json``); ``recon`` is read as the configuration
+        of ``method``. Unknown keys and wrong types are refused naming the key."""
+        if not isinstance(data, Mapping):
+            raise DatrInputError(f"PipelineConfig must be read from an object, got {data!r}", source)
+        method = data.get("method", DEFAULT_METHOD)
+        if not isinstance(method, str) or method not in available_methods():
+            raise DatrInputError(f"PipelineConfig 'method' must be one of {', '.join(sorted(available_methods()))}, got {method!r}",
+                                 source)
+        recon_data = data.get("recon", {})
+        if not isinstance(recon_data, Mapping):
+            raise DatrInputError(f"PipelineConfig 'recon' must be an object, got {recon_data!r}", source)
+        recon = get_method(method).config_type.from_dict(recon_data, source=source)
+        rest = {key: value for key, value in data.items() if key not in ("method", "recon")}
+        return cls(method=method, recon=recon).with_values(rest, source=source)
 
 
 @dataclass(frozen=True)
@@ -141,7 +165,7 @@ def capture_view(masked: MaskedCapture) -> CameraView:
     return CameraView(masked.mask, masked.camera, masked.capture.depth_m, masked.camera_to_tree)
 
 
-def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture) -> tuple[float, str]:
+def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture, config: ScaleConfig = _default_scale()) -> tuple[float, str]:
     """Scale retrieval s = H_ZED / H_rec against the masked ZED cloud, both in the tree frame (z up).
 
     Parameters
@@ -150,6 +174,8 @@ def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture) -> tuple[flo
         The reconstruction in the tree frame, in its own (not metric) unit.
     masked : MaskedCapture
         Its ``points_tree_m`` (metres) gives H_ZED.
+    config : ScaleConfig
+        The scale retrieval's options (both clouds are z up).
 
     Returns
     -------
@@ -158,9 +184,9 @@ def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture) -> tuple[flo
     source : str
         s and the two heights it came from.
     """
-    from datr_tools.scale import ScaleConfig, retrieve_scale
+    from datr_tools.scale import retrieve_scale
 
-    result = retrieve_scale(points_tree_m, masked.points_tree_m, config=ScaleConfig(reference_up_axis="+z", reconstruction_up_axis="+z"))
+    result = retrieve_scale(points_tree_m, masked.points_tree_m, config=config)
     return float(result.scale), f"scale retrieval (s = H_ZED / H_rec = {result.scale:.4g}; {result.source})"
 
 
@@ -204,10 +230,9 @@ def sample_uncertainty(result: TreeResult) -> dict | None:
     moved to the tree frame, before any scale retrieval) and ``point_spread_m`` (mean and 95th
     percentile of the per-point spread, metres).
     """
-    samples = result.reconstruction.debug.get("samples_m")
-    if samples is None or len(samples) < 2:
+    samples, spread = result.reconstruction.samples_m, result.reconstruction.point_spread_m
+    if len(samples) < 2 or spread is None:
         return None
-    spread = result.reconstruction.debug["point_spread_m"]
     return {"method": result.reconstruction.method, "tree_id": result.tree_id, "samples": len(samples),
             "traits": trait_spread([transform_points(result.camera_to_tree, s) for s in samples]),
             "point_spread_m": {"mean": float(spread.mean()), "p95": float(np.percentile(spread, 95))}}
@@ -231,7 +256,7 @@ def write_sample_uncertainty(result: TreeResult, out: str | Path) -> dict[str, P
     record = {**summary, "point_spread_file": "point_spread.npy (per point of the reconstruction, metres; 0 for kept observed points)"}
     paths = {"uncertainty": write_json_atomic(out / "uncertainty.json", record)}
     with atomic_path(out / "point_spread.npy") as tmp:
-        np.save(tmp, result.reconstruction.debug["point_spread_m"])
+        np.save(tmp, result.reconstruction.point_spread_m)
     paths["point_spread"] = out / "point_spread.npy"
     return paths
 
@@ -273,7 +298,7 @@ def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig =
         raise StageError("mask", error) from error
     seconds["mask"] = time.perf_counter() - start
     try:
-        recon = reconstruct(capture, masked, method=config.method, config=config.recon_config, debug=debug)
+        recon = reconstruct(capture, masked, method=config.method, config=config.recon, debug=debug)
     except Exception as error:
         raise StageError("recon", error) from error
     seconds["recon"] = recon.seconds
@@ -286,7 +311,7 @@ def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig =
     scale, scale_source, status = 1.0, METRIC_SOURCES.get(recon.method, "metric sensor"), "ok"
     if not recon.metric:  # the one place where a reconstruction is rescaled
         try:
-            scale, scale_source = _scale_to_zed(points, masked)
+            scale, scale_source = _scale_to_zed(points, masked, config.scale)
         except Exception as error:
             scale_source, status = "scale retrieval failed (not metric)", f"failed: scale: {error}"
         points = points * scale

@@ -35,7 +35,9 @@ def test_mm_recon_is_the_default_method():
     from datr_tools.pipeline import PipelineConfig
 
     assert PipelineConfig().method == "mm-recon"
-    assert build_parser().parse_args(["run", "capture", "--out", "out"]).method == "mm-recon"
+    from datr_tools.cli.run import pipeline_config
+
+    assert pipeline_config(build_parser().parse_args(["run", "capture", "--out", "out"])).method == "mm-recon"
 
 
 def test_run_writes_the_spreadsheet_with_a_status_per_tree(run_output):
@@ -72,7 +74,7 @@ def test_run_writes_each_tree_outputs(run_output):
 
 
 def test_run_tree_keeps_the_reconstruction_when_traits_fail(tiny_synth_trees):
-    config = PipelineConfig(traits=PipelineConfig().traits.with_values(**{"preprocess.voxel_size_mm": 5000.0}))
+    config = PipelineConfig(traits=PipelineConfig().traits.with_values({"preprocess.voxel_size_mm": 5000.0}))
     result = run_tree(tiny_synth_trees[0], config)
     assert result.status.startswith("failed: traits:") and result.extraction is None
     assert len(result.points_tree_m) > 100

@@ -104,11 +104,11 @@ def run_mask(args: argparse.Namespace) -> int:
                                cloud_unit=args.cloud_unit, intrinsics=args.intrinsics)
     config = _load_config(args)
     if args.max_depth_m is not None:
-        config = config.with_overrides(distance={"max_depth_m": args.max_depth_m})
+        config = config.with_values({"distance.max_depth_m": args.max_depth_m})
     if args.sky_estimator is not None:
-        config = config.with_overrides(sky={"estimator": args.sky_estimator})
+        config = config.with_values({"sky.estimator": args.sky_estimator})
     if args.depth_pro_checkpoint is not None:
-        config = config.with_overrides(sky={"depth_pro_checkpoint": str(args.depth_pro_checkpoint)})
+        config = config.with_values({"sky.depth_pro_checkpoint": str(args.depth_pro_checkpoint)})
     if args.no_prior_mask:
         config = dataclasses.replace(config, use_prior_mask=False)
     masked = mask_capture(capture, config)

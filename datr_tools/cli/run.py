@@ -1,16 +1,26 @@
-"""``datr run``: the whole pipeline on field frames or synthetic trees, to a trait spreadsheet."""
+"""``datr run``: the whole pipeline on field frames or synthetic trees, to a trait spreadsheet.
+
+Its configuration is :class:`datr_tools.pipeline.PipelineConfig`: the defaults, then a run's
+``config.json`` given with ``--config``, then the options written on the command line (method
+options and one ``--mask.*``, ``--scale.*``, ``--traits.*`` option per field).
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from datr_tools.cli.options import add_method_arguments, add_stage_arguments, method_config, stage_values
+
+STAGE_SECTIONS = (("mask", "masking options"), ("scale", "scale retrieval options (methods that are not metric)"),
+                  ("traits", "trait extraction options"))
+
 
 def register(subparsers) -> None:
-    from datr_tools.pipeline import DEFAULT_METHOD
-    from datr_tools.cli.reconstruct import add_method_arguments
+    from datr_tools.pipeline import DEFAULT_METHOD, PipelineConfig
 
     parser = subparsers.add_parser(
         "run",
+        usage="datr run CAPTURE [CAPTURE ...] --out DIR [--config CONFIG_JSON] [--method METHOD] [options]",
         help="the whole pipeline: masking, reconstruction, scale retrieval, traits, spreadsheet and figures",
         description=(
             "Run masking -> reconstruction -> scale retrieval -> trait extraction on every tree of the CAPTUREs and write "
@@ -19,21 +29,46 @@ def register(subparsers) -> None:
             "qsm/ (cylinder model PLY/OBJ/GLB, skeleton JSON/PLY), traits.json, mask/ and summary.png. A tree that fails "
             "is reported in the status column and the others go on."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("captures", nargs="+", metavar="CAPTURE",
                         help="datr synth tree folders, DATR frame folders (color/ + point/) or RGB frames of them")
     parser.add_argument("--out", required=True, help="output folder")
-    add_method_arguments(parser, default=DEFAULT_METHOD)
+    parser.add_argument("--config", metavar="CONFIG_JSON",
+                        help="start from this configuration (the config.json of an earlier run reproduces it)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_method_arguments(parser, default=None)
     parser.set_defaults(handler=run)
+    defaults = PipelineConfig()
+    for section, title in STAGE_SECTIONS:
+        add_stage_arguments(parser, section, type(getattr(defaults, section)), title=title, defaults=getattr(defaults, section))
+    parser.epilog = f"--method defaults to the --config file's method, else {DEFAULT_METHOD}."
+
+
+def pipeline_config(args: argparse.Namespace):
+    """The run's :class:`~datr_tools.pipeline.PipelineConfig`: defaults, ``--config``, then the options given."""
+    from dataclasses import replace
+
+    from datr_tools.errors import DatrInputError
+    from datr_tools.io.json_files import read_json_object
+    from datr_tools.pipeline import DEFAULT_METHOD, PipelineConfig
+
+    config = PipelineConfig()
+    if args.config:
+        config = PipelineConfig.from_dict(read_json_object(args.config, what="pipeline configuration"), source=args.config)
+        if args.method and args.method != config.method:
+            raise DatrInputError(f"--method {args.method} differs from the configuration's method {config.method!r}; "
+                                 "edit the file or leave out --method", args.config)
+    method = args.method or (config.method if args.config else DEFAULT_METHOD)
+    recon = method_config(method, args, base=config.recon if args.config else None)
+    changes = {section: getattr(config, section).with_values(stage_values(args, section, type(getattr(config, section))))
+               for section, _ in STAGE_SECTIONS}
+    return replace(config, method=method, recon=recon, **changes)
 
 
 def run(args: argparse.Namespace) -> int:
-    from datr_tools.pipeline import PipelineConfig, run_trees
-    from datr_tools.cli.reconstruct import method_config_from_args
+    from datr_tools.pipeline import run_trees
 
-    config = PipelineConfig(method=args.method, recon=method_config_from_args(args.method, args))
+    config = pipeline_config(args)
     outcomes = run_trees(args.captures, args.out, config, progress=not args.no_progress)
     width = max(len(o.tree_id) for o in outcomes)
     for outcome in outcomes:

@@ -34,6 +34,7 @@ from typing import Callable, Iterable
 import numpy as np
 import pandas as pd
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import MetricConfig, geometry_scores
 from datr_tools.evaluate.report import GT_METHOD, method_agreement, summarise, write_csv_atomic, write_report
@@ -50,7 +51,7 @@ PER_TREE_COLUMNS = (
 
 
 @dataclass(frozen=True)
-class EvaluationConfig:
+class EvaluationConfig(Config):
     """Parameters of the harness.
 
     Attributes

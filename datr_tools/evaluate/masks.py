@@ -140,7 +140,7 @@ def ablation_records(frames: Iterable[tuple[str, Capture, np.ndarray]], config: 
                             **dataclasses.asdict(score_mask(mask, truth, thin=thin))})
         if leave_one_out:
             for stage in STAGES:
-                reduced = config.with_overrides(**{stage: {"enabled": False}})
+                reduced = config.with_values({stage: {"enabled": False}})
                 mask = mask_capture(capture, reduced, sky_estimator=estimator).mask
                 records.append({"frame": frame_id, "ablation": "without", "stage": stage,
                                 **dataclasses.asdict(score_mask(mask, truth, thin=thin))})

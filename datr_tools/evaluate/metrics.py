@@ -32,11 +32,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import entropy
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 
 
 @dataclass(frozen=True)
-class MetricConfig:
+class MetricConfig(Config):
     """Parameters of the geometric metrics (the defaults are the ones every report states).
 
     Attributes

@@ -16,11 +16,12 @@ import numpy as np
 from scipy import sparse
 from scipy.spatial import cKDTree
 
+from datr_tools.config import Config
 from datr_tools.geometry.neighbours import components
 
 
 @dataclass(frozen=True)
-class TrunkAxisConfig:
+class TrunkAxisConfig(Config):
     """Options of the trunk foot and axis.
 
     Attributes

@@ -24,12 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
 
 
 @dataclass(frozen=True)
-class CleanupConfig:
+class CleanupConfig(Config):
     """Parameters of the clean-up.
 
     Attributes

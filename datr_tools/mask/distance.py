@@ -13,12 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.stage import StageResult
 
 
 @dataclass(frozen=True)
-class DistanceFilterConfig:
+class DistanceFilterConfig(Config):
     """Parameters of the distance filter.
 
     Attributes

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.mask.stage import StageResult
 
@@ -24,7 +25,7 @@ WIDE_REFIT_FACTOR = 3.0
 
 
 @dataclass(frozen=True)
-class GroundFilterConfig:
+class GroundFilterConfig(Config):
     """Parameters of the ground filter.
 
     Attributes

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import Camera
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.kmeans import kmeans
@@ -38,7 +39,7 @@ from datr_tools.mask.stage import StageResult
 
 
 @dataclass(frozen=True)
-class NeighbourFilterConfig:
+class NeighbourFilterConfig(Config):
     """Parameters of the neighbour filter.
 
     Attributes

@@ -26,6 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
@@ -45,44 +46,8 @@ STAGES = ("distance", "sky", "ground", "neighbours", "cleanup", "refine")
 PRIOR_MASK_KEPT = "prior mask (DATR's own masking): every pixel kept"
 
 
-def _typed(value: Any, annotation: str, key: str, source: str | Path | None) -> Any:
-    """A configuration value checked against its field's annotation (``float | None``,
-    ``tuple[float, float]``, ...): numbers become floats where floats are expected, a wrong
-    type is a clear error naming the key."""
-    kinds = [kind.strip() for kind in str(annotation).split("|")]
-    if value is None and "None" in kinds:
-        return None
-    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if "bool" in kinds and isinstance(value, bool):
-        return value
-    if "int" in kinds and isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if "float" in kinds and is_number:
-        return float(value)
-    if "str" in kinds and isinstance(value, str):
-        return value
-    if any(kind.startswith("tuple[float") for kind in kinds) and isinstance(value, (list, tuple)):
-        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            return tuple(float(v) for v in value)
-    raise DatrInputError(f"mask configuration '{key}' must be {annotation}, got {value!r}", source)
-
-
-def _field_value(default: Any, value: Any, annotation: str, key: str, source: str | Path | None) -> Any:
-    """A stage field's value from JSON: a nested configuration from its object, else :func:`_typed`."""
-    if dataclasses.is_dataclass(default):
-        if not isinstance(value, Mapping):
-            raise DatrInputError(f"mask configuration '{key}' must be an object", source)
-        fields = {f.name: f.type for f in dataclasses.fields(default)}
-        bad = set(value) - set(fields)
-        if bad:
-            raise DatrInputError(f"unknown keys in mask configuration '{key}': {', '.join(sorted(bad))}", source)
-        return dataclasses.replace(default, **{k: _field_value(getattr(default, k), v, fields[k], f"{key}.{k}", source)
-                                               for k, v in value.items()})
-    return _typed(value, annotation, key, source)
-
-
 @dataclass(frozen=True)
-class MaskConfig:
+class MaskConfig(Config):
     """The whole masking configuration: one dataclass per stage.
 
     Attributes
@@ -110,23 +75,6 @@ class MaskConfig:
     tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
     depth_colour_range_m: tuple[float, float] | None = None
     threads: int = 2
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: str | Path | None = None) -> "MaskConfig":
-        """Build a configuration from (part of) a dict; missing fields keep their defaults."""
-        sections = {f.name: f for f in dataclasses.fields(cls)}
-        unknown = set(data) - set(sections)
-        if unknown:
-            raise DatrInputError(f"unknown mask configuration keys: {', '.join(sorted(unknown))}", source)
-        defaults = cls()
-        return cls(**{name: _field_value(getattr(defaults, name), value, sections[name].type, name, source) for name, value in data.items()})
-
-    def with_overrides(self, **sections: Mapping[str, Any]) -> "MaskConfig":
-        """A copy with some stage fields replaced: ``config.with_overrides(distance={"max_depth_m": 3})``."""
-        return dataclasses.replace(self, **{name: dataclasses.replace(getattr(self, name), **values) for name, values in sections.items()})
 
 
 @dataclass(frozen=True)

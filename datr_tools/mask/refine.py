@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.cleanup import attached_components
 from datr_tools.mask.concurrency import run_concurrently
@@ -55,7 +56,7 @@ HEAD_CHUNK_PX = 4096
 
 
 @dataclass(frozen=True)
-class RefineConfig:
+class RefineConfig(Config):
     """Parameters of the learned refinement.
 
     Attributes

@@ -24,6 +24,7 @@ from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.concurrency import run_concurrently
@@ -31,7 +32,7 @@ from datr_tools.mask.stage import StageResult
 
 
 @dataclass(frozen=True)
-class SkyMaskConfig:
+class SkyMaskConfig(Config):
     """Parameters of the sky stage and of the built-in estimators.
 
     Attributes

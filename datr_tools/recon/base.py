@@ -21,6 +21,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 
 
@@ -46,6 +47,12 @@ class Reconstruction:
         The method's configuration as used (saved next to every output).
     seconds : float
         Wall time of the reconstruction.
+    samples_m : tuple of ndarray, shape (N_k, 3)
+        A generative method's K > 1 samples, in the frame and units of ``points_m``
+        (empty for one sample and for the sensor methods).
+    point_spread_m : ndarray, shape (N,), optional
+        Per point of ``points_m``, the spread over the samples (same units; 0 where a point was
+        measured, not generated); None when the method does not measure it.
     debug : dict
         Intermediate arrays of the method, filled only when asked (``debug=True``).
     """
@@ -57,6 +64,8 @@ class Reconstruction:
     mesh_faces: np.ndarray | None = None
     config: dict = field(default_factory=dict)
     seconds: float = 0.0
+    samples_m: tuple[np.ndarray, ...] = ()
+    point_spread_m: np.ndarray | None = None
     debug: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -106,12 +115,15 @@ def register_method(name: str, *, config_type: type, description: str) -> Callab
     name : str
         The method's name on the command line (``--method NAME``) and in the reports.
     config_type : type
-        The frozen dataclass of its parameters; ``config_type()`` must give the defaults.
+        The frozen dataclass of its parameters, a :class:`datr_tools.config.Config`;
+        ``config_type()`` must give the defaults.
     description : str
         One line for ``datr reconstruct --help`` and the README.
     """
 
     def decorator(function: ReconstructFunction) -> ReconstructFunction:
+        if not (isinstance(config_type, type) and issubclass(config_type, Config)):
+            raise TypeError(f"reconstruction method {name!r}: config_type must derive from datr_tools.config.Config")
         if name in _REGISTRY and _REGISTRY[name].function is not function:
             raise ValueError(f"reconstruction method {name!r} is registered twice")
         _REGISTRY[name] = ReconstructionMethod(name, function, config_type, description)
@@ -132,11 +144,6 @@ def get_method(name: str) -> ReconstructionMethod:
     if name not in methods:
         raise DatrInputError(f"unknown reconstruction method {name!r}; available: {', '.join(sorted(methods))}")
     return methods[name]
-
-
-def config_as_dict(config: Any) -> dict:
-    """A stage configuration as a JSON-ready dict (dataclasses, nested or not)."""
-    return asdict(config) if is_dataclass(config) else dict(config)
 
 
 def reconstruct(tree, masked, *, method: str = "zed-single", config: Any = None, debug: bool = False) -> Reconstruction:
@@ -172,7 +179,9 @@ def reconstruct(tree, masked, *, method: str = "zed-single", config: Any = None,
         metric=result.metric,
         mesh_vertices_m=result.mesh_vertices_m,
         mesh_faces=result.mesh_faces,
-        config=config_as_dict(config),
+        config=config.to_dict(),
         seconds=time.perf_counter() - start,
+        samples_m=result.samples_m,
+        point_spread_m=result.point_spread_m,
         debug=result.debug if debug else {},
     )

@@ -17,13 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
 
 
 @dataclass(frozen=True)
-class ExternalConfig:
+class ExternalConfig(Config):
     """Where the external reconstructions are and how to read them.
 
     Attributes

@@ -10,10 +10,10 @@ on the distance field of the cloud); the metres come from
   observed depth in the mask, made metric by the pipeline's one scale retrieval
   (:func:`datr_tools.pipeline.reconstruct_tree`).
 
-With ``samples`` K > 1 the K completions are returned in ``Reconstruction.debug``
-(``samples_m``) with the per-point spread (``point_spread_m``: mean distance to the nearest
-point of the other samples; 0 for observed points); the per-trait spread over the samples is
-measured by the pipeline (:func:`datr_tools.pipeline.sample_uncertainty`).
+With ``samples`` K > 1 the K completions are returned (``Reconstruction.samples_m``) with the
+per-point spread (``point_spread_m``: mean distance to the nearest point of the other samples;
+0 for observed points); the per-trait spread over the samples is measured by the pipeline
+(:func:`datr_tools.pipeline.sample_uncertainty`).
 """
 
 from __future__ import annotations
@@ -24,12 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
 
 
 @dataclass(frozen=True)
-class MMReconMethodConfig:
+class MMReconMethodConfig(Config):
     """Options of the learned methods.
 
     Attributes
@@ -83,11 +84,9 @@ def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: 
     vertices = faces = None
     if config.mesh_voxel_mm > 0:
         vertices, faces = mesh_from_points(result.points_m, voxel_m=config.mesh_voxel_mm / 1000)
-    extras = {"observed": result.observed, "point_spread_m": result.point_spread_m, "metres_per_unit": result.metres_per_unit,
-              "scale_source": result.scale_source}
-    if config.samples > 1 or debug:
-        extras["samples_m"] = result.samples_m
+    extras = {"observed": result.observed, "metres_per_unit": result.metres_per_unit, "scale_source": result.scale_source}
     return Reconstruction(points_m=result.points_m, method=method, metric=result.metric, mesh_vertices_m=vertices, mesh_faces=faces,
+                          samples_m=tuple(result.samples_m) if config.samples > 1 else (), point_spread_m=result.point_spread_m,
                           debug=extras)
 
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
@@ -44,7 +45,7 @@ SAME_SURFACE, BEHIND, REJECTED, UNJUDGED = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
-class ZedPlanarConfig:
+class ZedPlanarConfig(Config):
     """Parameters of ``zed-planar``.
 
     Attributes
@@ -101,7 +102,7 @@ class ZedPlanarConfig:
 def trajectory_mask_config(config):
     """The capture view's masking configuration for a frame along the trajectory (no image-space
     neighbour pick, no clean-up from its trunk pixel: the tests against the capture view replace them)."""
-    return config.with_overrides(neighbours={"enabled": False}, cleanup={"enabled": False})
+    return config.with_values({"neighbours.enabled": False, "cleanup.enabled": False})
 
 
 def evenly_spaced(items: tuple, count: int) -> tuple:

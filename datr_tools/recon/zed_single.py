@@ -8,12 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
 
 
 @dataclass(frozen=True)
-class ZedSingleConfig:
+class ZedSingleConfig(Config):
     """``zed-single`` has no parameters: the masking configuration decides which points it gets."""
 
 

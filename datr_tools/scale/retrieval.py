@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.preprocess import PreprocessConfig, PreprocessResult, preprocess_cloud
 
 
 @dataclass(frozen=True)
-class ScaleConfig:
+class ScaleConfig(Config):
     """Options of :func:`retrieve_scale`.
 
     Attributes
@@ -50,8 +51,6 @@ class ScaleConfig:
         if not 0 <= self.low_percentile < self.high_percentile <= 100:
             raise DatrInputError("ScaleConfig needs 0 <= low_percentile < high_percentile <= 100")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass(frozen=True)

@@ -21,13 +21,14 @@ import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.geometry.neighbours import components, gap_links, knn_graph
 
 
 @dataclass(frozen=True)
-class SkeletonConfig:
+class SkeletonConfig(Config):
     """Options of :func:`skeletonize`.
 
     Attributes

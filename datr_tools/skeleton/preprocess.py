@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.clouds import check_cloud
 from datr_tools.geometry.neighbours import components, gap_links, knn_graph
@@ -46,7 +47,7 @@ UP_AXIS_CHOICES = ("auto", "ground", "pca", *AXES)
 
 
 @dataclass(frozen=True)
-class PreprocessConfig:
+class PreprocessConfig(Config):
     """Options of :func:`preprocess_cloud` (see the module docstring for the order of steps).
 
     Attributes

@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 import trimesh
 
+from datr_tools.config import Config
 from datr_tools import __version__
 from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
@@ -70,7 +71,7 @@ VAL_SPLITS = {"val": ("r2s_val", VAL_SEED_BASE), "val2": ("r2s_val2", VAL_SEED_B
 
 
 @dataclass(frozen=True)
-class SynthConfig:
+class SynthConfig(Config):
     """Everything ``datr synth`` needs to write a tree (saved as ``config.json`` per run).
 
     Attributes
@@ -119,8 +120,6 @@ class SynthConfig:
         if unknown:
             raise DatrInputError(f"unknown view set(s) {', '.join(unknown)}: choose from {', '.join(VIEW_SETS)}")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     def v1(self) -> "SynthConfig":
         """This configuration with the first data engine's trees, camera and stereo model (the

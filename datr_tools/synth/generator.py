@@ -33,6 +33,7 @@ import trimesh
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.synth.mesh import tube_mesh
@@ -49,7 +50,7 @@ CAMERA_AZIMUTH_DEG = -90.0
 
 
 @dataclass(frozen=True)
-class TreeConfig:
+class TreeConfig(Config):
     """How synthetic trees are drawn (ranges are sampled uniformly per tree or per branch).
 
     The defaults draw the mix of young and mature trees seen in the orchard;
@@ -261,16 +262,6 @@ class TreeConfig:
         they would have then (e.g. ``TreeConfig.v1(mode="procedural")``).
         """
         return cls(**{**_V1_FIELDS, **overrides})
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "TreeConfig":
-        data = dict(data)
-        traits = TraitConfig(**data.pop("traits", {}))
-        tuples = {k: tuple(v) for k, v in data.items() if isinstance(v, list)}
-        return cls(**{**data, **tuples, "traits": traits})
 
 
 # The fields whose v1 values differ from today's defaults.

@@ -25,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.io.atomic import atomic_path
 from datr_tools.synth.scene import LABELS
@@ -34,7 +35,7 @@ RELEASE_COMMENT = "datr synth: ZED-style cloud of a synthetic capture view (mill
 
 
 @dataclass(frozen=True)
-class ReleaseConfig:
+class ReleaseConfig(Config):
     """How the release form is made.
 
     Attributes
@@ -51,8 +52,6 @@ class ReleaseConfig:
     edge_jitter_px: float = 1.0
     max_depth_behind_m: float = 0.6
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def release_mask(labels: np.ndarray, depth_mm: np.ndarray, *, seed: int, config: ReleaseConfig = ReleaseConfig()) -> np.ndarray:

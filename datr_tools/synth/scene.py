@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import trimesh
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
 from datr_tools.synth.mesh import BARK_ATTRIBUTES, tube_mesh
@@ -34,7 +35,7 @@ SKIES = ("clear", "overcast")
 
 
 @dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(Config):
     """The orchard block around the target tree.
 
     Attributes
@@ -96,8 +97,6 @@ class SceneConfig:
         if self.tree_variants < 1 or self.neighbours_per_side < 0:
             raise DatrInputError("SceneConfig needs tree_variants >= 1 and neighbours_per_side >= 0")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass(frozen=True)

@@ -38,12 +38,13 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
 
 
 @dataclass(frozen=True)
-class StereoConfig:
+class StereoConfig(Config):
     """The stereo depth error model.
 
     Attributes
@@ -119,8 +120,6 @@ class StereoConfig:
             if not 0 <= getattr(self, name) <= 1:
                 raise DatrInputError(f"StereoConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     @classmethod
     def v1(cls, **changes) -> "StereoConfig":

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.io.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
 from datr_tools.errors import DatrInputError
 
@@ -22,7 +23,7 @@ ZERO123PP_ELEVATIONS_DEG = (20.0, -10.0, 20.0, -10.0, 20.0, -10.0)
 
 
 @dataclass(frozen=True)
-class CaptureConfig:
+class CaptureConfig(Config):
     """The robot-mounted ZED X Mini.
 
     Attributes
@@ -89,8 +90,6 @@ class CaptureConfig:
         """Distance between two trajectory frames (``trajectory_stride`` frames of the pass)."""
         return self.trajectory_stride * self.frame_step_m
 
-    def to_dict(self) -> dict:
-        return asdict(self)
 
     @classmethod
     def v1(cls, **changes) -> "CaptureConfig":

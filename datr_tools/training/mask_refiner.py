@@ -47,7 +47,7 @@ def heuristic_stages(capture, config) -> dict:
     from datr_tools.mask.pipeline import run_stages
     from datr_tools.mask.refine import refine_candidates
 
-    _, stages = run_stages(capture, config.with_overrides(refine={"enabled": False}))
+    _, stages = run_stages(capture, config.with_values({"refine.enabled": False}))
     by_name = {stage.name: stage for stage in stages}
     tree_depth = by_name["distance"].info["tree_depth_m"]
     pixels_per_m = capture.camera.fx / tree_depth

@@ -26,13 +26,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 from datr_tools.traits.definitions import BranchTraits, TraitConfig, initial_direction
 from datr_tools.traits.view import CameraView, silhouette_width
 
 
 @dataclass(frozen=True)
-class BranchMeasureConfig:
+class BranchMeasureConfig(Config):
     """Options of :func:`measure_branches`.
 
     Attributes

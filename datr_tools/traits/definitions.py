@@ -12,12 +12,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 
 
 @dataclass(frozen=True)
-class TraitConfig:
+class TraitConfig(Config):
     """Thresholds of the trait definitions.
 
     Attributes

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 from datr_tools.skeleton.levelsets import SkeletonConfig, skeletonize
@@ -29,7 +30,7 @@ METHOD = "geodesic level-set skeleton; trunk from a 10-50 cm diameter profile"
 
 
 @dataclass(frozen=True)
-class ExtractionConfig:
+class ExtractionConfig(Config):
     """Every threshold of trait extraction, one frozen dataclass per step.
 
     Attributes
@@ -51,38 +52,6 @@ class ExtractionConfig:
     traits: TraitConfig = field(default_factory=TraitConfig)
     branches: BranchMeasureConfig = field(default_factory=BranchMeasureConfig)
     quality: QualityConfig = field(default_factory=QualityConfig)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "ExtractionConfig":
-        """The configuration saved by :meth:`to_dict` (missing fields take their defaults)."""
-        try:
-            return _dataclass_from_dict(cls, data)
-        except (TypeError, AttributeError) as error:
-            raise DatrInputError(f"bad extraction configuration ({error})") from None
-
-    def with_values(self, **values) -> "ExtractionConfig":
-        """A copy with fields changed by dotted name, e.g. ``with_values(**{"skeleton.level_width_cm": 3})``."""
-        config = self
-        for name, value in values.items():
-            part, _, key = name.partition(".")
-            if not key or not hasattr(config, part) or not hasattr(getattr(config, part), key):
-                raise DatrInputError(f"unknown extraction option {name!r}")
-            config = dataclasses.replace(config, **{part: dataclasses.replace(getattr(config, part), **{key: value})})
-        return config
-
-
-def _dataclass_from_dict(kind: type, data: dict):
-    """``kind(**data)`` with the fields that are dataclasses built from their own dicts."""
-    defaults = kind()
-    values = {}
-    for name, value in dict(data).items():
-        default = getattr(defaults, name)
-        values[name] = _dataclass_from_dict(type(default), value) if dataclasses.is_dataclass(default) else (
-            tuple(value) if isinstance(default, tuple) else value)
-    return kind(**values)
 
 
 @dataclass(frozen=True)

@@ -13,13 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.traits.definitions import TraitQuality
 from datr_tools.traits.trunk import TrunkFit
 from datr_tools.traits.view import CameraView
 
 
 @dataclass(frozen=True)
-class QualityConfig:
+class QualityConfig(Config):
     """When a measured tree gets a warning (:func:`assess_quality`).
 
     Attributes

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 from datr_tools.skeleton.levelsets import plane_basis
@@ -50,7 +51,7 @@ ESTIMATORS = ("circle", "silhouette", "extent")
 
 
 @dataclass(frozen=True)
-class TrunkFitConfig:
+class TrunkFitConfig(Config):
     """Options of :func:`fit_trunk_section` (the height itself is ``TraitConfig.trunk_diameter_height_cm``).
 
     Attributes

@@ -55,12 +55,9 @@ def _config_value(config: MaskConfig, option: str):
 
 def with_option(config: MaskConfig, option: str, value) -> MaskConfig:
     """``config`` with one dotted field set (``"sky.colour_tolerance_sigma"``); 0 max depth = automatic."""
-    section, _, field = option.partition(".")
-    if not hasattr(config, section) or not hasattr(getattr(config, section), field):
-        raise DatrInputError(f"no masking option '{option}'")
     if option == "distance.max_depth_m" and value is not None and float(value) <= 0:
         value = None
-    return config.with_overrides(**{section: {field: value}})
+    return config.with_values({option: value})
 
 
 def stage_overlay(masked: MaskedCapture, stage: str, *, alpha: float = 0.55) -> np.ndarray:

@@ -147,7 +147,7 @@ class SkeletonChecker:
         A value the extraction cannot work with leaves the previous result in place and puts
         the reason in :attr:`message`.
         """
-        config = self.config.with_values(**{option: value})
+        config = self.config.with_values({option: value})
         try:
             self.result = extract_traits(self.points_m, config=config, view=self.view)
         except DatrInputError as error:

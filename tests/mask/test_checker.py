@@ -64,7 +64,7 @@ def test_handlers_re_mask_without_a_display(checker):
     overlay = checker.select_stage({"new": "ground"})
     assert checker.stage == "ground" and overlay.shape == (*checker.capture.shape, 3)
     assert "tree pixels" in checker.summary_html()
-    with pytest.raises(DatrInputError, match="no masking option"):
+    with pytest.raises(DatrInputError, match="MaskConfig: unknown key"):
         with_option(checker.config, "sky.nope", 1)
 
 

@@ -130,23 +130,23 @@ def test_save_outputs_and_report(tmp_path, orchard_frame):
 
 
 def test_config_round_trip_and_overrides(tmp_path):
-    config = MaskConfig().with_overrides(distance={"max_depth_m": 3.0}, sky={"estimator": "colour"})
+    config = MaskConfig().with_values({"distance.max_depth_m": 3.0, "sky.estimator": "colour"})
     assert MaskConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
     assert MaskConfig.from_dict({"cleanup": {"max_gap_m": 0.1}}).cleanup.max_gap_m == 0.1
-    with pytest.raises(DatrInputError, match="unknown keys in mask configuration 'sky': colour_tol"):
+    with pytest.raises(DatrInputError, match="MaskConfig: unknown key 'sky.colour_tol'"):
         MaskConfig.from_dict({"sky": {"colour_tol": 1}})
-    with pytest.raises(DatrInputError, match="unknown mask configuration keys: skyy"):
+    with pytest.raises(DatrInputError, match="MaskConfig: unknown key 'skyy'"):
         MaskConfig.from_dict({"skyy": {}})
     assert MaskConfig.from_dict({"ground": {"min_height_m": 0}}).ground.min_height_m == 0.0  # ints pass as floats
     for bad, key in (({"threads": "two"}, "threads"), ({"refine": {"threshold": "x"}}, "refine.threshold"),
                      ({"use_prior_mask": 1}, "use_prior_mask"), ({"depth_colour_range_m": [1, "a"]}, "depth_colour_range_m")):
-        with pytest.raises(DatrInputError, match=f"mask configuration '{key}' must be"):
+        with pytest.raises(DatrInputError, match=f"MaskConfig '{key}' must be"):
             MaskConfig.from_dict(bad)
 
 
 def test_disabled_stages_pass_the_mask(orchard_frame):
     capture, _ = orchard_frame
-    config = MaskConfig().with_overrides(**{stage: {"enabled": False} for stage in STAGES})
+    config = MaskConfig().with_values({f"{stage}.enabled": False for stage in STAGES})
     masked = mask_capture(capture, config)
     assert masked.mask.all()
 

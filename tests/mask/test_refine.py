@@ -145,9 +145,9 @@ def test_bundled_weights_improve_the_heuristic_mask(bundled_frame):
     heuristic = score_mask(masked.stage_masks["cleanup"], truth)
     refined = score_mask(masked.mask, truth)
     assert refined.iou > heuristic.iou + 0.01 and refined.thin_recall > heuristic.thin_recall - 0.05
-    off = mask_capture(capture, MaskConfig().with_overrides(refine={"enabled": False}))
+    off = mask_capture(capture, MaskConfig().with_values({"refine.enabled": False}))
     assert np.array_equal(off.mask, off.stage_masks["cleanup"])
-    unattached = mask_capture(capture, MaskConfig().with_overrides(refine={"max_gap_m": 0.0}))
+    unattached = mask_capture(capture, MaskConfig().with_values({"refine.max_gap_m": 0.0}))
     assert (unattached.mask >= masked.mask).all()
     assert (unattached.mask & ~masked.mask).sum() == stage.info["detached_px"]
 
@@ -169,7 +169,7 @@ def test_bad_weights_name_the_file(tmp_path, orchard_frame):
     with pytest.raises(DatrInputError, match="net.pt"):
         load_refine_net(bad)
     with pytest.raises(DatrInputError, match="not found"):
-        mask_capture(capture, MaskConfig().with_overrides(refine={"weights": str(tmp_path / "missing.pt")}))
+        mask_capture(capture, MaskConfig().with_values({"refine.weights": str(tmp_path / "missing.pt")}))
 
 
 def test_training_learns_the_labels_of_a_frame(orchard_frame):

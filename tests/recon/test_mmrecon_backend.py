@@ -58,12 +58,12 @@ def test_mm_recon_keeps_the_masked_cloud_as_measured_and_is_metric(synthetic):
     first = sample_completion(model, inputs, seed=0)
     first = inputs.depth_scale_m * first.points[~first.observed]
     assert np.allclose(recon.points_m[~observed][:len(first)], first)
-    for sample in recon.debug["samples_m"]:
+    for sample in recon.samples_m:
         assert np.array_equal(sample[:len(partial)], partial)
     assert recon.has_mesh
-    spread = recon.debug["point_spread_m"]
+    spread = recon.point_spread_m
     assert np.all(spread[observed] == 0) and spread.max() > 0
-    assert set(trait_spread([transform_points(masked.camera_to_tree, s) for s in recon.debug["samples_m"]])) >= {"trunk_diameter_cm", "branch_count", "samples"}
+    assert set(trait_spread([transform_points(masked.camera_to_tree, s) for s in recon.samples_m])) >= {"trunk_diameter_cm", "branch_count", "samples"}
 
 
 def test_the_pipeline_keeps_mm_recon_metres_and_says_so(synthetic):

@@ -4,6 +4,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.recon import Reconstruction, available_methods, get_method, reconstruct, register_method
 from datr_tools.recon.base import _REGISTRY
@@ -23,7 +24,7 @@ def test_unknown_method_names_the_available_ones():
 
 
 @dataclass(frozen=True)
-class _ShiftConfig:
+class _ShiftConfig(Config):
     shift_m: float = 0.5
 
 

@@ -59,13 +59,13 @@ def test_units_and_frames_from_a_file(tree, tmp_path):
 
 
 def test_configuration_round_trip_and_dotted_changes():
-    config = ExtractionConfig().with_values(**{"skeleton.level_width_cm": 3.0, "traits.min_branch_length_cm": 5.0})
+    config = ExtractionConfig().with_values({"skeleton.level_width_cm": 3.0, "traits.min_branch_length_cm": 5.0})
     assert config.skeleton.level_width_cm == 3.0 and config.traits.min_branch_length_cm == 5.0
     assert ExtractionConfig.from_dict(config.to_dict()) == config
     assert ExtractionConfig.from_dict({}) == ExtractionConfig()
-    with pytest.raises(DatrInputError, match="unknown extraction option"):
-        ExtractionConfig().with_values(**{"skeleton.nope": 1})
-    with pytest.raises(DatrInputError, match="bad extraction configuration"):
+    with pytest.raises(DatrInputError, match="ExtractionConfig: unknown key 'skeleton.nope'"):
+        ExtractionConfig().with_values({"skeleton.nope": 1})
+    with pytest.raises(DatrInputError, match="ExtractionConfig: unknown key 'trunk.nope'"):
         ExtractionConfig.from_dict({"trunk": {"nope": 1}})
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.json_files import read_json_object
 
@@ -12,7 +13,7 @@ VARIANTS = ("mm-recon", "rgb-only")
 
 
 @dataclass(frozen=True)
-class MMReconConfig:
+class MMReconConfig(Config):
     """Everything that defines an MM-Recon model and how it is trained.
 
     Lengths named ``*_canon`` are in the canonical frame: camera-frame metres divided by the
@@ -96,16 +97,6 @@ class MMReconConfig:
     def uses_depth(self) -> bool:
         return self.variant == "mm-recon"
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict, *, source: str | Path | None = None) -> "MMReconConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise DatrInputError(f"unknown MM-Recon configuration keys: {', '.join(unknown)}", source)
-        return cls(**data)
 
     @classmethod
     def load(cls, path: str | Path) -> "MMReconConfig":
