@@ -1,0 +1,117 @@
+# The documentation site of DATR Tools: `make docs` (= `mkdocs build --strict`), output in site/.
+# The docs tools are pinned at the end of environment.txt (# documentation site).
+site_name: DATR Tools
+site_description: Single-view 3D reconstruction and trait extraction of dormant apple trees
+docs_dir: docs
+site_dir: site
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - navigation.indexes
+    - content.code.copy
+    - search.highlight
+  palette:
+    primary: green
+    accent: light green
+
+# The notebooks in notebooks/ are added to the site's files by this hook (they stay where the
+# test suite runs them; nothing is copied into docs/).
+hooks:
+  - scripts/docs_hooks.py
+
+validation:
+  # Stricter than MkDocs' defaults: a link to a missing heading also fails `--strict`.
+  anchors: warn
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.details
+  # Model cards are included from the files shipped beside the weights (one copy of the text).
+  # base_path "." = the repository root (mkdocs runs from there); a missing file fails the build.
+  - pymdownx.snippets:
+      base_path: ["."]
+      check_paths: true
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          # Read the source of this checkout (not the installed copy of the package).
+          paths: [.]
+          options:
+            docstring_style: numpy
+            show_source: false
+            members_order: source
+            filters: ["!^_"]
+            # Each API page names the package's modules one by one (docs/api/*.md; the hook
+            # checks that none is missing): rendering a package with show_submodules would
+            # document every name its __init__ re-exports twice, once there and once in its module.
+            show_submodules: false
+            show_root_heading: true
+            heading_level: 2
+            show_symbol_type_heading: true
+            show_symbol_type_toc: true
+            separate_signature: true
+            show_signature_annotations: true
+            signature_crossrefs: false
+  - mkdocs-jupyter:
+      include: ["notebooks/*.ipynb"]
+      execute: false
+      # No cache folder in the repository: the five notebooks have no outputs and convert quickly.
+      cache: false
+
+nav:
+  - Home: index.md
+  - User guide:
+      - Synthetic data: synthetic-data.md
+      - Masking: masking.md
+      - Reconstruction: reconstruction.md
+      - Scale retrieval: scale.md
+      - Skeleton & traits: traits.md
+      - Export and spreadsheets: export.md
+      - The whole pipeline: pipeline.md
+      - Evaluation: evaluation.md
+      - Design decisions: design.md
+  - File formats and conventions: formats.md
+  - Architecture: architecture.md
+  - API reference:
+      - datr_tools.io: api/io.md
+      - datr_tools.geometry: api/geometry.md
+      - datr_tools.mask: api/mask.md
+      - datr_tools.recon: api/recon.md
+      - datr_tools.skeleton: api/skeleton.md
+      - datr_tools.scale: api/scale.md
+      - datr_tools.traits: api/traits.md
+      - datr_tools.export: api/export.md
+      - datr_tools.pipeline: api/pipeline.md
+      - datr_tools.synth: api/synth.md
+      - datr_tools.evaluate: api/evaluate.md
+      - datr_tools.training: api/training.md
+      - datr_tools.viz: api/viz.md
+  - Notebooks:
+      - notebooks.md
+      - 00 Synthetic orchard: notebooks/00_synthetic_orchard.ipynb
+      - 01 Masking: notebooks/01_masking.ipynb
+      - 02 Single-view reconstruction: notebooks/02_single_view_reconstruction.ipynb
+      - 03 Scale retrieval: notebooks/03_scale_retrieval.ipynb
+      - 04 Trait extraction: notebooks/04_trait_extraction.ipynb
+  - Results:
+      - results/README.md
+      - 2026-12-17: results/2026-12-17.md
+  - Model cards:
+      - MM-Recon: model-cards/mm-recon.md
+      - Mask refiner: model-cards/mask-refiner.md
