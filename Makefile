@@ -1,12 +1,13 @@
 # The two commands of the README: `make demo` (main job on sample_data/) and `make test`.
 # Both run the set-up first; it is skipped while environment.txt and pyproject.toml are unchanged.
+# `make docs` builds the documentation site (mkdocs.yml) into site/, failing on any warning.
 PYTHON ?= python3
 STAMP := .setup.stamp
 export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 export PYVISTA_OFF_SCREEN := true
 export MPLBACKEND := Agg
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench docs clean
 
 $(STAMP): environment.txt pyproject.toml scripts/setup.sh
 	PYTHON=$(PYTHON) bash scripts/setup.sh
@@ -23,5 +24,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PYTHON) benchmarks/run_all.py
 
+docs: $(STAMP)
+	$(PYTHON) -m mkdocs build --strict
+
 clean:
-	rm -rf demo_output $(STAMP)
+	rm -rf demo_output site $(STAMP)
