@@ -89,6 +89,7 @@ nav:
   - File formats and conventions: formats.md
   - Architecture: architecture.md
   - API reference:
+      - datr_tools.config: api/config.md
       - datr_tools.io: api/io.md
       - datr_tools.geometry: api/geometry.md
       - datr_tools.mask: api/mask.md
