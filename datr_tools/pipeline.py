@@ -27,13 +27,12 @@ from datr_tools.config import Config
 from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
-from datr_tools.recon import Reconstruction, TreeCapture, available_methods, capture_sources, get_method, open_tree_captures, reconstruct
+from datr_tools.recon import DEFAULT_METHOD, Reconstruction, TreeCapture, available_methods, capture_sources, get_method, open_tree_captures, reconstruct
 from datr_tools.scale.retrieval import ScaleConfig
 from datr_tools.skeleton.preprocess import PreprocessConfig
 from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
 from datr_tools.traits.view import CameraView
 
-DEFAULT_METHOD = "mm-recon"
 
 
 def _default_extraction() -> ExtractionConfig:

@@ -13,7 +13,7 @@ from datr_tools.cli.options import add_method_arguments, method_config
 
 
 def register(subparsers) -> None:
-    from datr_tools.pipeline import DEFAULT_METHOD
+    from datr_tools.recon import DEFAULT_METHOD
     from datr_tools.recon import available_methods
 
     methods = available_methods()

@@ -16,7 +16,8 @@ STAGE_SECTIONS = (("mask", "masking options"), ("scale", "scale retrieval option
 
 
 def register(subparsers) -> None:
-    from datr_tools.pipeline import DEFAULT_METHOD, PipelineConfig
+    from datr_tools.pipeline import PipelineConfig
+    from datr_tools.recon import DEFAULT_METHOD
 
     parser = subparsers.add_parser(
         "run",
@@ -50,7 +51,8 @@ def pipeline_config(args: argparse.Namespace):
 
     from datr_tools.errors import DatrInputError
     from datr_tools.io.json_files import read_json_object
-    from datr_tools.pipeline import DEFAULT_METHOD, PipelineConfig
+    from datr_tools.pipeline import PipelineConfig
+    from datr_tools.recon import DEFAULT_METHOD
 
     config = PipelineConfig()
     if args.config:

@@ -55,10 +55,8 @@ class NeighbourFilterConfig(Config):
         Touching clusters are linked only where their pixels' depths differ by less than this.
     max_occlusion_gap_m : float
         Clusters also touch across a gap up to this wide when everything in the gap is nearer
-        to the camera (a branch in front must not cut the trunk behind it in two). A branch
-        crossing obliquely covers more than its diameter: 5 cm let one wrapped round a trunk
-        1.6 m away cut the crown off it (seed 9400, tree 12); 8 cm keeps it, for -0.0004 clean-up
-        IoU on 40 training and validation frames.
+        to the camera (a branch in front must not cut the trunk behind it in two); a branch
+        crossing obliquely covers more than its diameter.
     border_seed_distance_m : float
         Path length from an out-of-view neighbour trunk to the image border.
     max_lateral_offset_m : float

@@ -64,9 +64,7 @@ class RefineConfig(Config):
     weights : str
         State-dict file of the net; ``""`` = the bundled ``datr_tools/data/mask_refiner/refine_net.pt``.
     threshold : float
-        Candidate pixels with a target probability at least this stay (0.5: the best of
-        0.3-0.7 for the shipped weights on the validation seeds 800-809; 0.4 and 0.6 score
-        0.003 and 0.002 IoU less there).
+        Candidate pixels with a target probability at least this stay.
     working_px_per_m : float
         Resolution of the net's block grid at the tree's distance (pixels per metre); must match
         the one the weights were trained with.
@@ -81,10 +79,7 @@ class RefineConfig(Config):
         After the net, only the components within this gap of the trunk's component stay
         (:func:`~datr_tools.mask.cleanup.attached_components`, at most ``max_growth_rounds``
         rounds, the trunk's component found in a ``trunk_box_m`` square above its base): the
-        net decides pixels one by one and leaves detached fragments of neighbours. 3 cm scored
-        best of 1-6 cm for the shipped weights on the validation seeds 800-809 (0.906, better
-        on 8 of the 10 frames; 4 cm 0.906, 6 cm, the clean-up's gap: 0.904; without: 0.902).
-        0 disables it.
+        net decides pixels one by one and leaves detached fragments of neighbours. 0 disables it.
     max_growth_rounds : int
     trunk_box_m : float
     enabled : bool
@@ -391,8 +386,7 @@ def build_refine_net(block_features: int = 8, width: int = 16, context: bool = F
     """The refiner: a U-Net on the block grid and a per-pixel head (torch.nn.Module).
 
     ``poolings`` (2 or 3): levels of the U-Net below the block grid; a third pooling widens the
-    cells' context towards whole branches (about 1 m) but scored no better on the validation
-    seeds (the shipped net has 2).
+    cells' context towards whole branches (about 1 m). The shipped net has 2.
     ``context``: the head also sees the local-context inputs (:func:`pixel_context`); the head
     has ``head_layers`` hidden layers of ``head_width`` (1x1 convolutions: per pixel).
     """

@@ -9,6 +9,7 @@ add the module to ``BACKEND_MODULES`` (keep heavy imports inside the function).
 import importlib
 
 from datr_tools.recon.base import (
+    DEFAULT_METHOD,
     Reconstruction,
     ReconstructionMethod,
     available_methods,
@@ -29,6 +30,6 @@ for _module in BACKEND_MODULES:
     importlib.import_module(_module)
 
 __all__ = [
-    "Reconstruction", "ReconstructionMethod", "available_methods", "get_method", "reconstruct", "register_method",
+    "DEFAULT_METHOD", "Reconstruction", "ReconstructionMethod", "available_methods", "get_method", "reconstruct", "register_method",
     "FrameFiles", "TreeCapture", "capture_sources", "open_tree_captures", "BACKEND_MODULES",
 ]

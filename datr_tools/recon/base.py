@@ -25,6 +25,10 @@ from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 
 
+DEFAULT_METHOD = "mm-recon"
+"""The reconstruction method of the pipeline and of :func:`reconstruct` when none is named."""
+
+
 @dataclass(frozen=True)
 class Reconstruction:
     """A reconstructed tree in the camera frame of the capture view.
@@ -146,7 +150,7 @@ def get_method(name: str) -> ReconstructionMethod:
     return methods[name]
 
 
-def reconstruct(tree, masked, *, method: str = "zed-single", config: Any = None, debug: bool = False) -> Reconstruction:
+def reconstruct(tree, masked, *, method: str = DEFAULT_METHOD, config: Any = None, debug: bool = False) -> Reconstruction:
     """Reconstruct one tree with a registered method.
 
     Parameters
