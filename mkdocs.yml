@@ -112,6 +112,7 @@ nav:
       - 04 Trait extraction: notebooks/04_trait_extraction.ipynb
   - Results:
       - results/README.md
+      - 2026-12-18: results/2026-12-18.md
       - 2026-12-17: results/2026-12-17.md
   - Model cards:
       - MM-Recon: model-cards/mm-recon.md
