@@ -8,6 +8,7 @@ options and one ``--mask.*``, ``--scale.*``, ``--traits.*`` option per field).
 from __future__ import annotations
 
 import argparse
+import sys
 
 from datr_tools.cli.options import add_method_arguments, add_stage_arguments, method_config, stage_values
 
@@ -81,4 +82,7 @@ def run(args: argparse.Namespace) -> int:
     failed = sum(o.status.startswith("failed") for o in outcomes)
     warned = sum(o.status.startswith("warn") for o in outcomes)
     print(f"{len(outcomes) - failed} of {len(outcomes)} trees measured ({warned} with warnings); spreadsheet: {args.out}/traits.xlsx")
-    return 1 if failed == len(outcomes) else 0
+    for outcome in outcomes:
+        if outcome.status.startswith("failed"):
+            print(f"datr run: error: {outcome.source}: {outcome.status.removeprefix('failed: ')} (tree {outcome.tree_id})", file=sys.stderr)
+    return 2 if failed == len(outcomes) else 0

@@ -27,8 +27,16 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from datr_tools.errors import DatrInputError
+    from datr_tools.io.clouds import MESH_SUFFIXES, is_mesh_file
     from datr_tools.scale import ScaleConfig, scale_file
 
+    clouds = (".ply", ".xyz", ".txt", ".npy")
+    writable = sorted(set(MESH_SUFFIXES) | set(clouds)) if is_mesh_file(args.reconstruction) else clouds
+    if Path(args.out).suffix.lower() not in writable:
+        raise DatrInputError(f"--out must end in one of {', '.join(writable)}", args.out)
     config = ScaleConfig(reference_up_axis=args.reference_up, reconstruction_up_axis=args.up)
     result = scale_file(args.reconstruction, args.reference, args.out, units=args.units, reference_units=args.reference_units, config=config)
     print(f"s = {result.scale:.6g}  (H_ref {result.h_reference_m:.3f} m / H_rec {result.h_reconstruction_m:.4g}; "

@@ -76,6 +76,8 @@ def run(args) -> int:
     from datr_tools.io.json_files import read_json_object
     from datr_tools.traits.extract import ExtractionConfig, extract_traits
 
+    if Path(args.out).suffix.lower() not in (".xlsx", ".csv"):
+        raise DatrInputError("--out must name a .xlsx or .csv spreadsheet", args.out)
     config = ExtractionConfig()
     if args.config:
         config = ExtractionConfig.from_dict(read_json_object(args.config, what="configuration"))
@@ -90,7 +92,7 @@ def run(args) -> int:
             view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
             result = extract_traits(cloud.points_m, config=config, view=view)
         except DatrInputError as error:
-            print(f"datr traits: {tree_id}: {error if error.path else f'{path}: {error}'}", file=sys.stderr)
+            print(f"datr traits: error: {error if error.path else f'{path}: {error}'} (tree {tree_id})", file=sys.stderr)
             failed += 1
             continue
         scale_source, scale_factor = f"metric input ({cloud.units}, {cloud.units_source})", 1.0
