@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -92,7 +93,48 @@ def _merge(config: ConfigT, values: Mapping[str, Any], *, prefix: str, owner: st
             changes[name] = _merge(current, value, prefix=key + ".", owner=owner, source=source)
         else:
             changes[name] = coerce(value, hints[name], key=key, owner=owner, source=source)
-    return dataclasses.replace(typing.cast(Any, config), **changes)
+    try:
+        return dataclasses.replace(typing.cast(Any, config), **changes)
+    except RangeError as error:
+        raise DatrInputError(f"{owner} '{prefix}{error.field}' {error.rule}, got {error.value!r}", source) from None
+
+
+class RangeError(DatrInputError):
+    """A configuration value outside its physical range (raised by :func:`check_range`)."""
+
+    def __init__(self, owner: str, field: str, rule: str, value: Any):
+        self.field, self.rule, self.value = field, rule, value
+        super().__init__(f"{owner} '{field}' {rule}, got {value!r}")
+
+
+def check_range(config: Any, name: str, *, low: float | None = None, high: float | None = None,
+                low_open: bool = False, high_open: bool = False) -> None:
+    """Refuse a field of ``config`` outside ``[low, high]`` (``low_open``/``high_open``: that end
+    excluded) or not finite; None (an optional field left unset) passes. For ``__post_init__``
+    checks: read through :meth:`Config.from_dict` the error names the dotted key and the file.
+
+    Raises
+    ------
+    RangeError
+        A :class:`~datr_tools.errors.DatrInputError` ``<Config> '<field>' must be ..., got <value>``.
+    """
+    value = getattr(config, name)
+    values = value if isinstance(value, tuple) else (value,)
+    if value is None:
+        return
+    parts = []
+    if low is not None:
+        parts.append(f"{'greater than' if low_open else 'at least'} {low:g}")
+    if high is not None:
+        parts.append(f"{'less than' if high_open else 'at most'} {high:g}")
+    rule = "must be a finite number" + (" " + " and ".join(parts) if parts else "")
+    for item in values:
+        if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(item):
+            raise RangeError(type(config).__name__, name, rule, value)
+        if low is not None and (item <= low if low_open else item < low):
+            raise RangeError(type(config).__name__, name, rule, value)
+        if high is not None and (item >= high if high_open else item > high):
+            raise RangeError(type(config).__name__, name, rule, value)
 
 
 def coerce(value: Any, annotation: Any, *, key: str, owner: str = "configuration", source: str | Path | None = None) -> Any:

@@ -79,8 +79,11 @@ def run(args) -> int:
         raise DatrInputError("--methods is empty")
     if args.release_form:
         return run_release(args, methods)
-    if args.trees < 1:
-        raise DatrInputError(f"--trees must be at least 1, got {args.trees}")
+    for option, value in (("--trees", args.trees), ("--frames", args.frames), ("--points", args.points)):
+        if value < 1:
+            raise DatrInputError(f"{option} must be at least 1, got {value}")
+    if not 0.05 <= args.scale <= 2:
+        raise DatrInputError(f"--scale must be in [0.05, 2], got {args.scale}")
     folders, description = evaluation_trees(args)
     config = EvaluationConfig(figures=not args.no_figures)
     config = replace(config, metrics=replace(config.metrics, n_points=args.points))

@@ -88,6 +88,7 @@ def _load_config(args):
 
 def run_mask(args: argparse.Namespace) -> int:
     import dataclasses
+    import math
 
     from datr_tools.errors import DatrInputError
     from datr_tools.io.frames import load_capture, load_synth_frame
@@ -95,6 +96,15 @@ def run_mask(args: argparse.Namespace) -> int:
 
     if (args.rgb is None) == (args.synth_tree is None):
         raise DatrInputError("give either --rgb (with --depth and/or --cloud) or --synth-tree")
+    config = _load_config(args)
+    if args.max_depth_m is not None:
+        if not (math.isfinite(args.max_depth_m) and args.max_depth_m > 0):
+            raise DatrInputError(f"--max-depth-m must be a positive distance in metres, got {args.max_depth_m}")
+        config = config.with_values({"distance.max_depth_m": args.max_depth_m})
+    if args.sky_estimator is not None:
+        config = config.with_values({"sky.estimator": args.sky_estimator})
+    if args.depth_pro_checkpoint is not None:
+        config = config.with_values({"sky.depth_pro_checkpoint": str(args.depth_pro_checkpoint)})
     if args.synth_tree is not None:
         capture = load_synth_frame(args.synth_tree, args.frame)
     else:
@@ -102,13 +112,6 @@ def run_mask(args: argparse.Namespace) -> int:
             raise DatrInputError("a frame needs --depth or --cloud", args.rgb)
         capture = load_capture(args.rgb, depth=args.depth, camera=args.camera, cloud=args.cloud,
                                cloud_unit=args.cloud_unit, intrinsics=args.intrinsics)
-    config = _load_config(args)
-    if args.max_depth_m is not None:
-        config = config.with_values({"distance.max_depth_m": args.max_depth_m})
-    if args.sky_estimator is not None:
-        config = config.with_values({"sky.estimator": args.sky_estimator})
-    if args.depth_pro_checkpoint is not None:
-        config = config.with_values({"sky.depth_pro_checkpoint": str(args.depth_pro_checkpoint)})
     if args.no_prior_mask:
         config = dataclasses.replace(config, use_prior_mask=False)
     masked = mask_capture(capture, config)

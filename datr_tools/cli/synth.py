@@ -49,8 +49,14 @@ def run(args) -> int:
     from datr_tools.synth.stereo import StereoConfig
     from datr_tools.synth.views import CaptureConfig
 
-    if args.scale <= 0 or args.scale > 2:
-        raise DatrInputError(f"--scale must be in (0, 2], got {args.scale}")
+    if not 0.05 <= args.scale <= 2:  # below 0.05 a frame is under 60x96 px: too small to render a tree
+        raise DatrInputError(f"--scale must be in [0.05, 2], got {args.scale}")
+    for option, value, low in (("--trees", args.trees, 1), ("--frames", args.frames, 1), ("--random-views", args.random_views, 1),
+                               ("--view-size", args.view_size, 16), ("--cloud-stride", args.cloud_stride, 1)):
+        if value is not None and value < low:
+            raise DatrInputError(f"{option} must be at least {low}, got {value}")
+    if args.disparity_noise is not None and not 0 <= args.disparity_noise < 100:
+        raise DatrInputError(f"--disparity-noise must be a number of pixels in [0, 100), got {args.disparity_noise}")
     n_trees = args.trees if args.trees is not None else (VAL_TREES if args.split != "train" else 1)
     stereo = StereoConfig() if args.disparity_noise is None else StereoConfig(disparity_noise_px=args.disparity_noise)
     config = SynthConfig(

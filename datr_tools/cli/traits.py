@@ -72,7 +72,7 @@ def run(args) -> int:
 
     from datr_tools.errors import DatrInputError
     from datr_tools.export import TreeRecord, export_qsm, write_trait_tables
-    from datr_tools.io.clouds import read_cloud
+    from datr_tools.io.clouds import TREE_SPAN_M, read_cloud
     from datr_tools.io.json_files import read_json_object
     from datr_tools.traits.extract import ExtractionConfig, extract_traits
 
@@ -88,7 +88,7 @@ def run(args) -> int:
     failed = 0
     for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id)):
         try:
-            cloud = read_cloud(path, units=args.units)
+            cloud = read_cloud(path, units=args.units, plausible_span_m=TREE_SPAN_M)
             view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
             result = extract_traits(cloud.points_m, config=config, view=view)
         except DatrInputError as error:

@@ -32,7 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import entropy
 
-from datr_tools.config import Config
+from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
 
 
@@ -69,6 +69,15 @@ class MetricConfig(Config):
     jsd_grid_resolution: int = 28
     fscore_thresholds_m: tuple[float, ...] = (0.01, 0.02)
     uncovered_threshold_m: float = 0.05
+
+    def __post_init__(self):
+        check_range(self, "n_points", low=1)
+        check_range(self, "icp_max_correspondence_m", low=0)
+        check_range(self, "icp_relative_rmse", low=0)
+        check_range(self, "icp_max_iterations", low=0)
+        check_range(self, "jsd_grid_resolution", low=2)
+        check_range(self, "fscore_thresholds_m", low=0, low_open=True)
+        check_range(self, "uncovered_threshold_m", low=0, low_open=True)
 
 
 def _as_points(points: np.ndarray, name: str) -> np.ndarray:

@@ -63,9 +63,13 @@ class Camera:
             raise DatrInputError(f"camera pose must be 4x4, got shape {pose.shape}")
         pose.setflags(write=False)
         object.__setattr__(self, "pose", pose)
-        for name in ("fx", "fy", "width", "height", "depth_scale"):
+        for name in ("fx", "fy", "width", "height", "depth_scale", "baseline_m"):
             if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
                 raise DatrInputError(f"camera {name} must be a positive number, got {getattr(self, name)}")
+        for name in ("cx", "cy"):
+            if not np.isfinite(getattr(self, name)):
+                raise DatrInputError(f"camera {name} must be a finite number, got {getattr(self, name)}")
+        check_pose(pose)
 
     @property
     def K(self) -> np.ndarray:
@@ -187,6 +191,32 @@ class Camera:
     def load(cls, path: str | Path) -> "Camera":
         """Read a camera JSON written by :meth:`save` (``datr synth`` frames)."""
         return cls.from_dict(read_json_object(path, what="camera"), source=path)
+
+
+# How far a pose's rotation part may be from a rotation (|R^T R - I| entries; float32 JSON poses
+# round to ~1e-7, so this only refuses a pose that is not a rotation at all).
+POSE_ROTATION_TOLERANCE = 1e-4
+
+
+def check_pose(pose: np.ndarray) -> None:
+    """Refuse a camera-to-world pose that is not a rigid transform (finite, a proper rotation, last row 0 0 0 1).
+
+    Raises
+    ------
+    DatrInputError
+        Saying what is wrong with the pose (the caller adds the file).
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    if not np.all(np.isfinite(pose)):
+        raise DatrInputError("camera pose has non-finite entries (NaN or inf)")
+    if not np.allclose(pose[3], (0.0, 0.0, 0.0, 1.0), atol=POSE_ROTATION_TOLERANCE):
+        raise DatrInputError(f"camera pose must be a rigid transform with last row 0 0 0 1, got {pose[3].tolist()}")
+    rotation = pose[:3, :3]
+    deviation = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
+    determinant = float(np.linalg.det(rotation))
+    if deviation > POSE_ROTATION_TOLERANCE or determinant <= 0:
+        raise DatrInputError(f"camera pose's 3x3 part is not a rotation (|R^T R - I| up to {deviation:.3g}, det {determinant:.3g}): "
+                             "the pose must be the camera-to-world rigid transform")
 
 
 def zed_x_mini_4mm(*, portrait: bool = True, resolution_scale: float = 1.0, pose: np.ndarray | None = None) -> Camera:

@@ -104,7 +104,11 @@ def _ply_has_faces(path: Path) -> bool:
                 break
             parts = line.split()
             if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
-                return int(parts[2]) > 0
+                try:
+                    return int(parts[2]) > 0
+                except ValueError:
+                    raise DatrInputError(f"PLY header: element count {parts[2].decode('ascii', 'replace')!r} is not a number",
+                                         path) from None
     return False
 
 
@@ -176,8 +180,11 @@ def check_ply_body(path: str | Path) -> None:
 def _las_units(path: Path) -> str | None:
     import laspy
 
-    with laspy.open(path) as reader:
-        vlrs = list(reader.header.vlrs) + list(getattr(reader, "evlrs", None) or [])
+    try:
+        with laspy.open(path) as reader:
+            vlrs = list(reader.header.vlrs) + list(getattr(reader, "evlrs", None) or [])
+    except Exception as error:  # laspy raises many types on a corrupt file
+        raise DatrInputError(f"cannot read the LAS/LAZ file ({type(error).__name__}: {error})", path) from None
     for vlr in vlrs:
         text = ""
         for attribute in ("string", "wkt"):
@@ -191,7 +198,7 @@ def _las_units(path: Path) -> str | None:
             name = match.group(1).lower()
             if name in ("metre", "meter", "m"):
                 return "m"
-            raise DatrInputError(f"LAS coordinate unit {match.group(1)!r} is not supported: declare the unit")
+            raise DatrInputError(f"LAS coordinate unit {match.group(1)!r} is not supported: declare the unit", path)
     return None
 
 
@@ -218,19 +225,30 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     if suffix in (".las", ".laz"):
         import laspy
 
-        las = laspy.read(path)
-        return np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1), None
+        try:
+            las = laspy.read(path)
+            return np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1), None
+        except Exception as error:  # laspy raises many types on a corrupt file
+            raise DatrInputError(f"cannot read the LAS/LAZ file ({type(error).__name__}: {error})", path) from None
     if suffix == ".e57":
         import pye57
 
-        e57 = pye57.E57(str(path))
-        scans = [e57.read_scan(i, ignore_missing_fields=True) for i in range(e57.scan_count)]
-        points = np.concatenate([np.stack([s["cartesianX"], s["cartesianY"], s["cartesianZ"]], axis=1) for s in scans]) if scans else np.zeros((0, 3))
+        try:
+            e57 = pye57.E57(str(path))
+            scans = [e57.read_scan(i, ignore_missing_fields=True) for i in range(e57.scan_count)]
+            points = np.concatenate([np.stack([s["cartesianX"], s["cartesianY"], s["cartesianZ"]], axis=1) for s in scans]) if scans else np.zeros((0, 3))
+        except Exception as error:  # libE57 raises its own types on a corrupt file
+            raise DatrInputError(f"cannot read the E57 file ({type(error).__name__}: {error})", path) from None
         return points, None
     if suffix == ".npy":
-        data = np.load(path, allow_pickle=False)
-        if data.ndim != 2 or data.shape[1] < 3:
-            raise DatrInputError(f"NPY cloud must have shape (N, 3), got {data.shape}", path)
+        try:
+            data = np.load(path, allow_pickle=False)
+        except Exception as error:  # a corrupt header, a truncated body, pickled objects
+            raise DatrInputError(f"cannot read the NPY file ({type(error).__name__}: {error})", path) from None
+        if not isinstance(data, np.ndarray) or data.ndim != 2 or data.shape[1] < 3:
+            raise DatrInputError(f"NPY cloud must have shape (N, 3), got {getattr(data, 'shape', None)}", path)
+        if data.dtype.kind not in "iuf":
+            raise DatrInputError(f"NPY cloud must hold numbers, got dtype {data.dtype}", path)
         return data[:, :3].astype(np.float64), None
     raise DatrInputError(f"unsupported file type {suffix!r}: use one of {', '.join(sorted(set(POINT_SUFFIXES + MESH_SUFFIXES)))}", path)
 
@@ -284,7 +302,8 @@ def is_mesh_file(path: str | Path) -> bool:
     return suffix in MESH_SUFFIXES
 
 
-def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int = 200_000, seed: int = 0) -> Cloud:
+def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int = 200_000, seed: int = 0,
+               plausible_span_m: tuple[float, float] | None = None) -> Cloud:
     """Read a point cloud or a mesh (sampled to points) and convert it to metres.
 
     Parameters
@@ -299,22 +318,28 @@ def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int =
         Number of points sampled uniformly (by area) on a mesh surface.
     seed : int
         Seed of the mesh sampling.
+    plausible_span_m : (float, float), optional
+        The range of the cloud's largest extent (metres) that fits what the file should hold
+        (:data:`TREE_SPAN_M` for one tree); outside it the unit is taken as wrong and refused.
 
     Returns
     -------
     Cloud
-        Points in metres (non-finite rows dropped), the unit and how it was found.
+        Points in metres, the unit and how it was found.
 
     Raises
     ------
     DatrInputError
-        Missing or unreadable file, unknown unit, empty or degenerate (fewer than 10 points, or
-        all points on a line) cloud.
+        Missing or unreadable file, unknown unit, non-finite coordinates, coordinates beyond
+        ``MAX_COORDINATE_M``, an extent outside ``plausible_span_m``, empty or degenerate (fewer
+        than 10 points, or all points on a line) cloud.
     """
     path = Path(path)
     declared = parse_units(units)
     if not path.exists():
         raise DatrInputError("file not found", path)
+    if not path.is_file():
+        raise DatrInputError("is a folder, not a cloud or mesh file", path)
     file_units, where = _stated_units(path)
     from_mesh = is_mesh_file(path)
     if from_mesh:
@@ -333,11 +358,43 @@ def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int =
         raise DatrInputError("the file does not state its units: declare them (units='m'|'cm'|'mm', or --units)", path)
     raw = np.asarray(raw, dtype=np.float64)
     finite = np.all(np.isfinite(raw), axis=1)
+    if raw.ndim == 2 and len(raw) and not finite.all():
+        raise DatrInputError(f"{int((~finite).sum())} of {len(raw)} points have non-finite coordinates (NaN or inf)", path)
     points = raw[finite] * METRES_PER_UNIT[unit]
     colors = None if colors is None or len(colors) != len(raw) else np.asarray(colors, dtype=np.float64)[finite]
     check_cloud(points, path=path)
+    largest = float(np.abs(points).max())
+    if largest > MAX_COORDINATE_M:
+        raise DatrInputError(f"coordinates reach {largest:.3g} m (unit {unit}, {units_source}): far beyond any tree or scan "
+                             f"(limit {MAX_COORDINATE_M:g} m); is the unit right, or are the values corrupt?", path)
+    if plausible_span_m is not None:
+        check_plausible_span(points, plausible_span_m, unit=unit, units_source=units_source, path=path)
     points.setflags(write=False)
     return Cloud(points, unit, units_source, path, from_mesh, colors)
+
+
+# Coordinates beyond this (metres) are refused: no tree or orchard scan reaches 100 km, and
+# open3d's voxel grid overflows on such clouds ("voxel_size is too small").
+MAX_COORDINATE_M = 1e5
+# The largest extent of one tree's cloud, metres: a sapling's 0.1 m to a whole tree with some
+# ground and background (30 m). A millimetre cloud read as metres spans 1000 times too much.
+TREE_SPAN_M = (0.1, 50.0)
+
+
+def check_plausible_span(points_m: np.ndarray, bounds: tuple[float, float], *, unit: str, units_source: str,
+                         path: str | Path | None = None) -> None:
+    """Refuse a cloud whose largest extent (metres) lies outside ``bounds``, naming the unit it
+    was read in and the unit that would make it plausible."""
+    points_m = np.asarray(points_m, dtype=np.float64)
+    span = float((points_m.max(axis=0) - points_m.min(axis=0)).max())
+    low, high = bounds
+    if low <= span <= high:
+        return
+    raw_span = span / METRES_PER_UNIT[unit]
+    fits = [u for u, f in METRES_PER_UNIT.items() if u != unit and low <= raw_span * f <= high]
+    likely = f"the file is likely in {fits[0]}: declare that unit (--units {fits[0]})" if fits else "check the unit and the file"
+    raise DatrInputError(f"the cloud spans {span:.3g} m read as {unit} ({units_source}), implausible "
+                         f"({low:g}-{high:g} m expected); {likely}", path)
 
 
 def check_cloud(points: np.ndarray, *, path: str | Path | None = None, min_points: int = 10) -> np.ndarray:

@@ -158,14 +158,56 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 
 def _existing_file(path: str | Path, what: str) -> Path:
     path = Path(path)
+    if path.is_dir():
+        raise DatrInputError(f"is a folder, not a {what} file", path)
     if not path.is_file():
         raise DatrInputError(f"{what} file not found", path)
     return path
 
 
+# Images larger than this are refused before decoding (a 24000x24000 PNG takes 3.4 GB and
+# 80 s to decode); the ZED X Mini's frames are 2.3 megapixels.
+MAX_IMAGE_PIXELS = 100_000_000
+
+
+def image_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) from an image file's header without decoding it (PNG, JPEG), or None."""
+    import struct
+
+    with open(path, "rb") as handle:
+        head = handle.read(32)
+        if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+            return struct.unpack(">II", head[16:24])
+        if head[:2] != b"\xff\xd8":
+            return None
+        handle.seek(2)
+        for _ in range(1000):  # JPEG: walk the segments to the first start-of-frame marker
+            marker = handle.read(4)
+            if len(marker) < 4 or marker[0] != 0xFF:
+                return None
+            length = struct.unpack(">H", marker[2:4])[0]
+            if 0xC0 <= marker[1] <= 0xCF and marker[1] not in (0xC4, 0xC8, 0xCC):
+                frame = handle.read(5)
+                if len(frame) < 5:
+                    return None
+                height, width = struct.unpack(">HH", frame[1:5])
+                return width, height
+            handle.seek(length - 2, 1)
+    return None
+
+
 def _imread(path: Path, what: str) -> np.ndarray:
     import cv2
 
+    try:
+        size = image_size(path)
+    except OSError as error:
+        raise DatrInputError(f"cannot read the {what} image ({error})", path) from None
+    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
+        raise DatrInputError(f"the {what} image is {size[0]}x{size[1]} px ({size[0] * size[1] / 1e6:.0f} megapixels), "
+                             f"more than the {MAX_IMAGE_PIXELS / 1e6:.0f} megapixels accepted", path)
+    if size is not None and 0 in size:
+        raise DatrInputError(f"the {what} image header declares a size of {size[0]}x{size[1]} px", path)
     try:
         image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     except cv2.error as error:
@@ -268,6 +310,13 @@ def read_depth(path: str | Path, *, depth_scale_m: float = 0.001) -> np.ndarray:
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(np.nan)).astype(np.float32)
     if not np.isfinite(depth).any():
         raise DatrInputError("depth has no valid pixel (all 0, NaN or inf)", path)
+    median = float(np.nanmedian(depth))
+    low, high = ZED_MEDIAN_DEPTH_M
+    if not low <= median <= high:
+        cause = (f"is the camera's depth_scale ({depth_scale_m:g} m per unit) right? 16-bit millimetre PNGs take 0.001"
+                 if suffix == ".png" else "depth NPY and EXR files must hold metres (this one is likely in "
+                 + ("millimetres)" if median > high else "another unit)"))
+        raise DatrInputError(f"median depth {median:.3g} m is implausible for a ZED frame ({low:g}-{high:g} m): {cause}", path)
     return depth
 
 
@@ -318,6 +367,27 @@ def infer_cloud_unit(points: np.ndarray, *, path: str | Path | None = None) -> t
     return unit, reason
 
 
+# The median depth (metres) a ZED cloud of a tree can have: the camera measures 0.1-15 m.
+ZED_MEDIAN_DEPTH_M = (0.05, 50.0)
+
+
+def check_cloud_depth(points: np.ndarray, unit: str, reason: str, *, path: str | Path | None = None) -> None:
+    """Refuse a camera-frame cloud whose median depth in ``unit`` is implausible for a ZED frame
+    (a millimetre cloud declared as metres: a median depth of 1,400 m), naming the likely unit."""
+    z = np.asarray(points, dtype=np.float64)[:, 2]
+    z = z[np.isfinite(z) & (z > 0)]
+    if z.size == 0:
+        raise DatrInputError("cloud has no point with positive depth (z); is it in the camera frame?", path)
+    median = float(np.median(z)) * CLOUD_UNITS_M[unit]
+    low, high = ZED_MEDIAN_DEPTH_M
+    if low <= median <= high:
+        return
+    other = "mm" if unit == "m" else "m"
+    raise DatrInputError(f"median depth {median:.3g} m with the unit {unit} ({reason}) is implausible for a ZED frame "
+                         f"({low:g}-{high:g} m): the cloud is likely in {other}; declare its unit as {other} "
+                         "(--cloud-unit, or a 'comment units' line in the PLY header)", path)
+
+
 def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
     """Read a ZED point cloud (PLY, camera frame) and convert it to metres.
 
@@ -361,6 +431,7 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
         unit, reason = declared, "declared in the PLY header"
     else:
         unit, reason = infer_cloud_unit(raw, path=path)
+    check_cloud_depth(raw, unit, reason, path=path)
     return ZedCloud(points_m=raw * CLOUD_UNITS_M[unit], unit=unit, unit_reason=reason, path=path)
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.config import Config
+from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
 from datr_tools.mask.stage import StageResult
 
@@ -48,6 +48,13 @@ class DistanceFilterConfig(Config):
     histogram_bin_m: float = 0.05
     keep_invalid_depth: bool = True
     enabled: bool = True
+
+    def __post_init__(self):
+        check_range(self, "max_depth_m", low=0, low_open=True)
+        check_range(self, "min_depth_m", low=0)
+        check_range(self, "tree_depth_margin_m", low=0)
+        check_range(self, "central_band_fraction", low=0, high=1, low_open=True)
+        check_range(self, "histogram_bin_m", low=0, low_open=True)
 
 
 def central_tree_depth(depth_m: np.ndarray, mask: np.ndarray, *, config: DistanceFilterConfig) -> float:

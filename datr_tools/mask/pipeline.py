@@ -26,7 +26,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from datr_tools.config import Config
+from datr_tools.config import Config, check_range
 from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
@@ -75,6 +75,9 @@ class MaskConfig(Config):
     tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
     depth_colour_range_m: tuple[float, float] | None = None
     threads: int = 2
+
+    def __post_init__(self):
+        check_range(self, "threads", low=1)
 
 
 @dataclass(frozen=True)
@@ -249,11 +252,34 @@ def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: 
     return assemble_masked_capture(capture, initial, stages, config)
 
 
+def check_mask_not_empty(capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...]) -> None:
+    """Refuse a final mask without a pixel of valid depth (nothing to reconstruct), naming the
+    first stage after which no such pixel was left, with the likely causes."""
+    valid = capture.valid_depth
+    if np.any(stages[-1].mask & valid):
+        return
+    frame = capture.sources.get("rgb") or capture.sources.get("depth") or capture.sources.get("cloud")
+    if not np.any(initial & valid):
+        raise DatrInputError("the frame has no pixel with valid depth inside its image (or its prior mask): nothing to mask; "
+                             "check the depth's unit (depth_scale of the camera, metres in an NPY) and the camera", frame)
+    emptied = next(stage for stage in stages if not np.any(stage.mask & valid))
+    hint = {"distance": "the depth is likely in the wrong unit (a millimetre NPY, a camera depth_scale of 1) "
+                        "or --max-depth-m / tree_depth_margin_m is too small"}.get(emptied.name, "check the frame and the masking options")
+    raise DatrInputError(f"empty mask: the {emptied.name} stage left no tree pixel with valid depth; {hint}", frame)
+
+
 def assemble_masked_capture(capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...],
                             config: MaskConfig = MaskConfig()) -> MaskedCapture:
     """The reconstruction inputs from the stages' results (:func:`run_stages`): the cloud in the
-    camera and tree frames, the masked images and the colourised depth."""
+    camera and tree frames, the masked images and the colourised depth.
+
+    Raises
+    ------
+    DatrInputError
+        The final mask holds no pixel with valid depth: names the stage that emptied it and the frame.
+    """
     mask = stages[-1].mask
+    check_mask_not_empty(capture, initial, stages)
     plane_list = stages[2].info.get("plane")
     plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)
 

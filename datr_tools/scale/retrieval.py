@@ -173,7 +173,11 @@ def scale_file(reconstruction_path: str | Path, reference_path: str | Path, out_
     reconstruction_path, out_path = Path(reconstruction_path), Path(out_path)
     recon_units = units or stated_units(reconstruction_path) or "m"
     recon = read_cloud(reconstruction_path, units=recon_units)
-    reference = read_cloud(reference_path, units=reference_units)
+    # the reference is a metric capture of the tree (with background): a span beyond 500 m is a unit mistake
+    try:
+        reference = read_cloud(reference_path, units=reference_units, plausible_span_m=(0.1, 500.0))
+    except DatrInputError as error:  # the reference's unit is --reference-units on the command line
+        raise DatrInputError(str(error).replace("--units", "--reference-units")) from None
     try:
         result = retrieve_scale(recon.points_m, reference.points_m, config=config)
     except DatrInputError as error:

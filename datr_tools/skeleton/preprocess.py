@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datr_tools.config import Config
+from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
 from datr_tools.io.clouds import check_cloud
 from datr_tools.geometry.neighbours import components, gap_links, knn_graph
@@ -117,6 +117,9 @@ class PreprocessConfig(Config):
     def __post_init__(self):
         if self.up_axis not in UP_AXIS_CHOICES:
             raise DatrInputError(f"up_axis must be one of {', '.join(UP_AXIS_CHOICES)}, got {self.up_axis!r}")
+        check_range(self, "voxel_size_mm", low=0)
+        check_range(self, "outlier_neighbours", low=0)
+        check_range(self, "outlier_std_ratio", low=0, low_open=True)
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 import trimesh
 
-from datr_tools.config import Config
+from datr_tools.config import Config, check_range
 from datr_tools import __version__
 from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
@@ -116,6 +116,9 @@ class SynthConfig(Config):
             raise DatrInputError(f"frames must be at least 1 (the capture view), got {self.frames}")
         if self.cloud_stride < 1:
             raise DatrInputError(f"cloud stride must be at least 1, got {self.cloud_stride}")
+        check_range(self, "random_views", low=1)
+        check_range(self, "view_size_px", low=16)
+        check_range(self, "view_fov_deg", low=0, high=180, low_open=True, high_open=True)
         unknown = [v for v in self.view_sets if v not in VIEW_SETS]
         if unknown:
             raise DatrInputError(f"unknown view set(s) {', '.join(unknown)}: choose from {', '.join(VIEW_SETS)}")

@@ -192,7 +192,11 @@ def test_cloud_units_declared_inferred_or_refused(tmp_path):
     np.testing.assert_allclose(millimetres.points_m, metres.points_m, atol=1e-6)
     declared = read_zed_cloud(_write_ply(tmp_path / "h.ply", points_m * 1000, comment="unit mm"))
     assert declared.unit == "mm" and declared.unit_reason == "declared in the PLY header"
-    assert read_zed_cloud(tmp_path / "m.ply", unit="mm").points_m[0, 2] == pytest.approx(points_m[0, 2] / 1000, rel=1e-5)
+    # a declared unit that makes the depths implausible (1.5 mm, or 1,500 m) is refused with the likely unit
+    with pytest.raises(DatrInputError, match=r"m\.ply: median depth 0\.0015 m with the unit mm .*likely in m"):
+        read_zed_cloud(tmp_path / "m.ply", unit="mm")
+    with pytest.raises(DatrInputError, match=r"mm\.ply: median depth 1\.5e\+03 m with the unit m .*likely in mm"):
+        read_zed_cloud(tmp_path / "mm.ply", unit="m")
     with pytest.raises(DatrInputError, match=r"odd\.ply.*cannot tell the cloud's unit"):
         read_zed_cloud(_write_ply(tmp_path / "odd.ply", points_m * 40))
     with pytest.raises(DatrInputError, match=r"feet\.ply.*unknown unit 'ft'"):
