@@ -177,9 +177,49 @@ def check_ply_body(path: str | Path) -> None:
                              f"({held} of {sum(sizes)} body bytes)", path)
 
 
+def check_las_header(path: str | Path) -> None:
+    """Refuse a LAS/LAZ file whose header does not fit the file (sizes, offsets, record counts)
+    before laspy reads it: laspy trusts the header and loops for a long time on a corrupt one.
+
+    Raises
+    ------
+    DatrInputError
+        Naming the file and the header field that does not fit.
+    """
+    import struct
+
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as handle:
+        head = handle.read(375)
+    if len(head) < 227 or head[:4] != b"LASF":
+        raise DatrInputError("not a LAS/LAZ file (no 'LASF' signature, or a header shorter than 227 bytes)", path)
+    major, minor = head[24], head[25]
+    header_size, point_offset, n_vlrs = struct.unpack("<HII", head[94:104])
+    point_format, record_length, legacy_count = head[104] & 0x3F, *struct.unpack("<HI", head[105:111])
+    count = legacy_count
+    if (major, minor) >= (1, 4) and len(head) >= 255:
+        count = max(count, struct.unpack("<Q", head[247:255])[0])
+    problems = []
+    if major != 1 or minor > 4:
+        problems.append(f"version {major}.{minor} is not LAS 1.0-1.4")
+    if not 227 <= header_size <= point_offset <= size:
+        problems.append(f"header size {header_size} and point data offset {point_offset} do not fit a file of {size} bytes")
+    if n_vlrs * 54 > max(point_offset - header_size, 0):
+        problems.append(f"{n_vlrs} variable-length records do not fit before the point data")
+    if point_format > 10 or record_length == 0:
+        problems.append(f"point format {point_format} with {record_length}-byte records is not valid")
+    compressed = path.suffix.lower() == ".laz" or bool(head[104] & 0x80)
+    if not compressed and count * record_length > size - point_offset:
+        problems.append(f"{count} points of {record_length} bytes do not fit in {size - point_offset} bytes of point data")
+    if problems:
+        raise DatrInputError(f"corrupt LAS/LAZ header: {'; '.join(problems)}", path)
+
+
 def _las_units(path: Path) -> str | None:
     import laspy
 
+    check_las_header(path)
     try:
         with laspy.open(path) as reader:
             vlrs = list(reader.header.vlrs) + list(getattr(reader, "evlrs", None) or [])
@@ -225,6 +265,7 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     if suffix in (".las", ".laz"):
         import laspy
 
+        check_las_header(path)
         try:
             las = laspy.read(path)
             return np.stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)], axis=1), None
