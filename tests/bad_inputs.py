@@ -402,11 +402,14 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
     for name in cloud_files + other_files:
         add(f"traits-{name}", ["traits", f(name), *units(name), "--out", f"{out}.csv"], f(name))
     # a reconstruction's unit is absorbed by the scale: a wrong unit is no error there
-    for name in [n for n in cloud_files + other_files if n not in ("mm_declared_m.ply", "m_declared_mm.ply", "mm_as_m.npy")]:
+    # (nor is a cloud mirrored in z: scale retrieval takes any cloud, not only camera-frame ones)
+    for name in [n for n in cloud_files + other_files if n not in ("mm_declared_m.ply", "m_declared_mm.ply", "mm_as_m.npy",
+                                                                     "behind_camera.ply")]:
         add(f"scale-recon-{name}", ["scale", f(name), "--reference", cloud, *units(name), "--out", f"{out}.ply"], f(name))
-    for name in cloud_files:
+    for name in [n for n in cloud_files if n != "behind_camera.ply"]:
         add(f"scale-reference-{name}", ["scale", metric, "--reference", f(name), "--out", f"{out}.ply"], f(name))
-    for name in cloud_files:
+    # NaN and inf points are the ZED's own marks of invalid depth: a ZED cloud drops them (documented)
+    for name in [n for n in cloud_files if n not in ("nan_coordinates.ply", "inf_coordinates.ply")]:
         add(f"mask-cloud-{name}", ["mask", "--rgb", rgb, "--cloud", f(name), "--camera", camera, "--out", out], f(name))
     for name in _IMAGE_NAMES:
         add(f"mask-rgb-{name}", ["mask", "--rgb", f(name), "--depth", depth, "--camera", camera, "--out", out], f(name))
@@ -427,6 +430,8 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
             argv = [command, str(folder / "trees" / f"camera-{name}"), "--method", "zed-single", "--out", out]
             add(f"{command}-synth-{name}", argv + (["--no-progress"] if command == "run" else []), f"camera-{name}")
     for name in DATR_CLOUD_CASES:
+        if name == "nan_coordinates.ply":  # a ZED cloud's NaN points are its invalid ones
+            continue
         for command in ("run", "reconstruct"):
             argv = [command, str(folder / "datr" / f"cloud-{name}"), "--method", "zed-single", "--out", out]
             add(f"{command}-datr-{name}", argv + (["--no-progress"] if command == "run" else []), f"cloud-{name}")

@@ -114,7 +114,13 @@ def run_mask(args: argparse.Namespace) -> int:
                                cloud_unit=args.cloud_unit, intrinsics=args.intrinsics)
     if args.no_prior_mask:
         config = dataclasses.replace(config, use_prior_mask=False)
-    masked = mask_capture(capture, config)
+    try:
+        masked = mask_capture(capture, config)
+    except DatrInputError as error:
+        if error.path is not None:
+            raise
+        frame = capture.sources.get("rgb") or capture.sources.get("depth")
+        raise DatrInputError(f"masking failed: {error}", frame) from None
     paths = save_masked_capture(masked, args.out, debug_images=args.debug_images)
     for note in capture.notes:
         print(f"note: {note}")

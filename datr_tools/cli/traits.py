@@ -80,7 +80,7 @@ def run(args) -> int:
         raise DatrInputError("--out must name a .xlsx or .csv spreadsheet", args.out)
     config = ExtractionConfig()
     if args.config:
-        config = ExtractionConfig.from_dict(read_json_object(args.config, what="configuration"))
+        config = ExtractionConfig.from_dict(read_json_object(args.config, what="configuration"), source=args.config)
     config = dataclasses.replace(config, preprocess=dataclasses.replace(config.preprocess, up_axis=args.up))
     paths = [Path(p) for p in args.inputs]
     if args.mask and len(paths) != 1:

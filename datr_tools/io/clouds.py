@@ -70,11 +70,17 @@ def parse_units(units: str | None) -> str | None:
     return unit
 
 
-def _units_from_comments(lines: list[str]) -> str | None:
+_UNITS_LINE = re.compile(r"^(?:comment|#)\s*units?\s*[:=]?\s*(\S+)\s*$", re.IGNORECASE)
+
+
+def _units_from_comments(lines: list[str], path: Path | None = None) -> str | None:
     for line in lines:
         match = _UNITS_COMMENT.search(line)
         if match and match.group(1).lower() in _UNIT_WORDS:
             return _UNIT_WORDS[match.group(1).lower()]
+        whole = _UNITS_LINE.match(line)
+        if whole:  # a line that is only a unit declaration, with a unit we do not know
+            raise DatrInputError(f"the header declares an unknown unit {whole.group(1)!r} ({line!r}): use m, cm or mm", path)
     return None
 
 
@@ -254,8 +260,12 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         colors = np.asarray(cloud.colors) if cloud.has_colors() else None
         return np.asarray(cloud.points), colors
     if suffix in (".xyz", ".txt", ".csv"):
+        import warnings
+
         try:
-            data = np.loadtxt(path, comments="#", delimiter="," if suffix == ".csv" else None, ndmin=2)
+            with warnings.catch_warnings():  # an empty file: "input contained no data" (refused below as empty)
+                warnings.simplefilter("ignore", UserWarning)
+                data = np.loadtxt(path, comments="#", delimiter="," if suffix == ".csv" else None, ndmin=2)
         except ValueError as error:
             raise DatrInputError(f"cannot parse numbers ({error})", path) from None
         if data.size and data.shape[1] < 3:
@@ -318,9 +328,9 @@ def _stated_units(path: Path) -> tuple[str | None, str]:
     if suffix == ".e57":
         return "m", "E57 specification (coordinates in metres)"
     if suffix == ".ply":
-        return _units_from_comments(_text_header(path, end=b"end_header", comment=b"comment")), "PLY header comment"
+        return _units_from_comments(_text_header(path, end=b"end_header", comment=b"comment"), path), "PLY header comment"
     if suffix in (".pcd", ".xyz", ".txt", ".csv", ".obj"):
-        return _units_from_comments(_text_header(path, end=None, comment=b"#")), f"{suffix[1:].upper()} header comment"
+        return _units_from_comments(_text_header(path, end=None, comment=b"#"), path), f"{suffix[1:].upper()} header comment"
     if suffix in (".las", ".laz"):
         return _las_units(path), "LAS coordinate system"
     return None, f"{suffix[1:].upper()} (no unit metadata)"
@@ -331,6 +341,8 @@ def stated_units(path: str | Path) -> str | None:
     path = Path(path)
     if not path.exists():
         raise DatrInputError("file not found", path)
+    if not path.is_file():
+        raise DatrInputError("is a folder, not a cloud or mesh file", path)
     return _stated_units(path)[0]
 
 
@@ -339,7 +351,7 @@ def is_mesh_file(path: str | Path) -> bool:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".ply":
-        return path.exists() and _ply_has_faces(path)
+        return path.is_file() and _ply_has_faces(path)
     return suffix in MESH_SUFFIXES
 
 

@@ -424,7 +424,12 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
     raw = np.asarray(cloud.points, dtype=np.float64)
     if raw.size == 0:
         raise DatrInputError("cloud has no readable points", path)
-    raw = raw[np.isfinite(raw).all(axis=1) & (raw[:, 2] > 0)]
+    raw = raw[np.isfinite(raw).all(axis=1) & (raw[:, 2] > 0)]  # NaN, inf and z <= 0: the ZED's invalid points
+    if len(raw) < 10:
+        raise DatrInputError(f"cloud has {len(raw)} valid points (finite, in front of the camera); a frame needs at least 10", path)
+    spread = np.linalg.svd(raw[:: max(1, len(raw) // 20000)] - raw.mean(axis=0), compute_uv=False)
+    if spread[1] <= 1e-9 * spread[0]:
+        raise DatrInputError("cloud is degenerate (all valid points on one point or line)", path)
     if unit is not None:
         unit, reason = _UNIT_ALIASES[str(unit).lower()], "declared by the caller"
     elif (declared := _declared_ply_unit(path)) is not None:
@@ -740,7 +745,13 @@ def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: st
 
     if depth is not None:
         depth_path = Path(depth)
-        depth_m = read_depth(depth_path, depth_scale_m=cam.depth_scale)
+        try:
+            depth_m = read_depth(depth_path, depth_scale_m=cam.depth_scale)
+        except DatrInputError as error:
+            if "depth_scale" in str(error) and "camera" in sources:  # the camera's depth_scale is the likely fault
+                raise DatrInputError(f"its depth_scale {cam.depth_scale:g} m per unit does not fit the depth image: {error}",
+                                     sources["camera"]) from None
+            raise
         sources["depth"] = depth_path
         if depth_m.shape != (height, width):
             raise DatrInputError(f"depth is {depth_m.shape[1]}x{depth_m.shape[0]} but the RGB image {rgb_path.name} is {width}x{height}", depth_path)
