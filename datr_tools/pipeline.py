@@ -484,8 +484,33 @@ def _trait_record(outcome: TreeOutcome):
                       scale_factor=result.scale_factor, units_source="; ".join(units))
 
 
+# Written last into a tree's folder by run_trees (after its outputs and its table rows): the
+# configuration and source it was made with. A folder without it is incomplete and redone.
+COMPLETION_MARKER = "complete.json"
+
+
+def _json_ready(value):
+    import json
+
+    return json.loads(json.dumps(value, default=str))
+
+
+def finished_tree(folder: Path, source: Path | None, config: PipelineConfig) -> dict | None:
+    """The completion marker of a tree folder when it was made from ``source`` with ``config``, else None."""
+    import json
+
+    marker = folder / COMPLETION_MARKER
+    try:
+        saved = json.loads(marker.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(saved, dict) or saved.get("source") != str(source) or saved.get("config") != _json_ready(config.to_dict()):
+        return None
+    return saved
+
+
 def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineConfig = PipelineConfig(), *,
-              progress: bool = True, tables: tuple[str, ...] = TABLE_NAMES) -> list[TreeOutcome]:
+              progress: bool = True, tables: tuple[str, ...] = TABLE_NAMES, resume: bool = True) -> list[TreeOutcome]:
     """Run the pipeline on every tree of ``captures`` and write everything into ``out``.
 
     Per tree ``out/<tree_id>/`` (:func:`write_tree_outputs`); for the batch ``out/traits.xlsx``
@@ -504,6 +529,11 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
         Show a progress bar over the trees (tqdm).
     tables : tuple of str
         Spreadsheet names to write in ``out`` (``.xlsx`` and/or ``.csv``).
+    resume : bool
+        Skip a tree whose folder holds the completion marker (``complete.json``, written after
+        its outputs and table rows) of the same source and configuration; its rows stay in the
+        tables. False recomputes every tree. A tree folder without the marker (a run killed
+        while writing it) is redone.
 
     Returns
     -------
@@ -523,6 +553,12 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
         seen[tree_id] = seen.get(tree_id, 0) + 1
         if seen[tree_id] > 1:  # two captures with one name (e.g. two DATR folders called the same)
             tree_id = f"{tree_id}_{seen[tree_id]}"
+        finished = finished_tree(out / tree_id, source, config) if resume else None
+        if finished is not None and all((out / name).exists() for name in tables):
+            outcomes.append(TreeOutcome(tree_id, source, str(finished.get("status", "ok")), None,
+                                        {"kept": out / tree_id / COMPLETION_MARKER}))
+            continue
+        (out / tree_id / COMPLETION_MARKER).unlink(missing_ok=True)
         result = None
         try:
             result = run_tree(opener(), config)
@@ -533,4 +569,7 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
         for name in tables:
             write_trait_tables([_trait_record(outcome)], out / name, config=config.to_dict(),
                                run_info={"command": "datr run", "method": config.method})
+        if not outcome.status.startswith("failed"):
+            write_json_atomic(out / tree_id / COMPLETION_MARKER, {"source": str(source), "status": outcome.status,
+                                                                  "config": _json_ready(config.to_dict())})
     return outcomes

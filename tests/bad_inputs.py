@@ -399,7 +399,7 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
     def units(name, option="--units"):  # the PLY files state their unit (or fail to); the others are declared metres
         return [] if name.endswith(".ply") else [option, "m"]
 
-    for name in cloud_files + other_files:
+    for name in [n for n in cloud_files + other_files if n != "behind_camera.ply"]:  # any frame is a frame for traits
         add(f"traits-{name}", ["traits", f(name), *units(name), "--out", f"{out}.csv"], f(name))
     # a reconstruction's unit is absorbed by the scale: a wrong unit is no error there
     # (nor is a cloud mirrored in z: scale retrieval takes any cloud, not only camera-frame ones)

@@ -38,6 +38,8 @@ def register(subparsers) -> None:
     parser.add_argument("--config", metavar="CONFIG_JSON",
                         help="start from this configuration (the config.json of an earlier run reproduces it)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--force", action="store_true",
+                        help="recompute every tree (default: a tree already complete in DIR with the same configuration is kept)")
     add_method_arguments(parser, default=None)
     parser.set_defaults(handler=run)
     defaults = PipelineConfig()
@@ -72,13 +74,14 @@ def run(args: argparse.Namespace) -> int:
     from datr_tools.pipeline import run_trees
 
     config = pipeline_config(args)
-    outcomes = run_trees(args.captures, args.out, config, progress=not args.no_progress)
+    outcomes = run_trees(args.captures, args.out, config, progress=not args.no_progress, resume=not args.force)
     width = max(len(o.tree_id) for o in outcomes)
     for outcome in outcomes:
         traits = None if outcome.result is None or outcome.result.extraction is None else outcome.result.extraction.traits
         summary = "" if traits is None else (f"trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm, "
                                              f"{traits.branch_count} branches, height {traits.tree_height_m:.2f} m  ")
-        print(f"{outcome.tree_id:<{width}}  {summary}[{outcome.status}]")
+        kept = " (kept from an earlier run; --force recomputes)" if "kept" in outcome.outputs else ""
+        print(f"{outcome.tree_id:<{width}}  {summary}[{outcome.status}]{kept}")
     failed = sum(o.status.startswith("failed") for o in outcomes)
     warned = sum(o.status.startswith("warn") for o in outcomes)
     print(f"{len(outcomes) - failed} of {len(outcomes)} trees measured ({warned} with warnings); spreadsheet: {args.out}/traits.xlsx")

@@ -19,7 +19,7 @@ import pandas as pd
 
 from datr_tools import __version__
 from datr_tools.errors import DatrInputError
-from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.atomic import atomic_path, file_lock, remove_stale_temp_files, write_json_atomic
 from datr_tools.traits.definitions import BRANCH_VARIABLES, QUALITY_VARIABLES, TREE_VARIABLES, TreeTraits
 
 METADATA_COLUMNS = ("tree_id", "status", "source_file", "date", "method", "scale_source", "scale_factor", "units_source")
@@ -184,6 +184,15 @@ def write_trait_tables(records: Sequence[TreeRecord], path: str | Path, *, confi
         raise DatrInputError(f"tree_id repeated among the trees written: {sorted({i for i in ids if ids.count(i) > 1})}", path)
     trees = pd.DataFrame([r.tree_row() for r in records], columns=list(METADATA_COLUMNS + TREE_TRAIT_COLUMNS + QUALITY_COLUMNS))
     branches = pd.DataFrame([row for r in records for row in r.branch_rows()], columns=list(BRANCH_COLUMNS))
+    # read, merge and write under one lock: two runs writing into one table never lose a row
+    with file_lock(path):
+        for written_path in (path, branch_table_path(path), path.with_name(f"{path.stem}_run.json")):
+            remove_stale_temp_files(written_path)  # of a writer that was killed (only the lock holder writes them)
+        return _merge_and_write(path, suffix, trees, branches, ids, records, config, run_info)
+
+
+def _merge_and_write(path: Path, suffix: str, trees: pd.DataFrame, branches: pd.DataFrame, ids: list[str],
+                     records: Sequence[TreeRecord], config: dict | None, run_info: dict | None) -> dict[str, Path]:
     old = read_trait_tables(path) if path.exists() else {}
     trees = _merge(old.get("trees"), trees, ids)
     branches = _merge(old.get("branches"), branches, ids)

@@ -427,9 +427,6 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
     raw = raw[np.isfinite(raw).all(axis=1) & (raw[:, 2] > 0)]  # NaN, inf and z <= 0: the ZED's invalid points
     if len(raw) < 10:
         raise DatrInputError(f"cloud has {len(raw)} valid points (finite, in front of the camera); a frame needs at least 10", path)
-    spread = np.linalg.svd(raw[:: max(1, len(raw) // 20000)] - raw.mean(axis=0), compute_uv=False)
-    if spread[1] <= 1e-9 * spread[0]:
-        raise DatrInputError("cloud is degenerate (all valid points on one point or line)", path)
     if unit is not None:
         unit, reason = _UNIT_ALIASES[str(unit).lower()], "declared by the caller"
     elif (declared := _declared_ply_unit(path)) is not None:
@@ -437,6 +434,15 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
     else:
         unit, reason = infer_cloud_unit(raw, path=path)
     check_cloud_depth(raw, unit, reason, path=path)
+    from datr_tools.io.clouds import MAX_COORDINATE_M
+
+    largest = float(np.abs(raw).max()) * CLOUD_UNITS_M[unit]
+    if largest > MAX_COORDINATE_M:
+        raise DatrInputError(f"coordinates reach {largest:.3g} m (unit {unit}, {reason}): far beyond what a ZED measures; "
+                             "are the values corrupt?", path)
+    spread = np.linalg.svd(raw[:: max(1, len(raw) // 20000)] - raw.mean(axis=0), compute_uv=False)
+    if spread[1] <= 1e-9 * spread[0]:
+        raise DatrInputError("cloud is degenerate (all valid points on one point or line)", path)
     return ZedCloud(points_m=raw * CLOUD_UNITS_M[unit], unit=unit, unit_reason=reason, path=path)
 
 
