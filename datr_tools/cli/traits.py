@@ -85,21 +85,42 @@ def run(args) -> int:
     paths = [Path(p) for p in args.inputs]
     if args.mask and len(paths) != 1:
         raise DatrInputError("--mask belongs to one cloud: give a single INPUT")
-    failed = 0
+    failed = internal = 0
     for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id)):
         try:
             cloud = read_cloud(path, units=args.units, plausible_span_m=TREE_SPAN_M)
             view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
             result = extract_traits(cloud.points_m, config=config, view=view)
+            scale_source, scale_factor = f"metric input ({cloud.units}, {cloud.units_source})", 1.0
+            sidecar = path.with_name(path.name + ".scale.json")
+            if sidecar.exists():
+                scale = read_json_object(sidecar, what="scale")
+                try:
+                    scale_source, scale_factor = f"scale retrieval ({scale.get('source', '')})", float(scale.get("scale", 1.0))
+                except (TypeError, ValueError):
+                    raise DatrInputError(f"'scale' must be a number, got {scale.get('scale')!r}", sidecar) from None
         except DatrInputError as error:
-            print(f"datr traits: error: {error if error.path else f'{path}: {error}'} (tree {tree_id})", file=sys.stderr)
+            message = str(error) if error.path else f"{path}: {error}"
+            print(f"datr traits: error: {message} (tree {tree_id})", file=sys.stderr)
             failed += 1
+            if len(paths) > 1:  # a batch keeps a row for every input, with why it failed
+                _write_failed_row(args, tree_id, path, f"failed: input: {message}", config)
             continue
-        scale_source, scale_factor = f"metric input ({cloud.units}, {cloud.units_source})", 1.0
-        sidecar = path.with_name(path.name + ".scale.json")
-        if sidecar.exists():
-            scale = json.loads(sidecar.read_text())
-            scale_source, scale_factor = f"scale retrieval ({scale.get('source', '')})", float(scale.get("scale", 1.0))
+        except (KeyboardInterrupt, MemoryError):
+            raise
+        except Exception as error:
+            if len(paths) == 1:
+                raise
+            # a bug met on one tree of a batch: the others go on; the traceback is saved
+            from datr_tools.cli import save_traceback
+
+            log = save_traceback(args, error)
+            print(f"datr traits: internal error on {path}: {type(error).__name__}: {error} (traceback in {log}); going on",
+                  file=sys.stderr)
+            failed += 1
+            internal += 1
+            _write_failed_row(args, tree_id, path, f"failed: internal error: {type(error).__name__} (traceback in {log})", config)
+            continue
         record = TreeRecord(tree_id, result.traits, status=result.traits.quality.status, source_file=str(path), date=args.date, scale_source=scale_source,
                             scale_factor=scale_factor, units_source=f"{cloud.units} ({cloud.units_source})",
                             trait_methods={"trunk_diameter_cm": result.trunk.method})
@@ -111,5 +132,17 @@ def run(args) -> int:
         print(f"{tree_id}: trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm "
               f"({traits.quality.trunk_estimator}), {traits.branch_count} primary branches, height {traits.tree_height_m:.2f} m"
               f"  [{traits.quality.status}]")
-    print(f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree written")
-    return 2 if failed else 0
+    print(f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree measured")
+    return 1 if internal else 2 if failed else 0
+
+
+def _write_failed_row(args, tree_id, path, status: str, config) -> None:
+    """The row of a batch input that could not be measured: NaN traits and why, in ``status``."""
+    from datr_tools.export import TreeRecord, write_trait_tables
+    from datr_tools.traits.definitions import TreeTraits
+
+    nan = float("nan")
+    record = TreeRecord(tree_id, TreeTraits(nan, nan, nan, (), method="failed"), status=status, source_file=str(path),
+                        date=args.date, scale_source="", scale_factor=nan)
+    write_trait_tables([record], args.out, config=config.to_dict(), run_info={"inputs": " ".join(args.inputs),
+                                                                                "units": args.units or "from the files"})

@@ -108,3 +108,33 @@ def test_output_suffixes_are_checked_before_any_computation(monkeypatch, tmp_pat
     assert "must name a .xlsx or .csv" in capsys.readouterr().err
     assert main(["scale", "x.ply", "--reference", "y.ply", "--out", str(tmp_path / "s.obj")]) == 2
     assert "--out must end in one of .ply, .xyz, .txt, .npy" in capsys.readouterr().err
+
+
+def test_a_traits_batch_records_failed_inputs_and_goes_on(monkeypatch, tmp_path, capsys):
+    import numpy as np
+
+    import datr_tools.traits.extract
+    from datr_tools.export import read_trait_tables
+
+    rng = np.random.default_rng(0)
+    for name in ("a", "b"):
+        np.save(tmp_path / f"{name}.npy", rng.random((200, 3)) * [0.5, 0.5, 2.0])
+    (tmp_path / "c.npy").write_bytes(b"not numpy")
+
+    def extract(points, **kwargs):
+        if len(points) == 200 and not hasattr(extract, "called"):
+            extract.called = True
+            raise RuntimeError("a bug on one tree")
+        raise DatrInputError("no trunk found")
+    monkeypatch.setattr(datr_tools.traits.extract, "extract_traits", extract)
+    out = tmp_path / "t.csv"
+    code = main(["traits", str(tmp_path / "a.npy"), str(tmp_path / "b.npy"), str(tmp_path / "c.npy"), "--units", "m", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 1 and "Traceback" not in err
+    assert f"datr traits: internal error on {tmp_path / 'a.npy'}: RuntimeError: a bug on one tree" in err
+    assert f"datr traits: error: {tmp_path / 'b.npy'}: no trunk found (tree b)" in err
+    assert f"datr traits: error: {tmp_path / 'c.npy'}: cannot read the NPY file" in err
+    status = read_trait_tables(out)["trees"].set_index("tree_id")["status"]
+    assert list(status.index) == ["a", "b", "c"]
+    assert status["a"].startswith("failed: internal error: RuntimeError") and status["b"].startswith("failed: input: ")
+    assert len(list(tmp_path.glob("datr-traits-error-*.log"))) == 1

@@ -40,10 +40,11 @@ def test_datr_traits_writes_and_updates_the_spreadsheet(tree_file, tmp_path, cap
     code = main(["traits", str(folder / "metric.ply"), str(folder / "broken.ply"), "--out", str(out)])
     assert code == 2 and "broken.ply" in capsys.readouterr().err
     trees = read_trait_tables(out)["trees"].set_index("tree_id")
-    assert list(trees.index) == ["T8", "metric"]
+    assert list(trees.index) == ["T8", "metric", "broken"]  # the broken input keeps a row saying why
+    assert trees.loc["broken", "status"].startswith("failed: input: ") and "broken.ply" in trees.loc["broken", "status"]
     assert trees.loc["metric", "scale_factor"] == 0.42 and trees.loc["metric", "scale_source"].startswith("scale retrieval")
     assert main(["traits", str(folder / "tree8.npy"), "--units", "cm", "--out", str(out), "--tree-id", "T8"]) == 0
-    assert list(read_trait_tables(out)["trees"]["tree_id"]) == ["T8", "metric"]
+    assert list(read_trait_tables(out)["trees"]["tree_id"]) == ["T8", "metric", "broken"]
 
 
 def test_datr_traits_argument_errors(tree_file, tmp_path, capsys):
