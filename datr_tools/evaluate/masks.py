@@ -134,14 +134,14 @@ def ablation_records(frames: Iterable[tuple[str, Capture, np.ndarray]], config: 
     records = []
     for frame_id, capture, truth in frames:
         thin = thin_structure_mask(truth)
-        masked = mask_capture(capture, config, sky_estimator=estimator)
+        masked = mask_capture(capture, config, sky_estimator=estimator, require_tree=False)
         for stage, mask in masked.stage_masks.items():
             records.append({"frame": frame_id, "ablation": "cumulative", "stage": stage,
                             **dataclasses.asdict(score_mask(mask, truth, thin=thin))})
         if leave_one_out:
             for stage in STAGES:
                 reduced = config.with_values({stage: {"enabled": False}})
-                mask = mask_capture(capture, reduced, sky_estimator=estimator).mask
+                mask = mask_capture(capture, reduced, sky_estimator=estimator, require_tree=False).mask
                 records.append({"frame": frame_id, "ablation": "without", "stage": stage,
                                 **dataclasses.asdict(score_mask(mask, truth, thin=thin))})
     return records

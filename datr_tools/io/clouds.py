@@ -156,6 +156,8 @@ def check_ply_body(path: str | Path) -> None:
                 except ValueError:
                     raise DatrInputError(f"PLY header: element count {parts[2]!r} is not a number", path) from None
             elif parts[0] == "property" and elements:
+                if len(parts) < 3 or (parts[1] == "list" and len(parts) < 5):
+                    raise DatrInputError(f"PLY header: malformed property line {line.decode('ascii', 'replace').strip()!r}", path)
                 # a list property has no fixed row size: the size check stops before its element
                 elements[-1][2] = None if parts[1] == "list" or elements[-1][2] is None else elements[-1][2] + _PLY_TYPE_BYTES.get(parts[1], 0)
         body_start = handle.tell()

@@ -290,8 +290,10 @@ def read_depth(path: str | Path, *, depth_scale_m: float = 0.001) -> np.ndarray:
     elif suffix == ".npy":
         try:
             raw = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as error:
-            raise DatrInputError(f"cannot read the depth NPY ({error})", path) from None
+        except Exception as error:  # a corrupt header, a truncated or empty body, pickled objects
+            raise DatrInputError(f"cannot read the depth NPY ({type(error).__name__}: {error})", path) from None
+        if not isinstance(raw, np.ndarray):
+            raise DatrInputError("the depth NPY holds an archive, not one array", path)
         if not np.issubdtype(raw.dtype, np.floating):
             raise DatrInputError(f"depth NPY must hold floating-point metres; {raw.dtype} has an unknown unit", path)
         depth = raw.astype(np.float32)

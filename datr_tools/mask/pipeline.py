@@ -231,7 +231,7 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
 
 
 def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,
-                 sky_estimator: SkyEstimator | None = None) -> MaskedCapture:
+                 sky_estimator: SkyEstimator | None = None, require_tree: bool = True) -> MaskedCapture:
     """Remove the background of one frame and build reconstruction's inputs.
 
     Parameters
@@ -243,12 +243,22 @@ def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: 
         Keep each stage's intermediate images (``MaskedCapture.stages[k].debug``).
     sky_estimator : SkyEstimator, optional
         An estimator instance to reuse (e.g. a loaded DepthPro); built from ``config.sky`` otherwise.
+    require_tree : bool
+        Refuse a final mask without a pixel of valid depth (:func:`check_mask_not_empty`);
+        False lets it through (trajectory frames that may miss the tree, mask scoring).
 
     Returns
     -------
     MaskedCapture
+
+    Raises
+    ------
+    DatrInputError
+        With ``require_tree``, an empty mask: names the stage that emptied it and the frame.
     """
     initial, stages = run_stages(capture, config, debug=debug, sky_estimator=sky_estimator)
+    if require_tree:
+        check_mask_not_empty(capture, initial, stages)
     return assemble_masked_capture(capture, initial, stages, config)
 
 
@@ -271,15 +281,8 @@ def check_mask_not_empty(capture: Capture, initial: np.ndarray, stages: tuple[St
 def assemble_masked_capture(capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...],
                             config: MaskConfig = MaskConfig()) -> MaskedCapture:
     """The reconstruction inputs from the stages' results (:func:`run_stages`): the cloud in the
-    camera and tree frames, the masked images and the colourised depth.
-
-    Raises
-    ------
-    DatrInputError
-        The final mask holds no pixel with valid depth: names the stage that emptied it and the frame.
-    """
+    camera and tree frames, the masked images and the colourised depth."""
     mask = stages[-1].mask
-    check_mask_not_empty(capture, initial, stages)
     plane_list = stages[2].info.get("plane")
     plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)
 

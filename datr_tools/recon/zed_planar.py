@@ -252,7 +252,7 @@ def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool
     new_points, unjudged_points, per_frame = [], [], []
     for files in evenly_spaced(tree.trajectory, config.max_frames):
         frame = files.load()
-        points, _ = frame.camera.unproject(frame.depth_m, mask_capture(frame, mask_config).mask)
+        points, _ = frame.camera.unproject(frame.depth_m, mask_capture(frame, mask_config, require_tree=False).mask)
         in_capture = transform_points(np.linalg.inv(tree.camera.pose) @ frame.camera.pose, points)
         kind, rows, cols = classify_against_view(in_capture, masked, config)
         same = kind == SAME_SURFACE

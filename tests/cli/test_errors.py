@@ -138,3 +138,12 @@ def test_a_traits_batch_records_failed_inputs_and_goes_on(monkeypatch, tmp_path,
     assert list(status.index) == ["a", "b", "c"]
     assert status["a"].startswith("failed: internal error: RuntimeError") and status["b"].startswith("failed: input: ")
     assert len(list(tmp_path.glob("datr-traits-error-*.log"))) == 1
+
+
+def test_an_empty_mask_names_the_stage_that_emptied_it(sample_data, tmp_path, capsys):
+    frames = sample_data / "synth" / "r2s_4_0001" / "frames"
+    code = main(["mask", "--rgb", str(frames / "rgb_0000.png"), "--depth", str(frames / "depth_0000.png"),
+                 "--camera", str(frames / "camera_0000.json"), "--max-depth-m", "0.35", "--out", str(tmp_path / "m")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith(f"datr mask: error: {frames / 'rgb_0000.png'}: empty mask: the distance stage left no tree pixel")
+    assert not (tmp_path / "m" / "mask.png").exists()

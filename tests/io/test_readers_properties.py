@@ -3,6 +3,7 @@ they cannot use with a DatrInputError, never another exception."""
 
 import json
 import math
+import os
 import tempfile
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from datr_tools.io.camera import Camera
 from datr_tools.io.clouds import read_cloud
 from datr_tools.io.frames import read_depth, read_rgb, read_zed_cloud
 
-SETTINGS = settings(max_examples=40, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=int(os.environ.get("DATR_HYPOTHESIS_EXAMPLES", "40")), deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _only_input_errors(function, *args, **kwargs):
