@@ -1,8 +1,26 @@
-"""Helpers shared by the 3D views: off-screen plotters and a display that works without a screen."""
+"""Helpers shared by every view: one colour convention, live or static 3D views, output files.
+
+**Colours.** :data:`COLOURS` is the one colour convention of the notebooks, the checkers and the
+figures: the trunk red, each primary branch its own colour (:func:`branch_palette`), higher
+orders grey; pixels or points a mask keeps green and those it drops magenta (distinguishable
+for the common red-green colour blindness); measured points blue and generated ones orange;
+the ground truth dark grey. Depth is drawn with :data:`DEPTH_CMAP`, uncertainty with
+:data:`UNCERTAINTY_CMAP`, always with a colour bar in metres.
+
+**Live or static 3D.** :func:`view_mode` decides once per call: ``"live"`` — an interactive
+trame view in JupyterLab or VS Code (pyvista's own notebook mode, which renders in the kernel
+and streams the picture to the browser) — when the code runs in a Jupyter kernel and pyvista's
+trame backend imports; ``"static"`` — a rendered picture — in plain Python, with
+``PYVISTA_OFF_SCREEN=true`` (what ``make test`` sets for nbmake, which has no front end), with
+``DATR_STATIC_VIEWS=1``, or when trame is not installed. :func:`new_plotter` and
+:func:`show_plotter` follow it; :func:`offscreen_plotter` always renders off screen (the
+checkers' pictures).
+"""
 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 
@@ -11,26 +29,121 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import pyvista as pv  # noqa: E402
 
+# --- the colour convention (RGB, 0-255) ------------------------------------------------------
+COLOURS = {
+    "trunk": (210, 35, 35),
+    "higher_order": (125, 125, 125),
+    "cloud": (150, 150, 150),
+    "kept": (40, 200, 60),
+    "dropped": (220, 40, 220),
+    "observed": (40, 110, 220),
+    "generated": (245, 145, 20),
+    "ground_truth": (70, 70, 70),
+    "trunk_slice": (60, 60, 255),
+    "trunk_slice_inlier": (255, 210, 0),
+    "trunk_circle": (255, 120, 0),
+}
+# What each colour means, in the words the notebooks use (legends, captions).
+COLOUR_MEANINGS = {
+    "trunk": "trunk",
+    "higher_order": "side shoots (2nd order and higher)",
+    "cloud": "all measured points",
+    "kept": "kept by the mask",
+    "dropped": "removed by the mask",
+    "observed": "measured by the camera",
+    "generated": "filled in by the model",
+    "ground_truth": "ground truth",
+    "trunk_slice": "trunk slice at 30 cm",
+    "trunk_slice_inlier": "slice points on the fitted circle",
+    "trunk_circle": "fitted trunk circle",
+}
+DEPTH_CMAP = "turbo"  # near blue, far red
+UNCERTAINTY_CMAP = "viridis"  # low dark, high yellow
+# Primary branches: a qualitative palette without red (the trunk), green/magenta (the mask) or grey.
+_BRANCH_PALETTE = ((31, 119, 180), (255, 127, 14), (148, 103, 189), (23, 190, 207), (188, 189, 34),
+                   (140, 86, 75), (0, 70, 140), (230, 170, 60), (90, 50, 170), (0, 150, 140),
+                   (120, 170, 240), (180, 120, 40), (60, 200, 200), (150, 150, 60))
 
-def has_display() -> bool:
-    """True when a live (interactive) 3D view can be shown: a screen, or a Jupyter trame backend."""
-    if os.environ.get("PYVISTA_OFF_SCREEN", "").lower() in ("1", "true", "yes"):
-        return False
-    return bool(os.environ.get("DISPLAY")) or _trame_available()
+
+def colour(name: str, *, unit: bool = False) -> tuple:
+    """The RGB colour of ``name`` in :data:`COLOURS`; ``unit=True`` gives floats in 0-1 (matplotlib)."""
+    rgb = COLOURS[name]
+    return tuple(c / 255 for c in rgb) if unit else rgb
 
 
-def _trame_available() -> bool:
+def branch_palette(branch_ids, *, trunk_id: int = 0) -> dict[int, tuple[int, int, int]]:
+    """A distinct RGB colour per primary branch id (in id order), the trunk :data:`COLOURS` red."""
+    colours = {}
+    for k, branch in enumerate(sorted(int(b) for b in branch_ids if int(b) != trunk_id)):
+        colours[branch] = _BRANCH_PALETTE[k % len(_BRANCH_PALETTE)]
+    colours[trunk_id] = COLOURS["trunk"]
+    return colours
+
+
+# --- live or static 3D views -----------------------------------------------------------------
+def _truthy(name: str) -> bool:
+    return os.environ.get(name, "").strip().lower() in ("1", "true", "yes", "on")
+
+
+def in_jupyter_kernel() -> bool:
+    """True inside a running Jupyter (IPython) kernel, which is what JupyterLab, VS Code and nbmake start."""
     try:
-        import trame_vtk  # noqa: F401
+        from IPython import get_ipython
+    except ImportError:
+        return False
+    shell = get_ipython()
+    return shell is not None and getattr(shell, "kernel", None) is not None
+
+
+def trame_available() -> bool:
+    """True when pyvista's trame notebook backend (``pip install "pyvista[jupyter]"``) imports."""
+    try:
+        import anywidget  # noqa: F401
+        import trame_pyvista.jupyter  # noqa: F401
     except ImportError:
         return False
     return True
 
 
+def view_mode() -> tuple[str, str]:
+    """``("live", why)`` or ``("static", why)``: how 3D views are shown here (see the module docstring)."""
+    if _truthy("PYVISTA_OFF_SCREEN"):
+        return "static", "PYVISTA_OFF_SCREEN is set (no front end, e.g. make test)"
+    if _truthy("DATR_STATIC_VIEWS"):
+        return "static", "DATR_STATIC_VIEWS is set"
+    if not in_jupyter_kernel():
+        return "static", "not running in a Jupyter kernel"
+    if not trame_available():
+        return "static", 'trame is not installed (pip install "pyvista[jupyter]" for live views)'
+    return "live", "trame view in the notebook: drag to turn, scroll to zoom"
+
+
+def live_views() -> bool:
+    """True when :func:`view_mode` is ``"live"``."""
+    return view_mode()[0] == "live"
+
+
+def describe_views() -> str:
+    """One line for a notebook's first cell: how its 3D views will be shown, and why."""
+    mode, why = view_mode()
+    return f"3D views: {'live' if mode == 'live' else 'static pictures'} ({why})"
+
+
 def new_plotter(*, window_size: tuple[int, int] = (900, 700), notebook: bool | None = None) -> pv.Plotter:
-    """A plotter that renders off screen when there is no display."""
-    off_screen = not has_display()
-    return pv.Plotter(off_screen=off_screen, window_size=list(window_size), notebook=bool(notebook) and not off_screen)
+    """A plotter for :func:`show_plotter`: a notebook (trame) plotter when views are live, else off screen.
+
+    ``notebook=False`` forces an off-screen plotter; ``True`` asks for a live one, which is
+    only given where :func:`view_mode` allows it.
+    """
+    live = live_views() if notebook is None else bool(notebook) and live_views()
+    if not live:
+        return offscreen_plotter(window_size=window_size)
+    return pv.Plotter(notebook=True, window_size=list(window_size))
+
+
+def offscreen_plotter(*, window_size: tuple[int, int] = (900, 700)) -> pv.Plotter:
+    """A plotter that always renders off screen (for pictures: :func:`render_and_close`)."""
+    return pv.Plotter(off_screen=True, notebook=False, window_size=list(window_size))
 
 
 def screenshot(plotter: pv.Plotter) -> np.ndarray:
@@ -47,13 +160,48 @@ def render_and_close(plotter: pv.Plotter) -> np.ndarray:
 
 
 def show_plotter(plotter: pv.Plotter):
-    """Show a plotter live where possible; otherwise return a static screenshot for the notebook.
+    """The plotter's view for a notebook cell: a live trame widget where views are live, else a picture.
 
-    In Jupyter with trame installed the view is interactive; headless (tests, CI) the rendered
-    image is returned as a PIL image, which Jupyter displays inline.
+    The live widget comes from pyvista's trame backend (rendered in the kernel, streamed to the
+    browser; drag to turn). The picture is a PIL image, which Jupyter shows inline and plain
+    Python can save. A plotter made for pictures (off screen) always gives a picture.
     """
-    if has_display():
-        return plotter.show(jupyter_backend="trame" if _trame_available() else None)
+    if getattr(plotter, "notebook", False) and live_views():
+        return plotter.show(jupyter_backend="trame", return_viewer=True)
     from PIL import Image
 
     return Image.fromarray(render_and_close(plotter))
+
+
+def add_scale_bar(plotter: pv.Plotter, *, label: str = "m") -> None:
+    """Labelled x/y/z axes in metres around what the plotter shows (a scale for 3D views)."""
+    plotter.show_grid(xtitle=f"x ({label})", ytitle=f"y ({label})", ztitle=f"z, up ({label})", font_size=8, color="grey")
+
+
+# --- files the notebooks write ---------------------------------------------------------------
+def outputs_dir(name: str = "", *, root: str | Path | None = None) -> Path:
+    """``notebooks/outputs/<name>`` (created): where the notebooks write what a participant keeps.
+
+    ``root`` defaults to the ``outputs`` folder beside the running notebook (a notebook's working
+    directory is its own folder in JupyterLab, VS Code and nbmake); ``DATR_OUTPUTS`` overrides it.
+    """
+    base = Path(root) if root is not None else Path(os.environ.get("DATR_OUTPUTS", "outputs"))
+    folder = (base / name) if name else base
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder.resolve()
+
+
+def file_link(path: str | Path, text: str | None = None):
+    """A link to ``path`` for a notebook (opens the file in JupyterLab); plain text outside Jupyter."""
+    path = Path(path)
+    if not in_jupyter_kernel():
+        return f"{text or path.name}: {path.resolve()}"
+    from IPython.display import HTML
+
+    try:
+        relative = os.path.relpath(path.resolve(), Path.cwd())
+    except ValueError:
+        relative = str(path.resolve())
+    label = text or path.name
+    return HTML(f'<p>{label}: <a href="{relative}" target="_blank">{relative}</a> '
+                f'<span style="color:#666">({path.resolve()})</span></p>')

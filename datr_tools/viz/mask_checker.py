@@ -1,12 +1,14 @@
 """The interactive mask checker: every masking threshold on a slider, each stage's mask on the image.
 
 :func:`stage_overlay` tints one stage's decision onto the frame (kept pixels green, pixels that
-stage dropped red, everything dropped earlier dimmed); :func:`stage_overlays` tiles all stages.
+stage dropped magenta, everything dropped earlier dimmed: the colours of
+:data:`datr_tools.viz.common.COLOURS`); :func:`stage_overlays` tiles all stages.
 :func:`cloud_plotter` shows the frame's unprojected depth in the tree frame, kept points green
-and dropped points red. :class:`MaskChecker` keeps a capture and a
+and dropped points magenta. :class:`MaskChecker` keeps a capture and a
 :class:`~datr_tools.mask.pipeline.MaskConfig`; :meth:`MaskChecker.update` re-runs the masking
 with one threshold changed (a plain function a test calls without a screen) and
-:meth:`MaskChecker.widget` wires it to ipywidgets sliders, a stage selector and the two views.
+:meth:`MaskChecker.widget` wires it to labelled sliders grouped by stage (:data:`SLIDER_HELP`),
+a stage selector, an "updating…" status and the two views (the 3D one live where views are live).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import Capture
 from datr_tools.mask.pipeline import STAGES, MaskConfig, MaskedCapture, mask_capture
+from datr_tools.viz.common import COLOURS
 
 # The thresholds the checker offers: dotted MaskConfig field -> (minimum, maximum, step).
 # distance.max_depth_m at 0 means "automatic" (the central tree's depth plus the margin).
@@ -44,8 +47,61 @@ SLIDERS = {
     "cleanup.max_gap_m": (0.0, 0.3, 0.01),
     "cleanup.max_hole_area_cm2": (0.0, 30.0, 0.5),
 }
-KEPT_COLOUR = np.array([40, 220, 60], dtype=np.float32)
-DROPPED_COLOUR = np.array([235, 40, 40], dtype=np.float32)
+# Each slider in plain words: dotted option -> (label, what moving it does). Shown as the
+# slider's label and its tooltip; grouped under the stage it belongs to (STAGE_TITLES).
+SLIDER_HELP = {
+    "distance.max_depth_m": ("farthest distance kept (m, 0 = automatic)",
+                             "Everything farther from the camera than this is removed. 0 lets the tool find the tree's distance and add the margin below."),
+    "distance.tree_depth_margin_m": ("depth of the tree behind its trunk (m)",
+                                     "How far behind the tree's main distance its branches may still reach. Smaller removes more of the row behind."),
+    "distance.min_depth_m": ("nearest distance kept (m)",
+                             "Everything nearer than this is removed (false depth right in front of the lens)."),
+    "sky.max_sky_probability": ("how sure before removing sky (0-1)",
+                                "A pixel is removed as sky when its sky probability is above this. Lower removes more."),
+    "sky.colour_tolerance_sigma": ("how sky-like a colour may be (no depth)",
+                                   "For pixels without depth: how close to the sky's colours counts as sky. Larger removes more."),
+    "sky.colour_tolerance_with_depth_sigma": ("how sky-like a colour may be (with depth)",
+                                              "The same for pixels with depth; kept tight because sunlit bark looks sky-coloured."),
+    "sky.seed_min_lightness": ("lightness of sure sky (0-100)",
+                               "Only pixels at least this light seed the sky's colours."),
+    "sky.seed_min_depth_m": ("distance of sure sky (m)",
+                             "Only pixels without depth or at least this far seed the sky's colours."),
+    "ground.min_height_m": ("height above the ground removed (m)",
+                            "Pixels less than this above the fitted ground plane are removed as ground."),
+    "ground.ransac_distance_m": ("ground flatness tolerance (m)",
+                                 "How far a point may lie from the ground plane and still be ground while fitting it."),
+    "ground.max_tilt_deg": ("largest ground slope (degrees)",
+                            "A plane tilted more than this from level is not taken as the ground."),
+    "neighbours.max_depth_step_m": ("depth jump that separates two trees (m)",
+                                    "Touching patches belong together only where their depths differ by less than this."),
+    "neighbours.max_occlusion_gap_m": ("gap a branch in front may bridge (m)",
+                                       "Patches stay linked across a gap this wide when the gap is in front of them."),
+    "neighbours.max_depthless_reach_m": ("reach of pixels without depth (m)",
+                                         "Pixels without depth are kept only this close to kept pixels with depth."),
+    "neighbours.max_lateral_offset_m": ("sideways reach from the trunk (m)",
+                                        "Patches no trunk reaches are kept only within this distance sideways of the tree's trunk."),
+    "neighbours.cluster_spacing_m": ("patch size (m)",
+                                     "Size of the image patches that are given to one trunk or another."),
+    "neighbours.min_wire_length_m": ("shortest trellis wire (m)",
+                                     "Straight thin lines at least this long are removed as wires."),
+    "cleanup.max_edge_bleed_px": ("edge halo peeled (sensor pixels)",
+                                  "The stereo camera paints a halo of tree depth around branches; this many layers of it are peeled. 0 keeps the halo."),
+    "cleanup.peel_colour_difference": ("colour match of the halo",
+                                       "A boundary pixel is peeled when its colour is this close to the background beside it."),
+    "cleanup.max_gap_m": ("gap to loose pieces kept (m)",
+                          "Loose pieces within this distance of the tree are kept; farther ones are removed."),
+    "cleanup.max_hole_area_cm2": ("holes filled (cm\u00b2)",
+                                  "Holes in the mask up to this area are filled."),
+}
+STAGE_TITLES = {
+    "distance": "1 \u00b7 Distance: remove what is too far or too near",
+    "sky": "2 \u00b7 Sky: remove the sky by its colour",
+    "ground": "3 \u00b7 Ground: remove the ground plane",
+    "neighbours": "4 \u00b7 Neighbours: give each patch to its own tree",
+    "cleanup": "5 \u00b7 Clean-up: halo, loose pieces and holes",
+}
+KEPT_COLOUR = np.array(COLOURS["kept"], dtype=np.float32)
+DROPPED_COLOUR = np.array(COLOURS["dropped"], dtype=np.float32)
 
 
 def _config_value(config: MaskConfig, option: str):
@@ -66,7 +122,7 @@ def with_option(config: MaskConfig, option: str, value) -> MaskConfig:
 def stage_overlay(masked: MaskedCapture, stage: str, *, alpha: float = 0.55) -> np.ndarray:
     """The frame with one stage's decision tinted on it, RGB uint8 (H, W, 3).
 
-    Pixels kept after ``stage`` are green, pixels that ``stage`` itself dropped red, pixels
+    Pixels kept after ``stage`` are green, pixels that ``stage`` itself dropped magenta, pixels
     dropped before it dimmed. ``stage`` is ``"input"`` or a stage name.
     """
     masks = masked.stage_masks
@@ -117,11 +173,13 @@ def kept_and_dropped_points(masked: MaskedCapture, *, max_points: int = 60000, s
     return to_tree_frame(points, masked.camera_to_tree), masked.mask[pixels[:, 0], pixels[:, 1]]
 
 
-def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.0, window_size: tuple[int, int] = (700, 800)):
-    """A pyvista view of the partial cloud in the tree frame: kept points green, dropped red."""
+def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.0, window_size: tuple[int, int] = (700, 800),
+                  axes: bool = True):
+    """A pyvista view of the partial cloud in the tree frame: kept points green, dropped magenta
+    (:data:`~datr_tools.viz.common.COLOURS`), with axes in metres."""
     import pyvista as pv
 
-    from datr_tools.viz.common import new_plotter
+    from datr_tools.viz.common import add_scale_bar, new_plotter
 
     if plotter is None:
         plotter = new_plotter(window_size=window_size)
@@ -131,20 +189,19 @@ def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.
     for chosen, colour in ((~kept, DROPPED_COLOUR), (kept, KEPT_COLOUR)):
         if chosen.any():
             plotter.add_mesh(pv.PolyData(points[chosen]), color=tuple(int(c) for c in colour), point_size=point_size)
-    plotter.add_text(f"kept {int(kept.sum())} / dropped {int((~kept).sum())} points (tree frame, z up)", font_size=9,
-                     position="upper_left")
+    plotter.add_text(f"green: kept {int(kept.sum())} points\nmagenta: removed {int((~kept).sum())} points\n(metres, z up from the ground)",
+                     font_size=9, position="upper_left")
+    if axes:
+        add_scale_bar(plotter)
     plotter.view_xz()
     plotter.reset_camera()
     return plotter
 
 
 def _png(image: np.ndarray) -> bytes:
-    import cv2
+    from datr_tools.viz.controls import png_bytes
 
-    ok, data = cv2.imencode(".png", cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return data.tobytes()
+    return png_bytes(image)
 
 
 class MaskChecker:
@@ -199,47 +256,63 @@ class MaskChecker:
 
     def render_cloud(self) -> np.ndarray:
         """The kept/dropped cloud rendered off screen, RGB uint8 (height, width, 3)."""
-        from datr_tools.viz.common import render_and_close
+        from datr_tools.viz.common import offscreen_plotter, render_and_close
 
-        return render_and_close(cloud_plotter(self.masked, window_size=self.window_size))
+        return render_and_close(cloud_plotter(self.masked, plotter=offscreen_plotter(window_size=self.window_size)))
 
     def summary_html(self) -> str:
         """Pixel counts after each stage, the chosen thresholds and any message, as HTML."""
         counts = self.masked.pixel_counts
-        rows = "".join(f"<tr><td>{name}</td><td>{count}</td></tr>" for name, count in counts.items())
+        rows = "".join(f"<tr><td>{name}</td><td style='text-align:right'>{count}</td></tr>" for name, count in counts.items())
         distance = self.masked.stage("distance").info
-        message = f"<p style='color:#b00'>{html.escape(self.message)}</p>" if self.message else ""
-        return (f"{message}<p>tree depth {distance['tree_depth_m']:.2f} m, kept up to {distance.get('max_depth_m', float('nan')):.2f} m; "
-                f"{len(self.masked.points_camera_m)} cloud points</p>"
-                f"<table><tr><th>after</th><th>tree pixels</th></tr>{rows}</table>")
+        message = f"<p style='color:#b00'>not applied: {html.escape(self.message)}</p>" if self.message else ""
+        return (f"{message}<p>the tree stands {distance['tree_depth_m']:.2f} m from the camera; everything beyond "
+                f"{distance.get('max_depth_m', float('nan')):.2f} m is removed; {len(self.masked.points_camera_m)} points kept</p>"
+                f"<table><tr><th>after stage</th><th>tree pixels</th></tr>{rows}</table>")
 
-    def widget(self, options: dict = SLIDERS):
-        """Sliders for ``options`` (dotted name -> (min, max, step)), a stage selector, the overlay and the cloud."""
+    def refresh(self, option: str, change: dict) -> None:
+        """What a slider does: say "updating…", mask again, redraw the overlay, the 3D view and the summary."""
+        label = SLIDER_HELP.get(option, (option,))[0]
+        with self._status.updating(f"{label} = {change['new']:.3g}", busy=(self._overlay, self._view.box)):
+            self.handle_change(option, change)
+            if self.message:
+                self._status.show("not applied", self.message)
+            self._overlay.value = _png(self.overlay())
+            self._view.refresh()
+            self._summary.value = self.summary_html()
+
+    def widget(self, options: dict = SLIDERS, *, live: bool | None = None):
+        """Sliders for ``options`` (dotted name -> (min, max, step)) grouped by stage, a stage
+        selector, the overlay, the 3D view (live where views are live) and the summary."""
         import ipywidgets as widgets
 
-        overlay = widgets.Image(value=_png(self.overlay()), format="png", layout=widgets.Layout(width="45%"))
-        cloud = widgets.Image(value=_png(self.render_cloud()), format="png", layout=widgets.Layout(width="35%"))
-        summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="20%"))
-        stages = widgets.ToggleButtons(options=list(STAGES), value=self.stage, description="stage")
+        from datr_tools.viz.controls import Status, View3D, grouped_sliders, labelled_slider
+
+        self._status = Status()
+        self._overlay = widgets.Image(value=_png(self.overlay()), format="png", layout=widgets.Layout(width="100%"))
+        self._overlay.add_class("datr-overlay")
+        self._view = View3D(lambda plotter: cloud_plotter(self.masked, plotter=plotter, window_size=self.window_size),
+                            window_size=self.window_size, live=live, width="38%")
+        self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="22%"))
+        stages = widgets.ToggleButtons(options=list(STAGES), value=self.stage, description="show stage",
+                                       tooltips=[f"the mask after the {name} stage" for name in STAGES])
 
         def show_stage(change):
-            overlay.value = _png(self.select_stage(change))
+            self._overlay.value = _png(self.select_stage(change))
 
         stages.observe(show_stage, names="value")
         sliders = []
         for option, (low, high, step) in options.items():
             value = _config_value(self.config, option)
-            slider = widgets.FloatSlider(value=float(value) if value is not None else 0.0, min=low, max=high, step=step,
-                                         description=option, continuous_update=False, readout_format=".3g",
-                                         style={"description_width": "initial"}, layout=widgets.Layout(width="32%"))
-
-            def refresh(change, option=option):
-                self.handle_change(option, change)
-                overlay.value = _png(self.overlay())
-                cloud.value = _png(self.render_cloud())
-                summary.value = self.summary_html()
-
-            slider.observe(refresh, names="value")
-            sliders.append(slider)
-        rows = [widgets.HBox(sliders[i: i + 3]) for i in range(0, len(sliders), 3)]
-        return widgets.VBox([*rows, stages, widgets.HBox([overlay, cloud, summary])])
+            label, tooltip = SLIDER_HELP.get(option, (option, option))
+            sliders.append(labelled_slider(option, float(value) if value is not None else 0.0, low, high, step,
+                                           label=label, tooltip=f"{tooltip} [{option}]", on_change=self.refresh))
+        self.sliders = sliders
+        legend = widgets.HTML("<span style='color:rgb{}'>&#9632;</span> kept &nbsp; <span style='color:rgb{}'>&#9632;</span> "
+                              "removed by this stage &nbsp; dimmed: removed earlier".format(tuple(int(c) for c in KEPT_COLOUR),
+                                                                                             tuple(int(c) for c in DROPPED_COLOUR)))
+        overlay_box = widgets.VBox([self._overlay, legend], layout=widgets.Layout(width="40%"))
+        box = widgets.VBox([self._status.style, grouped_sliders(sliders, STAGE_TITLES), stages, self._status.widget,
+                            widgets.HBox([overlay_box, self._view.box, self._summary])])
+        box.add_class("datr-mask-checker")
+        return box

@@ -6,7 +6,9 @@ colour and labelled with its branch id, higher orders thin and grey, and the tru
 points, inliers in yellow) with the fitted circle. :class:`SkeletonChecker` keeps a cloud and an
 :class:`~datr_tools.traits.extract.ExtractionConfig`; :meth:`SkeletonChecker.update` re-runs the
 extraction with one threshold changed (a plain function a test calls without a screen) and
-:meth:`SkeletonChecker.widget` wires it to ipywidgets sliders over a rendered view.
+:meth:`SkeletonChecker.widget` wires it to labelled sliders grouped by stage (:data:`SLIDER_HELP`),
+an "updating…" status, the 3D view (live where views are live) and the traits with their quality
+notes (:func:`quality_notes`). Colours: :data:`datr_tools.viz.common.COLOURS`.
 """
 
 from __future__ import annotations
@@ -18,31 +20,64 @@ import numpy as np
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID
 from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
+from datr_tools.viz.common import COLOURS, branch_palette
 
 # The thresholds the checker offers: dotted ExtractionConfig field -> (minimum, maximum, step).
 SLIDERS = {
+    "preprocess.voxel_size_mm": (2.0, 15.0, 1.0),
     "skeleton.level_width_cm": (1.0, 5.0, 0.5),
     "skeleton.min_twig_length_cm": (0.5, 10.0, 0.5),
     "skeleton.max_gap_cm": (5.0, 60.0, 5.0),
     "skeleton.junction_margin_cm": (0.0, 10.0, 0.5),
-    "traits.min_branch_length_cm": (2.0, 30.0, 1.0),
     "trunk.slice_thickness_cm": (0.5, 5.0, 0.5),
-    "preprocess.voxel_size_mm": (2.0, 15.0, 1.0),
+    "traits.min_branch_length_cm": (2.0, 30.0, 1.0),
 }
-TRUNK_COLOUR = (220, 30, 30)
-HIGHER_ORDER_COLOUR = (120, 120, 120)
+# Each slider in plain words: dotted option -> (label, what moving it does), grouped by stage.
+SLIDER_HELP = {
+    "skeleton.level_width_cm": ("slice height along the tree (cm)",
+                                "The skeleton follows the tree in slices this thick, from the foot up. Thicker slices give a smoother, coarser skeleton."),
+    "skeleton.min_twig_length_cm": ("shortest twig kept (cm)",
+                                    "Side pieces of the skeleton shorter than this are pruned away as noise."),
+    "skeleton.max_gap_cm": ("largest hidden gap bridged (cm)",
+                            "Pieces of a branch hidden behind others are joined across gaps up to this long."),
+    "skeleton.junction_margin_cm": ("junction margin (cm)",
+                                    "How close to a fork a piece may start and still be part of that fork."),
+    "traits.min_branch_length_cm": ("shortest branch counted (cm)",
+                                    "Primary branches shorter than this are drawn as 'short' and not counted."),
+    "trunk.slice_thickness_cm": ("trunk slice thickness (cm)",
+                                 "The trunk is measured on a slice this thick around 30 cm above the ground."),
+    "preprocess.voxel_size_mm": ("point spacing after thinning (mm)",
+                                 "The cloud is thinned to one point per cube this big before the skeleton is built."),
+}
+STAGE_TITLES = {
+    "preprocess": "1 \u00b7 Preparing the points",
+    "skeleton": "2 \u00b7 The skeleton (the tree's centre lines)",
+    "trunk": "3 \u00b7 The trunk diameter",
+    "traits": "4 \u00b7 Counting branches",
+}
+TRUNK_COLOUR = COLOURS["trunk"]
+HIGHER_ORDER_COLOUR = COLOURS["higher_order"]
 
 
 def branch_colours(branch_ids) -> dict[int, tuple[int, int, int]]:
-    """A distinct RGB colour per branch id (tab20 cycle), the trunk red."""
-    import matplotlib
+    """A distinct RGB colour per branch id (:func:`~datr_tools.viz.common.branch_palette`), the trunk red."""
+    return branch_palette(branch_ids, trunk_id=TRUNK_BRANCH_ID)
 
-    cmap = matplotlib.colormaps["tab20"]
-    colours = {}
-    for k, branch in enumerate(sorted(int(b) for b in branch_ids if b != TRUNK_BRANCH_ID)):
-        colours[branch] = tuple(int(255 * c) for c in cmap(k % 20)[:3])
-    colours[TRUNK_BRANCH_ID] = TRUNK_COLOUR
-    return colours
+
+# What each quality flag means for the numbers, in plain words (shown beside the traits).
+FLAG_MEANINGS = {
+    "height_truncated": "The tree reaches the top of the photo: its height and branch count are at least these values.",
+    "trunk_interpolated": "A branch or swelling sits at 30 cm: the trunk diameter is read from the trunk above and below.",
+    "trunk_junction_near": "A branch joins the trunk near 30 cm: the trunk diameter may read high.",
+}
+
+
+def quality_notes(result: ExtractionResult) -> list[str]:
+    """The result's quality flags and warnings, in plain words (empty when all is well)."""
+    quality = result.traits.quality
+    notes = [FLAG_MEANINGS[name] for name in ("height_truncated", "trunk_interpolated", "trunk_junction_near") if getattr(quality, name)]
+    notes += [w for w in quality.warnings if not w.startswith("height_truncated") and not w.startswith("trunk interpolated")]
+    return notes
 
 
 def _polyline_mesh(polylines: list[np.ndarray]):
@@ -57,7 +92,7 @@ def _polyline_mesh(polylines: list[np.ndarray]):
 
 
 def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: float = 1.5, labels: bool = True,
-                     window_size: tuple[int, int] = (800, 900)):
+                     window_size: tuple[int, int] = (800, 900), axes: bool = True):
     """A pyvista plotter showing an extraction result (see the module docstring).
 
     Parameters
@@ -69,17 +104,19 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
     labels : bool
         Label primary branches with their branch id (counted ones in bold).
     window_size : (int, int)
+    axes : bool
+        Draw labelled axes in metres (the view's scale).
     """
     import pyvista as pv
 
-    from datr_tools.viz.common import new_plotter
+    from datr_tools.viz.common import add_scale_bar, new_plotter
 
     if plotter is None:
         plotter = new_plotter(window_size=window_size)
     else:
         plotter.clear()
     skeleton, trunk = result.skeleton, result.trunk
-    plotter.add_mesh(pv.PolyData(np.asarray(result.points_m)), color=(150, 150, 150), point_size=point_size,
+    plotter.add_mesh(pv.PolyData(np.asarray(result.points_m)), color=COLOURS["cloud"], point_size=point_size,
                      render_points_as_spheres=False, opacity=0.15)
     colours = branch_colours(np.unique(skeleton.branch_ids))
     pixels = plotter.window_size[0] / 800  # line widths follow the window so that thin views stay legible
@@ -99,11 +136,13 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
     if labels and tips:
         plotter.add_point_labels(np.array(tips), tip_text, font_size=11, point_size=1, shape_opacity=0.4, always_visible=True)
     slice_points = trunk.centre_m + trunk.slice_xy_m @ trunk.basis
-    for chosen, colour, size in ((~trunk.inliers, (60, 60, 255), 4), (trunk.inliers, (255, 210, 0), 5)):
+    for chosen, colour, size in ((~trunk.inliers, COLOURS["trunk_slice"], 4), (trunk.inliers, COLOURS["trunk_slice_inlier"], 5)):
         if chosen.any():
             plotter.add_mesh(pv.PolyData(slice_points[chosen]), color=colour, point_size=max(2.0, size * pixels))
-    plotter.add_mesh(_polyline_mesh([trunk.circle_points_m()]), color=(255, 120, 0), line_width=max(2.0, 4 * pixels))
+    plotter.add_mesh(_polyline_mesh([trunk.circle_points_m()]), color=COLOURS["trunk_circle"], line_width=max(2.0, 4 * pixels))
     plotter.add_text(summary_text(result), font_size=9, position="upper_left")
+    if axes:
+        add_scale_bar(plotter)
     plotter.view_xz()
     plotter.reset_camera()
     return plotter
@@ -162,47 +201,59 @@ class SkeletonChecker:
 
     def render(self) -> np.ndarray:
         """The current result rendered off screen, RGB uint8 (height, width, 3)."""
-        from datr_tools.viz.common import render_and_close
+        from datr_tools.viz.common import offscreen_plotter, render_and_close
 
-        return render_and_close(skeleton_plotter(self.result, window_size=self.window_size))
+        return render_and_close(skeleton_plotter(self.result, plotter=offscreen_plotter(window_size=self.window_size)))
 
     def png(self) -> bytes:
         """:meth:`render` as PNG bytes (what the image widget shows)."""
-        import cv2
+        from datr_tools.viz.controls import png_bytes
 
-        ok, data = cv2.imencode(".png", cv2.cvtColor(self.render(), cv2.COLOR_RGB2BGR))
-        if not ok:
-            raise RuntimeError("PNG encoding of the skeleton view failed")
-        return data.tobytes()
+        return png_bytes(self.render())
 
     def summary_html(self) -> str:
-        """The traits, the primary branches and any message as HTML."""
+        """The traits, the quality notes, the primary branches and any message as HTML."""
         traits = self.result.traits
         rows = "".join(f"<tr><td>{b.branch_id}</td><td>{b.height_cm:.0f}</td><td>{b.length_cm:.0f}</td>"
                        f"<td>{b.basal_diameter_mm:.0f}</td><td>{b.crotch_angle_deg:.0f}</td></tr>"
                        for b in traits.branches if b.counted)
-        message = f"<p style='color:#b00'>{html.escape(self.message)}</p>" if self.message else ""
-        return (f"{message}<p><b>{html.escape(summary_text(self.result)).replace(chr(10), '<br>')}</b></p>"
-                "<table><tr><th>branch</th><th>height cm</th><th>length cm</th><th>diameter mm</th><th>crotch deg</th></tr>"
+        message = f"<p style='color:#b00'>not applied: {html.escape(self.message)}</p>" if self.message else ""
+        notes = quality_notes(self.result)
+        quality = ("<p style='color:#a60'><b>check before use:</b></p><ul style='color:#a60'>"
+                   + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>") if notes else "<p style='color:#070'>no quality warnings</p>"
+        return (f"{message}<p><b>{html.escape(summary_text(self.result)).replace(chr(10), '<br>')}</b></p>{quality}"
+                "<table><tr><th>branch</th><th>height (cm)</th><th>length (cm)</th><th>diameter (mm)</th><th>crotch angle (deg)</th></tr>"
                 f"{rows}</table>")
 
-    def widget(self, options: dict = SLIDERS):
-        """Sliders for ``options`` (dotted name -> (min, max, step)) over the rendered view and the traits."""
+    def refresh(self, option: str, change: dict) -> None:
+        """What a slider does: say "updating…", extract again, redraw the view and the traits."""
+        label = SLIDER_HELP.get(option, (option,))[0]
+        with self._status.updating(f"{label} = {change['new']:.3g}", busy=(self._view.box, self._summary)):
+            self.handle_change(option, change)
+            if self.message:
+                self._status.show("not applied", self.message)
+            self._view.refresh()
+            self._summary.value = self.summary_html()
+
+    def widget(self, options: dict = SLIDERS, *, live: bool | None = None):
+        """Sliders for ``options`` (dotted name -> (min, max, step)) grouped by stage, an
+        "updating…" status, the 3D view (live where views are live) and the traits."""
         import ipywidgets as widgets
 
-        image = widgets.Image(value=self.png(), format="png", layout=widgets.Layout(width="60%"))
-        summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="40%"))
+        from datr_tools.viz.controls import Status, View3D, grouped_sliders, labelled_slider
+
+        self._status = Status()
+        self._view = View3D(lambda plotter: skeleton_plotter(self.result, plotter=plotter, window_size=self.window_size),
+                            window_size=self.window_size, live=live, width="58%")
+        self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="40%"))
         sliders = []
         for option, (low, high, step) in options.items():
             part, _, key = option.partition(".")
-            slider = widgets.FloatSlider(value=float(getattr(getattr(self.config, part), key)), min=low, max=high, step=step,
-                                         description=key, continuous_update=False, style={"description_width": "initial"})
-
-            def refresh(change, option=option):
-                self.handle_change(option, change)
-                image.value = self.png()
-                summary.value = self.summary_html()
-
-            slider.observe(refresh, names="value")
-            sliders.append(slider)
-        return widgets.VBox([widgets.HBox(sliders[:4]), widgets.HBox(sliders[4:]), widgets.HBox([image, summary])])
+            label, tooltip = SLIDER_HELP.get(option, (key, option))
+            sliders.append(labelled_slider(option, float(getattr(getattr(self.config, part), key)), low, high, step,
+                                           label=label, tooltip=f"{tooltip} [{option}]", on_change=self.refresh))
+        self.sliders = sliders
+        box = widgets.VBox([self._status.style, grouped_sliders(sliders, STAGE_TITLES), self._status.widget,
+                            widgets.HBox([self._view.box, self._summary])])
+        box.add_class("datr-skeleton-checker")
+        return box

@@ -11,11 +11,13 @@ from pathlib import Path
 import numpy as np
 
 from datr_tools.synth.scene import LABELS
+from datr_tools.viz.common import COLOURS, DEPTH_CMAP
 
-# One colour per label value (RGB uint8), in LABELS order.
+# One colour per label value (RGB uint8), in LABELS order; the measured tree in the trunk's red
+# of the colour convention (datr_tools.viz.common.COLOURS).
 LABEL_COLOURS = {
     "sky": (135, 190, 235),
-    "target_tree": (220, 40, 40),
+    "target_tree": COLOURS["trunk"],
     "neighbour_tree": (60, 160, 60),
     "ground": (150, 110, 60),
     "post": (250, 200, 30),
@@ -32,7 +34,7 @@ def label_image(labels: np.ndarray) -> np.ndarray:
     return palette[np.asarray(labels, dtype=np.uint8)]
 
 
-def depth_image(depth_m: np.ndarray, *, max_depth_m: float = 8.0, colormap: str = "turbo") -> np.ndarray:
+def depth_image(depth_m: np.ndarray, *, max_depth_m: float = 8.0, colormap: str = DEPTH_CMAP) -> np.ndarray:
     """Metric depth (H, W) -> RGB (H, W, 3) uint8; near blue to far red, invalid (0) black."""
     import matplotlib
 
@@ -57,7 +59,7 @@ def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, ma
     axes[0].imshow(rgb)
     axes[0].set_title("RGB")
     shown = np.where(depth_m > 0, depth_m, np.nan)
-    image = axes[1].imshow(shown, cmap="turbo", vmin=0, vmax=max_depth_m)
+    image = axes[1].imshow(shown, cmap=DEPTH_CMAP, vmin=0, vmax=max_depth_m)
     axes[1].set_title("ZED depth (black: invalid)")
     axes[1].set_facecolor("black")
     figure.colorbar(image, ax=axes[1], shrink=0.6, label="depth (m)")
@@ -73,21 +75,27 @@ def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, ma
 
 
 def tree_plotter(tree, *, show_mesh: bool = True, window_size=(700, 900)):
-    """A pyvista plotter with the tree mesh and its skeleton coloured by branch order."""
+    """A pyvista plotter with the tree mesh and its skeleton in the colour convention of every
+    view (:data:`~datr_tools.viz.common.COLOURS`): trunk red, each primary branch its own colour,
+    higher orders grey; axes in metres."""
     import pyvista as pv
 
-    from datr_tools.viz.common import new_plotter
+    from datr_tools.viz.common import COLOURS, add_scale_bar, branch_palette, new_plotter
 
     plotter = new_plotter(window_size=window_size)
     skeleton = tree.skeleton
-    edges = skeleton.edges()
-    lines = np.column_stack([np.full(len(edges), 2), edges]).ravel()
-    graph = pv.PolyData(skeleton.positions_m, lines=lines)
-    graph["order"] = skeleton.orders
-    plotter.add_mesh(graph, scalars="order", cmap=["black", "orangered", "dodgerblue"], line_width=3,
-                     show_scalar_bar=False, render_lines_as_tubes=False)
+    palette = branch_palette(np.unique(skeleton.branch_ids))
+    for branch in np.unique(skeleton.branch_ids):
+        line = skeleton.branch_polyline(int(branch))
+        if len(line) < 2:
+            continue
+        order = skeleton.branch_order(int(branch))
+        colour = palette[int(branch)] if order <= 1 else COLOURS["higher_order"]
+        width = 5 if order == 0 else 3 if order == 1 else 2
+        plotter.add_mesh(pv.lines_from_points(line), color=colour, line_width=width)
     if show_mesh:
         plotter.add_mesh(pv.wrap(tree.mesh), color="tan", opacity=0.35)
+    add_scale_bar(plotter)
     height = float(tree.traits.tree_height_m)
     plotter.camera_position = [(0.0, -1.9 * height, 0.5 * height), (0.0, 0.0, 0.5 * height), (0.0, 0.0, 1.0)]
     return plotter
@@ -110,6 +118,7 @@ def scene_plotter(scene, camera=None, *, window_size=(1000, 700), max_faces: int
         cells = np.column_stack([np.full(len(faces), 3), faces]).ravel()
         mesh = pv.PolyData(scene.vertices, faces=cells)
         plotter.add_mesh(mesh, color=np.array(LABEL_COLOURS[name]) / 255, label=name)
+    plotter.add_legend(bcolor="white", size=(0.18, 0.22), face="rectangle")
     if camera is not None:
         origin = camera.pose[:3, 3]
         plotter.add_mesh(pv.Sphere(radius=0.08, center=origin), color="black")

@@ -71,12 +71,16 @@ def test_handlers_re_mask_without_a_display(checker):
 def test_every_slider_is_a_real_threshold(checker):
     import ipywidgets as widgets
 
-    box = checker.widget()
-    sliders = [w for row in box.children[:-2] for w in row.children]
+    from datr_tools.viz.mask_checker import SLIDER_HELP
+
+    box = checker.widget(live=False)
+    sliders = checker.sliders
     assert len(sliders) == len(SLIDERS) and all(isinstance(s, widgets.FloatSlider) for s in sliders)
-    margin = next(s for s in sliders if s.description == "cleanup.max_gap_m")
+    assert set(SLIDER_HELP) == set(SLIDERS)  # every slider has a human label and a tooltip
+    margin = next(s for s in sliders if s.option == "cleanup.max_gap_m")
+    assert margin.description == SLIDER_HELP["cleanup.max_gap_m"][0] and "cleanup.max_gap_m" in margin.tooltip
     margin.value = 0.1  # fires the handler as a user would
     assert checker.config.cleanup.max_gap_m == 0.1
-    stages = box.children[-2]
+    stages = next(w for w in box.children if isinstance(w, widgets.ToggleButtons))
     stages.value = "sky"
     assert checker.stage == "sky"

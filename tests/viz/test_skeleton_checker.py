@@ -46,10 +46,39 @@ def test_handlers_re_run_the_extraction_without_a_display(checker):
 def test_widget_has_a_slider_per_threshold(checker):
     import ipywidgets as widgets
 
-    box = checker.widget()
-    sliders = [w for row in box.children[:2] for w in row.children]
+    from datr_tools.viz.skeleton_checker import SLIDER_HELP
+
+    checker.widget(live=False)
+    sliders = checker.sliders
     assert len(sliders) == len(SLIDERS) and all(isinstance(s, widgets.FloatSlider) for s in sliders)
-    level = next(s for s in sliders if s.description == "min_branch_length_cm")
+    assert set(SLIDER_HELP) == set(SLIDERS)
+    level = next(s for s in sliders if s.option == "traits.min_branch_length_cm")
+    assert level.description == SLIDER_HELP["traits.min_branch_length_cm"][0]
     level.value = 20.0  # fires the handler as a user would
     assert checker.config.traits.min_branch_length_cm == 20.0
     checker.update("traits.min_branch_length_cm", 10.0)
+
+
+def test_a_slider_says_updating_then_redraws_the_view(checker):
+    from datr_tools.viz.controls import READY, UPDATING
+
+    checker.widget(live=False)
+    shown = []
+    checker._status.widget.observe(lambda change: shown.append(checker._status.state), names="value")
+    before = checker._view.widget.value
+    level = next(s for s in checker.sliders if s.option == "skeleton.level_width_cm")
+    level.value = 4.0
+    assert shown == [UPDATING, READY]
+    assert checker._view.widget.value != before  # the rendered skeleton changed
+    assert checker.config.skeleton.level_width_cm == 4.0
+    checker.update("skeleton.level_width_cm", 2.0)
+
+
+def test_quality_notes_are_plain_words(checker):
+    from datr_tools.viz.skeleton_checker import quality_notes
+
+    notes = quality_notes(checker.result)
+    html = checker.summary_html()
+    assert ("no quality warnings" in html) == (not notes)
+    for note in notes:
+        assert note.split(":")[0][:20] in html
