@@ -485,7 +485,7 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
     -------
     list of TreeOutcome
     """
-    from tqdm import tqdm
+    from tqdm.auto import tqdm  # a progress bar widget in Jupyter, text in a terminal
 
     from datr_tools.export import write_trait_tables
     from datr_tools.io.atomic import write_json_atomic

@@ -8,12 +8,46 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_notebooks_are_stored_without_outputs():
-    notebooks = sorted((REPO / "notebooks").glob("*.ipynb"))
-    for path in notebooks:
-        cells = json.loads(path.read_text())["cells"]
-        dirty = [i for i, cell in enumerate(cells) if cell.get("outputs") or cell.get("execution_count")]
-        assert not dirty, f"{path.name}: cells {dirty} hold outputs; strip them before committing"
+def _git(*args, cwd=REPO, **kwargs) -> str:
+    return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True, **kwargs).stdout
+
+
+def _dirty_cells(notebook: dict) -> list[int]:
+    return [i for i, cell in enumerate(notebook["cells"]) if cell.get("outputs") or cell.get("execution_count")]
+
+
+def test_committed_notebooks_are_stored_without_outputs():
+    """What git holds (HEAD), not the working copy: a participant's run notebooks may have outputs."""
+    paths = [p for p in _git("ls-tree", "-r", "--name-only", "HEAD", "notebooks/").split() if p.endswith(".ipynb")]
+    assert len(paths) >= 5, paths
+    for path in paths:
+        dirty = _dirty_cells(json.loads(_git("show", f"HEAD:{path}")))
+        assert not dirty, f"{path}: cells {dirty} were committed with outputs; run `make setup` (nbstripout filter) and commit again"
+
+
+def test_notebook_outputs_are_stripped_at_commit_time(tmp_path):
+    """The set-up's nbstripout filter strips a notebook with outputs when it is committed, and
+    leaves the working copy (the participant's outputs) alone."""
+    assert "*.ipynb filter=nbstripout" in (REPO / ".gitattributes").read_text()
+    clean = subprocess.run(["git", "config", "--get", "filter.nbstripout.clean"], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    assert clean, "git's nbstripout filter is not configured: run `make setup` (scripts/setup.sh)"
+    _git("init", "-q", str(tmp_path))
+    for key, value in (("filter.nbstripout.clean", clean), ("filter.nbstripout.smudge", "cat"), ("filter.nbstripout.required", "true"),
+                       ("user.name", "test"), ("user.email", "test@example.invalid")):
+        _git("config", key, value, cwd=tmp_path)
+    (tmp_path / ".gitattributes").write_text((REPO / ".gitattributes").read_text())
+    source = json.loads((REPO / "notebooks" / "03_scale_retrieval.ipynb").read_text())
+    code = next(cell for cell in source["cells"] if cell["cell_type"] == "code")
+    code["execution_count"] = 3
+    code["outputs"] = [{"output_type": "stream", "name": "stdout", "text": ["a participant's output\n"]}]
+    (tmp_path / "nb.ipynb").write_text(json.dumps(source))
+    _git("add", "nb.ipynb", ".gitattributes", cwd=tmp_path)
+    _git("commit", "-q", "-m", "run notebook", cwd=tmp_path)
+    committed = json.loads(_git("show", "HEAD:nb.ipynb", cwd=tmp_path))
+    assert not _dirty_cells(committed)
+    assert [c["source"] for c in committed["cells"]] == [c["source"] for c in source["cells"]]
+    assert _dirty_cells(json.loads((tmp_path / "nb.ipynb").read_text())) == [source["cells"].index(code)]
+    assert _git("status", "--porcelain", cwd=tmp_path).strip() == ""  # outputs alone are no change to commit
 
 
 def test_command_line_lists_every_stage():

@@ -19,7 +19,10 @@ checkers' pictures).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -167,10 +170,23 @@ def show_plotter(plotter: pv.Plotter):
     Python can save. A plotter made for pictures (off screen) always gives a picture.
     """
     if getattr(plotter, "notebook", False) and live_views():
-        return plotter.show(jupyter_backend="trame", return_viewer=True)
+        _skip_vtk_wasm_download()
+        with contextlib.redirect_stdout(io.StringIO()):  # trame-vtklocal announces the folder
+            return plotter.show(jupyter_backend="trame", return_viewer=True)
     from PIL import Image
 
     return Image.fromarray(render_and_close(plotter))
+
+
+def _skip_vtk_wasm_download() -> None:
+    """Point trame-vtklocal (installed with pyvista's trame backend, unused by these views) at an
+    empty WebAssembly folder, so that the first live view does not try to download VTK.wasm
+    (tens of MB; an offline machine logs a failed download into the notebook). A user's own
+    ``VTK_WASM_DIR_OVERRIDE`` is kept."""
+    if "VTK_WASM_DIR_OVERRIDE" not in os.environ:
+        folder = Path(tempfile.gettempdir()) / "datr-tools-no-vtk-wasm"
+        folder.mkdir(exist_ok=True)
+        os.environ["VTK_WASM_DIR_OVERRIDE"] = str(folder)
 
 
 def add_scale_bar(plotter: pv.Plotter, *, label: str = "m") -> None:

@@ -73,7 +73,7 @@ def labelled_slider(option: str, value: float, low: float, high: float, step: fl
     import ipywidgets as widgets
 
     slider = widgets.FloatSlider(value=float(value), min=low, max=high, step=step, description=label, tooltip=tooltip,
-                                 continuous_update=False, readout_format=".3g", style={"description_width": "17em"},
+                                 continuous_update=False, readout_format=".3g", style={"description_width": "19em"},
                                  layout=widgets.Layout(width="98%"))
     slider.option = option
     slider.add_class("datr-slider")

@@ -50,17 +50,17 @@ SLIDERS = {
 # Each slider in plain words: dotted option -> (label, what moving it does). Shown as the
 # slider's label and its tooltip; grouped under the stage it belongs to (STAGE_TITLES).
 SLIDER_HELP = {
-    "distance.max_depth_m": ("farthest distance kept (m, 0 = automatic)",
+    "distance.max_depth_m": ("farthest kept (m; 0 = automatic)",
                              "Everything farther from the camera than this is removed. 0 lets the tool find the tree's distance and add the margin below."),
-    "distance.tree_depth_margin_m": ("depth of the tree behind its trunk (m)",
+    "distance.tree_depth_margin_m": ("tree depth behind its trunk (m)",
                                      "How far behind the tree's main distance its branches may still reach. Smaller removes more of the row behind."),
     "distance.min_depth_m": ("nearest distance kept (m)",
                              "Everything nearer than this is removed (false depth right in front of the lens)."),
     "sky.max_sky_probability": ("how sure before removing sky (0-1)",
                                 "A pixel is removed as sky when its sky probability is above this. Lower removes more."),
-    "sky.colour_tolerance_sigma": ("how sky-like a colour may be (no depth)",
+    "sky.colour_tolerance_sigma": ("sky colour tolerance, no depth",
                                    "For pixels without depth: how close to the sky's colours counts as sky. Larger removes more."),
-    "sky.colour_tolerance_with_depth_sigma": ("how sky-like a colour may be (with depth)",
+    "sky.colour_tolerance_with_depth_sigma": ("sky colour tolerance, with depth",
                                               "The same for pixels with depth; kept tight because sunlit bark looks sky-coloured."),
     "sky.seed_min_lightness": ("lightness of sure sky (0-100)",
                                "Only pixels at least this light seed the sky's colours."),
@@ -72,7 +72,7 @@ SLIDER_HELP = {
                                  "How far a point may lie from the ground plane and still be ground while fitting it."),
     "ground.max_tilt_deg": ("largest ground slope (degrees)",
                             "A plane tilted more than this from level is not taken as the ground."),
-    "neighbours.max_depth_step_m": ("depth jump that separates two trees (m)",
+    "neighbours.max_depth_step_m": ("depth jump between trees (m)",
                                     "Touching patches belong together only where their depths differ by less than this."),
     "neighbours.max_occlusion_gap_m": ("gap a branch in front may bridge (m)",
                                        "Patches stay linked across a gap this wide when the gap is in front of them."),
@@ -190,7 +190,7 @@ def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.
         if chosen.any():
             plotter.add_mesh(pv.PolyData(points[chosen]), color=tuple(int(c) for c in colour), point_size=point_size)
     plotter.add_text(f"green: kept {int(kept.sum())} points\nmagenta: removed {int((~kept).sum())} points\n(metres, z up from the ground)",
-                     font_size=9, position="upper_left")
+                     font_size=9, position="lower_left")
     if axes:
         add_scale_bar(plotter)
     plotter.view_xz()
@@ -316,3 +316,91 @@ class MaskChecker:
                             widgets.HBox([overlay_box, self._view.box, self._summary])])
         box.add_class("datr-mask-checker")
         return box
+
+
+def _depth_panel(figure, axis, depth_m: np.ndarray, *, max_depth_m: float = 8.0, title: str = "depth from the stereo camera"):
+    from datr_tools.viz.common import DEPTH_CMAP
+
+    shown = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, np.nan)
+    image = axis.imshow(shown, cmap=DEPTH_CMAP, vmin=0, vmax=max_depth_m)
+    axis.set_facecolor("black")
+    axis.set_title(f"{title}\n(black: no depth)", fontsize=9)
+    figure.colorbar(image, ax=axis, shrink=0.7, label="distance from the camera (m)")
+
+
+def _pixel_axes(axis) -> None:
+    axis.set_xlabel("image column (pixels)", fontsize=8)
+    axis.set_ylabel("image row (pixels)", fontsize=8)
+    axis.tick_params(labelsize=7)
+
+
+def capture_figure(capture: Capture, *, truth: np.ndarray | None = None, max_depth_m: float = 8.0):
+    """A frame as the camera gives it: the photo, the depth (colour bar in metres) and, when
+    given, the ground-truth tree (synthetic frames only)."""
+    import matplotlib.pyplot as plt
+
+    panels = 3 if truth is not None else 2
+    figure, axes = plt.subplots(1, panels, figsize=(4.3 * panels, 6), constrained_layout=True)
+    axes[0].imshow(capture.rgb)
+    axes[0].set_title("photo (RGB)", fontsize=9)
+    _depth_panel(figure, axes[1], capture.depth_m, max_depth_m=max_depth_m)
+    if truth is not None:
+        axes[2].imshow(np.where(truth[..., None], np.array(COLOURS["trunk"]) / 255, 0.15 * capture.rgb / 255))
+        axes[2].set_title("ground truth: the tree to keep (red)", fontsize=9)
+    for axis in axes:
+        _pixel_axes(axis)
+    return figure
+
+
+def stages_figure(masked: MaskedCapture, *, width_px: int = 240):
+    """:func:`stage_overlays` with a legend: what each stage kept (green) and removed (magenta)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    figure = plt.figure(figsize=(15, 5.4))
+    axis = figure.add_axes((0, 0.08, 1, 0.9))
+    axis.imshow(stage_overlays(masked, width_px=width_px))
+    axis.axis("off")
+    figure.legend(handles=[Patch(color=KEPT_COLOUR / 255, label="kept after this stage"),
+                           Patch(color=DROPPED_COLOUR / 255, label="removed by this stage"),
+                           Patch(color=(0.25, 0.25, 0.25), label="removed earlier")], loc="lower center", ncol=3, frameon=False)
+    return figure
+
+
+def inputs_figure(masked: MaskedCapture):
+    """The two pictures reconstruction gets: the masked photo and the colourised depth (``jet``
+    between the tree's nearest and farthest 1 %, as in DATR's release), with its colour bar in metres."""
+    import matplotlib.pyplot as plt
+    from matplotlib import cm, colors
+
+    figure, axes = plt.subplots(1, 2, figsize=(9, 6), constrained_layout=True)
+    axes[0].imshow(masked.masked_rgb_white)
+    axes[0].set_title("masked photo", fontsize=9)
+    axes[1].imshow(masked.depth_colour_rgba)
+    near, far = masked.depth_colour_range_m
+    axes[1].set_title("colourised depth (near blue, far red)", fontsize=9)
+    figure.colorbar(cm.ScalarMappable(norm=colors.Normalize(near, far), cmap="jet"), ax=axes[1], shrink=0.7,
+                    label="distance from the camera (m)")
+    for axis in axes:
+        _pixel_axes(axis)
+    return figure
+
+
+def release_figure(capture: Capture, masked: MaskedCapture):
+    """DATR's released frame: its masked photo, which pixels have a cloud point, our colourised depth."""
+    import matplotlib.pyplot as plt
+    from matplotlib import cm, colors
+
+    figure, axes = plt.subplots(1, 3, figsize=(13, 7), constrained_layout=True)
+    axes[0].imshow(capture.rgb)
+    axes[0].set_title("released photo (masked by DATR)", fontsize=9)
+    axes[1].imshow(np.isfinite(capture.depth_m) & (np.nan_to_num(capture.depth_m) > 0), cmap="gray")
+    axes[1].set_title("pixels with a cloud point (white)", fontsize=9)
+    axes[2].imshow(masked.depth_colour_rgba)
+    near, far = masked.depth_colour_range_m
+    axes[2].set_title("our colourised depth", fontsize=9)
+    figure.colorbar(cm.ScalarMappable(norm=colors.Normalize(near, far), cmap="jet"), ax=axes[2], shrink=0.6,
+                    label="distance from the camera (m)")
+    for axis in axes:
+        _pixel_axes(axis)
+    return figure

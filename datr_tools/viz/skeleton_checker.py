@@ -140,7 +140,7 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
         if chosen.any():
             plotter.add_mesh(pv.PolyData(slice_points[chosen]), color=colour, point_size=max(2.0, size * pixels))
     plotter.add_mesh(_polyline_mesh([trunk.circle_points_m()]), color=COLOURS["trunk_circle"], line_width=max(2.0, 4 * pixels))
-    plotter.add_text(summary_text(result), font_size=9, position="upper_left")
+    plotter.add_text(summary_text(result), font_size=9, position="lower_left")
     if axes:
         add_scale_bar(plotter)
     plotter.view_xz()

@@ -68,8 +68,9 @@ def input_panels(model_inputs, *, title: str | None = None):
     fx, fy, cx, cy = model_inputs.intrinsics
     anchors = model_inputs.anchors
     if len(anchors):
-        axes[2].scatter(fx * anchors[:, 0] / anchors[:, 2] + cx, fy * anchors[:, 1] / anchors[:, 2] + cy, s=0.2,
-                        c=anchors[:, 2], cmap="jet_r", linewidths=0)
+        dots = axes[2].scatter(fx * anchors[:, 0] / anchors[:, 2] + cx, fy * anchors[:, 1] / anchors[:, 2] + cy, s=0.2,
+                               c=anchors[:, 2], cmap="jet_r", linewidths=0)
+        fig.colorbar(dots, ax=axes[2], shrink=0.7, label="depth / the tree's median depth")
     axes[2].set_xlim(0, model_inputs.rgb.shape[1])
     axes[2].set_ylim(model_inputs.rgb.shape[0], 0)
     axes[2].set_aspect("equal")
