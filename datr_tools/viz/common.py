@@ -165,14 +165,16 @@ def render_and_close(plotter: pv.Plotter) -> np.ndarray:
 def show_plotter(plotter: pv.Plotter):
     """The plotter's view for a notebook cell: a live trame widget where views are live, else a picture.
 
-    The live widget comes from pyvista's trame backend (rendered in the kernel, streamed to the
-    browser; drag to turn). The picture is a PIL image, which Jupyter shows inline and plain
+    The live widget comes from pyvista's trame backend in its ``server`` mode (rendered in the
+    kernel, streamed to the browser as pictures; drag to turn, scroll to zoom). The picture is a PIL image, which Jupyter shows inline and plain
     Python can save. A plotter made for pictures (off screen) always gives a picture.
     """
     if getattr(plotter, "notebook", False) and live_views():
         _skip_vtk_wasm_download()
         with contextlib.redirect_stdout(io.StringIO()):  # trame-vtklocal announces the folder
-            return plotter.show(jupyter_backend="trame", return_viewer=True)
+            # "server": rendered in the kernel, pictures streamed to the browser (no geometry is
+            # shipped: big clouds stay light, and no WebGL is needed in the browser)
+            return plotter.show(jupyter_backend="server", return_viewer=True)
     from PIL import Image
 
     return Image.fromarray(render_and_close(plotter))

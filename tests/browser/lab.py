@@ -31,7 +31,7 @@ CHROMEDRIVER = os.environ.get("DATR_CHROMEDRIVER", "/usr/bin/chromedriver")
 # JupyterLab user settings for the test (JUPYTERLAB_SETTINGS_DIR): render every cell (no
 # windowing, so that every output stays in the page), no news or update pop-ups, no autosave.
 LAB_SETTINGS = {
-    "@jupyterlab/notebook-extension/tracker.jupyterlab-settings": {"windowingMode": "none"},
+    "@jupyterlab/notebook-extension/tracker.jupyterlab-settings": {"windowingMode": "none", "recordTiming": True},
     "@jupyterlab/apputils-extension/notification.jupyterlab-settings": {"fetchNews": "false", "checkForUpdates": False},
     "@jupyterlab/docmanager-extension/plugin.jupyterlab-settings": {"autosave": False},
 }
@@ -135,7 +135,7 @@ def start_lab(folder: Path, notebooks: list[Path], *, timeout_s: float = 120) ->
     raise RuntimeError(f"JupyterLab did not answer within {timeout_s:.0f} s:\n{lab.log()[-3000:]}")
 
 
-def start_browser(width: int = 1400, height: int = 1000):
+def start_browser(width: int = 1400, height: int = 1600):
     from selenium import webdriver
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
@@ -159,8 +159,11 @@ if (!panel || !panel.content || !panel.sessionContext) { return null; }
 const cells = panel.content.widgets.map((cell, index) => {
   const model = cell.model;
   if (model.type !== 'code') { return {index, type: model.type}; }
+  const timing = model.getMetadata('execution') || {};
+  const began = Date.parse(timing['iopub.execute_input'] || ''), ended = Date.parse(timing['shell.execute_reply'] || '');
   return {index, type: 'code', count: model.executionCount, prompt: cell.promptNode ? cell.promptNode.textContent : '',
-          outputs: model.outputs.toJSON(), source: model.sharedModel.getSource().slice(0, 200)};
+          outputs: model.outputs.toJSON(), source: model.sharedModel.getSource().slice(0, 200),
+          seconds: Number.isFinite(began) && Number.isFinite(ended) ? (ended - began) / 1000 : null};
 });
 return {status: panel.sessionContext.kernelDisplayStatus, path: panel.context.path, cells};
 """
@@ -207,6 +210,10 @@ class NotebookPage:
                     if any(word in text for word in ("Error", "Traceback", "Warning", "warn")):
                         found.append(f"cell {cell['index']} (stderr): {text[:400]}")
         return found
+
+    def cell_seconds(self) -> dict[int, float]:
+        """Seconds each code cell took (JupyterLab's recorded timing), by cell index."""
+        return {c["index"]: round(c["seconds"], 1) for c in self.state()["cells"] if c.get("seconds") is not None}
 
     def close(self) -> None:
         self.driver.execute_script("window.jupyterapp.commands.execute('application:close-all');")

@@ -73,8 +73,26 @@ def _centre(driver, element) -> None:
 
 
 def _has_picture(png: bytes) -> bool:
+    """Something is drawn inside the element (its centre is not one flat colour)."""
     pixels = _pixels(png)
-    return float(pixels.std()) > 8.0
+    h, w = pixels.shape[:2]
+    centre = pixels[h // 8: h - h // 8, w // 8: w - w // 8]
+    background = np.median(centre.reshape(-1, 3), axis=0)
+    return float((np.abs(centre - background).max(axis=-1) > 40).mean()) > 0.005
+
+
+def _settled(element, label: str, timeout_s: float = 60) -> bytes:
+    """The element's picture once it shows something and two shots a second apart agree."""
+    previous = None
+
+    def steady():
+        nonlocal previous
+        png = element.screenshot_as_png
+        same = previous is not None and changed_fraction(previous, png) == 0.0
+        previous = png
+        return png if same and _has_picture(png) else None
+
+    return NotebookPage.wait(steady, timeout_s, f"{label} to show a steady picture")
 
 
 def assert_live(driver, view, label: str) -> bytes:
@@ -82,9 +100,7 @@ def assert_live(driver, view, label: str) -> bytes:
     from selenium.webdriver.common.action_chains import ActionChains
 
     _centre(driver, view)
-    NotebookPage.wait(lambda: _has_picture(view.screenshot_as_png), 60, f"{label} to show a picture")
-    time.sleep(1.0)  # let the first frame settle
-    before = view.screenshot_as_png
+    before = _settled(view, label)
     width = view.size["width"]
     ActionChains(driver).move_to_element(view).click_and_hold().move_by_offset(width // 6, 10).move_by_offset(width // 6, 10) \
         .release().perform()
@@ -103,8 +119,7 @@ def assert_slider_updates(driver, checker, css_class: str) -> None:
     picture = checker.find_element(By.CSS_SELECTOR, picture_css)
     status = checker.find_element(By.CSS_SELECTOR, ".datr-status")
     _centre(driver, picture)
-    time.sleep(1.0)
-    before = picture.screenshot_as_png
+    before = _settled(picture, f"{css_class}'s picture")
     _centre(driver, slider)
     handle = slider.find_element(By.CSS_SELECTOR, ".noUi-handle")
     handle.click()
@@ -176,12 +191,14 @@ def test_notebook_runs_live_in_jupyterlab(notebook, lab, browser):
     from selenium.webdriver.common.by import By
 
     page = NotebookPage(browser, lab, notebook.name)
+    load_before = os.getloadavg()[0]  # other jobs on the machine slow the notebooks down: recorded with the times
     opened = time.monotonic()
     page.open()
     open_s = time.monotonic() - opened
     try:
         run_s = page.run_all(NOTEBOOK_TIMEOUT_S)
-        RUN_TIMES[notebook.name] = {"open_s": round(open_s, 1), "run_all_s": round(run_s, 1)}
+        RUN_TIMES[notebook.name] = {"open_s": round(open_s, 1), "run_all_s": round(run_s, 1), "cells_s": page.cell_seconds(),
+                                    "load_avg_1min_before_after": [round(load_before, 2), round(os.getloadavg()[0], 2)]}
         problems = page.problems()
         assert not problems, "\n".join(problems)
         save = os.environ.get("DATR_SAVE_SCREENSHOTS", "") not in ("", "0")
