@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from datr_tools.config import Config, leaf_fields
@@ -18,7 +18,7 @@ from datr_tools.io.camera import Camera
 from datr_tools.io.clouds import read_cloud
 from datr_tools.io.frames import read_depth, read_rgb, read_zed_cloud
 
-SETTINGS = settings(max_examples=int(os.environ.get("DATR_HYPOTHESIS_EXAMPLES", "40")), deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=int(os.environ.get("DATR_HYPOTHESIS_EXAMPLES", "40")), deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 
 def _only_input_errors(function, *args, **kwargs):
@@ -133,7 +133,10 @@ def test_a_valid_configuration_round_trips_through_json(kind, data):
         for part in name.split("."):
             value = getattr(value, part)
         changes[name] = _nearby(value, factor)
-    config = defaults.with_values(changes)
+    try:
+        config = defaults.with_values(changes)
+    except DatrInputError:  # a check across fields (e.g. a range that must end below another value) refused them
+        assume(False)
     text = json.dumps(config.to_dict())
     again = kind.from_dict(json.loads(text))
     assert again == config and isinstance(again, Config)
