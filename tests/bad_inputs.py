@@ -435,6 +435,12 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         for command in ("run", "reconstruct"):
             argv = [command, str(folder / "datr" / f"cloud-{name}"), "--method", "zed-single", "--out", out]
             add(f"{command}-datr-{name}", argv + (["--no-progress"] if command == "run" else []), f"cloud-{name}")
+    # the field sample's millimetre cloud (no unit in its header) declared as metres on the command line
+    field_rgb, field_cloud = str(FIELD / "color" / "frame_00001.png"), str(FIELD / "point" / "frame_00001.ply")
+    add("mask-field-cloud-unit-m", ["mask", "--rgb", field_rgb, "--cloud", field_cloud, "--cloud-unit", "m", "--out", out], field_cloud)
+    add("traits-field-units-m", ["traits", field_cloud, "--units", "m", "--out", f"{out}.csv"], field_cloud)
+    add("scale-field-reference-units-m", ["scale", metric, "--reference", field_cloud, "--reference-units", "m", "--out", f"{out}.ply"],
+        "--reference-units mm")
     # option values out of range
     for value in ("-1", "nan", "inf", "0"):
         add(f"mask-max-depth-{value}", ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera, "--max-depth-m", value, "--out", out],

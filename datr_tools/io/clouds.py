@@ -446,7 +446,9 @@ def check_plausible_span(points_m: np.ndarray, bounds: tuple[float, float], *, u
     if low <= span <= high:
         return
     raw_span = span / METRES_PER_UNIT[unit]
-    fits = [u for u, f in METRES_PER_UNIT.items() if u != unit and low <= raw_span * f <= high]
+    # the units that would make the span plausible, the one nearest a typical tree's 3 m first
+    fits = sorted((u for u, f in METRES_PER_UNIT.items() if u != unit and low <= raw_span * f <= high),
+                  key=lambda u: abs(np.log(raw_span * METRES_PER_UNIT[u] / 3.0)))
     likely = f"the file is likely in {fits[0]}: declare that unit (--units {fits[0]})" if fits else "check the unit and the file"
     raise DatrInputError(f"the cloud spans {span:.3g} m read as {unit} ({units_source}), implausible "
                          f"({low:g}-{high:g} m expected); {likely}", path)
