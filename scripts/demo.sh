@@ -38,5 +38,5 @@ echo "[demo] traits:             $OUT/traits.xlsx  (sheets trees, branches, vari
 #    DATR frame, the bundled synthetic trees and the one made above; a spreadsheet with a status column,
 #    and per tree the reconstruction, QSM twin and a one-page figure (summary.png).
 "$PYTHON" -m datr_tools run sample_data/field_tree sample_data/synth/r2s_4_0000 sample_data/synth/r2s_4_0001 \
-    sample_data/synth/r2s_4_0002 "$TREE" --out "$OUT/run" --no-progress
+    sample_data/synth/r2s_4_0002 "$TREE" --out "$OUT/run"
 echo "[demo] pipeline:           $OUT/run/traits.xlsx (+ traits.csv); per tree $OUT/run/<tree_id>/ (reconstruction.ply, qsm/, summary.png)"

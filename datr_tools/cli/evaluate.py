@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from datr_tools.cli.options import DefaultsHelpFormatter
+
 DEFAULT_FRAMES = 21  # the capture view + 20 trajectory frames (the paper's R2S-NeRF: 15-30 views)
 
 
@@ -18,7 +20,7 @@ def register(subparsers) -> None:
             "split (datr synth --split val) unless --seed (fresh trees of that run seed) or --data (a saved set) is given. "
             "A rerun into the same REPORT resumes."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--trees", type=int, default=30, help="number of trees (the validation split has 30: R2S-Val)")
     source = parser.add_mutually_exclusive_group()

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from datr_tools.cli.options import DefaultsHelpFormatter
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -15,7 +17,7 @@ def register(subparsers) -> None:
             "train_log.jsonl and checkpoints/. 'small' trains on 2 CPU cores in <= 90 min; 'base' is the "
             "GPU-size configuration (--device cuda)."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--config", default="small", help="configuration: tiny, small, base, or a config.json")
     parser.add_argument("--variant", choices=("mm-recon", "rgb-only"), default="mm-recon",

@@ -27,6 +27,18 @@ _METHOD_PREFIX = "method:"
 _STAGE_PREFIX = "stage:"
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help that adds ``(default: X)`` to an option with a real default (not None, not
+    required, not a flag) whose help does not already state one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        no_default = action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        if not no_default and not action.required and action.option_strings and "default" not in text:
+            text += " (default: %(default)s)"
+        return text
+
+
 def option_name(name: str) -> str:
     """``--name-with-dashes`` for a (dotted) field name; the dots stay."""
     return "--" + name.replace("_", "-")

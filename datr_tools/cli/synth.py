@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from datr_tools.cli.options import DefaultsHelpFormatter
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -14,7 +16,7 @@ def register(subparsers) -> None:
             "procedural), place each in an orchard row and render ZED X Mini frames: DIR/<tree_id>/ gets "
             "tree.ply, skeleton.json, traits.json, manifest.json and frames/{rgb,depth,labels,camera,cloud}_XXXX."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--trees", type=int, default=None, help="number of trees (default: 1; the whole split, 30, with --split val)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (training split); tree i gets its own seed from it")

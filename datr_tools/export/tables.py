@@ -88,6 +88,10 @@ class TreeRecord:
         return [{"tree_id": str(self.tree_id), **{name: getattr(branch, name) for name in BRANCH_COLUMNS[1:]}} for branch in self.traits.branches]
 
 
+CSV_FLOAT_FORMAT = "%.10g"
+"""Numbers in the CSV tables: 10 significant digits (the spreadsheet keeps full precision)."""
+
+
 def _variables(records: Sequence[TreeRecord], old: pd.DataFrame | None = None) -> pd.DataFrame:
     """The variables sheet; each trait's methods are those of the trees written and those already listed."""
     listed = {}
@@ -208,8 +212,8 @@ def _merge_and_write(path: Path, suffix: str, trees: pd.DataFrame, branches: pd.
         return {"trees": path}
     written = {"trees": path, "branches": branch_table_path(path), "run": path.with_name(f"{path.stem}_run.json")}
     with atomic_path(written["branches"]) as tmp:
-        branches.to_csv(tmp, index=False)
+        branches.to_csv(tmp, index=False, float_format=CSV_FLOAT_FORMAT)
     write_json_atomic(written["run"], {"run": dict(zip(run["key"], run["value"])), "variables": variables.to_dict(orient="records")})
     with atomic_path(path) as tmp:
-        trees.to_csv(tmp, index=False)
+        trees.to_csv(tmp, index=False, float_format=CSV_FLOAT_FORMAT)
     return written
