@@ -17,14 +17,15 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import transform_points
 from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
 from datr_tools.recon import Reconstruction, TreeCapture, capture_sources, get_method, open_tree_captures, reconstruct
 from datr_tools.recon.base import config_as_dict
@@ -425,8 +426,8 @@ def write_tree_outputs(result: TreeResult, folder: str | Path) -> dict[str, Path
     cylinder table, the skeleton JSON and PLY; :func:`datr_tools.export.export_qsm`) and the
     one-page figure ``summary.png`` (input, mask, reconstruction, skeleton with traits)."""
     from datr_tools.export import export_qsm
-    from datr_tools.io.atomic import write_json_atomic
     from datr_tools.export.figures import tree_sheet_figure
+    from datr_tools.io.atomic import write_json_atomic
 
     folder = Path(folder)
     paths = write_reconstruction(result, folder)

@@ -100,7 +100,13 @@ def method_config_from_args(method: str, args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from datr_tools.pipeline import PipelineConfig, StageError, reconstruct_tree, write_reconstruction, write_sample_uncertainty
+    from datr_tools.pipeline import (
+        PipelineConfig,
+        StageError,
+        reconstruct_tree,
+        write_reconstruction,
+        write_sample_uncertainty,
+    )
     from datr_tools.recon import open_tree_captures
 
     config = PipelineConfig(method=args.method, recon=method_config_from_args(args.method, args))

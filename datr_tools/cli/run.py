@@ -6,8 +6,8 @@ import argparse
 
 
 def register(subparsers) -> None:
-    from datr_tools.pipeline import DEFAULT_METHOD
     from datr_tools.cli.reconstruct import add_method_arguments
+    from datr_tools.pipeline import DEFAULT_METHOD
 
     parser = subparsers.add_parser(
         "run",
@@ -30,8 +30,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from datr_tools.pipeline import PipelineConfig, run_trees
     from datr_tools.cli.reconstruct import method_config_from_args
+    from datr_tools.pipeline import PipelineConfig, run_trees
 
     config = PipelineConfig(method=args.method, recon=method_config_from_args(args.method, args))
     outcomes = run_trees(args.captures, args.out, config, progress=not args.no_progress)

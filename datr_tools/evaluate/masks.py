@@ -17,9 +17,9 @@ Two ablations: *cumulative* (the mask after each stage of one run: stages added 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 

@@ -90,11 +90,11 @@ def measure_release_frame(folder: str | Path) -> dict:
     dict
         ``frame`` (the folder name) and every name of :data:`FIGURES`.
     """
+    from datr_tools.geometry.trunk_axis import main_structure
     from datr_tools.io.camera import transform_points
     from datr_tools.mask.tree_frame import tree_frame_transform
     from datr_tools.pipeline import PipelineConfig
     from datr_tools.recon.capture import capture_sources
-    from datr_tools.geometry.trunk_axis import main_structure
     from datr_tools.traits.extract import extract_traits
     from datr_tools.traits.view import CameraView
 
@@ -121,7 +121,7 @@ def measure_release_frame(folder: str | Path) -> dict:
     per_metre, branch_width = _branch_density(capture.prior_mask, has_point, view.pixel_size_m(float(np.median(points[:, 2]))))
     axis_camera = transform_points(tree_view.points_to_camera, trunk.centre_m[None])[0]
     rows = np.flatnonzero(capture.prior_mask.any(axis=1))
-    median = lambda values: float(np.median(values)) if len(values) else float("nan")  # noqa: E731
+    median = lambda values: float(np.median(values)) if len(values) else float("nan")
     return {
         "frame": Path(folder).name,
         "trunk_depth_m": float(axis_camera[2]),

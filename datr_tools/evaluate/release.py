@@ -55,8 +55,8 @@ def release_ground_truth(tree_dir: str | Path) -> dict:
     """The truth a release frame's traits are scored against (module docstring)."""
     import cv2
 
-    from datr_tools.io.camera import Camera
     from datr_tools.evaluate.harness import ground_truth_traits
+    from datr_tools.io.camera import Camera
     from datr_tools.skeleton.graph import TreeSkeleton
     from datr_tools.synth.scene import LABELS
 
@@ -70,7 +70,7 @@ def release_ground_truth(tree_dir: str | Path) -> dict:
     uv, depth = camera.project(skeleton.positions_m)
     seen_nodes = (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
     seen = [b for b in truth["branches"] if b["counted"] and seen_nodes[skeleton.attachment_node(b["branch_id"])]]
-    mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
+    mean = lambda values: float(np.mean(values)) if values else float("nan")
     return {
         "trunk_diameter_cm": float(truth["trunk_diameter_cm"]),
         "branch_count": float(truth["branch_count"]),

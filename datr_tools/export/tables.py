@@ -11,9 +11,9 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import platform
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import pandas as pd
 
@@ -190,12 +190,11 @@ def write_trait_tables(records: Sequence[TreeRecord], path: str | Path, *, confi
     variables = _variables(records, old.get("variables"))
     run = _run_rows(config, run_info)
     if suffix == ".xlsx":
-        with atomic_path(path) as tmp:
-            with pd.ExcelWriter(tmp, engine="openpyxl") as writer:
-                trees.to_excel(writer, sheet_name="trees", index=False)
-                branches.to_excel(writer, sheet_name="branches", index=False)
-                variables.to_excel(writer, sheet_name="variables", index=False)
-                run.to_excel(writer, sheet_name="run", index=False)
+        with atomic_path(path) as tmp, pd.ExcelWriter(tmp, engine="openpyxl") as writer:
+            trees.to_excel(writer, sheet_name="trees", index=False)
+            branches.to_excel(writer, sheet_name="branches", index=False)
+            variables.to_excel(writer, sheet_name="variables", index=False)
+            run.to_excel(writer, sheet_name="run", index=False)
         return {"trees": path}
     written = {"trees": path, "branches": branch_table_path(path), "run": path.with_name(f"{path.stem}_run.json")}
     with atomic_path(written["branches"]) as tmp:

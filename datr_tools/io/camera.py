@@ -77,7 +77,7 @@ class Camera:
         """Image shape as (rows, columns)."""
         return (self.height, self.width)
 
-    def scaled(self, factor: float) -> "Camera":
+    def scaled(self, factor: float) -> Camera:
         """The same camera at ``factor`` times the resolution (intrinsics scaled, pose kept)."""
         width, height = int(round(self.width * factor)), int(round(self.height * factor))
         sx, sy = width / self.width, height / self.height
@@ -91,7 +91,7 @@ class Camera:
             height=height,
         )
 
-    def with_pose(self, pose: np.ndarray) -> "Camera":
+    def with_pose(self, pose: np.ndarray) -> Camera:
         return replace(self, pose=np.asarray(pose, dtype=np.float64))
 
     def pixel_rays(self) -> np.ndarray:
@@ -161,7 +161,7 @@ class Camera:
         return write_json_atomic(path, self.to_dict())
 
     @classmethod
-    def from_dict(cls, data: dict, *, source: str | Path | None = None) -> "Camera":
+    def from_dict(cls, data: dict, *, source: str | Path | None = None) -> Camera:
         required = ("fx", "fy", "cx", "cy", "width", "height")
         missing = [key for key in required if key not in data]
         if missing:
@@ -184,7 +184,7 @@ class Camera:
             raise DatrInputError(f"camera JSON has a malformed value ({error})", source) from None
 
     @classmethod
-    def load(cls, path: str | Path) -> "Camera":
+    def load(cls, path: str | Path) -> Camera:
         """Read a camera JSON written by :meth:`save` (``datr synth`` frames)."""
         return cls.from_dict(read_json_object(path, what="camera"), source=path)
 

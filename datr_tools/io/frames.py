@@ -25,14 +25,14 @@ A frame becomes one :class:`Capture`, the input of the masking stage. The reader
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
-from datr_tools.io.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
 
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".png", ".npy", ".exr")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def _alpha(mask: np.ndarray) -> np.ndarray:
     """(H, W) uint8: 255 on the mask, 0 elsewhere."""
     return np.ascontiguousarray(mask, dtype=bool).view(np.uint8) * np.uint8(255)

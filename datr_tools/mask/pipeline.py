@@ -20,15 +20,16 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
-from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.io.frames import Capture
 from datr_tools.mask.cleanup import CleanupConfig, clean_up
 from datr_tools.mask.concurrency import run_concurrently
@@ -115,7 +116,7 @@ class MaskConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: str | Path | None = None) -> "MaskConfig":
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | Path | None = None) -> MaskConfig:
         """Build a configuration from (part of) a dict; missing fields keep their defaults."""
         sections = {f.name: f for f in dataclasses.fields(cls)}
         unknown = set(data) - set(sections)
@@ -124,7 +125,7 @@ class MaskConfig:
         defaults = cls()
         return cls(**{name: _field_value(getattr(defaults, name), value, sections[name].type, name, source) for name, value in data.items()})
 
-    def with_overrides(self, **sections: Mapping[str, Any]) -> "MaskConfig":
+    def with_overrides(self, **sections: Mapping[str, Any]) -> MaskConfig:
         """A copy with some stage fields replaced: ``config.with_overrides(distance={"max_depth_m": 3})``."""
         return dataclasses.replace(self, **{name: dataclasses.replace(getattr(self, name), **values) for name, values in sections.items()})
 

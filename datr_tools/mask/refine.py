@@ -499,7 +499,7 @@ def load_refine_net(path=None):
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
         net.load_state_dict(state)
-    except Exception as error:  # noqa: BLE001 - any unreadable or mismatched file is a bad input
+    except Exception as error:  # any unreadable or mismatched file is a bad input
         raise DatrInputError(f"cannot load the refinement weights ({type(error).__name__}: {error})", path) from None
     net.eval()
     _NETS[key] = net

@@ -18,14 +18,15 @@ Built in:
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
 

@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from datr_tools.geometry.trunk_axis import TrunkAxisConfig, strays_behind, trunk_axis, trunk_foot
 from datr_tools.io.camera import Camera, sensor_scale, transform_points
 from datr_tools.mask.ground import expected_up
-from datr_tools.geometry.trunk_axis import TrunkAxisConfig, strays_behind, trunk_axis, trunk_foot
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,9 @@ the learned methods of MM-Recon plug in by adding their module to ``BACKEND_MODU
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, is_dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -100,7 +100,7 @@ def capture_sources(path: str | Path) -> list[tuple[str, Path, FrameFiles, tuple
         colours = sorted((path / "color").glob("*.png"))
         if not colours:
             raise DatrInputError("DATR frame folder has no color/*.png", path)
-        name = lambda rgb: path.name if len(colours) == 1 else f"{path.name}_{rgb.stem}"  # noqa: E731
+        name = lambda rgb: path.name if len(colours) == 1 else f"{path.name}_{rgb.stem}"
         return [(name(rgb), rgb, _datr_frame(rgb), ()) for rgb in colours]
     if path.is_file() and path.suffix.lower() in (".png", ".jpg", ".jpeg"):
         return [(path.stem, path, _datr_frame(path), ())]

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import transform_points
 from datr_tools.recon.base import Reconstruction, register_method
 
 

@@ -22,8 +22,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-import numpy as np
-
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
 

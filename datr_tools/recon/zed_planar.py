@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import transform_points
 from datr_tools.recon.base import Reconstruction, register_method
 
 SAME_SURFACE, BEHIND, REJECTED, UNJUDGED = 0, 1, 2, 3

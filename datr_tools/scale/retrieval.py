@@ -169,7 +169,15 @@ def scale_file(reconstruction_path: str | Path, reference_path: str | Path, out_
     without ``units`` and without a unit in the file its coordinates are taken as they are.
     """
     from datr_tools.io.atomic import write_json_atomic
-    from datr_tools.io.clouds import MESH_SUFFIXES, is_mesh_file, read_cloud, read_mesh, stated_units, write_cloud, write_mesh
+    from datr_tools.io.clouds import (
+        MESH_SUFFIXES,
+        is_mesh_file,
+        read_cloud,
+        read_mesh,
+        stated_units,
+        write_cloud,
+        write_mesh,
+    )
 
     reconstruction_path, out_path = Path(reconstruction_path), Path(out_path)
     recon_units = units or stated_units(reconstruction_path) or "m"

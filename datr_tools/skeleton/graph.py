@@ -117,7 +117,7 @@ class TreeSkeleton:
                            length=float(np.linalg.norm(self.positions_m[child] - self.positions_m[parent])))
         return graph
 
-    def transformed(self, transform: np.ndarray, *, scale: float = 1.0) -> "TreeSkeleton":
+    def transformed(self, transform: np.ndarray, *, scale: float = 1.0) -> TreeSkeleton:
         """The skeleton under ``p -> R (scale p) + t`` for a 4x4 rigid ``transform``; radii scale too."""
         transform = np.asarray(transform, dtype=np.float64)
         positions = (scale * self.positions_m) @ transform[:3, :3].T + transform[:3, 3]
@@ -138,7 +138,7 @@ class TreeSkeleton:
         return write_json_atomic(path, self.to_dict())
 
     @classmethod
-    def load(cls, path: str | Path) -> "TreeSkeleton":
+    def load(cls, path: str | Path) -> TreeSkeleton:
         data = read_json_object(path, what="skeleton")
         missing = [k for k in ("positions_m", "radii_m", "parents", "branch_ids", "orders") if k not in data]
         if missing:

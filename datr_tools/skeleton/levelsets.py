@@ -22,8 +22,8 @@ from scipy import sparse
 from scipy.sparse import csgraph
 
 from datr_tools.errors import DatrInputError
-from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.geometry.neighbours import components, gap_links, knn_graph
+from datr_tools.skeleton.graph import TreeSkeleton
 
 
 @dataclass(frozen=True)

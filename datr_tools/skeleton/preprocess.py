@@ -37,9 +37,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datr_tools.errors import DatrInputError
-from datr_tools.io.clouds import check_cloud
 from datr_tools.geometry.neighbours import components, gap_links, knn_graph
 from datr_tools.geometry.trunk_axis import TrunkAxisConfig, trunk_axis, trunk_foot
+from datr_tools.io.clouds import check_cloud
 
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 UP_AXIS_CHOICES = ("auto", "ground", "pca", *AXES)

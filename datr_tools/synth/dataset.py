@@ -37,9 +37,9 @@ import numpy as np
 import trimesh
 
 from datr_tools import __version__
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.camera import Camera
 from datr_tools.io.clouds import write_cloud
 from datr_tools.io.json_files import read_json_object
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
@@ -122,7 +122,7 @@ class SynthConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def v1(self) -> "SynthConfig":
+    def v1(self) -> SynthConfig:
         """This configuration with the first data engine's trees, camera and stereo model (the
         frozen split ``val``); resolution, frames and outputs are kept."""
         return replace(self, tree=TreeConfig.v1(mode=self.tree.mode),

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -247,13 +246,13 @@ class TreeConfig:
             raise DatrInputError("TreeConfig.graft_union_height_range_m, graft_union_width_range_m and knee_length_range_m must be positive")
         if self.low_branch_lowest_point_m >= self.low_branch_height_range_m[0]:
             raise DatrInputError("TreeConfig.low_branch_lowest_point_m must lie below low_branch_height_range_m")
-        if not (0 <= self.lean_range_deg[0] and self.lean_range_deg[1] <= 30):
+        if not (self.lean_range_deg[0] >= 0 and self.lean_range_deg[1] <= 30):
             raise DatrInputError(f"TreeConfig.lean_range_deg must lie within 0-30 deg, got {self.lean_range_deg}")
         if self.node_spacing_cm <= 0 or self.min_radius_cm <= 0:
             raise DatrInputError("TreeConfig.node_spacing_cm and min_radius_cm must be positive")
 
     @classmethod
-    def v1(cls, **overrides) -> "TreeConfig":
+    def v1(cls, **overrides) -> TreeConfig:
         """The generator before young trees, graft unions, lean and low branches were modelled.
 
         ``generate_tree(seed, TreeConfig.v1())`` gives bit-identical trees to that generator's
@@ -266,7 +265,7 @@ class TreeConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "TreeConfig":
+    def from_dict(cls, data: dict) -> TreeConfig:
         data = dict(data)
         traits = TraitConfig(**data.pop("traits", {}))
         tuples = {k: tuple(v) for k, v in data.items() if isinstance(v, list)}

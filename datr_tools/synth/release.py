@@ -25,8 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.io.atomic import atomic_path
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.synth.scene import LABELS
 
 RELEASE_FOLDER = "release"
@@ -88,10 +88,9 @@ def release_cloud_mm(depth_mm: np.ndarray, mask: np.ndarray, camera: Camera) -> 
 def _write_ply_mm(path: Path, points_mm: np.ndarray) -> None:
     header = (f"ply\nformat binary_little_endian 1.0\ncomment {RELEASE_COMMENT}\nelement vertex {len(points_mm)}\n"
               "property double x\nproperty double y\nproperty double z\nend_header\n").encode("ascii")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as handle:
-            handle.write(header)
-            handle.write(np.ascontiguousarray(points_mm, dtype="<f8").tobytes())
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        handle.write(header)
+        handle.write(np.ascontiguousarray(points_mm, dtype="<f8").tobytes())
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:

@@ -38,8 +38,8 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
 
 
 @dataclass(frozen=True)
@@ -123,7 +123,7 @@ class StereoConfig:
         return asdict(self)
 
     @classmethod
-    def v1(cls, **changes) -> "StereoConfig":
+    def v1(cls, **changes) -> StereoConfig:
         """The first stereo model (frozen split ``val``): noise (sigma_d 0.2 px), edge fattening and sky only."""
         return cls(**{"disparity_noise_px": 0.20, "edge_loss_px": (0.0, 0.0), "flying_fraction": 0.0, "stray_fraction": 0.0,
                       "foot_stray_probability": 0.0, **changes})

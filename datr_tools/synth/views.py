@@ -11,8 +11,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from datr_tools.io.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
 
 MPH = 0.44704  # m/s
 # Zero123++ v1.2 layout: six views at these azimuths (relative to the query) and absolute
@@ -93,7 +93,7 @@ class CaptureConfig:
         return asdict(self)
 
     @classmethod
-    def v1(cls, **changes) -> "CaptureConfig":
+    def v1(cls, **changes) -> CaptureConfig:
         """The capture of the first data engine (frozen split ``val``): nominal intrinsics,
         1.5-2.5 m from the row, trunk bases 5-14 % of the image height above the bottom."""
         return cls(**{"intrinsics": "nominal", "distance_range_m": (1.5, 2.5), "base_row_fraction_range": (0.86, 0.95), **changes})

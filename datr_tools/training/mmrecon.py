@@ -18,11 +18,11 @@ import torch
 import torch.nn.functional as F
 
 from datr_tools.errors import DatrInputError
-from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.atomic import atomic_path
+from datr_tools.recon.mmrecon.checkpoint import save_model
 from datr_tools.recon.mmrecon.config import MMReconConfig
 from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar, q_sample
 from datr_tools.recon.mmrecon.inputs import assign_targets, lift_mask_pixels, prepare_inputs, voxel_downsample
-from datr_tools.recon.mmrecon.checkpoint import save_model
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.training.mmrecon_views import synthetic_view
 
@@ -78,9 +78,8 @@ def load_or_make_view(cache_dir: Path, index: int, config: MMReconConfig) -> Cac
         with np.load(path) as data:
             return CachedView(**{k: data[k] for k in data.files})
     view = make_cached_view(training_seeds(index + 1)[index], config)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as handle:
-            np.savez(handle, **view.__dict__)
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, **view.__dict__)
     return view
 
 
@@ -99,7 +98,7 @@ def mirrored(view: CachedView) -> CachedView:
     """The view of the mirror-image tree (x -> -x in the camera frame): a free, valid augmentation."""
     fx, fy, cx, cy = view.intrinsics
     width = view.rgb.shape[1]
-    flip = lambda points: points * np.array([-1, 1, 1], np.float32)  # noqa: E731
+    flip = lambda points: points * np.array([-1, 1, 1], np.float32)
     return CachedView(
         rgb=view.rgb[:, ::-1].copy(), depth_color=view.depth_color[:, ::-1].copy(), mask=view.mask[:, ::-1].copy(),
         intrinsics=np.array([fx, fy, width - 1 - cx, cy], np.float32), anchors=flip(view.anchors),
@@ -108,7 +107,7 @@ def mirrored(view: CachedView) -> CachedView:
 
 
 def _batch_images(views: list[CachedView], device) -> dict:
-    stack = lambda name: torch.from_numpy(np.stack([getattr(v, name) for v in views])).to(device)  # noqa: E731
+    stack = lambda name: torch.from_numpy(np.stack([getattr(v, name) for v in views])).to(device)
     return {
         "rgb": stack("rgb").permute(0, 3, 1, 2).float() / 255,
         "depth_color": stack("depth_color").permute(0, 3, 1, 2).float() / 255,
@@ -156,7 +155,7 @@ def training_loss(model: MMRecon, views: list[CachedView], rng: np.random.Genera
                 chosen = rng.integers(start, stop, config.slots_per_anchor)
                 x0.append(targets.offsets[chosen])
                 rows.append(np.full(config.slots_per_anchor, b * config.query_anchors + q))
-    as_tensor = lambda a, dtype=torch.float32: torch.from_numpy(np.asarray(a)).to(device=device, dtype=dtype)  # noqa: E731
+    as_tensor = lambda a, dtype=torch.float32: torch.from_numpy(np.asarray(a)).to(device=device, dtype=dtype)
     context = model.fused_context(maps, images["intrinsics"], as_tensor(np.stack(centres)), as_tensor(np.stack(queries)),
                                   as_tensor(np.stack(clouds)) if config.uses_depth else None)
     context = context.reshape(-1, context.shape[-1])
@@ -199,7 +198,7 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
         optimizer.load_state_dict(state["optimizer"])
         step = int(state["step"])
     save_model(model, out)
-    schedule = lambda s: min(1.0, (s + 1) / 100) * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(s, config.steps) / config.steps)))  # noqa: E731
+    schedule = lambda s: min(1.0, (s + 1) / 100) * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(s, config.steps) / config.steps)))
     alpha_bar = cosine_alpha_bar(config.diffusion_steps)
     rng = np.random.default_rng(seed + step)
     started = time.time()

@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from datr_tools.io.camera import Camera, transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import geometry_scores
 from datr_tools.evaluate.report import write_csv_atomic
 from datr_tools.io.atomic import atomic_path
-from datr_tools.skeleton.graph import TreeSkeleton
+from datr_tools.io.camera import Camera, transform_points
 from datr_tools.recon.mmrecon.reconstruct import reconstruct_view
+from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.training.mmrecon_views import TrainingView, synthetic_view
 
 

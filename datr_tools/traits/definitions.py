@@ -131,7 +131,7 @@ class TreeTraits:
     def summary(self) -> dict:
         """Per-tree traits as a flat dict (what ``traits.json`` and the tree table hold)."""
         primaries = [b for b in self.branches if b.order == 1 and b.counted]
-        mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
+        mean = lambda values: float(np.mean(values)) if values else float("nan")
         summary = {
             "trunk_diameter_cm": self.trunk_diameter_cm,
             "branch_count": self.branch_count,

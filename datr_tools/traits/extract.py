@@ -56,14 +56,14 @@ class ExtractionConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "ExtractionConfig":
+    def from_dict(cls, data: dict) -> ExtractionConfig:
         """The configuration saved by :meth:`to_dict` (missing fields take their defaults)."""
         try:
             return _dataclass_from_dict(cls, data)
         except (TypeError, AttributeError) as error:
             raise DatrInputError(f"bad extraction configuration ({error})") from None
 
-    def with_values(self, **values) -> "ExtractionConfig":
+    def with_values(self, **values) -> ExtractionConfig:
         """A copy with fields changed by dotted name, e.g. ``with_values(**{"skeleton.level_width_cm": 3})``."""
         config = self
         for name, value in values.items():

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.io.camera import Camera, sensor_scale, transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, sensor_scale, transform_points
 
 # What the mask's edges are: a segmentation follows the stem's outline; a valid-depth mask (the
 # pixels of a stereo cloud) stops short of it by the pixels whose match failed at each edge.
@@ -66,7 +66,7 @@ class CameraView:
         object.__setattr__(self, "depth_m", depth)
         object.__setattr__(self, "camera_to_points", transform)
 
-    def moved(self, points_to_new: np.ndarray) -> "CameraView":
+    def moved(self, points_to_new: np.ndarray) -> CameraView:
         """The same view for points moved by the rigid transform ``points_to_new`` (4x4)."""
         return CameraView(self.mask, self.camera, self.depth_m, np.asarray(points_to_new) @ self.camera_to_points,
                           self.mask_kind, self.frame_known)

@@ -9,7 +9,7 @@ import numpy as np
 # VTK tries X first and warns when there is none; EGL renders off screen everywhere we run.
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
-import pyvista as pv  # noqa: E402
+import pyvista as pv
 
 
 def has_display() -> bool:

@@ -100,7 +100,7 @@ class MMReconConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict, *, source: str | Path | None = None) -> "MMReconConfig":
+    def from_dict(cls, data: dict, *, source: str | Path | None = None) -> MMReconConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -108,7 +108,7 @@ class MMReconConfig:
         return cls(**data)
 
     @classmethod
-    def load(cls, path: str | Path) -> "MMReconConfig":
+    def load(cls, path: str | Path) -> MMReconConfig:
         return cls.from_dict(read_json_object(path, what="MM-Recon configuration"), source=path)
 
 

@@ -46,7 +46,7 @@ def sample_completion(model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chu
     config = model.config
     rng = np.random.default_rng(seed)
     generator = torch.Generator(device=device).manual_seed(seed)
-    as_tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device)  # noqa: E731
+    as_tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device)
     rgb = as_tensor(inputs.rgb).permute(2, 0, 1)[None]
     depth = as_tensor(inputs.depth_color).permute(2, 0, 1)[None]
     with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):

@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
 from datr_tools.recon.mmrecon.config import MMReconConfig
 
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
 from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import ModelInputs, prepare_inputs
 from datr_tools.recon.mmrecon.model import MMRecon
