@@ -84,7 +84,7 @@ def run(args) -> int:
     if args.mask and len(paths) != 1:
         raise DatrInputError("--mask belongs to one cloud: give a single INPUT")
     failed = 0
-    for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id)):
+    for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id), strict=True):
         try:
             cloud = read_cloud(path, units=args.units)
             view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)

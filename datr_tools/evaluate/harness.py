@@ -235,7 +235,7 @@ def evaluate(tree_dirs: Iterable[str | Path], methods: Iterable[str], out: str |
                                             "pipeline": {m: c.to_dict() for m, c in pipeline_configs.items()}})
     per_tree_path = out / "per_tree.csv"
     per_tree = read_per_tree(per_tree_path)
-    done = set(zip(per_tree["tree_id"].astype(str), per_tree["method"].astype(str)))
+    done = set(zip(per_tree["tree_id"].astype(str), per_tree["method"].astype(str), strict=True))
     for tree_dir in tree_dirs:
         todo = [m for m in [GT_METHOD, *methods] if (tree_dir.name, m) not in done]
         if not todo:

@@ -158,7 +158,7 @@ def ablation_table(records: list[dict]):
 
     frame = pd.DataFrame.from_records(records)
     metrics = ["iou", "precision", "recall", "thin_recall"]
-    order = {name: i for i, name in enumerate(("input",) + STAGES)}
+    order = {name: i for i, name in enumerate(("input", *STAGES))}
     table = (frame.groupby(["ablation", "stage"], sort=False)[metrics].mean()
              .join(frame.groupby(["ablation", "stage"], sort=False).size().rename("frames")).reset_index())
     table["order"] = table["stage"].map(order)

@@ -104,7 +104,7 @@ def _trait_table(summary: pd.DataFrame, prefix: str, published_rows: dict, digit
     header = ["method", f"MAE ({u[1:] or 'count'}) mean", "std", "75th", "worst tree", "MAPE % mean", "std", "75th", "failed / trees"]
     rows = []
     for _, r in summary.iterrows():
-        rows.append([f"**{_label(r['method'])}** (ours)"] + [
+        rows.append([f"**{_label(r['method'])}** (ours)",
             _cell(r[f"{prefix}_mae{u}"], digits), _cell(r[f"{prefix}_mae_std{u}"], digits), _cell(r[f"{prefix}_mae_p75{u}"], digits),
             _cell(r[f"{prefix}_mae_max{u}"], digits),
             _cell(r[f"{prefix}_mape_pct"], 2), _cell(r[f"{prefix}_mape_std_pct"], 2), _cell(r[f"{prefix}_mape_p75_pct"], 2),

@@ -17,6 +17,8 @@ from datr_tools.io.atomic import atomic_path
 
 RECON_COLOUR = "#d62728"
 GT_COLOUR = "#7f7f7f"
+# Default viewing direction of the side views (+y); only read, never written, so one array serves every default.
+DEFAULT_FORWARD_XY = np.array([0.0, 1.0])
 
 
 def save_figure(figure, path: str | Path | None, *, dpi: int = 110):
@@ -27,7 +29,7 @@ def save_figure(figure, path: str | Path | None, *, dpi: int = 110):
     return figure
 
 
-def view_axes(azimuth_deg: float, *, forward_xy: np.ndarray = np.array([0.0, 1.0])) -> tuple[np.ndarray, np.ndarray]:
+def view_axes(azimuth_deg: float, *, forward_xy: np.ndarray = DEFAULT_FORWARD_XY) -> tuple[np.ndarray, np.ndarray]:
     """Screen axes (right, up) of an orthographic side view, z up.
 
     Azimuth 0 looks along ``forward_xy`` (the capture camera's horizontal viewing direction, so
@@ -42,7 +44,7 @@ def view_axes(azimuth_deg: float, *, forward_xy: np.ndarray = np.array([0.0, 1.0
     return right, np.array([0.0, 0.0, 1.0])
 
 
-def project_side_view(points_m: np.ndarray, azimuth_deg: float, *, forward_xy: np.ndarray = np.array([0.0, 1.0])) -> np.ndarray:
+def project_side_view(points_m: np.ndarray, azimuth_deg: float, *, forward_xy: np.ndarray = DEFAULT_FORWARD_XY) -> np.ndarray:
     """(N, 2) screen coordinates (metres) of a z-up cloud seen from ``azimuth_deg``."""
     right, up = view_axes(azimuth_deg, forward_xy=forward_xy)
     points = np.asarray(points_m, dtype=np.float64)
@@ -50,7 +52,7 @@ def project_side_view(points_m: np.ndarray, azimuth_deg: float, *, forward_xy: n
 
 
 def overlay_figure(reconstruction_m: np.ndarray, ground_truth_m: np.ndarray, *, azimuths_deg=(0.0, 45.0),
-                   forward_xy: np.ndarray = np.array([0.0, 1.0]), title: str = "", path: str | Path | None = None):
+                   forward_xy: np.ndarray = DEFAULT_FORWARD_XY, title: str = "", path: str | Path | None = None):
     """The reconstruction (red) over the ground truth (grey), one panel per azimuth.
 
     Parameters
@@ -62,7 +64,7 @@ def overlay_figure(reconstruction_m: np.ndarray, ground_truth_m: np.ndarray, *, 
     """
     figure = Figure(figsize=(4.2 * len(azimuths_deg), 6))
     axes = figure.subplots(1, len(azimuths_deg), squeeze=False)
-    for axis, azimuth in zip(axes[0], azimuths_deg):
+    for axis, azimuth in zip(axes[0], azimuths_deg, strict=True):
         gt = project_side_view(ground_truth_m, azimuth, forward_xy=forward_xy)
         recon = project_side_view(reconstruction_m, azimuth, forward_xy=forward_xy)
         axis.scatter(gt[:, 0], gt[:, 1], s=0.4, c=GT_COLOUR, linewidths=0, label="ground truth")
@@ -89,7 +91,7 @@ def metric_bar_chart(values: dict[str, float], *, published: dict[str, float] | 
                     color=["#1f77b4"] * len(values) + ["#c7c7c7"] * len(published), edgecolor="black")
     for bar in bars[len(values):]:
         bar.set_hatch("//")
-    for bar, height in zip(bars, heights):
+    for bar, height in zip(bars, heights, strict=True):
         axis.annotate("n/a" if not np.isfinite(height) else f"{height:.3g}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
                       ha="center", va="bottom", fontsize=8)
     axis.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=8)

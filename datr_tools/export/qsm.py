@@ -113,7 +113,7 @@ def write_skeleton_ply(path: str | Path, skeleton: TreeSkeleton) -> Path:
         "property double radius\nproperty int branch_id\nproperty int order\n"
         f"element edge {len(edges)}\nproperty int vertex1\nproperty int vertex2\nend_header\n"
     )
-    nodes = "".join(f"{x:.6f} {y:.6f} {z:.6f} {r:.6f} {b} {o}\n" for (x, y, z), r, b, o in zip(skeleton.positions_m, skeleton.radii_m, skeleton.branch_ids, skeleton.orders))
+    nodes = "".join(f"{x:.6f} {y:.6f} {z:.6f} {r:.6f} {b} {o}\n" for (x, y, z), r, b, o in zip(skeleton.positions_m, skeleton.radii_m, skeleton.branch_ids, skeleton.orders, strict=True))
     links = "".join(f"{a} {b}\n" for a, b in edges)
     with atomic_path(path) as tmp:
         tmp.write_text(header + nodes + links)

@@ -92,7 +92,7 @@ def _variables(records: Sequence[TreeRecord], old: pd.DataFrame | None = None) -
     """The variables sheet; each trait's methods are those of the trees written and those already listed."""
     listed = {}
     if old is not None and {"variable", "method"} <= set(old.columns):
-        for name, method in zip(old["variable"], old["method"].fillna("")):
+        for name, method in zip(old["variable"], old["method"].fillna(""), strict=True):
             listed[name] = {m for m in str(method).split("; ") if m}
 
     def methods(name: str) -> str:
@@ -199,7 +199,7 @@ def write_trait_tables(records: Sequence[TreeRecord], path: str | Path, *, confi
     written = {"trees": path, "branches": branch_table_path(path), "run": path.with_name(f"{path.stem}_run.json")}
     with atomic_path(written["branches"]) as tmp:
         branches.to_csv(tmp, index=False)
-    write_json_atomic(written["run"], {"run": dict(zip(run["key"], run["value"])), "variables": variables.to_dict(orient="records")})
+    write_json_atomic(written["run"], {"run": dict(zip(run["key"], run["value"], strict=True)), "variables": variables.to_dict(orient="records")})
     with atomic_path(path) as tmp:
         trees.to_csv(tmp, index=False)
     return written

@@ -85,7 +85,7 @@ def gap_links(points: np.ndarray, labels: np.ndarray, *, start: int, max_gap_m: 
             return
         distance, nearest = cKDTree(points[members]).query(points[near], distance_upper_bound=max_gap_m)
         better = distance < gap[near]
-        for j, d, k in zip(near[better], distance[better], nearest[better]):
+        for j, d, k in zip(near[better], distance[better], nearest[better], strict=True):
             gap[j], source[j] = d, members[k]
             heapq.heappush(queue, (float(d), int(j)))
 

@@ -21,6 +21,7 @@ serves every resolution.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -111,7 +112,7 @@ def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, 
         own = slice(first - top, end - top)
         return np.bincount(labels[top:bottom][own][distance[own] <= max_gap_px], minlength=len(seeds)) > 0
 
-    strips = run_concurrently([lambda first=first, end=end: strip(first, end) for first, end in zip(bounds[:-1], bounds[1:])],
+    strips = run_concurrently([lambda first=first, end=end: strip(first, end) for first, end in pairwise(bounds)],
                               threads=threads)
     return np.logical_or.reduce(strips)
 
@@ -162,7 +163,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     reach = _chamfer_reach(max_gap_px)
     added = keep.copy()
     rounds = 0
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the last round's number is reported below
         labels_added = np.nonzero(added)[0]
         first_row = max(0, int(stats[labels_added, cv2.CC_STAT_TOP].min()) - reach)
         first_col = max(0, int(stats[labels_added, cv2.CC_STAT_LEFT].min()) - reach)
@@ -192,7 +193,7 @@ def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
     # reaching the box's edge: the holes lie inside the box.
     top, left, bottom, right = box
     crop = mask[top:bottom, left:right]
-    count, labels, stats, _ = cv2.connectedComponentsWithStats((~crop).view(np.uint8), connectivity=4)
+    _count, labels, stats, _ = cv2.connectedComponentsWithStats((~crop).view(np.uint8), connectivity=4)
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
     small = stats[:, cv2.CC_STAT_AREA] <= max_hole_px
     small[0] = False

@@ -146,7 +146,7 @@ def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilte
     import open3d as o3d
 
     up, up_source = expected_up(camera)
-    height, width = depth_m.shape
+    height, _width = depth_m.shape
     stride = max(1, int(round(config.sample_stride_sensor_px * sensor_scale(depth_m.shape))))
     first_row = int(height * (1 - config.search_rows_fraction))
     sample = np.zeros(depth_m.shape, dtype=bool)

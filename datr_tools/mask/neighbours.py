@@ -242,7 +242,7 @@ def wire_mask(mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilter
         cv2.line(along_lines, (int(round(x0 - reach * dx)), int(round(y0 - reach * dy))),
                  (int(round(x0 + reach * dx)), int(round(y0 + reach * dy))), 1, 3)
     candidate = (thin & along_lines.astype(bool)).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
+    _count, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
     long_runs = stats[:, cv2.CC_STAT_WIDTH] >= length_px * config.min_wire_run_fraction
     long_runs[0] = False
     return long_runs[labels]

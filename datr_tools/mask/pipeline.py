@@ -62,9 +62,9 @@ def _typed(value: Any, annotation: str, key: str, source: str | Path | None) -> 
         return float(value)
     if "str" in kinds and isinstance(value, str):
         return value
-    if any(kind.startswith("tuple[float") for kind in kinds) and isinstance(value, (list, tuple)):
-        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            return tuple(float(v) for v in value)
+    if (any(kind.startswith("tuple[float") for kind in kinds) and isinstance(value, (list, tuple))
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        return tuple(float(v) for v in value)
     raise DatrInputError(f"mask configuration '{key}' must be {annotation}, got {value!r}", source)
 
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -549,7 +550,7 @@ def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, 
             return torch.sigmoid(net.pixel_logits(gathered, torch.from_numpy(pixel_inputs[:, part]))).numpy()
 
     bounds = np.linspace(0, len(rows), max(1, threads) + 1).astype(int)
-    parts = [slice(start, end) for start, end in zip(bounds[:-1], bounds[1:])]
+    parts = [slice(start, end) for start, end in pairwise(bounds)]
     return np.concatenate(run_concurrently([lambda part=part: probability(part) for part in parts], threads=threads))
 
 

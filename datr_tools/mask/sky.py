@@ -165,7 +165,7 @@ def _nearest_cluster_sq(colours: np.ndarray, centres: np.ndarray, spreads: np.nd
     # Channel by channel on contiguous columns: eight times faster than summing (N, 3) rows.
     channels = np.asarray(colours, dtype=np.float32).T.copy()
     best = np.full(channels.shape[1], np.inf, dtype=np.float32)
-    for centre, spread in zip(np.asarray(centres, np.float32), np.asarray(spreads, np.float32)):
+    for centre, spread in zip(np.asarray(centres, np.float32), np.asarray(spreads, np.float32), strict=True):
         distance_sq = ((channels[0] - centre[0]) / spread[0]) ** 2
         for k in (1, 2):
             distance_sq += ((channels[k] - centre[k]) / spread[k]) ** 2

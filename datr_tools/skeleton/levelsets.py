@@ -147,7 +147,7 @@ def skeletonize(points_m: np.ndarray, *, config: SkeletonConfig = SkeletonConfig
     root = int(np.argmin(np.linalg.norm(points, axis=1)))
     links = gap_links(points, labels, start=int(labels[root]), max_gap_m=config.max_gap_cm / 100)
     if links:
-        i, j, d = (np.array(v) for v in zip(*links))
+        i, j, d = (np.array(v) for v in zip(*links, strict=True))
         bridges = sparse.coo_matrix((np.maximum(d, 1e-9), (i, j)), shape=(n, n)).tocsr()
         graph = graph.maximum(bridges).maximum(bridges.T).tocsr()
 
@@ -175,7 +175,7 @@ def skeletonize(points_m: np.ndarray, *, config: SkeletonConfig = SkeletonConfig
     entry_predecessor = predecessors[entry]
     parent_piece = np.where(entry_predecessor >= 0, piece[np.maximum(entry_predecessor, 0)], -1)
     bridge_pairs = {(int(i), int(j)) for i, j, _ in links} | {(int(j), int(i)) for i, j, _ in links}
-    bridged = np.array([(int(p), int(e)) in bridge_pairs for p, e in zip(entry_predecessor, entry)], dtype=bool)
+    bridged = np.array([(int(p), int(e)) in bridge_pairs for p, e in zip(entry_predecessor, entry, strict=True)], dtype=bool)
     return _build_skeleton(points, piece, parent_piece, bridged, geodesic, config)
 
 

@@ -221,9 +221,9 @@ def render_view_set(tree: SyntheticTree, kind: str, *, seed: int, size_px: int =
     if kind == "zero123pp":
         query_azimuth = 0.0
         angles = [(query_azimuth, rng.uniform(*query_elevation_range_deg))]
-        angles += [(query_azimuth + a, e) for a, e in zip(ZERO123PP_AZIMUTHS_DEG, ZERO123PP_ELEVATIONS_DEG)]
+        angles += [(query_azimuth + a, e) for a, e in zip(ZERO123PP_AZIMUTHS_DEG, ZERO123PP_ELEVATIONS_DEG, strict=True)]
     else:
-        angles = list(zip(rng.uniform(0, 360, n_random), rng.uniform(*random_elevation_range_deg, n_random)))
+        angles = list(zip(rng.uniform(0, 360, n_random), rng.uniform(*random_elevation_range_deg, n_random), strict=True))
     scene = tree_only_scene(tree, seed=seed)
     raycaster = scene.raycasting_scene()
     return [render(scene, object_camera(size_px, fov_deg, orbit_pose(centre, radius, az, el)), raycaster=raycaster, blur_px=0.0)

@@ -809,7 +809,7 @@ def _grow_low_branches(realism, crown: _Crown, heights: np.ndarray, branches: li
     for i, z in enumerate(heights):
         toward_camera = i == 0
         branch = _grow_primary(realism, realism, crown, z, z / crown.height_m,
-                               lambda attempt: _low_branch_azimuth(realism, toward_camera, config),
+                               lambda attempt, toward_camera=toward_camera: _low_branch_azimuth(realism, toward_camera, config),
                                config.low_branch_lowest_point_m, len(branches), collider, config)
         if branch is None:
             dropped += 1
@@ -831,7 +831,7 @@ def _grow_regular_primaries(rng, realism, crown: _Crown, ratios: np.ndarray, min
         ratio = ratios[k] if k < len(ratios) else rng.uniform(0, 1)
         z = crown.low_m + ratio * (crown.top_m - crown.low_m)
         golden = crown.phase_deg + k * GOLDEN_ANGLE_DEG
-        branch = _grow_primary(rng, realism, crown, z, ratio, lambda attempt: np.radians(golden + rng.normal(0, 20) + attempt * 60),
+        branch = _grow_primary(rng, realism, crown, z, ratio, lambda attempt, golden=golden: np.radians(golden + rng.normal(0, 20) + attempt * 60),
                                config.lowest_branch_point_m, len(branches), collider, config)
         k += 1
         if branch is None:

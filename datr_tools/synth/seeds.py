@@ -78,7 +78,7 @@ def read_seed(path: str | Path) -> SeedTree:
         raise DatrInputError(f"seed skeleton has a malformed array ({error})", path) from None
     if trunk.ndim != 2 or trunk.shape[1] != 3 or len(trunk) < 2 or not np.all(np.isfinite(trunk)):
         raise DatrInputError(f"trunk_points must be a finite (T, 3) array with T >= 2, got shape {trunk.shape}", path)
-    if len(polylines) != len(radii) or any(len(p) != len(r) for p, r in zip(polylines, radii)):
+    if len(polylines) != len(radii) or any(len(p) != len(r) for p, r in zip(polylines, radii, strict=True)):
         raise DatrInputError("branch_points and branch_points_radius must have the same lengths", path)
     if not base_radius > 0:
         raise DatrInputError(f"trunk_radius must be positive, got {data['trunk_radius']}", path)
@@ -143,7 +143,7 @@ def load_seed_skeleton(path: str | Path, *, trunk_taper: float = -0.4) -> TreeSk
     parents = [np.arange(-1, n_trunk - 1)]
     branch_ids = [np.zeros(n_trunk, dtype=np.int64)]
     count = n_trunk
-    for k, (polyline, branch_radii) in enumerate(zip(seed.branches_m, seed.branch_radii_m), start=1):
+    for k, (polyline, branch_radii) in enumerate(zip(seed.branches_m, seed.branch_radii_m, strict=True), start=1):
         attachment = int(np.argmin(np.linalg.norm(seed.trunk_m - polyline[0], axis=1)))
         positions.append(polyline)
         radii.append(branch_radii)

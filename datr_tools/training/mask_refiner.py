@@ -107,7 +107,7 @@ def _crop(frame: TrainingFrame, size: int, rng) -> tuple[np.ndarray, np.ndarray,
 
 def _iou_at(frames: list[TrainingFrame], probabilities: list[np.ndarray], threshold: float) -> float:
     scores = []
-    for frame, p in zip(frames, probabilities):
+    for frame, p in zip(frames, probabilities, strict=True):
         kept = p >= threshold
         overlap = float((kept & (frame.labels > 0.5)).sum())
         scores.append(overlap / (kept.sum() + frame.truth_px - overlap))

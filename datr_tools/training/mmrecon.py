@@ -142,7 +142,7 @@ def training_loss(model: MMRecon, views: list[CachedView], rng: np.random.Genera
             target_sets.append(view.gt_all)
 
     queries, centres, clouds, counts, x0, rows = [], [], [], [], [], []
-    for b, (anchors, gt) in enumerate(zip(anchor_sets, target_sets)):
+    for b, (anchors, gt) in enumerate(zip(anchor_sets, target_sets, strict=True)):
         targets = assign_targets(anchors, gt, config)
         centres.append(np.median(anchors, 0))
         clouds.append(anchors[_draw(rng, len(anchors), config.input_points)])
@@ -205,42 +205,41 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
     views: dict[int, CachedView] = {}
     stop = []  # SIGTERM ends the run at the next step boundary, with a checkpoint
     previous_handler = signal.signal(signal.SIGTERM, lambda *_: stop.append(True)) if _main_thread() else None
-    log = open(out / "train_log.jsonl", "a")
     try:
-        while step < config.steps:
-            if time_limit_s is not None and time.time() - started > time_limit_s:
-                progress(f"time limit reached at step {step}")
-                break
-            if stop:
-                progress(f"stopped (SIGTERM) at step {step}")
-                break
-            if step % 20 == 0 or len(views) < config.batch_trees:
-                _grow(views, cache, train_trees, config, make=step % make_view_every == 0 or len(views) < config.batch_trees)
-            elif step % make_view_every == 0:
-                _grow(views, cache, train_trees, config, make=True)
-            keys = list(views)
-            batch = [views[keys[i]] for i in rng.integers(0, len(keys), config.batch_trees)]
-            batch = [mirrored(v) if rng.random() < 0.5 else v for v in batch]
-            for group in optimizer.param_groups:
-                group["lr"] = float(config.learning_rate * schedule(step))
-            model.train()
-            with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
-                losses = training_loss(model, batch, rng, alpha_bar, device)
-            optimizer.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            optimizer.step()
-            step += 1
-            if step % log_every == 0 or step == config.steps:
-                record = {"step": step, "wall_s": round(time.time() - started, 1), "lr": optimizer.param_groups[0]["lr"],
-                          "views_cached": len(views), **{k: round(v.item(), 5) for k, v in losses.items()}}
-                log.write(json.dumps(record) + "\n")
-                log.flush()
-                progress(json.dumps(record))
-            if step % checkpoint_every == 0 or step == config.steps:
-                _checkpoint(model, optimizer, step, out)
+        with open(out / "train_log.jsonl", "a") as log:
+            while step < config.steps:
+                if time_limit_s is not None and time.time() - started > time_limit_s:
+                    progress(f"time limit reached at step {step}")
+                    break
+                if stop:
+                    progress(f"stopped (SIGTERM) at step {step}")
+                    break
+                if step % 20 == 0 or len(views) < config.batch_trees:
+                    _grow(views, cache, train_trees, config, make=step % make_view_every == 0 or len(views) < config.batch_trees)
+                elif step % make_view_every == 0:
+                    _grow(views, cache, train_trees, config, make=True)
+                keys = list(views)
+                batch = [views[keys[i]] for i in rng.integers(0, len(keys), config.batch_trees)]
+                batch = [mirrored(v) if rng.random() < 0.5 else v for v in batch]
+                for group in optimizer.param_groups:
+                    group["lr"] = float(config.learning_rate * schedule(step))
+                model.train()
+                with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
+                    losses = training_loss(model, batch, rng, alpha_bar, device)
+                optimizer.zero_grad(set_to_none=True)
+                losses["total"].backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+                optimizer.step()
+                step += 1
+                if step % log_every == 0 or step == config.steps:
+                    record = {"step": step, "wall_s": round(time.time() - started, 1), "lr": optimizer.param_groups[0]["lr"],
+                              "views_cached": len(views), **{k: round(v.item(), 5) for k, v in losses.items()}}
+                    log.write(json.dumps(record) + "\n")
+                    log.flush()
+                    progress(json.dumps(record))
+                if step % checkpoint_every == 0 or step == config.steps:
+                    _checkpoint(model, optimizer, step, out)
     finally:
-        log.close()
         if previous_handler is not None:
             signal.signal(signal.SIGTERM, previous_handler)
     _checkpoint(model, optimizer, step, out)

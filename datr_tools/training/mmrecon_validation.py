@@ -43,11 +43,10 @@ def validation_view(index: int, *, cache_dir: str | Path | None = None) -> Train
     view = synthetic_view(tree_seeds(index + 1, 0, split="val")[index][1])
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as handle:
-                np.savez(handle, rgb=view.rgb, mask=view.mask, depth_m=view.depth_m, camera=json.dumps(view.camera.to_dict()),
-                         partial_points=view.partial_points, gt_points=view.gt_points, gt_visible=view.gt_visible,
-                         skeleton=json.dumps(view.skeleton.to_dict()))
+        with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+            np.savez(handle, rgb=view.rgb, mask=view.mask, depth_m=view.depth_m, camera=json.dumps(view.camera.to_dict()),
+                     partial_points=view.partial_points, gt_points=view.gt_points, gt_visible=view.gt_visible,
+                     skeleton=json.dumps(view.skeleton.to_dict()))
     return view
 
 
@@ -78,7 +77,7 @@ def score_views(models: dict, indices, out_csv: str | Path, *, cache_dir: str | 
 
     out_csv = Path(out_csv)
     done = pd.read_csv(out_csv) if out_csv.exists() else pd.DataFrame(columns=["view", "method"])
-    finished = set(zip(done["view"].astype(int), done["method"]))
+    finished = set(zip(done["view"].astype(int), done["method"], strict=True))
     rows = done.to_dict("records")
     for i in indices:
         todo = [m for m in ("zed-single", *models) if (i, m) not in finished]

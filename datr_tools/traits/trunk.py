@@ -570,7 +570,7 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     centreline = trunk_centreline(points, skeleton, top_m=config.profile_to_cm / 100 + config.axis_span_cm / 100)
     slices = [_measure_slice(points, skeleton, float(h), view, config, centreline) for h in heights]
     chosen = [_choose(s, config, view is not None) for s in slices]
-    values = np.array([s.values[c] if c else np.nan for s, c in zip(slices, chosen)])
+    values = np.array([s.values[c] if c else np.nan for s, c in zip(slices, chosen, strict=True)])
     if not np.isfinite(values).any():
         raise DatrInputError(f"no height between {config.profile_from_cm:g} and {config.profile_to_cm:g} cm gives a trunk diameter")
 
@@ -657,7 +657,7 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
         silhouette_cm=100 * s.values.get("silhouette", s.silhouette_rejected_m),
         extent_cm=100 * s.raw_extent_m, arc_coverage_deg=float(s.coverage),
         depth_noise_mm=float(s.depth_noise_mm), edge_loss_px=s.edge_loss_px, spoiled=why,
-    ) for h, v, c, s, why in zip(heights, values, chosen, slices, spoiled))
+    ) for h, v, c, s, why in zip(heights, values, chosen, slices, spoiled, strict=True))
     shown = slices[int(np.argmin(np.abs(heights - height_m)))]
     if shown.circle is not None:
         centre2d, radius, inliers, residuals = shown.circle
@@ -673,7 +673,7 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
         uncertainty_cm=100 * uncertainty,
         estimator=estimator,
         interpolated=interpolated,
-        junction_near=bool(any(s and b for s, b in zip(spoiled, in_band))),
+        junction_near=bool(any(s and b for s, b in zip(spoiled, in_band, strict=True))),
         silhouette_3d_difference_cm=100 * difference,
         profile=profile,
         height_m=float(height_m),

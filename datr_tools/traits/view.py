@@ -149,7 +149,7 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
             continue
         pixels = [np.rint(f * ratios[:, k] + offset) for k, (f, offset) in enumerate(axes)]
         lows = [float(p.min()) for p in pixels]
-        size = [int(p.max() - low) + 1 + 2 * margin_px for p, low in zip(pixels, lows)]
+        size = [int(p.max() - low) + 1 + 2 * margin_px for p, low in zip(pixels, lows, strict=True)]
         camera = Camera(fx=axes[0][0], fy=axes[1][0], cx=axes[0][1] - lows[0] + margin_px, cy=axes[1][1] - lows[1] + margin_px,
                         width=size[0], height=size[1])
         depth = cloud_to_depth(camera_points, camera)

@@ -148,7 +148,7 @@ class FrameBrowser:
         """:meth:`update` encoded as PNG bytes (what the image widget shows)."""
         import cv2
 
-        ok, data = cv2.imencode(".png", cv2.cvtColor(self.update(index, layer), cv2.COLOR_RGB2BGR))
+        _ok, data = cv2.imencode(".png", cv2.cvtColor(self.update(index, layer), cv2.COLOR_RGB2BGR))
         return data.tobytes()
 
     def widget(self):
