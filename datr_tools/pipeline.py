@@ -283,6 +283,7 @@ def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig =
     points = transform_points(masked.camera_to_tree, recon.points_m)
     mesh = None
     if recon.has_mesh:
+        assert recon.mesh_vertices_m is not None and recon.mesh_faces is not None  # has_mesh
         mesh = (transform_points(masked.camera_to_tree, recon.mesh_vertices_m), recon.mesh_faces)
     scale, scale_source, status = 1.0, METRIC_SOURCES.get(recon.method, "metric sensor"), "ok"
     if not recon.metric:  # the one place where a reconstruction is rescaled
@@ -328,6 +329,7 @@ def run_tree(capture: TreeCapture | str | Path, config: PipelineConfig = Pipelin
     extraction, status = None, "ok"
     try:
         extraction = extract_traits(result.points_tree_m, config=config.traits, view=capture_view(result.masked), debug=debug)
+        assert extraction.traits.quality is not None  # measured traits carry their quality
         status = extraction.traits.quality.status
     except Exception as error:
         status = f"failed: traits: {error}"
@@ -495,7 +497,8 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", config.to_dict())
     sources = list(iter_tree_sources(captures))
-    outcomes, seen = [], {}
+    outcomes: list[TreeOutcome] = []
+    seen: dict[str, int] = {}
     for tree_id, source, opener in tqdm(sources, desc="trees", unit="tree", disable=not progress):
         seen[tree_id] = seen.get(tree_id, 0) + 1
         if seen[tree_id] > 1:  # two captures with one name (e.g. two DATR folders called the same)

@@ -38,8 +38,11 @@ def run(args: argparse.Namespace) -> int:
     width = max(len(o.tree_id) for o in outcomes)
     for outcome in outcomes:
         traits = None if outcome.result is None or outcome.result.extraction is None else outcome.result.extraction.traits
-        summary = "" if traits is None else (f"trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm, "
-                                             f"{traits.branch_count} branches, height {traits.tree_height_m:.2f} m  ")
+        summary = ""
+        if traits is not None:
+            assert traits.quality is not None  # measured traits carry their quality
+            summary = (f"trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm, "
+                       f"{traits.branch_count} branches, height {traits.tree_height_m:.2f} m  ")
         print(f"{outcome.tree_id:<{width}}  {summary}[{outcome.status}]")
     failed = sum(o.status.startswith("failed") for o in outcomes)
     warned = sum(o.status.startswith("warn") for o in outcomes)

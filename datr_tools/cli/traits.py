@@ -98,6 +98,7 @@ def run(args) -> int:
         if sidecar.exists():
             scale = json.loads(sidecar.read_text())
             scale_source, scale_factor = f"scale retrieval ({scale.get('source', '')})", float(scale.get("scale", 1.0))
+        assert result.traits.quality is not None  # measured traits carry their quality
         record = TreeRecord(tree_id, result.traits, status=result.traits.quality.status, source_file=str(path), date=args.date, scale_source=scale_source,
                             scale_factor=scale_factor, units_source=f"{cloud.units} ({cloud.units_source})",
                             trait_methods={"trunk_diameter_cm": result.trunk.method})
@@ -106,6 +107,7 @@ def run(args) -> int:
         if args.export:
             export_qsm(result.skeleton, Path(args.export) / tree_id)
         traits = result.traits
+        assert traits.quality is not None
         print(f"{tree_id}: trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm "
               f"({traits.quality.trunk_estimator}), {traits.branch_count} primary branches, height {traits.tree_height_m:.2f} m"
               f"  [{traits.quality.status}]")

@@ -228,15 +228,15 @@ def evaluate(tree_dirs: Iterable[str | Path], methods: Iterable[str], out: str |
     for method in methods:
         get_method(method)
     pipeline_configs = {m: (pipeline_configs or {}).get(m) or PipelineConfig(method=m) for m in methods}
-    tree_dirs = [Path(p) for p in tree_dirs]
+    tree_paths = [Path(p) for p in tree_dirs]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "config.json", {"methods": methods, "trees": [p.name for p in tree_dirs], "evaluation": asdict(config),
+    write_json_atomic(out / "config.json", {"methods": methods, "trees": [p.name for p in tree_paths], "evaluation": asdict(config),
                                             "pipeline": {m: c.to_dict() for m, c in pipeline_configs.items()}})
     per_tree_path = out / "per_tree.csv"
     per_tree = read_per_tree(per_tree_path)
     done = set(zip(per_tree["tree_id"].astype(str), per_tree["method"].astype(str), strict=True))
-    for tree_dir in tree_dirs:
+    for tree_dir in tree_paths:
         todo = [m for m in [GT_METHOD, *methods] if (tree_dir.name, m) not in done]
         if not todo:
             continue
@@ -257,7 +257,7 @@ def evaluate(tree_dirs: Iterable[str | Path], methods: Iterable[str], out: str |
             write_csv_atomic(per_tree.reindex(columns=list(PER_TREE_COLUMNS)), per_tree_path)
             if progress is not None:
                 progress(gt.tree_id, method)
-    per_tree = per_tree[per_tree["tree_id"].astype(str).isin([p.name for p in tree_dirs])].reindex(columns=list(PER_TREE_COLUMNS))
+    per_tree = per_tree[per_tree["tree_id"].astype(str).isin([p.name for p in tree_paths])].reindex(columns=list(PER_TREE_COLUMNS))
     summary = summarise(per_tree)
     write_csv_atomic(summary, out / "summary.csv")
     write_csv_atomic(method_agreement(per_tree), out / "agreement.csv")

@@ -201,7 +201,7 @@ def run_mask_evaluation(out_dir: str | Path, *, trees: int = 20, seed: int = 100
     out_dir.mkdir(parents=True, exist_ok=True)
     if synth_dir is None:
         synth_dir = generate_synthetic_frames(out_dir / "synth", trees=trees, seed=seed, frames=frames, scale=scale)
-        data = {"generated": True, "trees": trees, "seed": seed, "frames_per_tree": frames, "scale": scale}
+        data: dict[str, object] = {"generated": True, "trees": trees, "seed": seed, "frames_per_tree": frames, "scale": scale}
     else:
         data = {"generated": False, "synth_dir": str(synth_dir)}
     records = ablation_records(synth_frames(synth_dir, frames_per_tree=frames),

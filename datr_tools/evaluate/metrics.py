@@ -130,12 +130,12 @@ def normalise_into_unit_sphere(*clouds: np.ndarray) -> list[np.ndarray]:
     Centre: the middle of the joint bounding box; scale: 0.5 over the joint maximum distance
     from it. Relative position and size between the clouds are kept.
     """
-    clouds = [_as_points(c, "cloud") for c in clouds]
-    stacked = np.concatenate(clouds)
+    points = [_as_points(c, "cloud") for c in clouds]
+    stacked = np.concatenate(points)
     centre = (stacked.min(axis=0) + stacked.max(axis=0)) / 2
     radius = float(np.max(np.linalg.norm(stacked - centre, axis=1)))
     scale = 0.5 / radius if radius > 0 else 1.0
-    return [(c - centre) * scale for c in clouds]
+    return [(c - centre) * scale for c in points]
 
 
 def jensen_shannon_divergence(a: np.ndarray, b: np.ndarray, *, resolution: int = 28) -> float:

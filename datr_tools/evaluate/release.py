@@ -230,7 +230,7 @@ def evaluate_release(data_dir: str | Path, methods: list[str], out: str | Path, 
 
     out = Path(out)
     trees = release_trees(data_dir)
-    runs = {}
+    runs: dict[str, str | Path] = {}
     for method in methods:
         get_method(method)
         run_dir = out / "runs" / method

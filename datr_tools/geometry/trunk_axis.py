@@ -113,8 +113,8 @@ def trunk_axis(points: np.ndarray, up: np.ndarray, foot_height: float, config: T
         centres.append(centre + (foot_height + low + config.axis_step_m / 2) * up)
     if len(centres) < 3:
         return None
-    centres = np.asarray(centres)
-    direction = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[2][0]
+    stacked = np.asarray(centres)
+    direction = np.linalg.svd(stacked - stacked.mean(axis=0), full_matrices=False)[2][0]
     direction = direction if direction @ up > 0 else -direction
     if np.degrees(np.arccos(np.clip(direction @ up, -1, 1))) > config.max_refine_deg:
         return None

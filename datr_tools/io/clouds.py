@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -128,7 +129,8 @@ def check_ply_body(path: str | Path) -> None:
     with open(path, "rb") as handle:
         if handle.readline().strip() != b"ply":
             raise DatrInputError("not a PLY file (no 'ply' magic)", path)
-        file_format, elements = None, []
+        file_format = None
+        elements: list[list[Any]] = []  # [name, count, row size in bytes (None past a list property)]
         for _ in range(10_000):
             line = handle.readline()
             if not line:
@@ -203,7 +205,7 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
         if suffix == ".ply":
             check_ply_body(path)
-        cloud = o3d.io.read_point_cloud(str(path))
+        cloud = o3d.io.read_point_cloud(str(path))  # type: ignore[arg-type]  # open3d's stub says PathLike; str is accepted
         colors = np.asarray(cloud.colors) if cloud.has_colors() else None
         return np.asarray(cloud.points), colors
     if suffix in (".xyz", ".txt", ".csv"):

@@ -350,7 +350,7 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
     from datr_tools.io.clouds import check_ply_body
 
     check_ply_body(path)
-    cloud = o3d.io.read_point_cloud(str(path), format="ply")
+    cloud = o3d.io.read_point_cloud(str(path), format="ply")  # type: ignore[arg-type]  # open3d's stub says PathLike; str is accepted
     raw = np.asarray(cloud.points, dtype=np.float64)
     if raw.size == 0:
         raise DatrInputError("cloud has no readable points", path)
@@ -564,9 +564,10 @@ def lattice_intrinsics(points_m: np.ndarray, mask: np.ndarray, *, initial: Camer
     if len(points) < 100 or mask.sum() < 100:
         return None
     ratios = points[:, :2] / points[:, 2:3]
-    axes = [_lattice_axis(ratios[:, k], tolerance_px) for k in (0, 1)]
-    if axes[0] is None or axes[1] is None:
+    x_axis, y_axis = (_lattice_axis(ratios[:, k], tolerance_px) for k in (0, 1))
+    if x_axis is None or y_axis is None:
         return None
+    axes = [x_axis, y_axis]
     (fx, offset_x), (fy, offset_y) = axes
     pixels = [np.rint(f * ratios[:, k] + offset).astype(np.int64) for k, (f, offset) in enumerate(axes)]
     # whole-pixel shifts: the column (row) histogram of the points against the mask's
@@ -653,6 +654,7 @@ def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: st
             raise DatrInputError("fitting intrinsics needs a ZED cloud and an RGBA image with an alpha mask", rgb_path)
         cam = nominal_camera(width, height, source=rgb_path)
         if intrinsics == "fit" or (intrinsics == "auto" and fit_possible):
+            assert zed_cloud is not None and alpha_mask is not None  # fit_possible (checked above)
             fit = lattice_intrinsics(zed_cloud.points_m, alpha_mask, initial=cam)
             how = "read from the cloud's pixel lattice"
             if fit is None or fit.inside_fraction < 0.99:

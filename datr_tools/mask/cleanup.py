@@ -21,6 +21,7 @@ serves every resolution.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from itertools import pairwise
 
 import numpy as np
@@ -112,7 +113,7 @@ def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, 
         own = slice(first - top, end - top)
         return np.bincount(labels[top:bottom][own][distance[own] <= max_gap_px], minlength=len(seeds)) > 0
 
-    strips = run_concurrently([lambda first=first, end=end: strip(first, end) for first, end in pairwise(bounds)],
+    strips = run_concurrently([partial(strip, first, end) for first, end in pairwise(bounds)],
                               threads=threads)
     return np.logical_or.reduce(strips)
 
@@ -152,8 +153,8 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     crop = mask[top:bottom, left:right]
     count, labels, stats, _ = cv2.connectedComponentsWithStats(crop.astype(np.uint8), connectivity=8)
     row, col = seed_pixel[0] - top, seed_pixel[1] - left
-    box = labels[max(0, row - seed_box_px): max(0, row + 1), max(0, col - seed_box_px // 2): max(0, col + seed_box_px // 2 + 1)]
-    in_box = np.bincount(box.ravel(), minlength=count)
+    seed_window = labels[max(0, row - seed_box_px): max(0, row + 1), max(0, col - seed_box_px // 2): max(0, col + seed_box_px // 2 + 1)]
+    in_box = np.bincount(seed_window.ravel(), minlength=count)
     in_box[0] = 0
     keep = np.zeros(count, dtype=bool)
     keep[int(np.argmax(in_box)) if in_box.any() else int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1] = True
@@ -236,7 +237,9 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
         return mask.copy()
     # Work inside the mask's bounding box (plus the pixels just outside it), padded by one so
     # that every neighbour exists.
-    top, left, bottom, right = _bounding_box(mask)
+    box = _bounding_box(mask)
+    assert box is not None  # the mask has pixels (checked above)
+    top, left, bottom, right = box
     top, left = max(top - 1, 0), max(left - 1, 0)
     bottom, right = min(bottom + 1, mask.shape[0]), min(right + 1, mask.shape[1])
     window = np.pad(mask[top:bottom, left:right], 1)

@@ -28,6 +28,7 @@ much nearer the target trunk is than any other owner tells a sure cluster from a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -294,7 +295,7 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
             pairs.append(np.stack([a[linked], b[linked]], axis=1))
         return pairs
 
-    directions = run_concurrently([lambda d=d: touching(*d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))], threads=threads)
+    directions = run_concurrently([partial(touching, *d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))], threads=threads)
     n = len(centres)
     # The distinct pairs as one integer each (a 1-D unique is several times faster than by rows).
     keys = np.unique(np.concatenate([pair[:, 0] * n + pair[:, 1] for direction in directions for pair in direction]))
@@ -414,20 +415,20 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     # Trunk seeds: clusters of the lowest band near each trunk column; border seeds: clusters on
     # the left/right image edge. Each group gets its own shortest-path distances.
     groups: list[tuple[str, np.ndarray]] = []
-    scores = []
+    score_rows = []
     trunk_half_width = max(1, int(round(0.5 * config.trunk_smoothing_m * pixels_per_m / block)))
     for column in trunk_columns:
         c = column // block
         seeds = label_image[band_top // block:, max(0, c - trunk_half_width): c + trunk_half_width + 1]
         seeds = np.unique(seeds[seeds >= 0])
         groups.append(("target" if column == target_column else "neighbour", seeds))
-        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) if len(seeds) else np.full(n_clusters, np.inf))
+        score_rows.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) if len(seeds) else np.full(n_clusters, np.inf))
     for edge in (label_image[:, 0], label_image[:, -1]):
         seeds = np.unique(edge[edge >= 0])
         groups.append(("border", seeds))
-        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.border_seed_distance_m
+        score_rows.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.border_seed_distance_m
                       if len(seeds) else np.full(n_clusters, np.inf))
-    scores = np.stack(scores)
+    scores = np.stack(score_rows)
     is_target = np.array([kind == "target" for kind, _ in groups])
     products = ownership_grids(label_image, scores[is_target].min(axis=0), scores[~is_target].min(axis=0))
     reached = np.isfinite(scores.min(axis=0))

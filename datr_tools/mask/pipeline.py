@@ -68,9 +68,9 @@ def _typed(value: Any, annotation: str, key: str, source: str | Path | None) -> 
     raise DatrInputError(f"mask configuration '{key}' must be {annotation}, got {value!r}", source)
 
 
-def _field_value(default: Any, value: Any, annotation: str, key: str, source: str | Path | None) -> Any:
+def _field_value(default: Any, value: Any, annotation: Any, key: str, source: str | Path | None) -> Any:
     """A stage field's value from JSON: a nested configuration from its object, else :func:`_typed`."""
-    if dataclasses.is_dataclass(default):
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):  # a nested configuration (an instance)
         if not isinstance(value, Mapping):
             raise DatrInputError(f"mask configuration '{key}' must be an object", source)
         fields = {f.name: f.type for f in dataclasses.fields(default)}
@@ -237,8 +237,9 @@ def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bo
     mask (DATR's release: sparse cloud-as-depth, the mask given) keeps the clean-up mask.
     """
     height, width = capture.shape
-    use_prior = config.use_prior_mask and capture.prior_mask is not None
-    initial = capture.prior_mask.copy() if use_prior else np.ones((height, width), dtype=bool)
+    prior_mask = capture.prior_mask
+    use_prior = config.use_prior_mask and prior_mask is not None
+    initial = prior_mask.copy() if use_prior and prior_mask is not None else np.ones((height, width), dtype=bool)
     # The first three stages each drop pixels found from the whole frame, whatever the mask
     # before them, so they run side by side on the initial mask and are chained afterwards.
     distance, sky, ground = run_concurrently([

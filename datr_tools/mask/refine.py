@@ -34,7 +34,9 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import partial
 from itertools import pairwise
+from typing import cast
 
 import numpy as np
 
@@ -258,7 +260,8 @@ def _ownership_inputs(ownership: dict | None, shape: tuple[int, int]) -> np.ndar
     return np.stack(grids).astype(np.float32)
 
 
-def _frame_arrays(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, tree_depth_m: float, *, threads: int = 1):
+def _frame_arrays(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, tree_depth_m: float, *,
+                  threads: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Colour in [0, 1] (float32), where the candidates have depth, and their depth relative to the tree's."""
     def depths():
         has_depth = candidate & np.isfinite(depth_m)
@@ -456,7 +459,9 @@ def build_refine_net(block_features: int = 8, width: int = 16, context: bool = F
             same numbers as the convolutions on the whole frame, five times faster on one CPU
             thread because each chunk's hidden layers stay in cache.
             """
-            layers = [(layer.weight[:, :, 0, 0], layer.bias[:, None]) for layer in self.head if isinstance(layer, nn.Conv2d)]
+            # every head convolution has a bias (build_refine_net); the annotation allows None
+            layers = [(layer.weight[:, :, 0, 0], cast("torch.Tensor", layer.bias)[:, None])
+                      for layer in self.head if isinstance(layer, nn.Conv2d)]
             (first_weight, first_bias), hidden = layers[0], layers[1:]
             cell_weight, pixel_weight = first_weight[:, :self.block_features], first_weight[:, self.block_features:]
             chunks = []
@@ -551,7 +556,7 @@ def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, 
 
     bounds = np.linspace(0, len(rows), max(1, threads) + 1).astype(int)
     parts = [slice(start, end) for start, end in pairwise(bounds)]
-    return np.concatenate(run_concurrently([lambda part=part: probability(part) for part in parts], threads=threads))
+    return np.concatenate(run_concurrently([partial(probability, part) for part in parts], threads=threads))
 
 
 def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *,

@@ -111,20 +111,21 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
     up = up / np.linalg.norm(up)
     if len(points) >= 10:
         points = points[~strays_behind(points, camera, sensor_scale=sensor_scale(camera.shape), config=config.trunk)]
-        found = None
+        found: tuple[np.ndarray, str, np.ndarray, float] | None = None
         seeds = [(trunk_pixel, True)] + ([(second_trunk_pixel, False)] if second_trunk_pixel not in (None, trunk_pixel) else [])
-        for pixel, lowest in seeds:
-            trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=lowest)
+        for pixel, is_lowest in seeds:
+            trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=is_lowest)
             foot, _ = trunk_foot(points[trunk], up, config.trunk)
             if offset is not None or not np.allclose(camera.pose, np.eye(4)):
                 found = (up, up_source, trunk, foot)
                 break
             axis = trunk_axis(points[trunk & (points @ up >= foot)], up, foot, config.trunk)
             if axis is not None:
-                trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=lowest)
+                trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=is_lowest)
                 found = (axis, "trunk axis (no ground plane, no camera pose)", trunk, trunk_foot(points[trunk], axis, config.trunk)[0])
                 break
             found = found or (up, up_source, trunk, foot)
+        assert found is not None  # seeds holds trunk_pixel at least
         up, up_source, trunk, foot = found
         points = points[(points @ up >= foot) & trunk]
     x_axis = np.array([1.0, 0.0, 0.0]) - up[0] * up

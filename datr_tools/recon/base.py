@@ -76,7 +76,7 @@ class Reconstruction:
 
     @property
     def has_mesh(self) -> bool:
-        return self.mesh_vertices_m is not None and len(self.mesh_faces) > 0
+        return self.mesh_vertices_m is not None and self.mesh_faces is not None and len(self.mesh_faces) > 0
 
 
 ReconstructFunction = Callable[..., Reconstruction]
@@ -137,7 +137,7 @@ def get_method(name: str) -> ReconstructionMethod:
 
 def config_as_dict(config: Any) -> dict:
     """A stage configuration as a JSON-ready dict (dataclasses, nested or not)."""
-    return asdict(config) if is_dataclass(config) else dict(config)
+    return asdict(config) if is_dataclass(config) and not isinstance(config, type) else dict(config)
 
 
 def reconstruct(tree, masked, *, method: str = "zed-single", config: Any = None, debug: bool = False) -> Reconstruction:

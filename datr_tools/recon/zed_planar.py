@@ -143,7 +143,7 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
 
     no_depth = np.float32(1e6)  # tree pixels without depth put no bound on what lies along them
     depth = np.where(masked.mask & np.isfinite(masked.capture.depth_m), masked.capture.depth_m, no_depth).astype(np.float32)
-    nearest = depth
+    nearest: np.ndarray = depth
     if config.mask_dilation_px > 0:
         kernel = np.ones((2 * config.mask_dilation_px + 1,) * 2, np.uint8)
         nearest = cv2.erode(depth, kernel)  # the nearest surface around each pixel: stereo edges wander

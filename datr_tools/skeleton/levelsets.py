@@ -220,14 +220,14 @@ def _build_skeleton(points, piece, parent_piece, bridged, geodesic, config) -> S
     # extra source pieces at the base (a split first level) hang from the main one
     parent_piece = parent_piece.copy()
     parent_piece[roots[roots != root]] = root
-    children = [[] for _ in range(n_pieces)]
+    children: list[list[int]] = [[] for _ in range(n_pieces)]
     for child, parent in enumerate(parent_piece):
         if parent >= 0:
             children[parent].append(child)
-    topological = [root]
-    for node in topological:
-        topological.extend(children[node])
-    topological = np.array(topological)
+    order = [root]
+    for node in order:
+        order.extend(children[node])
+    topological = np.array(order)
     centres, radii, direction, beyond = _piece_geometry(points, piece, parent_piece, bridged, children, topological, config)
 
     # longest path beyond each node, and the highest point of its subtree
@@ -255,10 +255,11 @@ def _build_skeleton(points, piece, parent_piece, bridged, geodesic, config) -> S
     # a piece reached across a gap continues its parent's branch only if it lies ahead of it
     margin = config.junction_margin_cm / 100
     continues = np.ones(n_pieces, dtype=bool)
-    for node in np.flatnonzero(bridged):
-        parent = parent_piece[node]
+    for bridged_node in np.flatnonzero(bridged):
+        parent = parent_piece[bridged_node]
         if parent >= 0:
-            continues[node] = _ray_distance(centres[node], -direction[node], centres[parent])[0] <= radii[parent] + margin
+            continues[bridged_node] = (_ray_distance(centres[bridged_node], -direction[bridged_node], centres[parent])[0]
+                                       <= radii[parent] + margin)
     chains = _chains(children, centres, reach, top, alive, continues, root)
     chains = _reattach_to_trunk(chains, centres, radii, direction, bridged, margin, config.max_gap_cm / 100)
     chains = _drop_trunk_fragments(chains, centres, radii, bridged, margin)
@@ -275,7 +276,7 @@ def _ray_distance(origin: np.ndarray, direction: np.ndarray, targets: np.ndarray
 
 def _chains(children, centres, reach, top, alive, continues, root) -> list[dict]:
     """Branches of the piece tree: the trunk follows the highest subtree, others the longest path."""
-    chains = []
+    chains: list[dict] = []
     queue = [(root, -1, -1)]  # (first piece, parent chain, attachment piece)
     while queue:
         start, parent_chain, attachment = queue.pop(0)

@@ -628,7 +628,7 @@ class _Collider:
         self.points = np.empty((0, 3))
         self.radii = np.empty(0)
         self.owner = np.empty(0, dtype=np.int64)
-        self._tree = None
+        self._tree: cKDTree | None = None
 
     def add(self, index: int, points: np.ndarray, radii: np.ndarray):
         dense, dense_r = self._densify(points, radii)
@@ -649,13 +649,14 @@ class _Collider:
             return None
         if self._tree is None:
             self._tree = cKDTree(self.points)
+        tree = self._tree
         dense, dense_r = self._densify(points, radii)
         arc = _arc(dense)
         # The base sits inside its parent: test only beyond the parent's surface.
         start = np.searchsorted(arc, radii[0] * 2 + self.clearance)
         reach = dense_r + self.radii.max() + self.clearance
         for i in range(start, len(dense)):
-            for j in self._tree.query_ball_point(dense[i], reach[i]):
+            for j in tree.query_ball_point(dense[i], reach[i]):
                 if self.owner[j] in ignore:
                     continue
                 if np.linalg.norm(dense[i] - self.points[j]) < dense_r[i] + self.radii[j] + self.clearance:
@@ -704,6 +705,7 @@ def _draw_crown(rng, realism, mode: str, kind: str, n_regular: int, source_seed:
     length_scale = longest = float("nan")
     pool, pool_ratios = [], np.empty(0)
     if mode == "real2sim":
+        assert source_seed is not None  # real2sim always draws a seed tree
         # Seed attachment ratios, so the crown keeps the seed's vertical distribution.
         ratios = np.sort(np.clip(rng.choice(source_seed.attachment_ratios, n_regular) + rng.normal(0, 0.02, n_regular), 0, 1))
         seeds = _cached_seeds(config.seed_folder)

@@ -139,7 +139,7 @@ def tube_mesh(
     if min(trunk_sides, branch_sides, twig_sides) < 3 or dome_rings < 0:
         raise DatrInputError("tube_mesh needs at least 3 sides per ring and a non-negative dome_rings")
     vertices, faces, branch_of_face = [], [], []
-    attributes = {name: [] for name in BARK_ATTRIBUTES}
+    attributes: dict[str, list[np.ndarray]] = {name: [] for name in BARK_ATTRIBUTES}
     count = 0
     for branch_id in np.unique(skeleton.branch_ids):
         points, radii = _tube_axis(skeleton, int(branch_id))

@@ -99,7 +99,7 @@ def cast(scene: OrchardScene, camera: Camera, raycaster=None) -> dict:
     raycaster = raycaster or scene.raycasting_scene()
     origins, directions = _world_rays(camera)
     rays = np.concatenate([origins, directions], axis=1)
-    hit = raycaster.cast_rays(o3d.core.Tensor(rays))
+    hit = raycaster.cast_rays(o3d.core.Tensor(rays))  # type: ignore[call-overload]  # open3d's stub makes dtype and device required
     depth = hit["t_hit"].numpy()  # unit-depth directions: t is the depth along the optical axis
     face = hit["primitive_ids"].numpy().astype(np.int64)
     miss = ~np.isfinite(depth)
@@ -239,7 +239,7 @@ def _sun_visibility(raycaster, points: np.ndarray, sun: np.ndarray, facing: np.n
     if len(idx):
         rays = np.empty((len(idx), 6), np.float32)
         rays[:, :3], rays[:, 3:] = points[idx], sun
-        occluded = raycaster.test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
+        occluded = raycaster.test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)  # type: ignore[call-overload]  # as above
         visible[idx[occluded]] = 0.0
     return visible
 
@@ -284,7 +284,7 @@ def render(scene: OrchardScene, camera: Camera, *, raycaster=None, shadows: bool
     """
     hits = cast(scene, camera, raycaster)
     h, w = camera.shape
-    linear = shade(scene, camera, hits, shadows=shadows).reshape(h, w, 3) * scene.lighting.exposure
+    linear: np.ndarray = shade(scene, camera, hits, shadows=shadows).reshape(h, w, 3) * scene.lighting.exposure
     if scene.lighting.sky != "studio":
         u, v = np.meshgrid(np.linspace(-1, 1, w), np.linspace(-1, 1, h))
         linear *= (1 - 0.18 * (u**2 + v**2) / 2)[..., None]  # vignetting

@@ -164,7 +164,7 @@ class OrchardScene:
         import open3d as o3d
 
         scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.faces))
+        scene.add_triangles(o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.faces))  # type: ignore[call-overload]  # open3d's stub makes dtype and device required
         return scene
 
     def label_mesh(self, label: str) -> trimesh.Trimesh:
@@ -267,7 +267,7 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
     while x <= config.back_row_half_length_m:
         back_x.append(x)
         x += rng.uniform(*config.tree_spacing_range_m)
-    placed = {"neighbour_tree": [], "back_row_tree": []}
+    placed: dict[str, list[list[float]]] = {"neighbour_tree": [], "back_row_tree": []}
     for label, xs, y0 in (("neighbour_tree", row_x, 0.0), ("back_row_tree", back_x, back_offset)):
         for x in xs:
             position = (x, y0 + rng.normal(0, config.row_jitter_m), 0.0)
@@ -292,14 +292,14 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
     # it is in view about half the time), then every post_spacing_m; wires along both rows.
     half_length = config.back_row_half_length_m + 10.0
     posts = []
-    for y0, xs in ((0.0, np.sort([0.0, *row_x])), (back_offset, np.sort(back_x))):
-        gaps = (xs[1:] + xs[:-1]) / 2
+    for y0, row_xs in ((0.0, np.sort([0.0, *row_x])), (back_offset, np.sort(back_x))):
+        gaps = (row_xs[1:] + row_xs[:-1]) / 2
         near = gaps[(np.abs(gaps) >= 0.45) & (np.abs(gaps) <= 3.0)]
         first = float(rng.choice(near)) if len(near) else rng.uniform(0.45, 3.0) * rng.choice([-1, 1])
         for x in first + config.post_spacing_m * np.arange(-4, 5):
             if abs(x) >= half_length:
                 continue
-            if len(gaps) and xs[0] < x < xs[-1]:
+            if len(gaps) and row_xs[0] < x < row_xs[-1]:
                 x = float(gaps[np.argmin(np.abs(gaps - x))])
             post = trimesh.creation.cylinder(radius=config.post_diameter_m / 2, height=config.post_height_m, sections=16)
             post.apply_translation([x, y0 + 0.05, config.post_height_m / 2])

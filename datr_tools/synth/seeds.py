@@ -141,16 +141,16 @@ def load_seed_skeleton(path: str | Path, *, trunk_taper: float = -0.4) -> TreeSk
     radii = [trunk_radius_profile(seed.trunk_m, seed.trunk_base_radius_m, taper=trunk_taper)]
     n_trunk = len(seed.trunk_m)
     parents = [np.arange(-1, n_trunk - 1)]
-    branch_ids = [np.zeros(n_trunk, dtype=np.int64)]
+    branch_id_parts = [np.zeros(n_trunk, dtype=np.int64)]
     count = n_trunk
     for k, (polyline, branch_radii) in enumerate(zip(seed.branches_m, seed.branch_radii_m, strict=True), start=1):
         attachment = int(np.argmin(np.linalg.norm(seed.trunk_m - polyline[0], axis=1)))
         positions.append(polyline)
         radii.append(branch_radii)
         parents.append(np.concatenate([[attachment], count + np.arange(len(polyline) - 1)]))
-        branch_ids.append(np.full(len(polyline), k, dtype=np.int64))
+        branch_id_parts.append(np.full(len(polyline), k, dtype=np.int64))
         count += len(polyline)
-    branch_ids = np.concatenate(branch_ids)
+    branch_ids = np.concatenate(branch_id_parts)
     return TreeSkeleton(
         positions_m=np.concatenate(positions),
         radii_m=np.concatenate(radii),

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from datr_tools.errors import DatrInputError
 VALIDATION_THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7)
 # The refiner trained by default: the block U-Net and a two-layer per-pixel head over the
 # local-context inputs (a third pooling scored no better on the validation seeds).
-ARCHITECTURE = {"block_features": 8, "width": 16, "context": True, "head_width": 24, "head_layers": 2, "poolings": 2}
+ARCHITECTURE: dict[str, Any] = {"block_features": 8, "width": 16, "context": True, "head_width": 24, "head_layers": 2, "poolings": 2}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,7 +106,7 @@ def _crop(frame: TrainingFrame, size: int, rng) -> tuple[np.ndarray, np.ndarray,
             cell_rows[chosen] - top, cell_cols[chosen] - left, chosen)
 
 
-def _iou_at(frames: list[TrainingFrame], probabilities: list[np.ndarray], threshold: float) -> float:
+def _iou_at(frames: Sequence[TrainingFrame], probabilities: list[np.ndarray], threshold: float) -> float:
     scores = []
     for frame, p in zip(frames, probabilities, strict=True):
         kept = p >= threshold
@@ -114,14 +115,14 @@ def _iou_at(frames: list[TrainingFrame], probabilities: list[np.ndarray], thresh
     return float(np.mean(scores))
 
 
-def predict_frames(net, frames: list[TrainingFrame]) -> list[np.ndarray]:
+def predict_frames(net, frames: Sequence[TrainingFrame]) -> list[np.ndarray]:
     """Target probabilities at each frame's candidate pixels."""
     from datr_tools.mask.refine import refine_probability
 
     return [refine_probability(net, f.block_inputs, f.pixel_inputs, f.block, (f.rows, f.cols)) for f in frames]
 
 
-def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[TrainingFrame] = (), *, epochs: int = 10,
+def fit_refiner(train_frames: list[TrainingFrame], validation_frames: Sequence[TrainingFrame] = (), *, epochs: int = 10,
                 crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0,
                 architecture: dict | None = None, thin_weight: float = 1.0, note=print, start: float | None = None):
     """Fit a fresh refiner to prepared frames; returns (net, architecture, loss per epoch, validation scores).
@@ -175,7 +176,7 @@ def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[Train
             message += f", validation IoU {_iou_at(validation_frames, predict_frames(net, validation_frames), 0.5):.4f}"
         note(message + f" ({time.perf_counter() - start:.0f} s)")
     net.eval()
-    scores = {}
+    scores: dict[str, Any] = {}
     if validation_frames:
         probabilities = predict_frames(net, validation_frames)
         heuristic = [f.cleanup_at_candidates.astype(np.float32) for f in validation_frames]
@@ -222,8 +223,9 @@ def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str |
 
     start = time.perf_counter()
     context = ARCHITECTURE["context"]
-    train_frames = [training_frame(*item, config, context=context) for item in train]
-    validation_frames = [training_frame(*item, config, context=context) for item in validation]
+    # mypy maps *item (of unknown length) onto the keyword-only context as well: a false "multiple values"
+    train_frames = [training_frame(*item, config, context=context) for item in train]  # type: ignore[misc]
+    validation_frames = [training_frame(*item, config, context=context) for item in validation]  # type: ignore[misc]
     note(f"{len(train_frames)} training / {len(validation_frames)} validation frames prepared in {time.perf_counter() - start:.0f} s")
     return fit_and_save_refiner(train_frames, validation_frames, out_path=out_path, epochs=epochs,
                                 crops_per_frame=crops_per_frame, crop_cells=crop_cells, learning_rate=learning_rate,

@@ -120,7 +120,7 @@ class TreeTraits:
     """
 
     trunk_diameter_cm: float
-    branch_count: int
+    branch_count: int | float  # a count; NaN (float) only on a failed tree's placeholder record
     tree_height_m: float
     branches: tuple[BranchTraits, ...]
     method: str

@@ -407,7 +407,7 @@ def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float
         hold points.
     """
     base = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0]]
-    heights, centres = [], []
+    slab_heights, slab_centres = [], []
     centre = base[:2].copy()
     for low in np.arange(base[2], base[2] + top_m, step_m):
         slab = points[(points[:, 2] >= low) & (points[:, 2] < low + step_m)]
@@ -415,11 +415,11 @@ def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float
         if len(slab) < 5:
             continue
         centre = np.median(slab[:, :2], axis=0)
-        heights.append(low + step_m / 2 - base[2])
-        centres.append(centre)
-    if len(centres) < 5:
+        slab_heights.append(low + step_m / 2 - base[2])
+        slab_centres.append(centre)
+    if len(slab_centres) < 5:
         return None
-    heights, centres = np.asarray(heights), np.asarray(centres)
+    heights, centres = np.asarray(slab_heights), np.asarray(slab_centres)
     half = window // 2
     smooth = np.array([np.median(centres[max(0, k - half):k + half + 1], axis=0) for k in range(len(centres))])
     # the direction of the whole stretch (a line through the centres): across a trunk a few
@@ -593,16 +593,16 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     if low.sum() >= 2 and high.sum() >= 2:
         above = float(np.median(values[high]))
         if np.median(values[low]) > (1 + config.swelling_ratio) * above:
-            for k in np.flatnonzero(low & (values > (1 + config.swelling_ratio / 2) * above)):
-                spoiled[k] = "swelling"
+            for swollen in np.flatnonzero(low & (values > (1 + config.swelling_ratio / 2) * above)):
+                spoiled[swollen] = "swelling"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
     # over 40 cm a trunk tapers by a few per cent: a run of swollen heights is judged against
     # the level of the clean ones, which a line through them would follow
     judged = clean if clean.sum() >= 3 else np.isfinite(values)
     level = float(np.median(values[judged]))
-    for k in np.flatnonzero(clean):
-        if values[k] > (1 + config.swelling_ratio) * level:
-            spoiled[k] = "swelling"
+    for clean_k in np.flatnonzero(clean):
+        if values[clean_k] > (1 + config.swelling_ratio) * level:
+            spoiled[clean_k] = "swelling"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
 
     in_band = np.abs(heights - height_m) <= config.band_cm / 100 + 1e-9
@@ -638,7 +638,7 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     pixel = float(np.median([s.pixel_m for s in measured])) if measured else np.nan
     sensor_pixel = float(np.median([s.sensor_pixel_m for s in measured])) if measured else np.nan
     parts = [scatter]
-    if estimator == "silhouette" and np.isfinite(pixel):
+    if estimator == "silhouette" and view is not None and np.isfinite(pixel):  # silhouettes come with a view
         edge = config.mask_edge_error_px * pixel if view.mask_kind == "segmentation" else config.sensor_edge_loss_spread_px * sensor_pixel
         parts.append(np.sqrt(2) * edge)
     if estimator == "extent" and view is not None and np.isfinite(pixel):
@@ -646,7 +646,7 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     if estimator != "circle" and np.isfinite(difference):
         parts.append(0.5 * abs(difference))
     noise = [s.depth_noise_mm for s in slices if np.isfinite(s.depth_noise_mm)]
-    if estimator == "silhouette":
+    if estimator == "silhouette" and view is not None:
         depth = np.nanmedian([np.linalg.norm(s.point - view.camera_centre) for s in slices])
         parts.append(diameter * max(np.median(noise) if noise else 0.0, config.min_depth_noise_mm) / 1000 / depth)
     uncertainty = float(np.sqrt(np.sum(np.square(parts))))

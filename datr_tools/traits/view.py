@@ -144,9 +144,10 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
             camera = fit.camera
             return CameraView(mask, camera, cloud_to_depth(camera_points, camera), transform)
         ratios = camera_points[:, :2] / camera_points[:, 2:3]
-        axes = [_lattice_axis(ratios[:, k], 0.01) for k in (0, 1)]
-        if axes[0] is None or axes[1] is None:
+        x_axis, y_axis = (_lattice_axis(ratios[:, k], 0.01) for k in (0, 1))
+        if x_axis is None or y_axis is None:
             continue
+        axes = [x_axis, y_axis]
         pixels = [np.rint(f * ratios[:, k] + offset) for k, (f, offset) in enumerate(axes)]
         lows = [float(p.min()) for p in pixels]
         size = [int(p.max() - low) + 1 + 2 * margin_px for p, low in zip(pixels, lows, strict=True)]

@@ -40,7 +40,8 @@ def branch_colours(branch_ids) -> dict[int, tuple[int, int, int]]:
     cmap = matplotlib.colormaps["tab20"]
     colours = {}
     for k, branch in enumerate(sorted(int(b) for b in branch_ids if b != TRUNK_BRANCH_ID)):
-        colours[branch] = tuple(int(255 * c) for c in cmap(k % 20)[:3])
+        red, green, blue = cmap(k % 20)[:3]
+        colours[branch] = (int(255 * red), int(255 * green), int(255 * blue))
     colours[TRUNK_BRANCH_ID] = TRUNK_COLOUR
     return colours
 
@@ -112,6 +113,7 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
 def summary_text(result: ExtractionResult) -> str:
     """The main traits of a result in one short text block."""
     traits, quality = result.traits, result.traits.quality
+    assert quality is not None  # measured traits carry their quality
     bound = " (lower bound)" if quality.height_truncated else ""
     return (f"trunk {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm at {100 * result.trunk.height_m:.0f} cm "
             f"({quality.trunk_estimator}, arc {result.trunk.arc_coverage_deg:.0f} deg)\nprimary branches {traits.branch_count}{bound}\n"

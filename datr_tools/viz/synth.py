@@ -64,7 +64,8 @@ def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, ma
     axes[2].imshow(label_image(labels))
     axes[2].set_title("labels")
     present = set(np.unique(labels).tolist())
-    handles = [Patch(color=np.array(LABEL_COLOURS[n]) / 255, label=f"{v} {n}") for n, v in LABELS.items() if v in present]
+    handles = [Patch(color=np.array(LABEL_COLOURS[n]) / 255, label=f"{v} {n}")  # type: ignore[arg-type]  # matplotlib's stub omits arrays
+               for n, v in LABELS.items() if v in present]
     axes[2].legend(handles=handles, loc="lower left", fontsize=8, framealpha=0.8)
     for axis in axes:
         axis.set_xticks([])

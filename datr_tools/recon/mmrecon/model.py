@@ -198,6 +198,7 @@ class MMRecon(nn.Module):
         parts = [sample_image(maps["rgb"], queries, intrinsics, size)]
         local = queries - centre[:, None]
         if self.config.uses_depth:
+            assert points is not None  # mm-recon (uses_depth) is always given its partial cloud
             parts.append(sample_image(maps["depth"], queries, intrinsics, size))
             parts.append(self.point_encoder(points - centre[:, None], local, tokens))
         parts.append(self.position(local))

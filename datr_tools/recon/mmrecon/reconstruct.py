@@ -78,7 +78,7 @@ def _generated_points(model: MMRecon, inputs: ModelInputs, seed: int, min_points
         Canonical frame.
     """
     anchors = len(inputs.anchors)
-    generated = []
+    generated: list[np.ndarray] = []
     for extra in range(8):
         if extra and anchors + sum(len(p) for p in generated) >= min_points:
             break
