@@ -52,7 +52,14 @@ def main() -> None:
 
     from datr_tools.cli import main as datr
     from datr_tools.io.frames import load_synth_frame
-    from datr_tools.mask.pipeline import STAGES, MaskConfig, assemble_masked_capture, mask_capture, run_stages, save_masked_capture
+    from datr_tools.mask.pipeline import (
+        STAGES,
+        MaskConfig,
+        assemble_masked_capture,
+        mask_capture,
+        run_stages,
+        save_masked_capture,
+    )
     from datr_tools.mask.sky import SkyMaskConfig, make_sky_estimator
 
     with tempfile.TemporaryDirectory() as scratch:

@@ -39,9 +39,9 @@ def main() -> None:
     from datr_tools.recon.mmrecon.config import preset
     from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar
     from datr_tools.recon.mmrecon.model import MMRecon
-    from datr_tools.training.mmrecon import make_cached_view, training_loss
     from datr_tools.recon.mmrecon_backend import MMReconMethodConfig
     from datr_tools.sample_data import sample_path
+    from datr_tools.training.mmrecon import make_cached_view, training_loss
 
     print(f"load average {os.getloadavg()[0]:.1f}, torch threads {torch.get_num_threads()}")
     captures = {

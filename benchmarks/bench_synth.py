@@ -56,7 +56,7 @@ def main() -> None:
     tree = generate_tree(1)
     cameras = robot_cameras(tree, config, seed=1)
     scene, wall, cpu = timed(build_orchard_scene, tree, config.scene, seed=1)
-    raycaster, bvh_wall, bvh_cpu = timed(scene.raycasting_scene)
+    raycaster, _bvh_wall, _bvh_cpu = timed(scene.raycasting_scene)
     render(scene, cameras[0], raycaster=raycaster)  # the first cast builds the BVH
     print(f"orchard scene: {len(scene.faces):,} triangles, build {wall * 1000:.0f} ms wall / {cpu * 1000:.0f} ms CPU")
 
@@ -71,8 +71,8 @@ def main() -> None:
     size = f"{cameras[0].width}x{cameras[0].height}"
     report(f"frame render {size}", render_walls, render_cpus, "frames")
     report(f"stereo depth model {size}", stereo_walls, stereo_cpus, "frames")
-    report(f"frame render + stereo {size}", [a + b for a, b in zip(render_walls, stereo_walls)],
-           [a + b for a, b in zip(render_cpus, stereo_cpus)], "frames")
+    report(f"frame render + stereo {size}", [a + b for a, b in zip(render_walls, stereo_walls, strict=True)],
+           [a + b for a, b in zip(render_cpus, stereo_cpus, strict=True)], "frames")
 
     with tempfile.TemporaryDirectory() as out:
         _, wall, cpu = timed(write_tree, out, "bench", 7, config)

@@ -30,10 +30,10 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from datr_tools.evaluate.metrics import error_statistics  # noqa: E402
-from datr_tools.synth.generator import TreeConfig, generate_tree  # noqa: E402
-from datr_tools.synth.mesh import tube_mesh  # noqa: E402
-from datr_tools.traits.extract import ExtractionConfig, extract_traits  # noqa: E402
+from datr_tools.evaluate.metrics import error_statistics
+from datr_tools.synth.generator import TreeConfig, generate_tree
+from datr_tools.synth.mesh import tube_mesh
+from datr_tools.traits.extract import ExtractionConfig, extract_traits
 
 MAIN_VARIANTS = ("complete", "single_side")
 ALL_VARIANTS = MAIN_VARIANTS + ("remesh", "dense", "sparse", "noisy", "side_noisy")

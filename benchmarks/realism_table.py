@@ -20,7 +20,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from datr_tools.evaluate.realism import FIGURES, measure_release_frame  # noqa: E402
+from datr_tools.evaluate.realism import FIGURES, measure_release_frame
 
 # Ranges over DATR's real field frames kept aside (reference/REAL_FRAMES.md); None: not reported there.
 REAL_RANGES = {
@@ -57,7 +57,7 @@ def table(real: pd.DataFrame, synthetic: pd.DataFrame) -> str:
              "|---|---|---|---|---|"]
     for name in FIGURES:
         digits = DIGITS.get(name, 2)
-        fmt = lambda v: "–" if not np.isfinite(v) else f"{v:.{digits}f}"  # noqa: E731
+        fmt = lambda v, digits=digits: "–" if not np.isfinite(v) else f"{v:.{digits}f}"
         low_high = REAL_RANGES.get(name)
         values = synthetic[name].astype(float).to_numpy() if len(synthetic) else np.array([])
         within = "–" if low_high is None or not len(values) else f"{np.mean((values >= low_high[0]) & (values <= low_high[1])):.0%}"

@@ -25,7 +25,7 @@ def test_cylinder_table_follows_the_edges():
 def test_cylinder_mesh_is_closed_and_has_the_frustum_volumes():
     mesh = qsm_mesh(_skeleton(), sides=64)
     assert mesh.is_watertight
-    frustum = lambda r0, r1, h: np.pi * h * (r0**2 + r0 * r1 + r1**2) / 3  # noqa: E731
+    frustum = lambda r0, r1, h: np.pi * h * (r0**2 + r0 * r1 + r1**2) / 3
     expected = frustum(0.03, 0.025, 0.5) + frustum(0.025, 0.02, 0.5) + frustum(0.01, 0.01, 0.3)
     assert mesh.volume == pytest.approx(expected, rel=0.01)  # signed volumes add up over the closed frustums
     assert np.sum(mesh.face_attributes["branch_id"] == 1) == 4 * 64

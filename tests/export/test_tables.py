@@ -55,7 +55,7 @@ def test_xlsx_run_sheet_and_csv_side_files(tmp_path):
 
 
 def test_bad_requests(tmp_path):
-    with pytest.raises(DatrInputError, match="xlsx or .csv"):
+    with pytest.raises(DatrInputError, match=r"xlsx or .csv"):
         write_trait_tables([TreeRecord("a", _traits(5.0, 1))], tmp_path / "t.json")
     with pytest.raises(DatrInputError, match="repeated"):
         write_trait_tables([TreeRecord("a", _traits(5.0, 1)), TreeRecord("a", _traits(5.0, 1))], tmp_path / "t.csv")

@@ -8,10 +8,9 @@ from datr_tools.io.atomic import atomic_path, write_json_atomic
 
 def test_failed_write_leaves_the_old_file(tmp_path):
     target = write_json_atomic(tmp_path / "out.json", {"a": 1})
-    with pytest.raises(RuntimeError):
-        with atomic_path(target) as tmp:
-            tmp.write_text("half")
-            raise RuntimeError("interrupted")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("interrupted")
     assert target.read_text().strip().startswith("{")
     assert [p.name for p in tmp_path.iterdir()] == ["out.json"]
 

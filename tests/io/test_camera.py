@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import Camera, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, zed_x_mini_4mm
 
 
 def test_unproject_project_roundtrip():

@@ -4,14 +4,14 @@ import cv2
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import Camera, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, zed_x_mini_4mm
 from datr_tools.io.frames import (
     Capture,
     cloud_to_depth,
     fit_intrinsics_to_mask,
-    lattice_intrinsics,
     infer_cloud_unit,
+    lattice_intrinsics,
     load_capture,
     load_synth_frame,
     nominal_camera,

@@ -28,7 +28,7 @@ def _draw_tree(labels, depth, camera, *, column, label, depth_m, rng, branch_wid
     cv2.rectangle(canvas, (column - trunk_half, top_row), (column + trunk_half, base_row), 1, -1)
     branch_depth = np.zeros(labels.shape, np.float32)
     heights = np.linspace(base_row - 0.6 * px_per_m, top_row + 20, len(branch_widths))
-    for i, (row, width) in enumerate(zip(heights, branch_widths)):
+    for i, (row, width) in enumerate(zip(heights, branch_widths, strict=True)):
         side = 1 if i % 2 else -1
         length = rng.uniform(0.35, 0.5) * px_per_m
         end = (int(column + side * length), int(row - rng.uniform(0.1, 0.3) * px_per_m))
@@ -64,10 +64,10 @@ def orchard_frame():
     depth[ground & (ground_depth > FAR_ROW_DEPTH_M)] = FAR_ROW_DEPTH_M
     labels[ground & (ground_depth > FAR_ROW_DEPTH_M)] = 4
 
-    neighbour = _draw_tree(labels, depth, camera, column=width // 2 + 110, label=2, depth_m=TREE_DEPTH_M + 0.1,
-                           rng=rng, branch_widths=[3, 2, 2, 1, 2, 3])
-    target = _draw_tree(labels, depth, camera, column=width // 2, label=1, depth_m=TREE_DEPTH_M,
-                        rng=rng, branch_widths=[4, 3, 2, 1, 2, 1, 3, 2, 1, 1])
+    _draw_tree(labels, depth, camera, column=width // 2 + 110, label=2, depth_m=TREE_DEPTH_M + 0.1,
+               rng=rng, branch_widths=[3, 2, 2, 1, 2, 3])
+    _draw_tree(labels, depth, camera, column=width // 2, label=1, depth_m=TREE_DEPTH_M,
+               rng=rng, branch_widths=[4, 3, 2, 1, 2, 1, 3, 2, 1, 1])
 
     rgb = np.zeros((height, width, 3), np.float32)
     sky_top, sky_horizon = np.array([90, 140, 215.0]), np.array([185, 205, 235.0])

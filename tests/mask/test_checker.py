@@ -15,6 +15,7 @@ from datr_tools.viz.mask_checker import (
     stage_overlays,
     with_option,
 )
+
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 

@@ -6,13 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
-from datr_tools.io.frames import Capture, load_capture, load_synth_frame
 from datr_tools.evaluate.masks import read_tree_labels, score_mask, thin_structure_mask
+from datr_tools.io.camera import transform_points
+from datr_tools.io.frames import Capture, load_capture, load_synth_frame
 from datr_tools.mask.outputs import colourise_depth, fill_depth_from_nearest
 from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, save_masked_capture
 from datr_tools.sample_data import sample_path
+
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 
@@ -60,7 +61,7 @@ def test_multimodal_outputs(orchard_frame):
 
 
 def test_tree_frame_is_ground_aligned_with_the_trunk_base_at_the_origin(orchard_frame):
-    capture, labels = orchard_frame
+    capture, _labels = orchard_frame
     masked = mask_capture(capture)
     tree = masked.points_tree_m
     assert tree[:, 2].min() > -0.02 and tree[:, 2].max() > 1.5  # z up, base on the ground
@@ -91,7 +92,7 @@ def test_synthetic_frame_tree_frame_matches_the_world(sample_data):
 def test_one_or_two_threads_give_the_same_outputs(sample_data):
     capture = load_synth_frame(sample_path("synth", "r2s_4_0002"), 0)
     one, two = (mask_capture(capture, MaskConfig(threads=threads)) for threads in (1, 2))
-    for stage_one, stage_two in zip(one.stages, two.stages):
+    for stage_one, stage_two in zip(one.stages, two.stages, strict=True):
         assert np.array_equal(stage_one.mask, stage_two.mask), stage_one.name
     for name in ("masked_rgb_white", "masked_rgba", "depth_colour_rgba", "points_camera_m", "camera_to_tree"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name

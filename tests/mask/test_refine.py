@@ -4,13 +4,21 @@ import numpy as np
 import pytest
 
 from datr_tools.errors import DatrInputError
-from datr_tools.io.frames import load_synth_frame
 from datr_tools.evaluate.masks import read_tree_labels, score_mask
+from datr_tools.io.frames import load_synth_frame
 from datr_tools.mask.pipeline import MaskConfig, mask_capture
-from datr_tools.mask.refine import (BLOCK_CHANNELS, CONTEXT_CHANNELS, build_refine_net, load_refine_net,
-                                    pixel_context, refine_candidates, refine_inputs)
-from datr_tools.training.mask_refiner import fit_refiner, training_frame
+from datr_tools.mask.refine import (
+    BLOCK_CHANNELS,
+    CONTEXT_CHANNELS,
+    build_refine_net,
+    load_refine_net,
+    pixel_context,
+    refine_candidates,
+    refine_inputs,
+)
 from datr_tools.sample_data import sample_path
+from datr_tools.training.mask_refiner import fit_refiner, training_frame
+
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 
@@ -30,7 +38,7 @@ def test_inputs_are_metric_and_signed_about_the_target_trunk():
     assert offset[0, 0] == pytest.approx((1 - 30) / 200.0) and offset[0, -1] > 0
     assert height_m[-1, 0] == pytest.approx((39 - 39) / 200.0) and height_m[0, 0] > height_m[-1, 0]
     assert other[0, 25] == pytest.approx(1 / 200.0)  # cell centre column 51, 1 px from the trunk at 50
-    at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols))}
+    at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols, strict=True))}
     assert pixels[4, at[15, 30]] == pytest.approx(0.5 / 0.5) and pixels[4, at[25, 30]] == 0
     assert blocks[4, 7, 15] == pytest.approx(1.0)
     assert (blocks[11] == 0).all() and (blocks[12] == 2).all()  # no neighbour stage: no ownership
@@ -62,7 +70,7 @@ def test_context_inputs_tell_a_thin_branch_from_a_trunk():
                                                tree_depth_m=2.0, target_column_px=16, trunk_columns_px=[16],
                                                lowest_row_px=34, sensor_scale=0.5, context=True)
     assert pixels.shape == (12 + CONTEXT_CHANNELS, candidate.sum())
-    at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols))}
+    at = {(r, c): k for k, (r, c) in enumerate(zip(rows, cols, strict=True))}
     branch, trunk = at[20, 40], at[20, 16]
     cleanup_small, candidate_edge = pixels[12], pixels[17]
     assert cleanup_small[branch] == pytest.approx(3 / 9) and cleanup_small[trunk] == pytest.approx(1.0)
@@ -77,7 +85,7 @@ def test_context_at_some_pixels_is_the_context_of_the_whole_image_there():
     has_depth = candidate & (rng.random((30, 40)) > 0.2)
     relative = np.where(has_depth, rng.normal(0, 0.2, (30, 40)), 0).astype(np.float32)
     colour = rng.random((30, 40, 3)).astype(np.float32)
-    options = dict(pixels_per_m=200.0, sensor_scale=0.5)
+    options = {"pixels_per_m": 200.0, "sensor_scale": 0.5}
     everywhere = pixel_context(colour, candidate, cleanup, has_depth, relative, **options)
     at = np.flatnonzero(candidate)
     np.testing.assert_allclose(pixel_context(colour, candidate, cleanup, has_depth, relative, at=at, **options),
@@ -166,7 +174,7 @@ def test_bad_weights_name_the_file(tmp_path, orchard_frame):
     capture, _ = orchard_frame
     bad = tmp_path / "net.pt"
     bad.write_bytes(b"not a state dict")
-    with pytest.raises(DatrInputError, match="net.pt"):
+    with pytest.raises(DatrInputError, match=r"net.pt"):
         load_refine_net(bad)
     with pytest.raises(DatrInputError, match="not found"):
         mask_capture(capture, MaskConfig().with_overrides(refine={"weights": str(tmp_path / "missing.pt")}))
@@ -175,6 +183,6 @@ def test_bad_weights_name_the_file(tmp_path, orchard_frame):
 def test_training_learns_the_labels_of_a_frame(orchard_frame):
     capture, labels = orchard_frame
     frame = training_frame("orchard", capture, labels == 1, MaskConfig())
-    net, _, losses, scores = fit_refiner([frame], [frame], epochs=30, learning_rate=1e-2, note=lambda _: None)
+    _net, _, losses, scores = fit_refiner([frame], [frame], epochs=30, learning_rate=1e-2, note=lambda _: None)
     assert losses[-1] < 0.7 * losses[0]
     assert scores["refined_iou"] > 0.8

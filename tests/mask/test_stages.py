@@ -3,14 +3,20 @@
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.mask.cleanup import CleanupConfig, attached_components, clean_up, fill_small_holes, peel_bleeding
 from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth, distance_filter
 from datr_tools.mask.ground import GroundFilterConfig, fit_ground_plane, ground_filter, height_above_plane, refit_plane
 from datr_tools.mask.kmeans import kmeans
-from datr_tools.mask.neighbours import (NeighbourFilterConfig, find_trunks, neighbour_filter, ownership_grids, trunk_run_bottom,
-                                        wire_mask)
+from datr_tools.mask.neighbours import (
+    NeighbourFilterConfig,
+    find_trunks,
+    neighbour_filter,
+    ownership_grids,
+    trunk_run_bottom,
+    wire_mask,
+)
 from datr_tools.mask.sky import (
     ColourSkyEstimator,
     SkyMaskConfig,
@@ -19,6 +25,7 @@ from datr_tools.mask.sky import (
     sky_estimator_names,
     sky_mask,
 )
+
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 TREE_DEPTH_M = 2.0  # the orchard_frame fixture's geometry (conftest.py)
@@ -253,7 +260,7 @@ def test_the_trunks_own_run_ends_at_its_foot_below_a_crossing_branch():
     mask[1450:1800, 700:715] = True                   # a branch drooping beside the trunk, lower than its foot
     vertical_gap[1450:1800, 700:715] = True
     assert trunk_run_bottom(vertical_gap, 605, 900.0) == 1599
-    target, _, lowest, _ = find_trunks(vertical_gap, 900.0)
+    _target, _, lowest, _ = find_trunks(vertical_gap, 900.0)
     assert lowest == 1799                             # the whole mask's lowest vertical structure
 
 

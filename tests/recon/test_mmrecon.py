@@ -7,16 +7,15 @@ import pytest
 import torch
 
 from datr_tools.errors import DatrInputError
+from datr_tools.recon.mmrecon.checkpoint import load_model
 from datr_tools.recon.mmrecon.config import MMReconConfig, preset
 from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar
 from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import assign_targets, prepare_inputs, voxel_downsample
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.recon.mmrecon.reconstruct import mesh_from_points, reconstruct_view
-from datr_tools.training.mmrecon_views import synthetic_view
-from datr_tools.recon.mmrecon.checkpoint import load_model
 from datr_tools.training.mmrecon import make_cached_view, train, training_loss
-
+from datr_tools.training.mmrecon_views import synthetic_view
 
 
 @pytest.fixture(scope="module")

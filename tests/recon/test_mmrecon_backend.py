@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from datr_tools.io.camera import transform_points
 from datr_tools.cli import main
+from datr_tools.io.camera import transform_points
 from datr_tools.io.clouds import read_cloud
 from datr_tools.mask.pipeline import mask_capture
 from datr_tools.pipeline import PipelineConfig, _scale_to_zed, reconstruct_tree, trait_spread
 from datr_tools.recon import available_methods, open_tree_captures, reconstruct
+from datr_tools.recon.mmrecon.checkpoint import load_model
 from datr_tools.recon.mmrecon.inference import sample_completion
 from datr_tools.recon.mmrecon.inputs import prepare_inputs
-from datr_tools.recon.mmrecon.checkpoint import load_model
 from datr_tools.recon.mmrecon_backend import MMReconMethodConfig, shipped_checkpoint
 
 

@@ -3,9 +3,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import nearest_distances
+from datr_tools.io.camera import transform_points
 from datr_tools.io.clouds import read_cloud
 from datr_tools.mask.pipeline import mask_capture
 from datr_tools.recon import capture_sources, open_tree_captures, reconstruct
@@ -75,7 +75,7 @@ def test_classify_against_view_by_hand(tree_and_mask):
     _, masked = tree_and_mask
     seen = masked.points_camera_m[::50]
     config = ZedPlanarConfig()
-    kind, rows, cols = classify_against_view(seen, masked, config)
+    kind, _rows, _cols = classify_against_view(seen, masked, config)
     assert np.mean(kind == SAME_SURFACE) > 0.95  # the view's own points re-observe its surface
     np.testing.assert_array_equal(kind[[0]], classify_against_view(seen[[0]], masked, config)[0])
     behind = seen * (1 + 0.06 / seen[:, 2:3])  # 6 cm farther along the same rays

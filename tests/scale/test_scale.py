@@ -6,7 +6,7 @@ import trimesh
 
 from datr_tools.cli import main
 from datr_tools.errors import DatrInputError
-from datr_tools.io.clouds import read_cloud, write_cloud, write_mesh
+from datr_tools.io.clouds import read_cloud
 from datr_tools.scale import ScaleConfig, apply_scale, retrieve_scale
 from datr_tools.synth.generator import generate_tree
 

@@ -77,7 +77,7 @@ def test_skeleton_of_a_hand_built_tree(tree):
     low_trunk = trunk[(skeleton.positions_m[trunk, 2] > 0.1) & (skeleton.positions_m[trunk, 2] < 0.4)]
     assert np.median(skeleton.radii_m[low_trunk]) == pytest.approx(0.0235, rel=0.05)
     primaries = sorted((b for b in traits.branches if b.counted), key=lambda b: b.height_cm)
-    for found, (height, _, _, length) in zip(primaries, sorted(PRIMARIES[:4])):
+    for found, (height, _, _, length) in zip(primaries, sorted(PRIMARIES[:4]), strict=False):
         assert found.height_cm == pytest.approx(100 * height, abs=3)
         assert found.length_cm == pytest.approx(100 * length, abs=3)
     assert [b.order for b in traits.branches].count(2) == 1

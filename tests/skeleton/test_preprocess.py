@@ -77,7 +77,7 @@ def test_ground_plane_is_found_and_removed(tree_points):
 
 
 def test_declared_axis_and_far_clutter(tree_points):
-    points, height = tree_points
+    points, _height = tree_points
     clutter = np.random.default_rng(0).normal([2.0, 2.0, 1.0], 0.02, (200, 3))
     result = preprocess_cloud(np.concatenate([points, clutter]), config=PreprocessConfig(up_axis="+z"))
     assert result.up_source == "declared +z"
@@ -87,8 +87,8 @@ def test_declared_axis_and_far_clutter(tree_points):
 
 
 def test_strays_behind_the_tree_along_the_rays_are_found():
-    from datr_tools.io.camera import Camera
     from datr_tools.geometry.trunk_axis import strays_behind
+    from datr_tools.io.camera import Camera
 
     camera = Camera(fx=1262.0, fy=1262.0, cx=600.0, cy=960.0, width=1200, height=1920)
     rng = np.random.default_rng(0)

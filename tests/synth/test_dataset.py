@@ -6,10 +6,10 @@ import open3d as o3d
 import pytest
 import trimesh
 
-from datr_tools.io.camera import Camera
 from datr_tools.cli import main
+from datr_tools.io.camera import Camera
 from datr_tools.skeleton import TreeSkeleton
-from datr_tools.synth.dataset import SynthConfig, VAL_SEED_BASE, read_frame, render_view_set, robot_cameras, tree_seeds
+from datr_tools.synth.dataset import VAL_SEED_BASE, SynthConfig, read_frame, render_view_set, robot_cameras, tree_seeds
 from datr_tools.synth.generator import generate_tree
 from datr_tools.synth.mesh import section_diameter
 from datr_tools.synth.render import render
@@ -100,7 +100,7 @@ def rendered():
 
 
 def test_labels_agree_with_geometry(rendered):
-    tree, scene, view = rendered
+    tree, _scene, view = rendered
     labels, depth, camera = view.labels, view.depth_m, view.camera
     assert {LABELS[k] for k in ("sky", "target_tree", "neighbour_tree", "ground", "back_row_tree")} <= set(np.unique(labels))
     # The target tree alone, cast independently: labelled pixels are exactly its first hits.
@@ -190,7 +190,7 @@ def test_the_first_split_is_made_with_the_first_engine(tmp_path):
     from datr_tools.synth.dataset import synthesize
 
     config = replace(SynthConfig(shadows=False), capture=replace(SynthConfig().capture, resolution_scale=0.1))
-    (tree_dir,) = synthesize(tmp_path, 1, 0, config, split="val")
+    (_tree_dir,) = synthesize(tmp_path, 1, 0, config, split="val")
     written = json.loads((tmp_path / "config.json").read_text())
     assert written["capture"]["intrinsics"] == "nominal" and written["stereo"]["stray_fraction"] == 0
     assert written["tree"]["young_fraction"] == 0

@@ -10,7 +10,7 @@ from datr_tools.synth.mesh import section_diameter
 
 SEEDS = {"real2sim": (11, 12, 13), "procedural": (21, 22, 23)}
 # Every feature on every tree, the strongest lean.
-FEATURED = dict(graft_union_probability=1.0, knee_probability=1.0, low_branch_probability=1.0, lean_range_deg=(5.0, 5.0))
+FEATURED = {"graft_union_probability": 1.0, "knee_probability": 1.0, "low_branch_probability": 1.0, "lean_range_deg": (5.0, 5.0)}
 MAX_LEAN = np.radians(5.0)
 
 # The trees of the generator before the realism change (young trees, graft unions, lean, low
@@ -121,7 +121,7 @@ def test_young_trees_are_low_thin_and_sparse():
 
 
 def test_graft_union_swells_the_trunk_smoothly():
-    config = dict(graft_union_probability=1.0, strong_graft_union_probability=0.0, knee_probability=0.0, lean_range_deg=(0.0, 0.0))
+    config = {"graft_union_probability": 1.0, "strong_graft_union_probability": 0.0, "knee_probability": 0.0, "lean_range_deg": (0.0, 0.0)}
     for mode, seed in (("real2sim", 41), ("real2sim", 42), ("procedural", 43)):
         tree = generate_tree(seed, TreeConfig(mode=mode, **config))
         union, (trunk, radii) = tree.graft_union, _trunk(tree)

@@ -36,7 +36,7 @@ def test_seed_skeleton_is_metric_and_rooted(seed_skeleton):
 def test_bad_seed_names_the_file(tmp_path):
     path = tmp_path / "broken.json"
     path.write_text(json.dumps({"trunk_radius": 2.0, "trunk_points": [[0, 0, 0]]}))
-    with pytest.raises(DatrInputError, match="broken.json.*lacks"):
+    with pytest.raises(DatrInputError, match=r"broken.json.*lacks"):
         read_seed(path)
 
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.synth.stereo import StereoConfig, depth_sigma_m, simulate_stereo
 
 CAMERA = zed_x_mini_4mm(resolution_scale=0.25)  # 300 x 480
@@ -94,7 +94,7 @@ def test_foreground_edges_lose_their_depth_and_thin_structures_fly_and_stray():
     result = simulate_stereo(depth, FULL, config, seed=8, labels=labels)
     row = result.depth_m[1000, 590:670]
     lost = np.flatnonzero(row[10:70] == 0)  # columns of the trunk without depth
-    assert 0 < len(lost) <= 2 * 4 + 2 and set(lost) <= set(range(0, 5)) | set(range(55, 60))
+    assert 0 < len(lost) <= 2 * 4 + 2 and set(lost) <= set(range(5)) | set(range(55, 60))
     assert np.all(row[10 + 5:10 + 55] == pytest.approx(1.4))  # the trunk's inside keeps its depth
     assert not result.flying[:, 600:660].any()  # the trunk is not thin: no flying pixels there
     branch = result.flying[390:420, 700:880]

@@ -48,13 +48,13 @@ def test_units_and_frames_from_a_file(tree, tmp_path):
     points, _ = _sample(tree, 15000, seed=3)
     camera_frame = points @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]).T * 1000  # y down, millimetres
     np.save(tmp_path / "tree.npy", camera_frame)
-    with pytest.raises(DatrInputError, match="tree.npy.*units"):
+    with pytest.raises(DatrInputError, match=r"tree.npy.*units"):
         extract_traits_from_file(tmp_path / "tree.npy")
     result = extract_traits_from_file(tmp_path / "tree.npy", units="mm")
     assert result.up_source.startswith("input axis -y")
     assert result.traits.trunk_diameter_cm == pytest.approx(tree.traits.trunk_diameter_cm, abs=0.1)
     write_cloud(tmp_path / "stub.ply", np.random.default_rng(0).uniform(0, 0.2, (300, 3)))
-    with pytest.raises(DatrInputError, match="stub.ply"):
+    with pytest.raises(DatrInputError, match=r"stub.ply"):
         extract_traits_from_file(tmp_path / "stub.ply")
 
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
 from datr_tools.skeleton import TreeSkeleton
 from datr_tools.traits.trunk import TrunkFitConfig, fit_trunk_section
 from datr_tools.traits.view import CameraView
@@ -103,7 +103,7 @@ def test_a_valid_depth_mask_reads_short_by_the_edge_loss_and_is_corrected():
 
 
 def test_a_junction_at_the_height_is_avoided_and_flagged():
-    swollen = lambda z: RADIUS * (1.4 if abs(z - 0.3) < 0.03 else 1.0)  # noqa: E731 (a branch base seen in front)
+    swollen = lambda z: RADIUS * (1.4 if abs(z - 0.3) < 0.03 else 1.0)  # a branch base seen in front
     points = _cylinder(180)
     fit = fit_trunk_section(points, _trunk_skeleton(branch_at=0.3), height_m=0.3, view=_view(swollen))
     assert fit.junction_near and fit.interpolated
@@ -113,14 +113,14 @@ def test_a_junction_at_the_height_is_avoided_and_flagged():
 
 
 def test_a_swelling_without_a_junction_is_set_aside():
-    knot = lambda z: RADIUS * (1.35 if abs(z - 0.3) < 0.015 else 1.0)  # noqa: E731
+    knot = lambda z: RADIUS * (1.35 if abs(z - 0.3) < 0.015 else 1.0)
     fit = fit_trunk_section(_cylinder(180), _trunk_skeleton(), height_m=0.3, view=_view(knot))
     assert any(p.spoiled == "swelling" for p in fit.profile)
     assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.15)
 
 
 def test_a_branch_across_the_trunk_is_set_aside_not_measured_by_the_points_it_leaves():
-    across = lambda z: RADIUS * (2.0 if abs(z - 0.3) < 0.06 else 1.0)  # noqa: E731 (the mask widened by a branch in front)
+    across = lambda z: RADIUS * (2.0 if abs(z - 0.3) < 0.06 else 1.0)  # the mask widened by a branch in front
     points = _cylinder(180, n=60000)
     hidden = (np.abs(points[:, 2] - 0.3) < 0.06) & (points[:, 0] > RADIUS / 2)   # the branch hides a side of the trunk
     fit = fit_trunk_section(points[~hidden], _trunk_skeleton(), height_m=0.3, view=_view(across))

@@ -14,7 +14,7 @@ def checker():
 
 
 def test_branch_colours_are_distinct_and_the_trunk_is_red():
-    colours = branch_colours(range(0, 12))
+    colours = branch_colours(range(12))
     assert colours[0] == TRUNK_COLOUR
     assert len({colours[b] for b in range(1, 12)}) == 11
 
