@@ -6,7 +6,7 @@ export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 export PYVISTA_OFF_SCREEN := true
 export MPLBACKEND := Agg
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench lint clean
 
 $(STAMP): environment.txt pyproject.toml scripts/setup.sh
 	PYTHON=$(PYTHON) bash scripts/setup.sh
@@ -22,6 +22,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PYTHON) benchmarks/run_all.py
+
+lint: $(STAMP)
+	PYTHON=$(PYTHON) bash scripts/lint.sh
 
 clean:
 	rm -rf demo_output $(STAMP)
