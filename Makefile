@@ -7,7 +7,7 @@ export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 export PYVISTA_OFF_SCREEN := true
 export MPLBACKEND := Agg
 
-.PHONY: setup demo test bench docs clean
+.PHONY: setup demo test bench docs lint clean
 
 $(STAMP): environment.txt pyproject.toml scripts/setup.sh
 	PYTHON=$(PYTHON) bash scripts/setup.sh
@@ -26,6 +26,9 @@ bench: $(STAMP)
 
 docs: $(STAMP)
 	$(PYTHON) -m mkdocs build --strict
+
+lint: $(STAMP)
+	PYTHON=$(PYTHON) bash scripts/lint.sh
 
 clean:
 	rm -rf demo_output site $(STAMP)

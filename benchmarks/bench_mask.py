@@ -46,13 +46,23 @@ def main() -> None:
     parser.add_argument("--synth-tree", type=Path, help="a datr synth tree folder (full resolution) to reuse")
     parser.add_argument("--seed", type=int, default=4242)
     parser.add_argument("--threads", type=int, default=2, help="MaskConfig.threads")
-    parser.add_argument("--alternate-threads", action="store_true",
-                        help="also time 1 and --threads threads alternately (--repeats each), in this process")
+    parser.add_argument(
+        "--alternate-threads",
+        action="store_true",
+        help="also time 1 and --threads threads alternately (--repeats each), in this process",
+    )
     args = parser.parse_args()
 
     from datr_tools.cli import main as datr
     from datr_tools.io.frames import load_synth_frame
-    from datr_tools.mask.pipeline import STAGES, MaskConfig, assemble_masked_capture, mask_capture, run_stages, save_masked_capture
+    from datr_tools.mask.pipeline import (
+        STAGES,
+        MaskConfig,
+        assemble_masked_capture,
+        mask_capture,
+        run_stages,
+        save_masked_capture,
+    )
     from datr_tools.mask.sky import SkyMaskConfig, make_sky_estimator
 
     with tempfile.TemporaryDirectory() as scratch:
@@ -63,7 +73,9 @@ def main() -> None:
         start = time.perf_counter()
         capture = load_synth_frame(tree, 0)
         read_s = time.perf_counter() - start
-        print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; frame {capture.shape[1]}x{capture.shape[0]} ({tree.name})")
+        print(
+            f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; frame {capture.shape[1]}x{capture.shape[0]} ({tree.name})"
+        )
         estimator = make_sky_estimator(SkyMaskConfig())
         config = MaskConfig(threads=args.threads)
         print(f"reference workload before: {reference_workload_ms():.0f} ms")
@@ -88,14 +100,21 @@ def main() -> None:
                     wall = time.perf_counter()
                     mask_capture(capture, MaskConfig(threads=threads), sky_estimator=estimator)
                     alternating[threads].append(time.perf_counter() - wall)
-            print("alternately: " + ", ".join(f"{threads} thread(s) median {statistics.median(walls_) * 1000:.0f} ms wall"
-                                              for threads, walls_ in alternating.items()))
+            print(
+                "alternately: "
+                + ", ".join(
+                    f"{threads} thread(s) median {statistics.median(walls_) * 1000:.0f} ms wall"
+                    for threads, walls_ in alternating.items()
+                )
+            )
         start = time.perf_counter()
         save_masked_capture(masked, Path(scratch) / "out")
         write_s = time.perf_counter() - start
-    print(f"mask_capture ({args.threads} threads): median {statistics.median(walls) * 1000:.0f} ms wall, "
-          f"{statistics.median(cpus) * 1000:.0f} ms CPU (min {min(walls) * 1000:.0f}, max {max(walls) * 1000:.0f} ms wall, "
-          f"n={len(walls)})")
+    print(
+        f"mask_capture ({args.threads} threads): median {statistics.median(walls) * 1000:.0f} ms wall, "
+        f"{statistics.median(cpus) * 1000:.0f} ms CPU (min {min(walls) * 1000:.0f}, max {max(walls) * 1000:.0f} ms wall, "
+        f"n={len(walls)})"
+    )
     print(f"  stages      median {statistics.median(stage_walls) * 1000:6.0f} ms wall (run_stages); each stage:")
     for name, seconds in stage_seconds.items():
         print(f"    {name:<11} median {statistics.median(seconds) * 1000:6.0f} ms wall")

@@ -39,9 +39,9 @@ def main() -> None:
     from datr_tools.recon.mmrecon.config import preset
     from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar
     from datr_tools.recon.mmrecon.model import MMRecon
-    from datr_tools.training.mmrecon import make_cached_view, training_loss
     from datr_tools.recon.mmrecon_backend import MMReconMethodConfig
     from datr_tools.sample_data import sample_path
+    from datr_tools.training.mmrecon import make_cached_view, training_loss
 
     print(f"load average {os.getloadavg()[0]:.1f}, torch threads {torch.get_num_threads()}")
     captures = {
@@ -53,11 +53,15 @@ def main() -> None:
         for method in ("mm-recon", "rgb-only"):
             walls, cpus = [], []
             for _ in range(args.repeats):
-                recon, wall, cpu = timed(reconstruct, tree, masked, method=method, config=MMReconMethodConfig(samples=args.samples))
+                recon, wall, cpu = timed(
+                    reconstruct, tree, masked, method=method, config=MMReconMethodConfig(samples=args.samples)
+                )
                 walls.append(wall)
                 cpus.append(cpu)
-            print(f"{name:<22} {method:<9} K={args.samples}: median {statistics.median(walls):6.1f} s wall, "
-                  f"{statistics.median(cpus):6.1f} s CPU, {len(recon.points_m)} points (max {max(walls):.1f} s, n={len(walls)})")
+            print(
+                f"{name:<22} {method:<9} K={args.samples}: median {statistics.median(walls):6.1f} s wall, "
+                f"{statistics.median(cpus):6.1f} s CPU, {len(recon.points_m)} points (max {max(walls):.1f} s, n={len(walls)})"
+            )
 
     config = preset("small")
     views = [make_cached_view(1000 + i, config) for i in range(config.batch_trees)]
@@ -73,8 +77,10 @@ def main() -> None:
         losses["total"].backward()
         optimizer.step()
         walls.append(time.perf_counter() - start)
-    print(f"small training step (batch {config.batch_trees} views): median {statistics.median(walls):.2f} s wall "
-          f"(n={len(walls)}), {sum(p.numel() for p in model.parameters()):,} parameters")
+    print(
+        f"small training step (batch {config.batch_trees} views): median {statistics.median(walls):.2f} s wall "
+        f"(n={len(walls)}), {sum(p.numel() for p in model.parameters()):,} parameters"
+    )
     print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
 
 

@@ -70,10 +70,15 @@ def measure(n_points: int, repeats: int, seed: int) -> dict:
         traits_from_skeleton(skeleton, config.traits)
         stages["traits"].append(time.perf_counter() - clock)
     return {
-        "points": n_points, "points_after_voxel": result.counts["voxel"], "skeleton_nodes": result.skeleton.n_nodes,
-        "wall_s": statistics.median(walls), "max_wall_s": max(walls), "cpu_s": statistics.median(cpus),
+        "points": n_points,
+        "points_after_voxel": result.counts["voxel"],
+        "skeleton_nodes": result.skeleton.n_nodes,
+        "wall_s": statistics.median(walls),
+        "max_wall_s": max(walls),
+        "cpu_s": statistics.median(cpus),
         "stages_s": {k: statistics.median(v) for k, v in stages.items()},
-        "peak_rss_mb": _rss_mb(), "rss_before_mb": before,
+        "peak_rss_mb": _rss_mb(),
+        "rss_before_mb": before,
         "trunk_error_cm": result.traits.trunk_diameter_cm - tree.traits.trunk_diameter_cm,
         "branch_error": result.traits.branch_count - tree.traits.branch_count,
     }
@@ -89,18 +94,29 @@ def main() -> int:
     if args.child:
         print(json.dumps(measure(args.child, args.repeats, args.seed)))
         return 0
-    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; tree seed {args.seed}; median of {args.repeats} runs")
-    print(f"{'points':>8} {'voxel':>7} {'nodes':>6} {'wall s':>7} {'CPU s':>6}  {'prep':>5} {'skel':>5} {'trunk':>5} {'trait':>5}"
-          f"  {'peak RSS MB':>11} {'growth MB':>9}  trunk err cm  branch err")
+    print(
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; tree seed {args.seed}; median of {args.repeats} runs"
+    )
+    print(
+        f"{'points':>8} {'voxel':>7} {'nodes':>6} {'wall s':>7} {'CPU s':>6}  {'prep':>5} {'skel':>5} {'trunk':>5} {'trait':>5}"
+        f"  {'peak RSS MB':>11} {'growth MB':>9}  trunk err cm  branch err"
+    )
     for n in args.points:
-        output = subprocess.run([sys.executable, __file__, "--child", str(n), "--repeats", str(args.repeats), "--seed", str(args.seed)],
-                                check=True, capture_output=True, text=True).stdout
+        output = subprocess.run(
+            [sys.executable, __file__, "--child", str(n), "--repeats", str(args.repeats), "--seed", str(args.seed)],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
         row = json.loads(output.strip().splitlines()[-1])
         s = row["stages_s"]
-        print(f"{row['points']:>8} {row['points_after_voxel']:>7} {row['skeleton_nodes']:>6} {row['wall_s']:>7.2f} {row['cpu_s']:>6.2f}  "
-              f"{s['preprocess']:>5.2f} {s['skeleton']:>5.2f} {s['trunk']:>5.2f} {s['traits']:>5.2f}  "
-              f"{row['peak_rss_mb']:>11.0f} {row['peak_rss_mb'] - row['rss_before_mb']:>9.0f}  "
-              f"{row['trunk_error_cm']:>+12.3f}  {row['branch_error']:>+10d}", flush=True)
+        print(
+            f"{row['points']:>8} {row['points_after_voxel']:>7} {row['skeleton_nodes']:>6} {row['wall_s']:>7.2f} {row['cpu_s']:>6.2f}  "
+            f"{s['preprocess']:>5.2f} {s['skeleton']:>5.2f} {s['trunk']:>5.2f} {s['traits']:>5.2f}  "
+            f"{row['peak_rss_mb']:>11.0f} {row['peak_rss_mb'] - row['rss_before_mb']:>9.0f}  "
+            f"{row['trunk_error_cm']:>+12.3f}  {row['branch_error']:>+10d}",
+            flush=True,
+        )
     return 0
 
 

@@ -30,10 +30,10 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from datr_tools.evaluate.metrics import error_statistics  # noqa: E402
-from datr_tools.synth.generator import TreeConfig, generate_tree  # noqa: E402
-from datr_tools.synth.mesh import tube_mesh  # noqa: E402
-from datr_tools.traits.extract import ExtractionConfig, extract_traits  # noqa: E402
+from datr_tools.evaluate.metrics import error_statistics
+from datr_tools.synth.generator import TreeConfig, generate_tree
+from datr_tools.synth.mesh import tube_mesh
+from datr_tools.traits.extract import ExtractionConfig, extract_traits
 
 MAIN_VARIANTS = ("complete", "single_side")
 ALL_VARIANTS = MAIN_VARIANTS + ("remesh", "dense", "sparse", "noisy", "side_noisy")
@@ -47,8 +47,16 @@ def complete_cloud(mesh, n_points: int, seed: int) -> np.ndarray:
     return np.asarray(trimesh.sample.sample_surface(mesh, n_points, seed=seed)[0])
 
 
-def single_side_cloud(mesh, *, distance_m: float = 2.0, azimuth_deg: float = 0.0, camera_height_m: float = 1.2,
-                      width_px: int = 900, height_px: int = 1440, vfov_deg: float = 90.0) -> np.ndarray:
+def single_side_cloud(
+    mesh,
+    *,
+    distance_m: float = 2.0,
+    azimuth_deg: float = 0.0,
+    camera_height_m: float = 1.2,
+    width_px: int = 900,
+    height_px: int = 1440,
+    vfov_deg: float = 90.0,
+) -> np.ndarray:
     """The surface points one pinhole camera sees (first ray hits), shape (K, 3).
 
     The camera stands ``distance_m`` from the trunk axis at ``azimuth_deg``, at
@@ -57,12 +65,20 @@ def single_side_cloud(mesh, *, distance_m: float = 2.0, azimuth_deg: float = 0.0
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-                        o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)))
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
+        o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
+    )
     azimuth = np.radians(azimuth_deg)
     eye = [distance_m * np.cos(azimuth), distance_m * np.sin(azimuth), camera_height_m]
-    rays = scene.create_rays_pinhole(fov_deg=vfov_deg, center=[0.0, 0.0, camera_height_m], eye=eye, up=[0.0, 0.0, 1.0],
-                                     width_px=width_px, height_px=height_px)
+    rays = scene.create_rays_pinhole(
+        fov_deg=vfov_deg,
+        center=[0.0, 0.0, camera_height_m],
+        eye=eye,
+        up=[0.0, 0.0, 1.0],
+        width_px=width_px,
+        height_px=height_px,
+    )
     hits = scene.cast_rays(rays)
     t = hits["t_hit"].numpy()
     r = rays.numpy()
@@ -104,20 +120,33 @@ def _evaluate_tree(tree, seed: int, variants, n_points: int, config: ExtractionC
         except Exception as error:  # report a failed tree, keep evaluating the others
             print(f"tree {seed} {variant}: extraction failed: {error}", file=sys.stderr)
             estimate = (np.nan, np.nan, np.nan)
-        rows.append({
-            "seed": seed, "mode": tree.mode, "variant": variant, "points": len(points),
-            "trunk_true_cm": truth.trunk_diameter_cm, "trunk_cm": estimate[0],
-            "branches_true": truth.branch_count, "branches": estimate[1],
-            "height_true_m": truth.tree_height_m, "height_m": estimate[2],
-            "seconds": time.perf_counter() - start,
-        })
-        print(f"tree {seed} ({tree.mode}) {variant:12s} {len(points):7d} pts  trunk {truth.trunk_diameter_cm:5.2f} -> {estimate[0]:5.2f} cm"
-              f"  branches {truth.branch_count:3d} -> {estimate[1]:3.0f}  height {truth.tree_height_m:4.2f} -> {estimate[2]:4.2f} m"
-              f"  {rows[-1]['seconds']:.1f} s", flush=True)
+        rows.append(
+            {
+                "seed": seed,
+                "mode": tree.mode,
+                "variant": variant,
+                "points": len(points),
+                "trunk_true_cm": truth.trunk_diameter_cm,
+                "trunk_cm": estimate[0],
+                "branches_true": truth.branch_count,
+                "branches": estimate[1],
+                "height_true_m": truth.tree_height_m,
+                "height_m": estimate[2],
+                "seconds": time.perf_counter() - start,
+            }
+        )
+        print(
+            f"tree {seed} ({tree.mode}) {variant:12s} {len(points):7d} pts  trunk {truth.trunk_diameter_cm:5.2f} -> {estimate[0]:5.2f} cm"
+            f"  branches {truth.branch_count:3d} -> {estimate[1]:3.0f}  height {truth.tree_height_m:4.2f} -> {estimate[2]:4.2f} m"
+            f"  {rows[-1]['seconds']:.1f} s",
+            flush=True,
+        )
     return rows
 
 
-def evaluate(n_trees: int, *, seed_start: int, variants, n_points: int, config: ExtractionConfig, tree_config: TreeConfig) -> pd.DataFrame:
+def evaluate(
+    n_trees: int, *, seed_start: int, variants, n_points: int, config: ExtractionConfig, tree_config: TreeConfig
+) -> pd.DataFrame:
     """One row per (tree, variant): ground truth, estimates, errors and seconds."""
     rows = []
     for k in range(n_trees):
@@ -136,7 +165,12 @@ def evaluate_seed_skeletons(*, variants, n_points: int, config: ExtractionConfig
     rows = []
     for k, path in enumerate(seed_paths()):
         skeleton = load_seed_skeleton(path)
-        tree = SimpleNamespace(skeleton=skeleton, mesh=qsm_mesh(skeleton, sides=sides), traits=traits_from_skeleton(skeleton), mode=path.stem)
+        tree = SimpleNamespace(
+            skeleton=skeleton,
+            mesh=qsm_mesh(skeleton, sides=sides),
+            traits=traits_from_skeleton(skeleton),
+            mode=path.stem,
+        )
         rows += _evaluate_tree(tree, k, variants, n_points, config)
     return pd.DataFrame(rows)
 
@@ -149,15 +183,27 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
         branches = error_statistics(group["branches"], group["branches_true"])
         height = error_statistics(group["height_m"], group["height_true_m"])
         target = TARGETS.get(variant, (np.nan, np.nan))
-        rows.append({
-            "variant": variant, "trees": trunk["n"], "failed": trunk["n_failed"],
-            "trunk_mae_cm": trunk["mae"], "trunk_worst_cm": trunk["mae_max"], "trunk_mape_pct": trunk["mape_pct"],
-            "trunk_p75_cm": trunk["mae_p75"], "trunk_target_cm": target[0],
-            "branch_mae": branches["mae"], "branch_worst": branches["mae_max"], "branch_mape_pct": branches["mape_pct"],
-            "branch_p75": branches["mae_p75"], "branch_target": target[1],
-            "branch_bias": float(np.nanmean(group["branches"] - group["branches_true"])),
-            "height_mae_m": height["mae"], "height_worst_m": height["mae_max"], "mean_seconds": float(group["seconds"].mean()),
-        })
+        rows.append(
+            {
+                "variant": variant,
+                "trees": trunk["n"],
+                "failed": trunk["n_failed"],
+                "trunk_mae_cm": trunk["mae"],
+                "trunk_worst_cm": trunk["mae_max"],
+                "trunk_mape_pct": trunk["mape_pct"],
+                "trunk_p75_cm": trunk["mae_p75"],
+                "trunk_target_cm": target[0],
+                "branch_mae": branches["mae"],
+                "branch_worst": branches["mae_max"],
+                "branch_mape_pct": branches["mape_pct"],
+                "branch_p75": branches["mae_p75"],
+                "branch_target": target[1],
+                "branch_bias": float(np.nanmean(group["branches"] - group["branches_true"])),
+                "height_mae_m": height["mae"],
+                "height_worst_m": height["mae_max"],
+                "mean_seconds": float(group["seconds"].mean()),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -166,17 +212,29 @@ def main(argv=None) -> int:
     parser.add_argument("--trees", type=int, default=10)
     parser.add_argument("--seed-start", type=int, default=7000, help="first tree seed (tests use seeds below 100)")
     parser.add_argument("--points", type=int, default=100_000, help="points of the complete clouds")
-    parser.add_argument("--variants", default=",".join(MAIN_VARIANTS), help=f"comma list, or 'all' ({', '.join(ALL_VARIANTS)})")
+    parser.add_argument(
+        "--variants", default=",".join(MAIN_VARIANTS), help=f"comma list, or 'all' ({', '.join(ALL_VARIANTS)})"
+    )
     parser.add_argument("--mode", default="mixed", help="TreeConfig.mode of the synthetic trees")
-    parser.add_argument("--seed-skeletons", action="store_true", help="the five real seed skeletons, meshed as 16-sided cylinder frustums")
+    parser.add_argument(
+        "--seed-skeletons",
+        action="store_true",
+        help="the five real seed skeletons, meshed as 16-sided cylinder frustums",
+    )
     parser.add_argument("--csv", type=Path, help="also write the per-tree results here")
     args = parser.parse_args(argv)
     variants = ALL_VARIANTS if args.variants == "all" else tuple(v.strip() for v in args.variants.split(","))
     if args.seed_skeletons:
         results = evaluate_seed_skeletons(variants=variants, n_points=args.points, config=ExtractionConfig())
     else:
-        results = evaluate(args.trees, seed_start=args.seed_start, variants=variants, n_points=args.points,
-                           config=ExtractionConfig(), tree_config=TreeConfig(mode=args.mode))
+        results = evaluate(
+            args.trees,
+            seed_start=args.seed_start,
+            variants=variants,
+            n_points=args.points,
+            config=ExtractionConfig(),
+            tree_config=TreeConfig(mode=args.mode),
+        )
     if args.csv:
         results.to_csv(args.csv, index=False)
     summary = summarise(results)

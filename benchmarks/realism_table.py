@@ -20,7 +20,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from datr_tools.evaluate.realism import FIGURES, measure_release_frame  # noqa: E402
+from datr_tools.evaluate.realism import FIGURES, measure_release_frame
 
 # Ranges over DATR's real field frames kept aside (reference/REAL_FRAMES.md); None: not reported there.
 REAL_RANGES = {
@@ -53,28 +53,40 @@ def measure(folders: list[Path]) -> pd.DataFrame:
 
 
 def table(real: pd.DataFrame, synthetic: pd.DataFrame) -> str:
-    lines = ["| figure | real range (frames kept aside) | real frame(s) here | synthetic min / median / max | synthetic within range |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "| figure | real range (frames kept aside) | real frame(s) here | synthetic min / median / max | synthetic within range |",
+        "|---|---|---|---|---|",
+    ]
     for name in FIGURES:
         digits = DIGITS.get(name, 2)
-        fmt = lambda v: "–" if not np.isfinite(v) else f"{v:.{digits}f}"  # noqa: E731
+        fmt = lambda v, digits=digits: "–" if not np.isfinite(v) else f"{v:.{digits}f}"
         low_high = REAL_RANGES.get(name)
         values = synthetic[name].astype(float).to_numpy() if len(synthetic) else np.array([])
-        within = "–" if low_high is None or not len(values) else f"{np.mean((values >= low_high[0]) & (values <= low_high[1])):.0%}"
-        lines.append(f"| `{name}` | {'not reported' if low_high is None else f'{low_high[0]:g}–{low_high[1]:g}'} | "
-                     f"{', '.join(fmt(v) for v in real[name].astype(float))} | "
-                     f"{' / '.join(fmt(f(values)) for f in (np.min, np.median, np.max)) if len(values) else '–'} | {within} |")
+        within = (
+            "–"
+            if low_high is None or not len(values)
+            else f"{np.mean((values >= low_high[0]) & (values <= low_high[1])):.0%}"
+        )
+        lines.append(
+            f"| `{name}` | {'not reported' if low_high is None else f'{low_high[0]:g}–{low_high[1]:g}'} | "
+            f"{', '.join(fmt(v) for v in real[name].astype(float))} | "
+            f"{' / '.join(fmt(f(values)) for f in (np.min, np.median, np.max)) if len(values) else '–'} | {within} |"
+        )
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--real", nargs="+", type=Path, default=[Path("sample_data/field_tree")], help="real release-form frame folders")
+    parser.add_argument(
+        "--real", nargs="+", type=Path, default=[Path("sample_data/field_tree")], help="real release-form frame folders"
+    )
     parser.add_argument("--synthetic", type=Path, required=True, help="a release/ folder of datr synth --release-form")
     parser.add_argument("--limit", type=int, default=30, help="synthetic frames measured (the first by name)")
     parser.add_argument("--csv", type=Path, help="write every frame's figures here")
     args = parser.parse_args(argv)
-    synthetic_folders = sorted(p for p in args.synthetic.iterdir() if p.is_dir() and not p.name.startswith("."))[: args.limit]
+    synthetic_folders = sorted(p for p in args.synthetic.iterdir() if p.is_dir() and not p.name.startswith("."))[
+        : args.limit
+    ]
     real, synthetic = measure(args.real), measure(synthetic_folders)
     if args.csv:
         pd.concat([real.assign(kind="real"), synthetic.assign(kind="synthetic")]).to_csv(args.csv, index=False)

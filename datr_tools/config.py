@@ -14,6 +14,7 @@ variable-length tuples of these (from JSON lists), ``X | None``, nested configur
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -74,7 +75,9 @@ def _hints(kind: type) -> dict[str, Any]:
     return typing.get_type_hints(kind)
 
 
-def _merge(config: ConfigT, values: Mapping[str, Any], *, prefix: str, owner: str, source: str | Path | None) -> ConfigT:
+def _merge(
+    config: ConfigT, values: Mapping[str, Any], *, prefix: str, owner: str, source: str | Path | None
+) -> ConfigT:
     """``config`` with the fields of ``values`` replaced (nested mappings change nested
     configurations); ``owner`` names the top-level configuration in errors."""
     if not isinstance(values, Mapping):
@@ -83,8 +86,10 @@ def _merge(config: ConfigT, values: Mapping[str, Any], *, prefix: str, owner: st
     names = {f.name for f in dataclasses.fields(typing.cast(Any, config))}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise DatrInputError(f"{owner}: unknown key{'s' if len(unknown) > 1 else ''} "
-                             f"{', '.join(repr(prefix + key) for key in unknown)}", source)
+        raise DatrInputError(
+            f"{owner}: unknown key{'s' if len(unknown) > 1 else ''} {', '.join(repr(prefix + key) for key in unknown)}",
+            source,
+        )
     changes = {}
     for name, value in values.items():
         current = getattr(config, name)
@@ -107,8 +112,15 @@ class RangeError(DatrInputError):
         super().__init__(f"{owner} '{field}' {rule}, got {value!r}")
 
 
-def check_range(config: Any, name: str, *, low: float | None = None, high: float | None = None,
-                low_open: bool = False, high_open: bool = False) -> None:
+def check_range(
+    config: Any,
+    name: str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
     """Refuse a field of ``config`` outside ``[low, high]`` (``low_open``/``high_open``: that end
     excluded) or not finite; None (an optional field left unset) passes. For ``__post_init__``
     checks: read through :meth:`Config.from_dict` the error names the dotted key and the file.
@@ -137,7 +149,9 @@ def check_range(config: Any, name: str, *, low: float | None = None, high: float
             raise RangeError(type(config).__name__, name, rule, value)
 
 
-def coerce(value: Any, annotation: Any, *, key: str, owner: str = "configuration", source: str | Path | None = None) -> Any:
+def coerce(
+    value: Any, annotation: Any, *, key: str, owner: str = "configuration", source: str | Path | None = None
+) -> Any:
     """``value`` checked against a field's type (numbers become floats where floats are expected).
 
     Raises
@@ -145,6 +159,7 @@ def coerce(value: Any, annotation: Any, *, key: str, owner: str = "configuration
     DatrInputError
         ``<owner> '<key>' must be <type>, got <value>``.
     """
+
     def refuse() -> typing.NoReturn:
         raise DatrInputError(f"{owner} '{key}' must be {_type_name(annotation)}, got {value!r}", source)
 
@@ -196,7 +211,10 @@ def coerce(value: Any, annotation: Any, *, key: str, owner: str = "configuration
         if len(members) != len(value):
             refuse()
         try:
-            return tuple(coerce(item, member, key=key, owner=owner, source=source) for item, member in zip(value, members))
+            return tuple(
+                coerce(item, member, key=key, owner=owner, source=source)
+                for item, member in zip(value, members, strict=True)
+            )
         except DatrInputError:
             refuse()
     raise TypeError(f"{owner} '{key}': configuration fields of type {annotation!r} are not supported")
@@ -206,9 +224,13 @@ def _type_name(annotation: Any) -> str:
     if annotation is type(None):
         return "null"
     if isinstance(annotation, type):
-        return "an object" if issubclass(annotation, Config) else {"bool": "true or false", "int": "an integer",
-                                                                    "float": "a number", "str": "text"}.get(annotation.__name__,
-                                                                                                            annotation.__name__)
+        return (
+            "an object"
+            if issubclass(annotation, Config)
+            else {"bool": "true or false", "int": "an integer", "float": "a number", "str": "text"}.get(
+                annotation.__name__, annotation.__name__
+            )
+        )
     origin = typing.get_origin(annotation)
     if origin in (typing.Union, types.UnionType):
         return " or ".join(_type_name(member) for member in typing.get_args(annotation))
@@ -226,7 +248,11 @@ _TRUE, _FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 def value_from_text(text: str, annotation: Any, *, key: str, owner: str = "option") -> Any:
     """A field's value from command-line text: ``true``/``false`` for booleans, numbers,
     comma-separated or JSON lists for tuples, ``none`` for an optional field, text as given."""
-    members = typing.get_args(annotation) if typing.get_origin(annotation) in (typing.Union, types.UnionType) else (annotation,)
+    members = (
+        typing.get_args(annotation)
+        if typing.get_origin(annotation) in (typing.Union, types.UnionType)
+        else (annotation,)
+    )
     if type(None) in members and text.strip().lower() in ("none", "null"):
         return None
     if str in members:
@@ -240,10 +266,8 @@ def value_from_text(text: str, annotation: Any, *, key: str, owner: str = "optio
     except ValueError:
         value = [part.strip() for part in text.split(",")] if "," in text else text
         if isinstance(value, list):
-            try:
+            with contextlib.suppress(ValueError):
                 value = [json.loads(part) for part in value]
-            except ValueError:
-                pass
     return coerce(value, annotation, key=key, owner=owner)
 
 
@@ -260,4 +284,3 @@ def leaf_fields(kind: type, *, prefix: str = "") -> list[tuple[str, Any, Any]]:
         else:
             found.append((prefix + item.name, annotation, getattr(defaults, item.name)))
     return found
-

@@ -17,34 +17,49 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import transform_points
 from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
-from datr_tools.recon import DEFAULT_METHOD, Reconstruction, TreeCapture, available_methods, capture_sources, get_method, open_tree_captures, reconstruct
+from datr_tools.recon import (
+    DEFAULT_METHOD,
+    Reconstruction,
+    TreeCapture,
+    available_methods,
+    capture_sources,
+    get_method,
+    open_tree_captures,
+    reconstruct,
+)
 from datr_tools.scale.retrieval import ScaleConfig
 from datr_tools.skeleton.preprocess import PreprocessConfig
 from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
 from datr_tools.traits.view import CameraView
 
 
-
 def _default_extraction() -> ExtractionConfig:
     # The tree frame from masking is already z up (ground plane, camera pose or trunk axis) with
     # its origin at the trunk's base, found on the capture's own points: every method's
     # reconstruction is measured in that one frame (not re-detected, turned, questioned or moved).
-    return ExtractionConfig(preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False, check_upright=False, keep_origin=True))
+    return ExtractionConfig(
+        preprocess=PreprocessConfig(up_axis="+z", refine_up_to_trunk=False, check_upright=False, keep_origin=True)
+    )
 
 
 def _default_scale() -> ScaleConfig:
     # Both clouds are in the capture view's tree frame (z up) when the pipeline retrieves a scale.
     return ScaleConfig(reference_up_axis="+z", reconstruction_up_axis="+z")
+
+
+TREE_FRAME_SCALE = _default_scale()
+"""The scale retrieval's options on two clouds in the tree frame (both z up)."""
 
 
 @dataclass(frozen=True)
@@ -76,22 +91,31 @@ class PipelineConfig(Config):
         if self.recon is None:
             object.__setattr__(self, "recon", entry.config_type())  # frozen: filled once, at construction
         elif not isinstance(self.recon, entry.config_type):
-            raise DatrInputError(f"method {self.method!r} takes a {entry.config_type.__name__}, got {type(self.recon).__name__}")
+            raise DatrInputError(
+                f"method {self.method!r} takes a {entry.config_type.__name__}, got {type(self.recon).__name__}"
+            )
 
     def to_dict(self) -> dict:
-        return {"method": self.method, "recon": self.recon.to_dict(), "mask": self.mask.to_dict(),
-                "scale": self.scale.to_dict(), "traits": self.traits.to_dict()}
+        return {
+            "method": self.method,
+            "recon": self.recon.to_dict(),
+            "mask": self.mask.to_dict(),
+            "scale": self.scale.to_dict(),
+            "traits": self.traits.to_dict(),
+        }
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, source: str | Path | None = None) -> "PipelineConfig":
+    def from_dict(cls, data: Mapping[str, Any], *, source: str | Path | None = None) -> PipelineConfig:
         """Read a configuration (a run's ``config.json``); ``recon`` is read as the configuration
         of ``method``. Unknown keys and wrong types are refused naming the key."""
         if not isinstance(data, Mapping):
             raise DatrInputError(f"PipelineConfig must be read from an object, got {data!r}", source)
         method = data.get("method", DEFAULT_METHOD)
         if not isinstance(method, str) or method not in available_methods():
-            raise DatrInputError(f"PipelineConfig 'method' must be one of {', '.join(sorted(available_methods()))}, got {method!r}",
-                                 source)
+            raise DatrInputError(
+                f"PipelineConfig 'method' must be one of {', '.join(sorted(available_methods()))}, got {method!r}",
+                source,
+            )
         recon_data = data.get("recon", {})
         if not isinstance(recon_data, Mapping):
             raise DatrInputError(f"PipelineConfig 'recon' must be an object, got {recon_data!r}", source)
@@ -155,7 +179,9 @@ class TreeResult:
         return transform_points(tree_to_world, self.points_tree_m)
 
 
-METRIC_SOURCES = {"mm-recon": "metric capture (mm-recon: observed points kept as measured, generated points in the camera's metres)"}
+METRIC_SOURCES = {
+    "mm-recon": "metric capture (mm-recon: observed points kept as measured, generated points in the camera's metres)"
+}
 """Where the metres of a metric method come from, by method; any other metric method is a ``"metric sensor"``."""
 
 
@@ -164,7 +190,9 @@ def capture_view(masked: MaskedCapture) -> CameraView:
     return CameraView(masked.mask, masked.camera, masked.capture.depth_m, masked.camera_to_tree)
 
 
-def _scale_to_zed(points_tree_m: np.ndarray, masked: MaskedCapture, config: ScaleConfig = _default_scale()) -> tuple[float, str]:
+def _scale_to_zed(
+    points_tree_m: np.ndarray, masked: MaskedCapture, config: ScaleConfig = TREE_FRAME_SCALE
+) -> tuple[float, str]:
     """Scale retrieval s = H_ZED / H_rec against the masked ZED cloud, both in the tree frame (z up).
 
     Parameters
@@ -217,8 +245,10 @@ def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
     summary: dict[str, Any] = {"samples": len(samples_tree_m), "failed_extractions": failures}
     for name, found in values.items():
         found_array = np.asarray(found, float)
-        summary[name] = {"mean": float(np.nanmean(found_array)) if len(found_array) else float("nan"),
-                         "std": float(np.nanstd(found_array)) if len(found_array) else float("nan")}
+        summary[name] = {
+            "mean": float(np.nanmean(found_array)) if len(found_array) else float("nan"),
+            "std": float(np.nanstd(found_array)) if len(found_array) else float("nan"),
+        }
     return summary
 
 
@@ -232,9 +262,13 @@ def sample_uncertainty(result: TreeResult) -> dict | None:
     samples, spread = result.reconstruction.samples_m, result.reconstruction.point_spread_m
     if len(samples) < 2 or spread is None:
         return None
-    return {"method": result.reconstruction.method, "tree_id": result.tree_id, "samples": len(samples),
-            "traits": trait_spread([transform_points(result.camera_to_tree, s) for s in samples]),
-            "point_spread_m": {"mean": float(spread.mean()), "p95": float(np.percentile(spread, 95))}}
+    return {
+        "method": result.reconstruction.method,
+        "tree_id": result.tree_id,
+        "samples": len(samples),
+        "traits": trait_spread([transform_points(result.camera_to_tree, s) for s in samples]),
+        "point_spread_m": {"mean": float(spread.mean()), "p95": float(np.percentile(spread, 95))},
+    }
 
 
 def write_sample_uncertainty(result: TreeResult, out: str | Path) -> dict[str, Path]:
@@ -252,10 +286,15 @@ def write_sample_uncertainty(result: TreeResult, out: str | Path) -> dict[str, P
     if summary is None:
         raise DatrInputError(f"{result.reconstruction.method}: the uncertainty needs at least 2 samples", out)
     out = Path(out)
-    record = {**summary, "point_spread_file": "point_spread.npy (per point of the reconstruction, metres; 0 for kept observed points)"}
+    record = {
+        **summary,
+        "point_spread_file": "point_spread.npy (per point of the reconstruction, metres; 0 for kept observed points)",
+    }
     paths = {"uncertainty": write_json_atomic(out / "uncertainty.json", record)}
+    spread = result.reconstruction.point_spread_m
+    assert spread is not None  # sample_uncertainty needs it
     with atomic_path(out / "point_spread.npy") as tmp:
-        np.save(tmp, result.reconstruction.point_spread_m)
+        np.save(tmp, spread)
     paths["point_spread"] = out / "point_spread.npy"
     return paths
 
@@ -278,7 +317,9 @@ def _open_one(capture: TreeCapture | str | Path) -> TreeCapture:
     return trees[0]
 
 
-def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False) -> TreeResult:
+def reconstruct_tree(
+    capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False
+) -> TreeResult:
     """Masking, reconstruction and scale retrieval of one tree (no traits: ``extraction`` is None).
 
     Parameters are those of :func:`run_tree`. The reconstruction is moved to the tree frame; a
@@ -306,6 +347,7 @@ def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig =
     points = transform_points(masked.camera_to_tree, recon.points_m)
     mesh = None
     if recon.has_mesh:
+        assert recon.mesh_vertices_m is not None and recon.mesh_faces is not None  # has_mesh
         mesh = (transform_points(masked.camera_to_tree, recon.mesh_vertices_m), recon.mesh_faces)
     scale, scale_source, status = 1.0, METRIC_SOURCES.get(recon.method, "metric sensor"), "ok"
     if not recon.metric:  # the one place where a reconstruction is rescaled
@@ -317,10 +359,14 @@ def reconstruct_tree(capture: TreeCapture | str | Path, config: PipelineConfig =
         mesh = None if mesh is None else (mesh[0] * scale, mesh[1])
     seconds["scale"] = time.perf_counter() - clock
     seconds["total"] = time.perf_counter() - start
-    return TreeResult(capture.tree_id, capture.source, masked, recon, points, mesh, scale, scale_source, None, status, seconds)
+    return TreeResult(
+        capture.tree_id, capture.source, masked, recon, points, mesh, scale, scale_source, None, status, seconds
+    )
 
 
-def run_tree(capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False) -> TreeResult:
+def run_tree(
+    capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False
+) -> TreeResult:
     """Run the pipeline on one tree: masking → reconstruction → scale retrieval → traits.
 
     Parameters
@@ -350,7 +396,10 @@ def run_tree(capture: TreeCapture | str | Path, config: PipelineConfig = Pipelin
     clock = time.perf_counter()
     extraction, status = None, "ok"
     try:
-        extraction = extract_traits(result.points_tree_m, config=config.traits, view=capture_view(result.masked), debug=debug)
+        extraction = extract_traits(
+            result.points_tree_m, config=config.traits, view=capture_view(result.masked), debug=debug
+        )
+        assert extraction.traits.quality is not None  # measured traits carry their quality
         status = extraction.traits.quality.status
     except Exception as error:
         status = f"failed: traits: {error}"
@@ -425,21 +474,24 @@ def write_reconstruction(result: TreeResult, folder: str | Path, *, mask_outputs
         paths["mesh"] = write_mesh(folder / "reconstruction_mesh.ply", trimesh.Trimesh(vertices, faces, process=False))
     if mask_outputs:
         paths.update({f"mask_{key}": path for key, path in save_masked_capture(result.masked, folder / "mask").items()})
-    paths["reconstruction_json"] = write_json_atomic(folder / "reconstruction.json", {
-        "tree_id": result.tree_id,
-        "source": None if result.source is None else str(result.source),
-        "method": result.reconstruction.method,
-        "method_config": result.reconstruction.config,
-        "metric_as_reconstructed": result.reconstruction.metric,
-        "scale_factor": result.scale_factor,
-        "scale_source": result.scale_source,
-        "frame": "tree frame of the capture view: metres, z up (ground plane), trunk base at the origin",
-        "camera_to_tree": result.camera_to_tree,
-        "camera_pose": result.masked.camera.pose,
-        "points": int(len(result.points_tree_m)),
-        "status": result.status,
-        "seconds": result.seconds,
-    })
+    paths["reconstruction_json"] = write_json_atomic(
+        folder / "reconstruction.json",
+        {
+            "tree_id": result.tree_id,
+            "source": None if result.source is None else str(result.source),
+            "method": result.reconstruction.method,
+            "method_config": result.reconstruction.config,
+            "metric_as_reconstructed": result.reconstruction.metric,
+            "scale_factor": result.scale_factor,
+            "scale_source": result.scale_source,
+            "frame": "tree frame of the capture view: metres, z up (ground plane), trunk base at the origin",
+            "camera_to_tree": result.camera_to_tree,
+            "camera_pose": result.masked.camera.pose,
+            "points": int(len(result.points_tree_m)),
+            "status": result.status,
+            "seconds": result.seconds,
+        },
+    )
     return paths
 
 
@@ -449,8 +501,8 @@ def write_tree_outputs(result: TreeResult, folder: str | Path) -> dict[str, Path
     cylinder table, the skeleton JSON and PLY; :func:`datr_tools.export.export_qsm`) and the
     one-page figure ``summary.png`` (input, mask, reconstruction, skeleton with traits)."""
     from datr_tools.export import export_qsm
-    from datr_tools.io.atomic import write_json_atomic
     from datr_tools.export.figures import tree_sheet_figure
+    from datr_tools.io.atomic import write_json_atomic
 
     folder = Path(folder)
     paths = write_reconstruction(result, folder)
@@ -475,13 +527,28 @@ def _trait_record(outcome: TreeOutcome):
     nan = float("nan")
     if result is None or result.extraction is None:
         method = "failed" if result is None else f"{result.reconstruction.method} reconstruction; traits failed"
-        return TreeRecord(outcome.tree_id, TreeTraits(nan, nan, nan, (), method=method), status=outcome.status, source_file=str(outcome.source or ""),
-                          scale_source="" if result is None else result.scale_source, scale_factor=nan if result is None else result.scale_factor)
+        return TreeRecord(
+            outcome.tree_id,
+            TreeTraits(nan, nan, nan, (), method=method),
+            status=outcome.status,
+            source_file=str(outcome.source or ""),
+            scale_source="" if result is None else result.scale_source,
+            scale_factor=nan if result is None else result.scale_factor,
+        )
     traits = result.extraction.traits
     traits = dataclasses.replace(traits, method=f"{result.reconstruction.method} reconstruction + {traits.method}")
-    units = [note for note in result.masked.capture.notes if "unit" in note] or [f"capture depth in metres ({result.masked.capture.depth_source})"]
-    return TreeRecord(outcome.tree_id, traits, status=outcome.status, source_file=str(outcome.source or ""), scale_source=result.scale_source,
-                      scale_factor=result.scale_factor, units_source="; ".join(units))
+    units = [note for note in result.masked.capture.notes if "unit" in note] or [
+        f"capture depth in metres ({result.masked.capture.depth_source})"
+    ]
+    return TreeRecord(
+        outcome.tree_id,
+        traits,
+        status=outcome.status,
+        source_file=str(outcome.source or ""),
+        scale_source=result.scale_source,
+        scale_factor=result.scale_factor,
+        units_source="; ".join(units),
+    )
 
 
 # Written last into a tree's folder by run_trees (after its outputs and its table rows): the
@@ -504,13 +571,24 @@ def finished_tree(folder: Path, source: Path | None, config: PipelineConfig) -> 
         saved = json.loads(marker.read_text())
     except (OSError, ValueError):
         return None
-    if not isinstance(saved, dict) or saved.get("source") != str(source) or saved.get("config") != _json_ready(config.to_dict()):
+    if (
+        not isinstance(saved, dict)
+        or saved.get("source") != str(source)
+        or saved.get("config") != _json_ready(config.to_dict())
+    ):
         return None
     return saved
 
 
-def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineConfig = PipelineConfig(), *,
-              progress: bool = True, tables: tuple[str, ...] = TABLE_NAMES, resume: bool = True) -> list[TreeOutcome]:
+def run_trees(
+    captures: Iterable[str | Path],
+    out: str | Path,
+    config: PipelineConfig = PipelineConfig(),
+    *,
+    progress: bool = True,
+    tables: tuple[str, ...] = TABLE_NAMES,
+    resume: bool = True,
+) -> list[TreeOutcome]:
     """Run the pipeline on every tree of ``captures`` and write everything into ``out``.
 
     Per tree ``out/<tree_id>/`` (:func:`write_tree_outputs`); for the batch ``out/traits.xlsx``
@@ -548,15 +626,23 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", config.to_dict())
     sources = list(iter_tree_sources(captures))
-    outcomes, seen = [], {}
+    outcomes: list[TreeOutcome] = []
+    seen: dict[str, int] = {}
     for tree_id, source, opener in tqdm(sources, desc="trees", unit="tree", disable=not progress):
         seen[tree_id] = seen.get(tree_id, 0) + 1
         if seen[tree_id] > 1:  # two captures with one name (e.g. two DATR folders called the same)
             tree_id = f"{tree_id}_{seen[tree_id]}"
         finished = finished_tree(out / tree_id, source, config) if resume else None
         if finished is not None and all((out / name).exists() for name in tables):
-            outcomes.append(TreeOutcome(tree_id, source, str(finished.get("status", "ok")), None,
-                                        {"kept": out / tree_id / COMPLETION_MARKER}))
+            outcomes.append(
+                TreeOutcome(
+                    tree_id,
+                    source,
+                    str(finished.get("status", "ok")),
+                    None,
+                    {"kept": out / tree_id / COMPLETION_MARKER},
+                )
+            )
             continue
         (out / tree_id / COMPLETION_MARKER).unlink(missing_ok=True)
         result = None
@@ -564,12 +650,20 @@ def run_trees(captures: Iterable[str | Path], out: str | Path, config: PipelineC
             result = run_tree(opener(), config)
             outcome = TreeOutcome(tree_id, source, result.status, result, write_tree_outputs(result, out / tree_id))
         except Exception as error:
-            outcome = TreeOutcome(tree_id, source, failure_status(error) if result is None else f"failed: outputs: {error}", result)
+            outcome = TreeOutcome(
+                tree_id, source, failure_status(error) if result is None else f"failed: outputs: {error}", result
+            )
         outcomes.append(outcome)
         for name in tables:
-            write_trait_tables([_trait_record(outcome)], out / name, config=config.to_dict(),
-                               run_info={"command": "datr run", "method": config.method})
+            write_trait_tables(
+                [_trait_record(outcome)],
+                out / name,
+                config=config.to_dict(),
+                run_info={"command": "datr run", "method": config.method},
+            )
         if not outcome.status.startswith("failed"):
-            write_json_atomic(out / tree_id / COMPLETION_MARKER, {"source": str(source), "status": outcome.status,
-                                                                  "config": _json_ready(config.to_dict())})
+            write_json_atomic(
+                out / tree_id / COMPLETION_MARKER,
+                {"source": str(source), "status": outcome.status, "config": _json_ready(config.to_dict())},
+            )
     return outcomes

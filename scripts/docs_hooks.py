@@ -61,7 +61,9 @@ def _check_api_pages(root: Path, docs_dir: Path) -> None:
         documented = set(re.findall(r"^::: (\S+)\s*$", text, flags=re.MULTILINE))
         for module in _package_modules(root, package):
             if module not in documented:
-                log.warning("docs/api/%s does not document the module %s: add '::: %s' to it", page.name, module, module)
+                log.warning(
+                    "docs/api/%s does not document the module %s: add '::: %s' to it", page.name, module, module
+                )
 
 
 @event_priority(100)  # before mkdocs-jupyter's on_files (default priority 0), which converts .ipynb files
@@ -71,8 +73,11 @@ def on_files(files, config):
     for notebook in sorted((root / NOTEBOOK_FOLDER).glob("*.ipynb")):
         uri = f"{NOTEBOOK_FOLDER}/{notebook.name}"
         if files.get_file_from_path(uri) is None:
-            files.append(File(uri, src_dir=str(root), dest_dir=config["site_dir"],
-                              use_directory_urls=config["use_directory_urls"]))
+            files.append(
+                File(
+                    uri, src_dir=str(root), dest_dir=config["site_dir"], use_directory_urls=config["use_directory_urls"]
+                )
+            )
     return files
 
 

@@ -15,9 +15,9 @@ import shutil
 import struct
 import sys
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -54,8 +54,15 @@ def read_binary_ply_xyz(path: Path) -> np.ndarray:
     return np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float64)
 
 
-def ply_bytes(points: np.ndarray, *, comments: tuple[str, ...] = ("units m",), ascii: bool = False,
-              count: str | None = None, extra_header: str = "", dtype: str = "double") -> bytes:
+def ply_bytes(
+    points: np.ndarray,
+    *,
+    comments: tuple[str, ...] = ("units m",),
+    ascii: bool = False,
+    count: str | None = None,
+    extra_header: str = "",
+    dtype: str = "double",
+) -> bytes:
     """A PLY file of ``points`` (its header's vertex count may be replaced by ``count``)."""
     points = np.asarray(points, dtype=np.float64)
     header = "ply\n" + f"format {'ascii' if ascii else 'binary_little_endian'} 1.0\n"
@@ -71,10 +78,14 @@ def ply_bytes(points: np.ndarray, *, comments: tuple[str, ...] = ("units m",), a
 
 def png_header_only(width: int, height: int) -> bytes:
     """A PNG whose header declares ``width`` x ``height`` (RGB, 8 bit) with a token body."""
+
     def chunk(kind: bytes, data: bytes) -> bytes:
         return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * 64)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\x00" * 64)) + chunk(b"IEND", b"")
+    )
 
 
 def good_camera() -> dict:
@@ -83,6 +94,7 @@ def good_camera() -> dict:
 
 # ------------------------------------------------------------------------------------------
 # bad files: name -> writer(path) ; the suffix of the name is the file's suffix
+
 
 def _rng():
     return np.random.default_rng(15)
@@ -124,7 +136,9 @@ def _cloud_writers() -> dict[str, Callable[[Path], Path]]:
         "count_float.ply": lambda p: _write(p, ply_bytes(pts, count="12.5")),
         "count_negative.ply": lambda p: _write(p, ply_bytes(pts, count="-5")),
         "count_huge.ply": lambda p: _write(p, ply_bytes(pts, count="99999999999")),
-        "face_many.ply": lambda p: _write(p, ply_bytes(pts, extra_header="element face many\nproperty list uchar int vertex_indices\n")),
+        "face_many.ply": lambda p: _write(
+            p, ply_bytes(pts, extra_header="element face many\nproperty list uchar int vertex_indices\n")
+        ),
         "no_magic.ply": lambda p: _write(p, good[3:]),
         "empty.ply": lambda p: _write(p, b""),
         "text.ply": lambda p: _write(p, "this is not a point cloud\n"),
@@ -154,6 +168,7 @@ def _other_cloud_writers() -> dict[str, Callable[[Path], Path]]:
 
     def npy_bytes(array) -> bytes:
         import io
+
         buffer = io.BytesIO()
         np.save(buffer, array)
         return buffer.getvalue()
@@ -162,6 +177,7 @@ def _other_cloud_writers() -> dict[str, Callable[[Path], Path]]:
         import io
 
         import laspy
+
         las = laspy.LasData(laspy.LasHeader(point_format=3, version="1.2"))
         las.x, las.y, las.z = pts.T
         buffer = io.BytesIO()
@@ -227,6 +243,7 @@ def _depth_writers() -> dict[str, Callable[[Path], Path]]:
         path.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(path), image)
         return path
+
     return {
         "depth_mm.npy": lambda p: _npy(p, metres * 1000),
         "depth_integer.npy": lambda p: _npy(p, depth_png.astype(np.int32)),
@@ -256,12 +273,15 @@ def _camera_writers() -> dict[str, Callable[[Path], Path]]:
             else:
                 data[key] = value
         return _write(path, json.dumps(data))
+
     pose = np.asarray(good_camera()["pose"])
     reflect = pose.copy()
     reflect[:3, 0] *= -1
     return {
         "cam_nan_cx.json": lambda p: _write(p, json.dumps(good_camera()).replace('"cx": 376.16444', '"cx": NaN')),
-        "cam_nan_fx.json": lambda p: _write(p, json.dumps(good_camera()).replace('"fx": 504.9121600000001', '"fx": NaN')),
+        "cam_nan_fx.json": lambda p: _write(
+            p, json.dumps(good_camera()).replace('"fx": 504.9121600000001', '"fx": NaN')
+        ),
         "cam_inf_cy.json": lambda p: _write(p, json.dumps(good_camera()).replace('"cy": 232.8306', '"cy": Infinity')),
         "cam_zero_fx.json": lambda p: camera(p, fx=0),
         "cam_negative_fy.json": lambda p: camera(p, fy=-504.9),
@@ -276,7 +296,12 @@ def _camera_writers() -> dict[str, Callable[[Path], Path]]:
         "cam_depth_scale_micro.json": lambda p: camera(p, depth_scale=1e-6),
         "cam_negative_baseline.json": lambda p: camera(p, baseline_m=-0.05),
         "cam_pose_zero.json": lambda p: camera(p, pose=np.zeros((4, 4)).tolist()),
-        "cam_pose_nan.json": lambda p: _write(p, json.dumps({**good_camera(), "pose": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}).replace('"pose": [[1, ', '"pose": [[NaN, ')),
+        "cam_pose_nan.json": lambda p: _write(
+            p,
+            json.dumps({**good_camera(), "pose": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}).replace(
+                '"pose": [[1, ', '"pose": [[NaN, '
+            ),
+        ),
         "cam_pose_scaled.json": lambda p: camera(p, pose=(np.diag([2.0, 2.0, 2.0, 1.0])).tolist()),
         "cam_pose_reflection.json": lambda p: camera(p, pose=reflect.tolist()),
         "cam_pose_singular.json": lambda p: camera(p, pose=[[1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]),
@@ -313,21 +338,37 @@ def _config_writers() -> dict[str, Callable[[Path], Path]]:
         "run_unknown_key.json": lambda p: _write(p, json.dumps({"mask": {"sky": {"colour_tol": 3}}})),
         "run_bad_type.json": lambda p: _write(p, json.dumps({"mask": {"threads": "two"}})),
         "run_negative_depth.json": lambda p: _write(p, json.dumps({"mask": {"distance": {"max_depth_m": -1}}})),
-        "run_broken.json": lambda p: _write(p, "{\"mask\": "),
+        "run_broken.json": lambda p: _write(p, '{"mask": '),
     }
 
 
 # the bad clouds also tried as the cloud of a whole DATR frame folder (datr run, datr reconstruct)
-DATR_CLOUD_CASES = ("truncated_half.ply", "count_many.ply", "mm_declared_m.ply", "m_declared_mm.ply", "nan_coordinates.ply",
-                    "folder.ply", "random_body.ply", "zero_vertices.ply", "behind_camera.ply", "huge_coordinates.ply")
+DATR_CLOUD_CASES = (
+    "truncated_half.ply",
+    "count_many.ply",
+    "mm_declared_m.ply",
+    "m_declared_mm.ply",
+    "nan_coordinates.ply",
+    "folder.ply",
+    "random_body.ply",
+    "zero_vertices.ply",
+    "behind_camera.ply",
+    "huge_coordinates.ply",
+)
 
 
 def write_files(folder: Path) -> dict[str, Path]:
     """Write every bad file into ``folder`` (one subfolder per kind); name -> path."""
     folder = Path(folder)
     files = {}
-    for kind, writers in (("cloud", _cloud_writers()), ("other", _other_cloud_writers()), ("image", _image_writers()),
-                          ("depth", _depth_writers()), ("camera", _camera_writers()), ("config", _config_writers())):
+    for kind, writers in (
+        ("cloud", _cloud_writers()),
+        ("other", _other_cloud_writers()),
+        ("image", _image_writers()),
+        ("depth", _depth_writers()),
+        ("camera", _camera_writers()),
+        ("config", _config_writers()),
+    ):
         for name, writer in writers.items():
             files[name] = writer(folder / kind / name)
     good = folder / "good"
@@ -380,13 +421,16 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
     """Every case, with paths inside ``folder`` (the files from :func:`write_files`).
 
     With ``files`` None only the names and command lines are built (nothing is read)."""
+
     def f(name: str) -> str:
         if files is None:
             return str(folder / name)
         return str(files[name])
 
     good = folder / "good"
-    rgb, depth, camera, cloud = (str(good / n) for n in ("rgb_0000.png", "depth_0000.png", "camera_0000.json", "cloud_0000.ply"))
+    rgb, depth, camera, cloud = (
+        str(good / n) for n in ("rgb_0000.png", "depth_0000.png", "camera_0000.json", "cloud_0000.ply")
+    )
     metric = str(good / "tree_metric.ply")
     out = "{OUT}"
     found: list[Case] = []
@@ -396,6 +440,7 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
 
     cloud_files = list(_CLOUD_NAMES)
     other_files = list(_OTHER_NAMES)
+
     def units(name, option="--units"):  # the PLY files state their unit (or fail to); the others are declared metres
         return [] if name.endswith(".ply") else [option, "m"]
 
@@ -403,9 +448,16 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         add(f"traits-{name}", ["traits", f(name), *units(name), "--out", f"{out}.csv"], f(name))
     # a reconstruction's unit is absorbed by the scale: a wrong unit is no error there
     # (nor is a cloud mirrored in z: scale retrieval takes any cloud, not only camera-frame ones)
-    for name in [n for n in cloud_files + other_files if n not in ("mm_declared_m.ply", "m_declared_mm.ply", "mm_as_m.npy",
-                                                                     "behind_camera.ply")]:
-        add(f"scale-recon-{name}", ["scale", f(name), "--reference", cloud, *units(name), "--out", f"{out}.ply"], f(name))
+    for name in [
+        n
+        for n in cloud_files + other_files
+        if n not in ("mm_declared_m.ply", "m_declared_mm.ply", "mm_as_m.npy", "behind_camera.ply")
+    ]:
+        add(
+            f"scale-recon-{name}",
+            ["scale", f(name), "--reference", cloud, *units(name), "--out", f"{out}.ply"],
+            f(name),
+        )
     for name in [n for n in cloud_files if n != "behind_camera.ply"]:
         add(f"scale-reference-{name}", ["scale", metric, "--reference", f(name), "--out", f"{out}.ply"], f(name))
     # NaN and inf points are the ZED's own marks of invalid depth: a ZED cloud drops them (documented)
@@ -419,11 +471,19 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         add(f"mask-camera-{name}", ["mask", "--rgb", rgb, "--depth", depth, "--camera", f(name), "--out", out], f(name))
     for name in _CONFIG_NAMES:
         if name.startswith("mask_"):
-            add(f"mask-config-{name}", ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera, "--config", f(name), "--out", out], f(name))
+            add(
+                f"mask-config-{name}",
+                ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera, "--config", f(name), "--out", out],
+                f(name),
+            )
         if name.startswith("traits_"):
             add(f"traits-config-{name}", ["traits", metric, "--config", f(name), "--out", f"{out}.csv"], f(name))
         if name.startswith("run_"):
-            add(f"run-config-{name}", ["run", str(folder / "synth_good"), "--config", f(name), "--no-progress", "--out", out], f(name))
+            add(
+                f"run-config-{name}",
+                ["run", str(folder / "synth_good"), "--config", f(name), "--no-progress", "--out", out],
+                f(name),
+            )
     # whole captures: a synth tree with a bad camera, a DATR frame folder with a bad cloud
     for name in _CAMERA_NAMES[:12] + _CAMERA_NAMES[15:22]:
         for command in ("run", "reconstruct"):
@@ -437,28 +497,56 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
             add(f"{command}-datr-{name}", argv + (["--no-progress"] if command == "run" else []), f"cloud-{name}")
     # the field sample's millimetre cloud (no unit in its header) declared as metres on the command line
     field_rgb, field_cloud = str(FIELD / "color" / "frame_00001.png"), str(FIELD / "point" / "frame_00001.ply")
-    add("mask-field-cloud-unit-m", ["mask", "--rgb", field_rgb, "--cloud", field_cloud, "--cloud-unit", "m", "--out", out], field_cloud)
+    add(
+        "mask-field-cloud-unit-m",
+        ["mask", "--rgb", field_rgb, "--cloud", field_cloud, "--cloud-unit", "m", "--out", out],
+        field_cloud,
+    )
     add("traits-field-units-m", ["traits", field_cloud, "--units", "m", "--out", f"{out}.csv"], field_cloud)
-    add("scale-field-reference-units-m", ["scale", metric, "--reference", field_cloud, "--reference-units", "m", "--out", f"{out}.ply"],
-        "--reference-units mm")
+    add(
+        "scale-field-reference-units-m",
+        ["scale", metric, "--reference", field_cloud, "--reference-units", "m", "--out", f"{out}.ply"],
+        "--reference-units mm",
+    )
     # option values out of range
     for value in ("-1", "nan", "inf", "0"):
-        add(f"mask-max-depth-{value}", ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera, "--max-depth-m", value, "--out", out],
-            "--max-depth-m")
-    for option, value in (("--random-views", "0"), ("--random-views", "-3"), ("--scale", "0.0001"), ("--scale", "0"), ("--scale", "nan"),
-                          ("--frames", "0"), ("--trees", "0"), ("--cloud-stride", "0"), ("--view-size", "0"), ("--disparity-noise", "-1")):
+        add(
+            f"mask-max-depth-{value}",
+            ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera, "--max-depth-m", value, "--out", out],
+            "--max-depth-m",
+        )
+    for option, value in (
+        ("--random-views", "0"),
+        ("--random-views", "-3"),
+        ("--scale", "0.0001"),
+        ("--scale", "0"),
+        ("--scale", "nan"),
+        ("--frames", "0"),
+        ("--trees", "0"),
+        ("--cloud-stride", "0"),
+        ("--view-size", "0"),
+        ("--disparity-noise", "-1"),
+    ):
         add(f"synth{option}={value}", ["synth", option, value, "--out", out], option)
     for option, value in (("--points", "-5"), ("--points", "0"), ("--frames", "0"), ("--trees", "0"), ("--scale", "0")):
-        add(f"evaluate{option}={value}", ["evaluate", "--data", str(folder / "evaluate_data"), option, value, "--out", out], option)
+        add(
+            f"evaluate{option}={value}",
+            ["evaluate", "--data", str(folder / "evaluate_data"), option, value, "--out", out],
+            option,
+        )
     add("evaluate-no-such-data", ["evaluate", "--data", str(folder / "no_such_folder"), "--out", out], "no_such_folder")
     add("evaluate-data-is-a-file", ["evaluate", "--data", f("corrupt.npy"), "--out", out], f("corrupt.npy"))
     # output paths
     blocker = str(folder / "good" / "rgb_0000.png")
-    for command, argv in (("mask", ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera]),
-                          ("traits", ["traits", metric]), ("scale", ["scale", metric, "--reference", cloud]),
-                          ("run", ["run", str(folder / "synth_good"), "--no-progress"]),
-                          ("reconstruct", ["reconstruct", str(folder / "synth_good")]), ("synth", ["synth"]),
-                          ("evaluate", ["evaluate", "--data", str(folder / "evaluate_data")])):
+    for command, argv in (
+        ("mask", ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera]),
+        ("traits", ["traits", metric]),
+        ("scale", ["scale", metric, "--reference", cloud]),
+        ("run", ["run", str(folder / "synth_good"), "--no-progress"]),
+        ("reconstruct", ["reconstruct", str(folder / "synth_good")]),
+        ("synth", ["synth"]),
+        ("evaluate", ["evaluate", "--data", str(folder / "evaluate_data")]),
+    ):
         suffix = {"traits": ".csv", "scale": ".ply"}.get(command, "")
         add(f"{command}-out-under-a-file", argv + ["--out", f"{blocker}/x{suffix}"], f"{blocker}/x{suffix}")
         if suffix:

@@ -21,8 +21,12 @@ def _configuration_classes() -> list[type]:
         if module.name.endswith("__main__"):
             continue
         for name, value in vars(importlib.import_module(module.name)).items():
-            if (isinstance(value, type) and dataclasses.is_dataclass(value) and value.__module__ == module.name
-                    and name.endswith("Config")):
+            if (
+                isinstance(value, type)
+                and dataclasses.is_dataclass(value)
+                and value.__module__ == module.name
+                and name.endswith("Config")
+            ):
                 found.append(value)
     return found
 
@@ -70,7 +74,9 @@ def test_nested_keys_are_named_with_dots_and_types_checked():
 def test_dotted_changes_check_like_the_file_does():
     config = ExtractionConfig().with_values({"skeleton.level_width_cm": 3, "traits.min_branch_length_cm": 5.0})
     assert config.skeleton.level_width_cm == 3.0 and config.traits.min_branch_length_cm == 5.0
-    assert MaskConfig().with_values({"refine": {"enabled": False}}) == MaskConfig().with_values({"refine.enabled": False})
+    assert MaskConfig().with_values({"refine": {"enabled": False}}) == MaskConfig().with_values(
+        {"refine.enabled": False}
+    )
     with pytest.raises(DatrInputError, match=r"ExtractionConfig: unknown key 'skeleton\.nope'"):
         ExtractionConfig().with_values({"skeleton.nope": 1})
     with pytest.raises(DatrInputError, match=r"'skeleton\.level_width_cm' must be a number"):

@@ -22,18 +22,27 @@ def test_committed_notebooks_are_stored_without_outputs():
     assert len(paths) >= 5, paths
     for path in paths:
         dirty = _dirty_cells(json.loads(_git("show", f"HEAD:{path}")))
-        assert not dirty, f"{path}: cells {dirty} were committed with outputs; run `make setup` (nbstripout filter) and commit again"
+        assert not dirty, (
+            f"{path}: cells {dirty} were committed with outputs; run `make setup` (nbstripout filter) and commit again"
+        )
 
 
 def test_notebook_outputs_are_stripped_at_commit_time(tmp_path):
     """The set-up's nbstripout filter strips a notebook with outputs when it is committed, and
     leaves the working copy (the participant's outputs) alone."""
     assert "*.ipynb filter=nbstripout" in (REPO / ".gitattributes").read_text()
-    clean = subprocess.run(["git", "config", "--get", "filter.nbstripout.clean"], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    clean = subprocess.run(
+        ["git", "config", "--get", "filter.nbstripout.clean"], cwd=REPO, capture_output=True, text=True
+    ).stdout.strip()
     assert clean, "git's nbstripout filter is not configured: run `make setup` (scripts/setup.sh)"
     _git("init", "-q", str(tmp_path))
-    for key, value in (("filter.nbstripout.clean", clean), ("filter.nbstripout.smudge", "cat"), ("filter.nbstripout.required", "true"),
-                       ("user.name", "test"), ("user.email", "test@example.invalid")):
+    for key, value in (
+        ("filter.nbstripout.clean", clean),
+        ("filter.nbstripout.smudge", "cat"),
+        ("filter.nbstripout.required", "true"),
+        ("user.name", "test"),
+        ("user.email", "test@example.invalid"),
+    ):
         _git("config", key, value, cwd=tmp_path)
     (tmp_path / ".gitattributes").write_text((REPO / ".gitattributes").read_text())
     source = json.loads((REPO / "notebooks" / "03_scale_retrieval.ipynb").read_text())

@@ -68,7 +68,7 @@ def test_killed_runs_then_a_rerun_give_the_uninterrupted_tables(sample_data, tmp
     computed_before = log.read_text().split() if log.exists() else []
     finished_before = {tree.name for tree in trees if (out / tree.name / "complete.json").exists()}
     assert _start(out, log, trees).wait(timeout=300) == 0
-    computed_after = log.read_text().split()[len(computed_before):]
+    computed_after = log.read_text().split()[len(computed_before) :]
     assert not set(computed_after) & finished_before, "finished trees were recomputed"
     assert set(computed_after) | finished_before == {tree.name for tree in trees}
     pd.testing.assert_frame_equal(_tables(out), _tables(tmp_path / "whole"))

@@ -50,7 +50,10 @@ def test_run_writes_the_spreadsheet_with_a_status_per_tree(run_output):
         # the real frame reaches the image's top edge: its height and branch count are lower bounds
         assert trees.loc["field_tree", "status"].startswith("warn: height_truncated")
         assert trees.loc["field_tree", "height_truncated"] in (True, "True")
-        assert trees.loc["broken_tree", "status"].startswith("failed: input:") and "rgb_0000.png" in trees.loc["broken_tree", "status"]
+        assert (
+            trees.loc["broken_tree", "status"].startswith("failed: input:")
+            and "rgb_0000.png" in trees.loc["broken_tree", "status"]
+        )
         assert np.isnan(trees.loc["broken_tree", "trunk_diameter_cm"])
         assert trees.loc["field_tree", "scale_source"] == "metric sensor"
         # the real frame gives plausible traits (tall-spindle trees: trunk 3-8 cm)
@@ -65,7 +68,15 @@ def test_run_writes_each_tree_outputs(run_output):
     cloud = read_cloud(tree / "reconstruction.ply").points_m
     assert len(cloud) > 10_000
     assert cloud[:, 2].max() > 1.5  # tree frame: z up, the real tree is about 2 m tall
-    for name in ("qsm/qsm.ply", "qsm/qsm.obj", "qsm/qsm.glb", "qsm/skeleton.json", "traits.json", "mask/mask.png", "summary.png"):
+    for name in (
+        "qsm/qsm.ply",
+        "qsm/qsm.obj",
+        "qsm/qsm.glb",
+        "qsm/skeleton.json",
+        "traits.json",
+        "mask/mask.png",
+        "summary.png",
+    ):
         assert (tree / name).stat().st_size > 0, name
     info = json.loads((tree / "reconstruction.json").read_text())
     assert info["method"] == "zed-single" and info["scale_factor"] == 1.0

@@ -15,20 +15,43 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED = ("datr_tools/data/mmrecon/mm-recon/model.pt", "datr_tools/data/mmrecon/mm-recon/config.json",
-           "datr_tools/data/mmrecon/rgb-only/model.pt", "datr_tools/data/mask_refiner/refine_net.pt",
-           "datr_tools/data/seeds/tree1.json", "datr_tools/data/ATTRIBUTION.md", "datr_tools/data/mmrecon/MODEL_CARD.md")
+SHIPPED = (
+    "datr_tools/data/mmrecon/mm-recon/model.pt",
+    "datr_tools/data/mmrecon/mm-recon/config.json",
+    "datr_tools/data/mmrecon/rgb-only/model.pt",
+    "datr_tools/data/mask_refiner/refine_net.pt",
+    "datr_tools/data/seeds/tree1.json",
+    "datr_tools/data/ATTRIBUTION.md",
+    "datr_tools/data/mmrecon/MODEL_CARD.md",
+)
 
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     root = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(root / "dist"), str(REPO)],
-                   check=True, cwd=root)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(root / "dist"),
+            str(REPO),
+        ],
+        check=True,
+        cwd=root,
+    )
     wheel = next((root / "dist").glob("datr_tools-*.whl"))
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(root / "venv")], check=True)
-    subprocess.run([str(root / "venv" / "bin" / "python"), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
-                   check=True, cwd=root)
+    subprocess.run(
+        [str(root / "venv" / "bin" / "python"), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
+        check=True,
+        cwd=root,
+    )
     return root, wheel
 
 
@@ -47,13 +70,25 @@ def test_the_wheel_ships_the_weights_and_seeds(installed):
 def test_datr_run_from_the_installed_wheel_on_the_field_frame(installed):
     root, _ = installed
     python = root / "venv" / "bin" / "python"
-    where = subprocess.run([str(python), "-c", "import datr_tools; print(datr_tools.__file__)"], check=True, cwd=root,
-                           capture_output=True, text=True, env=_outside_env()).stdout.strip()
+    where = subprocess.run(
+        [str(python), "-c", "import datr_tools; print(datr_tools.__file__)"],
+        check=True,
+        cwd=root,
+        capture_output=True,
+        text=True,
+        env=_outside_env(),
+    ).stdout.strip()
     assert where.startswith(str(root / "venv")), where
     frames = root / "frames" / "field_tree"
     shutil.copytree(REPO / "sample_data" / "field_tree", frames)
-    done = subprocess.run([str(root / "venv" / "bin" / "datr"), "run", str(frames), "--out", str(root / "out"), "--no-progress"],
-                          cwd=root, capture_output=True, text=True, env=_outside_env(), timeout=900)
+    done = subprocess.run(
+        [str(root / "venv" / "bin" / "datr"), "run", str(frames), "--out", str(root / "out"), "--no-progress"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        env=_outside_env(),
+        timeout=900,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     with (root / "out" / "traits.csv").open() as table:
         rows = list(csv.DictReader(table))

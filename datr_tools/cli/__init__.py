@@ -1,8 +1,7 @@
 """The ``datr`` command line: one sub-command per pipeline stage and one for the whole pipeline.
 
-Each stage keeps its own sub-commands in ``datr_tools/<stage>/cli.py`` with a
-``register(subparsers)`` function; heavy imports happen inside the handlers so that
-``datr --help`` stays fast.
+Each command lives in ``datr_tools/cli/<command>.py`` with a ``register(subparsers)``
+function; heavy imports happen inside the handlers so that ``datr --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -10,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from pathlib import Path
 
 from datr_tools import __version__
 from datr_tools.errors import DatrInputError
@@ -27,7 +27,9 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="datr", description="DATR Tools: single-view 3D reconstruction and traits of dormant apple trees.")
+    parser = argparse.ArgumentParser(
+        prog="datr", description="DATR Tools: single-view 3D reconstruction and traits of dormant apple trees."
+    )
     parser.add_argument("--version", action="version", version=f"datr_tools {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMAND_MODULES:
@@ -44,7 +46,12 @@ def join_negative_values(argv: list[str]) -> list[str]:
     """``argv`` with ``OPTION -VALUE`` written ``OPTION=-VALUE`` for the options of ``NEGATIVE_VALUE_OPTIONS``."""
     joined, k = [], 0
     while k < len(argv):
-        if argv[k] in NEGATIVE_VALUE_OPTIONS and k + 1 < len(argv) and argv[k + 1].startswith("-") and not argv[k + 1].startswith("--"):
+        if (
+            argv[k] in NEGATIVE_VALUE_OPTIONS
+            and k + 1 < len(argv)
+            and argv[k + 1].startswith("-")
+            and not argv[k + 1].startswith("--")
+        ):
             joined.append(f"{argv[k]}={argv[k + 1]}")
             k += 2
         else:
@@ -56,8 +63,16 @@ def join_negative_values(argv: list[str]) -> list[str]:
 # What each command's --out is: a folder that the command fills, or one file it writes.
 # Checked before any computation (check_output_path), so that a bad --out fails at once.
 OUT_KINDS = {
-    "mask": "folder", "mask-eval": "folder", "reconstruct": "folder", "run": "folder", "evaluate": "folder",
-    "synth": "folder", "train": "folder", "mask-train": "file", "traits": "file", "scale": "file",
+    "mask": "folder",
+    "mask-eval": "folder",
+    "reconstruct": "folder",
+    "run": "folder",
+    "evaluate": "folder",
+    "synth": "folder",
+    "train": "folder",
+    "mask-train": "file",
+    "traits": "file",
+    "scale": "file",
 }
 
 
@@ -71,7 +86,6 @@ def check_output_path(out, kind: str) -> None:
         Naming the path and what is wrong with it.
     """
     import os
-    from pathlib import Path
 
     given, out = Path(out), Path(out).absolute()
     if kind == "folder" and out.exists() and not out.is_dir():
@@ -87,7 +101,6 @@ def check_output_path(out, kind: str) -> None:
 
 def _output_folder(args: argparse.Namespace):
     """The folder a command writes into (its --out, or the folder of an --out file), if it exists."""
-    from pathlib import Path
 
     out = getattr(args, "out", None)
     if not out:
@@ -97,18 +110,18 @@ def _output_folder(args: argparse.Namespace):
     return folder if folder.is_dir() else None
 
 
-def save_traceback(args: argparse.Namespace, error: BaseException) -> "Path":
+def save_traceback(args: argparse.Namespace, error: BaseException) -> Path:
     """Write the traceback of an unexpected error to a log (in the output folder when there is
     one, else the temporary folder) and return its path."""
     import datetime
     import os
     import tempfile
     import traceback
-    from pathlib import Path
 
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    text = (f"datr {' '.join(getattr(args, '_argv', []))}\ndatr_tools {__version__}\n\n"
-            + "".join(traceback.format_exception(type(error), error, error.__traceback__)))
+    text = f"datr {' '.join(getattr(args, '_argv', []))}\ndatr_tools {__version__}\n\n" + "".join(
+        traceback.format_exception(type(error), error, error.__traceback__)
+    )
     for folder in (_output_folder(args), Path(tempfile.gettempdir())):
         if folder is None:
             continue
@@ -146,16 +159,23 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         folder, kind = getattr(args, "out", None), OUT_KINDS.get(args.command)
         what = "trees" if args.command in ("run", "traits", "evaluate", "synth") else "outputs"
-        kept = f"; finished {what} kept in {folder}" if folder and (kind == "folder" or args.command == "traits") else ""
+        kept = (
+            f"; finished {what} kept in {folder}" if folder and (kind == "folder" or args.command == "traits") else ""
+        )
         print(f"\ndatr {args.command}: interrupted{kept}", file=sys.stderr)
         return 130
     except MemoryError:
-        print(f"datr {args.command}: error: out of memory; try a smaller input (fewer points or frames)", file=sys.stderr)
+        print(
+            f"datr {args.command}: error: out of memory; try a smaller input (fewer points or frames)", file=sys.stderr
+        )
         return 1
     except OSError as error:
         if error.errno in (28, 122):  # ENOSPC, EDQUOT: no space left for the outputs
             where = f" ({error.filename})" if error.filename else ""
-            print(f"datr {args.command}: error: no space left on the device{where}; free some space and run again", file=sys.stderr)
+            print(
+                f"datr {args.command}: error: no space left on the device{where}; free some space and run again",
+                file=sys.stderr,
+            )
             return 1
         return _unexpected(args, error)
     except Exception as error:  # a bug: one line and the saved traceback, never a wall of text
@@ -164,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _unexpected(args: argparse.Namespace, error: BaseException) -> int:
     log = save_traceback(args, error)
-    print(f"datr {args.command}: internal error: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}\n"
-          f"  an unexpected error (please report it with the traceback saved in {log})", file=sys.stderr)
+    print(
+        f"datr {args.command}: internal error: {type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}\n"
+        f"  an unexpected error (please report it with the traceback saved in {log})",
+        file=sys.stderr,
+    )
     return 1

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 from datr_tools.cli.options import DefaultsHelpFormatter
 
 DEFAULT_FRAMES = 21  # the capture view + 20 trajectory frames (the paper's R2S-NeRF: 15-30 views)
@@ -24,20 +22,31 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--trees", type=int, default=30, help="number of trees (the validation split has 30: R2S-Val)")
     source = parser.add_mutually_exclusive_group()
-    source.add_argument("--seed", type=int, default=None, help="generate fresh trees with this run seed instead of the validation split")
+    source.add_argument(
+        "--seed", type=int, default=None, help="generate fresh trees with this run seed instead of the validation split"
+    )
     source.add_argument("--data", default=None, help="a folder of datr synth trees to evaluate on (no generation)")
     parser.add_argument("--methods", default="zed-single,zed-planar", help="comma-separated reconstruction methods")
     parser.add_argument("--out", required=True, help="report folder")
-    parser.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help="frames per generated tree (capture view + trajectory)")
+    parser.add_argument(
+        "--frames", type=int, default=DEFAULT_FRAMES, help="frames per generated tree (capture view + trajectory)"
+    )
     parser.add_argument("--scale", type=float, default=0.5, help="resolution of generated frames relative to 1920x1200")
     parser.add_argument("--points", type=int, default=8192, help="points per cloud in every geometric metric")
     parser.add_argument("--no-figures", action="store_true", help="skip the per-tree overlay figures")
-    parser.add_argument("--release-form", action="store_true",
-                        help="score the traits of each method on the release-form frames of --data (datr synth --release-form): "
-                             "trunk, branch count on uncut trees, height, truncation flags, branch diameter and crotch angle, "
-                             "worst tree and agreement between methods")
-    parser.add_argument("--runs", default="", metavar="LABEL=DIR,...",
-                        help="with --release-form: also score these existing run folders (datr run DIR/release/* --out DIR)")
+    parser.add_argument(
+        "--release-form",
+        action="store_true",
+        help="score the traits of each method on the release-form frames of --data (datr synth --release-form): "
+        "trunk, branch count on uncut trees, height, truncation flags, branch diameter and crotch angle, "
+        "worst tree and agreement between methods",
+    )
+    parser.add_argument(
+        "--runs",
+        default="",
+        metavar="LABEL=DIR,...",
+        help="with --release-form: also score these existing run folders (datr run DIR/release/* --out DIR)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -61,11 +70,23 @@ def evaluation_trees(args) -> tuple[list, str]:
     config = replace(config, capture=replace(config.capture, resolution_scale=args.scale))
     data_dir = Path(args.out) / "data"
     with tqdm(total=args.trees, desc="synthesising trees", unit="tree") as bar:
-        folders = synthesize(data_dir, args.trees, 0 if args.seed is None else args.seed, config, split=split,
-                             progress=lambda _: bar.update(1))
-    what = "the frozen validation split (`datr synth --split val`)" if split == "val" else f"fresh trees of run seed {args.seed}"
-    return folders, (f"Trees: {what}, {args.frames} frames each (capture view + {args.frames - 1} trajectory frames), "
-                     f"resolution scale {args.scale}; generated into `{data_dir}`.")
+        folders = synthesize(
+            data_dir,
+            args.trees,
+            0 if args.seed is None else args.seed,
+            config,
+            split=split,
+            progress=lambda _: bar.update(1),
+        )
+    what = (
+        "the frozen validation split (`datr synth --split val`)"
+        if split == "val"
+        else f"fresh trees of run seed {args.seed}"
+    )
+    return folders, (
+        f"Trees: {what}, {args.frames} frames each (capture view + {args.frames - 1} trajectory frames), "
+        f"resolution scale {args.scale}; generated into `{data_dir}`."
+    )
 
 
 def run(args) -> int:
@@ -90,8 +111,14 @@ def run(args) -> int:
     config = EvaluationConfig(figures=not args.no_figures)
     config = replace(config, metrics=replace(config.metrics, n_points=args.points))
     with tqdm(total=len(folders) * (len(methods) + 1), desc="evaluating", unit="run") as bar:
-        summary = evaluate(folders, methods, args.out, config=config, data_description=description,
-                           progress=lambda tree_id, method: (bar.set_postfix_str(f"{tree_id} {method}"), bar.update(1)))
+        summary = evaluate(
+            folders,
+            methods,
+            args.out,
+            config=config,
+            data_description=description,
+            progress=lambda tree_id, method: (bar.set_postfix_str(f"{tree_id} {method}"), bar.update(1)),
+        )
     columns = ["method", "n_ok", "cd_l2_m", "jsd", "fscore_1cm", "trunk_mae_cm", "branch_mae", "seconds_per_tree"]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     print(f"report: {args.out}/report.md")
@@ -104,7 +131,9 @@ def run_release(args, methods: list[str]) -> int:
     from datr_tools.evaluate.release import evaluate_release, score_runs
 
     if args.data is None:
-        raise DatrInputError("--release-form scores a saved data set: give --data DIR (made by datr synth --release-form)")
+        raise DatrInputError(
+            "--release-form scores a saved data set: give --data DIR (made by datr synth --release-form)"
+        )
     extra = {}
     for item in filter(None, (part.strip() for part in args.runs.split(","))):
         label, _, folder = item.partition("=")
@@ -117,9 +146,19 @@ def run_release(args, methods: list[str]) -> int:
 
         runs = {m: Path(args.out) / "runs" / m for m in methods}
         summary = score_runs(args.data, {**runs, **extra}, args.out)
-    columns = ["method", "n_measured", "trunk_diameter_cm_mae", "trunk_diameter_cm_worst", "branch_count_uncut_mae", "tree_height_m_mae",
-               "tree_height_m_uncut_mae",
-               "truncated_recall", "truncated_precision", "branch_diameter_rel_error", "crotch_mae_deg"]
+    columns = [
+        "method",
+        "n_measured",
+        "trunk_diameter_cm_mae",
+        "trunk_diameter_cm_worst",
+        "branch_count_uncut_mae",
+        "tree_height_m_mae",
+        "tree_height_m_uncut_mae",
+        "truncated_recall",
+        "truncated_precision",
+        "branch_diameter_rel_error",
+        "crotch_mae_deg",
+    ]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
     print(f"report: {args.out}/report.md")
     return 0

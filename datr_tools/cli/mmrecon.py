@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 from datr_tools.cli.options import DefaultsHelpFormatter
 
 
@@ -20,20 +18,35 @@ def register(subparsers) -> None:
         formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--config", default="small", help="configuration: tiny, small, base, or a config.json")
-    parser.add_argument("--variant", choices=("mm-recon", "rgb-only"), default="mm-recon",
-                        help="rgb-only: the ablation without depth and point tokens")
+    parser.add_argument(
+        "--variant",
+        choices=("mm-recon", "rgb-only"),
+        default="mm-recon",
+        help="rgb-only: the ablation without depth and point tokens",
+    )
     parser.add_argument("--out", help="run folder (the checkpoint); required unless --build-cache")
     parser.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     parser.add_argument("--steps", type=int, default=None, help="training steps (default: the configuration's)")
     parser.add_argument("--trees", type=int, default=1000, help="distinct training trees")
-    parser.add_argument("--cache", default=None, help="folder of cached training views (default OUT/cache; may be shared by runs)")
+    parser.add_argument(
+        "--cache", default=None, help="folder of cached training views (default OUT/cache; may be shared by runs)"
+    )
     parser.add_argument("--resume", action="store_true", help="continue the run in OUT from its last checkpoint")
-    parser.add_argument("--time-limit-min", type=float, default=None, help="stop (with a checkpoint) after this many minutes")
+    parser.add_argument(
+        "--time-limit-min", type=float, default=None, help="stop (with a checkpoint) after this many minutes"
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    parser.add_argument("--make-view-every", type=int, default=2,
-                        help="steps between views the run makes itself (raise it when --build-cache processes fill --cache)")
-    parser.add_argument("--build-cache", action="store_true",
-                        help="only make the training views of --trees trees into --cache (from the last tree down), then exit")
+    parser.add_argument(
+        "--make-view-every",
+        type=int,
+        default=2,
+        help="steps between views the run makes itself (raise it when --build-cache processes fill --cache)",
+    )
+    parser.add_argument(
+        "--build-cache",
+        action="store_true",
+        help="only make the training views of --trees trees into --cache (from the last tree down), then exit",
+    )
     parser.add_argument("--checkpoint-every", type=int, default=200, help="steps between checkpoints")
     parser.add_argument("--seed", type=int, default=0, help="seed of the initialisation and of the batches")
     parser.set_defaults(handler=run)
@@ -63,11 +76,26 @@ def run(args) -> int:
         if not args.cache:
             raise DatrInputError("--build-cache needs --cache")
         # from the last tree down, so that the training run (which reads what exists) gets variety early
-        build_cache(args.cache, range(args.trees - 1, -1, -1), config, progress=lambda index: print(f"view {index} cached", flush=True))
+        build_cache(
+            args.cache,
+            range(args.trees - 1, -1, -1),
+            config,
+            progress=lambda index: print(f"view {index} cached", flush=True),
+        )
         return 0
     if not args.out:
         raise DatrInputError("datr train needs --out (the run folder)")
-    train(config, Path(args.out), cache_dir=args.cache, train_trees=args.trees, device=args.device, resume=args.resume,
-          checkpoint_every=args.checkpoint_every, make_view_every=args.make_view_every, seed=args.seed,
-          time_limit_s=None if args.time_limit_min is None else 60 * args.time_limit_min, progress=lambda line: print(line, flush=True))
+    train(
+        config,
+        Path(args.out),
+        cache_dir=args.cache,
+        train_trees=args.trees,
+        device=args.device,
+        resume=args.resume,
+        checkpoint_every=args.checkpoint_every,
+        make_view_every=args.make_view_every,
+        seed=args.seed,
+        time_limit_s=None if args.time_limit_min is None else 60 * args.time_limit_min,
+        progress=lambda line: print(line, flush=True),
+    )
     return 0

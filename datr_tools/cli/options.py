@@ -51,10 +51,10 @@ def metavar(annotation: Any) -> str:
         members = [m for m in typing.get_args(annotation) if m is not type(None)]
         return "|".join(metavar(m) for m in members) + "|none"
     if origin is tuple:
-        members = typing.get_args(annotation)
-        if len(members) == 2 and members[1] is Ellipsis:
-            return f"{metavar(members[0])},..."
-        return ",".join(metavar(m) for m in members)
+        parts = typing.get_args(annotation)
+        if len(parts) == 2 and parts[1] is Ellipsis:
+            return f"{metavar(parts[0])},..."
+        return ",".join(metavar(m) for m in parts)
     return {bool: "BOOL", int: "INT", float: "FLOAT", str: "TEXT"}.get(annotation, "VALUE")
 
 
@@ -66,7 +66,7 @@ def method_fields() -> dict[str, list[tuple[str, Any, Any]]]:
     for method, entry in sorted(available_methods().items()):
         hints = typing.get_type_hints(entry.config_type)
         defaults = entry.config_type()
-        for item in dataclasses.fields(entry.config_type):
+        for item in dataclasses.fields(typing.cast(Any, entry.config_type)):
             found.setdefault(item.name, []).append((method, hints[item.name], getattr(defaults, item.name)))
     return found
 
@@ -78,15 +78,28 @@ def add_method_arguments(parser: argparse.ArgumentParser, *, default: str | None
     """
     from datr_tools.recon import available_methods
 
-    parser.add_argument("--method", default=default, choices=sorted(available_methods()),
-                        help="reconstruction method" + (f" (default: {default})" if default else ""))
+    parser.add_argument(
+        "--method",
+        default=default,
+        choices=sorted(available_methods()),
+        help="reconstruction method" + (f" (default: {default})" if default else ""),
+    )
     group = parser.add_argument_group("method options (each applies to the methods named in its help)")
     for name, owners in method_fields().items():
         defaults = sorted({repr(value) for _, _, value in owners})
         methods = ", ".join(method for method, _, _ in owners)
-        shown = f"default {defaults[0]}" if len(defaults) == 1 else "defaults " + "; ".join(f"{m}: {v!r}" for m, _, v in owners)
-        group.add_argument(option_name(name), dest=_METHOD_PREFIX + name, default=argparse.SUPPRESS,
-                           metavar=metavar(owners[0][1]), help=f"{methods}; {shown}")
+        shown = (
+            f"default {defaults[0]}"
+            if len(defaults) == 1
+            else "defaults " + "; ".join(f"{m}: {v!r}" for m, _, v in owners)
+        )
+        group.add_argument(
+            option_name(name),
+            dest=_METHOD_PREFIX + name,
+            default=argparse.SUPPRESS,
+            metavar=metavar(owners[0][1]),
+            help=f"{methods}; {shown}",
+        )
 
 
 def method_config(method: str, args: argparse.Namespace, *, base: Config | None = None) -> Config:
@@ -100,15 +113,16 @@ def method_config(method: str, args: argparse.Namespace, *, base: Config | None 
     for key, text in vars(args).items():
         if not key.startswith(_METHOD_PREFIX):
             continue
-        name = key[len(_METHOD_PREFIX):]
+        name = key[len(_METHOD_PREFIX) :]
         if name not in hints:
             raise DatrInputError(f"{option_name(name)} is not an option of method {method!r}")
         values[name] = value_from_text(text, hints[name], key=option_name(name))
     return config.with_values(values)
 
 
-def add_stage_arguments(parser: argparse.ArgumentParser, section: str, config_type: type, *, title: str,
-                        defaults: Config | None = None) -> None:
+def add_stage_arguments(
+    parser: argparse.ArgumentParser, section: str, config_type: type, *, title: str, defaults: Config | None = None
+) -> None:
     """One option ``--SECTION.FIELD`` per field of ``config_type`` and its nested configurations."""
     group = parser.add_argument_group(f"{title} ({config_type.__name__}; --{section}.FIELD)")
     shown = defaults if defaults is not None else config_type()
@@ -116,13 +130,23 @@ def add_stage_arguments(parser: argparse.ArgumentParser, section: str, config_ty
         default = shown
         for part in name.split("."):
             default = getattr(default, part)
-        group.add_argument(option_name(f"{section}.{name}"), dest=f"{_STAGE_PREFIX}{section}.{name}", default=argparse.SUPPRESS,
-                           metavar=metavar(annotation), help=f"default {default!r}")
+        group.add_argument(
+            option_name(f"{section}.{name}"),
+            dest=f"{_STAGE_PREFIX}{section}.{name}",
+            default=argparse.SUPPRESS,
+            metavar=metavar(annotation),
+            help=f"default {default!r}",
+        )
 
 
 def stage_values(args: argparse.Namespace, section: str, config_type: type) -> dict[str, Any]:
     """The dotted field values given on the command line for ``section`` (typed)."""
     types_by_name = {name: annotation for name, annotation, _ in leaf_fields(config_type)}
     prefix = f"{_STAGE_PREFIX}{section}."
-    return {key[len(prefix):]: value_from_text(text, types_by_name[key[len(prefix):]], key=option_name(key[len(_STAGE_PREFIX):]))
-            for key, text in vars(args).items() if key.startswith(prefix)}
+    return {
+        key[len(prefix) :]: value_from_text(
+            text, types_by_name[key[len(prefix) :]], key=option_name(key[len(_STAGE_PREFIX) :])
+        )
+        for key, text in vars(args).items()
+        if key.startswith(prefix)
+    }

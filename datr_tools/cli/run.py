@@ -12,8 +12,11 @@ import sys
 
 from datr_tools.cli.options import add_method_arguments, add_stage_arguments, method_config, stage_values
 
-STAGE_SECTIONS = (("mask", "masking options"), ("scale", "scale retrieval options (methods that are not metric)"),
-                  ("traits", "trait extraction options"))
+STAGE_SECTIONS = (
+    ("mask", "masking options"),
+    ("scale", "scale retrieval options (methods that are not metric)"),
+    ("traits", "trait extraction options"),
+)
 
 
 def register(subparsers) -> None:
@@ -32,19 +35,31 @@ def register(subparsers) -> None:
             "is reported in the status column and the others go on."
         ),
     )
-    parser.add_argument("captures", nargs="+", metavar="CAPTURE",
-                        help="datr synth tree folders, DATR frame folders (color/ + point/) or RGB frames of them")
+    parser.add_argument(
+        "captures",
+        nargs="+",
+        metavar="CAPTURE",
+        help="datr synth tree folders, DATR frame folders (color/ + point/) or RGB frames of them",
+    )
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--config", metavar="CONFIG_JSON",
-                        help="start from this configuration (the config.json of an earlier run reproduces it)")
+    parser.add_argument(
+        "--config",
+        metavar="CONFIG_JSON",
+        help="start from this configuration (the config.json of an earlier run reproduces it)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--force", action="store_true",
-                        help="recompute every tree (default: a tree already complete in DIR with the same configuration is kept)")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="recompute every tree (default: a tree already complete in DIR with the same configuration is kept)",
+    )
     add_method_arguments(parser, default=None)
     parser.set_defaults(handler=run)
     defaults = PipelineConfig()
     for section, title in STAGE_SECTIONS:
-        add_stage_arguments(parser, section, type(getattr(defaults, section)), title=title, defaults=getattr(defaults, section))
+        add_stage_arguments(
+            parser, section, type(getattr(defaults, section)), title=title, defaults=getattr(defaults, section)
+        )
     parser.epilog = f"--method defaults to the --config file's method, else {DEFAULT_METHOD}."
 
 
@@ -59,14 +74,21 @@ def pipeline_config(args: argparse.Namespace):
 
     config = PipelineConfig()
     if args.config:
-        config = PipelineConfig.from_dict(read_json_object(args.config, what="pipeline configuration"), source=args.config)
+        config = PipelineConfig.from_dict(
+            read_json_object(args.config, what="pipeline configuration"), source=args.config
+        )
         if args.method and args.method != config.method:
-            raise DatrInputError(f"--method {args.method} differs from the configuration's method {config.method!r}; "
-                                 "edit the file or leave out --method", args.config)
+            raise DatrInputError(
+                f"--method {args.method} differs from the configuration's method {config.method!r}; "
+                "edit the file or leave out --method",
+                args.config,
+            )
     method = args.method or (config.method if args.config else DEFAULT_METHOD)
     recon = method_config(method, args, base=config.recon if args.config else None)
-    changes = {section: getattr(config, section).with_values(stage_values(args, section, type(getattr(config, section))))
-               for section, _ in STAGE_SECTIONS}
+    changes = {
+        section: getattr(config, section).with_values(stage_values(args, section, type(getattr(config, section))))
+        for section, _ in STAGE_SECTIONS
+    }
     return replace(config, method=method, recon=recon, **changes)
 
 
@@ -77,15 +99,27 @@ def run(args: argparse.Namespace) -> int:
     outcomes = run_trees(args.captures, args.out, config, progress=not args.no_progress, resume=not args.force)
     width = max(len(o.tree_id) for o in outcomes)
     for outcome in outcomes:
-        traits = None if outcome.result is None or outcome.result.extraction is None else outcome.result.extraction.traits
-        summary = "" if traits is None else (f"trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm, "
-                                             f"{traits.branch_count} branches, height {traits.tree_height_m:.2f} m  ")
+        traits = (
+            None if outcome.result is None or outcome.result.extraction is None else outcome.result.extraction.traits
+        )
+        summary = ""
+        if traits is not None:
+            assert traits.quality is not None  # measured traits carry their quality
+            summary = (
+                f"trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm, "
+                f"{traits.branch_count} branches, height {traits.tree_height_m:.2f} m  "
+            )
         kept = " (kept from an earlier run; --force recomputes)" if "kept" in outcome.outputs else ""
         print(f"{outcome.tree_id:<{width}}  {summary}[{outcome.status}]{kept}")
     failed = sum(o.status.startswith("failed") for o in outcomes)
     warned = sum(o.status.startswith("warn") for o in outcomes)
-    print(f"{len(outcomes) - failed} of {len(outcomes)} trees measured ({warned} with warnings); spreadsheet: {args.out}/traits.xlsx")
+    print(
+        f"{len(outcomes) - failed} of {len(outcomes)} trees measured ({warned} with warnings); spreadsheet: {args.out}/traits.xlsx"
+    )
     for outcome in outcomes:
         if outcome.status.startswith("failed"):
-            print(f"datr run: error: {outcome.source}: {outcome.status.removeprefix('failed: ')} (tree {outcome.tree_id})", file=sys.stderr)
+            print(
+                f"datr run: error: {outcome.source}: {outcome.status.removeprefix('failed: ')} (tree {outcome.tree_id})",
+                file=sys.stderr,
+            )
     return 2 if failed == len(outcomes) else 0

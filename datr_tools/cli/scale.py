@@ -16,12 +16,27 @@ def register(subparsers) -> None:
             "heights and how the up axes were found."
         ),
     )
-    parser.add_argument("reconstruction", metavar="RECON", help="reconstruction: PLY/OBJ/GLB/STL mesh or PLY/PCD/XYZ/LAS/E57/NPY cloud")
-    parser.add_argument("--reference", required=True, metavar="ZED_CLOUD", help="the metric reference cloud (e.g. the ZED point cloud)")
-    parser.add_argument("--out", required=True, metavar="SCALED", help="output: .ply/.obj/.glb/.stl (mesh input) or .ply/.xyz/.npy")
-    parser.add_argument("--reference-units", choices=("mm", "cm", "m"), help="units of the reference when the file does not state them")
-    parser.add_argument("--units", choices=("mm", "cm", "m"), help="units of the reconstruction (optional: the scale absorbs them)")
-    parser.add_argument("--reference-up", default="auto", choices=UP_AXIS_CHOICES, help="up axis of the reference (-y for a camera-frame cloud)")
+    parser.add_argument(
+        "reconstruction", metavar="RECON", help="reconstruction: PLY/OBJ/GLB/STL mesh or PLY/PCD/XYZ/LAS/E57/NPY cloud"
+    )
+    parser.add_argument(
+        "--reference", required=True, metavar="ZED_CLOUD", help="the metric reference cloud (e.g. the ZED point cloud)"
+    )
+    parser.add_argument(
+        "--out", required=True, metavar="SCALED", help="output: .ply/.obj/.glb/.stl (mesh input) or .ply/.xyz/.npy"
+    )
+    parser.add_argument(
+        "--reference-units", choices=("mm", "cm", "m"), help="units of the reference when the file does not state them"
+    )
+    parser.add_argument(
+        "--units", choices=("mm", "cm", "m"), help="units of the reconstruction (optional: the scale absorbs them)"
+    )
+    parser.add_argument(
+        "--reference-up",
+        default="auto",
+        choices=UP_AXIS_CHOICES,
+        help="up axis of the reference (-y for a camera-frame cloud)",
+    )
     parser.add_argument("--up", default="auto", choices=UP_AXIS_CHOICES, help="up axis of the reconstruction")
     parser.set_defaults(handler=run)
 
@@ -38,8 +53,17 @@ def run(args) -> int:
     if Path(args.out).suffix.lower() not in writable:
         raise DatrInputError(f"--out must end in one of {', '.join(writable)}", args.out)
     config = ScaleConfig(reference_up_axis=args.reference_up, reconstruction_up_axis=args.up)
-    result = scale_file(args.reconstruction, args.reference, args.out, units=args.units, reference_units=args.reference_units, config=config)
-    print(f"s = {result.scale:.6g}  (H_ref {result.h_reference_m:.3f} m / H_rec {result.h_reconstruction_m:.4g}; "
-          f"reference up: {result.reference_up_source}; reconstruction up: {result.reconstruction_up_source})")
+    result = scale_file(
+        args.reconstruction,
+        args.reference,
+        args.out,
+        units=args.units,
+        reference_units=args.reference_units,
+        config=config,
+    )
+    print(
+        f"s = {result.scale:.6g}  (H_ref {result.h_reference_m:.3f} m / H_rec {result.h_reconstruction_m:.4g}; "
+        f"reference up: {result.reference_up_source}; reconstruction up: {result.reconstruction_up_source})"
+    )
     print(f"wrote {args.out} and {args.out}.scale.json")
     return 0

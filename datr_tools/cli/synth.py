@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-
 from datr_tools.cli.options import DefaultsHelpFormatter
 
 
@@ -18,25 +16,52 @@ def register(subparsers) -> None:
         ),
         formatter_class=DefaultsHelpFormatter,
     )
-    parser.add_argument("--trees", type=int, default=None, help="number of trees (default: 1; the whole split, 30, with --split val)")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (training split); tree i gets its own seed from it")
+    parser.add_argument(
+        "--trees", type=int, default=None, help="number of trees (default: 1; the whole split, 30, with --split val)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="run seed (training split); tree i gets its own seed from it"
+    )
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--frames", type=int, default=1, help="frames per tree: the capture view 0000 plus trajectory frames along the row")
-    parser.add_argument("--scale", type=float, default=0.5, help="resolution relative to the 1920x1200 sensor (0.5: 600x960 portrait)")
-    parser.add_argument("--split", choices=("train", "val2", "val"), default="train",
-                        help="val2: the frozen 30-tree validation split of the current data engine; val: the first frozen "
-                             "split, made with the first engine's trees, camera and stereo model (fixed seeds, --seed ignored)")
-    parser.add_argument("--mode", choices=("real2sim", "procedural", "mixed"), default="real2sim", help="tree generator mode")
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=1,
+        help="frames per tree: the capture view 0000 plus trajectory frames along the row",
+    )
+    parser.add_argument(
+        "--scale", type=float, default=0.5, help="resolution relative to the 1920x1200 sensor (0.5: 600x960 portrait)"
+    )
+    parser.add_argument(
+        "--split",
+        choices=("train", "val2", "val"),
+        default="train",
+        help="val2: the frozen 30-tree validation split of the current data engine; val: the first frozen "
+        "split, made with the first engine's trees, camera and stereo model (fixed seeds, --seed ignored)",
+    )
+    parser.add_argument(
+        "--mode", choices=("real2sim", "procedural", "mixed"), default="real2sim", help="tree generator mode"
+    )
     parser.add_argument("--sky", choices=("random", "clear", "overcast"), default="random", help="sky of the scenes")
     parser.add_argument("--view-sets", default="", help="comma-separated training view sets to add: zero123pp, random")
     parser.add_argument("--view-size", type=int, default=320, help="side of the square training views (px)")
     parser.add_argument("--random-views", type=int, default=32, help="views in the random set")
-    parser.add_argument("--cloud-stride", type=int, default=1, help="keep every n-th pixel (both directions) in the ZED clouds")
-    parser.add_argument("--disparity-noise", type=float, default=None, help="stereo disparity noise sigma_d in full-sensor pixels (default 0.2)")
+    parser.add_argument(
+        "--cloud-stride", type=int, default=1, help="keep every n-th pixel (both directions) in the ZED clouds"
+    )
+    parser.add_argument(
+        "--disparity-noise",
+        type=float,
+        default=None,
+        help="stereo disparity noise sigma_d in full-sensor pixels (default 0.2)",
+    )
     parser.add_argument("--no-shadows", action="store_true", help="no cast sun shadows (faster)")
-    parser.add_argument("--release-form", action="store_true",
-                        help="also write each capture view as DATR releases its field frames: DIR/release/<tree_id>/"
-                             "color/frame_0000.png (RGBA, alpha = tree mask) and point/frame_0000.ply (ZED cloud, mm, camera frame)")
+    parser.add_argument(
+        "--release-form",
+        action="store_true",
+        help="also write each capture view as DATR releases its field frames: DIR/release/<tree_id>/"
+        "color/frame_0000.png (RGBA, alpha = tree mask) and point/frame_0000.ply (ZED cloud, mm, camera frame)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="rewrite trees already complete in --out")
     parser.set_defaults(handler=run)
 
@@ -53,8 +78,13 @@ def run(args) -> int:
 
     if not 0.05 <= args.scale <= 2:  # below 0.05 a frame is under 60x96 px: too small to render a tree
         raise DatrInputError(f"--scale must be in [0.05, 2], got {args.scale}")
-    for option, value, low in (("--trees", args.trees, 1), ("--frames", args.frames, 1), ("--random-views", args.random_views, 1),
-                               ("--view-size", args.view_size, 16), ("--cloud-stride", args.cloud_stride, 1)):
+    for option, value, low in (
+        ("--trees", args.trees, 1),
+        ("--frames", args.frames, 1),
+        ("--random-views", args.random_views, 1),
+        ("--view-size", args.view_size, 16),
+        ("--cloud-stride", args.cloud_stride, 1),
+    ):
         if value is not None and value < low:
             raise DatrInputError(f"{option} must be at least {low}, got {value}")
     if args.disparity_noise is not None and not 0 <= args.disparity_noise < 100:
@@ -78,6 +108,8 @@ def run(args) -> int:
     def report(tree_dir):
         print(f"datr synth: wrote {tree_dir}", flush=True)
 
-    written = synthesize(args.out, n_trees, args.seed, config, split=args.split, overwrite=args.overwrite, progress=report)
+    written = synthesize(
+        args.out, n_trees, args.seed, config, split=args.split, overwrite=args.overwrite, progress=report
+    )
     print(f"datr synth: {len(written)} tree(s) in {args.out} ({args.split} split)")
     return 0

@@ -19,16 +19,31 @@ def register(subparsers) -> None:
     )
     parser.add_argument("inputs", nargs="+", metavar="INPUT", help="tree clouds or meshes")
     parser.add_argument("--out", required=True, help="traits.xlsx or traits.csv")
-    parser.add_argument("--units", choices=("mm", "cm", "m"), help="units of the inputs when the files do not state them")
+    parser.add_argument(
+        "--units", choices=("mm", "cm", "m"), help="units of the inputs when the files do not state them"
+    )
     parser.add_argument("--tree-id", help="tree_id of the single INPUT (default: the file stem)")
     parser.add_argument("--date", default="", help="capture date (ISO); default: today")
-    parser.add_argument("--up", default="auto", choices=UP_AXIS_CHOICES,
-                        help="up axis of the inputs (-y for camera-frame clouds); checked against the trunk, refined to its axis")
-    parser.add_argument("--mask", metavar="RGBA",
-                        help="the frame's tree mask (an RGBA image with the mask in alpha, or a mask PNG) for a single INPUT "
-                             "that is a ZED cloud; default: color/<stem>.png beside point/<stem>.ply (DATR's release layout)")
-    parser.add_argument("--config", help="an ExtractionConfig JSON (as saved in the run sheet) to use instead of the defaults")
-    parser.add_argument("--export", metavar="DIR", help="also write each tree's digital twin (QSM mesh, skeleton JSON/PLY) to DIR/<tree_id>/")
+    parser.add_argument(
+        "--up",
+        default="auto",
+        choices=UP_AXIS_CHOICES,
+        help="up axis of the inputs (-y for camera-frame clouds); checked against the trunk, refined to its axis",
+    )
+    parser.add_argument(
+        "--mask",
+        metavar="RGBA",
+        help="the frame's tree mask (an RGBA image with the mask in alpha, or a mask PNG) for a single INPUT "
+        "that is a ZED cloud; default: color/<stem>.png beside point/<stem>.ply (DATR's release layout)",
+    )
+    parser.add_argument(
+        "--config", help="an ExtractionConfig JSON (as saved in the run sheet) to use instead of the defaults"
+    )
+    parser.add_argument(
+        "--export",
+        metavar="DIR",
+        help="also write each tree's digital twin (QSM mesh, skeleton JSON/PLY) to DIR/<tree_id>/",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -66,7 +81,6 @@ def single_view_of(points_m, path, mask_path=None):
 
 def run(args) -> int:
     import dataclasses
-    import json
     import sys
     from pathlib import Path
 
@@ -86,7 +100,7 @@ def run(args) -> int:
     if args.mask and len(paths) != 1:
         raise DatrInputError("--mask belongs to one cloud: give a single INPUT")
     failed = internal = 0
-    for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id)):
+    for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id), strict=True):
         try:
             cloud = read_cloud(path, units=args.units, plausible_span_m=TREE_SPAN_M)
             view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
@@ -96,7 +110,10 @@ def run(args) -> int:
             if sidecar.exists():
                 scale = read_json_object(sidecar, what="scale")
                 try:
-                    scale_source, scale_factor = f"scale retrieval ({scale.get('source', '')})", float(scale.get("scale", 1.0))
+                    scale_source, scale_factor = (
+                        f"scale retrieval ({scale.get('source', '')})",
+                        float(scale.get("scale", 1.0)),
+                    )
                 except (TypeError, ValueError):
                     raise DatrInputError(f"'scale' must be a number, got {scale.get('scale')!r}", sidecar) from None
         except DatrInputError as error:
@@ -115,24 +132,47 @@ def run(args) -> int:
             from datr_tools.cli import save_traceback
 
             log = save_traceback(args, error)
-            print(f"datr traits: internal error on {path}: {type(error).__name__}: {error} (traceback in {log}); going on",
-                  file=sys.stderr)
+            print(
+                f"datr traits: internal error on {path}: {type(error).__name__}: {error} (traceback in {log}); going on",
+                file=sys.stderr,
+            )
             failed += 1
             internal += 1
-            _write_failed_row(args, tree_id, path, f"failed: internal error: {type(error).__name__} (traceback in {log})", config)
+            _write_failed_row(
+                args, tree_id, path, f"failed: internal error: {type(error).__name__} (traceback in {log})", config
+            )
             continue
-        record = TreeRecord(tree_id, result.traits, status=result.traits.quality.status, source_file=str(path), date=args.date, scale_source=scale_source,
-                            scale_factor=scale_factor, units_source=f"{cloud.units} ({cloud.units_source})",
-                            trait_methods={"trunk_diameter_cm": result.trunk.method})
+        assert result.traits.quality is not None  # measured traits carry their quality
+        record = TreeRecord(
+            tree_id,
+            result.traits,
+            status=result.traits.quality.status,
+            source_file=str(path),
+            date=args.date,
+            scale_source=scale_source,
+            scale_factor=scale_factor,
+            units_source=f"{cloud.units} ({cloud.units_source})",
+            trait_methods={"trunk_diameter_cm": result.trunk.method},
+        )
         # written after every tree, so that a long batch keeps what it has done
-        write_trait_tables([record], args.out, config=config.to_dict(), run_info={"inputs": " ".join(args.inputs), "units": args.units or "from the files"})
+        write_trait_tables(
+            [record],
+            args.out,
+            config=config.to_dict(),
+            run_info={"inputs": " ".join(args.inputs), "units": args.units or "from the files"},
+        )
         if args.export:
             export_qsm(result.skeleton, Path(args.export) / tree_id)
         traits = result.traits
-        print(f"{tree_id}: trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm "
-              f"({traits.quality.trunk_estimator}), {traits.branch_count} primary branches, height {traits.tree_height_m:.2f} m"
-              f"  [{traits.quality.status}]")
-    print(f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree measured")
+        assert traits.quality is not None
+        print(
+            f"{tree_id}: trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm "
+            f"({traits.quality.trunk_estimator}), {traits.branch_count} primary branches, height {traits.tree_height_m:.2f} m"
+            f"  [{traits.quality.status}]"
+        )
+    print(
+        f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree measured"
+    )
     return 1 if internal else 2 if failed else 0
 
 
@@ -142,7 +182,18 @@ def _write_failed_row(args, tree_id, path, status: str, config) -> None:
     from datr_tools.traits.definitions import TreeTraits
 
     nan = float("nan")
-    record = TreeRecord(tree_id, TreeTraits(nan, nan, nan, (), method="failed"), status=status, source_file=str(path),
-                        date=args.date, scale_source="", scale_factor=nan)
-    write_trait_tables([record], args.out, config=config.to_dict(), run_info={"inputs": " ".join(args.inputs),
-                                                                                "units": args.units or "from the files"})
+    record = TreeRecord(
+        tree_id,
+        TreeTraits(nan, nan, nan, (), method="failed"),
+        status=status,
+        source_file=str(path),
+        date=args.date,
+        scale_source="",
+        scale_factor=nan,
+    )
+    write_trait_tables(
+        [record],
+        args.out,
+        config=config.to_dict(),
+        run_info={"inputs": " ".join(args.inputs), "units": args.units or "from the files"},
+    )

@@ -27,9 +27,9 @@ skips the pairs already in ``per_tree.csv``):
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable
 
 import numpy as np
 import pandas as pd
@@ -43,10 +43,28 @@ from datr_tools.io.json_files import read_json_object
 
 GT_RESAMPLE = "gt_resample"
 PER_TREE_COLUMNS = (
-    "tree_id", "method", "status", "error", "n_points",
-    "cd_l2_m", "cd_l2_sq_m2", "jsd", "fscore_1cm", "fscore_2cm", "gt_uncovered_5cm",
-    "trunk_diameter_cm", "gt_trunk_diameter_cm", "branch_count", "gt_branch_count", "tree_height_m", "gt_tree_height_m",
-    "scale_factor", "seconds_mask", "seconds_recon", "seconds_traits", "seconds_total",
+    "tree_id",
+    "method",
+    "status",
+    "error",
+    "n_points",
+    "cd_l2_m",
+    "cd_l2_sq_m2",
+    "jsd",
+    "fscore_1cm",
+    "fscore_2cm",
+    "gt_uncovered_5cm",
+    "trunk_diameter_cm",
+    "gt_trunk_diameter_cm",
+    "branch_count",
+    "gt_branch_count",
+    "tree_height_m",
+    "gt_tree_height_m",
+    "scale_factor",
+    "seconds_mask",
+    "seconds_recon",
+    "seconds_traits",
+    "seconds_total",
 )
 
 
@@ -114,7 +132,9 @@ def tree_folders(data_dir: str | Path) -> list[Path]:
     data_dir = Path(data_dir)
     if not data_dir.is_dir():
         raise DatrInputError("evaluation data folder not found", data_dir)
-    folders = sorted(p for p in data_dir.iterdir() if p.is_dir() and (p / "tree.ply").exists() and (p / "frames").is_dir())
+    folders = sorted(
+        p for p in data_dir.iterdir() if p.is_dir() and (p / "tree.ply").exists() and (p / "frames").is_dir()
+    )
     if not folders:
         raise DatrInputError("no datr synth tree folder (tree.ply + frames/) in the evaluation data", data_dir)
     return folders
@@ -123,11 +143,16 @@ def tree_folders(data_dir: str | Path) -> list[Path]:
 def _trait_columns(traits) -> dict:
     if traits is None:
         return {"trunk_diameter_cm": np.nan, "branch_count": np.nan, "tree_height_m": np.nan}
-    return {"trunk_diameter_cm": float(traits.trunk_diameter_cm), "branch_count": float(traits.branch_count),
-            "tree_height_m": float(traits.tree_height_m)}
+    return {
+        "trunk_diameter_cm": float(traits.trunk_diameter_cm),
+        "branch_count": float(traits.branch_count),
+        "tree_height_m": float(traits.tree_height_m),
+    }
 
 
-def _save_scored(out: Path, method: str, tree_id: str, scores, whole_world_m: np.ndarray | None, figures: bool, forward_xy) -> None:
+def _save_scored(
+    out: Path, method: str, tree_id: str, scores, whole_world_m: np.ndarray | None, figures: bool, forward_xy
+) -> None:
     from datr_tools.io.clouds import write_cloud
 
     scored_name = GT_RESAMPLE if method == GT_METHOD else method
@@ -140,8 +165,13 @@ def _save_scored(out: Path, method: str, tree_id: str, scores, whole_world_m: np
     if figures:
         from datr_tools.export.figures import overlay_figure
 
-        overlay_figure(scores.reconstruction_points, scores.ground_truth_points, forward_xy=forward_xy,
-                       title=f"{tree_id} — {method}", path=out / "figures" / method / f"{tree_id}.png")
+        overlay_figure(
+            scores.reconstruction_points,
+            scores.ground_truth_points,
+            forward_xy=forward_xy,
+            title=f"{tree_id} — {method}",
+            path=out / "figures" / method / f"{tree_id}.png",
+        )
 
 
 def _camera_forward_xy(tree_dir: Path) -> np.ndarray:
@@ -160,7 +190,9 @@ def score_ground_truth(gt: GroundTruth, *, config: EvaluationConfig) -> tuple[di
     from datr_tools.traits.extract import extract_traits
 
     start = time.perf_counter()
-    resample = read_cloud(gt.mesh_path, units="m", mesh_points=config.gt_trait_points, seed=config.metrics.seed + 7).points_m
+    resample = read_cloud(
+        gt.mesh_path, units="m", mesh_points=config.gt_trait_points, seed=config.metrics.seed + 7
+    ).points_m
     scores = geometry_scores(resample, gt.surface_m, config=config.metrics)
     row = {"status": "ok", "error": "", "n_points": len(resample), **scores.as_row(), "scale_factor": 1.0}
     clock = time.perf_counter()
@@ -168,11 +200,18 @@ def score_ground_truth(gt: GroundTruth, *, config: EvaluationConfig) -> tuple[di
         row.update(_trait_columns(extract_traits(resample, config=PipelineConfig().traits).traits))
     except Exception as error:
         row.update(_trait_columns(None), status="failed", error=f"traits: {error}")
-    row.update(seconds_mask=0.0, seconds_recon=0.0, seconds_traits=time.perf_counter() - clock, seconds_total=time.perf_counter() - start)
+    row.update(
+        seconds_mask=0.0,
+        seconds_recon=0.0,
+        seconds_traits=time.perf_counter() - clock,
+        seconds_total=time.perf_counter() - start,
+    )
     return row, scores
 
 
-def score_method(tree_dir: Path, gt: GroundTruth, pipeline_config, *, config: EvaluationConfig) -> tuple[dict, object, np.ndarray | None]:
+def score_method(
+    tree_dir: Path, gt: GroundTruth, pipeline_config, *, config: EvaluationConfig
+) -> tuple[dict, object, np.ndarray | None]:
     """One method (``pipeline_config.method``) on one tree: the pipeline, then geometry and trait
     scores (a row of per_tree.csv), the scores and the whole reconstruction in the world frame."""
     from datr_tools.pipeline import failure_status, run_tree
@@ -185,11 +224,16 @@ def score_method(tree_dir: Path, gt: GroundTruth, pipeline_config, *, config: Ev
     scores = geometry_scores(world, gt.surface_m, config=config.metrics)
     failed = result.status.startswith("failed")
     row = {
-        "status": "failed" if failed else "ok", "error": result.status if failed else "",
-        "n_points": len(world), **scores.as_row(),
+        "status": "failed" if failed else "ok",
+        "error": result.status if failed else "",
+        "n_points": len(world),
+        **scores.as_row(),
         **_trait_columns(None if result.extraction is None else result.extraction.traits),
-        "scale_factor": result.scale_factor, "seconds_mask": result.seconds["mask"], "seconds_recon": result.seconds["recon"],
-        "seconds_traits": result.seconds["traits"], "seconds_total": result.seconds["total"],
+        "scale_factor": result.scale_factor,
+        "seconds_mask": result.seconds["mask"],
+        "seconds_recon": result.seconds["recon"],
+        "seconds_traits": result.seconds["traits"],
+        "seconds_total": result.seconds["total"],
     }
     return row, scores, world
 
@@ -202,8 +246,16 @@ def read_per_tree(path: Path) -> pd.DataFrame:
     return frame
 
 
-def evaluate(tree_dirs: Iterable[str | Path], methods: Iterable[str], out: str | Path, *, config: EvaluationConfig = EvaluationConfig(),
-             pipeline_configs: dict | None = None, data_description: str = "", progress: Callable | None = None) -> pd.DataFrame:
+def evaluate(
+    tree_dirs: Iterable[str | Path],
+    methods: Iterable[str],
+    out: str | Path,
+    *,
+    config: EvaluationConfig = EvaluationConfig(),
+    pipeline_configs: dict | None = None,
+    data_description: str = "",
+    progress: Callable | None = None,
+) -> pd.DataFrame:
     """Evaluate ``methods`` (plus ``gt``) on the trees; write the report folder; return the summary.
 
     Parameters
@@ -229,21 +281,31 @@ def evaluate(tree_dirs: Iterable[str | Path], methods: Iterable[str], out: str |
     for method in methods:
         get_method(method)
     pipeline_configs = {m: (pipeline_configs or {}).get(m) or PipelineConfig(method=m) for m in methods}
-    tree_dirs = [Path(p) for p in tree_dirs]
+    tree_paths = [Path(p) for p in tree_dirs]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "config.json", {"methods": methods, "trees": [p.name for p in tree_dirs], "evaluation": asdict(config),
-                                            "pipeline": {m: c.to_dict() for m, c in pipeline_configs.items()}})
+    write_json_atomic(
+        out / "config.json",
+        {
+            "methods": methods,
+            "trees": [p.name for p in tree_paths],
+            "evaluation": asdict(config),
+            "pipeline": {m: c.to_dict() for m, c in pipeline_configs.items()},
+        },
+    )
     per_tree_path = out / "per_tree.csv"
     per_tree = read_per_tree(per_tree_path)
-    done = set(zip(per_tree["tree_id"].astype(str), per_tree["method"].astype(str)))
-    for tree_dir in tree_dirs:
+    done = set(zip(per_tree["tree_id"].astype(str), per_tree["method"].astype(str), strict=True))
+    for tree_dir in tree_paths:
         todo = [m for m in [GT_METHOD, *methods] if (tree_dir.name, m) not in done]
         if not todo:
             continue
         gt = load_ground_truth(tree_dir, points=config.gt_surface_points, seed=config.metrics.seed)
-        truth = {"gt_trunk_diameter_cm": float(gt.traits["trunk_diameter_cm"]), "gt_branch_count": float(gt.traits["branch_count"]),
-                 "gt_tree_height_m": float(gt.traits["tree_height_m"])}
+        truth = {
+            "gt_trunk_diameter_cm": float(gt.traits["trunk_diameter_cm"]),
+            "gt_branch_count": float(gt.traits["branch_count"]),
+            "gt_tree_height_m": float(gt.traits["tree_height_m"]),
+        }
         forward_xy = _camera_forward_xy(tree_dir)
         for method in todo:
             if method == GT_METHOD:
@@ -254,15 +316,24 @@ def evaluate(tree_dirs: Iterable[str | Path], methods: Iterable[str], out: str |
             if scores is not None:
                 _save_scored(out, method, gt.tree_id, scores, whole, config.figures, forward_xy)
             row = {"tree_id": gt.tree_id, "method": method, **truth, **row}
-            per_tree = pd.concat([per_tree, pd.DataFrame([row])], ignore_index=True) if len(per_tree) else pd.DataFrame([row])
+            per_tree = (
+                pd.concat([per_tree, pd.DataFrame([row])], ignore_index=True) if len(per_tree) else pd.DataFrame([row])
+            )
             write_csv_atomic(per_tree.reindex(columns=list(PER_TREE_COLUMNS)), per_tree_path)
             if progress is not None:
                 progress(gt.tree_id, method)
-    per_tree = per_tree[per_tree["tree_id"].astype(str).isin([p.name for p in tree_dirs])].reindex(columns=list(PER_TREE_COLUMNS))
+    per_tree = per_tree[per_tree["tree_id"].astype(str).isin([p.name for p in tree_paths])].reindex(
+        columns=list(PER_TREE_COLUMNS)
+    )
     summary = summarise(per_tree)
     write_csv_atomic(summary, out / "summary.csv")
     write_csv_atomic(method_agreement(per_tree), out / "agreement.csv")
-    figures = {m: sorted(Path("figures", m, p.name) for p in (out / "figures" / m).glob("*.png")) for m in [GT_METHOD, *methods]
-               if (out / "figures" / m).is_dir()}
-    write_report(summary, per_tree, out, metric_config=config.metrics, data_description=data_description, tree_figures=figures)
+    figures = {
+        m: sorted(Path("figures", m, p.name) for p in (out / "figures" / m).glob("*.png"))
+        for m in [GT_METHOD, *methods]
+        if (out / "figures" / m).is_dir()
+    }
+    write_report(
+        summary, per_tree, out, metric_config=config.metrics, data_description=data_description, tree_figures=figures
+    )
     return summary

@@ -17,9 +17,9 @@ Two ablations: *cumulative* (the mask after each stage of one run: stages added 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 
@@ -104,7 +104,9 @@ def read_tree_labels(path: str | Path) -> np.ndarray:
     return labels == TREE_LABEL
 
 
-def synth_frames(synth_dir: str | Path, *, frames_per_tree: int | None = None) -> Iterator[tuple[str, Capture, np.ndarray]]:
+def synth_frames(
+    synth_dir: str | Path, *, frames_per_tree: int | None = None
+) -> Iterator[tuple[str, Capture, np.ndarray]]:
     """(frame id, capture, ground-truth mask) for each frame of each tree in a ``datr synth`` folder."""
     from datr_tools.io.frames import load_synth_frame, synth_frame_indices
 
@@ -120,8 +122,9 @@ def synth_frames(synth_dir: str | Path, *, frames_per_tree: int | None = None) -
             yield f"{tree.name}/{index:04d}", capture, truth
 
 
-def ablation_records(frames: Iterable[tuple[str, Capture, np.ndarray]], config: MaskConfig = MaskConfig(), *,
-                     leave_one_out: bool = True) -> list[dict]:
+def ablation_records(
+    frames: Iterable[tuple[str, Capture, np.ndarray]], config: MaskConfig = MaskConfig(), *, leave_one_out: bool = True
+) -> list[dict]:
     """Score every stage of every frame.
 
     Returns one record per frame and row of the ablation: ``ablation="cumulative"`` rows
@@ -136,14 +139,26 @@ def ablation_records(frames: Iterable[tuple[str, Capture, np.ndarray]], config: 
         thin = thin_structure_mask(truth)
         masked = mask_capture(capture, config, sky_estimator=estimator, require_tree=False)
         for stage, mask in masked.stage_masks.items():
-            records.append({"frame": frame_id, "ablation": "cumulative", "stage": stage,
-                            **dataclasses.asdict(score_mask(mask, truth, thin=thin))})
+            records.append(
+                {
+                    "frame": frame_id,
+                    "ablation": "cumulative",
+                    "stage": stage,
+                    **dataclasses.asdict(score_mask(mask, truth, thin=thin)),
+                }
+            )
         if leave_one_out:
             for stage in STAGES:
                 reduced = config.with_values({stage: {"enabled": False}})
                 mask = mask_capture(capture, reduced, sky_estimator=estimator, require_tree=False).mask
-                records.append({"frame": frame_id, "ablation": "without", "stage": stage,
-                                **dataclasses.asdict(score_mask(mask, truth, thin=thin))})
+                records.append(
+                    {
+                        "frame": frame_id,
+                        "ablation": "without",
+                        "stage": stage,
+                        **dataclasses.asdict(score_mask(mask, truth, thin=thin)),
+                    }
+                )
     return records
 
 
@@ -158,11 +173,17 @@ def ablation_table(records: list[dict]):
 
     frame = pd.DataFrame.from_records(records)
     metrics = ["iou", "precision", "recall", "thin_recall"]
-    order = {name: i for i, name in enumerate(("input",) + STAGES)}
-    table = (frame.groupby(["ablation", "stage"], sort=False)[metrics].mean()
-             .join(frame.groupby(["ablation", "stage"], sort=False).size().rename("frames")).reset_index())
+    order = {name: i for i, name in enumerate(("input", *STAGES))}
+    table = (
+        frame.groupby(["ablation", "stage"], sort=False)[metrics]
+        .mean()
+        .join(frame.groupby(["ablation", "stage"], sort=False).size().rename("frames"))
+        .reset_index()
+    )
     table["order"] = table["stage"].map(order)
-    table = table.sort_values(["ablation", "order"], ascending=[True, True]).drop(columns="order").reset_index(drop=True)
+    table = (
+        table.sort_values(["ablation", "order"], ascending=[True, True]).drop(columns="order").reset_index(drop=True)
+    )
     cumulative = table["ablation"] == "cumulative"
     table.loc[cumulative, "delta_iou"] = table.loc[cumulative, "iou"].diff()
     full_iou = table.loc[cumulative & (table["stage"] == STAGES[-1]), "iou"]
@@ -181,9 +202,17 @@ def generate_synthetic_frames(out_dir: str | Path, *, trees: int, seed: int, fra
     return out_dir
 
 
-def run_mask_evaluation(out_dir: str | Path, *, trees: int = 20, seed: int = 1000, frames: int = 1, scale: float = 0.5,
-                        synth_dir: str | Path | None = None, config: MaskConfig = MaskConfig(),
-                        leave_one_out: bool = True) -> dict:
+def run_mask_evaluation(
+    out_dir: str | Path,
+    *,
+    trees: int = 20,
+    seed: int = 1000,
+    frames: int = 1,
+    scale: float = 0.5,
+    synth_dir: str | Path | None = None,
+    config: MaskConfig = MaskConfig(),
+    leave_one_out: bool = True,
+) -> dict:
     """Generate (or reuse) synthetic frames, score every stage and write the ablation.
 
     Writes ``mask_eval_frames.csv`` (one row per frame and ablation row), ``mask_ablation.csv``
@@ -201,11 +230,16 @@ def run_mask_evaluation(out_dir: str | Path, *, trees: int = 20, seed: int = 100
     out_dir.mkdir(parents=True, exist_ok=True)
     if synth_dir is None:
         synth_dir = generate_synthetic_frames(out_dir / "synth", trees=trees, seed=seed, frames=frames, scale=scale)
-        data = {"generated": True, "trees": trees, "seed": seed, "frames_per_tree": frames, "scale": scale}
+        data: dict[str, object] = {
+            "generated": True,
+            "trees": trees,
+            "seed": seed,
+            "frames_per_tree": frames,
+            "scale": scale,
+        }
     else:
         data = {"generated": False, "synth_dir": str(synth_dir)}
-    records = ablation_records(synth_frames(synth_dir, frames_per_tree=frames),
-                               config, leave_one_out=leave_one_out)
+    records = ablation_records(synth_frames(synth_dir, frames_per_tree=frames), config, leave_one_out=leave_one_out)
     import pandas as pd
 
     per_frame = pd.DataFrame.from_records(records)
@@ -214,31 +248,46 @@ def run_mask_evaluation(out_dir: str | Path, *, trees: int = 20, seed: int = 100
     summary = {key: float(full[key]) for key in ("iou", "precision", "recall", "thin_recall")}
     summary["frames"] = int(full["frames"])
     markdown = _markdown_table(table)
-    paths = {"frames": out_dir / "mask_eval_frames.csv", "table": out_dir / "mask_ablation.csv",
-             "markdown": out_dir / "mask_ablation.md", "json": out_dir / "mask_eval.json"}
+    paths = {
+        "frames": out_dir / "mask_eval_frames.csv",
+        "table": out_dir / "mask_ablation.csv",
+        "markdown": out_dir / "mask_ablation.md",
+        "json": out_dir / "mask_eval.json",
+    }
     with atomic_path(paths["frames"]) as tmp:
         per_frame.to_csv(tmp, index=False)
     with atomic_path(paths["table"]) as tmp:
         table.to_csv(tmp, index=False)
     with atomic_path(paths["markdown"]) as tmp:
         tmp.write_text(markdown + "\n")
-    write_json_atomic(paths["json"], {"data": data, "config": config.to_dict(), "summary_full_pipeline": summary,
-                                      "thin_branch_max_width_px": THIN_BRANCH_MAX_WIDTH_PX,
-                                      "table": table.to_dict(orient="records")})
+    write_json_atomic(
+        paths["json"],
+        {
+            "data": data,
+            "config": config.to_dict(),
+            "summary_full_pipeline": summary,
+            "thin_branch_max_width_px": THIN_BRANCH_MAX_WIDTH_PX,
+            "table": table.to_dict(orient="records"),
+        },
+    )
     return {"table": table, "table_markdown": markdown, "summary": summary, "paths": paths}
 
 
 def _markdown_table(table) -> str:
-    lines = ["| ablation | stage | frames | IoU | precision | recall | thin-branch recall | ΔIoU |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| ablation | stage | frames | IoU | precision | recall | thin-branch recall | ΔIoU |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for row in table.itertuples(index=False):
         if row.ablation == "cumulative":
             label = "no stage (input)" if row.stage == "input" else f"+ {row.stage}"
         else:
             label = f"all but {row.stage}"
         delta = "" if row.delta_iou != row.delta_iou else f"{row.delta_iou:+.3f}"
-        lines.append(f"| {row.ablation} | {label} | {row.frames} | {row.iou:.3f} | {row.precision:.3f} | "
-                     f"{row.recall:.3f} | {row.thin_recall:.3f} | {delta} |")
+        lines.append(
+            f"| {row.ablation} | {label} | {row.frames} | {row.iou:.3f} | {row.precision:.3f} | "
+            f"{row.recall:.3f} | {row.thin_recall:.3f} | {delta} |"
+        )
     return "\n".join(lines)
 
 
@@ -258,6 +307,10 @@ def agreement_where_depth(predicted: np.ndarray, reference: np.ndarray, depth_m:
     with_depth = np.isfinite(depth_m)
     reference = np.asarray(reference, dtype=bool)
     score = score_mask(np.asarray(predicted, dtype=bool) & with_depth, reference & with_depth)
-    return {"reference_px": int(reference.sum()),
-            "reference_with_depth_fraction": float((reference & with_depth).sum() / max(reference.sum(), 1)),
-            "iou": score.iou, "precision": score.precision, "recall": score.recall}
+    return {
+        "reference_px": int(reference.sum()),
+        "reference_with_depth_fraction": float((reference & with_depth).sum() / max(reference.sum(), 1)),
+        "iou": score.iou,
+        "precision": score.precision,
+        "recall": score.recall,
+    }

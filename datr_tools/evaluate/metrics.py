@@ -140,12 +140,12 @@ def normalise_into_unit_sphere(*clouds: np.ndarray) -> list[np.ndarray]:
     Centre: the middle of the joint bounding box; scale: 0.5 over the joint maximum distance
     from it. Relative position and size between the clouds are kept.
     """
-    clouds = [_as_points(c, "cloud") for c in clouds]
-    stacked = np.concatenate(clouds)
+    points = [_as_points(c, "cloud") for c in clouds]
+    stacked = np.concatenate(points)
     centre = (stacked.min(axis=0) + stacked.max(axis=0)) / 2
     radius = float(np.max(np.linalg.norm(stacked - centre, axis=1)))
     scale = 0.5 / radius if radius > 0 else 1.0
-    return [(c - centre) * scale for c in clouds]
+    return [(c - centre) * scale for c in points]
 
 
 def jensen_shannon_divergence(a: np.ndarray, b: np.ndarray, *, resolution: int = 28) -> float:
@@ -162,7 +162,9 @@ def jensen_shannon_divergence(a: np.ndarray, b: np.ndarray, *, resolution: int =
     return float(np.clip(value, 0.0, 1.0))
 
 
-def icp_align(source: np.ndarray, target: np.ndarray, *, config: MetricConfig = MetricConfig()) -> tuple[np.ndarray, np.ndarray]:
+def icp_align(
+    source: np.ndarray, target: np.ndarray, *, config: MetricConfig = MetricConfig()
+) -> tuple[np.ndarray, np.ndarray]:
     """Align ``source`` to ``target`` by point-to-point ICP from the identity (open3d).
 
     Returns
@@ -215,7 +217,9 @@ class GeometryScores:
         return row
 
 
-def geometry_scores(reconstruction: np.ndarray, ground_truth: np.ndarray, *, config: MetricConfig = MetricConfig()) -> GeometryScores:
+def geometry_scores(
+    reconstruction: np.ndarray, ground_truth: np.ndarray, *, config: MetricConfig = MetricConfig()
+) -> GeometryScores:
     """All geometric metrics of one reconstruction (metres, same frame as the ground truth).
 
     Parameters
@@ -272,7 +276,13 @@ def error_statistics(estimates, truths) -> dict:
     mae, mae_std, mae_p75 = stats(absolute)
     mape, mape_std, mape_p75 = stats(percent)
     return {
-        "mae": mae, "mae_std": mae_std, "mae_p75": mae_p75, "mae_max": float(absolute.max()) if len(absolute) else float("nan"),
-        "mape_pct": mape, "mape_std_pct": mape_std, "mape_p75_pct": mape_p75,
-        "n": int(valid.sum()), "n_failed": int(np.sum(~np.isfinite(estimates) & np.isfinite(truths))),
+        "mae": mae,
+        "mae_std": mae_std,
+        "mae_p75": mae_p75,
+        "mae_max": float(absolute.max()) if len(absolute) else float("nan"),
+        "mape_pct": mape,
+        "mape_std_pct": mape_std,
+        "mape_p75_pct": mape_p75,
+        "n": int(valid.sum()),
+        "n_failed": int(np.sum(~np.isfinite(estimates) & np.isfinite(truths))),
     }

@@ -20,18 +20,88 @@ TABLE_I = {
 # Table II: trunk diameter; MAE in cm, MAPE in %; mean, std, 75th percentile.
 # "R2S-Val" is the ground-truth point cloud through AppleQSM (our "gt" row).
 TABLE_II = {
-    "R2S-Val (GT cloud)": {"mae": 0.09, "mae_std": 0.04, "mae_p75": 0.12, "mape_pct": 1.64, "mape_std_pct": 0.61, "mape_p75_pct": 2.05},
-    "Nerfacto": {"mae": 3.10, "mae_std": 5.57, "mae_p75": 6.85, "mape_pct": 61.71, "mape_std_pct": 123.23, "mape_p75_pct": 144.76},
-    "InstantMesh": {"mae": 2.24, "mae_std": 1.53, "mae_p75": 3.27, "mape_pct": 40.93, "mape_std_pct": 27.61, "mape_p75_pct": 59.54},
-    "InstantMesh-FT": {"mae": 0.82, "mae_std": 0.33, "mae_p75": 1.04, "mape_pct": 14.97, "mape_std_pct": 5.80, "mape_p75_pct": 18.88},
-    "DATR (MM-Recon)": {"mae": 0.47, "mae_std": 0.26, "mae_p75": 0.64, "mape_pct": 8.67, "mape_std_pct": 4.79, "mape_p75_pct": 11.90},
+    "R2S-Val (GT cloud)": {
+        "mae": 0.09,
+        "mae_std": 0.04,
+        "mae_p75": 0.12,
+        "mape_pct": 1.64,
+        "mape_std_pct": 0.61,
+        "mape_p75_pct": 2.05,
+    },
+    "Nerfacto": {
+        "mae": 3.10,
+        "mae_std": 5.57,
+        "mae_p75": 6.85,
+        "mape_pct": 61.71,
+        "mape_std_pct": 123.23,
+        "mape_p75_pct": 144.76,
+    },
+    "InstantMesh": {
+        "mae": 2.24,
+        "mae_std": 1.53,
+        "mae_p75": 3.27,
+        "mape_pct": 40.93,
+        "mape_std_pct": 27.61,
+        "mape_p75_pct": 59.54,
+    },
+    "InstantMesh-FT": {
+        "mae": 0.82,
+        "mae_std": 0.33,
+        "mae_p75": 1.04,
+        "mape_pct": 14.97,
+        "mape_std_pct": 5.80,
+        "mape_p75_pct": 18.88,
+    },
+    "DATR (MM-Recon)": {
+        "mae": 0.47,
+        "mae_std": 0.26,
+        "mae_p75": 0.64,
+        "mape_pct": 8.67,
+        "mape_std_pct": 4.79,
+        "mape_p75_pct": 11.90,
+    },
 }
 
 # Table III: primary branch count; MAE in branches, MAPE in %; mean, std, 75th percentile.
 TABLE_III = {
-    "R2S-Val (GT cloud)": {"mae": 1.47, "mae_std": 1.86, "mae_p75": 2.72, "mape_pct": 6.06, "mape_std_pct": 7.07, "mape_p75_pct": 10.82},
-    "Nerfacto": {"mae": 8.13, "mae_std": 4.76, "mae_p75": 11.34, "mape_pct": 34.25, "mape_std_pct": 18.43, "mape_p75_pct": 46.67},
-    "InstantMesh": {"mae": 8.53, "mae_std": 3.46, "mae_p75": 10.87, "mape_pct": 35.78, "mape_std_pct": 13.76, "mape_p75_pct": 45.05},
-    "InstantMesh-FT": {"mae": 5.70, "mae_std": 2.51, "mae_p75": 7.39, "mape_pct": 23.85, "mape_std_pct": 9.58, "mape_p75_pct": 30.31},
-    "DATR (MM-Recon)": {"mae": 4.13, "mae_std": 2.23, "mae_p75": 5.64, "mape_pct": 17.18, "mape_std_pct": 8.66, "mape_p75_pct": 23.02},
+    "R2S-Val (GT cloud)": {
+        "mae": 1.47,
+        "mae_std": 1.86,
+        "mae_p75": 2.72,
+        "mape_pct": 6.06,
+        "mape_std_pct": 7.07,
+        "mape_p75_pct": 10.82,
+    },
+    "Nerfacto": {
+        "mae": 8.13,
+        "mae_std": 4.76,
+        "mae_p75": 11.34,
+        "mape_pct": 34.25,
+        "mape_std_pct": 18.43,
+        "mape_p75_pct": 46.67,
+    },
+    "InstantMesh": {
+        "mae": 8.53,
+        "mae_std": 3.46,
+        "mae_p75": 10.87,
+        "mape_pct": 35.78,
+        "mape_std_pct": 13.76,
+        "mape_p75_pct": 45.05,
+    },
+    "InstantMesh-FT": {
+        "mae": 5.70,
+        "mae_std": 2.51,
+        "mae_p75": 7.39,
+        "mape_pct": 23.85,
+        "mape_std_pct": 9.58,
+        "mape_p75_pct": 30.31,
+    },
+    "DATR (MM-Recon)": {
+        "mae": 4.13,
+        "mae_std": 2.23,
+        "mae_p75": 5.64,
+        "mape_pct": 17.18,
+        "mape_std_pct": 8.66,
+        "mape_p75_pct": 23.02,
+    },
 }

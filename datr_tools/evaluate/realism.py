@@ -35,9 +35,25 @@ from datr_tools.errors import DatrInputError
 
 BRANCH_WIDTH_M = 0.025
 
-FIGURES = ("trunk_depth_m", "pixel_mm", "depth_noise_mm", "edge_loss_px", "silhouette_minus_extent_cm", "slice_coverage_deg",
-           "stray_fraction", "stray_median_cm", "stray_max_cm", "points_per_branch_m", "branch_width_px", "valid_fraction", "mask_px", "visible_height_m",
-           "top_margin_px", "base_margin_px", "trunk_diameter_cm")
+FIGURES = (
+    "trunk_depth_m",
+    "pixel_mm",
+    "depth_noise_mm",
+    "edge_loss_px",
+    "silhouette_minus_extent_cm",
+    "slice_coverage_deg",
+    "stray_fraction",
+    "stray_median_cm",
+    "stray_max_cm",
+    "points_per_branch_m",
+    "branch_width_px",
+    "valid_fraction",
+    "mask_px",
+    "visible_height_m",
+    "top_margin_px",
+    "base_margin_px",
+    "trunk_diameter_cm",
+)
 
 
 def _slice_coverage_deg(points_tree: np.ndarray, trunk, camera_centre: np.ndarray) -> float:
@@ -90,11 +106,11 @@ def measure_release_frame(folder: str | Path) -> dict:
     dict
         ``frame`` (the folder name) and every name of :data:`FIGURES`.
     """
+    from datr_tools.geometry.trunk_axis import main_structure
     from datr_tools.io.camera import transform_points
     from datr_tools.mask.tree_frame import tree_frame_transform
     from datr_tools.pipeline import PipelineConfig
     from datr_tools.recon.capture import capture_sources
-    from datr_tools.geometry.trunk_axis import main_structure
     from datr_tools.traits.extract import extract_traits
     from datr_tools.traits.view import CameraView
 
@@ -118,17 +134,21 @@ def measure_release_frame(folder: str | Path) -> dict:
     tree_view = view.moved(result.transform)
     extracted = result.transform[:3, :3] @ tree_points.T + result.transform[:3, 3:4]
     has_point = np.isfinite(capture.depth_m) & capture.prior_mask
-    per_metre, branch_width = _branch_density(capture.prior_mask, has_point, view.pixel_size_m(float(np.median(points[:, 2]))))
+    per_metre, branch_width = _branch_density(
+        capture.prior_mask, has_point, view.pixel_size_m(float(np.median(points[:, 2])))
+    )
     axis_camera = transform_points(tree_view.points_to_camera, trunk.centre_m[None])[0]
     rows = np.flatnonzero(capture.prior_mask.any(axis=1))
-    median = lambda values: float(np.median(values)) if len(values) else float("nan")  # noqa: E731
+    median = lambda values: float(np.median(values)) if len(values) else float("nan")
     return {
         "frame": Path(folder).name,
         "trunk_depth_m": float(axis_camera[2]),
         "pixel_mm": 1000 * tree_view.pixel_size_m(axis_camera[2]),
         "depth_noise_mm": median([p.depth_noise_mm for p in in_profile]),
         "edge_loss_px": median([p.edge_loss_px for p in in_profile if np.isfinite(p.edge_loss_px)]),
-        "silhouette_minus_extent_cm": median([p.silhouette_cm - p.extent_cm for p in near_30 if np.isfinite(p.silhouette_cm - p.extent_cm)]),
+        "silhouette_minus_extent_cm": median(
+            [p.silhouette_cm - p.extent_cm for p in near_30 if np.isfinite(p.silhouette_cm - p.extent_cm)]
+        ),
         "slice_coverage_deg": _slice_coverage_deg(extracted.T, trunk, tree_view.camera_centre),
         "stray_fraction": float(np.mean(~main)),
         "stray_median_cm": 100 * median(stray_distance),

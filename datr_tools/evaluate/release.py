@@ -35,7 +35,13 @@ from datr_tools.evaluate.report import write_csv_atomic
 from datr_tools.io.atomic import atomic_path
 
 RELEASE = "release"
-TRAIT_COLUMNS = ("trunk_diameter_cm", "branch_count", "tree_height_m", "mean_branch_diameter_mm", "mean_crotch_angle_deg")
+TRAIT_COLUMNS = (
+    "trunk_diameter_cm",
+    "branch_count",
+    "tree_height_m",
+    "mean_branch_diameter_mm",
+    "mean_crotch_angle_deg",
+)
 
 
 def release_trees(data_dir: str | Path) -> list[tuple[str, Path, Path]]:
@@ -44,8 +50,11 @@ def release_trees(data_dir: str | Path) -> list[tuple[str, Path, Path]]:
     release = data_dir / RELEASE
     if not release.is_dir():
         raise DatrInputError("no release/ folder: make the data with datr synth --release-form", data_dir)
-    trees = [(p.name, data_dir / p.name, p) for p in sorted(release.iterdir())
-             if p.is_dir() and not p.name.startswith(".") and (data_dir / p.name / "skeleton.json").exists()]
+    trees = [
+        (p.name, data_dir / p.name, p)
+        for p in sorted(release.iterdir())
+        if p.is_dir() and not p.name.startswith(".") and (data_dir / p.name / "skeleton.json").exists()
+    ]
     if not trees:
         raise DatrInputError("no tree has both its ground truth and its release frame", data_dir)
     return trees
@@ -55,8 +64,8 @@ def release_ground_truth(tree_dir: str | Path) -> dict:
     """The truth a release frame's traits are scored against (module docstring)."""
     import cv2
 
-    from datr_tools.io.camera import Camera
     from datr_tools.evaluate.harness import ground_truth_traits
+    from datr_tools.io.camera import Camera
     from datr_tools.skeleton.graph import TreeSkeleton
     from datr_tools.synth.scene import LABELS
 
@@ -68,9 +77,11 @@ def release_ground_truth(tree_dir: str | Path) -> dict:
     camera = Camera.load(tree_dir / "frames" / "camera_0000.json")
     skeleton = TreeSkeleton.load(tree_dir / "skeleton.json")
     uv, depth = camera.project(skeleton.positions_m)
-    seen_nodes = (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
+    seen_nodes = (
+        (depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0) & (uv[:, 1] < camera.height)
+    )
     seen = [b for b in truth["branches"] if b["counted"] and seen_nodes[skeleton.attachment_node(b["branch_id"])]]
-    mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
+    mean = lambda values: float(np.mean(values)) if values else float("nan")
     return {
         "trunk_diameter_cm": float(truth["trunk_diameter_cm"]),
         "branch_count": float(truth["branch_count"]),
@@ -127,7 +138,9 @@ def score_runs(data_dir: str | Path, runs: dict[str, str | Path], out: str | Pat
                 for column in TRAIT_COLUMNS:
                     row[column] = float(found[column]) if column in found and pd.notna(found[column]) else float("nan")
                 row["height_truncated"] = _truncated(found.get("height_truncated", ""))
-                row["trunk_diameter_uncertainty_cm"] = float(found.get("trunk_diameter_uncertainty_cm", np.nan) or np.nan)
+                row["trunk_diameter_uncertainty_cm"] = float(
+                    found.get("trunk_diameter_uncertainty_cm", np.nan) or np.nan
+                )
             else:
                 row["status"] = "missing"
             rows.append(row)
@@ -154,13 +167,23 @@ def summarise_release(per_tree: pd.DataFrame) -> pd.DataFrame:
         stats = error_statistics(uncut["tree_height_m"], uncut["gt_tree_height_m"])
         row["tree_height_m_uncut_mae"], row["tree_height_m_uncut_worst"] = stats["mae"], stats["mae_max"]
         stats = error_statistics(uncut["branch_count"], uncut["gt_branch_count"])
-        row.update(branch_count_uncut_trees=len(uncut), branch_count_uncut_mae=stats["mae"], branch_count_uncut_worst=stats["mae_max"],
-                   branch_count_uncut_bias=float(np.nanmean(uncut["branch_count"] - uncut["gt_branch_count"])) if len(uncut) else np.nan)
+        row.update(
+            branch_count_uncut_trees=len(uncut),
+            branch_count_uncut_mae=stats["mae"],
+            branch_count_uncut_worst=stats["mae_max"],
+            branch_count_uncut_bias=float(np.nanmean(uncut["branch_count"] - uncut["gt_branch_count"]))
+            if len(uncut)
+            else np.nan,
+        )
         flagged, truth = group["height_truncated"], group["gt_height_truncated"].astype(bool)
         known = flagged.notna()
         hits = float(((flagged == 1) & truth & known).sum())
-        row["truncated_recall"] = hits / max(float((truth & known).sum()), 1.0) if (truth & known).any() else float("nan")
-        row["truncated_precision"] = hits / float((flagged[known] == 1).sum()) if (flagged[known] == 1).any() else float("nan")
+        row["truncated_recall"] = (
+            hits / max(float((truth & known).sum()), 1.0) if (truth & known).any() else float("nan")
+        )
+        row["truncated_precision"] = (
+            hits / float((flagged[known] == 1).sum()) if (flagged[known] == 1).any() else float("nan")
+        )
         ratio = group["mean_branch_diameter_mm"] / group["gt_mean_branch_diameter_mm"] - 1
         row["branch_diameter_rel_error"] = float(np.nanmean(np.abs(ratio)))
         row["branch_diameter_rel_worst"] = float(np.nanmax(np.abs(ratio))) if ratio.notna().any() else float("nan")
@@ -193,22 +216,66 @@ def _cell(value, digits: int) -> str:
 
 def write_release_report(summary: pd.DataFrame, agreement: pd.DataFrame, per_tree: pd.DataFrame, out: Path) -> Path:
     """``out/report.md``: the summary table, the agreement between methods and the failures."""
-    header = ["method", "measured", "trunk MAE (cm)", "worst", "branch MAE, uncut (trees)", "worst", "height MAE (m)", "worst", "height MAE, uncut (m)",
-              "truncated recall", "precision", "branch diam. rel. error", "worst", "crotch MAE (deg)", "worst", "trunk within 2σ"]
-    lines = ["# Traits on release-form frames", "",
-             "Each method ran the whole pipeline on DATR-release-form synthetic frames (masked RGBA + ZED cloud in mm); "
-             "errors against the ground truth (module `datr_tools.evaluate.release`).", "",
-             "| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    header = [
+        "method",
+        "measured",
+        "trunk MAE (cm)",
+        "worst",
+        "branch MAE, uncut (trees)",
+        "worst",
+        "height MAE (m)",
+        "worst",
+        "height MAE, uncut (m)",
+        "truncated recall",
+        "precision",
+        "branch diam. rel. error",
+        "worst",
+        "crotch MAE (deg)",
+        "worst",
+        "trunk within 2σ",
+    ]
+    lines = [
+        "# Traits on release-form frames",
+        "",
+        "Each method ran the whole pipeline on DATR-release-form synthetic frames (masked RGBA + ZED cloud in mm); "
+        "errors against the ground truth (module `datr_tools.evaluate.release`).",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "|".join("---" for _ in header) + "|",
+    ]
     for r in summary.itertuples():
-        lines.append("| " + " | ".join([
-            str(r.method), f"{r.n_measured}/{r.n_trees}", _cell(r.trunk_diameter_cm_mae, 3), _cell(r.trunk_diameter_cm_worst, 2),
-            f"{_cell(r.branch_count_uncut_mae, 2)} ({r.branch_count_uncut_trees})", _cell(r.branch_count_uncut_worst, 0),
-            _cell(r.tree_height_m_mae, 3), _cell(r.tree_height_m_worst, 2), _cell(r.tree_height_m_uncut_mae, 3), _cell(r.truncated_recall, 2), _cell(r.truncated_precision, 2),
-            _cell(r.branch_diameter_rel_error, 2), _cell(r.branch_diameter_rel_worst, 2), _cell(r.crotch_mae_deg, 1),
-            _cell(r.crotch_worst_deg, 1), _cell(getattr(r, "trunk_within_2_sigma", np.nan), 2)]) + " |")
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    str(r.method),
+                    f"{r.n_measured}/{r.n_trees}",
+                    _cell(r.trunk_diameter_cm_mae, 3),
+                    _cell(r.trunk_diameter_cm_worst, 2),
+                    f"{_cell(r.branch_count_uncut_mae, 2)} ({r.branch_count_uncut_trees})",
+                    _cell(r.branch_count_uncut_worst, 0),
+                    _cell(r.tree_height_m_mae, 3),
+                    _cell(r.tree_height_m_worst, 2),
+                    _cell(r.tree_height_m_uncut_mae, 3),
+                    _cell(r.truncated_recall, 2),
+                    _cell(r.truncated_precision, 2),
+                    _cell(r.branch_diameter_rel_error, 2),
+                    _cell(r.branch_diameter_rel_worst, 2),
+                    _cell(r.crotch_mae_deg, 1),
+                    _cell(r.crotch_worst_deg, 1),
+                    _cell(getattr(r, "trunk_within_2_sigma", np.nan), 2),
+                ]
+            )
+            + " |"
+        )
     if len(agreement) and agreement["methods"].max() > 1:
-        lines += ["", "## Agreement between methods (spread per tree)", "",
-                  "| trait | mean spread | worst tree |", "|---|---|---|"]
+        lines += [
+            "",
+            "## Agreement between methods (spread per tree)",
+            "",
+            "| trait | mean spread | worst tree |",
+            "|---|---|---|",
+        ]
         for column in ("trunk_diameter_cm", "branch_count", "tree_height_m"):
             values = agreement[f"{column}_spread"]
             lines.append(f"| {column} | {_cell(values.mean(), 3)} | {_cell(values.max(), 3)} |")
@@ -222,7 +289,9 @@ def write_release_report(summary: pd.DataFrame, agreement: pd.DataFrame, per_tre
     return path
 
 
-def evaluate_release(data_dir: str | Path, methods: list[str], out: str | Path, *, progress: bool = True) -> pd.DataFrame:
+def evaluate_release(
+    data_dir: str | Path, methods: list[str], out: str | Path, *, progress: bool = True
+) -> pd.DataFrame:
     """Run every method's pipeline on the release frames of ``data_dir`` (trees already in a
     method's run table are not run again) and score them (:func:`score_runs`)."""
     from datr_tools.pipeline import PipelineConfig, run_trees
@@ -230,7 +299,7 @@ def evaluate_release(data_dir: str | Path, methods: list[str], out: str | Path, 
 
     out = Path(out)
     trees = release_trees(data_dir)
-    runs = {}
+    runs: dict[str, str | Path] = {}
     for method in methods:
         get_method(method)
         run_dir = out / "runs" / method

@@ -101,23 +101,52 @@ def _label(method: str) -> str:
 
 def _trait_table(summary: pd.DataFrame, prefix: str, published_rows: dict, digits: int) -> str:
     u = next(unit for name, _, _, unit in TRAITS if name == prefix)
-    header = ["method", f"MAE ({u[1:] or 'count'}) mean", "std", "75th", "worst tree", "MAPE % mean", "std", "75th", "failed / trees"]
+    header = [
+        "method",
+        f"MAE ({u[1:] or 'count'}) mean",
+        "std",
+        "75th",
+        "worst tree",
+        "MAPE % mean",
+        "std",
+        "75th",
+        "failed / trees",
+    ]
     rows = []
     for _, r in summary.iterrows():
-        rows.append([f"**{_label(r['method'])}** (ours)"] + [
-            _cell(r[f"{prefix}_mae{u}"], digits), _cell(r[f"{prefix}_mae_std{u}"], digits), _cell(r[f"{prefix}_mae_p75{u}"], digits),
-            _cell(r[f"{prefix}_mae_max{u}"], digits),
-            _cell(r[f"{prefix}_mape_pct"], 2), _cell(r[f"{prefix}_mape_std_pct"], 2), _cell(r[f"{prefix}_mape_p75_pct"], 2),
-            f"{int(r[f'{prefix}_n_failed'])} / {int(r['n_trees'])}",
-        ])
+        rows.append(
+            [
+                f"**{_label(r['method'])}** (ours)",
+                _cell(r[f"{prefix}_mae{u}"], digits),
+                _cell(r[f"{prefix}_mae_std{u}"], digits),
+                _cell(r[f"{prefix}_mae_p75{u}"], digits),
+                _cell(r[f"{prefix}_mae_max{u}"], digits),
+                _cell(r[f"{prefix}_mape_pct"], 2),
+                _cell(r[f"{prefix}_mape_std_pct"], 2),
+                _cell(r[f"{prefix}_mape_p75_pct"], 2),
+                f"{int(r[f'{prefix}_n_failed'])} / {int(r['n_trees'])}",
+            ]
+        )
     for name, p in published_rows.items():
-        rows.append([f"{name} *(published)*"] + [_cell(p[k], digits) for k in ("mae", "mae_std", "mae_p75")] + ["–"]
-                    + [_cell(p[k], 2) for k in ("mape_pct", "mape_std_pct", "mape_p75_pct")] + ["– / 30"])
+        rows.append(
+            [f"{name} *(published)*"]
+            + [_cell(p[k], digits) for k in ("mae", "mae_std", "mae_p75")]
+            + ["–"]
+            + [_cell(p[k], 2) for k in ("mape_pct", "mape_std_pct", "mape_p75_pct")]
+            + ["– / 30"]
+        )
     return _table(header, rows)
 
 
-def write_report(summary: pd.DataFrame, per_tree: pd.DataFrame, out: str | Path, *, metric_config: MetricConfig = MetricConfig(),
-                 data_description: str = "", tree_figures: dict[str, list[Path]] | None = None) -> Path:
+def write_report(
+    summary: pd.DataFrame,
+    per_tree: pd.DataFrame,
+    out: str | Path,
+    *,
+    metric_config: MetricConfig = MetricConfig(),
+    data_description: str = "",
+    tree_figures: dict[str, list[Path]] | None = None,
+) -> Path:
     """Write ``out/report.md`` and its bar charts (``out/figures/bar_*.png``).
 
     Parameters
@@ -148,19 +177,42 @@ def write_report(summary: pd.DataFrame, per_tree: pd.DataFrame, out: str | Path,
         ("branch_mae", "branch count MAE", {k: v["mae"] for k, v in published.TABLE_III.items()}),
     ]
     for column, label, paper in bars:
-        metric_bar_chart({_label(m) if m != GT_METHOD else "gt": r[column] for m, r in ours.items()}, published=paper,
-                         ylabel=label, title=label, path=figures / f"bar_{column}.png")
+        metric_bar_chart(
+            {_label(m) if m != GT_METHOD else "gt": r[column] for m, r in ours.items()},
+            published=paper,
+            ylabel=label,
+            title=label,
+            path=figures / f"bar_{column}.png",
+        )
 
     n_trees = int(summary["n_trees"].max()) if len(summary) else 0
     geometry_rows = []
     for method, r in ours.items():
-        geometry_rows.append([f"**{_label(method)}** (ours)", _cell(r["cd_l2_m"], 4), _cell(r["cd_l2_std_m"], 4), _cell(r["jsd"], 4),
-                              _cell(r["jsd_std"], 4), _cell(r["cd_l2_sq_m2"] * 1e3 if np.isfinite(r["cd_l2_sq_m2"]) else np.nan, 3),
-                              _cell(r["fscore_1cm"], 3), _cell(r["fscore_2cm"], 3), _cell(r["gt_uncovered_5cm"], 3),
-                              _cell(r["seconds_per_tree"], 1)])
+        geometry_rows.append(
+            [
+                f"**{_label(method)}** (ours)",
+                _cell(r["cd_l2_m"], 4),
+                _cell(r["cd_l2_std_m"], 4),
+                _cell(r["jsd"], 4),
+                _cell(r["jsd_std"], 4),
+                _cell(r["cd_l2_sq_m2"] * 1e3 if np.isfinite(r["cd_l2_sq_m2"]) else np.nan, 3),
+                _cell(r["fscore_1cm"], 3),
+                _cell(r["fscore_2cm"], 3),
+                _cell(r["gt_uncovered_5cm"], 3),
+                _cell(r["seconds_per_tree"], 1),
+            ]
+        )
     for name, p in published.TABLE_I.items():
-        geometry_rows.append([f"{name} *(published)*", _cell(p["cd_l2_m"], 4), _cell(p["cd_l2_std_m"], 4), _cell(p["jsd"], 4),
-                              _cell(p["jsd_std"], 4)] + ["–"] * 5)
+        geometry_rows.append(
+            [
+                f"{name} *(published)*",
+                _cell(p["cd_l2_m"], 4),
+                _cell(p["cd_l2_std_m"], 4),
+                _cell(p["jsd"], 4),
+                _cell(p["jsd_std"], 4),
+            ]
+            + ["–"] * 5
+        )
     c = metric_config
     lines = [
         "# DATR Tools evaluation report",
@@ -191,8 +243,21 @@ def write_report(summary: pd.DataFrame, per_tree: pd.DataFrame, out: str | Path,
         "",
         "## Table I — geometric reconstruction quality (synthetic trees)",
         "",
-        _table(["method", "CD-l2 mean (m)", "std", "JSD mean", "std", "CD-l2² (×10⁻³ m²)", "F@1cm", "F@2cm", "uncovered 5 cm",
-                "s / tree"], geometry_rows),
+        _table(
+            [
+                "method",
+                "CD-l2 mean (m)",
+                "std",
+                "JSD mean",
+                "std",
+                "CD-l2² (×10⁻³ m²)",
+                "F@1cm",
+                "F@2cm",
+                "uncovered 5 cm",
+                "s / tree",
+            ],
+            geometry_rows,
+        ),
         "",
         "![CD-l2](figures/bar_cd_l2_m.png) ![JSD](figures/bar_jsd.png) ![F-score](figures/bar_fscore_1cm.png)",
         "",
@@ -211,17 +276,39 @@ def write_report(summary: pd.DataFrame, per_tree: pd.DataFrame, out: str | Path,
     ]
     agreement = method_agreement(per_tree)
     if len(agreement) and agreement["methods"].max() > 1:
-        spread = [[prefix, _cell(agreement[f"{prefix}_spread{unit}"].mean(), 2), _cell(agreement[f"{prefix}_spread{unit}"].max(), 2)]
-                  for prefix, _, _, unit in TRAITS]
-        lines += ["## Agreement between methods on the same tree", "",
-                  "Spread (largest less smallest estimate over the methods) per tree, mean and worst tree "
-                  "(`agreement.csv` has every tree).", "", _table(["trait", "mean spread", "worst tree"], spread), ""]
+        spread = [
+            [
+                prefix,
+                _cell(agreement[f"{prefix}_spread{unit}"].mean(), 2),
+                _cell(agreement[f"{prefix}_spread{unit}"].max(), 2),
+            ]
+            for prefix, _, _, unit in TRAITS
+        ]
+        lines += [
+            "## Agreement between methods on the same tree",
+            "",
+            "Spread (largest less smallest estimate over the methods) per tree, mean and worst tree "
+            "(`agreement.csv` has every tree).",
+            "",
+            _table(["trait", "mean spread", "worst tree"], spread),
+            "",
+        ]
     failures = per_tree[per_tree["status"] != "ok"]
     if len(failures):
-        lines += ["## Failures", "", _table(["tree", "method", "status", "error"],
-                  [[str(r.tree_id), r.method, r.status, str(r.error)[:160]] for r in failures.itertuples()]), ""]
+        lines += [
+            "## Failures",
+            "",
+            _table(
+                ["tree", "method", "status", "error"],
+                [[str(r.tree_id), r.method, r.status, str(r.error)[:160]] for r in failures.itertuples()],
+            ),
+            "",
+        ]
     if tree_figures:
-        lines += ["## Per-tree views (reconstruction in red over the ground truth in grey; azimuth 0° = the capture view, and 45°)", ""]
+        lines += [
+            "## Per-tree views (reconstruction in red over the ground truth in grey; azimuth 0° = the capture view, and 45°)",
+            "",
+        ]
         for method, paths in tree_figures.items():
             lines += [f"### {method}", ""] + [f"![{Path(p).stem}]({Path(p).as_posix()})" for p in paths] + [""]
     path = out / "report.md"

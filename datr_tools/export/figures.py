@@ -17,6 +17,8 @@ from datr_tools.io.atomic import atomic_path
 
 RECON_COLOUR = "#d62728"
 GT_COLOUR = "#7f7f7f"
+# Default viewing direction of the side views (+y); only read, never written, so one array serves every default.
+DEFAULT_FORWARD_XY = np.array([0.0, 1.0])
 
 
 def save_figure(figure, path: str | Path | None, *, dpi: int = 110):
@@ -27,7 +29,7 @@ def save_figure(figure, path: str | Path | None, *, dpi: int = 110):
     return figure
 
 
-def view_axes(azimuth_deg: float, *, forward_xy: np.ndarray = np.array([0.0, 1.0])) -> tuple[np.ndarray, np.ndarray]:
+def view_axes(azimuth_deg: float, *, forward_xy: np.ndarray = DEFAULT_FORWARD_XY) -> tuple[np.ndarray, np.ndarray]:
     """Screen axes (right, up) of an orthographic side view, z up.
 
     Azimuth 0 looks along ``forward_xy`` (the capture camera's horizontal viewing direction, so
@@ -42,15 +44,24 @@ def view_axes(azimuth_deg: float, *, forward_xy: np.ndarray = np.array([0.0, 1.0
     return right, np.array([0.0, 0.0, 1.0])
 
 
-def project_side_view(points_m: np.ndarray, azimuth_deg: float, *, forward_xy: np.ndarray = np.array([0.0, 1.0])) -> np.ndarray:
+def project_side_view(
+    points_m: np.ndarray, azimuth_deg: float, *, forward_xy: np.ndarray = DEFAULT_FORWARD_XY
+) -> np.ndarray:
     """(N, 2) screen coordinates (metres) of a z-up cloud seen from ``azimuth_deg``."""
     right, up = view_axes(azimuth_deg, forward_xy=forward_xy)
     points = np.asarray(points_m, dtype=np.float64)
     return np.stack([points @ right, points @ up], axis=1)
 
 
-def overlay_figure(reconstruction_m: np.ndarray, ground_truth_m: np.ndarray, *, azimuths_deg=(0.0, 45.0),
-                   forward_xy: np.ndarray = np.array([0.0, 1.0]), title: str = "", path: str | Path | None = None):
+def overlay_figure(
+    reconstruction_m: np.ndarray,
+    ground_truth_m: np.ndarray,
+    *,
+    azimuths_deg=(0.0, 45.0),
+    forward_xy: np.ndarray = DEFAULT_FORWARD_XY,
+    title: str = "",
+    path: str | Path | None = None,
+):
     """The reconstruction (red) over the ground truth (grey), one panel per azimuth.
 
     Parameters
@@ -62,7 +73,7 @@ def overlay_figure(reconstruction_m: np.ndarray, ground_truth_m: np.ndarray, *, 
     """
     figure = Figure(figsize=(4.2 * len(azimuths_deg), 6))
     axes = figure.subplots(1, len(azimuths_deg), squeeze=False)
-    for axis, azimuth in zip(axes[0], azimuths_deg):
+    for axis, azimuth in zip(axes[0], azimuths_deg, strict=True):
         gt = project_side_view(ground_truth_m, azimuth, forward_xy=forward_xy)
         recon = project_side_view(reconstruction_m, azimuth, forward_xy=forward_xy)
         axis.scatter(gt[:, 0], gt[:, 1], s=0.4, c=GT_COLOUR, linewidths=0, label="ground truth")
@@ -77,21 +88,36 @@ def overlay_figure(reconstruction_m: np.ndarray, ground_truth_m: np.ndarray, *, 
     return save_figure(figure, path)
 
 
-def metric_bar_chart(values: dict[str, float], *, published: dict[str, float] | None = None, ylabel: str,
-                     title: str = "", path: str | Path | None = None):
+def metric_bar_chart(
+    values: dict[str, float],
+    *,
+    published: dict[str, float] | None = None,
+    ylabel: str,
+    title: str = "",
+    path: str | Path | None = None,
+):
     """One bar per method (ours solid, the paper's published rows hatched and labelled as such)."""
     published = published or {}
     labels = list(values) + [f"{name}\n(published)" for name in published]
     heights = list(values.values()) + list(published.values())
     figure = Figure(figsize=(max(4.0, 1.1 * len(labels)), 3.6))
     axis = figure.subplots()
-    bars = axis.bar(range(len(labels)), [np.nan_to_num(h, nan=0.0) for h in heights],
-                    color=["#1f77b4"] * len(values) + ["#c7c7c7"] * len(published), edgecolor="black")
-    for bar in bars[len(values):]:
+    bars = axis.bar(
+        range(len(labels)),
+        [np.nan_to_num(h, nan=0.0) for h in heights],
+        color=["#1f77b4"] * len(values) + ["#c7c7c7"] * len(published),
+        edgecolor="black",
+    )
+    for bar in bars[len(values) :]:
         bar.set_hatch("//")
-    for bar, height in zip(bars, heights):
-        axis.annotate("n/a" if not np.isfinite(height) else f"{height:.3g}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
-                      ha="center", va="bottom", fontsize=8)
+    for bar, height in zip(bars, heights, strict=True):
+        axis.annotate(
+            "n/a" if not np.isfinite(height) else f"{height:.3g}",
+            (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+            ha="center",
+            va="bottom",
+            fontsize=8,
+        )
     axis.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=8)
     axis.set_ylabel(ylabel)
     if title:
@@ -107,7 +133,9 @@ def _mask_overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.clip(out, 0, 1)
 
 
-def _side_scatter(axis, points_m: np.ndarray, *, colour, size: float = 0.3, max_points: int = 30_000, seed: int = 0) -> None:
+def _side_scatter(
+    axis, points_m: np.ndarray, *, colour, size: float = 0.3, max_points: int = 30_000, seed: int = 0
+) -> None:
     points = np.asarray(points_m, dtype=np.float64)
     if len(points) > max_points:
         points = points[np.random.default_rng(seed).choice(len(points), max_points, replace=False)]
@@ -151,19 +179,33 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
         for parent, child in skeleton.edges():
             branch = int(skeleton.branch_ids[child])
             colour = "black" if branch == 0 else palette[branch % len(palette)]
-            skeleton_axis.plot(screen[[parent, child], 0], screen[[parent, child], 1], color=colour,
-                               linewidth=2.0 if branch == 0 else 1.0)
+            skeleton_axis.plot(
+                screen[[parent, child], 0],
+                screen[[parent, child], 1],
+                color=colour,
+                linewidth=2.0 if branch == 0 else 1.0,
+            )
         traits = extraction.traits
         quality = traits.quality
         bound = " (lower bound: cut by the frame)" if quality.height_truncated else ""
         skeleton_axis.set_title("skeleton (trunk black)")
-        skeleton_axis.text(0.02, 0.98, "\n".join([
-            f"trunk diameter {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm ({quality.trunk_estimator}"
-            f"{', interpolated' if quality.trunk_interpolated else ''})",
-            f"primary branches {traits.branch_count}{bound}",
-            f"height {traits.tree_height_m:.2f} m{bound}",
-            f"scale {result.scale_factor:.3f} ({result.scale_source})",
-        ]), transform=skeleton_axis.transAxes, va="top", fontsize=9, bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0})
+        skeleton_axis.text(
+            0.02,
+            0.98,
+            "\n".join(
+                [
+                    f"trunk diameter {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm ({quality.trunk_estimator}"
+                    f"{', interpolated' if quality.trunk_interpolated else ''})",
+                    f"primary branches {traits.branch_count}{bound}",
+                    f"height {traits.tree_height_m:.2f} m{bound}",
+                    f"scale {result.scale_factor:.3f} ({result.scale_source})",
+                ]
+            ),
+            transform=skeleton_axis.transAxes,
+            va="top",
+            fontsize=9,
+            bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0},
+        )
     status = result.status if len(result.status) <= 110 else result.status[:107] + "..."
     figure.suptitle(f"{result.tree_id} — {status}", fontsize=10)
     return save_figure(figure, path)

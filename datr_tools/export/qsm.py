@@ -46,15 +46,19 @@ def qsm_cylinders(skeleton: TreeSkeleton) -> pd.DataFrame:
     start_radius = np.where(own_branch, skeleton.radii_m[parents], skeleton.radii_m[children])
     cylinder_of_child = np.full(skeleton.n_nodes, -1)
     cylinder_of_child[children] = np.arange(len(children))
-    table = pd.DataFrame({
-        "cylinder_id": np.arange(len(children)),
-        **{f"start_{a}_m": start[:, k] for k, a in enumerate("xyz")},
-        **{f"end_{a}_m": end[:, k] for k, a in enumerate("xyz")},
-        "start_radius_m": start_radius, "end_radius_m": skeleton.radii_m[children],
-        "length_m": np.linalg.norm(end - start, axis=1),
-        "branch_id": skeleton.branch_ids[children], "order": skeleton.orders[children],
-        "parent_cylinder_id": cylinder_of_child[parents],
-    })
+    table = pd.DataFrame(
+        {
+            "cylinder_id": np.arange(len(children)),
+            **{f"start_{a}_m": start[:, k] for k, a in enumerate("xyz")},
+            **{f"end_{a}_m": end[:, k] for k, a in enumerate("xyz")},
+            "start_radius_m": start_radius,
+            "end_radius_m": skeleton.radii_m[children],
+            "length_m": np.linalg.norm(end - start, axis=1),
+            "branch_id": skeleton.branch_ids[children],
+            "order": skeleton.orders[children],
+            "parent_cylinder_id": cylinder_of_child[parents],
+        }
+    )
     return table
 
 
@@ -95,11 +99,20 @@ def qsm_mesh(skeleton: TreeSkeleton, *, sides: int = 12, min_radius_m: float = 0
     j = np.arange(sides)
     k = (j + 1) % sides
     side = np.concatenate([np.stack([j, k, sides + k], 1), np.stack([j, sides + k, sides + j], 1)])
-    caps = np.concatenate([np.stack([np.full(sides, 2 * sides), k, j], 1), np.stack([np.full(sides, 2 * sides + 1), sides + j, sides + k], 1)])
+    caps = np.concatenate(
+        [
+            np.stack([np.full(sides, 2 * sides), k, j], 1),
+            np.stack([np.full(sides, 2 * sides + 1), sides + j, sides + k], 1),
+        ]
+    )
     local = np.concatenate([side, caps])
     faces = (local[None, :, :] + per * np.arange(n)[:, None, None]).reshape(-1, 3)
-    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False,
-                           face_attributes={"branch_id": np.repeat(table["branch_id"].to_numpy(), len(local))})
+    mesh = trimesh.Trimesh(
+        vertices=vertices,
+        faces=faces,
+        process=False,
+        face_attributes={"branch_id": np.repeat(table["branch_id"].to_numpy(), len(local))},
+    )
     return mesh
 
 
@@ -113,14 +126,21 @@ def write_skeleton_ply(path: str | Path, skeleton: TreeSkeleton) -> Path:
         "property double radius\nproperty int branch_id\nproperty int order\n"
         f"element edge {len(edges)}\nproperty int vertex1\nproperty int vertex2\nend_header\n"
     )
-    nodes = "".join(f"{x:.6f} {y:.6f} {z:.6f} {r:.6f} {b} {o}\n" for (x, y, z), r, b, o in zip(skeleton.positions_m, skeleton.radii_m, skeleton.branch_ids, skeleton.orders))
+    nodes = "".join(
+        f"{x:.6f} {y:.6f} {z:.6f} {r:.6f} {b} {o}\n"
+        for (x, y, z), r, b, o in zip(
+            skeleton.positions_m, skeleton.radii_m, skeleton.branch_ids, skeleton.orders, strict=True
+        )
+    )
     links = "".join(f"{a} {b}\n" for a, b in edges)
     with atomic_path(path) as tmp:
         tmp.write_text(header + nodes + links)
     return path
 
 
-def export_qsm(skeleton: TreeSkeleton, folder: str | Path, *, formats: tuple[str, ...] = QSM_FORMATS, sides: int = 12) -> dict[str, Path]:
+def export_qsm(
+    skeleton: TreeSkeleton, folder: str | Path, *, formats: tuple[str, ...] = QSM_FORMATS, sides: int = 12
+) -> dict[str, Path]:
     """Write the digital twin of a tree: cylinder mesh(es), cylinder table and skeleton files.
 
     Parameters

@@ -11,9 +11,9 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import platform
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import pandas as pd
 
@@ -22,24 +22,55 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, file_lock, remove_stale_temp_files, write_json_atomic
 from datr_tools.traits.definitions import BRANCH_VARIABLES, QUALITY_VARIABLES, TREE_VARIABLES, TreeTraits
 
-METADATA_COLUMNS = ("tree_id", "status", "source_file", "date", "method", "scale_source", "scale_factor", "units_source")
+METADATA_COLUMNS = (
+    "tree_id",
+    "status",
+    "source_file",
+    "date",
+    "method",
+    "scale_source",
+    "scale_factor",
+    "units_source",
+)
 TREE_TRAIT_COLUMNS = tuple(TREE_VARIABLES)
 QUALITY_COLUMNS = tuple(QUALITY_VARIABLES)
-BRANCH_COLUMNS = ("tree_id", "branch_id", "order", "parent_branch_id", "counted", "length_cm", "basal_diameter_mm",
-                  "crotch_angle_deg", "height_cm", "basal_diameter_source")
+BRANCH_COLUMNS = (
+    "tree_id",
+    "branch_id",
+    "order",
+    "parent_branch_id",
+    "counted",
+    "length_cm",
+    "basal_diameter_mm",
+    "crotch_angle_deg",
+    "height_cm",
+    "basal_diameter_source",
+)
 METADATA_VARIABLES = {
     "tree_id": ("-", "Tree identifier (file stem unless given)."),
-    "status": ("-", "ok; warn: <warnings> when the traits were measured but need a look (see warnings); or failed: <stage>: <reason> when the tree could not be processed (its traits are then empty)."),
+    "status": (
+        "-",
+        "ok; warn: <warnings> when the traits were measured but need a look (see warnings); or failed: <stage>: <reason> when the tree could not be processed (its traits are then empty).",
+    ),
     "source_file": ("-", "The cloud, mesh or capture the traits were extracted from."),
     "date": ("ISO 8601", "Date of the capture, or of the run when the capture date is unknown."),
     "method": ("-", "How the traits were obtained (the extraction method, or ground_truth)."),
-    "scale_source": ("-", "Where the metric scale came from: declared or stated file units, the metric sensor, or scale retrieval (s = H_ZED / H_rec)."),
-    "scale_factor": ("-", "Factor applied to the input coordinates (after unit conversion) to make them metric; 1 for metric inputs."),
+    "scale_source": (
+        "-",
+        "Where the metric scale came from: declared or stated file units, the metric sensor, or scale retrieval (s = H_ZED / H_rec).",
+    ),
+    "scale_factor": (
+        "-",
+        "Factor applied to the input coordinates (after unit conversion) to make them metric; 1 for metric inputs.",
+    ),
     "units_source": ("-", "How the input's units were found (declared, or stated by the file)."),
     "branch_id": ("-", "Branch identifier within the tree's skeleton (0 is the trunk)."),
     "parent_branch_id": ("-", "Branch the branch leaves from (0 = the trunk)."),
     "counted": ("bool", "True for the primary branches counted in branch_count."),
-    "basal_diameter_source": ("-", "How basal_diameter_mm was measured: silhouette (the camera's mask across the branch), extent (the branch's points across the view), skeleton (the skeleton's radii), capped (measured thicker than its parent: set to the parent's diameter)."),
+    "basal_diameter_source": (
+        "-",
+        "How basal_diameter_mm was measured: silhouette (the camera's mask across the branch), extent (the branch's points across the view), skeleton (the skeleton's radii), capped (measured thicker than its parent: set to the parent's diameter).",
+    ),
 }
 
 
@@ -76,8 +107,13 @@ class TreeRecord:
     def tree_row(self) -> dict:
         summary = self.traits.summary()
         row = {
-            "tree_id": str(self.tree_id), "status": self.status, "source_file": str(self.source_file), "date": self.date or _dt.date.today().isoformat(),
-            "method": summary.pop("method"), "scale_source": self.scale_source, "scale_factor": float(self.scale_factor),
+            "tree_id": str(self.tree_id),
+            "status": self.status,
+            "source_file": str(self.source_file),
+            "date": self.date or _dt.date.today().isoformat(),
+            "method": summary.pop("method"),
+            "scale_source": self.scale_source,
+            "scale_factor": float(self.scale_factor),
             "units_source": self.units_source,
         }
         row.update({name: summary[name] for name in TREE_TRAIT_COLUMNS})
@@ -85,7 +121,10 @@ class TreeRecord:
         return row
 
     def branch_rows(self) -> list[dict]:
-        return [{"tree_id": str(self.tree_id), **{name: getattr(branch, name) for name in BRANCH_COLUMNS[1:]}} for branch in self.traits.branches]
+        return [
+            {"tree_id": str(self.tree_id), **{name: getattr(branch, name) for name in BRANCH_COLUMNS[1:]}}
+            for branch in self.traits.branches
+        ]
 
 
 CSV_FLOAT_FORMAT = "%.10g"
@@ -96,24 +135,46 @@ def _variables(records: Sequence[TreeRecord], old: pd.DataFrame | None = None) -
     """The variables sheet; each trait's methods are those of the trees written and those already listed."""
     listed = {}
     if old is not None and {"variable", "method"} <= set(old.columns):
-        for name, method in zip(old["variable"], old["method"].fillna("")):
+        for name, method in zip(old["variable"], old["method"].fillna(""), strict=True):
             listed[name] = {m for m in str(method).split("; ") if m}
 
     def methods(name: str) -> str:
-        return "; ".join(sorted(listed.get(name, set()) | {r.trait_methods.get(name, r.traits.method) for r in records}))
+        return "; ".join(
+            sorted(listed.get(name, set()) | {r.trait_methods.get(name, r.traits.method) for r in records})
+        )
 
-    rows = [{"variable": name, "table": "trees", "unit": unit, "definition": text, "method": ""} for name, (unit, text) in METADATA_VARIABLES.items() if name in METADATA_COLUMNS]
-    rows += [{"variable": name, "table": "trees", "unit": unit, "definition": text, "method": methods(name)} for name, (unit, text) in TREE_VARIABLES.items()]
-    rows += [{"variable": name, "table": "trees", "unit": unit, "definition": text, "method": ""} for name, (unit, text) in QUALITY_VARIABLES.items()]
-    rows += [{"variable": name, "table": "branches", "unit": unit, "definition": text, "method": ""} for name, (unit, text) in METADATA_VARIABLES.items() if name in BRANCH_COLUMNS]
-    rows += [{"variable": name, "table": "branches", "unit": unit, "definition": text, "method": methods(name)} for name, (unit, text) in BRANCH_VARIABLES.items()]
+    rows = [
+        {"variable": name, "table": "trees", "unit": unit, "definition": text, "method": ""}
+        for name, (unit, text) in METADATA_VARIABLES.items()
+        if name in METADATA_COLUMNS
+    ]
+    rows += [
+        {"variable": name, "table": "trees", "unit": unit, "definition": text, "method": methods(name)}
+        for name, (unit, text) in TREE_VARIABLES.items()
+    ]
+    rows += [
+        {"variable": name, "table": "trees", "unit": unit, "definition": text, "method": ""}
+        for name, (unit, text) in QUALITY_VARIABLES.items()
+    ]
+    rows += [
+        {"variable": name, "table": "branches", "unit": unit, "definition": text, "method": ""}
+        for name, (unit, text) in METADATA_VARIABLES.items()
+        if name in BRANCH_COLUMNS
+    ]
+    rows += [
+        {"variable": name, "table": "branches", "unit": unit, "definition": text, "method": methods(name)}
+        for name, (unit, text) in BRANCH_VARIABLES.items()
+    ]
     return pd.DataFrame(rows, columns=["variable", "table", "unit", "definition", "method"])
 
 
 def _run_rows(config: dict | None, extra: dict | None) -> pd.DataFrame:
     rows = {
-        "toolkit": "datr_tools", "toolkit_version": __version__, "written": _dt.datetime.now().isoformat(timespec="seconds"),
-        "python": platform.python_version(), **(extra or {}),
+        "toolkit": "datr_tools",
+        "toolkit_version": __version__,
+        "written": _dt.datetime.now().isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        **(extra or {}),
         "configuration": json.dumps(config or {}, sort_keys=True, default=str),
     }
     return pd.DataFrame({"key": list(rows), "value": [str(v) for v in rows.values()]})
@@ -127,7 +188,11 @@ def _merge(old: pd.DataFrame | None, new: pd.DataFrame, tree_ids: list[str]) -> 
     old_ids = list(dict.fromkeys(old["tree_id"]))
     rank = {tree_id: k for k, tree_id in enumerate(old_ids + [t for t in tree_ids if t not in old_ids])}
     kept = old[~old["tree_id"].isin(tree_ids)]
-    merged = pd.concat([frame for frame in (kept, new) if not frame.empty], ignore_index=True) if not (kept.empty and new.empty) else new
+    merged = (
+        pd.concat([frame for frame in (kept, new) if not frame.empty], ignore_index=True)
+        if not (kept.empty and new.empty)
+        else new
+    )
     merged = merged.iloc[merged["tree_id"].map(rank).argsort(kind="stable")]
     columns = list(new.columns) + [c for c in merged.columns if c not in new.columns]
     return merged[columns].reset_index(drop=True)
@@ -149,7 +214,9 @@ def read_trait_tables(path: str | Path) -> dict[str, pd.DataFrame]:
             return pd.read_excel(path, sheet_name=None, dtype={"tree_id": str})
         tables = {"trees": pd.read_csv(path, dtype={"tree_id": str})}
         branches = branch_table_path(path)
-        tables["branches"] = pd.read_csv(branches, dtype={"tree_id": str}) if branches.exists() else pd.DataFrame(columns=BRANCH_COLUMNS)
+        tables["branches"] = (
+            pd.read_csv(branches, dtype={"tree_id": str}) if branches.exists() else pd.DataFrame(columns=BRANCH_COLUMNS)
+        )
         run = path.with_name(f"{path.stem}_run.json")
         if run.exists():
             tables["variables"] = pd.DataFrame(json.loads(run.read_text()).get("variables", []))
@@ -158,7 +225,9 @@ def read_trait_tables(path: str | Path) -> dict[str, pd.DataFrame]:
         raise DatrInputError(f"cannot read trait table ({error})", path) from None
 
 
-def write_trait_tables(records: Sequence[TreeRecord], path: str | Path, *, config: dict | None = None, run_info: dict | None = None) -> dict[str, Path]:
+def write_trait_tables(
+    records: Sequence[TreeRecord], path: str | Path, *, config: dict | None = None, run_info: dict | None = None
+) -> dict[str, Path]:
     """Write (or update) a trait spreadsheet.
 
     Parameters
@@ -185,8 +254,12 @@ def write_trait_tables(records: Sequence[TreeRecord], path: str | Path, *, confi
         raise DatrInputError("no trees to write", path)
     ids = [str(r.tree_id) for r in records]
     if len(set(ids)) != len(ids):
-        raise DatrInputError(f"tree_id repeated among the trees written: {sorted({i for i in ids if ids.count(i) > 1})}", path)
-    trees = pd.DataFrame([r.tree_row() for r in records], columns=list(METADATA_COLUMNS + TREE_TRAIT_COLUMNS + QUALITY_COLUMNS))
+        raise DatrInputError(
+            f"tree_id repeated among the trees written: {sorted({i for i in ids if ids.count(i) > 1})}", path
+        )
+    trees = pd.DataFrame(
+        [r.tree_row() for r in records], columns=list(METADATA_COLUMNS + TREE_TRAIT_COLUMNS + QUALITY_COLUMNS)
+    )
     branches = pd.DataFrame([row for r in records for row in r.branch_rows()], columns=list(BRANCH_COLUMNS))
     # read, merge and write under one lock: two runs writing into one table never lose a row
     with file_lock(path):
@@ -195,25 +268,35 @@ def write_trait_tables(records: Sequence[TreeRecord], path: str | Path, *, confi
         return _merge_and_write(path, suffix, trees, branches, ids, records, config, run_info)
 
 
-def _merge_and_write(path: Path, suffix: str, trees: pd.DataFrame, branches: pd.DataFrame, ids: list[str],
-                     records: Sequence[TreeRecord], config: dict | None, run_info: dict | None) -> dict[str, Path]:
+def _merge_and_write(
+    path: Path,
+    suffix: str,
+    trees: pd.DataFrame,
+    branches: pd.DataFrame,
+    ids: list[str],
+    records: Sequence[TreeRecord],
+    config: dict | None,
+    run_info: dict | None,
+) -> dict[str, Path]:
     old = read_trait_tables(path) if path.exists() else {}
     trees = _merge(old.get("trees"), trees, ids)
     branches = _merge(old.get("branches"), branches, ids)
     variables = _variables(records, old.get("variables"))
     run = _run_rows(config, run_info)
     if suffix == ".xlsx":
-        with atomic_path(path) as tmp:
-            with pd.ExcelWriter(tmp, engine="openpyxl") as writer:
-                trees.to_excel(writer, sheet_name="trees", index=False)
-                branches.to_excel(writer, sheet_name="branches", index=False)
-                variables.to_excel(writer, sheet_name="variables", index=False)
-                run.to_excel(writer, sheet_name="run", index=False)
+        with atomic_path(path) as tmp, pd.ExcelWriter(tmp, engine="openpyxl") as writer:
+            trees.to_excel(writer, sheet_name="trees", index=False)
+            branches.to_excel(writer, sheet_name="branches", index=False)
+            variables.to_excel(writer, sheet_name="variables", index=False)
+            run.to_excel(writer, sheet_name="run", index=False)
         return {"trees": path}
     written = {"trees": path, "branches": branch_table_path(path), "run": path.with_name(f"{path.stem}_run.json")}
     with atomic_path(written["branches"]) as tmp:
         branches.to_csv(tmp, index=False, float_format=CSV_FLOAT_FORMAT)
-    write_json_atomic(written["run"], {"run": dict(zip(run["key"], run["value"])), "variables": variables.to_dict(orient="records")})
+    write_json_atomic(
+        written["run"],
+        {"run": dict(zip(run["key"], run["value"], strict=True)), "variables": variables.to_dict(orient="records")},
+    )
     with atomic_path(path) as tmp:
         trees.to_csv(tmp, index=False, float_format=CSV_FLOAT_FORMAT)
     return written

@@ -78,14 +78,14 @@ def gap_links(points: np.ndarray, labels: np.ndarray, *, start: int, max_gap_m: 
     queue: list[tuple[float, int]] = []
 
     def link_from(label: int) -> None:
-        members = order[bounds[label]:bounds[label + 1]]
+        members = order[bounds[label] : bounds[label + 1]]
         lower, upper = points[members].min(axis=0) - max_gap_m, points[members].max(axis=0) + max_gap_m
         near = np.flatnonzero(pending & np.all((points >= lower) & (points <= upper), axis=1))
         if not len(near):
             return
         distance, nearest = cKDTree(points[members]).query(points[near], distance_upper_bound=max_gap_m)
         better = distance < gap[near]
-        for j, d, k in zip(near[better], distance[better], nearest[better]):
+        for j, d, k in zip(near[better], distance[better], nearest[better], strict=True):
             gap[j], source[j] = d, members[k]
             heapq.heappush(queue, (float(d), int(j)))
 
@@ -97,6 +97,6 @@ def gap_links(points: np.ndarray, labels: np.ndarray, *, start: int, max_gap_m: 
             continue
         links.append((int(source[j]), j, distance))
         label = int(labels[j])
-        pending[order[bounds[label]:bounds[label + 1]]] = False
+        pending[order[bounds[label] : bounds[label + 1]]] = False
         link_from(label)
     return links

@@ -75,7 +75,9 @@ def main_structure(points: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig
     return keep[labels]
 
 
-def trunk_foot(points: np.ndarray, up: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) -> tuple[float, np.ndarray]:
+def trunk_foot(
+    points: np.ndarray, up: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()
+) -> tuple[float, np.ndarray]:
     """Height (along ``up``) of the trunk's foot and the points kept: the main structure's lowest
     point, and whatever is not below it (points below the foot of a tree are strays).
 
@@ -92,7 +94,9 @@ def trunk_foot(points: np.ndarray, up: np.ndarray, config: TrunkAxisConfig = Tru
     return foot, heights >= foot
 
 
-def trunk_axis(points: np.ndarray, up: np.ndarray, foot_height: float, config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray | None:
+def trunk_axis(
+    points: np.ndarray, up: np.ndarray, foot_height: float, config: TrunkAxisConfig = TrunkAxisConfig()
+) -> np.ndarray | None:
     """Unit direction of the trunk's axis (pointing along ``up``), or None when too few slabs hold points.
 
     Slab by slab upward from the foot, the centre is the median of the slab's points within
@@ -114,17 +118,25 @@ def trunk_axis(points: np.ndarray, up: np.ndarray, foot_height: float, config: T
         centres.append(centre + (foot_height + low + config.axis_step_m / 2) * up)
     if len(centres) < 3:
         return None
-    centres = np.asarray(centres)
-    direction = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)[2][0]
+    stacked = np.asarray(centres)
+    direction = np.linalg.svd(stacked - stacked.mean(axis=0), full_matrices=False)[2][0]
     direction = direction if direction @ up > 0 else -direction
     if np.degrees(np.arccos(np.clip(direction @ up, -1, 1))) > config.max_refine_deg:
         return None
     return direction
 
 
-def strays_behind(points_camera_m: np.ndarray, camera, *, sensor_scale: float = 1.0, jump_m: float = 0.05,
-                  block_px: float = 16.0, min_behind: float = 0.7, median_step_m: float = 0.10,
-                  config: TrunkAxisConfig = TrunkAxisConfig()) -> np.ndarray:
+def strays_behind(
+    points_camera_m: np.ndarray,
+    camera,
+    *,
+    sensor_scale: float = 1.0,
+    jump_m: float = 0.05,
+    block_px: float = 16.0,
+    min_behind: float = 0.7,
+    median_step_m: float = 0.10,
+    config: TrunkAxisConfig = TrunkAxisConfig(),
+) -> np.ndarray:
     """Boolean (N,): the points of the smaller clusters that lie behind the tree along the camera's rays.
 
     A stereo match that fails on a thin branch or at a trunk's foot puts a patch of pixels at the

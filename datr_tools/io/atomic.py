@@ -6,8 +6,9 @@ import contextlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -47,7 +48,7 @@ def file_lock(path: str | Path) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     lock = path.with_name(f".{path.name}.lock")
     while True:
-        handle = open(lock, "a")
+        handle = open(lock, "a")  # noqa: SIM115 (held across the yield, closed in the finally below)
         fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
         try:
             if os.fstat(handle.fileno()).st_ino == os.stat(lock).st_ino:

@@ -81,7 +81,7 @@ class Camera:
         """Image shape as (rows, columns)."""
         return (self.height, self.width)
 
-    def scaled(self, factor: float) -> "Camera":
+    def scaled(self, factor: float) -> Camera:
         """The same camera at ``factor`` times the resolution (intrinsics scaled, pose kept)."""
         width, height = int(round(self.width * factor)), int(round(self.height * factor))
         sx, sy = width / self.width, height / self.height
@@ -95,7 +95,7 @@ class Camera:
             height=height,
         )
 
-    def with_pose(self, pose: np.ndarray) -> "Camera":
+    def with_pose(self, pose: np.ndarray) -> Camera:
         return replace(self, pose=np.asarray(pose, dtype=np.float64))
 
     def pixel_rays(self) -> np.ndarray:
@@ -165,7 +165,7 @@ class Camera:
         return write_json_atomic(path, self.to_dict())
 
     @classmethod
-    def from_dict(cls, data: dict, *, source: str | Path | None = None) -> "Camera":
+    def from_dict(cls, data: dict, *, source: str | Path | None = None) -> Camera:
         required = ("fx", "fy", "cx", "cy", "width", "height")
         missing = [key for key in required if key not in data]
         if missing:
@@ -188,7 +188,7 @@ class Camera:
             raise DatrInputError(f"camera JSON has a malformed value ({error})", source) from None
 
     @classmethod
-    def load(cls, path: str | Path) -> "Camera":
+    def load(cls, path: str | Path) -> Camera:
         """Read a camera JSON written by :meth:`save` (``datr synth`` frames)."""
         return cls.from_dict(read_json_object(path, what="camera"), source=path)
 
@@ -215,8 +215,10 @@ def check_pose(pose: np.ndarray) -> None:
     deviation = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
     determinant = float(np.linalg.det(rotation))
     if deviation > POSE_ROTATION_TOLERANCE or determinant <= 0:
-        raise DatrInputError(f"camera pose's 3x3 part is not a rotation (|R^T R - I| up to {deviation:.3g}, det {determinant:.3g}): "
-                             "the pose must be the camera-to-world rigid transform")
+        raise DatrInputError(
+            f"camera pose's 3x3 part is not a rotation (|R^T R - I| up to {deviation:.3g}, det {determinant:.3g}): "
+            "the pose must be the camera-to-world rigid transform"
+        )
 
 
 def zed_x_mini_4mm(*, portrait: bool = True, resolution_scale: float = 1.0, pose: np.ndarray | None = None) -> Camera:
@@ -262,8 +264,15 @@ def zed_x_mini_release(*, resolution_scale: float = 1.0, pose: np.ndarray | None
         Camera-to-world transform; identity by default.
     """
     width, height = ZED_X_MINI_SENSOR_PX[::-1]
-    camera = Camera(fx=DATR_RELEASE_FOCAL_PX, fy=DATR_RELEASE_FOCAL_PX, cx=DATR_RELEASE_PRINCIPAL_PX[0],
-                    cy=DATR_RELEASE_PRINCIPAL_PX[1], width=width, height=height, pose=np.eye(4) if pose is None else pose)
+    camera = Camera(
+        fx=DATR_RELEASE_FOCAL_PX,
+        fy=DATR_RELEASE_FOCAL_PX,
+        cx=DATR_RELEASE_PRINCIPAL_PX[0],
+        cy=DATR_RELEASE_PRINCIPAL_PX[1],
+        width=width,
+        height=height,
+        pose=np.eye(4) if pose is None else pose,
+    )
     return camera if resolution_scale == 1.0 else camera.scaled(resolution_scale)
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,9 +25,21 @@ from datr_tools.io.atomic import atomic_path
 
 METRES_PER_UNIT = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _UNIT_WORDS = {
-    "m": "m", "meter": "m", "meters": "m", "metre": "m", "metres": "m",
-    "cm": "cm", "centimeter": "cm", "centimeters": "cm", "centimetre": "cm", "centimetres": "cm",
-    "mm": "mm", "millimeter": "mm", "millimeters": "mm", "millimetre": "mm", "millimetres": "mm",
+    "m": "m",
+    "meter": "m",
+    "meters": "m",
+    "metre": "m",
+    "metres": "m",
+    "cm": "cm",
+    "centimeter": "cm",
+    "centimeters": "cm",
+    "centimetre": "cm",
+    "centimetres": "cm",
+    "mm": "mm",
+    "millimeter": "mm",
+    "millimeters": "mm",
+    "millimetre": "mm",
+    "millimetres": "mm",
 }
 POINT_SUFFIXES = (".ply", ".pcd", ".xyz", ".txt", ".csv", ".las", ".laz", ".e57", ".npy")
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".stl")
@@ -80,7 +93,9 @@ def _units_from_comments(lines: list[str], path: Path | None = None) -> str | No
             return _UNIT_WORDS[match.group(1).lower()]
         whole = _UNITS_LINE.match(line)
         if whole:  # a line that is only a unit declaration, with a unit we do not know
-            raise DatrInputError(f"the header declares an unknown unit {whole.group(1)!r} ({line!r}): use m, cm or mm", path)
+            raise DatrInputError(
+                f"the header declares an unknown unit {whole.group(1)!r} ({line!r}): use m, cm or mm", path
+            )
     return None
 
 
@@ -113,13 +128,30 @@ def _ply_has_faces(path: Path) -> bool:
                 try:
                     return int(parts[2]) > 0
                 except ValueError:
-                    raise DatrInputError(f"PLY header: element count {parts[2].decode('ascii', 'replace')!r} is not a number",
-                                         path) from None
+                    raise DatrInputError(
+                        f"PLY header: element count {parts[2].decode('ascii', 'replace')!r} is not a number", path
+                    ) from None
     return False
 
 
-_PLY_TYPE_BYTES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
-                   "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+_PLY_TYPE_BYTES = {
+    "char": 1,
+    "uchar": 1,
+    "int8": 1,
+    "uint8": 1,
+    "short": 2,
+    "ushort": 2,
+    "int16": 2,
+    "uint16": 2,
+    "int": 4,
+    "uint": 4,
+    "int32": 4,
+    "uint32": 4,
+    "float": 4,
+    "float32": 4,
+    "double": 8,
+    "float64": 8,
+}
 
 
 def check_ply_body(path: str | Path) -> None:
@@ -138,7 +170,8 @@ def check_ply_body(path: str | Path) -> None:
     with open(path, "rb") as handle:
         if handle.readline().strip() != b"ply":
             raise DatrInputError("not a PLY file (no 'ply' magic)", path)
-        file_format, elements = None, []
+        file_format = None
+        elements: list[list[Any]] = []  # [name, count, row size in bytes (None past a list property)]
         for _ in range(10_000):
             line = handle.readline()
             if not line:
@@ -157,9 +190,15 @@ def check_ply_body(path: str | Path) -> None:
                     raise DatrInputError(f"PLY header: element count {parts[2]!r} is not a number", path) from None
             elif parts[0] == "property" and elements:
                 if len(parts) < 3 or (parts[1] == "list" and len(parts) < 5):
-                    raise DatrInputError(f"PLY header: malformed property line {line.decode('ascii', 'replace').strip()!r}", path)
+                    raise DatrInputError(
+                        f"PLY header: malformed property line {line.decode('ascii', 'replace').strip()!r}", path
+                    )
                 # a list property has no fixed row size: the size check stops before its element
-                elements[-1][2] = None if parts[1] == "list" or elements[-1][2] is None else elements[-1][2] + _PLY_TYPE_BYTES.get(parts[1], 0)
+                elements[-1][2] = (
+                    None
+                    if parts[1] == "list" or elements[-1][2] is None
+                    else elements[-1][2] + _PLY_TYPE_BYTES.get(parts[1], 0)
+                )
         body_start = handle.tell()
     names = [name for name, _, _ in elements]
     if "vertex" not in names:
@@ -169,20 +208,27 @@ def check_ply_body(path: str | Path) -> None:
         with open(path, "rb") as handle:
             handle.seek(body_start)
             lines = sum(1 for line in handle if line.strip())
-        before = sum(count for _, count, _ in elements[:names.index("vertex")])
+        before = sum(count for _, count, _ in elements[: names.index("vertex")])
         if lines < before + vertices:
-            raise DatrInputError(f"truncated PLY: the header declares {vertices} vertices, the body holds "
-                                 f"{max(lines - before, 0)} lines of them", path)
+            raise DatrInputError(
+                f"truncated PLY: the header declares {vertices} vertices, the body holds "
+                f"{max(lines - before, 0)} lines of them",
+                path,
+            )
         return
-    sizes = [count * row for _, count, row in elements[:names.index("vertex") + 1]]
-    if any(size is None for size in sizes):
-        return
+    rows = [(count, row) for _, count, row in elements[: names.index("vertex") + 1]]
+    if any(row is None for _, row in rows):
+        return  # a list property (variable row size) up to the vertices: the body's size is not known
+    sizes = [count * row for count, row in rows]
     held = path.stat().st_size - body_start
     if held < sum(sizes):
         row = elements[names.index("vertex")][2]
         complete = max(held - sum(sizes[:-1]), 0) // row if row else 0
-        raise DatrInputError(f"truncated PLY: the header declares {vertices} vertices, the file holds {complete} "
-                             f"({held} of {sum(sizes)} body bytes)", path)
+        raise DatrInputError(
+            f"truncated PLY: the header declares {vertices} vertices, the file holds {complete} "
+            f"({held} of {sum(sizes)} body bytes)",
+            path,
+        )
 
 
 def check_las_header(path: str | Path) -> None:
@@ -212,14 +258,18 @@ def check_las_header(path: str | Path) -> None:
     if major != 1 or minor > 4:
         problems.append(f"version {major}.{minor} is not LAS 1.0-1.4")
     if not 227 <= header_size <= point_offset <= size:
-        problems.append(f"header size {header_size} and point data offset {point_offset} do not fit a file of {size} bytes")
+        problems.append(
+            f"header size {header_size} and point data offset {point_offset} do not fit a file of {size} bytes"
+        )
     if n_vlrs * 54 > max(point_offset - header_size, 0):
         problems.append(f"{n_vlrs} variable-length records do not fit before the point data")
     if point_format > 10 or record_length == 0:
         problems.append(f"point format {point_format} with {record_length}-byte records is not valid")
     compressed = path.suffix.lower() == ".laz" or bool(head[104] & 0x80)
     if not compressed and count * record_length > size - point_offset:
-        problems.append(f"{count} points of {record_length} bytes do not fit in {size - point_offset} bytes of point data")
+        problems.append(
+            f"{count} points of {record_length} bytes do not fit in {size - point_offset} bytes of point data"
+        )
     if problems:
         raise DatrInputError(f"corrupt LAS/LAZ header: {'; '.join(problems)}", path)
 
@@ -258,7 +308,7 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
 
         if suffix == ".ply":
             check_ply_body(path)
-        cloud = o3d.io.read_point_cloud(str(path))
+        cloud = o3d.io.read_point_cloud(str(path))  # type: ignore[arg-type]  # open3d's stub says PathLike; str is accepted
         colors = np.asarray(cloud.colors) if cloud.has_colors() else None
         return np.asarray(cloud.points), colors
     if suffix in (".xyz", ".txt", ".csv"):
@@ -289,7 +339,11 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         try:
             e57 = pye57.E57(str(path))
             scans = [e57.read_scan(i, ignore_missing_fields=True) for i in range(e57.scan_count)]
-            points = np.concatenate([np.stack([s["cartesianX"], s["cartesianY"], s["cartesianZ"]], axis=1) for s in scans]) if scans else np.zeros((0, 3))
+            points = (
+                np.concatenate([np.stack([s["cartesianX"], s["cartesianY"], s["cartesianZ"]], axis=1) for s in scans])
+                if scans
+                else np.zeros((0, 3))
+            )
         except Exception as error:  # libE57 raises its own types on a corrupt file
             raise DatrInputError(f"cannot read the E57 file ({type(error).__name__}: {error})", path) from None
         return points, None
@@ -303,7 +357,9 @@ def _read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         if data.dtype.kind not in "iuf":
             raise DatrInputError(f"NPY cloud must hold numbers, got dtype {data.dtype}", path)
         return data[:, :3].astype(np.float64), None
-    raise DatrInputError(f"unsupported file type {suffix!r}: use one of {', '.join(sorted(set(POINT_SUFFIXES + MESH_SUFFIXES)))}", path)
+    raise DatrInputError(
+        f"unsupported file type {suffix!r}: use one of {', '.join(sorted(set(POINT_SUFFIXES + MESH_SUFFIXES)))}", path
+    )
 
 
 def read_mesh(path: str | Path):
@@ -330,9 +386,13 @@ def _stated_units(path: Path) -> tuple[str | None, str]:
     if suffix == ".e57":
         return "m", "E57 specification (coordinates in metres)"
     if suffix == ".ply":
-        return _units_from_comments(_text_header(path, end=b"end_header", comment=b"comment"), path), "PLY header comment"
+        return _units_from_comments(
+            _text_header(path, end=b"end_header", comment=b"comment"), path
+        ), "PLY header comment"
     if suffix in (".pcd", ".xyz", ".txt", ".csv", ".obj"):
-        return _units_from_comments(_text_header(path, end=None, comment=b"#"), path), f"{suffix[1:].upper()} header comment"
+        return _units_from_comments(
+            _text_header(path, end=None, comment=b"#"), path
+        ), f"{suffix[1:].upper()} header comment"
     if suffix in (".las", ".laz"):
         return _las_units(path), "LAS coordinate system"
     return None, f"{suffix[1:].upper()} (no unit metadata)"
@@ -357,8 +417,14 @@ def is_mesh_file(path: str | Path) -> bool:
     return suffix in MESH_SUFFIXES
 
 
-def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int = 200_000, seed: int = 0,
-               plausible_span_m: tuple[float, float] | None = None) -> Cloud:
+def read_cloud(
+    path: str | Path,
+    *,
+    units: str | None = None,
+    mesh_points: int = 200_000,
+    seed: int = 0,
+    plausible_span_m: tuple[float, float] | None = None,
+) -> Cloud:
     """Read a point cloud or a mesh (sampled to points) and convert it to metres.
 
     Parameters
@@ -406,7 +472,9 @@ def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int =
         raw, colors = _read_points(path)
     if declared is not None:
         unit = declared
-        units_source = "declared" if file_units in (None, declared) else f"declared (overrides {file_units} from the {where})"
+        units_source = (
+            "declared" if file_units in (None, declared) else f"declared (overrides {file_units} from the {where})"
+        )
     elif file_units is not None:
         unit, units_source = file_units, where
     else:
@@ -414,14 +482,19 @@ def read_cloud(path: str | Path, *, units: str | None = None, mesh_points: int =
     raw = np.asarray(raw, dtype=np.float64)
     finite = np.all(np.isfinite(raw), axis=1)
     if raw.ndim == 2 and len(raw) and not finite.all():
-        raise DatrInputError(f"{int((~finite).sum())} of {len(raw)} points have non-finite coordinates (NaN or inf)", path)
+        raise DatrInputError(
+            f"{int((~finite).sum())} of {len(raw)} points have non-finite coordinates (NaN or inf)", path
+        )
     points = raw[finite] * METRES_PER_UNIT[unit]
     colors = None if colors is None or len(colors) != len(raw) else np.asarray(colors, dtype=np.float64)[finite]
     check_cloud(points, path=path)
     largest = float(np.abs(points).max())
     if largest > MAX_COORDINATE_M:
-        raise DatrInputError(f"coordinates reach {largest:.3g} m (unit {unit}, {units_source}): far beyond any tree or scan "
-                             f"(limit {MAX_COORDINATE_M:g} m); is the unit right, or are the values corrupt?", path)
+        raise DatrInputError(
+            f"coordinates reach {largest:.3g} m (unit {unit}, {units_source}): far beyond any tree or scan "
+            f"(limit {MAX_COORDINATE_M:g} m); is the unit right, or are the values corrupt?",
+            path,
+        )
     if plausible_span_m is not None:
         check_plausible_span(points, plausible_span_m, unit=unit, units_source=units_source, path=path)
     points.setflags(write=False)
@@ -436,8 +509,9 @@ MAX_COORDINATE_M = 1e5
 TREE_SPAN_M = (0.1, 50.0)
 
 
-def check_plausible_span(points_m: np.ndarray, bounds: tuple[float, float], *, unit: str, units_source: str,
-                         path: str | Path | None = None) -> None:
+def check_plausible_span(
+    points_m: np.ndarray, bounds: tuple[float, float], *, unit: str, units_source: str, path: str | Path | None = None
+) -> None:
     """Refuse a cloud whose largest extent (metres) lies outside ``bounds``, naming the unit it
     was read in and the unit that would make it plausible."""
     points_m = np.asarray(points_m, dtype=np.float64)
@@ -447,11 +521,20 @@ def check_plausible_span(points_m: np.ndarray, bounds: tuple[float, float], *, u
         return
     raw_span = span / METRES_PER_UNIT[unit]
     # the units that would make the span plausible, the one nearest a typical tree's 3 m first
-    fits = sorted((u for u, f in METRES_PER_UNIT.items() if u != unit and low <= raw_span * f <= high),
-                  key=lambda u: abs(np.log(raw_span * METRES_PER_UNIT[u] / 3.0)))
-    likely = f"the file is likely in {fits[0]}: declare that unit (--units {fits[0]})" if fits else "check the unit and the file"
-    raise DatrInputError(f"the cloud spans {span:.3g} m read as {unit} ({units_source}), implausible "
-                         f"({low:g}-{high:g} m expected); {likely}", path)
+    fits = sorted(
+        (u for u, f in METRES_PER_UNIT.items() if u != unit and low <= raw_span * f <= high),
+        key=lambda u: abs(np.log(raw_span * METRES_PER_UNIT[u] / 3.0)),
+    )
+    likely = (
+        f"the file is likely in {fits[0]}: declare that unit (--units {fits[0]})"
+        if fits
+        else "check the unit and the file"
+    )
+    raise DatrInputError(
+        f"the cloud spans {span:.3g} m read as {unit} ({units_source}), implausible "
+        f"({low:g}-{high:g} m expected); {likely}",
+        path,
+    )
 
 
 def check_cloud(points: np.ndarray, *, path: str | Path | None = None, min_points: int = 10) -> np.ndarray:
@@ -469,8 +552,14 @@ def check_cloud(points: np.ndarray, *, path: str | Path | None = None, min_point
     return points
 
 
-def write_cloud(path: str | Path, points_m: np.ndarray, *, colors: np.ndarray | None = None,
-                single_precision: bool = False, comments: tuple[str, ...] = ()) -> Path:
+def write_cloud(
+    path: str | Path,
+    points_m: np.ndarray,
+    *,
+    colors: np.ndarray | None = None,
+    single_precision: bool = False,
+    comments: tuple[str, ...] = (),
+) -> Path:
     """Write a cloud in metres, atomically; PLY (binary, with a ``units m`` comment), XYZ or NPY.
 
     Parameters

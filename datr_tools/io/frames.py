@@ -25,20 +25,30 @@ A frame becomes one :class:`Capture`, the input of the masking stage. The reader
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
-from datr_tools.io.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
 
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".png", ".npy", ".exr")
 CLOUD_UNITS_M = {"m": 1.0, "mm": 0.001}
-_UNIT_ALIASES = {"m": "m", "meter": "m", "meters": "m", "metre": "m", "metres": "m",
-                 "mm": "mm", "millimeter": "mm", "millimeters": "mm", "millimetre": "mm", "millimetres": "mm"}
+_UNIT_ALIASES = {
+    "m": "m",
+    "meter": "m",
+    "meters": "m",
+    "metre": "m",
+    "metres": "m",
+    "mm": "mm",
+    "millimeter": "mm",
+    "millimeters": "mm",
+    "millimetre": "mm",
+    "millimetres": "mm",
+}
 # Median depth of a ZED X Mini cloud: the camera ranges 0.1-15 m, so a median up to 25 units is
 # metres and one of 100 units or more is millimetres (10 cm); between the two, nobody can tell.
 CLOUD_MAX_MEDIAN_DEPTH_M = 25.0
@@ -126,7 +136,9 @@ class Capture:
         if depth.shape != rgb.shape[:2]:
             raise DatrInputError(f"capture depth has shape {depth.shape}, rgb has {rgb.shape[:2]}")
         if self.camera.shape != rgb.shape[:2]:
-            raise DatrInputError(f"camera is {self.camera.width}x{self.camera.height}, rgb is {rgb.shape[1]}x{rgb.shape[0]}")
+            raise DatrInputError(
+                f"camera is {self.camera.width}x{self.camera.height}, rgb is {rgb.shape[1]}x{rgb.shape[0]}"
+            )
         object.__setattr__(self, "rgb", rgb)
         object.__setattr__(self, "depth_m", depth)
         if self.prior_mask is not None:
@@ -204,8 +216,11 @@ def _imread(path: Path, what: str) -> np.ndarray:
     except OSError as error:
         raise DatrInputError(f"cannot read the {what} image ({error})", path) from None
     if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
-        raise DatrInputError(f"the {what} image is {size[0]}x{size[1]} px ({size[0] * size[1] / 1e6:.0f} megapixels), "
-                             f"more than the {MAX_IMAGE_PIXELS / 1e6:.0f} megapixels accepted", path)
+        raise DatrInputError(
+            f"the {what} image is {size[0]}x{size[1]} px ({size[0] * size[1] / 1e6:.0f} megapixels), "
+            f"more than the {MAX_IMAGE_PIXELS / 1e6:.0f} megapixels accepted",
+            path,
+        )
     if size is not None and 0 in size:
         raise DatrInputError(f"the {what} image header declares a size of {size[0]}x{size[1]} px", path)
     try:
@@ -285,7 +300,9 @@ def read_depth(path: str | Path, *, depth_scale_m: float = 0.001) -> np.ndarray:
     if suffix == ".png":
         raw = _imread(path, "depth")
         if raw.dtype != np.uint16:
-            raise DatrInputError(f"depth PNG must be 16-bit (units of {depth_scale_m} m); got {raw.dtype}, whose unit is unknown", path)
+            raise DatrInputError(
+                f"depth PNG must be 16-bit (units of {depth_scale_m} m); got {raw.dtype}, whose unit is unknown", path
+            )
         depth = raw.astype(np.float32) * np.float32(depth_scale_m)
     elif suffix == ".npy":
         try:
@@ -301,10 +318,14 @@ def read_depth(path: str | Path, *, depth_scale_m: float = 0.001) -> np.ndarray:
         import cv2
 
         if not cv2.haveImageReader(str(path)):
-            raise DatrInputError("this OpenCV build cannot read EXR (no OpenEXR); save depth as 16-bit PNG (mm) or float32 NPY (m)", path)
+            raise DatrInputError(
+                "this OpenCV build cannot read EXR (no OpenEXR); save depth as 16-bit PNG (mm) or float32 NPY (m)", path
+            )
         depth = _imread(path, "depth").astype(np.float32)
     else:
-        raise DatrInputError(f"depth must be one of {', '.join(DEPTH_SUFFIXES)}, got '{path.suffix}' (unknown unit)", path)
+        raise DatrInputError(
+            f"depth must be one of {', '.join(DEPTH_SUFFIXES)}, got '{path.suffix}' (unknown unit)", path
+        )
     if depth.ndim == 3 and depth.shape[2] == 1:
         depth = depth[:, :, 0]
     if depth.ndim != 2:
@@ -315,10 +336,15 @@ def read_depth(path: str | Path, *, depth_scale_m: float = 0.001) -> np.ndarray:
     median = float(np.nanmedian(depth))
     low, high = ZED_MEDIAN_DEPTH_M
     if not low <= median <= high:
-        cause = (f"is the camera's depth_scale ({depth_scale_m:g} m per unit) right? 16-bit millimetre PNGs take 0.001"
-                 if suffix == ".png" else "depth NPY and EXR files must hold metres (this one is likely in "
-                 + ("millimetres)" if median > high else "another unit)"))
-        raise DatrInputError(f"median depth {median:.3g} m is implausible for a ZED frame ({low:g}-{high:g} m): {cause}", path)
+        cause = (
+            f"is the camera's depth_scale ({depth_scale_m:g} m per unit) right? 16-bit millimetre PNGs take 0.001"
+            if suffix == ".png"
+            else "depth NPY and EXR files must hold metres (this one is likely in "
+            + ("millimetres)" if median > high else "another unit)")
+        )
+        raise DatrInputError(
+            f"median depth {median:.3g} m is implausible for a ZED frame ({low:g}-{high:g} m): {cause}", path
+        )
     return depth
 
 
@@ -364,8 +390,10 @@ def infer_cloud_unit(points: np.ndarray, *, path: str | Path | None = None) -> t
             f"and {CLOUD_MIN_MEDIAN_DEPTH_MM:g} (mm); declare it (cloud_unit='m' or 'mm')",
             path,
         )
-    reason = (f"inferred {unit}: median depth {median:.3g} units (rule: <= {CLOUD_MAX_MEDIAN_DEPTH_M:g} means m, "
-              f">= {CLOUD_MIN_MEDIAN_DEPTH_MM:g} means mm)")
+    reason = (
+        f"inferred {unit}: median depth {median:.3g} units (rule: <= {CLOUD_MAX_MEDIAN_DEPTH_M:g} means m, "
+        f">= {CLOUD_MIN_MEDIAN_DEPTH_MM:g} means mm)"
+    )
     return unit, reason
 
 
@@ -385,9 +413,12 @@ def check_cloud_depth(points: np.ndarray, unit: str, reason: str, *, path: str |
     if low <= median <= high:
         return
     other = "mm" if unit == "m" else "m"
-    raise DatrInputError(f"median depth {median:.3g} m with the unit {unit} ({reason}) is implausible for a ZED frame "
-                         f"({low:g}-{high:g} m): the cloud is likely in {other}; declare its unit as {other} "
-                         "(--cloud-unit, or a 'comment units' line in the PLY header)", path)
+    raise DatrInputError(
+        f"median depth {median:.3g} m with the unit {unit} ({reason}) is implausible for a ZED frame "
+        f"({low:g}-{high:g} m): the cloud is likely in {other}; declare its unit as {other} "
+        "(--cloud-unit, or a 'comment units' line in the PLY header)",
+        path,
+    )
 
 
 def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
@@ -422,13 +453,15 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
     from datr_tools.io.clouds import check_ply_body
 
     check_ply_body(path)
-    cloud = o3d.io.read_point_cloud(str(path), format="ply")
+    cloud = o3d.io.read_point_cloud(str(path), format="ply")  # type: ignore[arg-type]  # open3d's stub says PathLike; str is accepted
     raw = np.asarray(cloud.points, dtype=np.float64)
     if raw.size == 0:
         raise DatrInputError("cloud has no readable points", path)
     raw = raw[np.isfinite(raw).all(axis=1) & (raw[:, 2] > 0)]  # NaN, inf and z <= 0: the ZED's invalid points
     if len(raw) < 10:
-        raise DatrInputError(f"cloud has {len(raw)} valid points (finite, in front of the camera); a frame needs at least 10", path)
+        raise DatrInputError(
+            f"cloud has {len(raw)} valid points (finite, in front of the camera); a frame needs at least 10", path
+        )
     if unit is not None:
         unit, reason = _UNIT_ALIASES[str(unit).lower()], "declared by the caller"
     elif (declared := _declared_ply_unit(path)) is not None:
@@ -440,8 +473,11 @@ def read_zed_cloud(path: str | Path, *, unit: str | None = None) -> ZedCloud:
 
     largest = float(np.abs(raw).max()) * CLOUD_UNITS_M[unit]
     if largest > MAX_COORDINATE_M:
-        raise DatrInputError(f"coordinates reach {largest:.3g} m (unit {unit}, {reason}): far beyond what a ZED measures; "
-                             "are the values corrupt?", path)
+        raise DatrInputError(
+            f"coordinates reach {largest:.3g} m (unit {unit}, {reason}): far beyond what a ZED measures; "
+            "are the values corrupt?",
+            path,
+        )
     spread = np.linalg.svd(raw[:: max(1, len(raw) // 20000)] - raw.mean(axis=0), compute_uv=False)
     if spread[1] <= 1e-9 * spread[0]:
         raise DatrInputError("cloud is degenerate (all valid points on one point or line)", path)
@@ -497,7 +533,9 @@ def nominal_camera(width: int, height: int, *, source: str | Path | None = None)
     return camera if camera.shape == (height, width) else camera.scaled(sensor_scale((height, width)))
 
 
-def _chamfer_2d(params: np.ndarray, points_xy: np.ndarray, mask_distance: np.ndarray, mask: np.ndarray, cap_px: float) -> float:
+def _chamfer_2d(
+    params: np.ndarray, points_xy: np.ndarray, mask_distance: np.ndarray, mask: np.ndarray, cap_px: float
+) -> float:
     from scipy import ndimage
 
     fx, fy, cx, cy = params
@@ -515,8 +553,15 @@ def _chamfer_2d(params: np.ndarray, points_xy: np.ndarray, mask_distance: np.nda
     return float(to_mask.mean() + to_points.mean())
 
 
-def fit_intrinsics_to_mask(points_m: np.ndarray, mask: np.ndarray, *, initial: Camera | None = None,
-                           working_scale: float = 0.5, max_points: int = 30000, seed: int = 0) -> IntrinsicsFit:
+def fit_intrinsics_to_mask(
+    points_m: np.ndarray,
+    mask: np.ndarray,
+    *,
+    initial: Camera | None = None,
+    working_scale: float = 0.5,
+    max_points: int = 30000,
+    seed: int = 0,
+) -> IntrinsicsFit:
     """Fit pinhole intrinsics so that a camera-frame cloud projects onto a mask of the same view.
 
     The cost is a symmetric 2D chamfer distance (capped at 50 px) between the projected points
@@ -576,11 +621,18 @@ def fit_intrinsics_to_mask(points_m: np.ndarray, mask: np.ndarray, *, initial: C
     work = np.asarray(mask, dtype=np.uint8)
     import cv2
 
-    work = cv2.resize(work, (int(round(width * working_scale)), int(round(height * working_scale))), interpolation=cv2.INTER_NEAREST).astype(bool)
+    work = cv2.resize(
+        work, (int(round(width * working_scale)), int(round(height * working_scale))), interpolation=cv2.INTER_NEAREST
+    ).astype(bool)
     distance = ndimage.distance_transform_edt(~work)
     start = np.array([focal, focal, cx, cy]) * working_scale
-    result = optimize.minimize(_chamfer_2d, start, args=(xy, distance, work, 50.0), method="Nelder-Mead",
-                               options={"xatol": 0.25, "fatol": 1e-3, "maxfev": 400})
+    result = optimize.minimize(
+        _chamfer_2d,
+        start,
+        args=(xy, distance, work, 50.0),
+        method="Nelder-Mead",
+        options={"xatol": 0.25, "fatol": 1e-3, "maxfev": 400},
+    )
     fx, fy, cx, cy = result.x / working_scale
     camera = replace(initial, fx=float(fx), fy=float(fy), cx=float(cx), cy=float(cy), width=width, height=height)
 
@@ -616,8 +668,9 @@ def _lattice_axis(ratios: np.ndarray, tolerance_px: float) -> tuple[float, float
     return float(focal), float(-focal * start)
 
 
-def lattice_intrinsics(points_m: np.ndarray, mask: np.ndarray, *, initial: Camera | None = None,
-                       tolerance_px: float = 0.01) -> IntrinsicsFit | None:
+def lattice_intrinsics(
+    points_m: np.ndarray, mask: np.ndarray, *, initial: Camera | None = None, tolerance_px: float = 0.01
+) -> IntrinsicsFit | None:
     """The exact intrinsics of a cloud that is a back-projected depth map (as ZED clouds are).
 
     Such a cloud's points satisfy u = fx x / z + cx, v = fy y / z + cy for integer pixels (u, v),
@@ -648,9 +701,10 @@ def lattice_intrinsics(points_m: np.ndarray, mask: np.ndarray, *, initial: Camer
     if len(points) < 100 or mask.sum() < 100:
         return None
     ratios = points[:, :2] / points[:, 2:3]
-    axes = [_lattice_axis(ratios[:, k], tolerance_px) for k in (0, 1)]
-    if axes[0] is None or axes[1] is None:
+    x_axis, y_axis = (_lattice_axis(ratios[:, k], tolerance_px) for k in (0, 1))
+    if x_axis is None or y_axis is None:
         return None
+    axes = [x_axis, y_axis]
     (fx, offset_x), (fy, offset_y) = axes
     pixels = [np.rint(f * ratios[:, k] + offset).astype(np.int64) for k, (f, offset) in enumerate(axes)]
     # whole-pixel shifts: the column (row) histogram of the points against the mask's
@@ -673,7 +727,9 @@ def lattice_intrinsics(points_m: np.ndarray, mask: np.ndarray, *, initial: Camer
     candidates = [(shifts[0] + dx, shifts[1] + dy) for dx in range(-2, 3) for dy in range(-2, 3)]
     inside_fraction, cols, rows, inside = max((inside_of(*shift) for shift in candidates), key=lambda found: found[0])
     shifts = [int(cols[0] - pixels[0][0]), int(rows[0] - pixels[1][0])]
-    base = initial if initial is not None else nominal_camera(width, height) if is_zed_frame_size(width, height) else None
+    base = (
+        initial if initial is not None else nominal_camera(width, height) if is_zed_frame_size(width, height) else None
+    )
     if base is None:
         base = Camera(fx=fx, fy=fy, cx=0.0, cy=0.0, width=width, height=height)
     camera = replace(base, fx=fx, fy=fy, cx=offset_x + shifts[0], cy=offset_y + shifts[1], width=width, height=height)
@@ -682,9 +738,15 @@ def lattice_intrinsics(points_m: np.ndarray, mask: np.ndarray, *, initial: Camer
     return IntrinsicsFit(camera=camera, inside_fraction=inside_fraction, mask_coverage=float(occupied[mask].mean()))
 
 
-def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: str | Path | None = None,
-                 cloud: str | Path | None = None, cloud_unit: str | None = None,
-                 intrinsics: str = "auto") -> Capture:
+def load_capture(
+    rgb: str | Path,
+    *,
+    depth: str | Path | None = None,
+    camera: str | Path | None = None,
+    cloud: str | Path | None = None,
+    cloud_unit: str | None = None,
+    intrinsics: str = "auto",
+) -> Capture:
     """Read one field frame from its files.
 
     Parameters
@@ -730,13 +792,16 @@ def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: st
         cam = Camera.load(camera_path)
         sources["camera"] = camera_path
         if cam.shape != (height, width):
-            raise DatrInputError(f"camera is {cam.width}x{cam.height} but the RGB image {rgb_path.name} is {width}x{height}", camera_path)
+            raise DatrInputError(
+                f"camera is {cam.width}x{cam.height} but the RGB image {rgb_path.name} is {width}x{height}", camera_path
+            )
     else:
         fit_possible = zed_cloud is not None and alpha_mask is not None
         if intrinsics == "fit" and not fit_possible:
             raise DatrInputError("fitting intrinsics needs a ZED cloud and an RGBA image with an alpha mask", rgb_path)
         cam = nominal_camera(width, height, source=rgb_path)
         if intrinsics == "fit" or (intrinsics == "auto" and fit_possible):
+            assert zed_cloud is not None and alpha_mask is not None  # fit_possible (checked above)
             fit = lattice_intrinsics(zed_cloud.points_m, alpha_mask, initial=cam)
             how = "read from the cloud's pixel lattice"
             if fit is None or fit.inside_fraction < 0.99:
@@ -749,7 +814,9 @@ def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: st
                 f"{100 * fit.inside_fraction:.1f}% of points inside the mask)"
             )
         else:
-            notes.append(f"no camera JSON: nominal ZED X Mini 4 mm intrinsics (f={cam.fx:.1f} px, principal point at the centre)")
+            notes.append(
+                f"no camera JSON: nominal ZED X Mini 4 mm intrinsics (f={cam.fx:.1f} px, principal point at the centre)"
+            )
 
     if depth is not None:
         depth_path = Path(depth)
@@ -757,19 +824,26 @@ def load_capture(rgb: str | Path, *, depth: str | Path | None = None, camera: st
             depth_m = read_depth(depth_path, depth_scale_m=cam.depth_scale)
         except DatrInputError as error:
             if "depth_scale" in str(error) and "camera" in sources:  # the camera's depth_scale is the likely fault
-                raise DatrInputError(f"its depth_scale {cam.depth_scale:g} m per unit does not fit the depth image: {error}",
-                                     sources["camera"]) from None
+                raise DatrInputError(
+                    f"its depth_scale {cam.depth_scale:g} m per unit does not fit the depth image: {error}",
+                    sources["camera"],
+                ) from None
             raise
         sources["depth"] = depth_path
         if depth_m.shape != (height, width):
-            raise DatrInputError(f"depth is {depth_m.shape[1]}x{depth_m.shape[0]} but the RGB image {rgb_path.name} is {width}x{height}", depth_path)
+            raise DatrInputError(
+                f"depth is {depth_m.shape[1]}x{depth_m.shape[0]} but the RGB image {rgb_path.name} is {width}x{height}",
+                depth_path,
+            )
         depth_source = "depth"
     elif zed_cloud is not None:
         depth_m = cloud_to_depth(zed_cloud.points_m, cam)
         if not np.isfinite(depth_m).any():
             raise DatrInputError("no cloud point projects into the image: no depth for this frame", zed_cloud.path)
         depth_source = "cloud"
-        notes.append(f"no depth image: the ZED cloud projected gives sparse depth ({int(np.isfinite(depth_m).sum())} px)")
+        notes.append(
+            f"no depth image: the ZED cloud projected gives sparse depth ({int(np.isfinite(depth_m).sum())} px)"
+        )
     else:
         raise DatrInputError("a frame needs a depth image or a ZED cloud", rgb_path)
 
@@ -790,7 +864,11 @@ def synth_frame_indices(tree_dir: str | Path) -> list[int]:
     frames = Path(tree_dir) / "frames"
     if not frames.is_dir():
         raise DatrInputError("not a datr synth tree folder (no frames/ inside)", tree_dir)
-    indices = sorted(int(match.group(1)) for path in frames.glob("rgb_*.png") if (match := re.fullmatch(r"rgb_(\d+)\.png", path.name)))
+    indices = sorted(
+        int(match.group(1))
+        for path in frames.glob("rgb_*.png")
+        if (match := re.fullmatch(r"rgb_(\d+)\.png", path.name))
+    )
     if not indices:
         raise DatrInputError("no rgb_XXXX.png frames", frames)
     return indices
@@ -801,8 +879,11 @@ def synth_frame_paths(tree_dir: str | Path, frame: int) -> dict[str, Path]:
     frames = Path(tree_dir) / "frames"
     if not frames.is_dir():
         raise DatrInputError("not a datr synth tree folder (no frames/ inside)", tree_dir)
-    paths = {"rgb": frames / f"rgb_{frame:04d}.png", "depth": frames / f"depth_{frame:04d}.png",
-             "camera": frames / f"camera_{frame:04d}.json"}
+    paths = {
+        "rgb": frames / f"rgb_{frame:04d}.png",
+        "depth": frames / f"depth_{frame:04d}.png",
+        "camera": frames / f"camera_{frame:04d}.json",
+    }
     for key, path in paths.items():
         if not path.is_file():
             raise DatrInputError(f"frame {frame} has no {key} file", path)

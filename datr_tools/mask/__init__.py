@@ -14,7 +14,19 @@ from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, make_sky_estimator,
 from datr_tools.mask.tree_frame import TreeFrameConfig
 
 __all__ = [
-    "STAGES", "CleanupConfig", "DistanceFilterConfig", "GroundFilterConfig", "MaskConfig", "MaskedCapture",
-    "NeighbourFilterConfig", "RefineConfig", "SkyEstimator", "SkyMaskConfig", "TreeFrameConfig", "make_sky_estimator", "mask_capture",
-    "register_sky_estimator", "save_masked_capture",
+    "STAGES",
+    "CleanupConfig",
+    "DistanceFilterConfig",
+    "GroundFilterConfig",
+    "MaskConfig",
+    "MaskedCapture",
+    "NeighbourFilterConfig",
+    "RefineConfig",
+    "SkyEstimator",
+    "SkyMaskConfig",
+    "TreeFrameConfig",
+    "make_sky_estimator",
+    "mask_capture",
+    "register_sky_estimator",
+    "save_masked_capture",
 ]

@@ -21,6 +21,8 @@ serves every resolution.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
+from itertools import pairwise
 
 import numpy as np
 
@@ -112,13 +114,19 @@ def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, 
         own = slice(first - top, end - top)
         return np.bincount(labels[top:bottom][own][distance[own] <= max_gap_px], minlength=len(seeds)) > 0
 
-    strips = run_concurrently([lambda first=first, end=end: strip(first, end) for first, end in zip(bounds[:-1], bounds[1:])],
-                              threads=threads)
+    strips = run_concurrently([partial(strip, first, end) for first, end in pairwise(bounds)], threads=threads)
     return np.logical_or.reduce(strips)
 
 
-def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_px: float, max_rounds: int,
-                        seed_box_px: int, *, threads: int = 1) -> tuple[np.ndarray, dict]:
+def attached_components(
+    mask: np.ndarray,
+    seed_pixel: tuple[int, int],
+    max_gap_px: float,
+    max_rounds: int,
+    seed_box_px: int,
+    *,
+    threads: int = 1,
+) -> tuple[np.ndarray, dict]:
     """The tree's connected component and the components within a gap of it.
 
     The tree's component is the one with the most pixels in the ``seed_box_px`` square just
@@ -152,8 +160,10 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     crop = mask[top:bottom, left:right]
     count, labels, stats, _ = cv2.connectedComponentsWithStats(crop.astype(np.uint8), connectivity=8)
     row, col = seed_pixel[0] - top, seed_pixel[1] - left
-    box = labels[max(0, row - seed_box_px): max(0, row + 1), max(0, col - seed_box_px // 2): max(0, col + seed_box_px // 2 + 1)]
-    in_box = np.bincount(box.ravel(), minlength=count)
+    seed_window = labels[
+        max(0, row - seed_box_px) : max(0, row + 1), max(0, col - seed_box_px // 2) : max(0, col + seed_box_px // 2 + 1)
+    ]
+    in_box = np.bincount(seed_window.ravel(), minlength=count)
     in_box[0] = 0
     keep = np.zeros(count, dtype=bool)
     keep[int(np.argmax(in_box)) if in_box.any() else int(np.argmax(stats[1:, cv2.CC_STAT_AREA])) + 1] = True
@@ -163,7 +173,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
     reach = _chamfer_reach(max_gap_px)
     added = keep.copy()
     rounds = 0
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the last round's number is reported below
         labels_added = np.nonzero(added)[0]
         first_row = max(0, int(stats[labels_added, cv2.CC_STAT_TOP].min()) - reach)
         first_col = max(0, int(stats[labels_added, cv2.CC_STAT_LEFT].min()) - reach)
@@ -178,7 +188,7 @@ def attached_components(mask: np.ndarray, seed_pixel: tuple[int, int], max_gap_p
         added = near
     keep[0] = False
     kept = np.zeros(mask.shape, dtype=bool)
-    kept[top: top + crop.shape[0], left: left + crop.shape[1]] = keep[labels]
+    kept[top : top + crop.shape[0], left : left + crop.shape[1]] = keep[labels]
     return kept, {"components": int(count - 1), "kept_components": int(keep.sum()), "growth_rounds": rounds}
 
 
@@ -193,7 +203,7 @@ def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
     # reaching the box's edge: the holes lie inside the box.
     top, left, bottom, right = box
     crop = mask[top:bottom, left:right]
-    count, labels, stats, _ = cv2.connectedComponentsWithStats((~crop).view(np.uint8), connectivity=4)
+    _count, labels, stats, _ = cv2.connectedComponentsWithStats((~crop).view(np.uint8), connectivity=4)
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
     small = stats[:, cv2.CC_STAT_AREA] <= max_hole_px
     small[0] = False
@@ -203,8 +213,16 @@ def fill_small_holes(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
     return filled
 
 
-def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers: int, max_difference: float,
-                  far_ratio: float, *, threads: int = 1) -> np.ndarray:
+def peel_bleeding(
+    mask: np.ndarray,
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    layers: int,
+    max_difference: float,
+    far_ratio: float,
+    *,
+    threads: int = 1,
+) -> np.ndarray:
     """Peel mask boundary pixels that continue the background's colour (see the module notes).
 
     Parameters
@@ -236,7 +254,9 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
         return mask.copy()
     # Work inside the mask's bounding box (plus the pixels just outside it), padded by one so
     # that every neighbour exists.
-    top, left, bottom, right = _bounding_box(mask)
+    box = _bounding_box(mask)
+    assert box is not None  # the mask has pixels (checked above)
+    top, left, bottom, right = box
     top, left = max(top - 1, 0), max(left - 1, 0)
     bottom, right = min(bottom + 1, mask.shape[0]), min(right + 1, mask.shape[1])
     window = np.pad(mask[top:bottom, left:right], 1)
@@ -244,7 +264,9 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
 
     def box_lab():
         # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
-        return np.pad(cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0)))
+        return np.pad(
+            cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0))
+        )
 
     def box_depth():
         depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
@@ -253,8 +275,15 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     lab, depth = run_concurrently([box_lab, box_depth], threads=threads)
     # Flat indices into the padded box: a neighbour is one addition away.
     width = window.shape[1]
-    steps = np.array([dr * width + dc for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))])
-    window_flat, depth_flat, in_image_flat, lab_flat = window.ravel(), depth.ravel(), in_image.ravel(), lab.reshape(-1, 3)
+    steps = np.array(
+        [dr * width + dc for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))]
+    )
+    window_flat, depth_flat, in_image_flat, lab_flat = (
+        window.ravel(),
+        depth.ravel(),
+        in_image.ravel(),
+        lab.reshape(-1, 3),
+    )
     # Layer 1 tests the boundary; a pixel can only become peelable once a neighbour was peeled,
     # so each later layer tests just the mask pixels beside the previous layer's peeled ones.
     boundary = window & ~cv2.erode(window.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
@@ -266,7 +295,9 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
             beside = at + step
             # an outside neighbour of similar colour lying far behind (peeled pixels count as far)
             test = ~window_flat[beside] & in_image_flat[beside] & (depth_flat[beside] >= far_limit) & ~peel
-            test[test] = ((colour[test] - lab_from_opencv(lab_flat[beside[test]])) ** 2).sum(axis=1) <= max_difference**2
+            test[test] = ((colour[test] - lab_from_opencv(lab_flat[beside[test]])) ** 2).sum(
+                axis=1
+            ) <= max_difference**2
             peel |= test
         if not peel.any():
             break
@@ -281,9 +312,19 @@ def peel_bleeding(mask: np.ndarray, rgb: np.ndarray, depth_m: np.ndarray, layers
     return peeled
 
 
-def clean_up(mask: np.ndarray, *, rgb: np.ndarray, depth_m: np.ndarray, trunk_pixel: tuple[int, int], pixels_per_m: float,
-             sensor_scale: float = 1.0, within: np.ndarray | None = None, config: CleanupConfig = CleanupConfig(),
-             threads: int = 1, debug: bool = False) -> StageResult:
+def clean_up(
+    mask: np.ndarray,
+    *,
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    trunk_pixel: tuple[int, int],
+    pixels_per_m: float,
+    sensor_scale: float = 1.0,
+    within: np.ndarray | None = None,
+    config: CleanupConfig = CleanupConfig(),
+    threads: int = 1,
+    debug: bool = False,
+) -> StageResult:
     """Keep the tree's connected components and fill small holes.
 
     Parameters
@@ -316,16 +357,32 @@ def clean_up(mask: np.ndarray, *, rgb: np.ndarray, depth_m: np.ndarray, trunk_pi
     if not config.enabled:
         return StageResult("cleanup", mask, {"enabled": False})
     layers = int(round(config.max_edge_bleed_px * sensor_scale))
-    peeled = peel_bleeding(mask, rgb, depth_m, layers, config.peel_colour_difference, config.peel_far_ratio,
-                           threads=threads)
+    peeled = peel_bleeding(
+        mask, rgb, depth_m, layers, config.peel_colour_difference, config.peel_far_ratio, threads=threads
+    )
     max_gap_px = config.max_gap_m * pixels_per_m
     max_hole_px = int(round(config.max_hole_area_cm2 * 1e-4 * pixels_per_m**2))
-    attached, info = attached_components(peeled, trunk_pixel, max_gap_px, config.max_growth_rounds,
-                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))), threads=threads)
+    attached, info = attached_components(
+        peeled,
+        trunk_pixel,
+        max_gap_px,
+        config.max_growth_rounds,
+        seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))),
+        threads=threads,
+    )
     filled = fill_small_holes(attached, max_hole_px)
     if within is not None:
         filled &= within
-    info = {"enabled": True, **info, "peel_layers": layers, "peeled_px": int((mask & ~peeled).sum()),
-            "max_gap_px": float(max_gap_px), "max_hole_px": max_hole_px, "filled_px": int((filled & ~attached).sum())}
-    debug_images = {"peeled": mask & ~peeled, "dropped": peeled & ~attached, "filled": filled & ~attached} if debug else None
+    info = {
+        "enabled": True,
+        **info,
+        "peel_layers": layers,
+        "peeled_px": int((mask & ~peeled).sum()),
+        "max_gap_px": float(max_gap_px),
+        "max_hole_px": max_hole_px,
+        "filled_px": int((filled & ~attached).sum()),
+    }
+    debug_images = (
+        {"peeled": mask & ~peeled, "dropped": peeled & ~attached, "filled": filled & ~attached} if debug else None
+    )
     return StageResult("cleanup", filled, info, debug_images)

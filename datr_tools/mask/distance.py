@@ -76,8 +76,8 @@ def central_tree_depth(depth_m: np.ndarray, mask: np.ndarray, *, config: Distanc
     width = depth_m.shape[1]
     half_band = max(1, int(round(width * config.central_band_fraction / 2)))
     centre = width // 2
-    band = depth_m[:, centre - half_band: centre + half_band]
-    band_mask = mask[:, centre - half_band: centre + half_band]
+    band = depth_m[:, centre - half_band : centre + half_band]
+    band_mask = mask[:, centre - half_band : centre + half_band]
     values = band[band_mask & np.isfinite(band) & (band >= config.min_depth_m)]
     if values.size == 0:
         raise DatrInputError("no valid depth in the central image columns: cannot place the tree")
@@ -88,8 +88,9 @@ def central_tree_depth(depth_m: np.ndarray, mask: np.ndarray, *, config: Distanc
     return float(np.median(near_peak))
 
 
-def distance_filter(depth_m: np.ndarray, mask: np.ndarray, *, config: DistanceFilterConfig = DistanceFilterConfig(),
-                    debug: bool = False) -> StageResult:
+def distance_filter(
+    depth_m: np.ndarray, mask: np.ndarray, *, config: DistanceFilterConfig = DistanceFilterConfig(), debug: bool = False
+) -> StageResult:
     """Drop pixels beyond the tree's depth (and nearer than ``min_depth_m``).
 
     Parameters
@@ -118,7 +119,12 @@ def distance_filter(depth_m: np.ndarray, mask: np.ndarray, *, config: DistanceFi
     with np.errstate(invalid="ignore"):
         in_range = (depth_m >= config.min_depth_m) & (depth_m <= max_depth)
     keep = in_range | (~valid if config.keep_invalid_depth else False)
-    info = {"enabled": True, "tree_depth_m": tree_depth, "max_depth_m": float(max_depth), "min_depth_m": config.min_depth_m,
-            "threshold_source": "given" if config.max_depth_m is not None else "central tree depth + margin"}
+    info = {
+        "enabled": True,
+        "tree_depth_m": tree_depth,
+        "max_depth_m": float(max_depth),
+        "min_depth_m": config.min_depth_m,
+        "threshold_source": "given" if config.max_depth_m is not None else "central tree depth + margin",
+    }
     debug_images = {"in_range": in_range, "invalid_depth": ~valid} if debug else None
     return StageResult("distance", mask & keep, info, debug_images)

@@ -147,7 +147,7 @@ def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilte
     import open3d as o3d
 
     up, up_source = expected_up(camera)
-    height, width = depth_m.shape
+    height, _width = depth_m.shape
     stride = max(1, int(round(config.sample_stride_sensor_px * sensor_scale(depth_m.shape))))
     first_row = int(height * (1 - config.search_rows_fraction))
     sample = np.zeros(depth_m.shape, dtype=bool)
@@ -170,8 +170,16 @@ def fit_ground_plane(depth_m: np.ndarray, camera: Camera, *, config: GroundFilte
         if plane[:3] @ up < 0:
             plane = -plane
         if _tilt_deg(plane[:3], up) <= config.max_tilt_deg:
-            plane, inlier_count = refit_plane(np.asarray(cloud.points), plane, config.ransac_distance_m, config.max_refits)
-            info.update({"inliers": inlier_count, "ransac_inliers": len(inliers), "tilt_from_prior_deg": _tilt_deg(plane[:3], up)})
+            plane, inlier_count = refit_plane(
+                np.asarray(cloud.points), plane, config.ransac_distance_m, config.max_refits
+            )
+            info.update(
+                {
+                    "inliers": inlier_count,
+                    "ransac_inliers": len(inliers),
+                    "tilt_from_prior_deg": _tilt_deg(plane[:3], up),
+                }
+            )
             return plane, info
         cloud = cloud.select_by_index(inliers, invert=True)
     info["inliers"] = 0
@@ -189,8 +197,14 @@ def height_above_plane(depth_m: np.ndarray, camera: Camera, plane: np.ndarray) -
     return (depth_m * (along_v[:, None] + along_u[None, :]) + plane[3]).astype(np.float32)
 
 
-def ground_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, *,
-                  config: GroundFilterConfig = GroundFilterConfig(), debug: bool = False) -> StageResult:
+def ground_filter(
+    depth_m: np.ndarray,
+    camera: Camera,
+    mask: np.ndarray,
+    *,
+    config: GroundFilterConfig = GroundFilterConfig(),
+    debug: bool = False,
+) -> StageResult:
     """Drop pixels on or below the ground plane.
 
     Parameters

@@ -16,7 +16,9 @@ def _nearest(features: np.ndarray, centres: np.ndarray, threads: int) -> np.ndar
     return cKDTree(centres).query(features, workers=max(1, threads))[1]
 
 
-def kmeans(features: np.ndarray, centres: np.ndarray, iterations: int, *, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def kmeans(
+    features: np.ndarray, centres: np.ndarray, iterations: int, *, threads: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
     """Refine ``centres`` by ``iterations`` Lloyd steps; clusters that empty are dropped.
 
     Parameters
@@ -43,7 +45,10 @@ def kmeans(features: np.ndarray, centres: np.ndarray, iterations: int, *, thread
         labels = _nearest(features, centres, threads)
         counts = np.bincount(labels, minlength=len(centres))
         used = counts > 0
-        sums = np.stack([np.bincount(labels, weights=features[:, k], minlength=len(centres)) for k in range(features.shape[1])], axis=1)
+        sums = np.stack(
+            [np.bincount(labels, weights=features[:, k], minlength=len(centres)) for k in range(features.shape[1])],
+            axis=1,
+        )
         centres = sums[used] / counts[used, None]
     labels = _nearest(features, centres, threads)
     used = np.bincount(labels, minlength=len(centres)) > 0

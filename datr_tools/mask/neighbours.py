@@ -28,6 +28,7 @@ much nearer the target trunk is than any other owner tells a sure cluster from a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -104,8 +105,9 @@ class NeighbourFilterConfig(Config):
     enabled: bool = True
 
 
-def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
-                ) -> tuple[int, list[int], int, int]:
+def find_trunks(
+    mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
+) -> tuple[int, list[int], int, int]:
     """Trunk columns: peaks of the column profile of the lowest part of the mask's vertical structures.
 
     Only vertical runs at least ``trunk_min_run_m`` long count (the mask opened with a vertical
@@ -141,7 +143,7 @@ def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilte
         return mask.shape[1] // 2, [mask.shape[1] // 2], mask.shape[0] - 1, mask.shape[0] - 1
     top, bottom = rows[0], rows[-1]
     band_top = int(bottom - config.trunk_rows_fraction * (bottom - top + 1))
-    profile = mask[band_top: bottom + 1].sum(axis=0).astype(np.float64)
+    profile = mask[band_top : bottom + 1].sum(axis=0).astype(np.float64)
     window = max(3, int(round(config.trunk_smoothing_m * pixels_per_m)))
     profile = ndimage.uniform_filter1d(profile, window)
     peaks, _ = signal.find_peaks(profile, height=config.trunk_min_peak_fraction * profile.max(), distance=window)
@@ -151,8 +153,9 @@ def find_trunks(mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilte
     return target, [int(p) for p in peaks], int(bottom), band_top
 
 
-def trunk_run_bottom(mask: np.ndarray, column: int, pixels_per_m: float, *,
-                     config: NeighbourFilterConfig = NeighbourFilterConfig()) -> int:
+def trunk_run_bottom(
+    mask: np.ndarray, column: int, pixels_per_m: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
+) -> int:
     """Lowest row of the trunk's own vertical run at ``column``: the foot as the image shows it
     when a branch drooping in front of the trunk reaches lower in the image than the foot.
 
@@ -179,8 +182,10 @@ def _row_runs(mask: np.ndarray, column: int, width_px: int, max_gap_px: int) -> 
     up to ``max_gap_px`` rows bridged: (label per row, 0 outside runs; length of each run)."""
     from scipy import ndimage
 
-    occupied = mask[:, max(0, column - width_px): column + width_px + 1].any(axis=1)
-    bridged = ndimage.binary_closing(np.pad(occupied, max_gap_px), np.ones(max_gap_px + 1, bool))[max_gap_px:-max_gap_px]
+    occupied = mask[:, max(0, column - width_px) : column + width_px + 1].any(axis=1)
+    bridged = ndimage.binary_closing(np.pad(occupied, max_gap_px), np.ones(max_gap_px + 1, bool))[
+        max_gap_px:-max_gap_px
+    ]
     labels, _ = ndimage.label(bridged)
     return labels, np.bincount(labels)[1:]
 
@@ -194,10 +199,18 @@ def _pool(mask: np.ndarray, depth_m: np.ndarray, block: int) -> tuple[np.ndarray
     # faster than numpy's strided reductions.
     kernel = np.ones((block, block), np.uint8)
     valid_depth = np.where(mask & np.isfinite(depth_m), depth_m, np.inf).astype(np.float32)
-    small_depth = np.ascontiguousarray(cv2.erode(valid_depth, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
-                                                 borderValue=np.inf)[::block, ::block])
-    small_mask = cv2.dilate(np.ascontiguousarray(mask, dtype=bool).view(np.uint8), kernel, anchor=(0, 0),
-                            borderType=cv2.BORDER_CONSTANT, borderValue=0)[::block, ::block].astype(bool)
+    small_depth = np.ascontiguousarray(
+        cv2.erode(valid_depth, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)[
+            ::block, ::block
+        ]
+    )
+    small_mask = cv2.dilate(
+        np.ascontiguousarray(mask, dtype=bool).view(np.uint8),
+        kernel,
+        anchor=(0, 0),
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )[::block, ::block].astype(bool)
     small_depth[~np.isfinite(small_depth)] = np.nan
     return small_mask, small_depth
 
@@ -209,10 +222,14 @@ def _grid_centres(features: np.ndarray, spacing: np.ndarray) -> np.ndarray:
     # One integer per cell, in the cells' lexicographic order (a 1-D unique is several times faster).
     _, cell_index = np.unique(np.ravel_multi_index(cells.T, cells.max(axis=0) + 1), return_inverse=True)
     counts = np.bincount(cell_index)
-    return np.stack([np.bincount(cell_index, weights=features[:, k]) / counts for k in range(features.shape[1])], axis=1)
+    return np.stack(
+        [np.bincount(cell_index, weights=features[:, k]) / counts for k in range(features.shape[1])], axis=1
+    )
 
 
-def wire_mask(mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()) -> np.ndarray:
+def wire_mask(
+    mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
+) -> np.ndarray:
     """Pixels of trellis wires in a mask: thin, long, straight, nearly horizontal lines.
 
     Thin pixels (farther than ``max_wire_width_m`` / 2 from any thick structure's core) vote in
@@ -229,8 +246,14 @@ def wire_mask(mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilter
     thin = mask & ~cv2.dilate(thick.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     length_px = max(3, int(round(config.min_wire_length_m / metres_per_px)))
     tilt = np.radians(config.max_wire_tilt_deg)
-    lines = cv2.HoughLines(thin.astype(np.uint8) * 255, 1, np.pi / 720, threshold=length_px,
-                           min_theta=np.pi / 2 - tilt, max_theta=np.pi / 2 + tilt)
+    lines = cv2.HoughLines(
+        thin.astype(np.uint8) * 255,
+        1,
+        np.pi / 720,
+        threshold=length_px,
+        min_theta=np.pi / 2 - tilt,
+        max_theta=np.pi / 2 + tilt,
+    )
     if lines is None:
         return np.zeros(mask.shape, dtype=bool)
     along_lines = np.zeros(mask.shape, dtype=np.uint8)
@@ -238,10 +261,15 @@ def wire_mask(mask: np.ndarray, metres_per_px: float, *, config: NeighbourFilter
     for rho, theta in lines.reshape(-1, 2):
         x0, y0 = rho * np.cos(theta), rho * np.sin(theta)
         dx, dy = -np.sin(theta), np.cos(theta)
-        cv2.line(along_lines, (int(round(x0 - reach * dx)), int(round(y0 - reach * dy))),
-                 (int(round(x0 + reach * dx)), int(round(y0 + reach * dy))), 1, 3)
+        cv2.line(
+            along_lines,
+            (int(round(x0 - reach * dx)), int(round(y0 - reach * dy))),
+            (int(round(x0 + reach * dx)), int(round(y0 + reach * dy))),
+            1,
+            3,
+        )
     candidate = (thin & along_lines.astype(bool)).astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
+    _count, labels, stats, _ = cv2.connectedComponentsWithStats(candidate, connectivity=8)
     long_runs = stats[:, cv2.CC_STAT_WIDTH] >= length_px * config.min_wire_run_fraction
     long_runs[0] = False
     return long_runs[labels]
@@ -255,11 +283,18 @@ def _offset_view(image: np.ndarray, dr: int, dc: int, span: tuple[int, int]) -> 
     height, width = image.shape
     span_r, span_c = span
     first_col = max(0, -span_c) + dc
-    return image[dr: dr + height - span_r, first_col: first_col + width - abs(span_c)]
+    return image[dr : dr + height - span_r, first_col : first_col + width - abs(span_c)]
 
 
-def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, max_step: float, max_gap_px: int,
-                   removed: np.ndarray, threads: int = 1):
+def _cluster_graph(
+    labels: np.ndarray,
+    depth: np.ndarray,
+    centres: np.ndarray,
+    max_step: float,
+    max_gap_px: int,
+    removed: np.ndarray,
+    threads: int = 1,
+):
     """Sparse graph of clusters that touch without a depth step, weighted by centroid distance.
 
     Two pixels touch when they are 8-neighbours, or when they lie up to ``max_gap_px`` + 1 apart
@@ -288,12 +323,14 @@ def _cluster_graph(labels: np.ndarray, depth: np.ndarray, centres: np.ndarray, m
                 if step > 1:
                     # every pixel between nearer than both ends: the farthest of them is
                     shift_r, shift_c = reach + ur * (step - 1), reach + uc * (step - 1)
-                    np.maximum(farthest, padded_gap_depth[shift_r: shift_r + height, shift_c: shift_c + width], out=farthest)
+                    np.maximum(
+                        farthest, padded_gap_depth[shift_r : shift_r + height, shift_c : shift_c + width], out=farthest
+                    )
                     linked &= _offset_view(farthest, 0, 0, span) < np.fmin(da, db) - max_step
             pairs.append(np.stack([a[linked], b[linked]], axis=1))
         return pairs
 
-    directions = run_concurrently([lambda d=d: touching(*d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))], threads=threads)
+    directions = run_concurrently([partial(touching, *d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))], threads=threads)
     n = len(centres)
     # The distinct pairs as one integer each (a 1-D unique is several times faster than by rows).
     keys = np.unique(np.concatenate([pair[:, 0] * n + pair[:, 1] for direction in directions for pair in direction]))
@@ -331,14 +368,24 @@ def ownership_grids(label_image: np.ndarray, to_target_m: np.ndarray, to_other_m
     path = np.clip(to_target_m / OWNERSHIP_SCALE_M, 0.0, 2.0)
     has_cluster = label_image >= 0
     index = np.maximum(label_image, 0)
-    return {"target_margin": np.where(has_cluster, margin[index], 0.0).astype(np.float32),
-            "target_path": np.where(has_cluster, path[index], 2.0).astype(np.float32)}
+    return {
+        "target_margin": np.where(has_cluster, margin[index], 0.0).astype(np.float32),
+        "target_path": np.where(has_cluster, path[index], 2.0).astype(np.float32),
+    }
 
 
-def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree_depth_m: float, *,
-                     trust_depthless: bool = False, single_tree: bool = False,
-                     config: NeighbourFilterConfig = NeighbourFilterConfig(),
-                     threads: int = 1, debug: bool = False) -> StageResult:
+def neighbour_filter(
+    depth_m: np.ndarray,
+    camera: Camera,
+    mask: np.ndarray,
+    tree_depth_m: float,
+    *,
+    trust_depthless: bool = False,
+    single_tree: bool = False,
+    config: NeighbourFilterConfig = NeighbourFilterConfig(),
+    threads: int = 1,
+    debug: bool = False,
+) -> StageResult:
     """Keep the target tree's K-means clusters; drop neighbouring trees (see the module notes).
 
     Parameters
@@ -382,25 +429,41 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     clustering = config.enabled and mask.any()
     # Trunks are looked for among pixels with depth: a frame's depthless background must not pose
     # as one. The working grid is pooled meanwhile.
-    trunks, pooled = run_concurrently([
-        lambda: find_trunks(mask & np.isfinite(depth_m), pixels_per_m, config=config),
-        lambda: _pool(mask, depth_m, block) if clustering else None], threads=threads)
+    trunks, pooled = run_concurrently(
+        [
+            lambda: find_trunks(mask & np.isfinite(depth_m), pixels_per_m, config=config),
+            lambda: _pool(mask, depth_m, block) if clustering else None,
+        ],
+        threads=threads,
+    )
     target_column, trunk_columns, lowest_row, band_top = trunks
-    info = {"enabled": config.enabled, "target_trunk_column_px": target_column, "trunk_columns_px": trunk_columns,
-            "lowest_row_px": lowest_row}
+    info = {
+        "enabled": config.enabled,
+        "target_trunk_column_px": target_column,
+        "trunk_columns_px": trunk_columns,
+        "lowest_row_px": lowest_row,
+    }
     if single_tree:
-        info["trunk_run_bottom_px"] = trunk_run_bottom(mask & np.isfinite(depth_m), target_column, pixels_per_m, config=config)
+        info["trunk_run_bottom_px"] = trunk_run_bottom(
+            mask & np.isfinite(depth_m), target_column, pixels_per_m, config=config
+        )
     if not clustering:
         return StageResult("neighbours", mask, info)
 
     small_mask, small_depth = pooled
     metres_per_cell = block / pixels_per_m
-    wires = wire_mask(small_mask, metres_per_cell, config=config) if config.remove_wires else np.zeros(small_mask.shape, bool)
+    wires = (
+        wire_mask(small_mask, metres_per_cell, config=config)
+        if config.remove_wires
+        else np.zeros(small_mask.shape, bool)
+    )
     small_mask &= ~wires
     rows, cols = np.nonzero(small_mask & np.isfinite(small_depth))
     if rows.size < 2:
         return StageResult("neighbours", mask, {**info, "clusters": 0})
-    features = np.stack([cols * metres_per_cell, rows * metres_per_cell, small_depth[rows, cols]], axis=1).astype(np.float64)
+    features = np.stack([cols * metres_per_cell, rows * metres_per_cell, small_depth[rows, cols]], axis=1).astype(
+        np.float64
+    )
     spacing = np.array([config.cluster_spacing_m, config.cluster_spacing_m, config.cluster_depth_spacing_m])
     start = _grid_centres(features, spacing)
     centres, labels = kmeans(features, start, config.kmeans_iterations, threads=threads)
@@ -413,20 +476,25 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     # Trunk seeds: clusters of the lowest band near each trunk column; border seeds: clusters on
     # the left/right image edge. Each group gets its own shortest-path distances.
     groups: list[tuple[str, np.ndarray]] = []
-    scores = []
+    score_rows = []
     trunk_half_width = max(1, int(round(0.5 * config.trunk_smoothing_m * pixels_per_m / block)))
     for column in trunk_columns:
         c = column // block
-        seeds = label_image[band_top // block:, max(0, c - trunk_half_width): c + trunk_half_width + 1]
+        seeds = label_image[band_top // block :, max(0, c - trunk_half_width) : c + trunk_half_width + 1]
         seeds = np.unique(seeds[seeds >= 0])
         groups.append(("target" if column == target_column else "neighbour", seeds))
-        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) if len(seeds) else np.full(n_clusters, np.inf))
+        score_rows.append(
+            dijkstra(graph, directed=False, indices=seeds, min_only=True) if len(seeds) else np.full(n_clusters, np.inf)
+        )
     for edge in (label_image[:, 0], label_image[:, -1]):
         seeds = np.unique(edge[edge >= 0])
         groups.append(("border", seeds))
-        scores.append(dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.border_seed_distance_m
-                      if len(seeds) else np.full(n_clusters, np.inf))
-    scores = np.stack(scores)
+        score_rows.append(
+            dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.border_seed_distance_m
+            if len(seeds)
+            else np.full(n_clusters, np.inf)
+        )
+    scores = np.stack(score_rows)
     is_target = np.array([kind == "target" for kind, _ in groups])
     products = ownership_grids(label_image, scores[is_target].min(axis=0), scores[~is_target].min(axis=0))
     reached = np.isfinite(scores.min(axis=0))
@@ -437,7 +505,9 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     unreached = ~reached
     if unreached.any():
         centre_cols = centres[unreached, 0] / metres_per_cell * block
-        nearest_trunk = np.array(trunk_columns)[np.argmin(np.abs(centre_cols[:, None] - np.array(trunk_columns)[None]), axis=1)]
+        nearest_trunk = np.array(trunk_columns)[
+            np.argmin(np.abs(centre_cols[:, None] - np.array(trunk_columns)[None]), axis=1)
+        ]
         lateral = np.abs(centre_cols - target_column) * centres[unreached, 2] / camera.fx
         keep_cluster[unreached] = (nearest_trunk == target_column) & (lateral <= config.max_lateral_offset_m)
 
@@ -449,21 +519,38 @@ def neighbour_filter(depth_m: np.ndarray, camera: Camera, mask: np.ndarray, tree
     if without_depth.any():
         # A block without depth follows the nearest block with depth (cv2 numbers the zero pixels
         # of its input 1..N in raster order, the order of np.nonzero).
-        gap, nearest = cv2.distanceTransformWithLabels((~has_depth_small).astype(np.uint8), cv2.DIST_L2, 3,
-                                                       labelType=cv2.DIST_LABEL_PIXEL)
+        gap, nearest = cv2.distanceTransformWithLabels(
+            (~has_depth_small).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL
+        )
         lookup = np.concatenate([[False], keep_cluster[labels]])
         within_reach = (gap * metres_per_cell <= config.max_depthless_reach_m) | trust_depthless
         kept_small[without_depth] = lookup[nearest[without_depth]] & within_reach[without_depth]
     height, width = mask.shape
     kept = np.repeat(np.repeat(kept_small, block, axis=0), block, axis=1)[:height, :width]
-    info.update({"wire_px": int(wires.sum() * block * block), "clusters": int(n_clusters), "kept_clusters": int(keep_cluster.sum()), "working_block_px": block,
-                 "unreached_clusters": int(unreached.sum()),
-                 "clusters_by_owner": {kind: int(sum(1 for g in owner[reached] if groups[g][0] == kind))
-                                       for kind in ("target", "neighbour", "border")}})
+    info.update(
+        {
+            "wire_px": int(wires.sum() * block * block),
+            "clusters": int(n_clusters),
+            "kept_clusters": int(keep_cluster.sum()),
+            "working_block_px": block,
+            "unreached_clusters": int(unreached.sum()),
+            "clusters_by_owner": {
+                kind: int(sum(1 for g in owner[reached] if groups[g][0] == kind))
+                for kind in ("target", "neighbour", "border")
+            },
+        }
+    )
     if debug:
-        owner_kind = np.array([{"target": 1, "neighbour": 2, "border": 3}[groups[g][0]] if g >= 0 else 0 for g in owner])
+        owner_kind = np.array(
+            [{"target": 1, "neighbour": 2, "border": 3}[groups[g][0]] if g >= 0 else 0 for g in owner]
+        )
         owner_image = np.where(label_image >= 0, owner_kind[np.maximum(label_image, 0)], -1)
-        debug_images = {"cluster_labels": label_image, "cluster_owner": owner_image, "cluster_kept": kept_small, "wires": wires}
+        debug_images = {
+            "cluster_labels": label_image,
+            "cluster_owner": owner_image,
+            "cluster_kept": kept_small,
+            "wires": wires,
+        }
     else:
         debug_images = None
     return StageResult("neighbours", mask & kept, info, debug_images, products)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def _alpha(mask: np.ndarray) -> np.ndarray:
     """(H, W) uint8: 255 on the mask, 0 elsewhere."""
     return np.ascontiguousarray(mask, dtype=bool).view(np.uint8) * np.uint8(255)
@@ -47,7 +48,9 @@ def fill_depth_from_nearest(depth_m: np.ndarray, mask: np.ndarray) -> np.ndarray
     filled[with_depth] = depth_m[with_depth]
     missing = mask & ~with_depth
     if missing.any():
-        _, nearest = cv2.distanceTransformWithLabels((~with_depth).view(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL)
+        _, nearest = cv2.distanceTransformWithLabels(
+            (~with_depth).view(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL
+        )
         # DIST_LABEL_PIXEL numbers the zero pixels 1..N in raster order, the order of np.nonzero.
         values = np.concatenate([[np.nan], depth_m[with_depth]]).astype(np.float32)
         filled[missing] = values[nearest[missing]]

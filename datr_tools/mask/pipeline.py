@@ -20,16 +20,17 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from datr_tools.config import Config, check_range
-from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.io.frames import Capture
 from datr_tools.mask.cleanup import CleanupConfig, clean_up
 from datr_tools.mask.concurrency import run_concurrently
@@ -164,8 +165,13 @@ class MaskedCapture:
             "ground_plane_camera": None if self.ground_plane is None else self.ground_plane.tolist(),
             "camera_to_tree": self.camera_to_tree.tolist(),
             "tree_frame": dict(self.tree_frame_info),
-            "depth_colour_map": {"name": "jet", "near_m": self.depth_colour_range_m[0], "far_m": self.depth_colour_range_m[1],
-                                 "near_colour": "blue", "far_colour": "red"},
+            "depth_colour_map": {
+                "name": "jet",
+                "near_m": self.depth_colour_range_m[0],
+                "far_m": self.depth_colour_range_m[1],
+                "near_colour": "blue",
+                "far_colour": "red",
+            },
             "sources": {key: str(path) for key, path in self.capture.sources.items()},
             "depth_source": self.capture.depth_source,
             "notes": list(self.capture.notes),
@@ -179,59 +185,121 @@ def _timed(function, *args, **kwargs) -> StageResult:
     return dataclasses.replace(result, info={**result.info, "seconds": round(time.perf_counter() - start, 4)})
 
 
-def run_stages(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,
-               sky_estimator: SkyEstimator | None = None) -> tuple[np.ndarray, tuple[StageResult, ...]]:
+def run_stages(
+    capture: Capture,
+    config: MaskConfig = MaskConfig(),
+    *,
+    debug: bool = False,
+    sky_estimator: SkyEstimator | None = None,
+) -> tuple[np.ndarray, tuple[StageResult, ...]]:
     """Run the six stages; returns the initial mask and each stage's result (with its wall time).
 
     The learned refinement was trained on frames with dense stereo depth; a frame with a prior
     mask (DATR's release: sparse cloud-as-depth, the mask given) keeps the clean-up mask.
     """
     height, width = capture.shape
-    use_prior = config.use_prior_mask and capture.prior_mask is not None
-    initial = capture.prior_mask.copy() if use_prior else np.ones((height, width), dtype=bool)
+    prior_mask = capture.prior_mask
+    use_prior = config.use_prior_mask and prior_mask is not None
+    initial = prior_mask.copy() if use_prior and prior_mask is not None else np.ones((height, width), dtype=bool)
     # The first three stages each drop pixels found from the whole frame, whatever the mask
     # before them, so they run side by side on the initial mask and are chained afterwards.
-    distance, sky, ground = run_concurrently([
-        lambda: _timed(distance_filter, capture.depth_m, initial, config=config.distance, debug=debug),
-        lambda: _timed(sky_mask, capture.rgb, capture.depth_m, capture.camera, initial, config=config.sky,
-                       estimator=sky_estimator, threads=config.threads, debug=debug),
-        lambda: _timed(ground_filter, capture.depth_m, capture.camera, initial, config=config.ground, debug=debug),
-    ], threads=config.threads)
+    distance, sky, ground = run_concurrently(
+        [
+            lambda: _timed(distance_filter, capture.depth_m, initial, config=config.distance, debug=debug),
+            lambda: _timed(
+                sky_mask,
+                capture.rgb,
+                capture.depth_m,
+                capture.camera,
+                initial,
+                config=config.sky,
+                estimator=sky_estimator,
+                threads=config.threads,
+                debug=debug,
+            ),
+            lambda: _timed(ground_filter, capture.depth_m, capture.camera, initial, config=config.ground, debug=debug),
+        ],
+        threads=config.threads,
+    )
     sky = dataclasses.replace(sky, mask=distance.mask & sky.mask)
     if use_prior:
         # A prior mask is the output of DATR's own masking (depth, sky, ground, neighbours): its
         # cloud holds no ground, and re-deciding ground and neighbours finds them in the tree
         # itself (planes in a trunk, a scaffold branch taken for a neighbour). Those two stages
         # still run for what they measure (the trunk's image position), and keep every pixel.
-        ground = dataclasses.replace(ground, mask=sky.mask, info={**ground.info, "plane": None, "skipped": PRIOR_MASK_KEPT})
+        ground = dataclasses.replace(
+            ground, mask=sky.mask, info={**ground.info, "plane": None, "skipped": PRIOR_MASK_KEPT}
+        )
     else:
         ground = dataclasses.replace(ground, mask=sky.mask & ground.mask)
     tree_depth = distance.info["tree_depth_m"]
     # A prior mask vouches for its pixels without depth (DATR's sparse cloud-as-depth).
-    neighbours = _timed(neighbour_filter, capture.depth_m, capture.camera, ground.mask, tree_depth,
-                        trust_depthless=use_prior, single_tree=use_prior, config=config.neighbours, threads=config.threads, debug=debug)
+    neighbours = _timed(
+        neighbour_filter,
+        capture.depth_m,
+        capture.camera,
+        ground.mask,
+        tree_depth,
+        trust_depthless=use_prior,
+        single_tree=use_prior,
+        config=config.neighbours,
+        threads=config.threads,
+        debug=debug,
+    )
     if use_prior:
-        neighbours = dataclasses.replace(neighbours, mask=ground.mask, info={**neighbours.info, "skipped": PRIOR_MASK_KEPT})
+        neighbours = dataclasses.replace(
+            neighbours, mask=ground.mask, info={**neighbours.info, "skipped": PRIOR_MASK_KEPT}
+        )
     trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
     frame_scale = sensor_scale(capture.shape)
-    cleanup = _timed(clean_up, neighbours.mask, rgb=capture.rgb, depth_m=capture.depth_m, trunk_pixel=trunk_pixel,
-                     pixels_per_m=capture.camera.fx / tree_depth, sensor_scale=frame_scale,
-                     within=initial if use_prior else None, config=config.cleanup, threads=config.threads,
-                     debug=debug)
+    cleanup = _timed(
+        clean_up,
+        neighbours.mask,
+        rgb=capture.rgb,
+        depth_m=capture.depth_m,
+        trunk_pixel=trunk_pixel,
+        pixels_per_m=capture.camera.fx / tree_depth,
+        sensor_scale=frame_scale,
+        within=initial if use_prior else None,
+        config=config.cleanup,
+        threads=config.threads,
+        debug=debug,
+    )
     refine_config = dataclasses.replace(config.refine, enabled=config.refine.enabled and not use_prior)
-    refine = _timed(refine_mask, capture.rgb, capture.depth_m, ground.mask, neighbours.mask, cleanup.mask,
-                    pixels_per_m=capture.camera.fx / tree_depth, tree_depth_m=tree_depth,
-                    target_column_px=neighbours.info["target_trunk_column_px"],
-                    trunk_columns_px=neighbours.info["trunk_columns_px"], lowest_row_px=neighbours.info["lowest_row_px"],
-                    sensor_scale=frame_scale, ownership=neighbours.products, before_ground=sky.mask,
-                    config=refine_config, threads=config.threads, debug=debug)
+    refine = _timed(
+        refine_mask,
+        capture.rgb,
+        capture.depth_m,
+        ground.mask,
+        neighbours.mask,
+        cleanup.mask,
+        pixels_per_m=capture.camera.fx / tree_depth,
+        tree_depth_m=tree_depth,
+        target_column_px=neighbours.info["target_trunk_column_px"],
+        trunk_columns_px=neighbours.info["trunk_columns_px"],
+        lowest_row_px=neighbours.info["lowest_row_px"],
+        sensor_scale=frame_scale,
+        ownership=neighbours.products,
+        before_ground=sky.mask,
+        config=refine_config,
+        threads=config.threads,
+        debug=debug,
+    )
     if use_prior and config.refine.enabled:
-        refine = dataclasses.replace(refine, info={**refine.info, "skipped": "prior mask (sparse depth): clean-up mask kept"})
+        refine = dataclasses.replace(
+            refine, info={**refine.info, "skipped": "prior mask (sparse depth): clean-up mask kept"}
+        )
     return initial, (distance, sky, ground, neighbours, cleanup, refine)
 
 
-def mask_capture(capture: Capture, config: MaskConfig = MaskConfig(), *, debug: bool = False,
-                 sky_estimator: SkyEstimator | None = None, require_tree: bool = True) -> MaskedCapture:
+def mask_capture(
+    capture: Capture,
+    config: MaskConfig = MaskConfig(),
+    *,
+    debug: bool = False,
+    sky_estimator: SkyEstimator | None = None,
+    require_tree: bool = True,
+) -> MaskedCapture:
     """Remove the background of one frame and build reconstruction's inputs.
 
     Parameters
@@ -270,16 +338,22 @@ def check_mask_not_empty(capture: Capture, initial: np.ndarray, stages: tuple[St
         return
     frame = capture.sources.get("rgb") or capture.sources.get("depth") or capture.sources.get("cloud")
     if not np.any(initial & valid):
-        raise DatrInputError("the frame has no pixel with valid depth inside its image (or its prior mask): nothing to mask; "
-                             "check the depth's unit (depth_scale of the camera, metres in an NPY) and the camera", frame)
+        raise DatrInputError(
+            "the frame has no pixel with valid depth inside its image (or its prior mask): nothing to mask; "
+            "check the depth's unit (depth_scale of the camera, metres in an NPY) and the camera",
+            frame,
+        )
     emptied = next(stage for stage in stages if not np.any(stage.mask & valid))
-    hint = {"distance": "the depth is likely in the wrong unit (a millimetre NPY, a camera depth_scale of 1) "
-                        "or --max-depth-m / tree_depth_margin_m is too small"}.get(emptied.name, "check the frame and the masking options")
+    hint = {
+        "distance": "the depth is likely in the wrong unit (a millimetre NPY, a camera depth_scale of 1) "
+        "or --max-depth-m / tree_depth_margin_m is too small"
+    }.get(emptied.name, "check the frame and the masking options")
     raise DatrInputError(f"empty mask: the {emptied.name} stage left no tree pixel with valid depth; {hint}", frame)
 
 
-def assemble_masked_capture(capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...],
-                            config: MaskConfig = MaskConfig()) -> MaskedCapture:
+def assemble_masked_capture(
+    capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...], config: MaskConfig = MaskConfig()
+) -> MaskedCapture:
     """The reconstruction inputs from the stages' results (:func:`run_stages`): the cloud in the
     camera and tree frames, the masked images and the colourised depth."""
     mask = stages[-1].mask
@@ -287,19 +361,41 @@ def assemble_masked_capture(capture: Capture, initial: np.ndarray, stages: tuple
     plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)
 
     neighbours = stages[3].info
-    trunk_pixel = (neighbours["lowest_row_px"], neighbours["target_trunk_column_px"]) if "lowest_row_px" in neighbours else None
-    run_foot = (neighbours["trunk_run_bottom_px"], neighbours["target_trunk_column_px"]) if "trunk_run_bottom_px" in neighbours else None
+    trunk_pixel = (
+        (neighbours["lowest_row_px"], neighbours["target_trunk_column_px"]) if "lowest_row_px" in neighbours else None
+    )
+    run_foot = (
+        (neighbours["trunk_run_bottom_px"], neighbours["target_trunk_column_px"])
+        if "trunk_run_bottom_px" in neighbours
+        else None
+    )
 
     def cloud_and_tree_frame():
         points, pixels = capture.camera.unproject(capture.depth_m, mask)
-        return points, pixels, tree_frame_transform(points, capture.camera, plane, trunk_pixel=trunk_pixel,
-                                                    second_trunk_pixel=run_foot, config=config.tree_frame)
+        return (
+            points,
+            pixels,
+            tree_frame_transform(
+                points,
+                capture.camera,
+                plane,
+                trunk_pixel=trunk_pixel,
+                second_trunk_pixel=run_foot,
+                config=config.tree_frame,
+            ),
+        )
 
-    (points, pixels, (camera_to_tree, frame_info)), (depth_colour, colour_range), on_white, with_alpha = run_concurrently([
-        cloud_and_tree_frame,
-        lambda: colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m),
-        lambda: masked_rgb_on_white(capture.rgb, mask),
-        lambda: masked_rgba(capture.rgb, mask)], threads=config.threads)
+    (points, pixels, (camera_to_tree, frame_info)), (depth_colour, colour_range), on_white, with_alpha = (
+        run_concurrently(
+            [
+                cloud_and_tree_frame,
+                lambda: colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m),
+                lambda: masked_rgb_on_white(capture.rgb, mask),
+                lambda: masked_rgba(capture.rgb, mask),
+            ],
+            threads=config.threads,
+        )
+    )
     return MaskedCapture(
         capture=capture,
         mask=mask,
@@ -368,5 +464,8 @@ def save_masked_capture(masked: MaskedCapture, out_dir: str | Path, *, debug_ima
         for index, (name, stage_mask) in enumerate(masked.stage_masks.items()):
             paths[f"stage_{name}"] = out / "stages" / f"{index}_{name}.png"
             _write_png(paths[f"stage_{name}"], np.where(stage_mask, np.uint8(255), np.uint8(0)))
-    write_json_atomic(paths["report"], {**masked.report(), "outputs": {key: path.name for key, path in paths.items() if key != "report"}})
+    write_json_atomic(
+        paths["report"],
+        {**masked.report(), "outputs": {key: path.name for key, path in paths.items() if key != "report"}},
+    )
     return paths

@@ -34,6 +34,9 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import partial
+from itertools import pairwise
+from typing import cast
 
 import numpy as np
 
@@ -104,7 +107,9 @@ def _block_mean(image: np.ndarray, block: int) -> np.ndarray:
     height, width = image.shape[:2]
     rows, cols = -(-height // block), -(-width // block)
     if rows * block != height or cols * block != width:
-        image = cv2.copyMakeBorder(image, 0, rows * block - height, 0, cols * block - width, cv2.BORDER_CONSTANT, value=0)
+        image = cv2.copyMakeBorder(
+            image, 0, rows * block - height, 0, cols * block - width, cv2.BORDER_CONSTANT, value=0
+        )
     return cv2.resize(image, (cols, rows), interpolation=cv2.INTER_AREA)
 
 
@@ -128,9 +133,18 @@ def _edge_distance(mask: np.ndarray, pixels_per_m: float, at: np.ndarray) -> np.
     return np.minimum(distance * (100.0 / pixels_per_m), MAX_EDGE_DISTANCE_CM) / MAX_EDGE_DISTANCE_CM
 
 
-def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np.ndarray, has_depth: np.ndarray,
-                  relative_depth: np.ndarray, *, pixels_per_m: float, sensor_scale: float,
-                  at: np.ndarray | None = None, threads: int = 1) -> np.ndarray:
+def pixel_context(
+    rgb_float: np.ndarray,
+    candidate: np.ndarray,
+    cleanup_mask: np.ndarray,
+    has_depth: np.ndarray,
+    relative_depth: np.ndarray,
+    *,
+    pixels_per_m: float,
+    sensor_scale: float,
+    at: np.ndarray | None = None,
+    threads: int = 1,
+) -> np.ndarray:
     """Full-resolution local context of the pixels ``at`` (10 float32 values each).
 
     Thin branches are 1-3 px wide at half resolution, narrower than a block cell, so the cell
@@ -158,14 +172,35 @@ def pixel_context(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np
     """
     at = np.arange(candidate.size) if at is None else at
     context = np.empty((CONTEXT_CHANNELS, at.size), np.float32)
-    run_concurrently(_context_tasks(rgb_float, candidate, cleanup_mask, has_depth, relative_depth, pixels_per_m=pixels_per_m,
-                                    sensor_scale=sensor_scale, at=at, out=context), threads=threads)
+    run_concurrently(
+        _context_tasks(
+            rgb_float,
+            candidate,
+            cleanup_mask,
+            has_depth,
+            relative_depth,
+            pixels_per_m=pixels_per_m,
+            sensor_scale=sensor_scale,
+            at=at,
+            out=context,
+        ),
+        threads=threads,
+    )
     return context
 
 
-def _context_tasks(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: np.ndarray, has_depth: np.ndarray,
-                   relative_depth: np.ndarray, *, pixels_per_m: float, sensor_scale: float, at: np.ndarray,
-                   out: np.ndarray) -> list:
+def _context_tasks(
+    rgb_float: np.ndarray,
+    candidate: np.ndarray,
+    cleanup_mask: np.ndarray,
+    has_depth: np.ndarray,
+    relative_depth: np.ndarray,
+    *,
+    pixels_per_m: float,
+    sensor_scale: float,
+    at: np.ndarray,
+    out: np.ndarray,
+) -> list:
     """:func:`pixel_context` as two tasks of about the same cost, each writing its own rows of ``out`` (10, P)."""
     import cv2
 
@@ -174,8 +209,9 @@ def _context_tasks(rgb_float: np.ndarray, candidate: np.ndarray, cleanup_mask: n
 
     # cv2 filters on the whole image (an order of magnitude faster than numpy's), the rest at the pixels only.
     def mask_windows():
-        for row, (mask, window) in enumerate([(cleanup_mask, small), (cleanup_mask, large), (candidate, small),
-                                              (candidate, large)]):
+        for row, (mask, window) in enumerate(
+            [(cleanup_mask, small), (cleanup_mask, large), (candidate, small), (candidate, large)]
+        ):
             out[row] = np.take(_window_mean(mask, window), at)
         out[6] = _edge_distance(cleanup_mask, pixels_per_m, at)
         out[7] = _edge_distance(~cleanup_mask, pixels_per_m, at)
@@ -198,8 +234,15 @@ TRUNK_BOTTOM_SLICE_M = 0.02
 TRUNK_FOOT_MARGIN_M = 0.01
 
 
-def refine_candidates(ground_mask: np.ndarray, before_ground: np.ndarray | None, cleanup_mask: np.ndarray, *,
-                      target_column_px: int, pixels_per_m: float, trunk_foot_m: float) -> np.ndarray:
+def refine_candidates(
+    ground_mask: np.ndarray,
+    before_ground: np.ndarray | None,
+    cleanup_mask: np.ndarray,
+    *,
+    target_column_px: int,
+    pixels_per_m: float,
+    trunk_foot_m: float,
+) -> np.ndarray:
     """The pixels the refiner decides: the ground stage's mask and the target trunk's foot.
 
     The foot is the box from the lowest clean-up pixel within ``TRUNK_SEARCH_HALF_WIDTH_M`` of
@@ -226,12 +269,12 @@ def refine_candidates(ground_mask: np.ndarray, before_ground: np.ndarray | None,
         return candidates
     half = int(round(TRUNK_SEARCH_HALF_WIDTH_M * pixels_per_m))
     first = max(0, target_column_px - half)
-    band = cleanup_mask[:, first: target_column_px + half + 1]
+    band = cleanup_mask[:, first : target_column_px + half + 1]
     rows = np.nonzero(band.any(axis=1))[0]
     if rows.size == 0:
         return candidates
     lowest = int(rows[-1])
-    bottom = band[max(0, lowest - int(round(TRUNK_BOTTOM_SLICE_M * pixels_per_m))): lowest + 1]
+    bottom = band[max(0, lowest - int(round(TRUNK_BOTTOM_SLICE_M * pixels_per_m))) : lowest + 1]
     cols = np.nonzero(bottom.any(axis=0))[0] + first
     margin = int(round(TRUNK_FOOT_MARGIN_M * pixels_per_m))
     left, right = max(0, cols[0] - margin), cols[-1] + margin + 1
@@ -253,22 +296,36 @@ def _ownership_inputs(ownership: dict | None, shape: tuple[int, int]) -> np.ndar
     return np.stack(grids).astype(np.float32)
 
 
-def _frame_arrays(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, tree_depth_m: float, *, threads: int = 1):
+def _frame_arrays(
+    rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, tree_depth_m: float, *, threads: int = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Colour in [0, 1] (float32), where the candidates have depth, and their depth relative to the tree's."""
+
     def depths():
         has_depth = candidate & np.isfinite(depth_m)
         relative = np.zeros(candidate.shape, np.float32)
         relative[has_depth] = np.clip((depth_m[has_depth] - tree_depth_m) / DEPTH_RANGE_M, -4, 4)
         return has_depth, relative
 
-    colour, (has_depth, relative) = run_concurrently([lambda: np.divide(rgb, np.float32(255.0), dtype=np.float32), depths],
-                                                     threads=threads)
+    colour, (has_depth, relative) = run_concurrently(
+        [lambda: np.divide(rgb, np.float32(255.0), dtype=np.float32), depths], threads=threads
+    )
     return colour, has_depth, relative
 
 
-def _pixel_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarray, candidate: np.ndarray,
-                  neighbour_mask: np.ndarray, cleanup_mask: np.ndarray, *, pixels_per_m: float, sensor_scale: float,
-                  context: bool, threads: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+def _pixel_inputs(
+    colour: np.ndarray,
+    has_depth: np.ndarray,
+    relative: np.ndarray,
+    candidate: np.ndarray,
+    neighbour_mask: np.ndarray,
+    cleanup_mask: np.ndarray,
+    *,
+    pixels_per_m: float,
+    sensor_scale: float,
+    context: bool,
+    threads: int,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """The candidate pixels' inputs (12 or 22, P) and their (rows, columns)."""
     import cv2
 
@@ -285,20 +342,49 @@ def _pixel_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarra
         pixel_inputs[8:11] = (pixel_inputs[5:8] - np.take(local_mean.reshape(-1, 3), flat, axis=0).T) * 4.0
         return np.divmod(flat, candidate.shape[1])
 
-    context_tasks = _context_tasks(colour, candidate, cleanup_mask, has_depth, relative, pixels_per_m=pixels_per_m,
-                                   sensor_scale=sensor_scale, at=flat, out=pixel_inputs[PIXEL_CHANNELS:]) if context else []
+    context_tasks = (
+        _context_tasks(
+            colour,
+            candidate,
+            cleanup_mask,
+            has_depth,
+            relative,
+            pixels_per_m=pixels_per_m,
+            sensor_scale=sensor_scale,
+            at=flat,
+            out=pixel_inputs[PIXEL_CHANNELS:],
+        )
+        if context
+        else []
+    )
     pixels = run_concurrently([own_inputs, *context_tasks], threads=threads)[0]
     return pixel_inputs, pixels
 
 
-def _block_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarray, candidate: np.ndarray,
-                  neighbour_mask: np.ndarray, cleanup_mask: np.ndarray, *, block: int, pixels_per_m: float,
-                  target_column_px: int, trunk_columns_px: list[int], lowest_row_px: int,
-                  ownership: dict | None) -> np.ndarray:
+def _block_inputs(
+    colour: np.ndarray,
+    has_depth: np.ndarray,
+    relative: np.ndarray,
+    candidate: np.ndarray,
+    neighbour_mask: np.ndarray,
+    cleanup_mask: np.ndarray,
+    *,
+    block: int,
+    pixels_per_m: float,
+    target_column_px: int,
+    trunk_columns_px: list[int],
+    lowest_row_px: int,
+    ownership: dict | None,
+) -> np.ndarray:
     """The block grid's inputs, shape (13, h, w), float32."""
     masks = [candidate, neighbour_mask, cleanup_mask, has_depth]
-    pooled = np.concatenate([np.stack([_block_mean(image.astype(np.float32), block) for image in masks]),
-                             _block_mean(relative, block)[None], _block_mean(colour, block).transpose(2, 0, 1)])
+    pooled = np.concatenate(
+        [
+            np.stack([_block_mean(image.astype(np.float32), block) for image in masks]),
+            _block_mean(relative, block)[None],
+            _block_mean(colour, block).transpose(2, 0, 1),
+        ]
+    )
     cell_has_depth = pooled[3]
     pooled[4] = np.where(cell_has_depth > 0, pooled[4] / np.maximum(cell_has_depth, 1e-6), 0)
     rows, cols = pooled.shape[1:]
@@ -307,39 +393,83 @@ def _block_inputs(colour: np.ndarray, has_depth: np.ndarray, relative: np.ndarra
     offset = (centre_cols - target_column_px) / pixels_per_m
     height_m = (lowest_row_px - centre_rows) / pixels_per_m
     others = [c for c in trunk_columns_px if c != target_column_px]
-    other_distance = (np.min(np.abs(centre_cols[:, None] - np.asarray(others)[None]), axis=1) / pixels_per_m
-                      if others else np.full(cols, MAX_TRUNK_DISTANCE_M))
-    geometry = np.stack([np.broadcast_to(offset[None], (rows, cols)), np.broadcast_to(height_m[:, None], (rows, cols)),
-                         np.broadcast_to(np.minimum(other_distance, MAX_TRUNK_DISTANCE_M)[None], (rows, cols))])
+    other_distance = (
+        np.min(np.abs(centre_cols[:, None] - np.asarray(others)[None]), axis=1) / pixels_per_m
+        if others
+        else np.full(cols, MAX_TRUNK_DISTANCE_M)
+    )
+    geometry = np.stack(
+        [
+            np.broadcast_to(offset[None], (rows, cols)),
+            np.broadcast_to(height_m[:, None], (rows, cols)),
+            np.broadcast_to(np.minimum(other_distance, MAX_TRUNK_DISTANCE_M)[None], (rows, cols)),
+        ]
+    )
     block_inputs = np.concatenate([pooled, geometry.astype(np.float32), _ownership_inputs(ownership, (rows, cols))])
     return np.ascontiguousarray(block_inputs, dtype=np.float32)
 
 
-def _input_tasks(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
-                 cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
-                 trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float, working_px_per_m: float,
-                 context: bool, ownership: dict | None, threads: int):
+def _input_tasks(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    candidate: np.ndarray,
+    neighbour_mask: np.ndarray,
+    cleanup_mask: np.ndarray,
+    *,
+    pixels_per_m: float,
+    tree_depth_m: float,
+    target_column_px: int,
+    trunk_columns_px: list[int],
+    lowest_row_px: int,
+    sensor_scale: float,
+    working_px_per_m: float,
+    context: bool,
+    ownership: dict | None,
+    threads: int,
+):
     """The working block and two tasks that make :func:`refine_inputs`' block and pixel inputs."""
     arrays = _frame_arrays(rgb, depth_m, candidate, tree_depth_m, threads=threads)
     masks = (candidate, neighbour_mask, cleanup_mask)
     block = max(1, int(round(pixels_per_m / working_px_per_m)))
 
     def block_inputs():
-        return _block_inputs(*arrays, *masks, block=block, pixels_per_m=pixels_per_m, target_column_px=target_column_px,
-                             trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px, ownership=ownership)
+        return _block_inputs(
+            *arrays,
+            *masks,
+            block=block,
+            pixels_per_m=pixels_per_m,
+            target_column_px=target_column_px,
+            trunk_columns_px=trunk_columns_px,
+            lowest_row_px=lowest_row_px,
+            ownership=ownership,
+        )
 
     def pixel_inputs():
-        return _pixel_inputs(*arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, context=context,
-                             threads=threads)
+        return _pixel_inputs(
+            *arrays, *masks, pixels_per_m=pixels_per_m, sensor_scale=sensor_scale, context=context, threads=threads
+        )
 
     return block, block_inputs, pixel_inputs
 
 
-def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
-                  cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
-                  trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0,
-                  working_px_per_m: float = 100.0, context: bool = False,
-                  ownership: dict | None = None, threads: int = 1) -> tuple[np.ndarray, np.ndarray, int, tuple]:
+def refine_inputs(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    candidate: np.ndarray,
+    neighbour_mask: np.ndarray,
+    cleanup_mask: np.ndarray,
+    *,
+    pixels_per_m: float,
+    tree_depth_m: float,
+    target_column_px: int,
+    trunk_columns_px: list[int],
+    lowest_row_px: int,
+    sensor_scale: float = 1.0,
+    working_px_per_m: float = 100.0,
+    context: bool = False,
+    ownership: dict | None = None,
+    threads: int = 1,
+) -> tuple[np.ndarray, np.ndarray, int, tuple]:
     """The net's inputs for one frame.
 
     Parameters
@@ -374,15 +504,34 @@ def refine_inputs(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, n
         The candidate pixels, each an int array of shape (P,).
     """
     block, block_task, pixel_task = _input_tasks(
-        rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
-        target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
-        sensor_scale=sensor_scale, working_px_per_m=working_px_per_m, context=context, ownership=ownership, threads=threads)
+        rgb,
+        depth_m,
+        candidate,
+        neighbour_mask,
+        cleanup_mask,
+        pixels_per_m=pixels_per_m,
+        tree_depth_m=tree_depth_m,
+        target_column_px=target_column_px,
+        trunk_columns_px=trunk_columns_px,
+        lowest_row_px=lowest_row_px,
+        sensor_scale=sensor_scale,
+        working_px_per_m=working_px_per_m,
+        context=context,
+        ownership=ownership,
+        threads=threads,
+    )
     block_inputs, (pixel_inputs, pixels) = run_concurrently([block_task, pixel_task], threads=threads)
     return block_inputs, pixel_inputs, block, pixels
 
 
-def build_refine_net(block_features: int = 8, width: int = 16, context: bool = False, head_width: int = 16,
-                     head_layers: int = 1, poolings: int = 2):
+def build_refine_net(
+    block_features: int = 8,
+    width: int = 16,
+    context: bool = False,
+    head_width: int = 16,
+    head_layers: int = 1,
+    poolings: int = 2,
+):
     """The refiner: a U-Net on the block grid and a per-pixel head (torch.nn.Module).
 
     ``poolings`` (2 or 3): levels of the U-Net below the block grid; a third pooling widens the
@@ -407,12 +556,14 @@ def build_refine_net(block_features: int = 8, width: int = 16, context: bool = F
             self.poolings = poolings
             if poolings == 3:
                 self.enc3 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width))
-                self.enc4 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2),
-                                          conv(2 * width, 2 * width, 4))
+                self.enc4 = nn.Sequential(
+                    conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2), conv(2 * width, 2 * width, 4)
+                )
                 self.dec3 = conv(4 * width, 2 * width)
             else:
-                self.enc3 = nn.Sequential(conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2),
-                                          conv(2 * width, 2 * width, 4))
+                self.enc3 = nn.Sequential(
+                    conv(2 * width, 2 * width), conv(2 * width, 2 * width, 2), conv(2 * width, 2 * width, 4)
+                )
             self.dec2 = conv(4 * width, 2 * width)
             self.dec1 = nn.Sequential(conv(3 * width, width), nn.Conv2d(width, block_features, 1))
             self.context = context
@@ -429,7 +580,7 @@ def build_refine_net(block_features: int = 8, width: int = 16, context: bool = F
             """Cell features, shape (N, block_features, h, w), from block inputs (N, 13, h, w)."""
             f = nn.functional
             h, w = block_inputs.shape[-2:]
-            multiple = 2 ** self.poolings
+            multiple = 2**self.poolings
             padded_h, padded_w = -(-h // multiple) * multiple, -(-w // multiple) * multiple
             x = f.pad(block_inputs, (0, padded_w - w, 0, padded_h - h))
             e1 = self.enc1(x)
@@ -450,13 +601,20 @@ def build_refine_net(block_features: int = 8, width: int = 16, context: bool = F
             same numbers as the convolutions on the whole frame, five times faster on one CPU
             thread because each chunk's hidden layers stay in cache.
             """
-            layers = [(layer.weight[:, :, 0, 0], layer.bias[:, None]) for layer in self.head if isinstance(layer, nn.Conv2d)]
+            # every head convolution has a bias (build_refine_net); the annotation allows None
+            layers = [
+                (layer.weight[:, :, 0, 0], cast("torch.Tensor", layer.bias)[:, None])
+                for layer in self.head
+                if isinstance(layer, nn.Conv2d)
+            ]
             (first_weight, first_bias), hidden = layers[0], layers[1:]
-            cell_weight, pixel_weight = first_weight[:, :self.block_features], first_weight[:, self.block_features:]
+            cell_weight, pixel_weight = first_weight[:, : self.block_features], first_weight[:, self.block_features :]
             chunks = []
             for start in range(0, pixel_inputs.shape[1], HEAD_CHUNK_PX):
                 part = slice(start, start + HEAD_CHUNK_PX)
-                x = torch.addmm(first_bias, pixel_weight, pixel_inputs[:, part]).addmm_(cell_weight, cell_features[:, part])
+                x = torch.addmm(first_bias, pixel_weight, pixel_inputs[:, part]).addmm_(
+                    cell_weight, cell_features[:, part]
+                )
                 for weight, bias in hidden:
                     x = torch.addmm(bias, weight, x.relu_())
                 chunks.append(x[0])
@@ -494,7 +652,7 @@ def load_refine_net(path=None):
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
         net.load_state_dict(state)
-    except Exception as error:  # noqa: BLE001 - any unreadable or mismatched file is a bad input
+    except Exception as error:  # any unreadable or mismatched file is a bad input
         raise DatrInputError(f"cannot load the refinement weights ({type(error).__name__}: {error})", path) from None
     net.eval()
     _NETS[key] = net
@@ -527,8 +685,9 @@ def cell_features(net, block_inputs: np.ndarray, *, torch_threads: int | None = 
         return net.cells(torch.from_numpy(block_inputs)[None].contiguous(memory_format=torch.channels_last))[0]
 
 
-def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, *, torch_threads: int | None = None,
-                      threads: int = 1) -> np.ndarray:
+def pixel_probability(
+    net, cells, pixel_inputs: np.ndarray, block: int, pixels, *, torch_threads: int | None = None, threads: int = 1
+) -> np.ndarray:
     """Target probability (P,) of the pixels ``pixels`` = (rows, columns) from the cell features
     (:func:`cell_features`) and their inputs (12 or 22, P); ``threads`` parts of the pixels run
     side by side, each with ``torch_threads`` torch threads."""
@@ -544,25 +703,46 @@ def pixel_probability(net, cells, pixel_inputs: np.ndarray, block: int, pixels, 
             return torch.sigmoid(net.pixel_logits(gathered, torch.from_numpy(pixel_inputs[:, part]))).numpy()
 
     bounds = np.linspace(0, len(rows), max(1, threads) + 1).astype(int)
-    parts = [slice(start, end) for start, end in zip(bounds[:-1], bounds[1:])]
-    return np.concatenate(run_concurrently([lambda part=part: probability(part) for part in parts], threads=threads))
+    parts = [slice(start, end) for start, end in pairwise(bounds)]
+    return np.concatenate(run_concurrently([partial(probability, part) for part in parts], threads=threads))
 
 
-def refine_probability(net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *,
-                       torch_threads: int | None = None) -> np.ndarray:
+def refine_probability(
+    net, block_inputs: np.ndarray, pixel_inputs: np.ndarray, block: int, pixels, *, torch_threads: int | None = None
+) -> np.ndarray:
     """Target probability of the pixels ``pixels`` = (rows, columns), with their inputs (12 or 22, P).
 
     ``torch_threads``: torch CPU threads while the net runs (the current setting when None).
     """
-    return pixel_probability(net, cell_features(net, block_inputs, torch_threads=torch_threads), pixel_inputs, block,
-                             pixels, torch_threads=torch_threads)
+    return pixel_probability(
+        net,
+        cell_features(net, block_inputs, torch_threads=torch_threads),
+        pixel_inputs,
+        block,
+        pixels,
+        torch_threads=torch_threads,
+    )
 
 
-def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, neighbour_mask: np.ndarray,
-                cleanup_mask: np.ndarray, *, pixels_per_m: float, tree_depth_m: float, target_column_px: int,
-                trunk_columns_px: list[int], lowest_row_px: int, sensor_scale: float = 1.0, ownership: dict | None = None,
-                before_ground: np.ndarray | None = None, config: RefineConfig = RefineConfig(),
-                threads: int = 1, debug: bool = False) -> StageResult:
+def refine_mask(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    candidate: np.ndarray,
+    neighbour_mask: np.ndarray,
+    cleanup_mask: np.ndarray,
+    *,
+    pixels_per_m: float,
+    tree_depth_m: float,
+    target_column_px: int,
+    trunk_columns_px: list[int],
+    lowest_row_px: int,
+    sensor_scale: float = 1.0,
+    ownership: dict | None = None,
+    before_ground: np.ndarray | None = None,
+    config: RefineConfig = RefineConfig(),
+    threads: int = 1,
+    debug: bool = False,
+) -> StageResult:
     """Re-decide the candidate pixels with the learned refiner (see the module notes).
 
     Parameters are those of :func:`refine_inputs` (``candidate`` = the ground stage's mask),
@@ -580,28 +760,58 @@ def refine_mask(rgb: np.ndarray, depth_m: np.ndarray, candidate: np.ndarray, nei
     if not config.enabled or not candidate.any():
         return StageResult("refine", cleanup_mask, {"enabled": config.enabled})
     net = load_refine_net(config.weights or None)
-    candidate = refine_candidates(candidate, before_ground, cleanup_mask, target_column_px=target_column_px,
-                                  pixels_per_m=pixels_per_m, trunk_foot_m=config.trunk_foot_m)
+    candidate = refine_candidates(
+        candidate,
+        before_ground,
+        cleanup_mask,
+        target_column_px=target_column_px,
+        pixels_per_m=pixels_per_m,
+        trunk_foot_m=config.trunk_foot_m,
+    )
     block, block_task, pixel_task = _input_tasks(
-        rgb, depth_m, candidate, neighbour_mask, cleanup_mask, pixels_per_m=pixels_per_m, tree_depth_m=tree_depth_m,
-        target_column_px=target_column_px, trunk_columns_px=trunk_columns_px, lowest_row_px=lowest_row_px,
-        sensor_scale=sensor_scale, working_px_per_m=config.working_px_per_m, context=net.context, ownership=ownership,
-        threads=threads)
+        rgb,
+        depth_m,
+        candidate,
+        neighbour_mask,
+        cleanup_mask,
+        pixels_per_m=pixels_per_m,
+        tree_depth_m=tree_depth_m,
+        target_column_px=target_column_px,
+        trunk_columns_px=trunk_columns_px,
+        lowest_row_px=lowest_row_px,
+        sensor_scale=sensor_scale,
+        working_px_per_m=config.working_px_per_m,
+        context=net.context,
+        ownership=ownership,
+        threads=threads,
+    )
     # The U-Net runs on its block inputs while the pixels' inputs are computed.
-    cell_grid, (pixel_inputs, pixels) = run_concurrently([
-        lambda: cell_features(net, block_task(), torch_threads=config.torch_threads), pixel_task], threads=threads)
-    probability = pixel_probability(net, cell_grid, pixel_inputs, block, pixels, torch_threads=config.torch_threads,
-                                    threads=threads)
+    cell_grid, (pixel_inputs, pixels) = run_concurrently(
+        [lambda: cell_features(net, block_task(), torch_threads=config.torch_threads), pixel_task], threads=threads
+    )
+    probability = pixel_probability(
+        net, cell_grid, pixel_inputs, block, pixels, torch_threads=config.torch_threads, threads=threads
+    )
     decided = np.zeros(candidate.shape, dtype=bool)
     decided[pixels] = probability >= config.threshold
     refined = decided
     if config.max_gap_m > 0:
-        refined, _ = attached_components(decided, (lowest_row_px, target_column_px), config.max_gap_m * pixels_per_m,
-                                         config.max_growth_rounds,
-                                         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))), threads=threads)
-    info = {"enabled": True, "weights": config.weights or "datr_tools/data/mask_refiner/refine_net.pt", "working_block_px": block,
-            "added_px": int((refined & ~cleanup_mask).sum()), "removed_px": int((cleanup_mask & ~refined).sum()),
-            "detached_px": int((decided & ~refined).sum())}
+        refined, _ = attached_components(
+            decided,
+            (lowest_row_px, target_column_px),
+            config.max_gap_m * pixels_per_m,
+            config.max_growth_rounds,
+            seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))),
+            threads=threads,
+        )
+    info = {
+        "enabled": True,
+        "weights": config.weights or "datr_tools/data/mask_refiner/refine_net.pt",
+        "working_block_px": block,
+        "added_px": int((refined & ~cleanup_mask).sum()),
+        "removed_px": int((cleanup_mask & ~refined).sum()),
+        "detached_px": int((decided & ~refined).sum()),
+    }
     debug_images = None
     if debug:
         image = np.zeros(candidate.shape, dtype=np.float32)

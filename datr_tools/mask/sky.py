@@ -18,15 +18,16 @@ Built in:
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
 
@@ -128,7 +129,9 @@ def make_sky_estimator(config: SkyMaskConfig) -> SkyEstimator:
     try:
         factory = _REGISTRY[config.estimator]
     except KeyError:
-        raise DatrInputError(f"unknown sky estimator '{config.estimator}'; registered: {', '.join(sky_estimator_names())}") from None
+        raise DatrInputError(
+            f"unknown sky estimator '{config.estimator}'; registered: {', '.join(sky_estimator_names())}"
+        ) from None
     return factory(config)
 
 
@@ -165,7 +168,7 @@ def _nearest_cluster_sq(colours: np.ndarray, centres: np.ndarray, spreads: np.nd
     # Channel by channel on contiguous columns: eight times faster than summing (N, 3) rows.
     channels = np.asarray(colours, dtype=np.float32).T.copy()
     best = np.full(channels.shape[1], np.inf, dtype=np.float32)
-    for centre, spread in zip(np.asarray(centres, np.float32), np.asarray(spreads, np.float32)):
+    for centre, spread in zip(np.asarray(centres, np.float32), np.asarray(spreads, np.float32), strict=True):
         distance_sq = ((channels[0] - centre[0]) / spread[0]) ** 2
         for k in (1, 2):
             distance_sq += ((channels[k] - centre[k]) / spread[k]) ** 2
@@ -238,8 +241,11 @@ class ColourSkyEstimator:
         small_size = (max(1, int(round(width * scale))), max(1, int(round(height * scale))))
         lab_small = lab_colours(cv2.resize(np.ascontiguousarray(rgb), small_size, interpolation=cv2.INTER_AREA))
         # nearest-neighbour resizing copies values, so NaN can be replaced after it, on the small image
-        depth_small = np.nan_to_num(cv2.resize(np.asarray(depth_m, np.float32), small_size, interpolation=cv2.INTER_NEAREST),
-                                    nan=np.inf, posinf=np.inf)
+        depth_small = np.nan_to_num(
+            cv2.resize(np.asarray(depth_m, np.float32), small_size, interpolation=cv2.INTER_NEAREST),
+            nan=np.inf,
+            posinf=np.inf,
+        )
         seeds = self._seeds(lab_small, depth_small)
         details = {"seed_fraction": float(seeds.mean())}
         if seeds.mean() < config.min_seed_fraction or seeds.sum() < 10 * config.sky_clusters:
@@ -248,8 +254,11 @@ class ColourSkyEstimator:
         near = np.isfinite(depth_small) & (depth_small < config.seed_min_depth_m)
         near_colours = lab_small[near]
         near_colours = near_colours[_nearest_cluster_sq(near_colours, *sky) > config.colour_tolerance_sigma**2]
-        foreground = (_colour_clusters(near_colours, config.foreground_clusters, config.min_colour_sigma)
-                      if len(near_colours) >= 10 * config.foreground_clusters else None)
+        foreground = (
+            _colour_clusters(near_colours, config.foreground_clusters, config.min_colour_sigma)
+            if len(near_colours) >= 10 * config.foreground_clusters
+            else None
+        )
         return (sky, foreground), details
 
     def sky_probability(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, *, threads: int = 1) -> np.ndarray:
@@ -263,7 +272,8 @@ class ColourSkyEstimator:
             return index, present, lab_colours(_lut_colours()[present])
 
         (models, details), (index, present, table_lab) = run_concurrently(
-            [lambda: self._colour_models(rgb, depth_m), frame_colours], threads=threads)
+            [lambda: self._colour_models(rgb, depth_m), frame_colours], threads=threads
+        )
         self.last_details = details
         if models is None:
             return np.zeros(rgb.shape[:2], dtype=np.float32)
@@ -281,8 +291,13 @@ class ColourSkyEstimator:
         table[colours + present] = np.where(sky_sq <= config.colour_tolerance_with_depth_sigma**2, odds, 0)
         index += np.isfinite(depth_m).view(np.uint8).astype(np.int32) * colours
         fg_centres = np.zeros((0, 3)) if foreground is None else foreground[0]
-        self.last_details.update({"sky_found": True, "sky_lab_centres": np.round(sky_centres, 1).tolist(),
-                                  "foreground_lab_centres": np.round(fg_centres, 1).tolist()})
+        self.last_details.update(
+            {
+                "sky_found": True,
+                "sky_lab_centres": np.round(sky_centres, 1).tolist(),
+                "foreground_lab_centres": np.round(fg_centres, 1).tolist(),
+            }
+        )
         return table[index]
 
 
@@ -294,7 +309,9 @@ class DepthProSkyEstimator:
     def __init__(self, config: SkyMaskConfig):
         self.config = config
         if config.depth_pro_checkpoint is None:
-            raise DatrInputError("the depth_pro sky estimator needs depth_pro_checkpoint (a local depth_pro.pt; nothing is downloaded)")
+            raise DatrInputError(
+                "the depth_pro sky estimator needs depth_pro_checkpoint (a local depth_pro.pt; nothing is downloaded)"
+            )
         checkpoint = Path(config.depth_pro_checkpoint)
         if not checkpoint.is_file():
             raise DatrInputError("DepthPro checkpoint not found", checkpoint)
@@ -302,7 +319,9 @@ class DepthProSkyEstimator:
             import depth_pro
             from depth_pro.depth_pro import DEFAULT_MONODEPTH_CONFIG_DICT
         except ImportError:
-            raise DatrInputError("the depth_pro sky estimator needs the depth_pro package (github.com/apple/ml-depth-pro)") from None
+            raise DatrInputError(
+                "the depth_pro sky estimator needs the depth_pro package (github.com/apple/ml-depth-pro)"
+            ) from None
         import dataclasses
 
         model_config = dataclasses.replace(DEFAULT_MONODEPTH_CONFIG_DICT, checkpoint_uri=str(checkpoint))
@@ -328,9 +347,17 @@ register_sky_estimator("colour", ColourSkyEstimator)
 register_sky_estimator("depth_pro", DepthProSkyEstimator)
 
 
-def sky_mask(rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, mask: np.ndarray, *,
-             config: SkyMaskConfig = SkyMaskConfig(), estimator: SkyEstimator | None = None, threads: int = 1,
-             debug: bool = False) -> StageResult:
+def sky_mask(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    camera: Camera,
+    mask: np.ndarray,
+    *,
+    config: SkyMaskConfig = SkyMaskConfig(),
+    estimator: SkyEstimator | None = None,
+    threads: int = 1,
+    debug: bool = False,
+) -> StageResult:
     """Drop sky pixels from a mask.
 
     Parameters
@@ -362,7 +389,9 @@ def sky_mask(rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, mask: np.ndar
     probability = estimator.sky_probability(rgb, depth_m, camera, **({"threads": threads} if takes_threads else {}))
     probability = np.asarray(probability, dtype=np.float32)
     if probability.shape != mask.shape:
-        raise DatrInputError(f"sky estimator '{estimator.name}' returned shape {probability.shape}, expected {mask.shape}")
+        raise DatrInputError(
+            f"sky estimator '{estimator.name}' returned shape {probability.shape}, expected {mask.shape}"
+        )
     sky = probability > config.max_sky_probability
     info = {"enabled": True, "estimator": estimator.name, "sky_fraction": float(sky.mean())}
     if hasattr(estimator, "details"):

@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datr_tools.config import Config
+from datr_tools.geometry.trunk_axis import TrunkAxisConfig, strays_behind, trunk_axis, trunk_foot
 from datr_tools.io.camera import Camera, sensor_scale, transform_points
 from datr_tools.mask.ground import expected_up
-from datr_tools.geometry.trunk_axis import TrunkAxisConfig, strays_behind, trunk_axis, trunk_foot
 
 
 @dataclass(frozen=True)
@@ -50,8 +50,15 @@ class TreeFrameConfig(Config):
     trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
 
 
-def _trunk_region(points: np.ndarray, camera: Camera, trunk_pixel: tuple[int, int] | None, up: np.ndarray,
-                  config: TreeFrameConfig, *, foot_is_lowest: bool = True) -> np.ndarray:
+def _trunk_region(
+    points: np.ndarray,
+    camera: Camera,
+    trunk_pixel: tuple[int, int] | None,
+    up: np.ndarray,
+    config: TreeFrameConfig,
+    *,
+    foot_is_lowest: bool = True,
+) -> np.ndarray:
     """Boolean (N,): the points within ``trunk_reach_m`` of the line along ``up`` through the
     trunk's foot as the image shows it (the points projecting near the trunk's lowest pixels;
     unless ``foot_is_lowest``, not much lower: other structures reach below it); every point
@@ -72,9 +79,15 @@ def _trunk_region(points: np.ndarray, camera: Camera, trunk_pixel: tuple[int, in
     return np.linalg.norm(lateral, axis=1) <= config.trunk_reach_m
 
 
-def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_plane: np.ndarray | None, *,
-                         trunk_pixel: tuple[int, int] | None = None, second_trunk_pixel: tuple[int, int] | None = None,
-                         config: TreeFrameConfig = TreeFrameConfig()) -> tuple[np.ndarray, dict]:
+def tree_frame_transform(
+    points_camera_m: np.ndarray,
+    camera: Camera,
+    ground_plane: np.ndarray | None,
+    *,
+    trunk_pixel: tuple[int, int] | None = None,
+    second_trunk_pixel: tuple[int, int] | None = None,
+    config: TreeFrameConfig = TreeFrameConfig(),
+) -> tuple[np.ndarray, dict]:
     """The camera-to-tree transform of a partial tree cloud.
 
     Parameters
@@ -112,20 +125,28 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
     up = up / np.linalg.norm(up)
     if len(points) >= 10:
         points = points[~strays_behind(points, camera, sensor_scale=sensor_scale(camera.shape), config=config.trunk)]
-        found = None
-        seeds = [(trunk_pixel, True)] + ([(second_trunk_pixel, False)] if second_trunk_pixel not in (None, trunk_pixel) else [])
-        for pixel, lowest in seeds:
-            trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=lowest)
+        found: tuple[np.ndarray, str, np.ndarray, float] | None = None
+        seeds = [(trunk_pixel, True)] + (
+            [(second_trunk_pixel, False)] if second_trunk_pixel not in (None, trunk_pixel) else []
+        )
+        for pixel, is_lowest in seeds:
+            trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=is_lowest)
             foot, _ = trunk_foot(points[trunk], up, config.trunk)
             if offset is not None or not np.allclose(camera.pose, np.eye(4)):
                 found = (up, up_source, trunk, foot)
                 break
             axis = trunk_axis(points[trunk & (points @ up >= foot)], up, foot, config.trunk)
             if axis is not None:
-                trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=lowest)
-                found = (axis, "trunk axis (no ground plane, no camera pose)", trunk, trunk_foot(points[trunk], axis, config.trunk)[0])
+                trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=is_lowest)
+                found = (
+                    axis,
+                    "trunk axis (no ground plane, no camera pose)",
+                    trunk,
+                    trunk_foot(points[trunk], axis, config.trunk)[0],
+                )
                 break
             found = found or (up, up_source, trunk, foot)
+        assert found is not None  # seeds holds trunk_pixel at least
         up, up_source, trunk, foot = found
         points = points[(points @ up >= foot) & trunk]
     x_axis = np.array([1.0, 0.0, 0.0]) - up[0] * up
@@ -144,8 +165,13 @@ def tree_frame_transform(points_camera_m: np.ndarray, camera: Camera, ground_pla
     ground_height = -offset if offset is not None else lowest
     slice_points = local[heights <= lowest + config.trunk_slice_m]
     sideways = float(np.median(slice_points[:, 0]))
-    radius = float(np.clip((np.quantile(slice_points[:, 0], 0.95) - np.quantile(slice_points[:, 0], 0.05)) / 2,
-                           0.0, config.max_trunk_radius_m))
+    radius = float(
+        np.clip(
+            (np.quantile(slice_points[:, 0], 0.95) - np.quantile(slice_points[:, 0], 0.05)) / 2,
+            0.0,
+            config.max_trunk_radius_m,
+        )
+    )
     depthwise = float(np.median(slice_points[:, 1])) + radius
     base_local = np.array([sideways, depthwise, ground_height])
     transform = np.eye(4)

@@ -30,6 +30,16 @@ for _module in BACKEND_MODULES:
     importlib.import_module(_module)
 
 __all__ = [
-    "DEFAULT_METHOD", "Reconstruction", "ReconstructionMethod", "available_methods", "get_method", "reconstruct", "register_method",
-    "FrameFiles", "TreeCapture", "capture_sources", "open_tree_captures", "BACKEND_MODULES",
+    "DEFAULT_METHOD",
+    "Reconstruction",
+    "ReconstructionMethod",
+    "available_methods",
+    "get_method",
+    "reconstruct",
+    "register_method",
+    "FrameFiles",
+    "TreeCapture",
+    "capture_sources",
+    "open_tree_captures",
+    "BACKEND_MODULES",
 ]

@@ -16,14 +16,14 @@ the learned methods of MM-Recon plug in by adding their module to ``BACKEND_MODU
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, is_dataclass
-from typing import Any, Callable
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
-
 
 DEFAULT_METHOD = "mm-recon"
 """The reconstruction method of the pipeline and of :func:`reconstruct` when none is named."""
@@ -88,7 +88,7 @@ class Reconstruction:
 
     @property
     def has_mesh(self) -> bool:
-        return self.mesh_vertices_m is not None and len(self.mesh_faces) > 0
+        return self.mesh_vertices_m is not None and self.mesh_faces is not None and len(self.mesh_faces) > 0
 
 
 ReconstructFunction = Callable[..., Reconstruction]
@@ -104,14 +104,16 @@ class ReconstructionMethod:
 
     name: str
     function: ReconstructFunction
-    config_type: type
+    config_type: type[Config]
     description: str
 
 
 _REGISTRY: dict[str, ReconstructionMethod] = {}
 
 
-def register_method(name: str, *, config_type: type, description: str) -> Callable[[ReconstructFunction], ReconstructFunction]:
+def register_method(
+    name: str, *, config_type: type[Config], description: str
+) -> Callable[[ReconstructFunction], ReconstructFunction]:
     """Decorator that registers a reconstruction function under ``name``.
 
     Parameters
@@ -150,7 +152,9 @@ def get_method(name: str) -> ReconstructionMethod:
     return methods[name]
 
 
-def reconstruct(tree, masked, *, method: str = DEFAULT_METHOD, config: Any = None, debug: bool = False) -> Reconstruction:
+def reconstruct(
+    tree, masked, *, method: str = DEFAULT_METHOD, config: Any = None, debug: bool = False
+) -> Reconstruction:
     """Reconstruct one tree with a registered method.
 
     Parameters

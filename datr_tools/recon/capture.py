@@ -71,8 +71,12 @@ def _synth_frame(frames: Path, index: str) -> FrameFiles:
     clouds = sorted(frames.glob(f"cloud_{index}.ply"))
     depth = frames / f"depth_{index}.png"
     camera = frames / f"camera_{index}.json"
-    return FrameFiles(rgb=frames / f"rgb_{index}.png", depth=depth if depth.exists() else None,
-                      camera=camera if camera.exists() else None, cloud=clouds[0] if clouds else None)
+    return FrameFiles(
+        rgb=frames / f"rgb_{index}.png",
+        depth=depth if depth.exists() else None,
+        camera=camera if camera.exists() else None,
+        cloud=clouds[0] if clouds else None,
+    )
 
 
 def _datr_frame(rgb: Path) -> FrameFiles:
@@ -100,15 +104,21 @@ def capture_sources(path: str | Path) -> list[tuple[str, Path, FrameFiles, tuple
         colours = sorted((path / "color").glob("*.png"))
         if not colours:
             raise DatrInputError("DATR frame folder has no color/*.png", path)
-        name = lambda rgb: path.name if len(colours) == 1 else f"{path.name}_{rgb.stem}"  # noqa: E731
+        name = lambda rgb: path.name if len(colours) == 1 else f"{path.name}_{rgb.stem}"
         return [(name(rgb), rgb, _datr_frame(rgb), ()) for rgb in colours]
     if path.is_file() and path.suffix.lower() in (".png", ".jpg", ".jpeg"):
         return [(path.stem, path, _datr_frame(path), ())]
     if not path.exists():
         raise DatrInputError("capture not found", path)
-    raise DatrInputError("not a capture: expected a datr synth tree folder (frames/), a DATR frame folder (color/, point/) or an RGB frame", path)
+    raise DatrInputError(
+        "not a capture: expected a datr synth tree folder (frames/), a DATR frame folder (color/, point/) or an RGB frame",
+        path,
+    )
 
 
 def open_tree_captures(path: str | Path) -> list[TreeCapture]:
     """Open every tree of ``path`` (see the module docstring), reading the capture views."""
-    return [TreeCapture(tree_id, view.load(), trajectory, source) for tree_id, source, view, trajectory in capture_sources(path)]
+    return [
+        TreeCapture(tree_id, view.load(), trajectory, source)
+        for tree_id, source, view, trajectory in capture_sources(path)
+    ]

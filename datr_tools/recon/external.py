@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import transform_points
 from datr_tools.recon.base import Reconstruction, register_method
 
 
@@ -60,12 +60,17 @@ def find_external_file(folder: str | Path, tree_id: str) -> Path:
     if not found:
         raise DatrInputError(f"no reconstruction for tree {tree_id!r} (expected {tree_id}.ply|.obj|.glb|...)", folder)
     if len(found) > 1:
-        raise DatrInputError(f"several reconstructions for tree {tree_id!r}: {', '.join(p.name for p in found)}", folder)
+        raise DatrInputError(
+            f"several reconstructions for tree {tree_id!r}: {', '.join(p.name for p in found)}", folder
+        )
     return found[0]
 
 
-@register_method("external", config_type=ExternalConfig,
-                 description="a reconstruction made by another tool, read from FOLDER/<tree_id>.ply|.obj|.glb")
+@register_method(
+    "external",
+    config_type=ExternalConfig,
+    description="a reconstruction made by another tool, read from FOLDER/<tree_id>.ply|.obj|.glb",
+)
 def reconstruct_external(tree, masked, *, config: ExternalConfig, debug: bool = False) -> Reconstruction:
     """Read the tree's file from ``config.folder`` and express it in the capture view's camera frame."""
     from datr_tools.io.clouds import METRES_PER_UNIT, is_mesh_file, read_cloud, read_mesh
@@ -88,4 +93,3 @@ def reconstruct_external(tree, masked, *, config: ExternalConfig, debug: bool = 
         mesh_faces=faces,
         debug={"source": str(path), "units": cloud.units, "units_source": cloud.units_source} if debug else {},
     )
-

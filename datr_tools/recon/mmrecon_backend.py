@@ -22,8 +22,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-import numpy as np
-
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.recon.base import Reconstruction, register_method
@@ -79,26 +77,52 @@ def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: 
     if model.config.variant != method:
         raise DatrInputError(f"the checkpoint is a {model.config.variant!r} model, not {method!r}", folder)
     capture = masked.capture
-    result = reconstruct_view(model, capture.rgb, capture.depth_m, masked.mask, capture.camera, masked.points_camera_m,
-                              samples=config.samples, seed=config.seed, device=config.device)
+    result = reconstruct_view(
+        model,
+        capture.rgb,
+        capture.depth_m,
+        masked.mask,
+        capture.camera,
+        masked.points_camera_m,
+        samples=config.samples,
+        seed=config.seed,
+        device=config.device,
+    )
     vertices = faces = None
     if config.mesh_voxel_mm > 0:
         vertices, faces = mesh_from_points(result.points_m, voxel_m=config.mesh_voxel_mm / 1000)
-    extras = {"observed": result.observed, "metres_per_unit": result.metres_per_unit, "scale_source": result.scale_source}
-    return Reconstruction(points_m=result.points_m, method=method, metric=result.metric, mesh_vertices_m=vertices, mesh_faces=faces,
-                          samples_m=tuple(result.samples_m) if config.samples > 1 else (), point_spread_m=result.point_spread_m,
-                          debug=extras)
+    extras = {
+        "observed": result.observed,
+        "metres_per_unit": result.metres_per_unit,
+        "scale_source": result.scale_source,
+    }
+    return Reconstruction(
+        points_m=result.points_m,
+        method=method,
+        metric=result.metric,
+        mesh_vertices_m=vertices,
+        mesh_faces=faces,
+        samples_m=tuple(result.samples_m) if config.samples > 1 else (),
+        point_spread_m=result.point_spread_m,
+        debug=extras,
+    )
 
 
-@register_method("mm-recon", config_type=MMReconMethodConfig,
-                 description="MM-Recon: diffusion completion of the ZED view from RGB, colourised depth and the partial cloud")
+@register_method(
+    "mm-recon",
+    config_type=MMReconMethodConfig,
+    description="MM-Recon: diffusion completion of the ZED view from RGB, colourised depth and the partial cloud",
+)
 def reconstruct_mm_recon(tree, masked, *, config: MMReconMethodConfig, debug: bool = False) -> Reconstruction:
     """The multi-modal model: the masked ZED cloud kept as measured, the unseen surface generated in its metres."""
     return _reconstruct("mm-recon", tree, masked, config, debug)
 
 
-@register_method("rgb-only", config_type=MMReconMethodConfig,
-                 description="MM-Recon's RGB-only ablation (no depth or point tokens; anchors lifted with a predicted depth)")
+@register_method(
+    "rgb-only",
+    config_type=MMReconMethodConfig,
+    description="MM-Recon's RGB-only ablation (no depth or point tokens; anchors lifted with a predicted depth)",
+)
 def reconstruct_rgb_only(tree, masked, *, config: MMReconMethodConfig, debug: bool = False) -> Reconstruction:
     """The ablation: everything from the masked RGB; not metric (the pipeline's scale retrieval makes it so)."""
     return _reconstruct("rgb-only", tree, masked, config, debug)

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import transform_points
 from datr_tools.recon.base import Reconstruction, register_method
 
 SAME_SURFACE, BEHIND, REJECTED, UNJUDGED = 0, 1, 2, 3
@@ -95,8 +95,15 @@ class ZedPlanarConfig(Config):
     outlier_std_ratio: float = 2.5
 
     def __post_init__(self):
-        if self.max_frames < 1 or self.new_surface_voxel_mm <= 0 or self.same_surface_m <= 0 or self.new_surface_min_frames < 1:
-            raise DatrInputError("zed-planar needs max_frames >= 1, new_surface_min_frames >= 1, a positive voxel and same_surface_m")
+        if (
+            self.max_frames < 1
+            or self.new_surface_voxel_mm <= 0
+            or self.same_surface_m <= 0
+            or self.new_surface_min_frames < 1
+        ):
+            raise DatrInputError(
+                "zed-planar needs max_frames >= 1, new_surface_min_frames >= 1, a positive voxel and same_surface_m"
+            )
 
 
 def trajectory_mask_config(config):
@@ -112,7 +119,9 @@ def evenly_spaced(items: tuple, count: int) -> tuple:
     return tuple(items[i] for i in np.unique(np.round(np.linspace(0, len(items) - 1, count)).astype(int)))
 
 
-def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanarConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def classify_against_view(
+    points_camera_m: np.ndarray, masked, config: ZedPlanarConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Judge points of another frame (capture camera frame) against the capture view.
 
     A point of the tree, seen from the capture camera, falls on a tree pixel of the capture
@@ -143,16 +152,25 @@ def classify_against_view(points_camera_m: np.ndarray, masked, config: ZedPlanar
     cols, rows = np.where(inside, cols, 0).astype(np.int64), np.where(inside, rows, 0).astype(np.int64)
 
     no_depth = np.float32(1e6)  # tree pixels without depth put no bound on what lies along them
-    depth = np.where(masked.mask & np.isfinite(masked.capture.depth_m), masked.capture.depth_m, no_depth).astype(np.float32)
-    nearest = depth
+    depth = np.where(masked.mask & np.isfinite(masked.capture.depth_m), masked.capture.depth_m, no_depth).astype(
+        np.float32
+    )
+    nearest: np.ndarray = depth
     if config.mask_dilation_px > 0:
         kernel = np.ones((2 * config.mask_dilation_px + 1,) * 2, np.uint8)
         nearest = cv2.erode(depth, kernel)  # the nearest surface around each pixel: stereo edges wander
     in_tree_frame = transform_points(masked.camera_to_tree, points)
     above_ground = in_tree_frame[:, 2] >= masked.config.ground.min_height_m
-    near_view = np.isfinite(cKDTree(masked.points_camera_m).query(points, k=1, distance_upper_bound=config.max_distance_from_view_m)[0])
-    candidate = (inside & masked.mask[rows, cols] & (z >= nearest[rows, cols] - config.free_space_margin_m)
-                 & above_ground & near_view)
+    near_view = np.isfinite(
+        cKDTree(masked.points_camera_m).query(points, k=1, distance_upper_bound=config.max_distance_from_view_m)[0]
+    )
+    candidate = (
+        inside
+        & masked.mask[rows, cols]
+        & (z >= nearest[rows, cols] - config.free_space_margin_m)
+        & above_ground
+        & near_view
+    )
 
     seen = depth[rows, cols]
     same = candidate & (seen < no_depth) & (np.abs(z - seen) <= config.same_surface_m)
@@ -189,7 +207,9 @@ def supported_voxel_means(point_sets: list[np.ndarray], voxel_m: float, min_fram
         return np.zeros((0, 3))
     points = np.concatenate(point_sets)
     frames = np.repeat(np.arange(len(point_sets)), sizes)
-    _, voxel, counts = np.unique(np.floor(points / voxel_m).astype(np.int64), axis=0, return_inverse=True, return_counts=True)
+    _, voxel, counts = np.unique(
+        np.floor(points / voxel_m).astype(np.int64), axis=0, return_inverse=True, return_counts=True
+    )
     voxel = voxel.ravel()
     pairs = np.unique(np.stack([voxel, frames], axis=1), axis=0)
     support = np.bincount(pairs[:, 0], minlength=len(counts))
@@ -236,14 +256,19 @@ def _remove_outliers(points: np.ndarray, config: ZedPlanarConfig) -> np.ndarray:
     return points[np.asarray(kept, dtype=np.int64)]
 
 
-@register_method("zed-planar", config_type=ZedPlanarConfig,
-                 description="15-30 trajectory frames masked and fused with their camera poses (depth fusion into the capture view + new surface)")
+@register_method(
+    "zed-planar",
+    config_type=ZedPlanarConfig,
+    description="15-30 trajectory frames masked and fused with their camera poses (depth fusion into the capture view + new surface)",
+)
 def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool = False) -> Reconstruction:
     """Fuse the tree's trajectory frames into the capture view's camera frame (metres)."""
     from datr_tools.mask.pipeline import mask_capture
 
     if not tree.trajectory:
-        raise DatrInputError(f"tree {tree.tree_id}: zed-planar needs trajectory frames with camera poses (a datr synth tree with --frames > 1)")
+        raise DatrInputError(
+            f"tree {tree.tree_id}: zed-planar needs trajectory frames with camera poses (a datr synth tree with --frames > 1)"
+        )
     mask_config = trajectory_mask_config(masked.config)
     shape = masked.mask.shape
     valid = masked.mask & np.isfinite(masked.capture.depth_m)
@@ -260,8 +285,14 @@ def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool
         np.add.at(depth_count, (rows[same], cols[same]), 1.0)
         new_points.append(in_capture[kind == BEHIND])
         unjudged_points.append(in_capture[kind == UNJUDGED])
-        per_frame.append({"same_surface": int(same.sum()), "behind": int((kind == BEHIND).sum()),
-                          "unjudged": int((kind == UNJUDGED).sum()), "rejected": int((kind == REJECTED).sum())})
+        per_frame.append(
+            {
+                "same_surface": int(same.sum()),
+                "behind": int((kind == BEHIND).sum()),
+                "unjudged": int((kind == UNJUDGED).sum()),
+                "rejected": int((kind == REJECTED).sum()),
+            }
+        )
     averaged = np.full(shape, np.nan)
     np.divide(depth_sum, depth_count, out=averaged, where=valid)
     surface, _ = masked.camera.unproject(averaged, valid)
@@ -272,6 +303,11 @@ def reconstruct_zed_planar(tree, masked, *, config: ZedPlanarConfig, debug: bool
     points = _remove_outliers(np.concatenate([surface, behind, unjudged]), config)
     if len(points) == 0:
         raise DatrInputError(f"tree {tree.tree_id}: zed-planar fused no point (empty masks)")
-    debug_info = {"frames": per_frame, "observations_per_pixel": depth_count, "new_points": len(behind), "unjudged_points": len(unjudged),
-                  "mask_config": dataclasses.asdict(mask_config)}
+    debug_info = {
+        "frames": per_frame,
+        "observations_per_pixel": depth_count,
+        "new_points": len(behind),
+        "unjudged_points": len(unjudged),
+        "mask_config": dataclasses.asdict(mask_config),
+    }
     return Reconstruction(points_m=points, method="zed-planar", metric=True, debug=debug_info if debug else {})

@@ -52,7 +52,6 @@ class ScaleConfig(Config):
             raise DatrInputError("ScaleConfig needs 0 <= low_percentile < high_percentile <= 100")
 
 
-
 @dataclass(frozen=True)
 class ScaleResult:
     """A retrieved scale and the heights it came from.
@@ -100,7 +99,9 @@ def tree_height(prepared: PreprocessResult, *, low_percentile: float, high_perce
     return float(np.percentile(z, high_percentile) - base)
 
 
-def retrieve_scale(reconstruction: np.ndarray, reference_m: np.ndarray, *, config: ScaleConfig = ScaleConfig()) -> ScaleResult:
+def retrieve_scale(
+    reconstruction: np.ndarray, reference_m: np.ndarray, *, config: ScaleConfig = ScaleConfig()
+) -> ScaleResult:
     """Scale factor that makes a reconstruction metric: s = H_ZED / H_rec (DATR eq. 6).
 
     Parameters
@@ -121,20 +122,32 @@ def retrieve_scale(reconstruction: np.ndarray, reference_m: np.ndarray, *, confi
     DatrInputError
         When a cloud is empty or degenerate, or a height is not positive.
     """
-    reference = preprocess_cloud(reference_m, config=dataclasses.replace(config.preprocess, up_axis=config.reference_up_axis))
+    reference = preprocess_cloud(
+        reference_m, config=dataclasses.replace(config.preprocess, up_axis=config.reference_up_axis)
+    )
     h_reference = tree_height(reference, low_percentile=config.low_percentile, high_percentile=config.high_percentile)
     recon_points = np.asarray(reconstruction, dtype=np.float64)
     # pre-processing distances are metric; bring the reconstruction to about a tree's size first
-    extent = float(np.linalg.norm(np.ptp(recon_points, axis=0))) if recon_points.ndim == 2 and len(recon_points) else 0.0
+    extent = (
+        float(np.linalg.norm(np.ptp(recon_points, axis=0))) if recon_points.ndim == 2 and len(recon_points) else 0.0
+    )
     nominal = h_reference / extent if extent > 0 else 1.0
-    recon = preprocess_cloud(recon_points * nominal, config=dataclasses.replace(config.preprocess, up_axis=config.reconstruction_up_axis))
-    h_reconstruction = tree_height(recon, low_percentile=config.low_percentile, high_percentile=config.high_percentile) / nominal
+    recon = preprocess_cloud(
+        recon_points * nominal, config=dataclasses.replace(config.preprocess, up_axis=config.reconstruction_up_axis)
+    )
+    h_reconstruction = (
+        tree_height(recon, low_percentile=config.low_percentile, high_percentile=config.high_percentile) / nominal
+    )
     if not (h_reference > 0 and h_reconstruction > 0):
-        raise DatrInputError(f"tree heights must be positive (reference {h_reference:.3g} m, reconstruction {h_reconstruction:.3g})")
+        raise DatrInputError(
+            f"tree heights must be positive (reference {h_reference:.3g} m, reconstruction {h_reconstruction:.3g})"
+        )
     scale = h_reference / h_reconstruction
     ground = reference.ground_height_m is not None
     source = f"height ratio to the reference cloud: H_ref {h_reference:.3f} m{' above its ground' if ground else ''} / H_rec {h_reconstruction:.4g}"
-    return ScaleResult(scale, h_reference, h_reconstruction, reference.up_source, recon.up_source, ground, source, config)
+    return ScaleResult(
+        scale, h_reference, h_reconstruction, reference.up_source, recon.up_source, ground, source, config
+    )
 
 
 def apply_scale(geometry, scale: float):
@@ -158,8 +171,15 @@ def apply_scale(geometry, scale: float):
     return np.asarray(geometry, dtype=np.float64) * float(scale)
 
 
-def scale_file(reconstruction_path: str | Path, reference_path: str | Path, out_path: str | Path, *,
-               units: str | None = None, reference_units: str | None = None, config: ScaleConfig = ScaleConfig()) -> ScaleResult:
+def scale_file(
+    reconstruction_path: str | Path,
+    reference_path: str | Path,
+    out_path: str | Path,
+    *,
+    units: str | None = None,
+    reference_units: str | None = None,
+    config: ScaleConfig = ScaleConfig(),
+) -> ScaleResult:
     """Retrieve the scale of a reconstruction file against a reference cloud file and write it scaled.
 
     A mesh stays a mesh when ``out_path`` is a mesh format (OBJ, PLY, GLB, STL), otherwise
@@ -168,7 +188,15 @@ def scale_file(reconstruction_path: str | Path, reference_path: str | Path, out_
     without ``units`` and without a unit in the file its coordinates are taken as they are.
     """
     from datr_tools.io.atomic import write_json_atomic
-    from datr_tools.io.clouds import MESH_SUFFIXES, is_mesh_file, read_cloud, read_mesh, stated_units, write_cloud, write_mesh
+    from datr_tools.io.clouds import (
+        MESH_SUFFIXES,
+        is_mesh_file,
+        read_cloud,
+        read_mesh,
+        stated_units,
+        write_cloud,
+        write_mesh,
+    )
 
     reconstruction_path, out_path = Path(reconstruction_path), Path(out_path)
     recon_units = units or stated_units(reconstruction_path) or "m"
@@ -181,15 +209,24 @@ def scale_file(reconstruction_path: str | Path, reference_path: str | Path, out_
     try:
         result = retrieve_scale(recon.points_m, reference.points_m, config=config)
     except DatrInputError as error:
-        raise DatrInputError(f"scale retrieval failed against {reference_path} ({error})", reconstruction_path) from None
+        raise DatrInputError(
+            f"scale retrieval failed against {reference_path} ({error})", reconstruction_path
+        ) from None
     if is_mesh_file(reconstruction_path) and out_path.suffix.lower() in MESH_SUFFIXES:
         from datr_tools.io.clouds import METRES_PER_UNIT
 
         write_mesh(out_path, apply_scale(read_mesh(reconstruction_path), result.scale * METRES_PER_UNIT[recon_units]))
     else:
         write_cloud(out_path, apply_scale(recon.points_m, result.scale))
-    write_json_atomic(out_path.with_name(out_path.name + ".scale.json"), {
-        **result.to_dict(), "reconstruction": str(reconstruction_path), "reference": str(reference_path),
-        "reconstruction_units": recon_units, "reference_units": reference.units, "output": str(out_path),
-    })
+    write_json_atomic(
+        out_path.with_name(out_path.name + ".scale.json"),
+        {
+            **result.to_dict(),
+            "reconstruction": str(reconstruction_path),
+            "reference": str(reference_path),
+            "reconstruction_units": recon_units,
+            "reference_units": reference.units,
+            "output": str(out_path),
+        },
+    )
     return result

@@ -60,13 +60,17 @@ class TreeSkeleton:
         }
         n = len(arrays["positions_m"])
         if n == 0 or arrays["positions_m"].shape != (n, 3):
-            raise DatrInputError(f"skeleton positions must have shape (N, 3) with N > 0, got {arrays['positions_m'].shape}")
+            raise DatrInputError(
+                f"skeleton positions must have shape (N, 3) with N > 0, got {arrays['positions_m'].shape}"
+            )
         for name in ("radii_m", "parents", "branch_ids", "orders"):
             if arrays[name].shape != (n,):
                 raise DatrInputError(f"skeleton {name} must have shape ({n},), got {arrays[name].shape}")
         parents = arrays["parents"]
         if parents[0] != -1 or np.any(parents[1:] < 0) or np.any(parents[1:] >= np.arange(1, n)):
-            raise DatrInputError("skeleton nodes must be topologically ordered: node 0 is the root and every parent precedes its child")
+            raise DatrInputError(
+                "skeleton nodes must be topologically ordered: node 0 is the root and every parent precedes its child"
+            )
         if not np.all(np.isfinite(arrays["positions_m"])) or not np.all(arrays["radii_m"] >= 0):
             raise DatrInputError("skeleton positions must be finite and radii non-negative")
         for name, value in arrays.items():
@@ -110,14 +114,22 @@ class TreeSkeleton:
         """An undirected graph with node attributes ``pos``, ``radius``, ``branch_id``, ``order``."""
         graph = nx.Graph()
         for i in range(self.n_nodes):
-            graph.add_node(i, pos=self.positions_m[i], radius=float(self.radii_m[i]),
-                           branch_id=int(self.branch_ids[i]), order=int(self.orders[i]))
+            graph.add_node(
+                i,
+                pos=self.positions_m[i],
+                radius=float(self.radii_m[i]),
+                branch_id=int(self.branch_ids[i]),
+                order=int(self.orders[i]),
+            )
         for parent, child in self.edges():
-            graph.add_edge(int(parent), int(child),
-                           length=float(np.linalg.norm(self.positions_m[child] - self.positions_m[parent])))
+            graph.add_edge(
+                int(parent),
+                int(child),
+                length=float(np.linalg.norm(self.positions_m[child] - self.positions_m[parent])),
+            )
         return graph
 
-    def transformed(self, transform: np.ndarray, *, scale: float = 1.0) -> "TreeSkeleton":
+    def transformed(self, transform: np.ndarray, *, scale: float = 1.0) -> TreeSkeleton:
         """The skeleton under ``p -> R (scale p) + t`` for a 4x4 rigid ``transform``; radii scale too."""
         transform = np.asarray(transform, dtype=np.float64)
         positions = (scale * self.positions_m) @ transform[:3, :3].T + transform[:3, 3]
@@ -138,7 +150,7 @@ class TreeSkeleton:
         return write_json_atomic(path, self.to_dict())
 
     @classmethod
-    def load(cls, path: str | Path) -> "TreeSkeleton":
+    def load(cls, path: str | Path) -> TreeSkeleton:
         data = read_json_object(path, what="skeleton")
         missing = [k for k in ("positions_m", "radii_m", "parents", "branch_ids", "orders") if k not in data]
         if missing:

@@ -23,8 +23,8 @@ from scipy.sparse import csgraph
 
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
-from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.geometry.neighbours import components, gap_links, knn_graph
+from datr_tools.skeleton.graph import TreeSkeleton
 
 
 @dataclass(frozen=True)
@@ -148,13 +148,17 @@ def skeletonize(points_m: np.ndarray, *, config: SkeletonConfig = SkeletonConfig
     root = int(np.argmin(np.linalg.norm(points, axis=1)))
     links = gap_links(points, labels, start=int(labels[root]), max_gap_m=config.max_gap_cm / 100)
     if links:
-        i, j, d = (np.array(v) for v in zip(*links))
+        i, j, d = (np.array(v) for v in zip(*links, strict=True))
         bridges = sparse.coo_matrix((np.maximum(d, 1e-9), (i, j)), shape=(n, n)).tocsr()
         graph = graph.maximum(bridges).maximum(bridges.T).tocsr()
 
     near_base = np.linalg.norm(points - points[root], axis=1) <= config.base_reach_cm / 100
-    sources = np.flatnonzero((points[:, 2] <= points[root, 2] + config.base_height_cm / 100) & (labels == labels[root]) & near_base)
-    geodesic, predecessors, _ = csgraph.dijkstra(graph, directed=False, indices=sources, min_only=True, return_predecessors=True)
+    sources = np.flatnonzero(
+        (points[:, 2] <= points[root, 2] + config.base_height_cm / 100) & (labels == labels[root]) & near_base
+    )
+    geodesic, predecessors, _ = csgraph.dijkstra(
+        graph, directed=False, indices=sources, min_only=True, return_predecessors=True
+    )
     reached = np.isfinite(geodesic)
 
     width = config.level_width_cm / 100
@@ -176,7 +180,9 @@ def skeletonize(points_m: np.ndarray, *, config: SkeletonConfig = SkeletonConfig
     entry_predecessor = predecessors[entry]
     parent_piece = np.where(entry_predecessor >= 0, piece[np.maximum(entry_predecessor, 0)], -1)
     bridge_pairs = {(int(i), int(j)) for i, j, _ in links} | {(int(j), int(i)) for i, j, _ in links}
-    bridged = np.array([(int(p), int(e)) in bridge_pairs for p, e in zip(entry_predecessor, entry)], dtype=bool)
+    bridged = np.array(
+        [(int(p), int(e)) in bridge_pairs for p, e in zip(entry_predecessor, entry, strict=True)], dtype=bool
+    )
     return _build_skeleton(points, piece, parent_piece, bridged, geodesic, config)
 
 
@@ -185,7 +191,10 @@ def _piece_geometry(points, piece, parent_piece, bridged, children, topological,
     n_pieces = len(parent_piece)
     valid = piece >= 0
     counts = np.bincount(piece[valid], minlength=n_pieces)
-    centroids = np.stack([np.bincount(piece[valid], weights=points[valid, k], minlength=n_pieces) for k in range(3)], axis=1) / counts[:, None]
+    centroids = (
+        np.stack([np.bincount(piece[valid], weights=points[valid, k], minlength=n_pieces) for k in range(3)], axis=1)
+        / counts[:, None]
+    )
     # a piece's direction comes from its parent; the root's and those reached across a gap from their first child
     direction = np.tile([0.0, 0.0, 1.0], (n_pieces, 1))
     for node in topological:
@@ -203,7 +212,7 @@ def _piece_geometry(points, piece, parent_piece, bridged, children, topological,
     radii = np.full(n_pieces, np.nan)
     beyond = np.zeros(n_pieces)  # how far a piece's points reach past its centre along the branch
     for node in range(n_pieces):
-        members = sorted_points[bounds[node]:bounds[node + 1]]
+        members = sorted_points[bounds[node] : bounds[node + 1]]
         centres[node], radii[node] = _fit_piece(points[members], direction[node], min_points=config.min_fit_points)
         beyond[node] = max(float(np.max((points[members] - centres[node]) @ direction[node])), 0.0)
     for node in topological:  # small pieces inherit the radius of their parent
@@ -221,15 +230,17 @@ def _build_skeleton(points, piece, parent_piece, bridged, geodesic, config) -> S
     # extra source pieces at the base (a split first level) hang from the main one
     parent_piece = parent_piece.copy()
     parent_piece[roots[roots != root]] = root
-    children = [[] for _ in range(n_pieces)]
+    children: list[list[int]] = [[] for _ in range(n_pieces)]
     for child, parent in enumerate(parent_piece):
         if parent >= 0:
             children[parent].append(child)
-    topological = [root]
-    for node in topological:
-        topological.extend(children[node])
-    topological = np.array(topological)
-    centres, radii, direction, beyond = _piece_geometry(points, piece, parent_piece, bridged, children, topological, config)
+    order = [root]
+    for node in order:
+        order.extend(children[node])
+    topological = np.array(order)
+    centres, radii, direction, beyond = _piece_geometry(
+        points, piece, parent_piece, bridged, children, topological, config
+    )
 
     # longest path beyond each node, and the highest point of its subtree
     reach = np.zeros(n_pieces)
@@ -256,10 +267,13 @@ def _build_skeleton(points, piece, parent_piece, bridged, geodesic, config) -> S
     # a piece reached across a gap continues its parent's branch only if it lies ahead of it
     margin = config.junction_margin_cm / 100
     continues = np.ones(n_pieces, dtype=bool)
-    for node in np.flatnonzero(bridged):
-        parent = parent_piece[node]
+    for bridged_node in np.flatnonzero(bridged):
+        parent = parent_piece[bridged_node]
         if parent >= 0:
-            continues[node] = _ray_distance(centres[node], -direction[node], centres[parent])[0] <= radii[parent] + margin
+            continues[bridged_node] = (
+                _ray_distance(centres[bridged_node], -direction[bridged_node], centres[parent])[0]
+                <= radii[parent] + margin
+            )
     chains = _chains(children, centres, reach, top, alive, continues, root)
     chains = _reattach_to_trunk(chains, centres, radii, direction, bridged, margin, config.max_gap_cm / 100)
     chains = _drop_trunk_fragments(chains, centres, radii, bridged, margin)
@@ -276,7 +290,7 @@ def _ray_distance(origin: np.ndarray, direction: np.ndarray, targets: np.ndarray
 
 def _chains(children, centres, reach, top, alive, continues, root) -> list[dict]:
     """Branches of the piece tree: the trunk follows the highest subtree, others the longest path."""
-    chains = []
+    chains: list[dict] = []
     queue = [(root, -1, -1)]  # (first piece, parent chain, attachment piece)
     while queue:
         start, parent_chain, attachment = queue.pop(0)
@@ -324,7 +338,9 @@ def _trunk_continuation(kids: list[int], path: list[int], centres, top) -> int:
     return max(tied, key=alignment)
 
 
-def _reattach_to_trunk(chains: list[dict], centres, radii, direction, bridged, margin_m: float, max_gap_m: float) -> list[dict]:
+def _reattach_to_trunk(
+    chains: list[dict], centres, radii, direction, bridged, margin_m: float, max_gap_m: float
+) -> list[dict]:
     """Hang each branch from what it left: the trunk for branches found on another branch, the
     branch it continues for pieces found across a gap.
 
@@ -353,7 +369,9 @@ def _reattach_to_trunk(chains: list[dict], centres, radii, direction, bridged, m
         tips = np.array([c["pieces"][-1] for c in chains[1:index]], dtype=np.int64)
         if len(tips):
             tip_off, tip_along = _ray_distance(centres[first], -direction[first], centres[tips])
-            met = np.flatnonzero((tip_off <= radii[tips] + margin_m) & (tip_along <= max_gap_m) & (tip_along < trunk_along))
+            met = np.flatnonzero(
+                (tip_off <= radii[tips] + margin_m) & (tip_along <= max_gap_m) & (tip_along < trunk_along)
+            )
             if len(met):
                 best = int(met[np.argmin(tip_along[met])])
                 chain["parent"], chain["attachment"] = best + 1, int(tips[best])
@@ -422,8 +440,8 @@ def _emit(points, piece, chains, centres, radii, direction, beyond, geodesic) ->
         branch += 1
         queue.extend(c for c in range(1, len(chains)) if chains[c]["parent"] == index)
 
-    skeleton = TreeSkeleton(np.array(positions), np.array(node_radii), np.array(parents), np.array(branch_ids), np.array(orders))
+    skeleton = TreeSkeleton(
+        np.array(positions), np.array(node_radii), np.array(parents), np.array(branch_ids), np.array(orders)
+    )
     point_nodes = np.where(piece >= 0, node_of_piece[np.maximum(piece, 0)], -1)
     return SkeletonResult(skeleton, point_nodes, geodesic)
-
-

@@ -38,9 +38,9 @@ import numpy as np
 
 from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
-from datr_tools.io.clouds import check_cloud
 from datr_tools.geometry.neighbours import components, gap_links, knn_graph
 from datr_tools.geometry.trunk_axis import TrunkAxisConfig, trunk_axis, trunk_foot
+from datr_tools.io.clouds import check_cloud
 
 AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
 UP_AXIS_CHOICES = ("auto", "ground", "pca", *AXES)
@@ -206,7 +206,11 @@ def _find_ground(points: np.ndarray, config: PreprocessConfig, axis: np.ndarray)
 
     o3d.utility.random.seed(config.seed)
     # RANSAC on at most 20k points (a plane needs few); the test below uses them all
-    sample = points if len(points) <= 20000 else points[np.random.default_rng(config.seed).choice(len(points), 20000, replace=False)]
+    sample = (
+        points
+        if len(points) <= 20000
+        else points[np.random.default_rng(config.seed).choice(len(points), 20000, replace=False)]
+    )
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(sample, dtype=np.float64)))
     plane, _ = cloud.segment_plane(config.ground_distance_mm / 1000, 3, 500)
     plane = np.asarray(plane, dtype=np.float64)
@@ -223,7 +227,9 @@ def _find_ground(points: np.ndarray, config: PreprocessConfig, axis: np.ndarray)
     return plane if above >= 0.9 else -plane
 
 
-def find_up_axis(points: np.ndarray, config: PreprocessConfig = PreprocessConfig()) -> tuple[np.ndarray, np.ndarray | None, str]:
+def find_up_axis(
+    points: np.ndarray, config: PreprocessConfig = PreprocessConfig()
+) -> tuple[np.ndarray, np.ndarray | None, str]:
     """The tree's up direction in the input frame by the rule of ``config.up_axis`` (module docstring).
 
     Returns
@@ -250,7 +256,11 @@ def find_up_axis(points: np.ndarray, config: PreprocessConfig = PreprocessConfig
         if config.up_axis == "auto" and nearest == 2:
             return np.array([0.0, 0.0, 1.0]), None, f"input axis +z (principal axis {angle:.1f} deg from z; z-up input)"
         if config.up_axis == "auto" and nearest == 1 and _in_front_of_a_camera(points):
-            return np.array([0.0, -1.0, 0.0]), None, f"input axis -y (principal axis {angle:.1f} deg from y; a camera-frame cloud, y down)"
+            return (
+                np.array([0.0, -1.0, 0.0]),
+                None,
+                f"input axis -y (principal axis {angle:.1f} deg from y; a camera-frame cloud, y down)",
+            )
         axis = np.eye(3)[nearest]
         axis = _thick_end_down(points, axis, config.end_slab_cm / 100)
         name = ("+" if axis[nearest] > 0 else "-") + "xyz"[nearest]
@@ -261,19 +271,26 @@ def find_up_axis(points: np.ndarray, config: PreprocessConfig = PreprocessConfig
 def _in_front_of_a_camera(points: np.ndarray) -> bool:
     """True for a cloud seen by a camera at the origin looking along +z (OpenCV camera frame)."""
     z = points[:, 2]
-    return bool(np.mean(z > 0) >= 0.99 and np.median(z) > 0.3
-                and np.percentile(np.abs(points[:, :2]) / np.maximum(z, 1e-9)[:, None], 99) < 2.0)
+    return bool(
+        np.mean(z > 0) >= 0.99
+        and np.median(z) > 0.3
+        and np.percentile(np.abs(points[:, :2]) / np.maximum(z, 1e-9)[:, None], 99) < 2.0
+    )
 
 
 def _connected_to_largest(points: np.ndarray, config: PreprocessConfig) -> np.ndarray:
     """The largest cluster and the clusters chained to it across gaps of at most ``max_gap_cm``."""
     labels = components(knn_graph(points, neighbours=8, max_edge_m=config.cluster_gap_cm / 100))
     main = int(np.argmax(np.bincount(labels)))
-    linked = [main] + [int(labels[j]) for _, j, _ in gap_links(points, labels, start=main, max_gap_m=config.max_gap_cm / 100)]
+    linked = [main] + [
+        int(labels[j]) for _, j, _ in gap_links(points, labels, start=main, max_gap_m=config.max_gap_cm / 100)
+    ]
     return check_cloud(points[np.isin(labels, linked)])
 
 
-def _kept_frame(points: np.ndarray, up: np.ndarray, up_source: str, plane, counts: dict, config: PreprocessConfig) -> PreprocessResult:
+def _kept_frame(
+    points: np.ndarray, up: np.ndarray, up_source: str, plane, counts: dict, config: PreprocessConfig
+) -> PreprocessResult:
     """The result for an input whose origin is the trunk's base: turned up, not moved."""
     rotation = rotation_to_z(up)
     rotated = points @ rotation.T
@@ -285,8 +302,13 @@ def _kept_frame(points: np.ndarray, up: np.ndarray, up_source: str, plane, count
     return PreprocessResult(rotated, transform, f"{up_source}; base at the input's origin", plane, counts)
 
 
-def preprocess_cloud(points_m: np.ndarray, *, config: PreprocessConfig = PreprocessConfig(),
-                     up: np.ndarray | None = None, up_source: str = "given") -> PreprocessResult:
+def preprocess_cloud(
+    points_m: np.ndarray,
+    *,
+    config: PreprocessConfig = PreprocessConfig(),
+    up: np.ndarray | None = None,
+    up_source: str = "given",
+) -> PreprocessResult:
     """Clean a tree cloud and move it to the tree frame (metres, z up, trunk base at the origin).
 
     Parameters

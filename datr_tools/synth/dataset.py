@@ -29,18 +29,18 @@ the first engine's configuration, :meth:`SynthConfig.v1`, so that older figures 
 from __future__ import annotations
 
 import shutil
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 import trimesh
 
-from datr_tools.config import Config, check_range
 from datr_tools import __version__
-from datr_tools.io.camera import Camera
+from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.camera import Camera
 from datr_tools.io.clouds import write_cloud
 from datr_tools.io.json_files import read_json_object
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
@@ -123,13 +123,15 @@ class SynthConfig(Config):
         if unknown:
             raise DatrInputError(f"unknown view set(s) {', '.join(unknown)}: choose from {', '.join(VIEW_SETS)}")
 
-
-    def v1(self) -> "SynthConfig":
+    def v1(self) -> SynthConfig:
         """This configuration with the first data engine's trees, camera and stereo model (the
         frozen split ``val``); resolution, frames and outputs are kept."""
-        return replace(self, tree=TreeConfig.v1(mode=self.tree.mode),
-                       capture=CaptureConfig.v1(resolution_scale=self.capture.resolution_scale, portrait=self.capture.portrait),
-                       stereo=StereoConfig.v1())
+        return replace(
+            self,
+            tree=TreeConfig.v1(mode=self.tree.mode),
+            capture=CaptureConfig.v1(resolution_scale=self.capture.resolution_scale, portrait=self.capture.portrait),
+            stereo=StereoConfig.v1(),
+        )
 
 
 def tree_seeds(n_trees: int, seed: int, *, split: str = "train") -> list[tuple[str, int]]:
@@ -151,7 +153,9 @@ def tree_seeds(n_trees: int, seed: int, *, split: str = "train") -> list[tuple[s
         return [(f"{prefix}_{i:02d}", base + i) for i in range(n_trees)]
     if seed < 0:
         raise DatrInputError(f"seed must be non-negative, got {seed}")
-    return [(f"r2s_{seed}_{i:04d}", int(np.random.SeedSequence([seed, i]).generate_state(1)[0])) for i in range(n_trees)]
+    return [
+        (f"r2s_{seed}_{i:04d}", int(np.random.SeedSequence([seed, i]).generate_state(1)[0])) for i in range(n_trees)
+    ]
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
@@ -168,8 +172,15 @@ def depth_to_png_units(depth_m: np.ndarray, camera: Camera) -> np.ndarray:
     return np.where((units > 0) & (units <= 65535), units, 0).astype(np.uint16)
 
 
-def write_view(folder: Path, index: int, view: RenderResult, *, depth_m: np.ndarray | None = None,
-               stereo: dict | None = None, cloud_stride: int | None = None) -> None:
+def write_view(
+    folder: Path,
+    index: int,
+    view: RenderResult,
+    *,
+    depth_m: np.ndarray | None = None,
+    stereo: dict | None = None,
+    cloud_stride: int | None = None,
+) -> None:
     """Write one view's ``rgb/depth/labels/camera_XXXX`` (and ``cloud_XXXX.ply`` when ``cloud_stride``).
 
     ``depth_m`` is the depth to store (the simulated ZED depth; the exact depth by default).
@@ -187,13 +198,26 @@ def write_view(folder: Path, index: int, view: RenderResult, *, depth_m: np.ndar
         sub = np.zeros(depth_m.shape, bool)
         sub[::cloud_stride, ::cloud_stride] = True
         points, pixels = view.camera.unproject(depth_m, sub)
-        write_cloud(folder / f"cloud_{name}.ply", points, colors=view.rgb[pixels[:, 0], pixels[:, 1]],
-                    single_precision=True, comments=(ZED_CLOUD_COMMENT,))
+        write_cloud(
+            folder / f"cloud_{name}.ply",
+            points,
+            colors=view.rgb[pixels[:, 0], pixels[:, 1]],
+            single_precision=True,
+            comments=(ZED_CLOUD_COMMENT,),
+        )
 
 
-def render_view_set(tree: SyntheticTree, kind: str, *, seed: int, size_px: int = 320, fov_deg: float = 30.0,
-                    n_random: int = 32, query_elevation_range_deg: tuple[float, float] = (0.0, 15.0),
-                    random_elevation_range_deg: tuple[float, float] = (-10.0, 45.0)) -> list[RenderResult]:
+def render_view_set(
+    tree: SyntheticTree,
+    kind: str,
+    *,
+    seed: int,
+    size_px: int = 320,
+    fov_deg: float = 30.0,
+    n_random: int = 32,
+    query_elevation_range_deg: tuple[float, float] = (0.0, 15.0),
+    random_elevation_range_deg: tuple[float, float] = (-10.0, 45.0),
+) -> list[RenderResult]:
     """Object-centric training views of the tree alone (white background, label 1 = tree, 0 = none).
 
     Parameters
@@ -223,13 +247,21 @@ def render_view_set(tree: SyntheticTree, kind: str, *, seed: int, size_px: int =
     if kind == "zero123pp":
         query_azimuth = 0.0
         angles = [(query_azimuth, rng.uniform(*query_elevation_range_deg))]
-        angles += [(query_azimuth + a, e) for a, e in zip(ZERO123PP_AZIMUTHS_DEG, ZERO123PP_ELEVATIONS_DEG)]
+        angles += [
+            (query_azimuth + a, e) for a, e in zip(ZERO123PP_AZIMUTHS_DEG, ZERO123PP_ELEVATIONS_DEG, strict=True)
+        ]
     else:
-        angles = list(zip(rng.uniform(0, 360, n_random), rng.uniform(*random_elevation_range_deg, n_random)))
+        angles = list(
+            zip(rng.uniform(0, 360, n_random), rng.uniform(*random_elevation_range_deg, n_random), strict=True)
+        )
     scene = tree_only_scene(tree, seed=seed)
     raycaster = scene.raycasting_scene()
-    return [render(scene, object_camera(size_px, fov_deg, orbit_pose(centre, radius, az, el)), raycaster=raycaster, blur_px=0.0)
-            for az, el in angles]
+    return [
+        render(
+            scene, object_camera(size_px, fov_deg, orbit_pose(centre, radius, az, el)), raycaster=raycaster, blur_px=0.0
+        )
+        for az, el in angles
+    ]
 
 
 def render_capture(tree: SyntheticTree, scene: OrchardScene, cameras: list[Camera], config: SynthConfig, *, seed: int):
@@ -237,7 +269,11 @@ def render_capture(tree: SyntheticTree, scene: OrchardScene, cameras: list[Camer
     raycaster = scene.raycasting_scene()
     for index, camera in enumerate(cameras):
         view = render(scene, camera, raycaster=raycaster, shadows=config.shadows, sensor_seed=seed + index)
-        yield index, view, simulate_stereo(view.depth_m, camera, config.stereo, seed=seed + 1000 * index, labels=view.labels)
+        yield (
+            index,
+            view,
+            simulate_stereo(view.depth_m, camera, config.stereo, seed=seed + 1000 * index, labels=view.labels),
+        )
 
 
 def robot_cameras(tree: SyntheticTree, config: SynthConfig, *, seed: int) -> list[Camera]:
@@ -246,8 +282,15 @@ def robot_cameras(tree: SyntheticTree, config: SynthConfig, *, seed: int) -> lis
     return [capture, *trajectory_cameras(capture, config.frames - 1, config.capture)]
 
 
-def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthConfig = SynthConfig(), *,
-               split: str = "train", overwrite: bool = False) -> Path:
+def write_tree(
+    out_dir: str | Path,
+    tree_id: str,
+    tree_seed: int,
+    config: SynthConfig = SynthConfig(),
+    *,
+    split: str = "train",
+    overwrite: bool = False,
+) -> Path:
     """Generate one tree, its orchard and frames, and write ``out_dir/<tree_id>/``.
 
     Returns the tree folder. An existing complete folder (with ``manifest.json``) is kept
@@ -282,12 +325,25 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
         if index == 0 and config.release_form:
             release_partial = out_dir / RELEASE_FOLDER / f".{tree_id}.partial"
             shutil.rmtree(release_partial, ignore_errors=True)
-            write_release_frame(release_partial, view.rgb, depth_to_png_units(stereo.depth_m, view.camera), view.labels,
-                                view.camera, seed=tree_seed, config=config.release)
+            write_release_frame(
+                release_partial,
+                view.rgb,
+                depth_to_png_units(stereo.depth_m, view.camera),
+                view.labels,
+                view.camera,
+                seed=tree_seed,
+                config=config.release,
+            )
     view_files = {}
     for kind in config.view_sets:
-        views = render_view_set(tree, kind, seed=tree_seed, size_px=config.view_size_px, fov_deg=config.view_fov_deg,
-                                n_random=config.random_views)
+        views = render_view_set(
+            tree,
+            kind,
+            seed=tree_seed,
+            size_px=config.view_size_px,
+            fov_deg=config.view_fov_deg,
+            n_random=config.random_views,
+        )
         for index, view in enumerate(views):
             write_view(partial / "views" / kind, index, view)
         view_files[kind] = len(views)
@@ -324,8 +380,16 @@ def write_tree(out_dir: str | Path, tree_id: str, tree_seed: int, config: SynthC
     return final
 
 
-def synthesize(out_dir: str | Path, n_trees: int, seed: int, config: SynthConfig = SynthConfig(), *,
-               split: str = "train", overwrite: bool = False, progress=None) -> list[Path]:
+def synthesize(
+    out_dir: str | Path,
+    n_trees: int,
+    seed: int,
+    config: SynthConfig = SynthConfig(),
+    *,
+    split: str = "train",
+    overwrite: bool = False,
+    progress=None,
+) -> list[Path]:
     """Write ``n_trees`` trees of a run (see :func:`tree_seeds`) and the run's ``config.json``."""
     trees = tree_seeds(n_trees, seed, split=split)
     if split == "val":
@@ -375,5 +439,8 @@ def read_frame(folder: str | Path, index: int = 0) -> SynthFrame:
 
 def read_manifest(tree_dir: str | Path) -> dict:
     """A tree folder's ``manifest.json``."""
-    return read_json_object(Path(tree_dir) / "manifest.json", what="manifest",
-                            missing="not a complete datr synth tree folder (no manifest.json)")
+    return read_json_object(
+        Path(tree_dir) / "manifest.json",
+        what="manifest",
+        missing="not a complete datr synth tree folder (no manifest.json)",
+    )

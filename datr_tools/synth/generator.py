@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -223,18 +222,43 @@ class TreeConfig(Config):
     def __post_init__(self):
         if self.mode not in MODES:
             raise DatrInputError(f"tree mode must be one of {', '.join(MODES)}, got {self.mode!r}")
-        for name in ("height_range_m", "trunk_diameter_range_cm", "primary_count_range", "young_height_range_m",
-                     "young_trunk_diameter_range_cm", "young_primary_count_range", "young_branch_length_factor_range",
-                     "young_short_branch_length_range_m", "branch_angle_range_deg", "branch_length_scale_range",
-                     "procedural_branch_length_range_m", "droop_range", "low_branch_count_range", "low_branch_height_range_m",
-                     "graft_union_height_range_m", "graft_union_width_range_m", "graft_union_peak_ratio_range",
-                     "strong_graft_union_peak_ratio_range", "rootstock_ratio_range", "knee_offset_range_cm",
-                     "knee_length_range_m", "lean_range_deg", "secondary_radius_scale_range", "secondary_length_fraction_range"):
+        for name in (
+            "height_range_m",
+            "trunk_diameter_range_cm",
+            "primary_count_range",
+            "young_height_range_m",
+            "young_trunk_diameter_range_cm",
+            "young_primary_count_range",
+            "young_branch_length_factor_range",
+            "young_short_branch_length_range_m",
+            "branch_angle_range_deg",
+            "branch_length_scale_range",
+            "procedural_branch_length_range_m",
+            "droop_range",
+            "low_branch_count_range",
+            "low_branch_height_range_m",
+            "graft_union_height_range_m",
+            "graft_union_width_range_m",
+            "graft_union_peak_ratio_range",
+            "strong_graft_union_peak_ratio_range",
+            "rootstock_ratio_range",
+            "knee_offset_range_cm",
+            "knee_length_range_m",
+            "lean_range_deg",
+            "secondary_radius_scale_range",
+            "secondary_length_fraction_range",
+        ):
             low, high = getattr(self, name)
             if not low <= high:
                 raise DatrInputError(f"TreeConfig.{name} must be (low, high) with low <= high, got {(low, high)}")
-        for name in ("young_fraction", "young_short_branch_probability", "low_branch_probability", "graft_union_probability",
-                     "strong_graft_union_probability", "knee_probability"):
+        for name in (
+            "young_fraction",
+            "young_short_branch_probability",
+            "low_branch_probability",
+            "graft_union_probability",
+            "strong_graft_union_probability",
+            "knee_probability",
+        ):
             if not 0 <= getattr(self, name) <= 1:
                 raise DatrInputError(f"TreeConfig.{name} must be a probability in [0, 1], got {getattr(self, name)}")
         z_measure = self.traits.trunk_diameter_height_cm / 100
@@ -245,16 +269,18 @@ class TreeConfig(Config):
         if self.graft_union_height_range_m[1] > z_measure - 0.05:
             raise DatrInputError("TreeConfig.graft_union_height_range_m must end 5 cm below the trunk-diameter height")
         if min(self.graft_union_height_range_m[0], self.graft_union_width_range_m[0], self.knee_length_range_m[0]) <= 0:
-            raise DatrInputError("TreeConfig.graft_union_height_range_m, graft_union_width_range_m and knee_length_range_m must be positive")
+            raise DatrInputError(
+                "TreeConfig.graft_union_height_range_m, graft_union_width_range_m and knee_length_range_m must be positive"
+            )
         if self.low_branch_lowest_point_m >= self.low_branch_height_range_m[0]:
             raise DatrInputError("TreeConfig.low_branch_lowest_point_m must lie below low_branch_height_range_m")
-        if not (0 <= self.lean_range_deg[0] and self.lean_range_deg[1] <= 30):
+        if not (self.lean_range_deg[0] >= 0 and self.lean_range_deg[1] <= 30):
             raise DatrInputError(f"TreeConfig.lean_range_deg must lie within 0-30 deg, got {self.lean_range_deg}")
         if self.node_spacing_cm <= 0 or self.min_radius_cm <= 0:
             raise DatrInputError("TreeConfig.node_spacing_cm and min_radius_cm must be positive")
 
     @classmethod
-    def v1(cls, **overrides) -> "TreeConfig":
+    def v1(cls, **overrides) -> TreeConfig:
         """The generator before young trees, graft unions, lean and low branches were modelled.
 
         ``generate_tree(seed, TreeConfig.v1())`` gives bit-identical trees to that generator's
@@ -377,6 +403,7 @@ class SyntheticTree:
 
 # --- polyline helpers -----------------------------------------------------------------------
 
+
 def _arc(points: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
 
@@ -447,6 +474,7 @@ def _clip_height(points: np.ndarray, lowest_m: float) -> np.ndarray:
 
 # --- trunks -------------------------------------------------------------------------------
 
+
 @functools.lru_cache(maxsize=8)
 def _cached_seeds(folder: str | None) -> tuple[SeedTree, ...]:
     return load_seeds(folder)
@@ -496,7 +524,9 @@ def _draw_graft_union(realism: np.random.Generator, config: TreeConfig) -> Graft
     strong = realism.random() < config.strong_graft_union_probability
     knee = realism.random() < config.knee_probability
     height = realism.uniform(*config.graft_union_height_range_m)
-    peak = realism.uniform(*(config.strong_graft_union_peak_ratio_range if strong else config.graft_union_peak_ratio_range))
+    peak = realism.uniform(
+        *(config.strong_graft_union_peak_ratio_range if strong else config.graft_union_peak_ratio_range)
+    )
     return GraftUnion(
         height_m=height,
         width_m=realism.uniform(*config.graft_union_width_range_m),
@@ -523,7 +553,7 @@ def _refine_base(trunk: np.ndarray, union: GraftUnion, spacing_m: float) -> np.n
     above = np.linspace(union.height_m, z_top, max(2, int(np.ceil((z_top - union.height_m) / spacing_m)) + 1))
     z = np.concatenate([below[:-1], above])
     base = np.stack([np.interp(z, trunk[: top + 1, 2], trunk[: top + 1, k]) for k in range(3)], axis=1)
-    return np.vstack([base, trunk[top + 1:]])
+    return np.vstack([base, trunk[top + 1 :]])
 
 
 def _bend_knee(trunk: np.ndarray, union: GraftUnion) -> np.ndarray:
@@ -535,7 +565,9 @@ def _bend_knee(trunk: np.ndarray, union: GraftUnion) -> np.ndarray:
     return bent
 
 
-def _trunk_radii(trunk: np.ndarray, trunk_diameter_m: float, union: GraftUnion | None, config: TreeConfig) -> np.ndarray:
+def _trunk_radii(
+    trunk: np.ndarray, trunk_diameter_m: float, union: GraftUnion | None, config: TreeConfig
+) -> np.ndarray:
     """Trunk radii (m): a linear taper, swollen at the union, of the drawn diameter at the ground-truth height."""
     min_radius = config.min_radius_cm / 100
     trunk_arc = _arc(trunk)
@@ -549,7 +581,9 @@ def _trunk_radii(trunk: np.ndarray, trunk_diameter_m: float, union: GraftUnion |
     return np.maximum(radii * union.radius_factor(trunk[:, 2]) / union.radius_factor(z_measure), min_radius)
 
 
-def _grow_trunk(trunk: np.ndarray, trunk_diameter_m: float, union: GraftUnion | None, config: TreeConfig) -> tuple[np.ndarray, np.ndarray]:
+def _grow_trunk(
+    trunk: np.ndarray, trunk_diameter_m: float, union: GraftUnion | None, config: TreeConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """Trunk nodes and radii (m) from a trunk centreline, with the graft union when there is one."""
     spacing = config.node_spacing_cm / 100
     trunk = resample_polyline(trunk, spacing)
@@ -563,13 +597,14 @@ def _grow_trunk(trunk: np.ndarray, trunk_diameter_m: float, union: GraftUnion | 
 
 # --- branches -----------------------------------------------------------------------------
 
+
 @dataclass
 class _Branch:
-    points: np.ndarray      # (M, 3), points[0] is the attachment (a node of the parent)
-    radii: np.ndarray       # (M,), radii[0] is the branch's basal radius
+    points: np.ndarray  # (M, 3), points[0] is the attachment (a node of the parent)
+    radii: np.ndarray  # (M,), radii[0] is the branch's basal radius
     order: int
-    parent: int             # index into the branch list (0 = trunk)
-    attachment: int         # node index within the parent's points
+    parent: int  # index into the branch list (0 = trunk)
+    attachment: int  # node index within the parent's points
 
 
 def _taper(points: np.ndarray, basal_radius: float, taper: float, min_radius: float) -> np.ndarray:
@@ -577,7 +612,9 @@ def _taper(points: np.ndarray, basal_radius: float, taper: float, min_radius: fl
     return np.maximum(basal_radius * (1 + taper * arc / max(arc[-1], 1e-9)), min_radius)
 
 
-def _aim(polyline: np.ndarray, azimuth: float, angle_deg: float, parent_axis: np.ndarray, config: TreeConfig) -> np.ndarray:
+def _aim(
+    polyline: np.ndarray, azimuth: float, angle_deg: float, parent_axis: np.ndarray, config: TreeConfig
+) -> np.ndarray:
     """Rotate a branch (relative to its start) to ``azimuth`` and a crotch angle from ``parent_axis``.
 
     The crotch angle is measured as the trait definition does: over the first
@@ -620,7 +657,7 @@ class _Collider:
         self.points = np.empty((0, 3))
         self.radii = np.empty(0)
         self.owner = np.empty(0, dtype=np.int64)
-        self._tree = None
+        self._tree: cKDTree | None = None
 
     def add(self, index: int, points: np.ndarray, radii: np.ndarray):
         dense, dense_r = self._densify(points, radii)
@@ -641,13 +678,14 @@ class _Collider:
             return None
         if self._tree is None:
             self._tree = cKDTree(self.points)
+        tree = self._tree
         dense, dense_r = self._densify(points, radii)
         arc = _arc(dense)
         # The base sits inside its parent: test only beyond the parent's surface.
         start = np.searchsorted(arc, radii[0] * 2 + self.clearance)
         reach = dense_r + self.radii.max() + self.clearance
         for i in range(start, len(dense)):
-            for j in self._tree.query_ball_point(dense[i], reach[i]):
+            for j in tree.query_ball_point(dense[i], reach[i]):
                 if self.owner[j] in ignore:
                     continue
                 if np.linalg.norm(dense[i] - self.points[j]) < dense_r[i] + self.radii[j] + self.clearance:
@@ -655,7 +693,9 @@ class _Collider:
         return None
 
 
-def _accept(branch: _Branch, index: int, collider: _Collider, ignore: tuple[int, ...], config: TreeConfig) -> _Branch | None:
+def _accept(
+    branch: _Branch, index: int, collider: _Collider, ignore: tuple[int, ...], config: TreeConfig
+) -> _Branch | None:
     """The branch, cut short at a collision when most of it survives; None when it must go."""
     hit = collider.first_collision(branch.points, branch.radii, ignore)
     if hit is None:
@@ -670,6 +710,7 @@ def _accept(branch: _Branch, index: int, collider: _Collider, ignore: tuple[int,
 
 # --- primaries ----------------------------------------------------------------------------
 
+
 @dataclass
 class _Crown:
     """What the primary branches of one tree share."""
@@ -679,25 +720,39 @@ class _Crown:
     trunk_radii: np.ndarray
     trunk_diameter_m: float
     height_m: float
-    low_m: float                # attachment height of the lowest regular primary
-    top_m: float                # and of the highest
-    length_scale: float         # real2sim: per-tree scale of the donor branches
-    longest_m: float            # procedural: length of the lowest tier
-    short_probability: float    # chance that a primary is short (young trees)
-    phase_deg: float            # azimuth of the first regular primary, before jitter
-    pool: list                  # real2sim: (seed, branch index) of every donor branch
-    pool_ratios: np.ndarray     # real2sim: their attachment ratios
+    low_m: float  # attachment height of the lowest regular primary
+    top_m: float  # and of the highest
+    length_scale: float  # real2sim: per-tree scale of the donor branches
+    longest_m: float  # procedural: length of the lowest tier
+    short_probability: float  # chance that a primary is short (young trees)
+    phase_deg: float  # azimuth of the first regular primary, before jitter
+    pool: list  # real2sim: (seed, branch index) of every donor branch
+    pool_ratios: np.ndarray  # real2sim: their attachment ratios
 
 
-def _draw_crown(rng, realism, mode: str, kind: str, n_regular: int, source_seed: SeedTree | None, trunk: np.ndarray,
-                trunk_radii: np.ndarray, trunk_diameter_m: float, height_m: float, config: TreeConfig) -> tuple[_Crown, np.ndarray]:
+def _draw_crown(
+    rng,
+    realism,
+    mode: str,
+    kind: str,
+    n_regular: int,
+    source_seed: SeedTree | None,
+    trunk: np.ndarray,
+    trunk_radii: np.ndarray,
+    trunk_diameter_m: float,
+    height_m: float,
+    config: TreeConfig,
+) -> tuple[_Crown, np.ndarray]:
     """The crown's shared draws and the attachment ratios (0-1, sorted) of the regular primaries."""
     length_factor = realism.uniform(*config.young_branch_length_factor_range) if kind == "young" else 1.0
     length_scale = longest = float("nan")
     pool, pool_ratios = [], np.empty(0)
     if mode == "real2sim":
+        assert source_seed is not None  # real2sim always draws a seed tree
         # Seed attachment ratios, so the crown keeps the seed's vertical distribution.
-        ratios = np.sort(np.clip(rng.choice(source_seed.attachment_ratios, n_regular) + rng.normal(0, 0.02, n_regular), 0, 1))
+        ratios = np.sort(
+            np.clip(rng.choice(source_seed.attachment_ratios, n_regular) + rng.normal(0, 0.02, n_regular), 0, 1)
+        )
         seeds = _cached_seeds(config.seed_folder)
         pool = [(s, b) for s in seeds for b in range(len(s.branches_m))]
         pool_ratios = np.array([s.attachment_ratios[b] for s, b in pool])
@@ -705,15 +760,27 @@ def _draw_crown(rng, realism, mode: str, kind: str, n_regular: int, source_seed:
     else:
         ratios = np.sort((np.arange(n_regular) + rng.uniform(0, 1, n_regular)) / n_regular)
         longest = rng.uniform(*config.procedural_branch_length_range_m) * length_factor
-    crown = _Crown(mode=mode, trunk=trunk, trunk_radii=trunk_radii, trunk_diameter_m=trunk_diameter_m, height_m=height_m,
-                   low_m=config.lowest_branch_height_m, top_m=0.95 * height_m, length_scale=length_scale, longest_m=longest,
-                   short_probability=config.young_short_branch_probability if kind == "young" else 0.0,
-                   phase_deg=rng.uniform(0, 360), pool=pool, pool_ratios=pool_ratios)
+    crown = _Crown(
+        mode=mode,
+        trunk=trunk,
+        trunk_radii=trunk_radii,
+        trunk_diameter_m=trunk_diameter_m,
+        height_m=height_m,
+        low_m=config.lowest_branch_height_m,
+        top_m=0.95 * height_m,
+        length_scale=length_scale,
+        longest_m=longest,
+        short_probability=config.young_short_branch_probability if kind == "young" else 0.0,
+        phase_deg=rng.uniform(0, 360),
+        pool=pool,
+        pool_ratios=pool_ratios,
+    )
     return crown, ratios
 
 
-def _real_primary(gen, crown: _Crown, donor_ratio: float, azimuth: float, axis: np.ndarray, short_m: float | None,
-                  config: TreeConfig) -> tuple[np.ndarray, float]:
+def _real_primary(
+    gen, crown: _Crown, donor_ratio: float, azimuth: float, axis: np.ndarray, short_m: float | None, config: TreeConfig
+) -> tuple[np.ndarray, float]:
     """A donor branch (relative to its start) re-aimed to ``azimuth``, and its basal radius (m)."""
     nearest = np.argsort(np.abs(crown.pool_ratios - donor_ratio))[:3]
     donor, b = crown.pool[int(gen.choice(nearest))]
@@ -722,15 +789,30 @@ def _real_primary(gen, crown: _Crown, donor_ratio: float, azimuth: float, axis: 
     if short_m is not None:
         # The donor's base, not the donor shrunk: its bends keep their real size.
         shape = _truncate(shape, short_m)
-    angle = np.clip(_initial_angle_deg(shape, config.traits.crotch_segment_cm / 100)
-                    + gen.normal(0, config.branch_angle_jitter_deg), *config.branch_angle_range_deg)
+    angle = np.clip(
+        _initial_angle_deg(shape, config.traits.crotch_segment_cm / 100)
+        + gen.normal(0, config.branch_angle_jitter_deg),
+        *config.branch_angle_range_deg,
+    )
     shape = _droop(_aim(shape, azimuth, angle, axis, config), gen.uniform(*config.droop_range))
-    basal = donor.branch_radii_m[b][0] * gen.uniform(0.85, 1.15) * (crown.trunk_diameter_m / (2 * donor.trunk_base_radius_m)) ** 0.5
+    basal = (
+        donor.branch_radii_m[b][0]
+        * gen.uniform(0.85, 1.15)
+        * (crown.trunk_diameter_m / (2 * donor.trunk_base_radius_m)) ** 0.5
+    )
     return shape, basal
 
 
-def _procedural_primary(gen, crown: _Crown, z: float, azimuth: float, axis: np.ndarray, local_trunk_radius: float,
-                        short_m: float | None, config: TreeConfig) -> tuple[np.ndarray, float]:
+def _procedural_primary(
+    gen,
+    crown: _Crown,
+    z: float,
+    azimuth: float,
+    axis: np.ndarray,
+    local_trunk_radius: float,
+    short_m: float | None,
+    config: TreeConfig,
+) -> tuple[np.ndarray, float]:
     """A procedural branch for height ``z`` (m) (relative to its start), and its basal radius (m)."""
     # Low branches sit below the lowest tier and take its length and angles.
     relative_height = max(0.0, (z - crown.low_m) / max(crown.top_m - crown.low_m, 1e-6))
@@ -743,8 +825,18 @@ def _procedural_primary(gen, crown: _Crown, z: float, azimuth: float, axis: np.n
     return shape, local_trunk_radius * gen.uniform(0.3, 0.5)
 
 
-def _grow_primary(gen, realism, crown: _Crown, z: float, donor_ratio: float, azimuth_of, lowest_point_m: float,
-                  index: int, collider: _Collider, config: TreeConfig) -> _Branch | None:
+def _grow_primary(
+    gen,
+    realism,
+    crown: _Crown,
+    z: float,
+    donor_ratio: float,
+    azimuth_of,
+    lowest_point_m: float,
+    index: int,
+    collider: _Collider,
+    config: TreeConfig,
+) -> _Branch | None:
     """A primary leaving the trunk near height ``z`` (m), or None when every attempt collides.
 
     ``gen`` draws its shape; ``azimuth_of(attempt)`` gives the azimuth (rad) of each attempt.
@@ -757,7 +849,11 @@ def _grow_primary(gen, realism, crown: _Crown, z: float, donor_ratio: float, azi
     axis /= np.linalg.norm(axis)
     for attempt in range(config.max_attempts):
         azimuth = azimuth_of(attempt)
-        short_m = realism.uniform(*config.young_short_branch_length_range_m) if realism.random() < crown.short_probability else None
+        short_m = (
+            realism.uniform(*config.young_short_branch_length_range_m)
+            if realism.random() < crown.short_probability
+            else None
+        )
         if crown.mode == "real2sim":
             shape, basal = _real_primary(gen, crown, donor_ratio, azimuth, axis, short_m, config)
         else:
@@ -794,15 +890,25 @@ def _low_branch_azimuth(realism, toward_camera: bool, config: TreeConfig) -> flo
     return realism.uniform(0, 2 * np.pi)
 
 
-def _grow_low_branches(realism, crown: _Crown, heights: np.ndarray, branches: list, collider: _Collider,
-                       config: TreeConfig) -> int:
+def _grow_low_branches(
+    realism, crown: _Crown, heights: np.ndarray, branches: list, collider: _Collider, config: TreeConfig
+) -> int:
     """Grow the low branches (all draws from ``realism``) onto ``branches``; returns how many were dropped."""
     dropped = 0
     for i, z in enumerate(heights):
         toward_camera = i == 0
-        branch = _grow_primary(realism, realism, crown, z, z / crown.height_m,
-                               lambda attempt: _low_branch_azimuth(realism, toward_camera, config),
-                               config.low_branch_lowest_point_m, len(branches), collider, config)
+        branch = _grow_primary(
+            realism,
+            realism,
+            crown,
+            z,
+            z / crown.height_m,
+            lambda attempt, toward_camera=toward_camera: _low_branch_azimuth(realism, toward_camera, config),
+            config.low_branch_lowest_point_m,
+            len(branches),
+            collider,
+            config,
+        )
         if branch is None:
             dropped += 1
             continue
@@ -811,8 +917,16 @@ def _grow_low_branches(realism, crown: _Crown, heights: np.ndarray, branches: li
     return dropped
 
 
-def _grow_regular_primaries(rng, realism, crown: _Crown, ratios: np.ndarray, min_count: int, branches: list,
-                            collider: _Collider, config: TreeConfig) -> int:
+def _grow_regular_primaries(
+    rng,
+    realism,
+    crown: _Crown,
+    ratios: np.ndarray,
+    min_count: int,
+    branches: list,
+    collider: _Collider,
+    config: TreeConfig,
+) -> int:
     """Grow primaries at ``ratios`` of the leader onto ``branches``; returns how many were dropped."""
     counted = sum(_counted(b, config) for b in branches[1:])
     dropped = 0
@@ -823,8 +937,18 @@ def _grow_regular_primaries(rng, realism, crown: _Crown, ratios: np.ndarray, min
         ratio = ratios[k] if k < len(ratios) else rng.uniform(0, 1)
         z = crown.low_m + ratio * (crown.top_m - crown.low_m)
         golden = crown.phase_deg + k * GOLDEN_ANGLE_DEG
-        branch = _grow_primary(rng, realism, crown, z, ratio, lambda attempt: np.radians(golden + rng.normal(0, 20) + attempt * 60),
-                               config.lowest_branch_point_m, len(branches), collider, config)
+        branch = _grow_primary(
+            rng,
+            realism,
+            crown,
+            z,
+            ratio,
+            lambda attempt, golden=golden: np.radians(golden + rng.normal(0, 20) + attempt * 60),
+            config.lowest_branch_point_m,
+            len(branches),
+            collider,
+            config,
+        )
         k += 1
         if branch is None:
             dropped += 1
@@ -836,6 +960,7 @@ def _grow_regular_primaries(rng, realism, crown: _Crown, ratios: np.ndarray, min
 
 
 # --- the tree -----------------------------------------------------------------------------
+
 
 def _pick_mode(rng, config: TreeConfig) -> str:
     if config.mode == "mixed":
@@ -870,14 +995,22 @@ def _grow_secondaries(rng, branches: list, collider: _Collider, config: TreeConf
             if swing[2] < 0:
                 swing = -swing
             direction = _rotation(np.cross(tangent, swing), np.radians(rng.uniform(30, 60))) @ tangent
-            length = max(0.08, rng.uniform(*config.secondary_length_fraction_range) * (parent_arc[-1] - parent_arc[node]))
+            length = max(
+                0.08, rng.uniform(*config.secondary_length_fraction_range) * (parent_arc[-1] - parent_arc[node])
+            )
             n = max(3, int(np.ceil(length / spacing)))
             s_local = np.linspace(0, length, n + 1)
             points = parent.points[node] + np.outer(s_local, direction)
             points = _clip_height(_droop(points, rng.uniform(*config.droop_range)), config.lowest_branch_point_m)
             if len(points) < 3:
                 continue
-            basal = float(np.clip(parent.radii[node] * rng.uniform(*config.secondary_radius_scale_range), min_radius, parent.radii[node]))
+            basal = float(
+                np.clip(
+                    parent.radii[node] * rng.uniform(*config.secondary_radius_scale_range),
+                    min_radius,
+                    parent.radii[node],
+                )
+            )
             candidate = _Branch(points, _taper(points, basal, config.branch_taper, min_radius), 2, parent_index, node)
             accepted = _accept(candidate, len(branches), collider, (parent_index,), config)
             if accepted is None:
@@ -941,8 +1074,19 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
 
     n_primary = int(rng.integers(count_range[0], count_range[1] + 1))
     low_heights = _draw_low_branch_heights(realism, n_primary, config)
-    crown, ratios = _draw_crown(rng, realism, mode, kind, n_primary - len(low_heights), source_seed, trunk, trunk_radii,
-                                trunk_diameter, height, config)
+    crown, ratios = _draw_crown(
+        rng,
+        realism,
+        mode,
+        kind,
+        n_primary - len(low_heights),
+        source_seed,
+        trunk,
+        trunk_radii,
+        trunk_diameter,
+        height,
+        config,
+    )
     # Low branches first: they must not lose their place near the ground to the crown.
     dropped = _grow_low_branches(realism, crown, low_heights, branches, collider, config)
     low_branches = len(branches) - 1
@@ -951,10 +1095,25 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
 
     lean_deg, lean_azimuth_deg = realism.uniform(*config.lean_range_deg), realism.uniform(0, 360)
     skeleton = _assemble(_lean(branches, lean_deg, lean_azimuth_deg))
-    mesh = tube_mesh(skeleton, trunk_sides=config.trunk_sides, branch_sides=config.branch_sides, twig_sides=config.twig_sides)
+    mesh = tube_mesh(
+        skeleton, trunk_sides=config.trunk_sides, branch_sides=config.branch_sides, twig_sides=config.twig_sides
+    )
     traits = traits_from_skeleton(skeleton, config.traits, method="ground_truth")
-    return SyntheticTree(int(seed), mode, source, skeleton, mesh, traits, config, dropped,
-                         kind, union, float(lean_deg), float(lean_azimuth_deg), low_branches)
+    return SyntheticTree(
+        int(seed),
+        mode,
+        source,
+        skeleton,
+        mesh,
+        traits,
+        config,
+        dropped,
+        kind,
+        union,
+        float(lean_deg),
+        float(lean_azimuth_deg),
+        low_branches,
+    )
 
 
 def _assemble(branches: list[_Branch]) -> TreeSkeleton:
@@ -979,6 +1138,10 @@ def _assemble(branches: list[_Branch]) -> TreeSkeleton:
         branch_ids.append(np.full(len(own), index))
         orders.append(np.full(len(own), branch.order))
         count += len(own)
-    return TreeSkeleton(np.concatenate(positions), np.concatenate(radii), np.concatenate(parents),
-                        np.concatenate(branch_ids), np.concatenate(orders))
-
+    return TreeSkeleton(
+        np.concatenate(positions),
+        np.concatenate(radii),
+        np.concatenate(parents),
+        np.concatenate(branch_ids),
+        np.concatenate(orders),
+    )

@@ -19,15 +19,15 @@ is wider than the cloud where edges lost their depth, as in the field frames.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.io.atomic import atomic_path
+from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.synth.scene import LABELS
 
 RELEASE_FOLDER = "release"
@@ -53,15 +53,18 @@ class ReleaseConfig(Config):
     max_depth_behind_m: float = 0.6
 
 
-
-def release_mask(labels: np.ndarray, depth_mm: np.ndarray, *, seed: int, config: ReleaseConfig = ReleaseConfig()) -> np.ndarray:
+def release_mask(
+    labels: np.ndarray, depth_mm: np.ndarray, *, seed: int, config: ReleaseConfig = ReleaseConfig()
+) -> np.ndarray:
     """The target tree's mask as DATR's masking would give it (bool, shape of ``labels``)."""
     tree = (np.asarray(labels) == LABELS["target_tree"]).astype(np.uint8)
     radius = int(round(config.edge_jitter_px * sensor_scale(tree.shape)))
     if radius >= 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
         rng = np.random.default_rng([int(seed), 17])
-        region = cv2.GaussianBlur(rng.standard_normal(tree.shape).astype(np.float32), (0, 0), 20 * sensor_scale(tree.shape))
+        region = cv2.GaussianBlur(
+            rng.standard_normal(tree.shape).astype(np.float32), (0, 0), 20 * sensor_scale(tree.shape)
+        )
         tree = np.where(region < np.median(region), cv2.erode(tree, kernel), tree)
     mask = tree.astype(bool)
     depth = np.asarray(depth_mm, np.float64) / 1000
@@ -85,12 +88,13 @@ def release_cloud_mm(depth_mm: np.ndarray, mask: np.ndarray, camera: Camera) -> 
 
 
 def _write_ply_mm(path: Path, points_mm: np.ndarray) -> None:
-    header = (f"ply\nformat binary_little_endian 1.0\ncomment {RELEASE_COMMENT}\nelement vertex {len(points_mm)}\n"
-              "property double x\nproperty double y\nproperty double z\nend_header\n").encode("ascii")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as handle:
-            handle.write(header)
-            handle.write(np.ascontiguousarray(points_mm, dtype="<f8").tobytes())
+    header = (
+        f"ply\nformat binary_little_endian 1.0\ncomment {RELEASE_COMMENT}\nelement vertex {len(points_mm)}\n"
+        "property double x\nproperty double y\nproperty double z\nend_header\n"
+    ).encode("ascii")
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        handle.write(header)
+        handle.write(np.ascontiguousarray(points_mm, dtype="<f8").tobytes())
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
@@ -99,8 +103,16 @@ def _write_png(path: Path, image: np.ndarray) -> None:
             raise OSError(f"could not write {path}")
 
 
-def write_release_frame(folder: str | Path, rgb: np.ndarray, depth_mm: np.ndarray, labels: np.ndarray, camera: Camera, *,
-                        seed: int, config: ReleaseConfig = ReleaseConfig()) -> dict[str, Path]:
+def write_release_frame(
+    folder: str | Path,
+    rgb: np.ndarray,
+    depth_mm: np.ndarray,
+    labels: np.ndarray,
+    camera: Camera,
+    *,
+    seed: int,
+    config: ReleaseConfig = ReleaseConfig(),
+) -> dict[str, Path]:
     """Write one capture view in DATR's release form into ``folder`` (see the module docstring).
 
     Parameters
@@ -128,8 +140,11 @@ def write_release_frame(folder: str | Path, rgb: np.ndarray, depth_mm: np.ndarra
     rgba = np.zeros((*mask.shape, 4), np.uint8)
     rgba[mask, :3] = np.asarray(rgb)[mask][:, ::-1]
     rgba[mask, 3] = 255
-    paths = {"color": folder / "color" / f"{config.frame}.png", "point": folder / "point" / f"{config.frame}.ply",
-             "depth_colour": folder / "masked_depth_colormap" / f"{config.frame}_colored_depth.png"}
+    paths = {
+        "color": folder / "color" / f"{config.frame}.png",
+        "point": folder / "point" / f"{config.frame}.ply",
+        "depth_colour": folder / "masked_depth_colormap" / f"{config.frame}_colored_depth.png",
+    }
     for path in paths.values():
         path.parent.mkdir(parents=True, exist_ok=True)
     _write_png(paths["color"], rgba)

@@ -72,8 +72,13 @@ class ValueNoise:
         map_x = np.zeros(rows * cols, np.float32)
         map_y = np.zeros(rows * cols, np.float32)
         map_x[:n], map_y[:n] = np.mod(x, _NOISE_SIZE), np.mod(y, _NOISE_SIZE)
-        out = cv2.remap(self.grid, map_x.reshape(rows, cols), map_y.reshape(rows, cols), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_WRAP)
+        out = cv2.remap(
+            self.grid,
+            map_x.reshape(rows, cols),
+            map_y.reshape(rows, cols),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_WRAP,
+        )
         return out.reshape(-1)[:n]
 
 
@@ -99,13 +104,20 @@ def cast(scene: OrchardScene, camera: Camera, raycaster=None) -> dict:
     raycaster = raycaster or scene.raycasting_scene()
     origins, directions = _world_rays(camera)
     rays = np.concatenate([origins, directions], axis=1)
-    hit = raycaster.cast_rays(o3d.core.Tensor(rays))
+    hit = raycaster.cast_rays(o3d.core.Tensor(rays))  # type: ignore[call-overload]  # open3d's stub makes dtype and device required
     depth = hit["t_hit"].numpy()  # unit-depth directions: t is the depth along the optical axis
     face = hit["primitive_ids"].numpy().astype(np.int64)
     miss = ~np.isfinite(depth)
     face[miss] = -1
-    return {"depth": depth, "face": face, "uv": hit["primitive_uvs"].numpy(), "face_normals": hit["primitive_normals"].numpy(),
-            "origins": origins, "directions": directions, "raycaster": raycaster}
+    return {
+        "depth": depth,
+        "face": face,
+        "uv": hit["primitive_uvs"].numpy(),
+        "face_normals": hit["primitive_normals"].numpy(),
+        "origins": origins,
+        "directions": directions,
+        "raycaster": raycaster,
+    }
 
 
 def _interpolate(values: np.ndarray, faces: np.ndarray, face: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -170,10 +182,14 @@ def _ground_albedo(points: np.ndarray, parts: dict, noise: ValueNoise) -> np.nda
     fine = noise.sample(x * 40.0, y * 40.0, octaves=3)
     coarse = noise.sample(x * 2.0 + 70.0, y * 2.0, octaves=3)
     # Dormant-season grass: straw and dull green tufts.
-    grass = np.stack([0.20 + 0.10 * coarse, 0.19 + 0.08 * coarse, 0.10 + 0.03 * coarse], axis=1) * (0.55 + 0.9 * fine[:, None])
+    grass = np.stack([0.20 + 0.10 * coarse, 0.19 + 0.08 * coarse, 0.10 + 0.03 * coarse], axis=1) * (
+        0.55 + 0.9 * fine[:, None]
+    )
     green = np.clip((coarse - 0.45) * 3, 0, 1)[:, None]
     grass = grass * (1 - 0.5 * green) + _rgb([0.12, 0.18, 0.07]) * (0.55 + 0.9 * fine[:, None]) * 0.5 * green
-    soil = np.stack([0.17 + 0.05 * coarse, 0.13 + 0.04 * coarse, 0.10 + 0.03 * coarse], axis=1) * (0.6 + 0.8 * fine[:, None])
+    soil = np.stack([0.17 + 0.05 * coarse, 0.13 + 0.04 * coarse, 0.10 + 0.03 * coarse], axis=1) * (
+        0.6 + 0.8 * fine[:, None]
+    )
     return grass * (1 - strip[:, None]) + soil * strip[:, None]
 
 
@@ -239,17 +255,24 @@ def _sun_visibility(raycaster, points: np.ndarray, sun: np.ndarray, facing: np.n
     if len(idx):
         rays = np.empty((len(idx), 6), np.float32)
         rays[:, :3], rays[:, 3:] = points[idx], sun
-        occluded = raycaster.test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)
+        occluded = raycaster.test_occlusions(o3d.core.Tensor(rays)).numpy().astype(bool)  # type: ignore[call-overload]  # as above
         visible[idx[occluded]] = 0.0
     return visible
 
 
 _SRGB_LEVELS = 4096
-_SRGB_TABLE = np.clip(np.round(255 * np.where(
-    np.linspace(0, 1, _SRGB_LEVELS) <= 0.0031308,
-    12.92 * np.linspace(0, 1, _SRGB_LEVELS),
-    1.055 * np.power(np.linspace(0, 1, _SRGB_LEVELS), 1 / 2.4) - 0.055,
-)), 0, 255).astype(np.uint8)
+_SRGB_TABLE = np.clip(
+    np.round(
+        255
+        * np.where(
+            np.linspace(0, 1, _SRGB_LEVELS) <= 0.0031308,
+            12.92 * np.linspace(0, 1, _SRGB_LEVELS),
+            1.055 * np.power(np.linspace(0, 1, _SRGB_LEVELS), 1 / 2.4) - 0.055,
+        )
+    ),
+    0,
+    255,
+).astype(np.uint8)
 
 
 def _to_srgb8(linear: np.ndarray) -> np.ndarray:
@@ -258,8 +281,16 @@ def _to_srgb8(linear: np.ndarray) -> np.ndarray:
     return _SRGB_TABLE[index]
 
 
-def render(scene: OrchardScene, camera: Camera, *, raycaster=None, shadows: bool = True, sensor_seed: int = 0,
-           sensor_noise: float = 0.012, blur_px: float = 0.5) -> RenderResult:
+def render(
+    scene: OrchardScene,
+    camera: Camera,
+    *,
+    raycaster=None,
+    shadows: bool = True,
+    sensor_seed: int = 0,
+    sensor_noise: float = 0.012,
+    blur_px: float = 0.5,
+) -> RenderResult:
     """Render RGB, exact depth and labels of ``scene`` seen by ``camera``.
 
     Parameters
@@ -284,11 +315,13 @@ def render(scene: OrchardScene, camera: Camera, *, raycaster=None, shadows: bool
     """
     hits = cast(scene, camera, raycaster)
     h, w = camera.shape
-    linear = shade(scene, camera, hits, shadows=shadows).reshape(h, w, 3) * scene.lighting.exposure
+    linear: np.ndarray = shade(scene, camera, hits, shadows=shadows).reshape(h, w, 3) * scene.lighting.exposure
     if scene.lighting.sky != "studio":
         u, v = np.meshgrid(np.linspace(-1, 1, w), np.linspace(-1, 1, h))
         linear *= (1 - 0.18 * (u**2 + v**2) / 2)[..., None]  # vignetting
-        linear += np.float32(sensor_noise) * np.random.default_rng(sensor_seed).standard_normal(linear.shape, dtype=np.float32)
+        linear += np.float32(sensor_noise) * np.random.default_rng(sensor_seed).standard_normal(
+            linear.shape, dtype=np.float32
+        )
     if blur_px > 0:
         linear = cv2.GaussianBlur(linear.astype(np.float32), (0, 0), blur_px)
     depth = hits["depth"].reshape(h, w)

@@ -11,7 +11,7 @@ gives depth, labels and everything shading needs. Label values (``labels_XXXX.pn
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
@@ -89,14 +89,15 @@ class SceneConfig(Config):
     sky: str = "random"
     overcast_probability: float = 0.5
     sun_elevation_range_deg: tuple[float, float] = (20.0, 55.0)
-    neighbour_tree: TreeConfig = field(default_factory=lambda: TreeConfig(mode="mixed", trunk_sides=12, branch_sides=6, twig_sides=5))
+    neighbour_tree: TreeConfig = field(
+        default_factory=lambda: TreeConfig(mode="mixed", trunk_sides=12, branch_sides=6, twig_sides=5)
+    )
 
     def __post_init__(self):
         if self.sky not in (*SKIES, "random"):
             raise DatrInputError(f"SceneConfig.sky must be clear, overcast or random, got {self.sky!r}")
         if self.tree_variants < 1 or self.neighbours_per_side < 0:
             raise DatrInputError("SceneConfig needs tree_variants >= 1 and neighbours_per_side >= 0")
-
 
 
 @dataclass(frozen=True)
@@ -163,7 +164,7 @@ class OrchardScene:
         import open3d as o3d
 
         scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.faces))
+        scene.add_triangles(o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.faces))  # type: ignore[call-overload]  # open3d's stub makes dtype and device required
         return scene
 
     def label_mesh(self, label: str) -> trimesh.Trimesh:
@@ -190,7 +191,9 @@ class _SoupBuilder:
         self.normals.append(normals.astype(np.float32))
         self.faces.append((np.asarray(mesh.faces) + self.count).astype(np.uint32))
         if bark:
-            self.bark.append(np.stack([mesh.vertex_attributes[name] for name in BARK_ATTRIBUTES], axis=1).astype(np.float32))
+            self.bark.append(
+                np.stack([mesh.vertex_attributes[name] for name in BARK_ATTRIBUTES], axis=1).astype(np.float32)
+            )
         else:
             self.bark.append(np.zeros((len(vertices), 4), np.float32))
         n = len(mesh.faces)
@@ -266,13 +269,20 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
     while x <= config.back_row_half_length_m:
         back_x.append(x)
         x += rng.uniform(*config.tree_spacing_range_m)
-    placed = {"neighbour_tree": [], "back_row_tree": []}
+    placed: dict[str, list[list[float]]] = {"neighbour_tree": [], "back_row_tree": []}
     for label, xs, y0 in (("neighbour_tree", row_x, 0.0), ("back_row_tree", back_x, back_offset)):
         for x in xs:
             position = (x, y0 + rng.normal(0, config.row_jitter_m), 0.0)
             variant = int(rng.integers(len(variants)))
             transform = _turn(rng.uniform(0, 2 * np.pi), position, mirror=bool(rng.random() < 0.5))
-            soup.add(variants[variant].mesh, label=label, material="bark", tint=bark_tint(rng), transform=transform, bark=True)
+            soup.add(
+                variants[variant].mesh,
+                label=label,
+                material="bark",
+                tint=bark_tint(rng),
+                transform=transform,
+                bark=True,
+            )
             placed[label].append([float(v) for v in position])
     coarse = [tube_mesh(v.skeleton, trunk_sides=6, branch_sides=4, twig_sides=3, dome_rings=0) for v in variants]
     far_rows = []
@@ -281,9 +291,19 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
         half_length = config.back_row_half_length_m + 0.5 * y0  # the view widens with distance
         x = -half_length + rng.uniform(0, 1.0)
         while x <= half_length:
-            transform = _turn(rng.uniform(0, 2 * np.pi), (x, y0 + rng.normal(0, config.row_jitter_m), 0.0), mirror=bool(rng.random() < 0.5))
-            soup.add(coarse[int(rng.integers(len(coarse)))], label="back_row_tree", material="bark", tint=bark_tint(rng),
-                     transform=transform, bark=True)
+            transform = _turn(
+                rng.uniform(0, 2 * np.pi),
+                (x, y0 + rng.normal(0, config.row_jitter_m), 0.0),
+                mirror=bool(rng.random() < 0.5),
+            )
+            soup.add(
+                coarse[int(rng.integers(len(coarse)))],
+                label="back_row_tree",
+                material="bark",
+                tint=bark_tint(rng),
+                transform=transform,
+                bark=True,
+            )
             x += rng.uniform(*config.tree_spacing_range_m)
         far_rows.append(float(y0))
 
@@ -291,16 +311,18 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
     # it is in view about half the time), then every post_spacing_m; wires along both rows.
     half_length = config.back_row_half_length_m + 10.0
     posts = []
-    for y0, xs in ((0.0, np.sort([0.0, *row_x])), (back_offset, np.sort(back_x))):
-        gaps = (xs[1:] + xs[:-1]) / 2
+    for y0, row_xs in ((0.0, np.sort([0.0, *row_x])), (back_offset, np.sort(back_x))):
+        gaps = (row_xs[1:] + row_xs[:-1]) / 2
         near = gaps[(np.abs(gaps) >= 0.45) & (np.abs(gaps) <= 3.0)]
         first = float(rng.choice(near)) if len(near) else rng.uniform(0.45, 3.0) * rng.choice([-1, 1])
         for x in first + config.post_spacing_m * np.arange(-4, 5):
             if abs(x) >= half_length:
                 continue
-            if len(gaps) and xs[0] < x < xs[-1]:
+            if len(gaps) and row_xs[0] < x < row_xs[-1]:
                 x = float(gaps[np.argmin(np.abs(gaps - x))])
-            post = trimesh.creation.cylinder(radius=config.post_diameter_m / 2, height=config.post_height_m, sections=16)
+            post = trimesh.creation.cylinder(
+                radius=config.post_diameter_m / 2, height=config.post_height_m, sections=16
+            )
             post.apply_translation([x, y0 + 0.05, config.post_height_m / 2])
             soup.add(post, label="post", material="wood", tint=np.array([0.30, 0.24, 0.17]) * rng.uniform(0.8, 1.15))
             posts.append([float(x), y0 + 0.05])
@@ -315,11 +337,17 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
     )
     soup.add(ground, label="ground", material="ground", tint=[1.0, 1.0, 1.0])
 
-    sky = config.sky if config.sky != "random" else ("overcast" if rng.random() < config.overcast_probability else "clear")
+    sky = (
+        config.sky
+        if config.sky != "random"
+        else ("overcast" if rng.random() < config.overcast_probability else "clear")
+    )
     elevation = np.radians(rng.uniform(*config.sun_elevation_range_deg))
     azimuth = rng.uniform(0, 2 * np.pi)
     sun = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
-    lighting = Lighting(sky=sky, sun_direction=sun, exposure=float(rng.uniform(0.85, 1.15)), seed=int(rng.integers(2**31)))
+    lighting = Lighting(
+        sky=sky, sun_direction=sun, exposure=float(rng.uniform(0.85, 1.15)), seed=int(rng.integers(2**31))
+    )
     parts = {
         "neighbour_trunks_xyz_m": placed["neighbour_tree"],
         "back_row_trunks_xyz_m": placed["back_row_tree"],
@@ -339,6 +367,10 @@ def tree_only_scene(tree: SyntheticTree, *, seed: int) -> OrchardScene:
     rng = np.random.default_rng([int(seed), 11])
     soup = _SoupBuilder()
     soup.add(tree.mesh, label="target_tree", material="bark", tint=bark_tint(rng), bark=True)
-    lighting = Lighting(sky="studio", sun_direction=np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81]),
-                        exposure=1.0, seed=int(rng.integers(2**31)))
+    lighting = Lighting(
+        sky="studio",
+        sun_direction=np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81]),
+        exposure=1.0,
+        seed=int(rng.integers(2**31)),
+    )
     return OrchardScene(**soup.arrays(), lighting=lighting, target=tree, parts={"sky": "studio"})

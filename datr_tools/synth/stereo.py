@@ -33,14 +33,14 @@ as they were (``StereoConfig.v1()`` is the first model: noise, fattening and sky
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
 
 
 @dataclass(frozen=True)
@@ -109,23 +109,34 @@ class StereoConfig(Config):
 
     def __post_init__(self):
         if self.disparity_noise_px < 0 or self.fattening_px < 0 or not 0 <= self.sky_spurious_fraction <= 1:
-            raise DatrInputError("StereoConfig: noise, fattening and spurious fraction must be non-negative (fraction <= 1)")
+            raise DatrInputError(
+                "StereoConfig: noise, fattening and spurious fraction must be non-negative (fraction <= 1)"
+            )
         if not 0 < self.min_range_m < self.max_range_m:
             raise DatrInputError("StereoConfig: need 0 < min_range_m < max_range_m")
         for name in ("edge_loss_px", "stray_push_m", "foot_push_m"):
             low, high = getattr(self, name)
             if not 0 <= low <= high:
-                raise DatrInputError(f"StereoConfig.{name} must be (low, high) with 0 <= low <= high, got {(low, high)}")
+                raise DatrInputError(
+                    f"StereoConfig.{name} must be (low, high) with 0 <= low <= high, got {(low, high)}"
+                )
         for name in ("flying_fraction", "stray_fraction", "foot_stray_probability", "foot_stray_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise DatrInputError(f"StereoConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
 
-
     @classmethod
-    def v1(cls, **changes) -> "StereoConfig":
+    def v1(cls, **changes) -> StereoConfig:
         """The first stereo model (frozen split ``val``): noise (sigma_d 0.2 px), edge fattening and sky only."""
-        return cls(**{"disparity_noise_px": 0.20, "edge_loss_px": (0.0, 0.0), "flying_fraction": 0.0, "stray_fraction": 0.0,
-                      "foot_stray_probability": 0.0, **changes})
+        return cls(
+            **{
+                "disparity_noise_px": 0.20,
+                "edge_loss_px": (0.0, 0.0),
+                "flying_fraction": 0.0,
+                "stray_fraction": 0.0,
+                "foot_stray_probability": 0.0,
+                **changes,
+            }
+        )
 
     def disparity_noise_for(self, camera: Camera) -> float:
         """sigma_d in pixels of ``camera``'s image (scaled from the full sensor by its width)."""
@@ -197,8 +208,14 @@ def _disc(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def _edge_band(near: np.ndarray, hit: np.ndarray, reach_px: tuple[float, float], jump: float,
-               rng: np.random.Generator, scale: float) -> tuple[np.ndarray, np.ndarray]:
+def _edge_band(
+    near: np.ndarray,
+    hit: np.ndarray,
+    reach_px: tuple[float, float],
+    jump: float,
+    rng: np.random.Generator,
+    scale: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Foreground pixels within a reach (varied by region over ``reach_px``) of a pixel whose
     inverse depth is at least ``jump`` (1/m) smaller (or sky), and the farthest depth there."""
     radii = sorted({max(1, int(round(r))) for r in np.linspace(*reach_px, 3)})
@@ -227,8 +244,9 @@ def _thin(structure: np.ndarray, width_px: float) -> np.ndarray:
     return structure & (cv2.dilate(inside, _disc(max(1, int(round(half))))) < half + 0.5)
 
 
-def _stray_patches(mask: np.ndarray, fraction: float, push_m: tuple[float, float], size_px: float,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _stray_patches(
+    mask: np.ndarray, fraction: float, push_m: tuple[float, float], size_px: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Smooth patches covering ``fraction`` of ``mask`` and each pixel's push back (metres)."""
     if fraction <= 0 or not mask.any():
         return np.zeros(mask.shape, bool), np.zeros(mask.shape, np.float32)
@@ -240,8 +258,14 @@ def _stray_patches(mask: np.ndarray, fraction: float, push_m: tuple[float, float
     return patches, push
 
 
-def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = StereoConfig(), *, seed: int,
-                    labels: np.ndarray | None = None) -> StereoDepth:
+def simulate_stereo(
+    depth_m: np.ndarray,
+    camera: Camera,
+    config: StereoConfig = StereoConfig(),
+    *,
+    seed: int,
+    labels: np.ndarray | None = None,
+) -> StereoDepth:
     """ZED-like depth from an exact depth image.
 
     Parameters
@@ -277,11 +301,16 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
     # thin structures: the trees' branches (by label), or anything against the sky without labels
     from datr_tools.synth.scene import LABELS
 
-    trees = hit if labels is None else np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"], LABELS["back_row_tree"]])
+    trees = (
+        hit
+        if labels is None
+        else np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"], LABELS["back_row_tree"]])
+    )
     thin = _thin(trees, config.thin_width_px * scale)
     if with_edges:
-        band, farthest = _edge_band(near, hit, (config.edge_loss_px[0] * scale, config.edge_loss_px[1] * scale),
-                                    jump, realism, scale)
+        band, farthest = _edge_band(
+            near, hit, (config.edge_loss_px[0] * scale, config.edge_loss_px[1] * scale), jump, realism, scale
+        )
         flying = band & thin & (realism.random(depth_m.shape) < config.flying_fraction)
         edge_lost = band & ~flying
 
@@ -319,13 +348,18 @@ def simulate_stereo(depth_m: np.ndarray, camera: Camera, config: StereoConfig = 
         out[edge_lost] = np.inf
     strays = np.random.default_rng([int(seed), 11])
     if config.stray_fraction > 0 and hit.any():
-        stray, push = _stray_patches(thin & np.isfinite(out) & ~flying, config.stray_fraction,
-                                     config.stray_push_m, 6 * scale, strays)
+        stray, push = _stray_patches(
+            thin & np.isfinite(out) & ~flying, config.stray_fraction, config.stray_push_m, 6 * scale, strays
+        )
         out[stray] += push[stray]
     if labels is not None and config.foot_stray_probability > 0 and strays.random() < config.foot_stray_probability:
         from scipy.ndimage import distance_transform_edt
 
-        feet = np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"]]) & np.isfinite(out) & (distance_transform_edt(labels != LABELS["ground"]) <= config.foot_reach_px * scale)
+        feet = (
+            np.isin(labels, [LABELS["target_tree"], LABELS["neighbour_tree"]])
+            & np.isfinite(out)
+            & (distance_transform_edt(labels != LABELS["ground"]) <= config.foot_reach_px * scale)
+        )
         foot_stray, push = _stray_patches(feet, config.foot_stray_fraction, config.foot_push_m, 8 * scale, strays)
         out[foot_stray] += push[foot_stray]
         stray = stray | foot_stray

@@ -7,13 +7,13 @@ frame (z up, trunk base at the origin, row along x, the robot at negative y).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.io.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
 
 MPH = 0.44704  # m/s
 # Zero123++ v1.2 layout: six views at these azimuths (relative to the query) and absolute
@@ -90,12 +90,18 @@ class CaptureConfig(Config):
         """Distance between two trajectory frames (``trajectory_stride`` frames of the pass)."""
         return self.trajectory_stride * self.frame_step_m
 
-
     @classmethod
-    def v1(cls, **changes) -> "CaptureConfig":
+    def v1(cls, **changes) -> CaptureConfig:
         """The capture of the first data engine (frozen split ``val``): nominal intrinsics,
         1.5-2.5 m from the row, trunk bases 5-14 % of the image height above the bottom."""
-        return cls(**{"intrinsics": "nominal", "distance_range_m": (1.5, 2.5), "base_row_fraction_range": (0.86, 0.95), **changes})
+        return cls(
+            **{
+                "intrinsics": "nominal",
+                "distance_range_m": (1.5, 2.5),
+                "base_row_fraction_range": (0.86, 0.95),
+                **changes,
+            }
+        )
 
 
 def look_at(eye, target, *, up=(0.0, 0.0, 1.0), roll_deg: float = 0.0) -> np.ndarray:
@@ -160,7 +166,9 @@ def trajectory_cameras(capture: Camera, n_frames: int, config: CaptureConfig = C
 def object_camera(size_px: int, fov_deg: float, pose: np.ndarray) -> Camera:
     """A square pinhole camera (training views)."""
     focal = size_px / 2 / np.tan(np.radians(fov_deg) / 2)
-    return Camera(fx=focal, fy=focal, cx=(size_px - 1) / 2, cy=(size_px - 1) / 2, width=size_px, height=size_px, pose=pose)
+    return Camera(
+        fx=focal, fy=focal, cx=(size_px - 1) / 2, cy=(size_px - 1) / 2, width=size_px, height=size_px, pose=pose
+    )
 
 
 def orbit_pose(centre: np.ndarray, radius_m: float, azimuth_deg: float, elevation_deg: float) -> np.ndarray:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,14 @@ from datr_tools.errors import DatrInputError
 VALIDATION_THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7)
 # The refiner trained by default: the block U-Net and a two-layer per-pixel head over the
 # local-context inputs (a third pooling scored no better on the validation seeds).
-ARCHITECTURE = {"block_features": 8, "width": 16, "context": True, "head_width": 24, "head_layers": 2, "poolings": 2}
+ARCHITECTURE: dict[str, Any] = {
+    "block_features": 8,
+    "width": 16,
+    "context": True,
+    "head_width": 24,
+    "head_layers": 2,
+    "poolings": 2,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,33 +60,63 @@ def heuristic_stages(capture, config) -> dict:
     tree_depth = by_name["distance"].info["tree_depth_m"]
     pixels_per_m = capture.camera.fx / tree_depth
     info = by_name["neighbours"].info
-    candidate = refine_candidates(by_name["ground"].mask, by_name["sky"].mask, by_name["cleanup"].mask,
-                                  target_column_px=info["target_trunk_column_px"], pixels_per_m=pixels_per_m,
-                                  trunk_foot_m=config.refine.trunk_foot_m)
-    return {"rgb": capture.rgb, "depth_m": capture.depth_m, "candidate": candidate,
-            "neighbour_mask": by_name["neighbours"].mask, "cleanup_mask": by_name["cleanup"].mask,
-            "pixels_per_m": pixels_per_m, "tree_depth_m": tree_depth,
-            "target_column_px": info["target_trunk_column_px"], "trunk_columns_px": list(info["trunk_columns_px"]),
-            "lowest_row_px": info["lowest_row_px"], "sensor_scale": sensor_scale(capture.shape),
-            "ownership": by_name["neighbours"].products}
+    candidate = refine_candidates(
+        by_name["ground"].mask,
+        by_name["sky"].mask,
+        by_name["cleanup"].mask,
+        target_column_px=info["target_trunk_column_px"],
+        pixels_per_m=pixels_per_m,
+        trunk_foot_m=config.refine.trunk_foot_m,
+    )
+    return {
+        "rgb": capture.rgb,
+        "depth_m": capture.depth_m,
+        "candidate": candidate,
+        "neighbour_mask": by_name["neighbours"].mask,
+        "cleanup_mask": by_name["cleanup"].mask,
+        "pixels_per_m": pixels_per_m,
+        "tree_depth_m": tree_depth,
+        "target_column_px": info["target_trunk_column_px"],
+        "trunk_columns_px": list(info["trunk_columns_px"]),
+        "lowest_row_px": info["lowest_row_px"],
+        "sensor_scale": sensor_scale(capture.shape),
+        "ownership": by_name["neighbours"].products,
+    }
 
 
-def frame_from_stages(frame_id, stages: dict, truth, *, working_px_per_m: float = 100.0,
-                      context: bool = True) -> TrainingFrame:
+def frame_from_stages(
+    frame_id, stages: dict, truth, *, working_px_per_m: float = 100.0, context: bool = True
+) -> TrainingFrame:
     """The refiner's inputs and labels at a frame's candidates, from :func:`heuristic_stages`."""
     from datr_tools.evaluate.masks import thin_structure_mask
     from datr_tools.mask.refine import refine_inputs
 
     block_inputs, pixel_inputs, block, (rows, cols) = refine_inputs(
-        **stages, working_px_per_m=working_px_per_m, context=context)
-    return TrainingFrame(frame_id, block_inputs, block, rows, cols, pixel_inputs, truth[rows, cols].astype(np.float32),
-                         stages["cleanup_mask"][rows, cols], int(truth.sum()), thin_structure_mask(truth)[rows, cols])
+        **stages, working_px_per_m=working_px_per_m, context=context
+    )
+    return TrainingFrame(
+        frame_id,
+        block_inputs,
+        block,
+        rows,
+        cols,
+        pixel_inputs,
+        truth[rows, cols].astype(np.float32),
+        stages["cleanup_mask"][rows, cols],
+        int(truth.sum()),
+        thin_structure_mask(truth)[rows, cols],
+    )
 
 
 def training_frame(frame_id, capture, truth, config, *, context: bool = True) -> TrainingFrame:
     """Run the heuristic stages on a frame and gather the refiner's inputs at its candidates."""
-    return frame_from_stages(frame_id, heuristic_stages(capture, config), truth,
-                             working_px_per_m=config.refine.working_px_per_m, context=context)
+    return frame_from_stages(
+        frame_id,
+        heuristic_stages(capture, config),
+        truth,
+        working_px_per_m=config.refine.working_px_per_m,
+        context=context,
+    )
 
 
 def _mirrored(frame: TrainingFrame) -> TrainingFrame:
@@ -100,30 +138,47 @@ def _crop(frame: TrainingFrame, size: int, rng) -> tuple[np.ndarray, np.ndarray,
     centre = rng.integers(len(cell_rows))
     top = int(np.clip(cell_rows[centre] - size // 2, 0, max(0, rows - size)))
     left = int(np.clip(cell_cols[centre] - size // 2, 0, max(0, cols - size)))
-    chosen = np.nonzero((cell_rows >= top) & (cell_rows < top + size) & (cell_cols >= left) & (cell_cols < left + size))[0]
-    return (np.ascontiguousarray(frame.block_inputs[:, top: top + size, left: left + size]),
-            cell_rows[chosen] - top, cell_cols[chosen] - left, chosen)
+    chosen = np.nonzero(
+        (cell_rows >= top) & (cell_rows < top + size) & (cell_cols >= left) & (cell_cols < left + size)
+    )[0]
+    return (
+        np.ascontiguousarray(frame.block_inputs[:, top : top + size, left : left + size]),
+        cell_rows[chosen] - top,
+        cell_cols[chosen] - left,
+        chosen,
+    )
 
 
-def _iou_at(frames: list[TrainingFrame], probabilities: list[np.ndarray], threshold: float) -> float:
+def _iou_at(frames: Sequence[TrainingFrame], probabilities: list[np.ndarray], threshold: float) -> float:
     scores = []
-    for frame, p in zip(frames, probabilities):
+    for frame, p in zip(frames, probabilities, strict=True):
         kept = p >= threshold
         overlap = float((kept & (frame.labels > 0.5)).sum())
         scores.append(overlap / (kept.sum() + frame.truth_px - overlap))
     return float(np.mean(scores))
 
 
-def predict_frames(net, frames: list[TrainingFrame]) -> list[np.ndarray]:
+def predict_frames(net, frames: Sequence[TrainingFrame]) -> list[np.ndarray]:
     """Target probabilities at each frame's candidate pixels."""
     from datr_tools.mask.refine import refine_probability
 
     return [refine_probability(net, f.block_inputs, f.pixel_inputs, f.block, (f.rows, f.cols)) for f in frames]
 
 
-def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[TrainingFrame] = (), *, epochs: int = 10,
-                crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0,
-                architecture: dict | None = None, thin_weight: float = 1.0, note=print, start: float | None = None):
+def fit_refiner(
+    train_frames: list[TrainingFrame],
+    validation_frames: Sequence[TrainingFrame] = (),
+    *,
+    epochs: int = 10,
+    crops_per_frame: int = 6,
+    crop_cells: int = 96,
+    learning_rate: float = 5e-3,
+    seed: int = 0,
+    architecture: dict | None = None,
+    thin_weight: float = 1.0,
+    note=print,
+    start: float | None = None,
+):
     """Fit a fresh refiner to prepared frames; returns (net, architecture, loss per epoch, validation scores).
 
     Each step sees one window of ``crop_cells`` x ``crop_cells`` cells of one frame (the
@@ -175,22 +230,42 @@ def fit_refiner(train_frames: list[TrainingFrame], validation_frames: list[Train
             message += f", validation IoU {_iou_at(validation_frames, predict_frames(net, validation_frames), 0.5):.4f}"
         note(message + f" ({time.perf_counter() - start:.0f} s)")
     net.eval()
-    scores = {}
+    scores: dict[str, Any] = {}
     if validation_frames:
         probabilities = predict_frames(net, validation_frames)
         heuristic = [f.cleanup_at_candidates.astype(np.float32) for f in validation_frames]
-        scores = {"heuristic_iou": _iou_at(validation_frames, heuristic, 0.5),
-                  "refined_iou": _iou_at(validation_frames, probabilities, 0.5),
-                  "refined_iou_by_threshold": {f"{t:.1f}": _iou_at(validation_frames, probabilities, t)
-                                               for t in VALIDATION_THRESHOLDS}}
-        note(f"validation mean IoU: heuristic (clean-up) {scores['heuristic_iou']:.4f}, refined {scores['refined_iou']:.4f}")
-        note("refined IoU by threshold: " + ", ".join(f"{t} {v:.4f}" for t, v in scores["refined_iou_by_threshold"].items()))
+        scores = {
+            "heuristic_iou": _iou_at(validation_frames, heuristic, 0.5),
+            "refined_iou": _iou_at(validation_frames, probabilities, 0.5),
+            "refined_iou_by_threshold": {
+                f"{t:.1f}": _iou_at(validation_frames, probabilities, t) for t in VALIDATION_THRESHOLDS
+            },
+        }
+        note(
+            f"validation mean IoU: heuristic (clean-up) {scores['heuristic_iou']:.4f}, refined {scores['refined_iou']:.4f}"
+        )
+        note(
+            "refined IoU by threshold: "
+            + ", ".join(f"{t} {v:.4f}" for t, v in scores["refined_iou_by_threshold"].items())
+        )
     return net, architecture, losses, scores
 
 
-def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str | Path, epochs: int = 10,
-                  crops_per_frame: int = 6, crop_cells: int = 96, learning_rate: float = 5e-3, seed: int = 0,
-                  thin_weight: float = 1.0, config=None, command: str = "", log=print) -> dict:
+def train_refiner(
+    train: Iterable,
+    *,
+    validation: Iterable = (),
+    out_path: str | Path,
+    epochs: int = 10,
+    crops_per_frame: int = 6,
+    crop_cells: int = 96,
+    learning_rate: float = 5e-3,
+    seed: int = 0,
+    thin_weight: float = 1.0,
+    config=None,
+    command: str = "",
+    log=print,
+) -> dict:
     """Train the refiner and write its state dict, configuration and log.
 
     Parameters
@@ -222,19 +297,47 @@ def train_refiner(train: Iterable, *, validation: Iterable = (), out_path: str |
 
     start = time.perf_counter()
     context = ARCHITECTURE["context"]
-    train_frames = [training_frame(*item, config, context=context) for item in train]
-    validation_frames = [training_frame(*item, config, context=context) for item in validation]
-    note(f"{len(train_frames)} training / {len(validation_frames)} validation frames prepared in {time.perf_counter() - start:.0f} s")
-    return fit_and_save_refiner(train_frames, validation_frames, out_path=out_path, epochs=epochs,
-                                crops_per_frame=crops_per_frame, crop_cells=crop_cells, learning_rate=learning_rate,
-                                seed=seed, thin_weight=thin_weight, config=config, command=command, note=note,
-                                lines=lines, start=start)
+    # mypy maps *item (of unknown length) onto the keyword-only context as well: a false "multiple values"
+    train_frames = [training_frame(*item, config, context=context) for item in train]  # type: ignore[misc]
+    validation_frames = [training_frame(*item, config, context=context) for item in validation]  # type: ignore[misc]
+    note(
+        f"{len(train_frames)} training / {len(validation_frames)} validation frames prepared in {time.perf_counter() - start:.0f} s"
+    )
+    return fit_and_save_refiner(
+        train_frames,
+        validation_frames,
+        out_path=out_path,
+        epochs=epochs,
+        crops_per_frame=crops_per_frame,
+        crop_cells=crop_cells,
+        learning_rate=learning_rate,
+        seed=seed,
+        thin_weight=thin_weight,
+        config=config,
+        command=command,
+        note=note,
+        lines=lines,
+        start=start,
+    )
 
 
-def fit_and_save_refiner(train_frames: list[TrainingFrame], validation_frames: list[TrainingFrame], *,
-                         out_path: str | Path, epochs: int, crops_per_frame: int, crop_cells: int, learning_rate: float,
-                         seed: int, thin_weight: float, config, command: str, note, lines: list[str],
-                         start: float) -> dict:
+def fit_and_save_refiner(
+    train_frames: list[TrainingFrame],
+    validation_frames: list[TrainingFrame],
+    *,
+    out_path: str | Path,
+    epochs: int,
+    crops_per_frame: int,
+    crop_cells: int,
+    learning_rate: float,
+    seed: int,
+    thin_weight: float,
+    config,
+    command: str,
+    note,
+    lines: list[str],
+    start: float,
+) -> dict:
     """:func:`fit_refiner` on prepared frames, then write the weights, configuration and log
     (see :func:`train_refiner`; ``lines`` are the log lines so far, ``note`` adds one)."""
     import torch
@@ -244,23 +347,42 @@ def fit_and_save_refiner(train_frames: list[TrainingFrame], validation_frames: l
     out_path = Path(out_path)
     if not train_frames:
         raise DatrInputError("no training frames", out_path)
-    net, architecture, losses, scores = fit_refiner(train_frames, validation_frames, epochs=epochs,
-                                                    crops_per_frame=crops_per_frame, crop_cells=crop_cells,
-                                                    learning_rate=learning_rate, seed=seed, thin_weight=thin_weight,
-                                                    note=note, start=start)
+    net, architecture, losses, scores = fit_refiner(
+        train_frames,
+        validation_frames,
+        epochs=epochs,
+        crops_per_frame=crops_per_frame,
+        crop_cells=crop_cells,
+        learning_rate=learning_rate,
+        seed=seed,
+        thin_weight=thin_weight,
+        note=note,
+        start=start,
+    )
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out_path) as tmp:
         torch.save(net.state_dict(), tmp)
-    record = {"architecture": architecture, "parameters": int(sum(p.numel() for p in net.parameters())),
-              "working_px_per_m": config.refine.working_px_per_m,
-              "training": {"epochs": epochs, "crops_per_frame": crops_per_frame, "crop_cells": crop_cells,
-                           "learning_rate": learning_rate, "seed": seed, "optimiser": "Adam, cosine schedule",
-                           "loss": "binary cross-entropy on candidate pixels (the ground stage's mask and the trunk's foot)",
-                           "thin_weight": thin_weight,
-                           "frames": [f.frame_id for f in train_frames], "loss_per_epoch": losses},
-              "validation": {"frames": [f.frame_id for f in validation_frames], **scores},
-              "heuristic_config": {k: v for k, v in config.to_dict().items() if k != "refine"},
-              "command": command, "torch": torch.__version__}
+    record = {
+        "architecture": architecture,
+        "parameters": int(sum(p.numel() for p in net.parameters())),
+        "working_px_per_m": config.refine.working_px_per_m,
+        "training": {
+            "epochs": epochs,
+            "crops_per_frame": crops_per_frame,
+            "crop_cells": crop_cells,
+            "learning_rate": learning_rate,
+            "seed": seed,
+            "optimiser": "Adam, cosine schedule",
+            "loss": "binary cross-entropy on candidate pixels (the ground stage's mask and the trunk's foot)",
+            "thin_weight": thin_weight,
+            "frames": [f.frame_id for f in train_frames],
+            "loss_per_epoch": losses,
+        },
+        "validation": {"frames": [f.frame_id for f in validation_frames], **scores},
+        "heuristic_config": {k: v for k, v in config.to_dict().items() if k != "refine"},
+        "command": command,
+        "torch": torch.__version__,
+    }
     write_json_atomic(out_path.with_suffix(".json"), record)
     with atomic_path(out_path.with_name(out_path.stem + "_log.txt")) as tmp:
         tmp.write_text("\n".join(lines) + "\n")

@@ -18,11 +18,11 @@ import torch
 import torch.nn.functional as F
 
 from datr_tools.errors import DatrInputError
-from datr_tools.io.atomic import atomic_path, write_json_atomic
+from datr_tools.io.atomic import atomic_path
+from datr_tools.recon.mmrecon.checkpoint import save_model
 from datr_tools.recon.mmrecon.config import MMReconConfig
 from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar, q_sample
 from datr_tools.recon.mmrecon.inputs import assign_targets, lift_mask_pixels, prepare_inputs, voxel_downsample
-from datr_tools.recon.mmrecon.checkpoint import save_model
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.training.mmrecon_views import synthetic_view
 
@@ -48,12 +48,17 @@ class CachedView:
 def make_cached_view(tree_seed: int, config: MMReconConfig, *, resolution_scale: float = 0.5) -> CachedView:
     """Generate the data engine's tree of ``tree_seed``, render its capture view and prepare it for training."""
     view = synthetic_view(tree_seed, resolution_scale=resolution_scale)
-    inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points,
-                            replace(config, variant="mm-recon"), depth_m=view.depth_m)
+    inputs = prepare_inputs(
+        view.rgb, view.mask, view.camera, view.partial_points, replace(config, variant="mm-recon"), depth_m=view.depth_m
+    )
     scale = inputs.depth_scale_m
     return CachedView(
-        rgb=(inputs.rgb * 255).round().astype(np.uint8), depth_color=(inputs.depth_color * 255).round().astype(np.uint8),
-        mask=inputs.mask, intrinsics=inputs.intrinsics, anchors=inputs.anchors, depth_ratio=inputs.depth_ratio.astype(np.float16),
+        rgb=(inputs.rgb * 255).round().astype(np.uint8),
+        depth_color=(inputs.depth_color * 255).round().astype(np.uint8),
+        mask=inputs.mask,
+        intrinsics=inputs.intrinsics,
+        anchors=inputs.anchors,
+        depth_ratio=inputs.depth_ratio.astype(np.float16),
         gt_unseen=voxel_downsample(view.gt_points[~view.gt_visible] / scale, config.voxel_canon),
         gt_all=voxel_downsample(view.gt_points / scale, config.voxel_canon),
     )
@@ -78,9 +83,8 @@ def load_or_make_view(cache_dir: Path, index: int, config: MMReconConfig) -> Cac
         with np.load(path) as data:
             return CachedView(**{k: data[k] for k in data.files})
     view = make_cached_view(training_seeds(index + 1)[index], config)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as handle:
-            np.savez(handle, **view.__dict__)
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, **view.__dict__)
     return view
 
 
@@ -99,16 +103,21 @@ def mirrored(view: CachedView) -> CachedView:
     """The view of the mirror-image tree (x -> -x in the camera frame): a free, valid augmentation."""
     fx, fy, cx, cy = view.intrinsics
     width = view.rgb.shape[1]
-    flip = lambda points: points * np.array([-1, 1, 1], np.float32)  # noqa: E731
+    flip = lambda points: points * np.array([-1, 1, 1], np.float32)
     return CachedView(
-        rgb=view.rgb[:, ::-1].copy(), depth_color=view.depth_color[:, ::-1].copy(), mask=view.mask[:, ::-1].copy(),
-        intrinsics=np.array([fx, fy, width - 1 - cx, cy], np.float32), anchors=flip(view.anchors),
-        depth_ratio=view.depth_ratio[:, ::-1].copy(), gt_unseen=flip(view.gt_unseen), gt_all=flip(view.gt_all),
+        rgb=view.rgb[:, ::-1].copy(),
+        depth_color=view.depth_color[:, ::-1].copy(),
+        mask=view.mask[:, ::-1].copy(),
+        intrinsics=np.array([fx, fy, width - 1 - cx, cy], np.float32),
+        anchors=flip(view.anchors),
+        depth_ratio=view.depth_ratio[:, ::-1].copy(),
+        gt_unseen=flip(view.gt_unseen),
+        gt_all=flip(view.gt_all),
     )
 
 
 def _batch_images(views: list[CachedView], device) -> dict:
-    stack = lambda name: torch.from_numpy(np.stack([getattr(v, name) for v in views])).to(device)  # noqa: E731
+    stack = lambda name: torch.from_numpy(np.stack([getattr(v, name) for v in views])).to(device)
     return {
         "rgb": stack("rgb").permute(0, 3, 1, 2).float() / 255,
         "depth_color": stack("depth_color").permute(0, 3, 1, 2).float() / 255,
@@ -122,8 +131,9 @@ def _draw(rng: np.random.Generator, n: int, size: int) -> np.ndarray:
     return rng.permutation(n)[:size] if n >= size else rng.integers(0, n, size)
 
 
-def training_loss(model: MMRecon, views: list[CachedView], rng: np.random.Generator, alpha_bar: torch.Tensor,
-                  device="cpu") -> dict:
+def training_loss(
+    model: MMRecon, views: list[CachedView], rng: np.random.Generator, alpha_bar: torch.Tensor, device="cpu"
+) -> dict:
     """Losses of one batch: DDPM eps-MSE on the completion offsets, count cross-entropy, (RGB-only) depth L1."""
     config = model.config
     images = _batch_images(views, device)
@@ -143,7 +153,7 @@ def training_loss(model: MMRecon, views: list[CachedView], rng: np.random.Genera
             target_sets.append(view.gt_all)
 
     queries, centres, clouds, counts, x0, rows = [], [], [], [], [], []
-    for b, (anchors, gt) in enumerate(zip(anchor_sets, target_sets)):
+    for b, (anchors, gt) in enumerate(zip(anchor_sets, target_sets, strict=True)):
         targets = assign_targets(anchors, gt, config)
         centres.append(np.median(anchors, 0))
         clouds.append(anchors[_draw(rng, len(anchors), config.input_points)])
@@ -156,9 +166,14 @@ def training_loss(model: MMRecon, views: list[CachedView], rng: np.random.Genera
                 chosen = rng.integers(start, stop, config.slots_per_anchor)
                 x0.append(targets.offsets[chosen])
                 rows.append(np.full(config.slots_per_anchor, b * config.query_anchors + q))
-    as_tensor = lambda a, dtype=torch.float32: torch.from_numpy(np.asarray(a)).to(device=device, dtype=dtype)  # noqa: E731
-    context = model.fused_context(maps, images["intrinsics"], as_tensor(np.stack(centres)), as_tensor(np.stack(queries)),
-                                  as_tensor(np.stack(clouds)) if config.uses_depth else None)
+    as_tensor = lambda a, dtype=torch.float32: torch.from_numpy(np.asarray(a)).to(device=device, dtype=dtype)
+    context = model.fused_context(
+        maps,
+        images["intrinsics"],
+        as_tensor(np.stack(centres)),
+        as_tensor(np.stack(queries)),
+        as_tensor(np.stack(clouds)) if config.uses_depth else None,
+    )
     context = context.reshape(-1, context.shape[-1])
     losses["count"] = F.cross_entropy(model.count_head(context).float(), as_tensor(np.concatenate(counts), torch.long))
     if x0:
@@ -172,9 +187,21 @@ def training_loss(model: MMRecon, views: list[CachedView], rng: np.random.Genera
     return losses
 
 
-def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | None = None, train_trees: int = 1000,
-          device: str = "cpu", resume: bool = False, log_every: int = 10, checkpoint_every: int = 200,
-          make_view_every: int = 2, time_limit_s: float | None = None, seed: int = 0, progress=print) -> Path:
+def train(
+    config: MMReconConfig,
+    out: str | Path,
+    *,
+    cache_dir: str | Path | None = None,
+    train_trees: int = 1000,
+    device: str = "cpu",
+    resume: bool = False,
+    log_every: int = 10,
+    checkpoint_every: int = 200,
+    make_view_every: int = 2,
+    time_limit_s: float | None = None,
+    seed: int = 0,
+    progress=print,
+) -> Path:
     """Train (or resume) a model into folder ``out``; returns ``out``.
 
     Training views of ``train_trees`` distinct Real2Sim trees (:func:`training_seeds`) are
@@ -193,55 +220,69 @@ def train(config: MMReconConfig, out: str | Path, *, cache_dir: str | Path | Non
     if resume and (out / "train_state.pt").exists():
         saved = MMReconConfig.load(out / "config.json")
         if replace(saved, steps=config.steps) != config:  # only the step budget may change on resume
-            raise DatrInputError("the run folder was trained with another configuration; resume with the same one", out / "config.json")
+            raise DatrInputError(
+                "the run folder was trained with another configuration; resume with the same one", out / "config.json"
+            )
         model.load_state_dict(torch.load(out / "model.pt", map_location=device, weights_only=True))
         state = torch.load(out / "train_state.pt", map_location=device, weights_only=True)
         optimizer.load_state_dict(state["optimizer"])
         step = int(state["step"])
     save_model(model, out)
-    schedule = lambda s: min(1.0, (s + 1) / 100) * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(s, config.steps) / config.steps)))  # noqa: E731
+    schedule = lambda s: (
+        min(1.0, (s + 1) / 100) * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(s, config.steps) / config.steps)))
+    )
     alpha_bar = cosine_alpha_bar(config.diffusion_steps)
     rng = np.random.default_rng(seed + step)
     started = time.time()
     views: dict[int, CachedView] = {}
     stop = []  # SIGTERM ends the run at the next step boundary, with a checkpoint
     previous_handler = signal.signal(signal.SIGTERM, lambda *_: stop.append(True)) if _main_thread() else None
-    log = open(out / "train_log.jsonl", "a")
     try:
-        while step < config.steps:
-            if time_limit_s is not None and time.time() - started > time_limit_s:
-                progress(f"time limit reached at step {step}")
-                break
-            if stop:
-                progress(f"stopped (SIGTERM) at step {step}")
-                break
-            if step % 20 == 0 or len(views) < config.batch_trees:
-                _grow(views, cache, train_trees, config, make=step % make_view_every == 0 or len(views) < config.batch_trees)
-            elif step % make_view_every == 0:
-                _grow(views, cache, train_trees, config, make=True)
-            keys = list(views)
-            batch = [views[keys[i]] for i in rng.integers(0, len(keys), config.batch_trees)]
-            batch = [mirrored(v) if rng.random() < 0.5 else v for v in batch]
-            for group in optimizer.param_groups:
-                group["lr"] = float(config.learning_rate * schedule(step))
-            model.train()
-            with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
-                losses = training_loss(model, batch, rng, alpha_bar, device)
-            optimizer.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            optimizer.step()
-            step += 1
-            if step % log_every == 0 or step == config.steps:
-                record = {"step": step, "wall_s": round(time.time() - started, 1), "lr": optimizer.param_groups[0]["lr"],
-                          "views_cached": len(views), **{k: round(v.item(), 5) for k, v in losses.items()}}
-                log.write(json.dumps(record) + "\n")
-                log.flush()
-                progress(json.dumps(record))
-            if step % checkpoint_every == 0 or step == config.steps:
-                _checkpoint(model, optimizer, step, out)
+        with open(out / "train_log.jsonl", "a") as log:
+            while step < config.steps:
+                if time_limit_s is not None and time.time() - started > time_limit_s:
+                    progress(f"time limit reached at step {step}")
+                    break
+                if stop:
+                    progress(f"stopped (SIGTERM) at step {step}")
+                    break
+                if step % 20 == 0 or len(views) < config.batch_trees:
+                    _grow(
+                        views,
+                        cache,
+                        train_trees,
+                        config,
+                        make=step % make_view_every == 0 or len(views) < config.batch_trees,
+                    )
+                elif step % make_view_every == 0:
+                    _grow(views, cache, train_trees, config, make=True)
+                keys = list(views)
+                batch = [views[keys[i]] for i in rng.integers(0, len(keys), config.batch_trees)]
+                batch = [mirrored(v) if rng.random() < 0.5 else v for v in batch]
+                for group in optimizer.param_groups:
+                    group["lr"] = float(config.learning_rate * schedule(step))
+                model.train()
+                with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
+                    losses = training_loss(model, batch, rng, alpha_bar, device)
+                optimizer.zero_grad(set_to_none=True)
+                losses["total"].backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+                optimizer.step()
+                step += 1
+                if step % log_every == 0 or step == config.steps:
+                    record = {
+                        "step": step,
+                        "wall_s": round(time.time() - started, 1),
+                        "lr": optimizer.param_groups[0]["lr"],
+                        "views_cached": len(views),
+                        **{k: round(v.item(), 5) for k, v in losses.items()},
+                    }
+                    log.write(json.dumps(record) + "\n")
+                    log.flush()
+                    progress(json.dumps(record))
+                if step % checkpoint_every == 0 or step == config.steps:
+                    _checkpoint(model, optimizer, step, out)
     finally:
-        log.close()
         if previous_handler is not None:
             signal.signal(signal.SIGTERM, previous_handler)
     _checkpoint(model, optimizer, step, out)

@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from datr_tools.io.camera import Camera, transform_points
 from datr_tools.errors import DatrInputError
 from datr_tools.evaluate.metrics import geometry_scores
 from datr_tools.evaluate.report import write_csv_atomic
 from datr_tools.io.atomic import atomic_path
-from datr_tools.skeleton.graph import TreeSkeleton
+from datr_tools.io.camera import Camera, transform_points
 from datr_tools.recon.mmrecon.reconstruct import reconstruct_view
+from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.training.mmrecon_views import TrainingView, synthetic_view
 
 
@@ -36,18 +36,32 @@ def validation_view(index: int, *, cache_dir: str | Path | None = None) -> Train
     if path is not None and path.exists():
         with np.load(path) as data:
             return TrainingView(
-                rgb=data["rgb"], mask=data["mask"], depth_m=data["depth_m"], camera=Camera.from_dict(json.loads(str(data["camera"]))),
-                partial_points=data["partial_points"], gt_points=data["gt_points"], gt_visible=data["gt_visible"],
-                skeleton=TreeSkeleton(**{k: np.asarray(v) for k, v in json.loads(str(data["skeleton"])).items() if k != "units"}),
+                rgb=data["rgb"],
+                mask=data["mask"],
+                depth_m=data["depth_m"],
+                camera=Camera.from_dict(json.loads(str(data["camera"]))),
+                partial_points=data["partial_points"],
+                gt_points=data["gt_points"],
+                gt_visible=data["gt_visible"],
+                skeleton=TreeSkeleton(
+                    **{k: np.asarray(v) for k, v in json.loads(str(data["skeleton"])).items() if k != "units"}
+                ),
             )
     view = synthetic_view(tree_seeds(index + 1, 0, split="val")[index][1])
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as handle:
-                np.savez(handle, rgb=view.rgb, mask=view.mask, depth_m=view.depth_m, camera=json.dumps(view.camera.to_dict()),
-                         partial_points=view.partial_points, gt_points=view.gt_points, gt_visible=view.gt_visible,
-                         skeleton=json.dumps(view.skeleton.to_dict()))
+        with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+            np.savez(
+                handle,
+                rgb=view.rgb,
+                mask=view.mask,
+                depth_m=view.depth_m,
+                camera=json.dumps(view.camera.to_dict()),
+                partial_points=view.partial_points,
+                gt_points=view.gt_points,
+                gt_visible=view.gt_visible,
+                skeleton=json.dumps(view.skeleton.to_dict()),
+            )
     return view
 
 
@@ -62,8 +76,16 @@ def _trait_row(points_cam: np.ndarray, view: TrainingView) -> dict:
     return {"trunk_diameter_cm": traits.trunk_diameter_cm, "branch_count": traits.branch_count}
 
 
-def score_views(models: dict, indices, out_csv: str | Path, *, cache_dir: str | Path | None = None, samples: int = 1,
-                traits: bool = True, progress=print) -> pd.DataFrame:
+def score_views(
+    models: dict,
+    indices,
+    out_csv: str | Path,
+    *,
+    cache_dir: str | Path | None = None,
+    samples: int = 1,
+    traits: bool = True,
+    progress=print,
+) -> pd.DataFrame:
     """One row per (view, method) appended to ``out_csv`` as it is measured; rows already there are skipped.
 
     Parameters
@@ -78,7 +100,7 @@ def score_views(models: dict, indices, out_csv: str | Path, *, cache_dir: str | 
 
     out_csv = Path(out_csv)
     done = pd.read_csv(out_csv) if out_csv.exists() else pd.DataFrame(columns=["view", "method"])
-    finished = set(zip(done["view"].astype(int), done["method"]))
+    finished = set(zip(done["view"].astype(int), done["method"], strict=True))
     rows = done.to_dict("records")
     for i in indices:
         todo = [m for m in ("zed-single", *models) if (i, m) not in finished]
@@ -91,15 +113,26 @@ def score_views(models: dict, indices, out_csv: str | Path, *, cache_dir: str | 
             if name == "zed-single":
                 points, generated = view.partial_points.astype(np.float64), 0
             else:
-                result = reconstruct_view(models[name], view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=samples)
+                result = reconstruct_view(
+                    models[name], view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=samples
+                )
                 points, generated = result.points_m, int((~result.observed).sum())
                 if not result.metric:  # as the pipeline does: s = H_ZED / H_rec, both upright
                     upright = view.camera.pose[:3, :3]
-                    points = points * retrieve_scale(points @ upright.T, reference_m=view.partial_points @ upright.T).scale
+                    points = (
+                        points * retrieve_scale(points @ upright.T, reference_m=view.partial_points @ upright.T).scale
+                    )
             seconds = time.perf_counter() - t0
-            row = {"view": i, "method": name, "points": len(points), "generated": generated, "seconds": round(seconds, 2),
-                   **geometry_scores(points, view.gt_points.astype(np.float64)).as_row(),
-                   "true_trunk_diameter_cm": truth.trunk_diameter_cm, "true_branch_count": truth.branch_count}
+            row = {
+                "view": i,
+                "method": name,
+                "points": len(points),
+                "generated": generated,
+                "seconds": round(seconds, 2),
+                **geometry_scores(points, view.gt_points.astype(np.float64)).as_row(),
+                "true_trunk_diameter_cm": truth.trunk_diameter_cm,
+                "true_branch_count": truth.branch_count,
+            }
             if traits:
                 row.update(_trait_row(points, view))
             rows.append(row)
@@ -127,10 +160,15 @@ def summarise_scores(rows: pd.DataFrame) -> pd.DataFrame:
 
 PAPER_TARGETS = {"cd_l2_m": 0.0246, "trunk_diameter_cm_mae": 0.47, "branch_count_mae": 4.13}
 SUMMARY_COLUMNS = (
-    ("cd_l2_m", "CD-l2 (m)", "{:.4f}"), ("fscore_1cm", "F@1cm", "{:.3f}"), ("gt_uncovered_5cm", "GT > 5 cm", "{:.3f}"),
-    ("trunk_diameter_cm_mae", "trunk MAE (cm)", "{:.2f}"), ("trunk_diameter_cm_mape_pct", "trunk MAPE %", "{:.1f}"),
-    ("branch_count_mae", "branch MAE", "{:.2f}"), ("branch_count_mape_pct", "branch MAPE %", "{:.1f}"),
-    ("generated", "generated pts", "{:.0f}"), ("seconds", "s / tree", "{:.1f}"),
+    ("cd_l2_m", "CD-l2 (m)", "{:.4f}"),
+    ("fscore_1cm", "F@1cm", "{:.3f}"),
+    ("gt_uncovered_5cm", "GT > 5 cm", "{:.3f}"),
+    ("trunk_diameter_cm_mae", "trunk MAE (cm)", "{:.2f}"),
+    ("trunk_diameter_cm_mape_pct", "trunk MAPE %", "{:.1f}"),
+    ("branch_count_mae", "branch MAE", "{:.2f}"),
+    ("branch_count_mape_pct", "branch MAPE %", "{:.1f}"),
+    ("generated", "generated pts", "{:.0f}"),
+    ("seconds", "s / tree", "{:.1f}"),
 )
 
 
@@ -160,10 +198,18 @@ def main(argv=None) -> int:
     parser.add_argument("--cache", default=None, help="folder to keep the rendered validation views in")
     parser.add_argument("--no-traits", action="store_true")
     args = parser.parse_args(argv)
-    models = {name: load_model(path) for name, path in (("mm-recon", args.mm_recon), ("rgb-only", args.rgb_only)) if path}
+    models = {
+        name: load_model(path) for name, path in (("mm-recon", args.mm_recon), ("rgb-only", args.rgb_only)) if path
+    }
     out = Path(args.out)
-    rows = score_views(models, range(args.trees), out / "per_view.csv", cache_dir=args.cache, traits=not args.no_traits,
-                       progress=lambda row: print(row, flush=True))
+    rows = score_views(
+        models,
+        range(args.trees),
+        out / "per_view.csv",
+        cache_dir=args.cache,
+        traits=not args.no_traits,
+        progress=lambda row: print(row, flush=True),
+    )
     summary = summarise_scores(rows)
     write_csv_atomic(summary, out / "summary.csv")
     with atomic_path(out / "summary.md") as tmp:

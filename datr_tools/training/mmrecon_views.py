@@ -55,7 +55,9 @@ class TrainingView:
     skeleton: TreeSkeleton
 
 
-def synthetic_view(tree_seed: int, *, gt_surface_points: int = GT_SURFACE_POINTS, resolution_scale: float = 0.5) -> TrainingView:
+def synthetic_view(
+    tree_seed: int, *, gt_surface_points: int = GT_SURFACE_POINTS, resolution_scale: float = 0.5
+) -> TrainingView:
     """The data engine's tree of ``tree_seed`` in its orchard, seen from its capture camera.
 
     Parameters
@@ -98,7 +100,12 @@ def synthetic_view(tree_seed: int, *, gt_surface_points: int = GT_SURFACE_POINTS
     on_tree = rendered.labels[row[inside], col[inside]] == LABELS["target_tree"]
     visible[inside] = on_tree & (z[inside] <= exact + VISIBLE_TOLERANCE_M)
     return TrainingView(
-        rgb=rgb, mask=mask, depth_m=depth, camera=camera,
-        partial_points=partial.astype(np.float32), gt_points=gt_cam.astype(np.float32), gt_visible=visible,
+        rgb=rgb,
+        mask=mask,
+        depth_m=depth,
+        camera=camera,
+        partial_points=partial.astype(np.float32),
+        gt_points=gt_cam.astype(np.float32),
+        gt_visible=visible,
         skeleton=tree.skeleton,
     )

@@ -12,7 +12,17 @@ from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extrac
 from datr_tools.traits.trunk import TrunkFit, TrunkFitConfig, fit_trunk_section
 
 __all__ = [
-    "BRANCH_VARIABLES", "TREE_VARIABLES", "BranchTraits", "TraitConfig", "TreeTraits", "traits_from_skeleton",
-    "ExtractionConfig", "ExtractionResult", "extract_traits", "extract_traits_from_file",
-    "TrunkFit", "TrunkFitConfig", "fit_trunk_section",
+    "BRANCH_VARIABLES",
+    "TREE_VARIABLES",
+    "BranchTraits",
+    "TraitConfig",
+    "TreeTraits",
+    "traits_from_skeleton",
+    "ExtractionConfig",
+    "ExtractionResult",
+    "extract_traits",
+    "extract_traits_from_file",
+    "TrunkFit",
+    "TrunkFitConfig",
+    "fit_trunk_section",
 ]

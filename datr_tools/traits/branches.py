@@ -82,11 +82,15 @@ def _skeleton_diameter(skeleton: TreeSkeleton, branch: int, offsets_m: list[floa
     polyline = skeleton.positions_m[nodes]
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(polyline, axis=0), axis=1))])
     radii = skeleton.radii_m[nodes]
-    return float(2 * np.median([np.interp(min(s, arc[-1]), arc[1:], radii[1:]) if len(arc) > 1 else radii[-1] for s in offsets_m]))
+    return float(
+        2
+        * np.median([np.interp(min(s, arc[-1]), arc[1:], radii[1:]) if len(arc) > 1 else radii[-1] for s in offsets_m])
+    )
 
 
-def _silhouette_diameter(view: CameraView, polyline: np.ndarray, offsets: list[float], parent_m: float,
-                         config: BranchMeasureConfig) -> float | None:
+def _silhouette_diameter(
+    view: CameraView, polyline: np.ndarray, offsets: list[float], parent_m: float, config: BranchMeasureConfig
+) -> float | None:
     """Median mask width across the branch at the offsets (None when no run is the branch's own)."""
     from datr_tools.io.camera import transform_points
 
@@ -103,8 +107,9 @@ def _silhouette_diameter(view: CameraView, polyline: np.ndarray, offsets: list[f
     return float(np.median(widths)) if widths else None
 
 
-def _extent_diameter(points: np.ndarray, view: CameraView, polyline: np.ndarray, offsets: list[float],
-                     config: BranchMeasureConfig) -> float | None:
+def _extent_diameter(
+    points: np.ndarray, view: CameraView, polyline: np.ndarray, offsets: list[float], config: BranchMeasureConfig
+) -> float | None:
     """Median extent of the branch's points across the branch and the viewing ray, plus the edge loss."""
     widths = []
     for s in offsets:
@@ -118,13 +123,22 @@ def _extent_diameter(points: np.ndarray, view: CameraView, polyline: np.ndarray,
             continue
         values = lateral[near] @ (across / np.linalg.norm(across))
         pixel = view.sensor_pixel_size_m(float(np.linalg.norm(at - view.camera_centre)))
-        widths.append(float(np.percentile(values, 98) - np.percentile(values, 2)) + 2 * config.sensor_edge_loss_px * pixel)
+        widths.append(
+            float(np.percentile(values, 98) - np.percentile(values, 2)) + 2 * config.sensor_edge_loss_px * pixel
+        )
     return float(np.median(widths)) if widths else None
 
 
-def measure_branches(branches: tuple[BranchTraits, ...], skeleton: TreeSkeleton, *, trunk_diameter_m: float,
-                     points_m: np.ndarray | None = None, view: CameraView | None = None, traits: TraitConfig = TraitConfig(),
-                     config: BranchMeasureConfig = BranchMeasureConfig()) -> tuple[BranchTraits, ...]:
+def measure_branches(
+    branches: tuple[BranchTraits, ...],
+    skeleton: TreeSkeleton,
+    *,
+    trunk_diameter_m: float,
+    points_m: np.ndarray | None = None,
+    view: CameraView | None = None,
+    traits: TraitConfig = TraitConfig(),
+    config: BranchMeasureConfig = BranchMeasureConfig(),
+) -> tuple[BranchTraits, ...]:
     """The branches with their basal diameters measured (module docstring).
 
     Parameters
@@ -171,9 +185,14 @@ def measure_branches(branches: tuple[BranchTraits, ...], skeleton: TreeSkeleton,
                 seen = _silhouette_diameter(view, polyline, offsets, cap, config)
             if seen is not None:
                 diameter, source = seen, "silhouette"
-            elif points_m is not None and (found := _extent_diameter(points_m, view, polyline, offsets, config)) is not None:
+            elif (
+                points_m is not None
+                and (found := _extent_diameter(points_m, view, polyline, offsets, config)) is not None
+            ):
                 diameter, source = found, "extent"
         if np.isfinite(cap) and diameter > cap:
             diameter, source = cap, "capped"
-        measured[branch.branch_id] = dataclasses.replace(branch, basal_diameter_mm=1000 * diameter, basal_diameter_source=source)
+        measured[branch.branch_id] = dataclasses.replace(
+            branch, basal_diameter_mm=1000 * diameter, basal_diameter_source=source
+        )
     return tuple(measured[b.branch_id] for b in branches)

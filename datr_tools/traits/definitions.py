@@ -121,7 +121,7 @@ class TreeTraits:
     """
 
     trunk_diameter_cm: float
-    branch_count: int
+    branch_count: int | float  # a count; NaN (float) only on a failed tree's placeholder record
     tree_height_m: float
     branches: tuple[BranchTraits, ...]
     method: str
@@ -132,7 +132,7 @@ class TreeTraits:
     def summary(self) -> dict:
         """Per-tree traits as a flat dict (what ``traits.json`` and the tree table hold)."""
         primaries = [b for b in self.branches if b.order == 1 and b.counted]
-        mean = lambda values: float(np.mean(values)) if values else float("nan")  # noqa: E731
+        mean = lambda values: float(np.mean(values)) if values else float("nan")
         summary = {
             "trunk_diameter_cm": self.trunk_diameter_cm,
             "branch_count": self.branch_count,
@@ -157,26 +157,62 @@ class TreeTraits:
 
 TREE_VARIABLES = {
     "trunk_diameter_cm": ("cm", "Trunk diameter at trunk_diameter_height_cm (30 cm) above the trunk base."),
-    "branch_count": ("count", "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long; a lower bound where height_truncated."),
-    "tree_height_m": ("m", "Height of the highest point of the tree above the trunk base; a lower bound where height_truncated."),
+    "branch_count": (
+        "count",
+        "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long; a lower bound where height_truncated.",
+    ),
+    "tree_height_m": (
+        "m",
+        "Height of the highest point of the tree above the trunk base; a lower bound where height_truncated.",
+    ),
     "mean_branch_length_cm": ("cm", "Mean length_cm of the counted primary branches."),
     "mean_branch_diameter_mm": ("mm", "Mean basal_diameter_mm of the counted primary branches."),
     "mean_crotch_angle_deg": ("deg", "Mean crotch_angle_deg of the counted primary branches."),
 }
 QUALITY_VARIABLES = {
-    "height_truncated": ("bool", "The tree reaches the top edge of the camera's frame: tree_height_m and branch_count are lower bounds (unknown without a camera frame)."),
-    "trunk_diameter_uncertainty_cm": ("cm", "One standard deviation of trunk_diameter_cm: pixel size and mask edge, depth noise, scatter of the clean heights, disagreement of the estimators."),
-    "trunk_estimator": ("-", "How trunk_diameter_cm was measured: silhouette (mask width x depth / focal length), circle (RANSAC circle ringing the trunk) or extent (3-D extent across the view)."),
-    "trunk_arc_coverage_deg": ("deg", "Arc of the trunk slice at 30 cm covered by a fitted circle's inliers (0 without one)."),
-    "trunk_silhouette_3d_difference_cm": ("cm", "Silhouette width less the 3-D extent across the view near 30 cm (the two estimators' disagreement)."),
-    "trunk_junction_near": ("bool", "A branch junction or a swelling (knot, graft union) lies within 2 cm of the measuring height."),
-    "trunk_interpolated": ("bool", "trunk_diameter_cm is the trend of the clean heights of the 10-50 cm profile, not a measurement at 30 cm."),
+    "height_truncated": (
+        "bool",
+        "The tree reaches the top edge of the camera's frame: tree_height_m and branch_count are lower bounds (unknown without a camera frame).",
+    ),
+    "trunk_diameter_uncertainty_cm": (
+        "cm",
+        "One standard deviation of trunk_diameter_cm: pixel size and mask edge, depth noise, scatter of the clean heights, disagreement of the estimators.",
+    ),
+    "trunk_estimator": (
+        "-",
+        "How trunk_diameter_cm was measured: silhouette (mask width x depth / focal length), circle (RANSAC circle ringing the trunk) or extent (3-D extent across the view).",
+    ),
+    "trunk_arc_coverage_deg": (
+        "deg",
+        "Arc of the trunk slice at 30 cm covered by a fitted circle's inliers (0 without one).",
+    ),
+    "trunk_silhouette_3d_difference_cm": (
+        "cm",
+        "Silhouette width less the 3-D extent across the view near 30 cm (the two estimators' disagreement).",
+    ),
+    "trunk_junction_near": (
+        "bool",
+        "A branch junction or a swelling (knot, graft union) lies within 2 cm of the measuring height.",
+    ),
+    "trunk_interpolated": (
+        "bool",
+        "trunk_diameter_cm is the trend of the clean heights of the 10-50 cm profile, not a measurement at 30 cm.",
+    ),
     "warnings": ("-", "What to check before using the row (also in status: warn: ...)."),
 }
 BRANCH_VARIABLES = {
-    "length_cm": ("cm", "Arc length of the branch centreline from its attachment point on the parent branch to its tip (main axis only)."),
-    "basal_diameter_mm": ("mm", "Branch diameter basal_diameter_offset_cm (2 cm) beyond the surface of the parent branch; at most the parent's diameter."),
-    "crotch_angle_deg": ("deg", "Angle between the parent branch's upward axis at the attachment and the axis of a line fitted to the branch's first crotch_segment_cm (10 cm) of centreline."),
+    "length_cm": (
+        "cm",
+        "Arc length of the branch centreline from its attachment point on the parent branch to its tip (main axis only).",
+    ),
+    "basal_diameter_mm": (
+        "mm",
+        "Branch diameter basal_diameter_offset_cm (2 cm) beyond the surface of the parent branch; at most the parent's diameter.",
+    ),
+    "crotch_angle_deg": (
+        "deg",
+        "Angle between the parent branch's upward axis at the attachment and the axis of a line fitted to the branch's first crotch_segment_cm (10 cm) of centreline.",
+    ),
     "height_cm": ("cm", "Height of the attachment point above the trunk base."),
     "order": ("-", "Branch order: 1 attached to the trunk, 2 attached to a primary branch."),
 }
@@ -254,7 +290,11 @@ def branch_traits(skeleton: TreeSkeleton, branch_id: int, config: TraitConfig = 
 
     direction = initial_direction(polyline, config.crotch_segment_cm / 100)
     axis = _parent_axis(skeleton, attachment)
-    angle = float(np.degrees(np.arccos(np.clip(direction @ axis, -1, 1)))) if np.all(np.isfinite(direction)) else float("nan")
+    angle = (
+        float(np.degrees(np.arccos(np.clip(direction @ axis, -1, 1))))
+        if np.all(np.isfinite(direction))
+        else float("nan")
+    )
 
     order = skeleton.branch_order(branch_id)
     return BranchTraits(
@@ -269,7 +309,9 @@ def branch_traits(skeleton: TreeSkeleton, branch_id: int, config: TraitConfig = 
     )
 
 
-def traits_from_skeleton(skeleton: TreeSkeleton, config: TraitConfig = TraitConfig(), *, method: str = "skeleton") -> TreeTraits:
+def traits_from_skeleton(
+    skeleton: TreeSkeleton, config: TraitConfig = TraitConfig(), *, method: str = "skeleton"
+) -> TreeTraits:
     """All traits of a tree from its skeleton (tree frame: metres, z up, trunk base at the origin).
 
     Parameters

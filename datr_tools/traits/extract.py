@@ -10,7 +10,7 @@ and ``tree_height_m`` (highest cleaned point above the base).
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -90,8 +90,13 @@ class ExtractionResult:
     debug: dict | None = None
 
 
-def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = ExtractionConfig(), view: CameraView | None = None,
-                   debug: bool = False) -> ExtractionResult:
+def extract_traits(
+    points_m: np.ndarray,
+    *,
+    config: ExtractionConfig = ExtractionConfig(),
+    view: CameraView | None = None,
+    debug: bool = False,
+) -> ExtractionResult:
     """Extract tree traits from a point cloud of one tree.
 
     Parameters
@@ -119,14 +124,19 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
         points = points[~strays_behind(points, view)]
     prepared = preprocess_cloud(points, config=config.preprocess)
     fitted = skeletonize(prepared.points_m, config=config.skeleton)
-    upside_down, evidence = _thick_at_the_top(fitted, prepared.points_m) if config.preprocess.check_upright else (False, "")
+    upside_down, evidence = (
+        _thick_at_the_top(fitted, prepared.points_m) if config.preprocess.check_upright else (False, "")
+    )
     if upside_down:
         if config.preprocess.up_axis not in ("auto", "pca"):
-            raise DatrInputError(f"the declared up axis {config.preprocess.up_axis} stands the tree on its head ({evidence}); "
-                                 "declare the opposite axis, or let the up axis be found (auto)")
+            raise DatrInputError(
+                f"the declared up axis {config.preprocess.up_axis} stands the tree on its head ({evidence}); "
+                "declare the opposite axis, or let the up axis be found (auto)"
+            )
         down = prepared.transform[:3, :3].T @ np.array([0.0, 0.0, -1.0])
-        prepared = preprocess_cloud(points, config=config.preprocess, up=down,
-                                    up_source=f"the opposite of {prepared.up_source} ({evidence})")
+        prepared = preprocess_cloud(
+            points, config=config.preprocess, up=down, up_source=f"the opposite of {prepared.up_source} ({evidence})"
+        )
         fitted = skeletonize(prepared.points_m, config=config.skeleton)
     skeleton = fitted.skeleton
     height_m = config.traits.trunk_diameter_height_cm / 100
@@ -134,8 +144,15 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
     raw_tree = prepared.to_tree_frame(points)
     trunk = fit_trunk_section(raw_tree, skeleton, height_m=height_m, view=tree_view, config=config.trunk)
     from_skeleton = traits_from_skeleton(skeleton, config.traits, method=METHOD)
-    branches = measure_branches(from_skeleton.branches, skeleton, trunk_diameter_m=trunk.diameter_cm / 100,
-                                points_m=raw_tree, view=tree_view, traits=config.traits, config=config.branches)
+    branches = measure_branches(
+        from_skeleton.branches,
+        skeleton,
+        trunk_diameter_m=trunk.diameter_cm / 100,
+        points_m=raw_tree,
+        view=tree_view,
+        traits=config.traits,
+        config=config.branches,
+    )
     traits = dataclasses.replace(
         from_skeleton,
         trunk_diameter_cm=trunk.diameter_cm,
@@ -145,11 +162,28 @@ def extract_traits(points_m: np.ndarray, *, config: ExtractionConfig = Extractio
         trunk=trunk.to_dict(),
     )
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
-    return ExtractionResult(traits, skeleton, trunk, prepared.points_m, prepared.transform, prepared.up_source, config, prepared.counts, extra)
+    return ExtractionResult(
+        traits,
+        skeleton,
+        trunk,
+        prepared.points_m,
+        prepared.transform,
+        prepared.up_source,
+        config,
+        prepared.counts,
+        extra,
+    )
 
 
-def _thick_at_the_top(fitted, points: np.ndarray, *, ratio: float = 1.5, weak_ratio: float = 1.2, crotch_deg: float = 95.0,
-                      min_length_m: float = 0.5) -> tuple[bool, str]:
+def _thick_at_the_top(
+    fitted,
+    points: np.ndarray,
+    *,
+    ratio: float = 1.5,
+    weak_ratio: float = 1.2,
+    crotch_deg: float = 95.0,
+    min_length_m: float = 0.5,
+) -> tuple[bool, str]:
     """Whether the tree stands upside down, and the evidence.
 
     Trunks taper upwards and branches leave them upwards: the tree is upside down when its
@@ -167,24 +201,34 @@ def _thick_at_the_top(fitted, points: np.ndarray, *, ratio: float = 1.5, weak_ra
     order = np.argsort(fitted.point_nodes, kind="stable")
     bounds = np.searchsorted(fitted.point_nodes[order], [nodes, nodes + 1])
     for k in range(len(nodes)):
-        lateral = points[order[bounds[0, k]:bounds[1, k]], :2]
+        lateral = points[order[bounds[0, k] : bounds[1, k]], :2]
         if len(lateral) >= 5:
             centred = lateral - lateral.mean(axis=0)
             across = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
             widths[k] = np.percentile(across, 95) - np.percentile(across, 5)
     quarter = heights.max() / 4
-    base, top = (np.nanmedian(widths[part]) if np.isfinite(widths[part]).any() else np.nan
-                 for part in (heights <= quarter, heights >= heights.max() - quarter))
+    base, top = (
+        np.nanmedian(widths[part]) if np.isfinite(widths[part]).any() else np.nan
+        for part in (heights <= quarter, heights >= heights.max() - quarter)
+    )
     if not (np.isfinite(base) and np.isfinite(top)):
         return False, ""
-    angles = [b.crotch_angle_deg for b in traits_from_skeleton(skeleton).branches if b.counted and np.isfinite(b.crotch_angle_deg)]
+    angles = [
+        b.crotch_angle_deg
+        for b in traits_from_skeleton(skeleton).branches
+        if b.counted and np.isfinite(b.crotch_angle_deg)
+    ]
     crotch = float(np.median(angles)) if angles else float("nan")
     upside_down = top > ratio * base or (top > weak_ratio * base and crotch > crotch_deg)
-    return bool(upside_down), (f"trunk {100 * top:.1f} cm wide at its top, {100 * base:.1f} cm at its base; "
-                               f"median crotch angle {crotch:.0f} deg")
+    return bool(upside_down), (
+        f"trunk {100 * top:.1f} cm wide at its top, {100 * base:.1f} cm at its base; "
+        f"median crotch angle {crotch:.0f} deg"
+    )
 
 
-def extract_traits_from_file(path: str | Path, *, units: str | None = None, config: ExtractionConfig = ExtractionConfig(), debug: bool = False) -> ExtractionResult:
+def extract_traits_from_file(
+    path: str | Path, *, units: str | None = None, config: ExtractionConfig = ExtractionConfig(), debug: bool = False
+) -> ExtractionResult:
     """:func:`extract_traits` on a cloud or mesh file (see :func:`datr_tools.io.clouds.read_cloud` for units)."""
     from datr_tools.io.clouds import read_cloud
 

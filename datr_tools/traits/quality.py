@@ -44,14 +44,18 @@ class QualityConfig(Config):
     max_estimator_difference_cm: float = 0.8
 
 
-def assess_quality(trunk: TrunkFit, branches: tuple, view: CameraView | None, config: QualityConfig = QualityConfig()) -> TraitQuality:
+def assess_quality(
+    trunk: TrunkFit, branches: tuple, view: CameraView | None, config: QualityConfig = QualityConfig()
+) -> TraitQuality:
     """The flags and warnings of a measured tree (see :class:`~datr_tools.traits.definitions.TraitQuality`)."""
     warnings = []
     truncated = None
     if view is not None and view.frame_known:
         truncated = view.top_margin_px() <= config.top_margin_px
         if truncated:
-            warnings.append("height_truncated: the tree reaches the frame's top edge (height and branch count are lower bounds)")
+            warnings.append(
+                "height_truncated: the tree reaches the frame's top edge (height and branch count are lower bounds)"
+            )
     low, high = config.trunk_range_cm
     if not low <= trunk.diameter_cm <= high:
         warnings.append(f"trunk {trunk.diameter_cm:.1f} cm outside {low:g}-{high:g} cm")

@@ -279,10 +279,15 @@ class TrunkFit:
     def to_dict(self) -> dict:
         """The measurement as JSON-ready values (what ``traits.json`` keeps under ``trunk``)."""
         return {
-            "diameter_cm": self.diameter_cm, "uncertainty_cm": self.uncertainty_cm, "estimator": self.estimator,
-            "interpolated": self.interpolated, "junction_near": self.junction_near,
-            "silhouette_3d_difference_cm": self.silhouette_3d_difference_cm, "height_m": self.height_m,
-            "arc_coverage_deg": self.arc_coverage_deg, "method": self.method,
+            "diameter_cm": self.diameter_cm,
+            "uncertainty_cm": self.uncertainty_cm,
+            "estimator": self.estimator,
+            "interpolated": self.interpolated,
+            "junction_near": self.junction_near,
+            "silhouette_3d_difference_cm": self.silhouette_3d_difference_cm,
+            "height_m": self.height_m,
+            "arc_coverage_deg": self.arc_coverage_deg,
+            "method": self.method,
             "profile": [vars(p) for p in self.profile],
         }
 
@@ -302,7 +307,11 @@ def trunk_axis_line(skeleton: TreeSkeleton, height_m: float, *, span_m: float) -
     if near.sum() < 2:
         near = np.argsort(np.abs(z - height_m))[:2]
     centre = trunk[near].mean(axis=0)
-    direction = np.linalg.svd(trunk[near] - centre, full_matrices=False)[2][0] if np.sum(near) > 1 else np.array([0.0, 0.0, 1.0])
+    direction = (
+        np.linalg.svd(trunk[near] - centre, full_matrices=False)[2][0]
+        if np.sum(near) > 1
+        else np.array([0.0, 0.0, 1.0])
+    )
     direction = direction if direction[2] >= 0 else -direction
     if direction[2] < 1e-6:
         direction = np.array([0.0, 0.0, 1.0])
@@ -340,9 +349,15 @@ def _fit_slice(xy: np.ndarray, search_m: float, config: TrunkFitConfig):
 def _ransac_slice(xy, search_m, config, circle, radius_of, plausible):
     from skimage.measure import CircleModel, EllipseModel, ransac
 
-    model, inliers = ransac(xy, CircleModel if circle else EllipseModel, min_samples=3 if circle else 5,
-                            residual_threshold=config.residual_mm / 1000, max_trials=config.max_trials,
-                            is_model_valid=plausible, rng=config.seed)
+    model, inliers = ransac(
+        xy,
+        CircleModel if circle else EllipseModel,
+        min_samples=3 if circle else 5,
+        residual_threshold=config.residual_mm / 1000,
+        max_trials=config.max_trials,
+        is_model_valid=plausible,
+        rng=config.seed,
+    )
     if model is None or inliers is None or inliers.sum() < config.min_inliers:
         return None
     # on an arc much cleaner than the RANSAC band, refit on the points within 3 robust sigmas:
@@ -379,7 +394,9 @@ class _Slice:
     silhouette_rejected_m: float = float("nan")
 
 
-def _extent_direction(point: np.ndarray, axis: np.ndarray, xy: np.ndarray, basis: np.ndarray, view: CameraView | None) -> np.ndarray:
+def _extent_direction(
+    point: np.ndarray, axis: np.ndarray, xy: np.ndarray, basis: np.ndarray, view: CameraView | None
+) -> np.ndarray:
     """Unit direction in the slice plane (2-D, along ``basis``) across which the extent is read:
     perpendicular to the line from the camera when the view is known, else the points' major axis."""
     if view is not None:
@@ -392,8 +409,15 @@ def _extent_direction(point: np.ndarray, axis: np.ndarray, xy: np.ndarray, basis
     return np.linalg.svd(centred, full_matrices=False)[2][0]
 
 
-def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float, step_m: float = 0.02,
-                     reach_m: float = 0.06, window: int = 5):
+def trunk_centreline(
+    points: np.ndarray,
+    skeleton: TreeSkeleton,
+    *,
+    top_m: float,
+    step_m: float = 0.02,
+    reach_m: float = 0.06,
+    window: int = 5,
+):
     """The trunk's axis near the base, followed up the points themselves, or None.
 
     From the skeleton's base, slab by slab (``step_m`` thick) up to ``top_m``, the centre is the
@@ -408,7 +432,7 @@ def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float
         hold points.
     """
     base = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0]]
-    heights, centres = [], []
+    slab_heights, slab_centres = [], []
     centre = base[:2].copy()
     for low in np.arange(base[2], base[2] + top_m, step_m):
         slab = points[(points[:, 2] >= low) & (points[:, 2] < low + step_m)]
@@ -416,13 +440,13 @@ def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float
         if len(slab) < 5:
             continue
         centre = np.median(slab[:, :2], axis=0)
-        heights.append(low + step_m / 2 - base[2])
-        centres.append(centre)
-    if len(centres) < 5:
+        slab_heights.append(low + step_m / 2 - base[2])
+        slab_centres.append(centre)
+    if len(slab_centres) < 5:
         return None
-    heights, centres = np.asarray(heights), np.asarray(centres)
+    heights, centres = np.asarray(slab_heights), np.asarray(slab_centres)
     half = window // 2
-    smooth = np.array([np.median(centres[max(0, k - half):k + half + 1], axis=0) for k in range(len(centres))])
+    smooth = np.array([np.median(centres[max(0, k - half) : k + half + 1], axis=0) for k in range(len(centres))])
     # the direction of the whole stretch (a line through the centres): across a trunk a few
     # centimetres wide, a local direction tilted by the centres' scatter widens every measurement
     slope = np.polyfit(heights, smooth, 1)[0]
@@ -435,8 +459,14 @@ def trunk_centreline(points: np.ndarray, skeleton: TreeSkeleton, *, top_m: float
     return line
 
 
-def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, view: CameraView | None,
-                   config: TrunkFitConfig, centreline=None) -> _Slice:
+def _measure_slice(
+    points: np.ndarray,
+    skeleton: TreeSkeleton,
+    height_m: float,
+    view: CameraView | None,
+    config: TrunkFitConfig,
+    centreline=None,
+) -> _Slice:
     point, axis, skeleton_radius = trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)
     if centreline is not None:
         point, axis = centreline(height_m)
@@ -465,7 +495,9 @@ def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, 
             edge_loss_m = 2 * config.sensor_edge_loss_px * found.sensor_pixel_m
     if len(xy) >= config.min_inliers:
         across = xy @ _extent_direction(point, axis, xy, basis, view)
-        found.raw_extent_m = float(np.percentile(across, 100 - config.extent_percentile) - np.percentile(across, config.extent_percentile))
+        found.raw_extent_m = float(
+            np.percentile(across, 100 - config.extent_percentile) - np.percentile(across, config.extent_percentile)
+        )
         found.values["extent"] = found.raw_extent_m + edge_loss_m
         circle = _fit_slice(xy, search, config)
         if circle is not None:
@@ -474,7 +506,7 @@ def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, 
             if coverage >= config.min_arc_deg:
                 found.circle, found.coverage = circle, coverage
                 found.inlier_fraction = float(inliers.mean())
-                found.rms_mm = 1000 * float(np.sqrt(np.mean(residuals ** 2)))
+                found.rms_mm = 1000 * float(np.sqrt(np.mean(residuals**2)))
                 found.values["circle"] = 2 * radius
     if "silhouette" in found.values and "extent" in found.values:
         # where the camera saw the trunk's front (the slice holds about the points its silhouette
@@ -486,7 +518,10 @@ def _measure_slice(points: np.ndarray, skeleton: TreeSkeleton, height_m: float, 
         seen_front = len(xy) >= config.min_front_fraction * (width / found.pixel_m) * thickness_px
         if not seen_front:
             del found.values["extent"]
-        elif width < config.silhouette_agreement[0] * found.raw_extent_m or width > config.silhouette_agreement[1] * extent:
+        elif (
+            width < config.silhouette_agreement[0] * found.raw_extent_m
+            or width > config.silhouette_agreement[1] * extent
+        ):
             del found.values["silhouette"]
             found.silhouette_rejected_m = width
     return found
@@ -503,7 +538,9 @@ def _choose(found: _Slice, config: TrunkFitConfig, with_view: bool) -> str:
         return "extent" if "extent" in values else ""
     if "circle" in values:
         clean = found.inlier_fraction >= config.clean_inlier_fraction and found.rms_mm <= config.clean_rms_mm
-        agrees = "extent" in values and abs(values["circle"] - values["extent"]) <= config.width_tolerance * values["extent"]
+        agrees = (
+            "extent" in values and abs(values["circle"] - values["extent"]) <= config.width_tolerance * values["extent"]
+        )
         if clean or agrees:
             return "circle"
     return "extent" if "extent" in values else ""
@@ -537,8 +574,14 @@ def _trend(heights: np.ndarray, values: np.ndarray) -> np.ndarray:
     return np.array([slope, intercept])
 
 
-def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m: float, view: CameraView | None = None,
-                      config: TrunkFitConfig = TrunkFitConfig()) -> TrunkFit:
+def fit_trunk_section(
+    points_m: np.ndarray,
+    skeleton: TreeSkeleton,
+    *,
+    height_m: float,
+    view: CameraView | None = None,
+    config: TrunkFitConfig = TrunkFitConfig(),
+) -> TrunkFit:
     """The trunk diameter ``height_m`` above the base from a profile of estimates (module docstring).
 
     Parameters
@@ -565,15 +608,23 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     """
     points = np.asarray(points_m, dtype=np.float64)
     trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)  # the trunk must reach the height
-    top = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID), 2].max() - skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0], 2]
-    heights = np.arange(config.profile_from_cm, config.profile_to_cm + config.profile_step_cm / 2, config.profile_step_cm) / 100
+    top = (
+        skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID), 2].max()
+        - skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0], 2]
+    )
+    heights = (
+        np.arange(config.profile_from_cm, config.profile_to_cm + config.profile_step_cm / 2, config.profile_step_cm)
+        / 100
+    )
     heights = np.union1d(heights[heights <= top], [height_m])
     centreline = trunk_centreline(points, skeleton, top_m=config.profile_to_cm / 100 + config.axis_span_cm / 100)
     slices = [_measure_slice(points, skeleton, float(h), view, config, centreline) for h in heights]
     chosen = [_choose(s, config, view is not None) for s in slices]
-    values = np.array([s.values[c] if c else np.nan for s, c in zip(slices, chosen)])
+    values = np.array([s.values[c] if c else np.nan for s, c in zip(slices, chosen, strict=True)])
     if not np.isfinite(values).any():
-        raise DatrInputError(f"no height between {config.profile_from_cm:g} and {config.profile_to_cm:g} cm gives a trunk diameter")
+        raise DatrInputError(
+            f"no height between {config.profile_from_cm:g} and {config.profile_to_cm:g} cm gives a trunk diameter"
+        )
 
     spoiled = [""] * len(heights)
     junctions = _junction_heights(skeleton, config)
@@ -585,8 +636,12 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     for k, found in enumerate(slices):
         # the mask wider than the points across it: a branch in front or beside the trunk, which
         # also hides part of the trunk's points, so that no estimator is the trunk's there
-        if not spoiled[k] and np.isfinite(found.silhouette_rejected_m) and "extent" in found.values \
-                and found.silhouette_rejected_m > config.silhouette_agreement[1] * found.values["extent"]:
+        if (
+            not spoiled[k]
+            and np.isfinite(found.silhouette_rejected_m)
+            and "extent" in found.values
+            and found.silhouette_rejected_m > config.silhouette_agreement[1] * found.values["extent"]
+        ):
             spoiled[k] = "branch across"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
     # a graft union: the lowest heights swollen against those above the measuring height
@@ -594,16 +649,16 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
     if low.sum() >= 2 and high.sum() >= 2:
         above = float(np.median(values[high]))
         if np.median(values[low]) > (1 + config.swelling_ratio) * above:
-            for k in np.flatnonzero(low & (values > (1 + config.swelling_ratio / 2) * above)):
-                spoiled[k] = "swelling"
+            for swollen in np.flatnonzero(low & (values > (1 + config.swelling_ratio / 2) * above)):
+                spoiled[swollen] = "swelling"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
     # over 40 cm a trunk tapers by a few per cent: a run of swollen heights is judged against
     # the level of the clean ones, which a line through them would follow
     judged = clean if clean.sum() >= 3 else np.isfinite(values)
     level = float(np.median(values[judged]))
-    for k in np.flatnonzero(clean):
-        if values[k] > (1 + config.swelling_ratio) * level:
-            spoiled[k] = "swelling"
+    for clean_k in np.flatnonzero(clean):
+        if values[clean_k] > (1 + config.swelling_ratio) * level:
+            spoiled[clean_k] = "swelling"
     clean = np.isfinite(values) & np.array([not s for s in spoiled])
 
     in_band = np.abs(heights - height_m) <= config.band_cm / 100 + 1e-9
@@ -633,48 +688,72 @@ def fit_trunk_section(points_m: np.ndarray, skeleton: TreeSkeleton, *, height_m:
 
     # the two estimators compared on the heights the value came from, where both measured
     both = [k for k in np.flatnonzero(used) if {"silhouette", "extent"} <= set(slices[k].values)]
-    difference = (float(np.median([slices[k].values["silhouette"] - slices[k].values["extent"] for k in both]))
-                  if both else float("nan"))
+    difference = (
+        float(np.median([slices[k].values["silhouette"] - slices[k].values["extent"] for k in both]))
+        if both
+        else float("nan")
+    )
     measured = [s for s in slices if np.isfinite(s.pixel_m)]
     pixel = float(np.median([s.pixel_m for s in measured])) if measured else np.nan
     sensor_pixel = float(np.median([s.sensor_pixel_m for s in measured])) if measured else np.nan
     parts = [scatter]
-    if estimator == "silhouette" and np.isfinite(pixel):
-        edge = config.mask_edge_error_px * pixel if view.mask_kind == "segmentation" else config.sensor_edge_loss_spread_px * sensor_pixel
+    if estimator == "silhouette" and view is not None and np.isfinite(pixel):  # silhouettes come with a view
+        edge = (
+            config.mask_edge_error_px * pixel
+            if view.mask_kind == "segmentation"
+            else config.sensor_edge_loss_spread_px * sensor_pixel
+        )
         parts.append(np.sqrt(2) * edge)
     if estimator == "extent" and view is not None and np.isfinite(pixel):
         parts.append(np.sqrt(2) * config.sensor_edge_loss_spread_px * sensor_pixel)
     if estimator != "circle" and np.isfinite(difference):
         parts.append(0.5 * abs(difference))
     noise = [s.depth_noise_mm for s in slices if np.isfinite(s.depth_noise_mm)]
-    if estimator == "silhouette":
+    if estimator == "silhouette" and view is not None:
         depth = np.nanmedian([np.linalg.norm(s.point - view.camera_centre) for s in slices])
         parts.append(diameter * max(np.median(noise) if noise else 0.0, config.min_depth_noise_mm) / 1000 / depth)
     uncertainty = float(np.sqrt(np.sum(np.square(parts))))
 
-    profile = tuple(ProfilePoint(
-        height_cm=round(100 * float(h), 2), diameter_cm=100 * float(v) if np.isfinite(v) else float("nan"), estimator=c,
-        circle_cm=100 * s.values.get("circle", np.nan),
-        silhouette_cm=100 * s.values.get("silhouette", s.silhouette_rejected_m),
-        extent_cm=100 * s.raw_extent_m, arc_coverage_deg=float(s.coverage),
-        depth_noise_mm=float(s.depth_noise_mm), edge_loss_px=s.edge_loss_px, spoiled=why,
-    ) for h, v, c, s, why in zip(heights, values, chosen, slices, spoiled))
+    profile = tuple(
+        ProfilePoint(
+            height_cm=round(100 * float(h), 2),
+            diameter_cm=100 * float(v) if np.isfinite(v) else float("nan"),
+            estimator=c,
+            circle_cm=100 * s.values.get("circle", np.nan),
+            silhouette_cm=100 * s.values.get("silhouette", s.silhouette_rejected_m),
+            extent_cm=100 * s.raw_extent_m,
+            arc_coverage_deg=float(s.coverage),
+            depth_noise_mm=float(s.depth_noise_mm),
+            edge_loss_px=s.edge_loss_px,
+            spoiled=why,
+        )
+        for h, v, c, s, why in zip(heights, values, chosen, slices, spoiled, strict=True)
+    )
     shown = slices[int(np.argmin(np.abs(heights - height_m)))]
     if shown.circle is not None:
         centre2d, radius, inliers, residuals = shown.circle
-        shown_fit = (shown.point + centre2d @ shown.basis, 200 * radius, shown.xy - centre2d, inliers,
-                     shown.coverage, 1000 * float(np.sqrt(np.mean(residuals ** 2))))
+        shown_fit = (
+            shown.point + centre2d @ shown.basis,
+            200 * radius,
+            shown.xy - centre2d,
+            inliers,
+            shown.coverage,
+            1000 * float(np.sqrt(np.mean(residuals**2))),
+        )
     else:
         shown_fit = (shown.point, 100 * diameter, shown.xy, np.zeros(len(shown.xy), bool), 0.0, float("nan"))
     span = f"{100 * heights[used].min():g}-{100 * heights[used].max():g} cm"
-    how = (f"interpolated from {int(used.sum())} clean heights at {span}" if interpolated
-           else f"median of {int(used.sum())} clean heights within {config.band_cm:g} cm") + f" of {100 * height_m:g} cm, by {estimator}"
+    how = (
+        f"interpolated from {int(used.sum())} clean heights at {span}"
+        if interpolated
+        else f"median of {int(used.sum())} clean heights within {config.band_cm:g} cm"
+    ) + f" of {100 * height_m:g} cm, by {estimator}"
     return TrunkFit(
         diameter_cm=100 * diameter,
         uncertainty_cm=100 * uncertainty,
         estimator=estimator,
         interpolated=interpolated,
-        junction_near=bool(any(s and b for s, b in zip(spoiled, in_band))),
+        junction_near=bool(any(s and b for s, b in zip(spoiled, in_band, strict=True))),
         silhouette_3d_difference_cm=100 * difference,
         profile=profile,
         height_m=float(height_m),

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.io.camera import Camera, sensor_scale, transform_points
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, sensor_scale, transform_points
 
 # What the mask's edges are: a segmentation follows the stem's outline; a valid-depth mask (the
 # pixels of a stereo cloud) stops short of it by the pixels whose match failed at each edge.
@@ -56,7 +56,9 @@ class CameraView:
         mask = np.asarray(self.mask, dtype=bool)
         depth = np.asarray(self.depth_m, dtype=np.float32)
         if mask.shape != self.camera.shape or depth.shape != self.camera.shape:
-            raise DatrInputError(f"view: mask {mask.shape} and depth {depth.shape} must match the camera {self.camera.shape}")
+            raise DatrInputError(
+                f"view: mask {mask.shape} and depth {depth.shape} must match the camera {self.camera.shape}"
+            )
         if self.mask_kind not in MASK_KINDS:
             raise DatrInputError(f"view: mask_kind must be one of {', '.join(MASK_KINDS)}, got {self.mask_kind!r}")
         transform = np.asarray(self.camera_to_points, dtype=np.float64)
@@ -66,10 +68,16 @@ class CameraView:
         object.__setattr__(self, "depth_m", depth)
         object.__setattr__(self, "camera_to_points", transform)
 
-    def moved(self, points_to_new: np.ndarray) -> "CameraView":
+    def moved(self, points_to_new: np.ndarray) -> CameraView:
         """The same view for points moved by the rigid transform ``points_to_new`` (4x4)."""
-        return CameraView(self.mask, self.camera, self.depth_m, np.asarray(points_to_new) @ self.camera_to_points,
-                          self.mask_kind, self.frame_known)
+        return CameraView(
+            self.mask,
+            self.camera,
+            self.depth_m,
+            np.asarray(points_to_new) @ self.camera_to_points,
+            self.mask_kind,
+            self.frame_known,
+        )
 
     @property
     def points_to_camera(self) -> np.ndarray:
@@ -144,21 +152,29 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
             camera = fit.camera
             return CameraView(mask, camera, cloud_to_depth(camera_points, camera), transform)
         ratios = camera_points[:, :2] / camera_points[:, 2:3]
-        axes = [_lattice_axis(ratios[:, k], 0.01) for k in (0, 1)]
-        if axes[0] is None or axes[1] is None:
+        x_axis, y_axis = (_lattice_axis(ratios[:, k], 0.01) for k in (0, 1))
+        if x_axis is None or y_axis is None:
             continue
+        axes = [x_axis, y_axis]
         pixels = [np.rint(f * ratios[:, k] + offset) for k, (f, offset) in enumerate(axes)]
         lows = [float(p.min()) for p in pixels]
-        size = [int(p.max() - low) + 1 + 2 * margin_px for p, low in zip(pixels, lows)]
-        camera = Camera(fx=axes[0][0], fy=axes[1][0], cx=axes[0][1] - lows[0] + margin_px, cy=axes[1][1] - lows[1] + margin_px,
-                        width=size[0], height=size[1])
+        size = [int(p.max() - low) + 1 + 2 * margin_px for p, low in zip(pixels, lows, strict=True)]
+        camera = Camera(
+            fx=axes[0][0],
+            fy=axes[1][0],
+            cx=axes[0][1] - lows[0] + margin_px,
+            cy=axes[1][1] - lows[1] + margin_px,
+            width=size[0],
+            height=size[1],
+        )
         depth = cloud_to_depth(camera_points, camera)
         return CameraView(np.isfinite(depth), camera, depth, transform, mask_kind="valid_depth", frame_known=False)
     return None
 
 
-def strays_behind(points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 16.0,
-                  min_behind: float = 0.7) -> np.ndarray:
+def strays_behind(
+    points_m: np.ndarray, view: CameraView, *, jump_m: float = 0.05, block_px: float = 16.0, min_behind: float = 0.7
+) -> np.ndarray:
     """Boolean (N,): the strays of a single stereo view among ``points_m`` (the view's points frame);
     see :func:`datr_tools.geometry.trunk_axis.strays_behind`."""
     from datr_tools.geometry.trunk_axis import strays_behind as behind
@@ -202,9 +218,17 @@ def _project(camera: Camera, point: np.ndarray) -> np.ndarray:
     return np.array([camera.fx * point[0] / point[2] + camera.cx, camera.fy * point[1] / point[2] + camera.cy])
 
 
-def silhouette_width(view: CameraView, centre: np.ndarray, axis: np.ndarray, *, reach_m: float = 0.12,
-                     step_px: float = 0.25, band_px: int = 2, max_gap_px: float = 1.0,
-                     own_depth_m: float = 0.05) -> SilhouetteWidth | None:
+def silhouette_width(
+    view: CameraView,
+    centre: np.ndarray,
+    axis: np.ndarray,
+    *,
+    reach_m: float = 0.12,
+    step_px: float = 0.25,
+    band_px: int = 2,
+    max_gap_px: float = 1.0,
+    own_depth_m: float = 0.05,
+) -> SilhouetteWidth | None:
     """The width of the mask across a stem at one point of its axis.
 
     The axis point and direction (in the view's points frame) are projected into the image; the
@@ -262,7 +286,7 @@ def silhouette_width(view: CameraView, centre: np.ndarray, axis: np.ndarray, *, 
         start, stop = run
         touches |= start == 0 or stop == len(t) - 1 or not inside[start] or not inside[stop]
         runs.append((t[start], t[stop]))
-        depths.append(_depths_along(view.depth_m, rows[start:stop + 1], cols[start:stop + 1], t[start:stop + 1]))
+        depths.append(_depths_along(view.depth_m, rows[start : stop + 1], cols[start : stop + 1], t[start : stop + 1]))
     if not runs:
         return None
     width_px = float(np.median([stop - start + step_px for start, stop in runs]))
@@ -338,7 +362,9 @@ def _quadratic_residual(position: np.ndarray, depth: np.ndarray) -> float:
     coefficients = np.polyfit(position, depth, 2)
     residual = depth - np.polyval(coefficients, position)
     # robust spread: a flying pixel at an edge is not the surface's noise
-    keep = np.abs(residual - np.median(residual)) <= 3 * 1.4826 * np.median(np.abs(residual - np.median(residual))) + 1e-6
+    keep = (
+        np.abs(residual - np.median(residual)) <= 3 * 1.4826 * np.median(np.abs(residual - np.median(residual))) + 1e-6
+    )
     if keep.sum() >= 6 and not keep.all():
         coefficients = np.polyfit(position[keep], depth[keep], 2)
         residual = depth[keep] - np.polyval(coefficients, position[keep])

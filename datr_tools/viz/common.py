@@ -30,7 +30,7 @@ import numpy as np
 # VTK tries X first and warns when there is none; EGL renders off screen everywhere we run.
 os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
-import pyvista as pv  # noqa: E402
+import pyvista as pv
 
 # --- the colour convention (RGB, 0-255) ------------------------------------------------------
 COLOURS = {
@@ -63,9 +63,22 @@ COLOUR_MEANINGS = {
 DEPTH_CMAP = "turbo"  # near blue, far red
 UNCERTAINTY_CMAP = "viridis"  # low dark, high yellow
 # Primary branches: a qualitative palette without red (the trunk), green/magenta (the mask) or grey.
-_BRANCH_PALETTE = ((31, 119, 180), (255, 127, 14), (148, 103, 189), (23, 190, 207), (188, 189, 34),
-                   (140, 86, 75), (0, 70, 140), (230, 170, 60), (90, 50, 170), (0, 150, 140),
-                   (120, 170, 240), (180, 120, 40), (60, 200, 200), (150, 150, 60))
+_BRANCH_PALETTE = (
+    (31, 119, 180),
+    (255, 127, 14),
+    (148, 103, 189),
+    (23, 190, 207),
+    (188, 189, 34),
+    (140, 86, 75),
+    (0, 70, 140),
+    (230, 170, 60),
+    (90, 50, 170),
+    (0, 150, 140),
+    (120, 170, 240),
+    (180, 120, 40),
+    (60, 200, 200),
+    (150, 150, 60),
+)
 
 
 def colour(name: str, *, unit: bool = False) -> tuple:
@@ -193,7 +206,9 @@ def _skip_vtk_wasm_download() -> None:
 
 def add_scale_bar(plotter: pv.Plotter, *, label: str = "m") -> None:
     """Labelled x/y/z axes in metres around what the plotter shows (a scale for 3D views)."""
-    plotter.show_grid(xtitle=f"x ({label})", ytitle=f"y ({label})", ztitle=f"z, up ({label})", font_size=8, color="grey")
+    plotter.show_grid(  # type: ignore[call-arg]  # pyvista wraps the method
+        xtitle=f"x ({label})", ytitle=f"y ({label})", ztitle=f"z, up ({label})", font_size=8, color="grey"
+    )
 
 
 # --- files the notebooks write ---------------------------------------------------------------
@@ -221,5 +236,7 @@ def file_link(path: str | Path, text: str | None = None):
     except ValueError:
         relative = str(path.resolve())
     label = text or path.name
-    return HTML(f'<p>{label}: <a href="{relative}" target="_blank">{relative}</a> '
-                f'<span style="color:#666">({path.resolve()})</span></p>')
+    return HTML(
+        f'<p>{label}: <a href="{relative}" target="_blank">{relative}</a> '
+        f'<span style="color:#666">({path.resolve()})</span></p>'
+    )

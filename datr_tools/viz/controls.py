@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import html
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
-from typing import Callable
 
 # Shown while a checker recomputes: the dimmed views and the status line say it is busy.
 BUSY_CLASS = "datr-busy"
@@ -39,8 +39,10 @@ class Status:
     def _html(state: str, detail: str) -> str:
         colour = {"updating": "#a60", "up to date": "#070"}.get(state.split("\u2026")[0], "#b00")
         icon = "\u23f3" if state == UPDATING else ("\u2714" if state == READY else "\u26a0")
-        return (f"<div style='font-weight:bold;color:{colour}' data-state='{html.escape(state)}'>{icon} {html.escape(state)}"
-                f"<span style='font-weight:normal;color:#444'> {html.escape(detail)}</span></div>")
+        return (
+            f"<div style='font-weight:bold;color:{colour}' data-state='{html.escape(state)}'>{icon} {html.escape(state)}"
+            f"<span style='font-weight:normal;color:#444'> {html.escape(detail)}</span></div>"
+        )
 
     def show(self, state: str, detail: str = "") -> None:
         self.state = state
@@ -63,8 +65,17 @@ class Status:
             self.show(READY, f"({what}; {time.perf_counter() - start:.1f} s)")
 
 
-def labelled_slider(option: str, value: float, low: float, high: float, step: float, *, label: str, tooltip: str,
-                    on_change: Callable[[str, dict], None]):
+def labelled_slider(
+    option: str,
+    value: float,
+    low: float,
+    high: float,
+    step: float,
+    *,
+    label: str,
+    tooltip: str,
+    on_change: Callable[[str, dict], None],
+):
     """A float slider with a human label and a tooltip that calls ``on_change(option, change)``.
 
     The slider carries the CSS classes ``datr-slider`` and ``datr-option-<option>`` (dots as
@@ -72,9 +83,18 @@ def labelled_slider(option: str, value: float, low: float, high: float, step: fl
     """
     import ipywidgets as widgets
 
-    slider = widgets.FloatSlider(value=float(value), min=low, max=high, step=step, description=label, tooltip=tooltip,
-                                 continuous_update=False, readout_format=".3g", style={"description_width": "19em"},
-                                 layout=widgets.Layout(width="98%"))
+    slider = widgets.FloatSlider(
+        value=float(value),
+        min=low,
+        max=high,
+        step=step,
+        description=label,
+        tooltip=tooltip,
+        continuous_update=False,
+        readout_format=".3g",
+        style={"description_width": "19em"},
+        layout=widgets.Layout(width="98%"),
+    )
     slider.option = option
     slider.add_class("datr-slider")
     slider.add_class("datr-option-" + option.replace(".", "-").replace("_", "-"))
@@ -93,7 +113,7 @@ def grouped_sliders(sliders: list, titles: dict[str, str], *, columns: int = 2):
     for group, members in groups.items():
         rows.append(widgets.HTML(f"<b>{html.escape(titles.get(group, group))}</b>"))
         for i in range(0, len(members), columns):
-            row = members[i: i + columns]
+            row = members[i : i + columns]
             rows.append(widgets.HBox(row, layout=widgets.Layout(width="100%")))
             for slider in row:
                 slider.layout.width = f"{98 // columns}%"

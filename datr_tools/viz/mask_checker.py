@@ -50,48 +50,87 @@ SLIDERS = {
 # Each slider in plain words: dotted option -> (label, what moving it does). Shown as the
 # slider's label and its tooltip; grouped under the stage it belongs to (STAGE_TITLES).
 SLIDER_HELP = {
-    "distance.max_depth_m": ("farthest kept (m; 0 = automatic)",
-                             "Everything farther from the camera than this is removed. 0 lets the tool find the tree's distance and add the margin below."),
-    "distance.tree_depth_margin_m": ("tree depth behind its trunk (m)",
-                                     "How far behind the tree's main distance its branches may still reach. Smaller removes more of the row behind."),
-    "distance.min_depth_m": ("nearest distance kept (m)",
-                             "Everything nearer than this is removed (false depth right in front of the lens)."),
-    "sky.max_sky_probability": ("how sure before removing sky (0-1)",
-                                "A pixel is removed as sky when its sky probability is above this. Lower removes more."),
-    "sky.colour_tolerance_sigma": ("sky colour tolerance, no depth",
-                                   "For pixels without depth: how close to the sky's colours counts as sky. Larger removes more."),
-    "sky.colour_tolerance_with_depth_sigma": ("sky colour tolerance, with depth",
-                                              "The same for pixels with depth; kept tight because sunlit bark looks sky-coloured."),
-    "sky.seed_min_lightness": ("lightness of sure sky (0-100)",
-                               "Only pixels at least this light seed the sky's colours."),
-    "sky.seed_min_depth_m": ("distance of sure sky (m)",
-                             "Only pixels without depth or at least this far seed the sky's colours."),
-    "ground.min_height_m": ("height above the ground removed (m)",
-                            "Pixels less than this above the fitted ground plane are removed as ground."),
-    "ground.ransac_distance_m": ("ground flatness tolerance (m)",
-                                 "How far a point may lie from the ground plane and still be ground while fitting it."),
-    "ground.max_tilt_deg": ("largest ground slope (degrees)",
-                            "A plane tilted more than this from level is not taken as the ground."),
-    "neighbours.max_depth_step_m": ("depth jump between trees (m)",
-                                    "Touching patches belong together only where their depths differ by less than this."),
-    "neighbours.max_occlusion_gap_m": ("gap a branch in front may bridge (m)",
-                                       "Patches stay linked across a gap this wide when the gap is in front of them."),
-    "neighbours.max_depthless_reach_m": ("reach of pixels without depth (m)",
-                                         "Pixels without depth are kept only this close to kept pixels with depth."),
-    "neighbours.max_lateral_offset_m": ("sideways reach from the trunk (m)",
-                                        "Patches no trunk reaches are kept only within this distance sideways of the tree's trunk."),
-    "neighbours.cluster_spacing_m": ("patch size (m)",
-                                     "Size of the image patches that are given to one trunk or another."),
-    "neighbours.min_wire_length_m": ("shortest trellis wire (m)",
-                                     "Straight thin lines at least this long are removed as wires."),
-    "cleanup.max_edge_bleed_px": ("edge halo peeled (sensor pixels)",
-                                  "The stereo camera paints a halo of tree depth around branches; this many layers of it are peeled. 0 keeps the halo."),
-    "cleanup.peel_colour_difference": ("colour match of the halo",
-                                       "A boundary pixel is peeled when its colour is this close to the background beside it."),
-    "cleanup.max_gap_m": ("gap to loose pieces kept (m)",
-                          "Loose pieces within this distance of the tree are kept; farther ones are removed."),
-    "cleanup.max_hole_area_cm2": ("holes filled (cm\u00b2)",
-                                  "Holes in the mask up to this area are filled."),
+    "distance.max_depth_m": (
+        "farthest kept (m; 0 = automatic)",
+        "Everything farther from the camera than this is removed. 0 lets the tool find the tree's distance and add the margin below.",
+    ),
+    "distance.tree_depth_margin_m": (
+        "tree depth behind its trunk (m)",
+        "How far behind the tree's main distance its branches may still reach. Smaller removes more of the row behind.",
+    ),
+    "distance.min_depth_m": (
+        "nearest distance kept (m)",
+        "Everything nearer than this is removed (false depth right in front of the lens).",
+    ),
+    "sky.max_sky_probability": (
+        "how sure before removing sky (0-1)",
+        "A pixel is removed as sky when its sky probability is above this. Lower removes more.",
+    ),
+    "sky.colour_tolerance_sigma": (
+        "sky colour tolerance, no depth",
+        "For pixels without depth: how close to the sky's colours counts as sky. Larger removes more.",
+    ),
+    "sky.colour_tolerance_with_depth_sigma": (
+        "sky colour tolerance, with depth",
+        "The same for pixels with depth; kept tight because sunlit bark looks sky-coloured.",
+    ),
+    "sky.seed_min_lightness": (
+        "lightness of sure sky (0-100)",
+        "Only pixels at least this light seed the sky's colours.",
+    ),
+    "sky.seed_min_depth_m": (
+        "distance of sure sky (m)",
+        "Only pixels without depth or at least this far seed the sky's colours.",
+    ),
+    "ground.min_height_m": (
+        "height above the ground removed (m)",
+        "Pixels less than this above the fitted ground plane are removed as ground.",
+    ),
+    "ground.ransac_distance_m": (
+        "ground flatness tolerance (m)",
+        "How far a point may lie from the ground plane and still be ground while fitting it.",
+    ),
+    "ground.max_tilt_deg": (
+        "largest ground slope (degrees)",
+        "A plane tilted more than this from level is not taken as the ground.",
+    ),
+    "neighbours.max_depth_step_m": (
+        "depth jump between trees (m)",
+        "Touching patches belong together only where their depths differ by less than this.",
+    ),
+    "neighbours.max_occlusion_gap_m": (
+        "gap a branch in front may bridge (m)",
+        "Patches stay linked across a gap this wide when the gap is in front of them.",
+    ),
+    "neighbours.max_depthless_reach_m": (
+        "reach of pixels without depth (m)",
+        "Pixels without depth are kept only this close to kept pixels with depth.",
+    ),
+    "neighbours.max_lateral_offset_m": (
+        "sideways reach from the trunk (m)",
+        "Patches no trunk reaches are kept only within this distance sideways of the tree's trunk.",
+    ),
+    "neighbours.cluster_spacing_m": (
+        "patch size (m)",
+        "Size of the image patches that are given to one trunk or another.",
+    ),
+    "neighbours.min_wire_length_m": (
+        "shortest trellis wire (m)",
+        "Straight thin lines at least this long are removed as wires.",
+    ),
+    "cleanup.max_edge_bleed_px": (
+        "edge halo peeled (sensor pixels)",
+        "The stereo camera paints a halo of tree depth around branches; this many layers of it are peeled. 0 keeps the halo.",
+    ),
+    "cleanup.peel_colour_difference": (
+        "colour match of the halo",
+        "A boundary pixel is peeled when its colour is this close to the background beside it.",
+    ),
+    "cleanup.max_gap_m": (
+        "gap to loose pieces kept (m)",
+        "Loose pieces within this distance of the tree are kept; farther ones are removed.",
+    ),
+    "cleanup.max_hole_area_cm2": ("holes filled (cm\u00b2)", "Holes in the mask up to this area are filled."),
 }
 STAGE_TITLES = {
     "distance": "1 \u00b7 Distance: remove what is too far or too near",
@@ -170,8 +209,14 @@ def kept_and_dropped_points(masked: MaskedCapture, *, max_points: int = 60000, s
     return to_tree_frame(points, masked.camera_to_tree), masked.mask[pixels[:, 0], pixels[:, 1]]
 
 
-def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.0, window_size: tuple[int, int] = (700, 800),
-                  axes: bool = True):
+def cloud_plotter(
+    masked: MaskedCapture,
+    *,
+    plotter=None,
+    point_size: float = 2.0,
+    window_size: tuple[int, int] = (700, 800),
+    axes: bool = True,
+):
     """A pyvista view of the partial cloud in the tree frame: kept points green, dropped magenta
     (:data:`~datr_tools.viz.common.COLOURS`), with axes in metres."""
     import pyvista as pv
@@ -186,8 +231,11 @@ def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.
     for chosen, colour in ((~kept, DROPPED_COLOUR), (kept, KEPT_COLOUR)):
         if chosen.any():
             plotter.add_mesh(pv.PolyData(points[chosen]), color=tuple(int(c) for c in colour), point_size=point_size)
-    plotter.add_text(f"green: kept {int(kept.sum())} points\nmagenta: removed {int((~kept).sum())} points\n(metres, z up from the ground)",
-                     font_size=9, position="lower_left")
+    plotter.add_text(
+        f"green: kept {int(kept.sum())} points\nmagenta: removed {int((~kept).sum())} points\n(metres, z up from the ground)",
+        font_size=9,
+        position="lower_left",
+    )
     if axes:
         add_scale_bar(plotter)
     plotter.view_xz()
@@ -214,8 +262,14 @@ class MaskChecker:
         Size of the rendered cloud view.
     """
 
-    def __init__(self, capture: Capture, *, config: MaskConfig = MaskConfig(), stage: str = "cleanup",
-                 window_size: tuple[int, int] = (500, 600)):
+    def __init__(
+        self,
+        capture: Capture,
+        *,
+        config: MaskConfig = MaskConfig(),
+        stage: str = "cleanup",
+        window_size: tuple[int, int] = (500, 600),
+    ):
         self.capture = capture
         self.config = config
         self.stage = stage
@@ -260,12 +314,16 @@ class MaskChecker:
     def summary_html(self) -> str:
         """Pixel counts after each stage, the chosen thresholds and any message, as HTML."""
         counts = self.masked.pixel_counts
-        rows = "".join(f"<tr><td>{name}</td><td style='text-align:right'>{count}</td></tr>" for name, count in counts.items())
+        rows = "".join(
+            f"<tr><td>{name}</td><td style='text-align:right'>{count}</td></tr>" for name, count in counts.items()
+        )
         distance = self.masked.stage("distance").info
         message = f"<p style='color:#b00'>not applied: {html.escape(self.message)}</p>" if self.message else ""
-        return (f"{message}<p>the tree stands {distance['tree_depth_m']:.2f} m from the camera; everything beyond "
-                f"{distance.get('max_depth_m', float('nan')):.2f} m is removed; {len(self.masked.points_camera_m)} points kept</p>"
-                f"<table><tr><th>after stage</th><th>tree pixels</th></tr>{rows}</table>")
+        return (
+            f"{message}<p>the tree stands {distance['tree_depth_m']:.2f} m from the camera; everything beyond "
+            f"{distance.get('max_depth_m', float('nan')):.2f} m is removed; {len(self.masked.points_camera_m)} points kept</p>"
+            f"<table><tr><th>after stage</th><th>tree pixels</th></tr>{rows}</table>"
+        )
 
     def refresh(self, option: str, change: dict) -> None:
         """What a slider does: say "updating…", mask again, redraw the overlay, the 3D view and the summary."""
@@ -288,11 +346,19 @@ class MaskChecker:
         self._status = Status()
         self._overlay = widgets.Image(value=_png(self.overlay()), format="png", layout=widgets.Layout(width="100%"))
         self._overlay.add_class("datr-overlay")
-        self._view = View3D(lambda plotter: cloud_plotter(self.masked, plotter=plotter, window_size=self.window_size),
-                            window_size=self.window_size, live=live, width="38%")
+        self._view = View3D(
+            lambda plotter: cloud_plotter(self.masked, plotter=plotter, window_size=self.window_size),
+            window_size=self.window_size,
+            live=live,
+            width="38%",
+        )
         self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="22%"))
-        stages = widgets.ToggleButtons(options=list(STAGES), value=self.stage, description="show stage",
-                                       tooltips=[f"the mask after the {name} stage" for name in STAGES])
+        stages = widgets.ToggleButtons(
+            options=list(STAGES),
+            value=self.stage,
+            description="show stage",
+            tooltips=[f"the mask after the {name} stage" for name in STAGES],
+        )
 
         def show_stage(change):
             self._overlay.value = _png(self.select_stage(change))
@@ -302,20 +368,40 @@ class MaskChecker:
         for option, (low, high, step) in options.items():
             value = _config_value(self.config, option)
             label, tooltip = SLIDER_HELP.get(option, (option, option))
-            sliders.append(labelled_slider(option, float(value) if value is not None else 0.0, low, high, step,
-                                           label=label, tooltip=f"{tooltip} [{option}]", on_change=self.refresh))
+            sliders.append(
+                labelled_slider(
+                    option,
+                    float(value) if value is not None else 0.0,
+                    low,
+                    high,
+                    step,
+                    label=label,
+                    tooltip=f"{tooltip} [{option}]",
+                    on_change=self.refresh,
+                )
+            )
         self.sliders = sliders
-        legend = widgets.HTML("<span style='color:rgb{}'>&#9632;</span> kept &nbsp; <span style='color:rgb{}'>&#9632;</span> "
-                              "removed by this stage &nbsp; dimmed: removed earlier".format(tuple(int(c) for c in KEPT_COLOUR),
-                                                                                             tuple(int(c) for c in DROPPED_COLOUR)))
+        legend = widgets.HTML(
+            f"<span style='color:rgb{tuple(int(c) for c in KEPT_COLOUR)}'>&#9632;</span> kept &nbsp; <span style='color:rgb{tuple(int(c) for c in DROPPED_COLOUR)}'>&#9632;</span> "
+            "removed by this stage &nbsp; dimmed: removed earlier"
+        )
         overlay_box = widgets.VBox([self._overlay, legend], layout=widgets.Layout(width="40%"))
-        box = widgets.VBox([self._status.style, grouped_sliders(sliders, STAGE_TITLES), stages, self._status.widget,
-                            widgets.HBox([overlay_box, self._view.box, self._summary])])
+        box = widgets.VBox(
+            [
+                self._status.style,
+                grouped_sliders(sliders, STAGE_TITLES),
+                stages,
+                self._status.widget,
+                widgets.HBox([overlay_box, self._view.box, self._summary]),
+            ]
+        )
         box.add_class("datr-mask-checker")
         return box
 
 
-def _depth_panel(figure, axis, depth_m: np.ndarray, *, max_depth_m: float = 8.0, title: str = "depth from the stereo camera"):
+def _depth_panel(
+    figure, axis, depth_m: np.ndarray, *, max_depth_m: float = 8.0, title: str = "depth from the stereo camera"
+):
     from datr_tools.viz.common import DEPTH_CMAP
 
     shown = np.where(np.isfinite(depth_m) & (depth_m > 0), depth_m, np.nan)
@@ -358,9 +444,16 @@ def stages_figure(masked: MaskedCapture, *, width_px: int = 240):
     axis = figure.add_axes((0, 0.08, 1, 0.9))
     axis.imshow(stage_overlays(masked, width_px=width_px))
     axis.axis("off")
-    figure.legend(handles=[Patch(color=KEPT_COLOUR / 255, label="kept after this stage"),
-                           Patch(color=DROPPED_COLOUR / 255, label="removed by this stage"),
-                           Patch(color=(0.25, 0.25, 0.25), label="removed earlier")], loc="lower center", ncol=3, frameon=False)
+    figure.legend(
+        handles=[
+            Patch(color=tuple(KEPT_COLOUR / 255), label="kept after this stage"),
+            Patch(color=tuple(DROPPED_COLOUR / 255), label="removed by this stage"),
+            Patch(color=(0.25, 0.25, 0.25), label="removed earlier"),
+        ],
+        loc="lower center",
+        ncol=3,
+        frameon=False,
+    )
     return figure
 
 
@@ -376,8 +469,12 @@ def inputs_figure(masked: MaskedCapture):
     axes[1].imshow(masked.depth_colour_rgba)
     near, far = masked.depth_colour_range_m
     axes[1].set_title("colourised depth (near blue, far red)", fontsize=9)
-    figure.colorbar(cm.ScalarMappable(norm=colors.Normalize(near, far), cmap="jet"), ax=axes[1], shrink=0.7,
-                    label="distance from the camera (m)")
+    figure.colorbar(
+        cm.ScalarMappable(norm=colors.Normalize(near, far), cmap="jet"),
+        ax=axes[1],
+        shrink=0.7,
+        label="distance from the camera (m)",
+    )
     for axis in axes:
         _pixel_axes(axis)
     return figure
@@ -396,8 +493,12 @@ def release_figure(capture: Capture, masked: MaskedCapture):
     axes[2].imshow(masked.depth_colour_rgba)
     near, far = masked.depth_colour_range_m
     axes[2].set_title("our colourised depth", fontsize=9)
-    figure.colorbar(cm.ScalarMappable(norm=colors.Normalize(near, far), cmap="jet"), ax=axes[2], shrink=0.6,
-                    label="distance from the camera (m)")
+    figure.colorbar(
+        cm.ScalarMappable(norm=colors.Normalize(near, far), cmap="jet"),
+        ax=axes[2],
+        shrink=0.6,
+        label="distance from the camera (m)",
+    )
     for axis in axes:
         _pixel_axes(axis)
     return figure

@@ -19,8 +19,16 @@ def _project(points: np.ndarray, azimuth_deg: float) -> tuple[np.ndarray, np.nda
     return points[:, 0] * np.cos(a) + points[:, 1] * np.sin(a), points[:, 2]
 
 
-def reconstruction_figure(clouds: dict, *, observed: dict | None = None, spread_m: dict | None = None,
-                          azimuths_deg=(0.0, 90.0), max_points: int = 20000, seed: int = 0, title: str | None = None):
+def reconstruction_figure(
+    clouds: dict,
+    *,
+    observed: dict | None = None,
+    spread_m: dict | None = None,
+    azimuths_deg=(0.0, 90.0),
+    max_points: int = 20000,
+    seed: int = 0,
+    title: str | None = None,
+):
     """Clouds side by side (columns), seen from the front and the side (rows), tree frame (z up).
 
     Parameters
@@ -43,7 +51,9 @@ def reconstruction_figure(clouds: dict, *, observed: dict | None = None, spread_
 
     observed, spread_m = observed or {}, spread_m or {}
     rng = np.random.default_rng(seed)
-    fig, axes = plt.subplots(len(azimuths_deg), len(clouds), figsize=(3.3 * len(clouds), 4.4 * len(azimuths_deg)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(azimuths_deg), len(clouds), figsize=(3.3 * len(clouds), 4.4 * len(azimuths_deg)), squeeze=False
+    )
     heights = np.concatenate([np.asarray(c)[:, 2] for c in clouds.values()])
     for col, (name, points) in enumerate(clouds.items()):
         points = np.asarray(points)
@@ -52,7 +62,9 @@ def reconstruction_figure(clouds: dict, *, observed: dict | None = None, spread_
             ax = axes[row, col]
             x, z = _project(points[keep], azimuth)
             if name in spread_m:
-                image = ax.scatter(x, z, s=0.4, c=100 * np.asarray(spread_m[name])[keep], cmap=UNCERTAINTY_CMAP, linewidths=0)
+                image = ax.scatter(
+                    x, z, s=0.4, c=100 * np.asarray(spread_m[name])[keep], cmap=UNCERTAINTY_CMAP, linewidths=0
+                )
                 fig.colorbar(image, ax=ax, shrink=0.7, label="spread between samples (cm)")
             elif name in observed:
                 seen = np.asarray(observed[name], bool)[keep]
@@ -66,9 +78,14 @@ def reconstruction_figure(clouds: dict, *, observed: dict | None = None, spread_
             ax.set_xlabel("across (m)", fontsize=8)
             ax.set_ylabel("height (m)", fontsize=8)
             ax.tick_params(labelsize=7)
-    handles = [Line2D([], [], marker="o", linestyle="", color=colour(key, unit=True), label=label)
-               for key, label in (("observed", "measured by the camera"), ("generated", "filled in by the model"),
-                                  ("ground_truth", "ground truth"))]
+    handles = [
+        Line2D([], [], marker="o", linestyle="", color=colour(key, unit=True), label=label)
+        for key, label in (
+            ("observed", "measured by the camera"),
+            ("generated", "filled in by the model"),
+            ("ground_truth", "ground truth"),
+        )
+    ]
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
@@ -76,8 +93,16 @@ def reconstruction_figure(clouds: dict, *, observed: dict | None = None, spread_
     return fig
 
 
-def reconstruction_plotter(points_m: np.ndarray, *, observed: np.ndarray | None = None, spread_m: np.ndarray | None = None,
-                           reference_m: np.ndarray | None = None, plotter=None, window_size=(700, 800), point_size: float = 2.0):
+def reconstruction_plotter(
+    points_m: np.ndarray,
+    *,
+    observed: np.ndarray | None = None,
+    spread_m: np.ndarray | None = None,
+    reference_m: np.ndarray | None = None,
+    plotter=None,
+    window_size=(700, 800),
+    point_size: float = 2.0,
+):
     """A 3D view of a reconstruction (tree frame, z up): measured points blue, filled-in orange, or
     coloured by their spread (cm, with a colour bar); ``reference_m`` (e.g. the ground truth) dark grey."""
     import pyvista as pv
@@ -88,12 +113,19 @@ def reconstruction_plotter(points_m: np.ndarray, *, observed: np.ndarray | None 
         plotter.clear()
     points_m = np.asarray(points_m, float)
     if reference_m is not None:
-        plotter.add_mesh(pv.PolyData(np.asarray(reference_m, float)), color=COLOURS["ground_truth"], point_size=1.0, opacity=0.3)
+        plotter.add_mesh(
+            pv.PolyData(np.asarray(reference_m, float)), color=COLOURS["ground_truth"], point_size=1.0, opacity=0.3
+        )
     if spread_m is not None:
         cloud = pv.PolyData(points_m)
         cloud["spread (cm)"] = 100 * np.asarray(spread_m, float)
-        plotter.add_mesh(cloud, scalars="spread (cm)", cmap=UNCERTAINTY_CMAP, point_size=point_size,
-                         scalar_bar_args={"title": "spread between samples (cm)", "vertical": True})
+        plotter.add_mesh(
+            cloud,
+            scalars="spread (cm)",
+            cmap=UNCERTAINTY_CMAP,
+            point_size=point_size,
+            scalar_bar_args={"title": "spread between samples (cm)", "vertical": True},
+        )
         text = "colour: how much the samples disagree (cm)"
     elif observed is not None:
         observed = np.asarray(observed, bool)

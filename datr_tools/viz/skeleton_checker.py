@@ -34,20 +34,34 @@ SLIDERS = {
 }
 # Each slider in plain words: dotted option -> (label, what moving it does), grouped by stage.
 SLIDER_HELP = {
-    "skeleton.level_width_cm": ("slice height along the tree (cm)",
-                                "The skeleton follows the tree in slices this thick, from the foot up. Thicker slices give a smoother, coarser skeleton."),
-    "skeleton.min_twig_length_cm": ("shortest twig kept (cm)",
-                                    "Side pieces of the skeleton shorter than this are pruned away as noise."),
-    "skeleton.max_gap_cm": ("largest hidden gap bridged (cm)",
-                            "Pieces of a branch hidden behind others are joined across gaps up to this long."),
-    "skeleton.junction_margin_cm": ("junction margin (cm)",
-                                    "How close to a fork a piece may start and still be part of that fork."),
-    "traits.min_branch_length_cm": ("shortest branch counted (cm)",
-                                    "Primary branches shorter than this are drawn as 'short' and not counted."),
-    "trunk.slice_thickness_cm": ("trunk slice thickness (cm)",
-                                 "The trunk is measured on a slice this thick around 30 cm above the ground."),
-    "preprocess.voxel_size_mm": ("point spacing after thinning (mm)",
-                                 "The cloud is thinned to one point per cube this big before the skeleton is built."),
+    "skeleton.level_width_cm": (
+        "slice height along the tree (cm)",
+        "The skeleton follows the tree in slices this thick, from the foot up. Thicker slices give a smoother, coarser skeleton.",
+    ),
+    "skeleton.min_twig_length_cm": (
+        "shortest twig kept (cm)",
+        "Side pieces of the skeleton shorter than this are pruned away as noise.",
+    ),
+    "skeleton.max_gap_cm": (
+        "largest hidden gap bridged (cm)",
+        "Pieces of a branch hidden behind others are joined across gaps up to this long.",
+    ),
+    "skeleton.junction_margin_cm": (
+        "junction margin (cm)",
+        "How close to a fork a piece may start and still be part of that fork.",
+    ),
+    "traits.min_branch_length_cm": (
+        "shortest branch counted (cm)",
+        "Primary branches shorter than this are drawn as 'short' and not counted.",
+    ),
+    "trunk.slice_thickness_cm": (
+        "trunk slice thickness (cm)",
+        "The trunk is measured on a slice this thick around 30 cm above the ground.",
+    ),
+    "preprocess.voxel_size_mm": (
+        "point spacing after thinning (mm)",
+        "The cloud is thinned to one point per cube this big before the skeleton is built.",
+    ),
 }
 STAGE_TITLES = {
     "preprocess": "1 \u00b7 Preparing the points",
@@ -75,8 +89,15 @@ FLAG_MEANINGS = {
 def quality_notes(result: ExtractionResult) -> list[str]:
     """The result's quality flags and warnings, in plain words (empty when all is well)."""
     quality = result.traits.quality
-    notes = [FLAG_MEANINGS[name] for name in ("height_truncated", "trunk_interpolated", "trunk_junction_near") if getattr(quality, name)]
-    notes += [w for w in quality.warnings if not w.startswith("height_truncated") and not w.startswith("trunk interpolated")]
+    assert quality is not None  # extracted traits carry their quality
+    notes = [
+        FLAG_MEANINGS[name]
+        for name in ("height_truncated", "trunk_interpolated", "trunk_junction_near")
+        if getattr(quality, name)
+    ]
+    notes += [
+        w for w in quality.warnings if not w.startswith("height_truncated") and not w.startswith("trunk interpolated")
+    ]
     return notes
 
 
@@ -91,8 +112,15 @@ def _polyline_mesh(polylines: list[np.ndarray]):
     return pv.PolyData(points, lines=np.concatenate(cells))
 
 
-def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: float = 1.5, labels: bool = True,
-                     window_size: tuple[int, int] = (800, 900), axes: bool = True):
+def skeleton_plotter(
+    result: ExtractionResult,
+    *,
+    plotter=None,
+    point_size: float = 1.5,
+    labels: bool = True,
+    window_size: tuple[int, int] = (800, 900),
+    axes: bool = True,
+):
     """A pyvista plotter showing an extraction result (see the module docstring).
 
     Parameters
@@ -116,8 +144,13 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
     else:
         plotter.clear()
     skeleton, trunk = result.skeleton, result.trunk
-    plotter.add_mesh(pv.PolyData(np.asarray(result.points_m)), color=COLOURS["cloud"], point_size=point_size,
-                     render_points_as_spheres=False, opacity=0.15)
+    plotter.add_mesh(
+        pv.PolyData(np.asarray(result.points_m)),
+        color=COLOURS["cloud"],
+        point_size=point_size,
+        render_points_as_spheres=False,
+        opacity=0.15,
+    )
     colours = branch_colours(np.unique(skeleton.branch_ids))
     pixels = plotter.window_size[0] / 800  # line widths follow the window so that thin views stay legible
     counted = {b.branch_id for b in result.traits.branches if b.counted}
@@ -134,12 +167,19 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
             tips.append(line[-1])
             tip_text.append(f"{int(branch)}" + ("" if int(branch) in counted else " (short)"))
     if labels and tips:
-        plotter.add_point_labels(np.array(tips), tip_text, font_size=11, point_size=1, shape_opacity=0.4, always_visible=True)
+        plotter.add_point_labels(
+            np.array(tips), tip_text, font_size=11, point_size=1, shape_opacity=0.4, always_visible=True
+        )
     slice_points = trunk.centre_m + trunk.slice_xy_m @ trunk.basis
-    for chosen, colour, size in ((~trunk.inliers, COLOURS["trunk_slice"], 4), (trunk.inliers, COLOURS["trunk_slice_inlier"], 5)):
+    for chosen, colour, size in (
+        (~trunk.inliers, COLOURS["trunk_slice"], 4),
+        (trunk.inliers, COLOURS["trunk_slice_inlier"], 5),
+    ):
         if chosen.any():
             plotter.add_mesh(pv.PolyData(slice_points[chosen]), color=colour, point_size=max(2.0, size * pixels))
-    plotter.add_mesh(_polyline_mesh([trunk.circle_points_m()]), color=COLOURS["trunk_circle"], line_width=max(2.0, 4 * pixels))
+    plotter.add_mesh(
+        _polyline_mesh([trunk.circle_points_m()]), color=COLOURS["trunk_circle"], line_width=max(2.0, 4 * pixels)
+    )
     plotter.add_text(summary_text(result), font_size=9, position="lower_left")
     if axes:
         add_scale_bar(plotter)
@@ -151,10 +191,13 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
 def summary_text(result: ExtractionResult) -> str:
     """The main traits of a result in one short text block."""
     traits, quality = result.traits, result.traits.quality
+    assert quality is not None  # measured traits carry their quality
     bound = " (lower bound)" if quality.height_truncated else ""
-    return (f"trunk {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm at {100 * result.trunk.height_m:.0f} cm "
-            f"({quality.trunk_estimator}, arc {result.trunk.arc_coverage_deg:.0f} deg)\nprimary branches {traits.branch_count}{bound}\n"
-            f"height {traits.tree_height_m:.2f} m{bound}\n{quality.status}")
+    return (
+        f"trunk {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm at {100 * result.trunk.height_m:.0f} cm "
+        f"({quality.trunk_estimator}, arc {result.trunk.arc_coverage_deg:.0f} deg)\nprimary branches {traits.branch_count}{bound}\n"
+        f"height {traits.tree_height_m:.2f} m{bound}\n{quality.status}"
+    )
 
 
 class SkeletonChecker:
@@ -171,8 +214,14 @@ class SkeletonChecker:
         Size of the rendered view.
     """
 
-    def __init__(self, points_m: np.ndarray, *, config: ExtractionConfig = ExtractionConfig(), view=None,
-                 window_size: tuple[int, int] = (700, 800)):
+    def __init__(
+        self,
+        points_m: np.ndarray,
+        *,
+        config: ExtractionConfig = ExtractionConfig(),
+        view=None,
+        window_size: tuple[int, int] = (700, 800),
+    ):
         self.points_m = np.asarray(points_m, dtype=np.float64)
         self.config = config
         self.view = view
@@ -214,16 +263,28 @@ class SkeletonChecker:
     def summary_html(self) -> str:
         """The traits, the quality notes, the primary branches and any message as HTML."""
         traits = self.result.traits
-        rows = "".join(f"<tr><td>{b.branch_id}</td><td>{b.height_cm:.0f}</td><td>{b.length_cm:.0f}</td>"
-                       f"<td>{b.basal_diameter_mm:.0f}</td><td>{b.crotch_angle_deg:.0f}</td></tr>"
-                       for b in traits.branches if b.counted)
+        rows = "".join(
+            f"<tr><td>{b.branch_id}</td><td>{b.height_cm:.0f}</td><td>{b.length_cm:.0f}</td>"
+            f"<td>{b.basal_diameter_mm:.0f}</td><td>{b.crotch_angle_deg:.0f}</td></tr>"
+            for b in traits.branches
+            if b.counted
+        )
         message = f"<p style='color:#b00'>not applied: {html.escape(self.message)}</p>" if self.message else ""
         notes = quality_notes(self.result)
-        quality = ("<p style='color:#a60'><b>check before use:</b></p><ul style='color:#a60'>"
-                   + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>") if notes else "<p style='color:#070'>no quality warnings</p>"
-        return (f"{message}<p><b>{html.escape(summary_text(self.result)).replace(chr(10), '<br>')}</b></p>{quality}"
-                "<table><tr><th>branch</th><th>height (cm)</th><th>length (cm)</th><th>diameter (mm)</th><th>crotch angle (deg)</th></tr>"
-                f"{rows}</table>")
+        quality = (
+            (
+                "<p style='color:#a60'><b>check before use:</b></p><ul style='color:#a60'>"
+                + "".join(f"<li>{html.escape(n)}</li>" for n in notes)
+                + "</ul>"
+            )
+            if notes
+            else "<p style='color:#070'>no quality warnings</p>"
+        )
+        return (
+            f"{message}<p><b>{html.escape(summary_text(self.result)).replace(chr(10), '<br>')}</b></p>{quality}"
+            "<table><tr><th>branch</th><th>height (cm)</th><th>length (cm)</th><th>diameter (mm)</th><th>crotch angle (deg)</th></tr>"
+            f"{rows}</table>"
+        )
 
     def refresh(self, option: str, change: dict) -> None:
         """What a slider does: say "updating…", extract again, redraw the view and the traits."""
@@ -243,17 +304,37 @@ class SkeletonChecker:
         from datr_tools.viz.controls import Status, View3D, grouped_sliders, labelled_slider
 
         self._status = Status()
-        self._view = View3D(lambda plotter: skeleton_plotter(self.result, plotter=plotter, window_size=self.window_size),
-                            window_size=self.window_size, live=live, width="58%")
+        self._view = View3D(
+            lambda plotter: skeleton_plotter(self.result, plotter=plotter, window_size=self.window_size),
+            window_size=self.window_size,
+            live=live,
+            width="58%",
+        )
         self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="40%"))
         sliders = []
         for option, (low, high, step) in options.items():
             part, _, key = option.partition(".")
             label, tooltip = SLIDER_HELP.get(option, (key, option))
-            sliders.append(labelled_slider(option, float(getattr(getattr(self.config, part), key)), low, high, step,
-                                           label=label, tooltip=f"{tooltip} [{option}]", on_change=self.refresh))
+            sliders.append(
+                labelled_slider(
+                    option,
+                    float(getattr(getattr(self.config, part), key)),
+                    low,
+                    high,
+                    step,
+                    label=label,
+                    tooltip=f"{tooltip} [{option}]",
+                    on_change=self.refresh,
+                )
+            )
         self.sliders = sliders
-        box = widgets.VBox([self._status.style, grouped_sliders(sliders, STAGE_TITLES), self._status.widget,
-                            widgets.HBox([self._view.box, self._summary])])
+        box = widgets.VBox(
+            [
+                self._status.style,
+                grouped_sliders(sliders, STAGE_TITLES),
+                self._status.widget,
+                widgets.HBox([self._view.box, self._summary]),
+            ]
+        )
         box.add_class("datr-skeleton-checker")
         return box

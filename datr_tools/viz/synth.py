@@ -47,7 +47,9 @@ def depth_image(depth_m: np.ndarray, *, max_depth_m: float = 8.0, colormap: str 
 
 def frame_panel(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, max_depth_m: float = 8.0) -> np.ndarray:
     """RGB, colourised depth and labels side by side, one RGB uint8 image."""
-    return np.concatenate([np.asarray(rgb, np.uint8), depth_image(depth_m, max_depth_m=max_depth_m), label_image(labels)], axis=1)
+    return np.concatenate(
+        [np.asarray(rgb, np.uint8), depth_image(depth_m, max_depth_m=max_depth_m), label_image(labels)], axis=1
+    )
 
 
 def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, max_depth_m: float = 8.0):
@@ -66,7 +68,11 @@ def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, ma
     axes[2].imshow(label_image(labels))
     axes[2].set_title("labels")
     present = set(np.unique(labels).tolist())
-    handles = [Patch(color=np.array(LABEL_COLOURS[n]) / 255, label=f"{v} {n}") for n, v in LABELS.items() if v in present]
+    handles = [
+        Patch(color=np.array(LABEL_COLOURS[n]) / 255, label=f"{v} {n}")  # type: ignore[arg-type]  # matplotlib's stub omits arrays
+        for n, v in LABELS.items()
+        if v in present
+    ]
     axes[2].legend(handles=handles, loc="lower left", fontsize=8, framealpha=0.8)
     for axis in axes:
         axis.set_xticks([])
@@ -118,7 +124,7 @@ def scene_plotter(scene, camera=None, *, window_size=(1000, 700), max_faces: int
         cells = np.column_stack([np.full(len(faces), 3), faces]).ravel()
         mesh = pv.PolyData(scene.vertices, faces=cells)
         plotter.add_mesh(mesh, color=np.array(LABEL_COLOURS[name]) / 255, label=name)
-    plotter.add_legend(bcolor="white", size=(0.18, 0.22), face="rectangle")
+    plotter.add_legend(bcolor="white", size=(0.18, 0.22), face="rectangle")  # type: ignore[call-arg]  # pyvista wraps the method
     if camera is not None:
         origin = camera.pose[:3, 3]
         plotter.add_mesh(pv.Sphere(radius=0.08, center=origin), color="black")
@@ -157,7 +163,7 @@ class FrameBrowser:
         """:meth:`update` encoded as PNG bytes (what the image widget shows)."""
         import cv2
 
-        ok, data = cv2.imencode(".png", cv2.cvtColor(self.update(index, layer), cv2.COLOR_RGB2BGR))
+        _ok, data = cv2.imencode(".png", cv2.cvtColor(self.update(index, layer), cv2.COLOR_RGB2BGR))
         return data.tobytes()
 
     def widget(self):

@@ -11,6 +11,7 @@ the outputs from the notebook model.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -62,7 +63,9 @@ class Lab:
         return f"http://127.0.0.1:{self.port}"
 
     def api(self, path: str, method: str = "GET"):
-        request = urllib.request.Request(f"{self.url}{path}", method=method, headers={"Authorization": f"token {self.token}"})
+        request = urllib.request.Request(
+            f"{self.url}{path}", method=method, headers={"Authorization": f"token {self.token}"}
+        )
         with urllib.request.urlopen(request, timeout=10) as response:
             body = response.read()
         return json.loads(body) if body else None
@@ -88,10 +91,8 @@ class Lab:
                 self.process.wait(timeout=10)
             except ProcessLookupError:
                 pass
-        try:  # kernels that outlived the server in its group
+        with contextlib.suppress(ProcessLookupError, PermissionError):  # kernels that outlived the server in its group
             os.killpg(self.process.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
 
 
 def lab_environment(extra_pythonpath: tuple[str, ...] = ()) -> dict:
@@ -111,15 +112,31 @@ def start_lab(folder: Path, notebooks: list[Path], *, timeout_s: float = 120) ->
         (settings / name).parent.mkdir(parents=True, exist_ok=True)
         (settings / name).write_text(json.dumps(values))
     env = lab_environment()
-    env.update(JUPYTERLAB_SETTINGS_DIR=str(settings), JUPYTERLAB_WORKSPACES_DIR=str(folder / ".lab-workspaces"),
-               JUPYTER_RUNTIME_DIR=str(folder / ".jupyter-runtime"), DATR_OUTPUTS=str(folder / "notebooks" / "outputs"))
+    env.update(
+        JUPYTERLAB_SETTINGS_DIR=str(settings),
+        JUPYTERLAB_WORKSPACES_DIR=str(folder / ".lab-workspaces"),
+        JUPYTER_RUNTIME_DIR=str(folder / ".jupyter-runtime"),
+        DATR_OUTPUTS=str(folder / "notebooks" / "outputs"),
+    )
     port, token = free_port(), secrets.token_hex(16)
     log_path = folder / "jupyterlab.log"
-    command = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ip=127.0.0.1", f"--port={port}", "--port-retries=0",
-               f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={folder}", "--LabApp.expose_app_in_browser=True",
-               "--allow-root"]
+    command = [
+        sys.executable,
+        "-m",
+        "jupyterlab",
+        "--no-browser",
+        "--ip=127.0.0.1",
+        f"--port={port}",
+        "--port-retries=0",
+        f"--IdentityProvider.token={token}",
+        f"--ServerApp.root_dir={folder}",
+        "--LabApp.expose_app_in_browser=True",
+        "--allow-root",
+    ]
     with open(log_path, "wb") as log:
-        process = subprocess.Popen(command, cwd=folder, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        process = subprocess.Popen(
+            command, cwd=folder, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
     lab = Lab(process, port, token, folder, log_path)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -142,11 +159,20 @@ def start_browser(width: int = 1400, height: int = 1600):
 
     for path in (CHROMIUM, CHROMEDRIVER):
         if not Path(path).exists():
-            raise RuntimeError(f"{path} is missing: the set-up (scripts/setup.sh) installs Debian's chromium and chromium-driver")
+            raise RuntimeError(
+                f"{path} is missing: the set-up (scripts/setup.sh) installs Debian's chromium and chromium-driver"
+            )
     options = Options()
     options.binary_location = CHROMIUM
-    for argument in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", f"--window-size={width},{height}",
-                     "--hide-scrollbars", "--force-device-scale-factor=1"):
+    for argument in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        f"--window-size={width},{height}",
+        "--hide-scrollbars",
+        "--force-device-scale-factor=1",
+    ):
         options.add_argument(argument)
     return webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
 
@@ -177,8 +203,11 @@ class NotebookPage:
 
     def open(self, timeout_s: float = 120) -> None:
         self.driver.get(f"{self.lab.url}/lab/tree/notebooks/{self.name}?token={self.lab.token}")
-        self.wait(lambda: (s := self.state()) is not None and s["path"].endswith(self.name) and s["status"] == "idle",
-                  timeout_s, "the notebook to open with an idle kernel")
+        self.wait(
+            lambda: (s := self.state()) is not None and s["path"].endswith(self.name) and s["status"] == "idle",
+            timeout_s,
+            "the notebook to open with an idle kernel",
+        )
 
     def state(self):
         return self.driver.execute_script(_STATE_JS)
@@ -193,7 +222,9 @@ class NotebookPage:
             code = [c for c in state["cells"] if c["type"] == "code"]
             errors = [c for c in code if any(o.get("output_type") == "error" for o in c["outputs"])]
             # a cell that raised stops the run: the rest stay unexecuted
-            return state["status"] == "idle" and (errors or all(c["count"] is not None and "*" not in c["prompt"] for c in code))
+            return state["status"] == "idle" and (
+                errors or all(c["count"] is not None and "*" not in c["prompt"] for c in code)
+            )
 
         self.wait(finished, timeout_s, "every cell to finish")
         return time.monotonic() - start
@@ -227,7 +258,9 @@ class NotebookPage:
                 value = condition()
                 if value:
                     return value
-            except Exception as error:  # the page may be between states  # noqa: BLE001
+            except Exception as error:  # the page may be between states
                 last_error = error
             time.sleep(poll_s)
-        raise TimeoutError(f"waited {timeout_s:.0f} s for {what}" + (f" (last error: {last_error})" if last_error else ""))
+        raise TimeoutError(
+            f"waited {timeout_s:.0f} s for {what}" + (f" (last error: {last_error})" if last_error else "")
+        )

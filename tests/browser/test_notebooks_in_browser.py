@@ -76,7 +76,7 @@ def _has_picture(png: bytes) -> bool:
     """Something is drawn inside the element (its centre is not one flat colour)."""
     pixels = _pixels(png)
     h, w = pixels.shape[:2]
-    centre = pixels[h // 8: h - h // 8, w // 8: w - w // 8]
+    centre = pixels[h // 8 : h - h // 8, w // 8 : w - w // 8]
     background = np.median(centre.reshape(-1, 3), axis=0)
     return float((np.abs(centre - background).max(axis=-1) > 40).mean()) > 0.005
 
@@ -102,10 +102,15 @@ def assert_live(driver, view, label: str) -> bytes:
     _centre(driver, view)
     before = _settled(view, label)
     width = view.size["width"]
-    ActionChains(driver).move_to_element(view).click_and_hold().move_by_offset(width // 6, 10).move_by_offset(width // 6, 10) \
-        .release().perform()
-    NotebookPage.wait(lambda: changed_fraction(before, view.screenshot_as_png) > 0.01, 30,
-                      f"{label} to turn when dragged (a live view)", poll_s=0.5)
+    ActionChains(driver).move_to_element(view).click_and_hold().move_by_offset(width // 6, 10).move_by_offset(
+        width // 6, 10
+    ).release().perform()
+    NotebookPage.wait(
+        lambda: changed_fraction(before, view.screenshot_as_png) > 0.01,
+        30,
+        f"{label} to turn when dragged (a live view)",
+        poll_s=0.5,
+    )
     return before
 
 
@@ -134,8 +139,12 @@ def assert_slider_updates(driver, checker, css_class: str) -> None:
     NotebookPage.wait(done, 120, f"{css_class} to recompute after its slider moved", poll_s=0.2)
     assert states[-1] == "up to date", f"{css_class}: {status.text}"
     _centre(driver, picture)
-    NotebookPage.wait(lambda: changed_fraction(before, picture.screenshot_as_png) > 0.001, 30,
-                      f"{css_class}'s picture to change after the slider moved", poll_s=0.5)
+    NotebookPage.wait(
+        lambda: changed_fraction(before, picture.screenshot_as_png) > 0.001,
+        30,
+        f"{css_class}'s picture to change after the slider moved",
+        poll_s=0.5,
+    )
 
 
 def save_screenshot(driver, element, name: str) -> None:
@@ -197,8 +206,12 @@ def test_notebook_runs_live_in_jupyterlab(notebook, lab, browser):
     open_s = time.monotonic() - opened
     try:
         run_s = page.run_all(NOTEBOOK_TIMEOUT_S)
-        RUN_TIMES[notebook.name] = {"open_s": round(open_s, 1), "run_all_s": round(run_s, 1), "cells_s": page.cell_seconds(),
-                                    "load_avg_1min_before_after": [round(load_before, 2), round(os.getloadavg()[0], 2)]}
+        RUN_TIMES[notebook.name] = {
+            "open_s": round(open_s, 1),
+            "run_all_s": round(run_s, 1),
+            "cells_s": page.cell_seconds(),
+            "load_avg_1min_before_after": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+        }
         problems = page.problems()
         assert not problems, "\n".join(problems)
         save = os.environ.get("DATR_SAVE_SCREENSHOTS", "") not in ("", "0")
@@ -208,7 +221,8 @@ def test_notebook_runs_live_in_jupyterlab(notebook, lab, browser):
         static = browser.find_elements(By.CSS_SELECTOR, ".datr-static")
         assert not static, f"{len(static)} checker view(s) are static pictures in JupyterLab"
         assert len(views) == expected_3d_views(notebook), (
-            f"{len(views)} live 3D views, the notebook shows {expected_3d_views(notebook)}")
+            f"{len(views)} live 3D views, the notebook shows {expected_3d_views(notebook)}"
+        )
         for k, view in enumerate(views):
             before = assert_live(browser, view, f"3D view {k + 1} of {len(views)}")
             if save:
@@ -219,11 +233,14 @@ def test_notebook_runs_live_in_jupyterlab(notebook, lab, browser):
                 if save:
                     save_screenshot(browser, checker, f"{notebook.stem}_{SCREENSHOT_NAMES[css]}")
                 assert_slider_updates(browser, checker, css)
-        RUN_TIMES[notebook.name].update(views=len(views), checkers=sum(len(f) for f in checkers.values()),
-                                        checks_s=round(time.monotonic() - opened - open_s - run_s, 1))
+        RUN_TIMES[notebook.name].update(
+            views=len(views),
+            checkers=sum(len(f) for f in checkers.values()),
+            checks_s=round(time.monotonic() - opened - open_s - run_s, 1),
+        )
     finally:
         try:
             lab.shutdown_kernels()
             page.close()
-        except Exception:  # noqa: BLE001  (the server is stopped by the fixture anyway)
+        except Exception:
             pass

@@ -20,10 +20,12 @@ from .lab import REPO, lab_environment
 
 NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
 WITHOUT_TRAME = Path(__file__).with_name("without_trame")
-PROBE = ("import importlib\n"
-         "try:\n    importlib.import_module('trame_pyvista.jupyter')\n    print('trame importable')\n"
-         "except ImportError:\n    print('trame missing')\n"
-         "from datr_tools.viz.common import view_mode\nprint(view_mode()[0])")
+PROBE = (
+    "import importlib\n"
+    "try:\n    importlib.import_module('trame_pyvista.jupyter')\n    print('trame importable')\n"
+    "except ImportError:\n    print('trame missing')\n"
+    "from datr_tools.viz.common import view_mode\nprint(view_mode()[0])"
+)
 
 
 def _run(notebook: Path, folder: Path):
@@ -34,7 +36,9 @@ def _run(notebook: Path, folder: Path):
     nb.cells.insert(0, nbformat.v4.new_code_cell(PROBE))
     env = lab_environment((str(WITHOUT_TRAME),))
     env["DATR_OUTPUTS"] = str(folder / "outputs")
-    client = NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(notebook.parent)}})
+    client = NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(notebook.parent)}}
+    )
     client.execute(env=env)  # starts the kernel with this environment, shuts it down after the last cell
     return nb
 
@@ -50,15 +54,25 @@ def test_notebook_shows_pictures_without_trame(notebook, tmp_path):
         for output in cell.outputs:
             assert output.output_type != "error", f"cell {index}: {output.get('ename')}: {output.get('evalue')}"
             if output.output_type == "stream" and output.name == "stderr":
-                assert not re.search(r"Error|Traceback|Warning", output.text), f"cell {index} wrote to stderr: {output.text[:300]}"
+                assert not re.search(r"Error|Traceback|Warning", output.text), (
+                    f"cell {index} wrote to stderr: {output.text[:300]}"
+                )
         source = cell.source
-        views = len(re.findall(r"\bshow_plotter\(", source)) + len(re.findall(r"\b\w*[cC]hecker\b[^\n]*\.widget\(", source))
+        views = len(re.findall(r"\bshow_plotter\(", source)) + len(
+            re.findall(r"\b\w*[cC]hecker\b[^\n]*\.widget\(", source)
+        )
         if not views:
             continue
-        pictures = [o for o in cell.outputs if o.output_type in ("display_data", "execute_result") and "image/png" in o.get("data", {})]
+        pictures = [
+            o
+            for o in cell.outputs
+            if o.output_type in ("display_data", "execute_result") and "image/png" in o.get("data", {})
+        ]
         widgets = [o for o in cell.outputs if "application/vnd.jupyter.widget-view+json" in o.get("data", {})]
         if "show_plotter(" in source:
-            assert pictures, f"cell {index} shows a 3D view but no picture: {[list(o.get('data', {})) for o in cell.outputs]}"
+            assert pictures, (
+                f"cell {index} shows a 3D view but no picture: {[list(o.get('data', {})) for o in cell.outputs]}"
+            )
         else:  # a checker: an ipywidgets box whose 3D panel is a static image
             assert widgets, f"cell {index}: the checker gave no widget"
     state = nb.metadata.get("widgets", {}).get("application/vnd.jupyter.widget-state+json", {}).get("state", {})
@@ -66,4 +80,6 @@ def test_notebook_shows_pictures_without_trame(notebook, tmp_path):
     assert "AnyModel" not in models  # no trame view anywhere
     if any(".widget(" in c.source and "hecker" in c.source for c in nb.cells):
         panels = [m for m in state.values() if "datr-view3d" in m["state"].get("_dom_classes", [])]
-        assert panels and all("datr-static" in m["state"]["_dom_classes"] for m in panels), "a checker's 3D panel is not a picture"
+        assert panels and all("datr-static" in m["state"]["_dom_classes"] for m in panels), (
+            "a checker's 3D panel is not a picture"
+        )

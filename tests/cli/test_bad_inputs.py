@@ -17,7 +17,15 @@ def corpus(tmp_path_factory):
 
 def test_the_corpus_is_large_and_covers_every_command():
     assert len(CASES) >= 150
-    assert {case.argv[0] for case in CASES.values()} == {"mask", "traits", "scale", "reconstruct", "run", "synth", "evaluate"}
+    assert {case.argv[0] for case in CASES.values()} == {
+        "mask",
+        "traits",
+        "scale",
+        "reconstruct",
+        "run",
+        "synth",
+        "evaluate",
+    }
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

@@ -17,6 +17,7 @@ from datr_tools.errors import DatrInputError
 def _raising(error):
     def handler(args):
         raise error
+
     return handler
 
 
@@ -63,7 +64,9 @@ def test_unexpected_error_without_an_output_folder_logs_to_the_temp_folder(monke
 
 
 def test_a_full_disk_is_a_message_not_a_traceback(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(datr_tools.cli.synth, "run", _raising(OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "f"))))
+    monkeypatch.setattr(
+        datr_tools.cli.synth, "run", _raising(OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "f")))
+    )
     assert main(["synth", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert "datr synth: error: no space left on the device" in err and "Traceback" not in err
@@ -75,15 +78,20 @@ def test_input_errors_read_command_error_file_message(monkeypatch, tmp_path, cap
     assert capsys.readouterr().err == f"datr run: error: {tmp_path / 'c.ply'}: cloud is empty\n"
 
 
-@pytest.mark.parametrize("command, module, handler, arguments", [
-    ("mask", datr_tools.cli.mask, "run_mask", ["--rgb", "x.png"]),
-    ("run", datr_tools.cli.run, "run", ["x"]),
-    ("synth", datr_tools.cli.synth, "run", []),
-    ("traits", datr_tools.cli.traits, "run", ["x.ply"]),
-    ("scale", datr_tools.cli.scale, "run", ["x.ply", "--reference", "y.ply"]),
-])
+@pytest.mark.parametrize(
+    "command, module, handler, arguments",
+    [
+        ("mask", datr_tools.cli.mask, "run_mask", ["--rgb", "x.png"]),
+        ("run", datr_tools.cli.run, "run", ["x"]),
+        ("synth", datr_tools.cli.synth, "run", []),
+        ("traits", datr_tools.cli.traits, "run", ["x.ply"]),
+        ("scale", datr_tools.cli.scale, "run", ["x.ply", "--reference", "y.ply"]),
+    ],
+)
 @pytest.mark.parametrize("case", ["under_a_file", "file_or_folder"])
-def test_output_paths_are_checked_before_any_computation(command, module, handler, arguments, case, monkeypatch, tmp_path, capsys):
+def test_output_paths_are_checked_before_any_computation(
+    command, module, handler, arguments, case, monkeypatch, tmp_path, capsys
+):
     monkeypatch.setattr(module, handler, _never)
     regular = tmp_path / "regular.txt"
     regular.write_text("x")
@@ -126,9 +134,21 @@ def test_a_traits_batch_records_failed_inputs_and_goes_on(monkeypatch, tmp_path,
             extract.called = True
             raise RuntimeError("a bug on one tree")
         raise DatrInputError("no trunk found")
+
     monkeypatch.setattr(datr_tools.traits.extract, "extract_traits", extract)
     out = tmp_path / "t.csv"
-    code = main(["traits", str(tmp_path / "a.npy"), str(tmp_path / "b.npy"), str(tmp_path / "c.npy"), "--units", "m", "--out", str(out)])
+    code = main(
+        [
+            "traits",
+            str(tmp_path / "a.npy"),
+            str(tmp_path / "b.npy"),
+            str(tmp_path / "c.npy"),
+            "--units",
+            "m",
+            "--out",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 1 and "Traceback" not in err
     assert f"datr traits: internal error on {tmp_path / 'a.npy'}: RuntimeError: a bug on one tree" in err
@@ -142,8 +162,23 @@ def test_a_traits_batch_records_failed_inputs_and_goes_on(monkeypatch, tmp_path,
 
 def test_an_empty_mask_names_the_stage_that_emptied_it(sample_data, tmp_path, capsys):
     frames = sample_data / "synth" / "r2s_4_0001" / "frames"
-    code = main(["mask", "--rgb", str(frames / "rgb_0000.png"), "--depth", str(frames / "depth_0000.png"),
-                 "--camera", str(frames / "camera_0000.json"), "--max-depth-m", "0.35", "--out", str(tmp_path / "m")])
+    code = main(
+        [
+            "mask",
+            "--rgb",
+            str(frames / "rgb_0000.png"),
+            "--depth",
+            str(frames / "depth_0000.png"),
+            "--camera",
+            str(frames / "camera_0000.json"),
+            "--max-depth-m",
+            "0.35",
+            "--out",
+            str(tmp_path / "m"),
+        ]
+    )
     err = capsys.readouterr().err
-    assert code == 2 and err.startswith(f"datr mask: error: {frames / 'rgb_0000.png'}: empty mask: the distance stage left no tree pixel")
+    assert code == 2 and err.startswith(
+        f"datr mask: error: {frames / 'rgb_0000.png'}: empty mask: the distance stage left no tree pixel"
+    )
     assert not (tmp_path / "m" / "mask.png").exists()

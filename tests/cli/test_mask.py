@@ -25,11 +25,29 @@ def frame_files(tmp_path, orchard_frame):
 
 def test_datr_mask_rgb_depth_camera(frame_files, capsys):
     out = frame_files / "out"
-    code = main(["mask", "--rgb", str(frame_files / "rgb.png"), "--depth", str(frame_files / "depth.png"),
-                 "--camera", str(frame_files / "camera.json"), "--out", str(out)])
+    code = main(
+        [
+            "mask",
+            "--rgb",
+            str(frame_files / "rgb.png"),
+            "--depth",
+            str(frame_files / "depth.png"),
+            "--camera",
+            str(frame_files / "camera.json"),
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
-    for name in ("mask.png", "masked_rgb_white.png", "masked_rgba.png", "masked_depth_colour.png",
-                 "partial_cloud_camera.ply", "partial_cloud_tree.ply", "mask.json"):
+    for name in (
+        "mask.png",
+        "masked_rgb_white.png",
+        "masked_rgba.png",
+        "masked_depth_colour.png",
+        "partial_cloud_camera.ply",
+        "partial_cloud_tree.ply",
+        "mask.json",
+    ):
         assert (out / name).is_file(), name
     report = json.loads((out / "mask.json").read_text())
     assert list(report["pixel_counts"]) == ["input", *STAGES]
@@ -40,9 +58,26 @@ def test_datr_mask_rgb_depth_camera(frame_files, capsys):
 def test_datr_mask_overrides_and_config_file(frame_files):
     (frame_files / "config.json").write_text(json.dumps({"cleanup": {"max_gap_m": 0.1}}))
     out = frame_files / "out2"
-    assert main(["mask", "--rgb", str(frame_files / "rgb.png"), "--depth", str(frame_files / "depth.png"),
-                 "--camera", str(frame_files / "camera.json"), "--config", str(frame_files / "config.json"),
-                 "--max-depth-m", "2.5", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "mask",
+                "--rgb",
+                str(frame_files / "rgb.png"),
+                "--depth",
+                str(frame_files / "depth.png"),
+                "--camera",
+                str(frame_files / "camera.json"),
+                "--config",
+                str(frame_files / "config.json"),
+                "--max-depth-m",
+                "2.5",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     report = json.loads((out / "mask.json").read_text())
     assert report["config"]["cleanup"]["max_gap_m"] == 0.1
     assert report["stages"]["distance"]["max_depth_m"] == 2.5
@@ -50,7 +85,9 @@ def test_datr_mask_overrides_and_config_file(frame_files):
 
 def test_datr_mask_synth_tree(tmp_path):
     out = tmp_path / "out"
-    assert main(["mask", "--synth-tree", str(sample_path("synth", "r2s_4_0002")), "--frame", "1", "--out", str(out)]) == 0
+    assert (
+        main(["mask", "--synth-tree", str(sample_path("synth", "r2s_4_0002")), "--frame", "1", "--out", str(out)]) == 0
+    )
     report = json.loads((out / "mask.json").read_text())
     assert report["sources"]["rgb"].endswith("rgb_0001.png")
 
@@ -61,12 +98,21 @@ def test_datr_mask_synth_tree(tmp_path):
         (["--out", "x"], "either --rgb"),
         (["--rgb", "RGB", "--out", "x"], "needs --depth or --cloud"),
         (["--rgb", "RGB", "--depth", "missing.png", "--out", "x"], "missing.png: depth file not found"),
-        (["--rgb", "RGB", "--depth", "DEPTH", "--config", "nope.json", "--out", "x"], "nope.json: configuration file not found"),
-        (["--rgb", "RGB", "--depth", "DEPTH", "--sky-estimator", "magic", "--out", "x"], "unknown sky estimator 'magic'"),
+        (
+            ["--rgb", "RGB", "--depth", "DEPTH", "--config", "nope.json", "--out", "x"],
+            "nope.json: configuration file not found",
+        ),
+        (
+            ["--rgb", "RGB", "--depth", "DEPTH", "--sky-estimator", "magic", "--out", "x"],
+            "unknown sky estimator 'magic'",
+        ),
     ],
 )
 def test_datr_mask_bad_input(frame_files, capsys, arguments, message):
-    arguments = [a.replace("RGB", str(frame_files / "rgb.png")).replace("DEPTH", str(frame_files / "depth.png")) for a in arguments]
+    arguments = [
+        a.replace("RGB", str(frame_files / "rgb.png")).replace("DEPTH", str(frame_files / "depth.png"))
+        for a in arguments
+    ]
     assert main(["mask", *arguments]) == 2
     assert message in capsys.readouterr().err
 
@@ -86,7 +132,9 @@ def test_ablation_records_and_table():
 def test_datr_mask_eval_on_existing_frames(tmp_path, capsys):
     synth = tmp_path / "synth"
     shutil.copytree(sample_path("synth", "r2s_4_0002"), synth / "r2s_4_0002")
-    code = main(["mask-eval", "--synth-dir", str(synth), "--frames", "1", "--no-leave-one-out", "--out", str(tmp_path / "eval")])
+    code = main(
+        ["mask-eval", "--synth-dir", str(synth), "--frames", "1", "--no-leave-one-out", "--out", str(tmp_path / "eval")]
+    )
     assert code == 0
     assert "| cumulative | + cleanup |" in capsys.readouterr().out
     summary = json.loads((tmp_path / "eval" / "mask_eval.json").read_text())["summary_full_pipeline"]

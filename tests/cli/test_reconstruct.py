@@ -15,6 +15,34 @@ def test_reconstruct_command_passes_method_options(tiny_synth_trees, tmp_path):
 
 
 def test_an_option_of_another_method_is_refused(tiny_synth_trees, tmp_path, capsys):
-    assert main(["reconstruct", str(tiny_synth_trees[0]), "--out", str(tmp_path), "--method", "zed-single", "--max-frames", "2"]) == 2
+    assert (
+        main(
+            [
+                "reconstruct",
+                str(tiny_synth_trees[0]),
+                "--out",
+                str(tmp_path),
+                "--method",
+                "zed-single",
+                "--max-frames",
+                "2",
+            ]
+        )
+        == 2
+    )
     assert "not an option of method 'zed-single'" in capsys.readouterr().err
-    assert main(["reconstruct", str(tiny_synth_trees[0]), "--out", str(tmp_path), "--method", "zed-planar", "--max-frames", "two"]) == 2
+    assert (
+        main(
+            [
+                "reconstruct",
+                str(tiny_synth_trees[0]),
+                "--out",
+                str(tmp_path),
+                "--method",
+                "zed-planar",
+                "--max-frames",
+                "two",
+            ]
+        )
+        == 2
+    )

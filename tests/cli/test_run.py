@@ -11,8 +11,23 @@ TRAIT_COLUMNS = ["tree_id", "status", "trunk_diameter_cm", "branch_count", "tree
 @pytest.fixture(scope="module")
 def first_run(tiny_synth_trees, tmp_path_factory):
     out = tmp_path_factory.mktemp("first_run")
-    code = main(["run", str(tiny_synth_trees[0]), "--out", str(out), "--no-progress", "--method", "zed-single",
-                 "--mask.cleanup.max-gap-m", "0.05", "--traits.skeleton.level-width-cm", "3", "--scale.high-percentile", "99"])
+    code = main(
+        [
+            "run",
+            str(tiny_synth_trees[0]),
+            "--out",
+            str(out),
+            "--no-progress",
+            "--method",
+            "zed-single",
+            "--mask.cleanup.max-gap-m",
+            "0.05",
+            "--traits.skeleton.level-width-cm",
+            "3",
+            "--scale.high-percentile",
+            "99",
+        ]
+    )
     return code, out
 
 
@@ -29,7 +44,20 @@ def test_stage_options_reach_the_saved_configuration(first_run):
 def test_a_saved_configuration_reproduces_the_run(first_run, tiny_synth_trees, tmp_path):
     _, first = first_run
     again = tmp_path / "again"
-    assert main(["run", str(tiny_synth_trees[0]), "--out", str(again), "--no-progress", "--config", str(first / "config.json")]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(tiny_synth_trees[0]),
+                "--out",
+                str(again),
+                "--no-progress",
+                "--config",
+                str(first / "config.json"),
+            ]
+        )
+        == 0
+    )
     assert json.loads((again / "config.json").read_text()) == json.loads((first / "config.json").read_text())
     before, after = (pd.read_csv(folder / "traits.csv")[TRAIT_COLUMNS] for folder in (first, again))
     pd.testing.assert_frame_equal(before, after)

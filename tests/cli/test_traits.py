@@ -23,7 +23,23 @@ def tree_file(tmp_path_factory):
 def test_datr_traits_writes_and_updates_the_spreadsheet(tree_file, tmp_path, capsys):
     tree, folder = tree_file
     out = tmp_path / "traits.xlsx"
-    assert main(["traits", str(folder / "tree8.npy"), "--units", "cm", "--out", str(out), "--tree-id", "T8", "--export", str(tmp_path / "twin")]) == 0
+    assert (
+        main(
+            [
+                "traits",
+                str(folder / "tree8.npy"),
+                "--units",
+                "cm",
+                "--out",
+                str(out),
+                "--tree-id",
+                "T8",
+                "--export",
+                str(tmp_path / "twin"),
+            ]
+        )
+        == 0
+    )
     assert "T8: trunk" in capsys.readouterr().out
     tables = read_trait_tables(out)
     row = tables["trees"].set_index("tree_id").loc["T8"]
@@ -42,14 +58,29 @@ def test_datr_traits_writes_and_updates_the_spreadsheet(tree_file, tmp_path, cap
     trees = read_trait_tables(out)["trees"].set_index("tree_id")
     assert list(trees.index) == ["T8", "metric", "broken"]  # the broken input keeps a row saying why
     assert trees.loc["broken", "status"].startswith("failed: input: ") and "broken.ply" in trees.loc["broken", "status"]
-    assert trees.loc["metric", "scale_factor"] == 0.42 and trees.loc["metric", "scale_source"].startswith("scale retrieval")
+    assert trees.loc["metric", "scale_factor"] == 0.42 and trees.loc["metric", "scale_source"].startswith(
+        "scale retrieval"
+    )
     assert main(["traits", str(folder / "tree8.npy"), "--units", "cm", "--out", str(out), "--tree-id", "T8"]) == 0
     assert list(read_trait_tables(out)["trees"]["tree_id"]) == ["T8", "metric", "broken"]
 
 
 def test_datr_traits_argument_errors(tree_file, tmp_path, capsys):
     _, folder = tree_file
-    assert main(["traits", str(folder / "tree8.npy"), str(folder / "metric.ply"), "--tree-id", "X", "--out", str(tmp_path / "t.csv")]) == 2
+    assert (
+        main(
+            [
+                "traits",
+                str(folder / "tree8.npy"),
+                str(folder / "metric.ply"),
+                "--tree-id",
+                "X",
+                "--out",
+                str(tmp_path / "t.csv"),
+            ]
+        )
+        == 2
+    )
     assert "single INPUT" in capsys.readouterr().err
     assert main(["traits", str(folder / "tree8.npy"), "--out", str(tmp_path / "t.csv")]) == 2
     assert "units" in capsys.readouterr().err
@@ -68,6 +99,18 @@ def test_datr_traits_on_the_field_cloud_with_a_written_negative_axis(sample_data
 def test_option_values_starting_with_a_dash_are_joined():
     from datr_tools.cli import join_negative_values
 
-    assert join_negative_values(["traits", "a.ply", "--up", "-y", "--out", "t.csv"]) == ["traits", "a.ply", "--up=-y", "--out", "t.csv"]
-    assert join_negative_values(["scale", "r.ply", "--reference-up", "-z", "--up", "+y"]) == ["scale", "r.ply", "--reference-up=-z", "--up", "+y"]
+    assert join_negative_values(["traits", "a.ply", "--up", "-y", "--out", "t.csv"]) == [
+        "traits",
+        "a.ply",
+        "--up=-y",
+        "--out",
+        "t.csv",
+    ]
+    assert join_negative_values(["scale", "r.ply", "--reference-up", "-z", "--up", "+y"]) == [
+        "scale",
+        "r.ply",
+        "--reference-up=-z",
+        "--up",
+        "+y",
+    ]
     assert join_negative_values(["traits", "--up", "--out"]) == ["traits", "--up", "--out"]

@@ -4,20 +4,65 @@ import pytest
 
 from datr_tools.evaluate.report import summarise, write_report
 
-SUMMARY_COLUMNS = ["method", "cd_l2_m", "cd_l2_std_m", "jsd", "fscore_1cm", "trunk_mae_cm", "trunk_mae_std_cm", "trunk_mae_p75_cm",
-                   "trunk_mape_pct", "branch_mae", "branch_mae_std", "branch_mae_p75", "branch_mape_pct", "seconds_per_tree"]
+SUMMARY_COLUMNS = [
+    "method",
+    "cd_l2_m",
+    "cd_l2_std_m",
+    "jsd",
+    "fscore_1cm",
+    "trunk_mae_cm",
+    "trunk_mae_std_cm",
+    "trunk_mae_p75_cm",
+    "trunk_mape_pct",
+    "branch_mae",
+    "branch_mae_std",
+    "branch_mae_p75",
+    "branch_mape_pct",
+    "seconds_per_tree",
+]
 
 
 def _per_tree():
     rows = []
     for tree, (gt_trunk, gt_count) in enumerate([(5.0, 20), (4.0, 30)]):
-        common = {"tree_id": f"t{tree}", "gt_trunk_diameter_cm": gt_trunk, "gt_branch_count": gt_count, "gt_tree_height_m": 3.0,
-                  "error": "", "fscore_2cm": 0.5, "gt_uncovered_5cm": 0.1, "cd_l2_sq_m2": 1e-4}
-        rows.append({**common, "method": "gt", "status": "ok", "cd_l2_m": 0.010, "jsd": 0.01, "fscore_1cm": 0.9,
-                     "trunk_diameter_cm": gt_trunk + 0.1, "branch_count": gt_count - 1, "tree_height_m": 3.0, "seconds_total": 1.0})
-        rows.append({**common, "method": "zed-single", "status": "ok", "cd_l2_m": 0.020 + 0.01 * tree, "jsd": 0.2, "fscore_1cm": 0.4,
-                     "trunk_diameter_cm": gt_trunk + 1.0 if tree == 0 else np.nan, "branch_count": gt_count - 4,
-                     "tree_height_m": 2.9, "seconds_total": 3.0})
+        common = {
+            "tree_id": f"t{tree}",
+            "gt_trunk_diameter_cm": gt_trunk,
+            "gt_branch_count": gt_count,
+            "gt_tree_height_m": 3.0,
+            "error": "",
+            "fscore_2cm": 0.5,
+            "gt_uncovered_5cm": 0.1,
+            "cd_l2_sq_m2": 1e-4,
+        }
+        rows.append(
+            {
+                **common,
+                "method": "gt",
+                "status": "ok",
+                "cd_l2_m": 0.010,
+                "jsd": 0.01,
+                "fscore_1cm": 0.9,
+                "trunk_diameter_cm": gt_trunk + 0.1,
+                "branch_count": gt_count - 1,
+                "tree_height_m": 3.0,
+                "seconds_total": 1.0,
+            }
+        )
+        rows.append(
+            {
+                **common,
+                "method": "zed-single",
+                "status": "ok",
+                "cd_l2_m": 0.020 + 0.01 * tree,
+                "jsd": 0.2,
+                "fscore_1cm": 0.4,
+                "trunk_diameter_cm": gt_trunk + 1.0 if tree == 0 else np.nan,
+                "branch_count": gt_count - 4,
+                "tree_height_m": 2.9,
+                "seconds_total": 3.0,
+            }
+        )
     return pd.DataFrame(rows)
 
 

@@ -14,7 +14,9 @@ FAST = EvaluationConfig(metrics=MetricConfig(n_points=2048), gt_surface_points=2
 @pytest.fixture(scope="module")
 def report(tiny_synth_trees, tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
-    summary = evaluate(tiny_synth_trees, ["zed-single", "zed-planar"], out, config=FAST, data_description="two tiny trees")
+    summary = evaluate(
+        tiny_synth_trees, ["zed-single", "zed-planar"], out, config=FAST, data_description="two tiny trees"
+    )
     return out, summary
 
 
@@ -22,8 +24,22 @@ def test_summary_has_one_row_per_method_and_the_gt_row(report):
     out, summary = report
     assert list(summary["method"]) == ["gt", "zed-single", "zed-planar"]
     on_disk = pd.read_csv(out / "summary.csv")
-    for column in ("method", "cd_l2_m", "cd_l2_std_m", "jsd", "fscore_1cm", "trunk_mae_cm", "trunk_mae_std_cm", "trunk_mae_p75_cm",
-                   "trunk_mape_pct", "branch_mae", "branch_mae_std", "branch_mae_p75", "branch_mape_pct", "seconds_per_tree"):
+    for column in (
+        "method",
+        "cd_l2_m",
+        "cd_l2_std_m",
+        "jsd",
+        "fscore_1cm",
+        "trunk_mae_cm",
+        "trunk_mae_std_cm",
+        "trunk_mae_p75_cm",
+        "trunk_mape_pct",
+        "branch_mae",
+        "branch_mae_std",
+        "branch_mae_p75",
+        "branch_mape_pct",
+        "seconds_per_tree",
+    ):
         assert column in on_disk.columns
     gt = summary.set_index("method").loc["gt"]
     # a second sample of the mesh is far closer to the mesh than any sensor reconstruction
@@ -80,7 +96,24 @@ def test_failing_method_is_reported_not_fatal(tiny_synth_trees, tmp_path):
 
 def test_cli_on_a_saved_set(tiny_synth_trees, tmp_path):
     data = tiny_synth_trees[0].parent
-    assert main(["evaluate", "--data", str(data), "--trees", "1", "--methods", "zed-single", "--out", str(tmp_path),
-                 "--points", "1024", "--no-figures"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--data",
+                str(data),
+                "--trees",
+                "1",
+                "--methods",
+                "zed-single",
+                "--out",
+                str(tmp_path),
+                "--points",
+                "1024",
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert list(summary["method"]) == ["gt", "zed-single"] and np.isfinite(summary["cd_l2_m"]).all()

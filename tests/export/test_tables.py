@@ -17,16 +17,28 @@ def _traits(trunk_cm, n_branches, method="test"):
 @pytest.mark.parametrize("suffix", [".xlsx", ".csv"])
 def test_tables_have_the_contract_columns_and_rerun_updates_rows(tmp_path, suffix):
     out = tmp_path / f"traits{suffix}"
-    records = [TreeRecord("a", _traits(5.0, 3), source_file="a.ply", scale_source="declared mm", units_source="mm (declared)"),
-               TreeRecord("b", _traits(4.0, 2), date="2024-03-01")]
+    records = [
+        TreeRecord("a", _traits(5.0, 3), source_file="a.ply", scale_source="declared mm", units_source="mm (declared)"),
+        TreeRecord("b", _traits(4.0, 2), date="2024-03-01"),
+    ]
     written = write_trait_tables(records, out, config={"skeleton": {"level_width_cm": 2.0}})
     assert written["trees"] == out and out.exists()
     tables = read_trait_tables(out)
     trees, branches = tables["trees"], tables["branches"]
-    assert list(trees.columns[:7]) == ["tree_id", "status", "source_file", "date", "method", "scale_source", "scale_factor"]
+    assert list(trees.columns[:7]) == [
+        "tree_id",
+        "status",
+        "source_file",
+        "date",
+        "method",
+        "scale_source",
+        "scale_factor",
+    ]
     for column in ("tree_id", "trunk_diameter_cm", "branch_count", "tree_height_m"):
         assert column in trees.columns
-    assert {"tree_id", "branch_id", "order", "length_cm", "basal_diameter_mm", "crotch_angle_deg", "height_cm"} <= set(branches.columns)
+    assert {"tree_id", "branch_id", "order", "length_cm", "basal_diameter_mm", "crotch_angle_deg", "height_cm"} <= set(
+        branches.columns
+    )
     assert list(trees["tree_id"]) == ["a", "b"] and len(branches) == 5
     assert trees.loc[1, "date"] == "2024-03-01" and trees.loc[0, "scale_factor"] == 1.0
     variables = tables["variables"]
@@ -46,7 +58,9 @@ def test_tables_have_the_contract_columns_and_rerun_updates_rows(tmp_path, suffi
 
 
 def test_xlsx_run_sheet_and_csv_side_files(tmp_path):
-    write_trait_tables([TreeRecord("t1", _traits(5.0, 1))], tmp_path / "x.xlsx", config={"k": 1}, run_info={"inputs": "t1.ply"})
+    write_trait_tables(
+        [TreeRecord("t1", _traits(5.0, 1))], tmp_path / "x.xlsx", config={"k": 1}, run_info={"inputs": "t1.ply"}
+    )
     run = pd.read_excel(tmp_path / "x.xlsx", sheet_name="run").set_index("key")["value"]
     assert run["toolkit"] == "datr_tools" and '"k": 1' in run["configuration"] and run["inputs"] == "t1.ply"
     written = write_trait_tables([TreeRecord("t1", _traits(5.0, 1))], tmp_path / "x.csv")
@@ -55,7 +69,7 @@ def test_xlsx_run_sheet_and_csv_side_files(tmp_path):
 
 
 def test_bad_requests(tmp_path):
-    with pytest.raises(DatrInputError, match="xlsx or .csv"):
+    with pytest.raises(DatrInputError, match=r"xlsx or .csv"):
         write_trait_tables([TreeRecord("a", _traits(5.0, 1))], tmp_path / "t.json")
     with pytest.raises(DatrInputError, match="repeated"):
         write_trait_tables([TreeRecord("a", _traits(5.0, 1)), TreeRecord("a", _traits(5.0, 1))], tmp_path / "t.csv")

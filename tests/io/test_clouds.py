@@ -3,7 +3,7 @@ import pytest
 import trimesh
 
 from datr_tools.errors import DatrInputError
-from datr_tools.io.clouds import read_cloud, read_mesh, write_cloud, write_mesh
+from datr_tools.io.clouds import check_ply_body, read_cloud, read_mesh, write_cloud, write_mesh
 
 
 @pytest.fixture
@@ -86,7 +86,11 @@ def test_meshes_are_sampled_on_their_surface(tmp_path):
     scaled = box.copy()
     scaled.apply_scale(1000)
     scaled.export(tmp_path / "box.stl")
-    np.testing.assert_allclose(np.abs(read_cloud(tmp_path / "box.stl", units="mm", mesh_points=500).points_m).max(axis=0), [0.05, 0.1, 0.5], atol=1e-6)
+    np.testing.assert_allclose(
+        np.abs(read_cloud(tmp_path / "box.stl", units="mm", mesh_points=500).points_m).max(axis=0),
+        [0.05, 0.1, 0.5],
+        atol=1e-6,
+    )
     write_mesh(tmp_path / "box.obj", box)
     assert read_cloud(tmp_path / "box.obj", mesh_points=100).units == "m"
     assert len(read_mesh(tmp_path / "box.obj").faces) == 12
@@ -148,3 +152,15 @@ def test_a_truncated_zed_cloud_is_refused(tmp_path):
     path.write_bytes(path.read_bytes()[:-100])
     with pytest.raises(DatrInputError, match="truncated PLY"):
         read_zed_cloud(path, unit="mm")
+
+
+def test_body_check_passes_a_vertex_element_with_a_list_property(tmp_path):
+    # a list property makes the row size variable: the body's size cannot be checked, and is not
+    path = tmp_path / "listed.ply"
+    header = (
+        "ply\nformat binary_little_endian 1.0\nelement vertex 2\nproperty float x\nproperty float y\n"
+        "property float z\nproperty list uchar int neighbours\nend_header\n"
+    )
+    row = np.array([0, 0, 1], "<f4").tobytes() + bytes([1]) + np.array([1], "<i4").tobytes()
+    path.write_bytes(header.encode() + row + row)
+    check_ply_body(path)

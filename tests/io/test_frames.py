@@ -4,14 +4,14 @@ import cv2
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import Camera, zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera, zed_x_mini_4mm
 from datr_tools.io.frames import (
     Capture,
     cloud_to_depth,
     fit_intrinsics_to_mask,
-    lattice_intrinsics,
     infer_cloud_unit,
+    lattice_intrinsics,
     load_capture,
     load_synth_frame,
     nominal_camera,
@@ -292,7 +292,9 @@ def test_intrinsics_fitted_from_cloud_and_mask(tmp_path):
 
 def test_datr_release_frame(sample_data):
     """DATR's RGBA + ZED cloud (mm, camera frame), no depth, no camera."""
-    capture = load_capture(sample_data / "field_tree/color/frame_00001.png", cloud=sample_data / "field_tree/point/frame_00001.ply")
+    capture = load_capture(
+        sample_data / "field_tree/color/frame_00001.png", cloud=sample_data / "field_tree/point/frame_00001.ply"
+    )
     assert capture.depth_source == "cloud" and capture.prior_mask is not None
     assert capture.camera.shape == (1920, 1200)
     # the intrinsics read off the cloud's pixel lattice put every point on the alpha mask, one per pixel
@@ -301,9 +303,14 @@ def test_datr_release_frame(sample_data):
     assert (capture.camera.fx, capture.camera.fy) == pytest.approx((1262.2804, 1262.2804), abs=1e-3)
     assert (capture.camera.cx, capture.camera.cy) == pytest.approx((941.1611, 582.8265), abs=1e-3)
     assert 0.9 < np.nanmedian(capture.depth_m) < 2.0
-    assert any("pixel lattice" in note for note in capture.notes) and any("inferred mm" in note for note in capture.notes)
-    nominal = load_capture(sample_data / "field_tree/color/frame_00001.png", cloud=sample_data / "field_tree/point/frame_00001.ply",
-                           intrinsics="nominal")
+    assert any("pixel lattice" in note for note in capture.notes) and any(
+        "inferred mm" in note for note in capture.notes
+    )
+    nominal = load_capture(
+        sample_data / "field_tree/color/frame_00001.png",
+        cloud=sample_data / "field_tree/point/frame_00001.ply",
+        intrinsics="nominal",
+    )
     nominal_valid = np.isfinite(nominal.depth_m)
     assert (nominal_valid & nominal.prior_mask).sum() / nominal_valid.sum() < 0.8
 

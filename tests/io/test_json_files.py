@@ -12,7 +12,11 @@ def test_reads_an_object(tmp_path):
 
 @pytest.mark.parametrize(
     ("content", "message"),
-    [(None, r"a\.json: camera file not found"), ("{", r"a\.json: cannot read camera JSON"), ("[1]", r"a\.json: camera JSON must be an object")],
+    [
+        (None, r"a\.json: camera file not found"),
+        ("{", r"a\.json: cannot read camera JSON"),
+        ("[1]", r"a\.json: camera JSON must be an object"),
+    ],
 )
 def test_every_failure_names_the_file(tmp_path, content, message):
     path = tmp_path / "a.json"

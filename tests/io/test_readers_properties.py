@@ -1,6 +1,7 @@
 """Property-based tests (hypothesis): the readers and the configuration parser refuse anything
 they cannot use with a DatrInputError, never another exception."""
 
+import contextlib
 import json
 import math
 import os
@@ -18,15 +19,18 @@ from datr_tools.io.camera import Camera
 from datr_tools.io.clouds import read_cloud
 from datr_tools.io.frames import read_depth, read_rgb, read_zed_cloud
 
-SETTINGS = settings(max_examples=int(os.environ.get("DATR_HYPOTHESIS_EXAMPLES", "40")), deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+SETTINGS = settings(
+    max_examples=int(os.environ.get("DATR_HYPOTHESIS_EXAMPLES", "40")),
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
 
 
 def _only_input_errors(function, *args, **kwargs):
     """Call ``function``; a DatrInputError is fine, any other exception fails the test."""
-    try:
+    with contextlib.suppress(DatrInputError):
         function(*args, **kwargs)
-    except DatrInputError:
-        pass
 
 
 def _file(suffix: str, data: bytes) -> Path:
@@ -37,7 +41,10 @@ def _file(suffix: str, data: bytes) -> Path:
 
 
 @SETTINGS
-@given(data=st.binary(max_size=4000), suffix=st.sampled_from([".ply", ".npy", ".xyz", ".csv", ".pcd", ".las", ".e57", ".obj", ".stl"]))
+@given(
+    data=st.binary(max_size=4000),
+    suffix=st.sampled_from([".ply", ".npy", ".xyz", ".csv", ".pcd", ".las", ".e57", ".obj", ".stl"]),
+)
 def test_random_bytes_never_raise_anything_but_input_errors(data, suffix):
     path = _file(suffix, data)
     _only_input_errors(read_cloud, path, units="m")
@@ -46,8 +53,11 @@ def test_random_bytes_never_raise_anything_but_input_errors(data, suffix):
 
 
 @SETTINGS
-@given(data=st.binary(max_size=3000), prefix=st.sampled_from([b"", b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"\x93NUMPY\x01\x00"]),
-       suffix=st.sampled_from([".png", ".jpg", ".npy"]))
+@given(
+    data=st.binary(max_size=3000),
+    prefix=st.sampled_from([b"", b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"\x93NUMPY\x01\x00"]),
+    suffix=st.sampled_from([".png", ".jpg", ".npy"]),
+)
 def test_random_images_and_depths_never_raise_anything_but_input_errors(data, prefix, suffix):
     path = _file(suffix, prefix + data)
     if suffix != ".npy":
@@ -55,17 +65,57 @@ def test_random_images_and_depths_never_raise_anything_but_input_errors(data, pr
     _only_input_errors(read_depth, path)
 
 
-_WORDS = st.sampled_from(["ply", "format", "element", "property", "comment", "end_header", "vertex", "face", "list",
-                          "uchar", "int", "float", "double", "x", "y", "z", "ascii", "binary_little_endian",
-                          "binary_big_endian", "1.0", "units", "m", "mm", "many", "-3", "0", "7", "99999999", "nan"])
+_WORDS = st.sampled_from(
+    [
+        "ply",
+        "format",
+        "element",
+        "property",
+        "comment",
+        "end_header",
+        "vertex",
+        "face",
+        "list",
+        "uchar",
+        "int",
+        "float",
+        "double",
+        "x",
+        "y",
+        "z",
+        "ascii",
+        "binary_little_endian",
+        "binary_big_endian",
+        "1.0",
+        "units",
+        "m",
+        "mm",
+        "many",
+        "-3",
+        "0",
+        "7",
+        "99999999",
+        "nan",
+    ]
+)
 
 
 @SETTINGS
-@given(lines=st.lists(st.lists(_WORDS, min_size=1, max_size=5), max_size=12), body=st.binary(max_size=600),
-       vertices=st.integers(min_value=-2, max_value=60), end=st.booleans())
+@given(
+    lines=st.lists(st.lists(_WORDS, min_size=1, max_size=5), max_size=12),
+    body=st.binary(max_size=600),
+    vertices=st.integers(min_value=-2, max_value=60),
+    end=st.booleans(),
+)
 def test_random_ply_headers_never_raise_anything_but_input_errors(lines, body, vertices, end):
-    header = ["ply", "format binary_little_endian 1.0", f"element vertex {vertices}",
-              "property float x", "property float y", "property float z"]
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        f"element vertex {vertices}",
+        "property float x",
+        "property float y",
+        "property float z",
+    ]
     header += [" ".join(words) for words in lines]
     text = "\n".join(header) + ("\nend_header\n" if end else "\n")
     path = _file(".ply", text.encode() + body)
@@ -73,10 +123,15 @@ def test_random_ply_headers_never_raise_anything_but_input_errors(lines, body, v
     _only_input_errors(read_zed_cloud, path)
 
 
-_JSON = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True, allow_infinity=True)
-                     | st.text(max_size=8),
-                     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
-                     max_leaves=12)
+_JSON = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**6), 10**6)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=12,
+)
 
 
 def _config_types():
@@ -145,8 +200,16 @@ def test_a_valid_configuration_round_trips_through_json(kind, data):
 @SETTINGS
 @given(fx=st.floats(), cx=st.floats(), depth_scale=st.floats(), pose=st.lists(st.floats(), min_size=16, max_size=16))
 def test_camera_json_values_are_checked(fx, cx, depth_scale, pose):
-    data = {"fx": fx, "fy": 500.0, "cx": cx, "cy": 200.0, "width": 400, "height": 300, "depth_scale": depth_scale,
-            "pose": np.reshape(pose, (4, 4)).tolist()}
+    data = {
+        "fx": fx,
+        "fy": 500.0,
+        "cx": cx,
+        "cy": 200.0,
+        "width": 400,
+        "height": 300,
+        "depth_scale": depth_scale,
+        "pose": np.reshape(pose, (4, 4)).tolist(),
+    }
     try:
         camera = Camera.from_dict(data, source="camera.json")
     except DatrInputError as error:

@@ -15,6 +15,7 @@ from datr_tools.viz.mask_checker import (
     stage_overlays,
     with_option,
 )
+
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 
@@ -45,8 +46,8 @@ def test_kept_and_dropped_cloud(checker):
     assert kept.sum() == len(checker.masked.points_camera_m)
     image = checker.render_cloud()
     assert image.shape == (300, 240, 3)
-    green = (np.abs(image.astype(int) - KEPT_COLOUR).sum(axis=-1) < 90)
-    red = (np.abs(image.astype(int) - DROPPED_COLOUR).sum(axis=-1) < 90)
+    green = np.abs(image.astype(int) - KEPT_COLOUR).sum(axis=-1) < 90
+    red = np.abs(image.astype(int) - DROPPED_COLOUR).sum(axis=-1) < 90
     assert green.sum() > 20 and red.sum() > 20
 
 

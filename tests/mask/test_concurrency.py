@@ -17,6 +17,7 @@ def test_results_come_back_in_the_order_of_the_tasks(threads):
         def run():
             names.append(threading.current_thread().name)
             return value
+
         return run
 
     assert run_concurrently([task(k) for k in range(5)], threads=threads) == list(range(5))
@@ -41,8 +42,20 @@ def test_pixel_context_is_the_same_on_one_or_two_threads():
     relative = np.where(has_depth, rng.normal(size=shape), 0).astype(np.float32)
     colour = rng.random(shape + (3,), dtype=np.float32)
     at = np.flatnonzero(candidate)
-    one, two = (pixel_context(colour, candidate, cleanup, has_depth, relative, pixels_per_m=150.0, sensor_scale=0.5,
-                              at=at, threads=threads) for threads in (1, 2))
+    one, two = (
+        pixel_context(
+            colour,
+            candidate,
+            cleanup,
+            has_depth,
+            relative,
+            pixels_per_m=150.0,
+            sensor_scale=0.5,
+            at=at,
+            threads=threads,
+        )
+        for threads in (1, 2)
+    )
     assert np.array_equal(one, two)
 
 

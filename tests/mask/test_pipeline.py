@@ -6,13 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import transform_points
 from datr_tools.errors import DatrInputError
-from datr_tools.io.frames import Capture, load_capture, load_synth_frame
 from datr_tools.evaluate.masks import read_tree_labels, score_mask, thin_structure_mask
+from datr_tools.io.camera import transform_points
+from datr_tools.io.frames import Capture, load_capture, load_synth_frame
 from datr_tools.mask.outputs import colourise_depth, fill_depth_from_nearest
 from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, save_masked_capture
 from datr_tools.sample_data import sample_path
+
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 
@@ -60,12 +61,12 @@ def test_multimodal_outputs(orchard_frame):
 
 
 def test_tree_frame_is_ground_aligned_with_the_trunk_base_at_the_origin(orchard_frame):
-    capture, labels = orchard_frame
+    capture, _labels = orchard_frame
     masked = mask_capture(capture)
     tree = masked.points_tree_m
     assert tree[:, 2].min() > -0.02 and tree[:, 2].max() > 1.5  # z up, base on the ground
     base_pixels = masked.point_pixels[:, 0] > masked.point_pixels[:, 0].max() - 5
-    assert np.abs(np.median(tree[base_pixels, 0])) < 0.03        # the trunk stands at x = 0
+    assert np.abs(np.median(tree[base_pixels, 0])) < 0.03  # the trunk stands at x = 0
     # the trunk's axis (its 3 cm radius behind the visible front) is at y = 0
     assert np.median(tree[base_pixels, 1]) == pytest.approx(-0.03, abs=0.02)
     rotation = masked.camera_to_tree[:3, :3]
@@ -91,21 +92,23 @@ def test_synthetic_frame_tree_frame_matches_the_world(sample_data):
 def test_one_or_two_threads_give_the_same_outputs(sample_data):
     capture = load_synth_frame(sample_path("synth", "r2s_4_0002"), 0)
     one, two = (mask_capture(capture, MaskConfig(threads=threads)) for threads in (1, 2))
-    for stage_one, stage_two in zip(one.stages, two.stages):
+    for stage_one, stage_two in zip(one.stages, two.stages, strict=True):
         assert np.array_equal(stage_one.mask, stage_two.mask), stage_one.name
     for name in ("masked_rgb_white", "masked_rgba", "depth_colour_rgba", "points_camera_m", "camera_to_tree"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
 
 
 def test_datr_release_frame_honours_its_alpha_mask(sample_data):
-    capture = load_capture(sample_path("field_tree", "color", "frame_00001.png"),
-                           cloud=sample_path("field_tree", "point", "frame_00001.ply"))
+    capture = load_capture(
+        sample_path("field_tree", "color", "frame_00001.png"),
+        cloud=sample_path("field_tree", "point", "frame_00001.ply"),
+    )
     masked = mask_capture(capture)
     assert masked.initial_mask.sum() == capture.prior_mask.sum()
     assert not (masked.mask & ~capture.prior_mask).any()
     assert score_mask(masked.mask, capture.prior_mask).recall > 0.9
     assert masked.tree_frame_info["up_source"] != "ground plane"  # the released cloud has no ground
-    assert masked.points_tree_m[:, 2].max() > 1.5                  # the tree stands up in the tree frame
+    assert masked.points_tree_m[:, 2].max() > 1.5  # the tree stands up in the tree frame
 
 
 def test_save_outputs_and_report(tmp_path, orchard_frame):
@@ -133,13 +136,17 @@ def test_config_round_trip_and_overrides(tmp_path):
     config = MaskConfig().with_values({"distance.max_depth_m": 3.0, "sky.estimator": "colour"})
     assert MaskConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
     assert MaskConfig.from_dict({"cleanup": {"max_gap_m": 0.1}}).cleanup.max_gap_m == 0.1
-    with pytest.raises(DatrInputError, match="MaskConfig: unknown key 'sky.colour_tol'"):
+    with pytest.raises(DatrInputError, match=r"MaskConfig: unknown key 'sky\.colour_tol'"):
         MaskConfig.from_dict({"sky": {"colour_tol": 1}})
-    with pytest.raises(DatrInputError, match="MaskConfig: unknown key 'skyy'"):
+    with pytest.raises(DatrInputError, match=r"MaskConfig: unknown key 'skyy'"):
         MaskConfig.from_dict({"skyy": {}})
     assert MaskConfig.from_dict({"ground": {"min_height_m": 0}}).ground.min_height_m == 0.0  # ints pass as floats
-    for bad, key in (({"threads": "two"}, "threads"), ({"refine": {"threshold": "x"}}, "refine.threshold"),
-                     ({"use_prior_mask": 1}, "use_prior_mask"), ({"depth_colour_range_m": [1, "a"]}, "depth_colour_range_m")):
+    for bad, key in (
+        ({"threads": "two"}, "threads"),
+        ({"refine": {"threshold": "x"}}, "refine.threshold"),
+        ({"use_prior_mask": 1}, "use_prior_mask"),
+        ({"depth_colour_range_m": [1, "a"]}, "depth_colour_range_m"),
+    ):
         with pytest.raises(DatrInputError, match=f"MaskConfig '{key}' must be"):
             MaskConfig.from_dict(bad)
 
@@ -173,10 +180,10 @@ def test_capture_without_tree_depth_is_refused():
 
 def test_thin_structure_widths():
     mask = np.zeros((60, 60), bool)
-    mask[10, 5:55] = True           # 1 px
-    mask[20:23, 5:55] = True        # 3 px
-    mask[30:34, 5:55] = True        # 4 px
-    mask[40:50, 5:55] = True        # 10 px
+    mask[10, 5:55] = True  # 1 px
+    mask[20:23, 5:55] = True  # 3 px
+    mask[30:34, 5:55] = True  # 4 px
+    mask[40:50, 5:55] = True  # 10 px
     thin = thin_structure_mask(mask)
     assert thin[10, 5:55].all() and thin[20:23, 10:50].all()
     assert not thin[30:34, 10:50].any() and not thin[40:50, 10:50].any()

@@ -3,14 +3,20 @@
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.mask.cleanup import CleanupConfig, attached_components, clean_up, fill_small_holes, peel_bleeding
 from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth, distance_filter
 from datr_tools.mask.ground import GroundFilterConfig, fit_ground_plane, ground_filter, height_above_plane, refit_plane
 from datr_tools.mask.kmeans import kmeans
-from datr_tools.mask.neighbours import (NeighbourFilterConfig, find_trunks, neighbour_filter, ownership_grids, trunk_run_bottom,
-                                        wire_mask)
+from datr_tools.mask.neighbours import (
+    NeighbourFilterConfig,
+    find_trunks,
+    neighbour_filter,
+    ownership_grids,
+    trunk_run_bottom,
+    wire_mask,
+)
 from datr_tools.mask.sky import (
     ColourSkyEstimator,
     SkyMaskConfig,
@@ -19,6 +25,7 @@ from datr_tools.mask.sky import (
     sky_estimator_names,
     sky_mask,
 )
+
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 TREE_DEPTH_M = 2.0  # the orchard_frame fixture's geometry (conftest.py)
@@ -28,14 +35,18 @@ CAMERA_HEIGHT_M = 1.2
 def test_distance_filter_finds_the_tree_and_drops_the_far_row(orchard_frame):
     capture, labels = orchard_frame
     everything = np.ones(capture.shape, bool)
-    assert central_tree_depth(capture.depth_m, everything, config=DistanceFilterConfig()) == pytest.approx(TREE_DEPTH_M, abs=0.05)
+    assert central_tree_depth(capture.depth_m, everything, config=DistanceFilterConfig()) == pytest.approx(
+        TREE_DEPTH_M, abs=0.05
+    )
     result = distance_filter(capture.depth_m, everything, debug=True)
     assert result.info["max_depth_m"] == pytest.approx(TREE_DEPTH_M + 0.8, abs=0.05)
     assert not result.mask[labels == 4].any()  # the far row at 5.5 m
     assert result.mask[labels == 1].all()
     assert result.mask[~np.isfinite(capture.depth_m)].all()  # invalid depth is left to the sky stage
     assert set(result.debug) == {"in_range", "invalid_depth"}
-    strict = distance_filter(capture.depth_m, everything, config=DistanceFilterConfig(keep_invalid_depth=False, max_depth_m=2.5))
+    strict = distance_filter(
+        capture.depth_m, everything, config=DistanceFilterConfig(keep_invalid_depth=False, max_depth_m=2.5)
+    )
     assert strict.info["threshold_source"] == "given"
     assert not strict.mask[~np.isfinite(capture.depth_m)].any()
 
@@ -84,8 +95,14 @@ def test_sky_estimators_are_pluggable(orchard_frame):
 
     register_sky_estimator("top_half", TopHalf)
     assert {"colour", "depth_pro", "top_half"} <= set(sky_estimator_names())
-    result = sky_mask(capture.rgb, capture.depth_m, capture.camera, np.ones(capture.shape, bool), config=SkyMaskConfig(estimator="top_half"))
-    assert not result.mask[: capture.shape[0] // 2].any() and result.mask[capture.shape[0] // 2:].all()
+    result = sky_mask(
+        capture.rgb,
+        capture.depth_m,
+        capture.camera,
+        np.ones(capture.shape, bool),
+        config=SkyMaskConfig(estimator="top_half"),
+    )
+    assert not result.mask[: capture.shape[0] // 2].any() and result.mask[capture.shape[0] // 2 :].all()
     with pytest.raises(DatrInputError, match="unknown sky estimator 'nope'"):
         make_sky_estimator(SkyMaskConfig(estimator="nope"))
 
@@ -100,7 +117,9 @@ def test_depth_pro_adapter_says_what_it_needs(tmp_path):
         import depth_pro  # noqa: F401
     except ImportError:
         with pytest.raises(DatrInputError, match="needs the depth_pro package"):
-            make_sky_estimator(SkyMaskConfig(estimator="depth_pro", depth_pro_checkpoint=str(tmp_path / "depth_pro.pt")))
+            make_sky_estimator(
+                SkyMaskConfig(estimator="depth_pro", depth_pro_checkpoint=str(tmp_path / "depth_pro.pt"))
+            )
 
 
 def test_ground_plane_and_filter(orchard_frame):
@@ -162,7 +181,9 @@ def test_neighbour_filter_drops_the_neighbour_tree(orchard_frame):
     assert margin.shape == kept.shape
     assert (margin[owner == 1] >= 0).all() and (margin[(owner == 2) | (owner == 3)] <= 0).all()
     assert (margin[owner == 1] > 0.2).mean() > 0.5 and (margin[owner == 2] < -0.2).mean() > 0.5
-    passed = neighbour_filter(capture.depth_m, capture.camera, before, TREE_DEPTH_M, config=NeighbourFilterConfig(enabled=False))
+    passed = neighbour_filter(
+        capture.depth_m, capture.camera, before, TREE_DEPTH_M, config=NeighbourFilterConfig(enabled=False)
+    )
     assert (passed.mask == before).all() and passed.products is None
 
 
@@ -178,9 +199,9 @@ def test_ownership_grids_say_how_sure_each_cluster_is():
 
 def test_wires_are_found_but_not_branches():
     mask = np.zeros((120, 200), bool)
-    mask[40, 5:195] = True          # a wire across the frame
-    mask[60:62, 50:80] = True       # a short horizontal twig
-    mask[10:110, 98:110] = True     # a trunk crossing the wire
+    mask[40, 5:195] = True  # a wire across the frame
+    mask[60:62, 50:80] = True  # a short horizontal twig
+    mask[10:110, 98:110] = True  # a trunk crossing the wire
     wires = wire_mask(mask, 0.01)
     assert wires[40, 10:90].all() and wires[40, 120:190].all()
     assert not wires[60:62].any()
@@ -198,31 +219,37 @@ def test_kmeans_converges_to_the_blobs():
 
 def test_cleanup_keeps_thin_branches_attached_and_drops_specks():
     mask = np.zeros((100, 100), bool)
-    mask[20:95, 48:53] = True       # trunk
-    mask[40, 53:90] = True          # 1 px branch
+    mask[20:95, 48:53] = True  # trunk
+    mask[40, 53:90] = True  # 1 px branch
     mask[60, 20:48] = True
-    mask[30, 60:80] = True          # a branch fragment 3 px above the 1 px branch's row: attached
-    mask[5:8, 5:8] = True           # a far speck
-    mask[70, 50] = False            # a one-pixel stereo hole in the trunk
+    mask[30, 60:80] = True  # a branch fragment 3 px above the 1 px branch's row: attached
+    mask[5:8, 5:8] = True  # a far speck
+    mask[70, 50] = False  # a one-pixel stereo hole in the trunk
     kept, info = attached_components(mask, (94, 50), max_gap_px=12, max_rounds=2, seed_box_px=10)
     assert kept[40, 53:90].all() and kept[60, 20:48].all() and kept[30, 60:80].all()
     assert not kept[5:8, 5:8].any()
     assert info["components"] == 3
     assert fill_small_holes(kept, 4)[70, 50]
     rgb = np.zeros((100, 100, 3), np.uint8)
-    result = clean_up(mask, rgb=rgb, depth_m=np.full((100, 100), 2.0, np.float32), trunk_pixel=(94, 50),
-                      pixels_per_m=200.0, config=CleanupConfig(max_edge_bleed_px=0))
+    result = clean_up(
+        mask,
+        rgb=rgb,
+        depth_m=np.full((100, 100), 2.0, np.float32),
+        trunk_pixel=(94, 50),
+        pixels_per_m=200.0,
+        config=CleanupConfig(max_edge_bleed_px=0),
+    )
     assert result.mask[40, 53:90].all() and not result.mask[5:8, 5:8].any() and result.mask[70, 50]
 
 
 def test_attached_components_follow_a_chain_of_fragments_round_by_round():
     mask = np.zeros((60, 200), bool)
-    mask[10:58, 10:14] = True                      # trunk
-    for start in (22, 62, 102, 142):               # fragments 9 px apart, each reached from the last
-        mask[30, start:start + 32] = True
-    mask[38, 176:184] = True                       # reached from the last fragment only (8.9 px)
+    mask[10:58, 10:14] = True  # trunk
+    for start in (22, 62, 102, 142):  # fragments 9 px apart, each reached from the last
+        mask[30, start : start + 32] = True
+    mask[38, 176:184] = True  # reached from the last fragment only (8.9 px)
     tree = mask.copy()
-    mask[5:8, 185:190] = True                      # a speck 23 px from it
+    mask[5:8, 185:190] = True  # a speck 23 px from it
     grown, info = attached_components(mask, (57, 12), max_gap_px=9.0, max_rounds=6, seed_box_px=10)
     assert np.array_equal(grown, tree)
     assert info["growth_rounds"] == 6 and info["kept_components"] == 6
@@ -232,9 +259,9 @@ def test_attached_components_follow_a_chain_of_fragments_round_by_round():
 
 def test_peeling_removes_bleeding_but_not_a_one_pixel_branch():
     rgb = np.full((40, 40, 3), (150, 190, 235), np.uint8)  # sky
-    rgb[:, 19] = (70, 55, 45)                               # a 1 px branch
+    rgb[:, 19] = (70, 55, 45)  # a 1 px branch
     depth = np.full((40, 40), np.nan, np.float32)
-    depth[:, 16:23] = 2.0                                    # the branch's depth bled 3 px each side
+    depth[:, 16:23] = 2.0  # the branch's depth bled 3 px each side
     mask = np.isfinite(depth)
     peeled = peel_bleeding(mask, rgb, depth, 3, 12.0, 1.3)
     assert peeled[:, 19].all()
@@ -243,18 +270,17 @@ def test_peeling_removes_bleeding_but_not_a_one_pixel_branch():
     assert peel_bleeding(mask, rgb, near_background, 3, 12.0, 1.3).sum() == mask.sum()
 
 
-
 def test_the_trunks_own_run_ends_at_its_foot_below_a_crossing_branch():
     mask = np.zeros((1920, 1200), bool)
-    mask[0:1600, 590:620] = True                      # trunk
-    mask[1300:1330, 400:900] = True                   # a branch crossing it
+    mask[0:1600, 590:620] = True  # trunk
+    mask[1300:1330, 400:900] = True  # a branch crossing it
     vertical_gap = mask.copy()
-    vertical_gap[1330:1360, 590:620] = False          # no depth just below the crossing (edge loss)
-    mask[1450:1800, 700:715] = True                   # a branch drooping beside the trunk, lower than its foot
+    vertical_gap[1330:1360, 590:620] = False  # no depth just below the crossing (edge loss)
+    mask[1450:1800, 700:715] = True  # a branch drooping beside the trunk, lower than its foot
     vertical_gap[1450:1800, 700:715] = True
     assert trunk_run_bottom(vertical_gap, 605, 900.0) == 1599
-    target, _, lowest, _ = find_trunks(vertical_gap, 900.0)
-    assert lowest == 1799                             # the whole mask's lowest vertical structure
+    _target, _, lowest, _ = find_trunks(vertical_gap, 900.0)
+    assert lowest == 1799  # the whole mask's lowest vertical structure
 
 
 def test_the_tree_frame_tries_the_trunks_own_foot_when_the_first_seed_gives_no_trunk_axis():
@@ -262,7 +288,7 @@ def test_the_tree_frame_tries_the_trunks_own_foot_when_the_first_seed_gives_no_t
 
     camera = zed_x_mini_4mm(resolution_scale=0.5)
     rng = np.random.default_rng(0)
-    down = np.linspace(-0.9, 0.6, 1500)                                  # camera y points down: the foot at y = 0.6
+    down = np.linspace(-0.9, 0.6, 1500)  # camera y points down: the foot at y = 0.6
     trunk = np.stack([rng.uniform(-0.015, 0.015, down.size), down, 1.4 + rng.uniform(0, 0.005, down.size)], axis=1)
     t = np.linspace(0, 1, 200)[:, None]
     joint, bend, tip = np.array([0.0, 0.2, 1.4]), np.array([0.15, 0.35, 1.38]), np.array([0.45, 0.7, 1.38])
@@ -270,12 +296,14 @@ def test_the_tree_frame_tries_the_trunks_own_foot_when_the_first_seed_gives_no_t
     points = np.concatenate([trunk, branch])
 
     def pixel(point):
-        (u, v), = camera.project(np.array([point]), world=False)[0]
+        ((u, v),) = camera.project(np.array([point]), world=False)[0]
         return int(round(v)), int(round(u))
 
     _, alone = tree_frame_transform(points, camera, None, trunk_pixel=pixel(tip))
-    _, info = tree_frame_transform(points, camera, None, trunk_pixel=pixel(tip), second_trunk_pixel=pixel([0.0, 0.6, 1.4]))
-    assert alone["base_camera_m"][1] > 0.65                                 # seeded on the branch's tip
+    _, info = tree_frame_transform(
+        points, camera, None, trunk_pixel=pixel(tip), second_trunk_pixel=pixel([0.0, 0.6, 1.4])
+    )
+    assert alone["base_camera_m"][1] > 0.65  # seeded on the branch's tip
     base = np.asarray(info["base_camera_m"])
     assert base[1] == pytest.approx(0.6, abs=0.02) and abs(base[0]) < 0.03
     assert info["up_source"].startswith("trunk axis")

@@ -7,16 +7,15 @@ import pytest
 import torch
 
 from datr_tools.errors import DatrInputError
+from datr_tools.recon.mmrecon.checkpoint import load_model
 from datr_tools.recon.mmrecon.config import MMReconConfig, preset
 from datr_tools.recon.mmrecon.diffusion import cosine_alpha_bar
 from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import assign_targets, prepare_inputs, voxel_downsample
 from datr_tools.recon.mmrecon.model import MMRecon
 from datr_tools.recon.mmrecon.reconstruct import mesh_from_points, reconstruct_view
-from datr_tools.training.mmrecon_views import synthetic_view
-from datr_tools.recon.mmrecon.checkpoint import load_model
 from datr_tools.training.mmrecon import make_cached_view, train, training_loss
-
+from datr_tools.training.mmrecon_views import synthetic_view
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +27,15 @@ def view():
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     cache = tmp_path_factory.mktemp("cache")
-    train(preset("tiny", steps=2), out, cache_dir=cache, train_trees=2, log_every=1, checkpoint_every=1, progress=lambda _: None)
+    train(
+        preset("tiny", steps=2),
+        out,
+        cache_dir=cache,
+        train_trees=2,
+        log_every=1,
+        checkpoint_every=1,
+        progress=lambda _: None,
+    )
     return out, cache
 
 
@@ -52,7 +59,9 @@ def test_canonical_frame_comes_from_the_partial_cloud_only(view):
     fx, fy, cx, cy = inputs.intrinsics
     u = fx * inputs.anchors[:, 0] / inputs.anchors[:, 2] + cx
     v = fy * inputs.anchors[:, 1] / inputs.anchors[:, 2] + cy
-    assert (u > -1).all() and (u < config.image_width_px).all() and (v > -1).all() and (v < config.image_height_px).all()
+    assert (
+        (u > -1).all() and (u < config.image_width_px).all() and (v > -1).all() and (v < config.image_height_px).all()
+    )
 
 
 def test_targets_go_to_the_nearest_anchor_within_reach():
@@ -61,7 +70,7 @@ def test_targets_go_to_the_nearest_anchor_within_reach():
     targets = np.array([[0.01, 0, 1], [0.02, 0, 1], [0.49, 0, 1], [3.0, 0, 1]], np.float32)
     assigned = assign_targets(anchors, targets, config)
     assert assigned.counts.tolist() == [2, 1]  # the far target is nobody's
-    first = assigned.offsets[assigned.starts[0]:assigned.starts[1]]
+    first = assigned.offsets[assigned.starts[0] : assigned.starts[1]]
     assert np.allclose(np.sort(first[:, 0]), [0.01, 0.02], atol=config.voxel_canon)
 
 
@@ -86,7 +95,9 @@ def test_rgb_only_drops_the_depth_and_point_tokens(view):
     inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, model.config, depth_m=view.depth_m)
     sample = sample_completion(model.eval(), inputs)
     assert not sample.observed.any()  # nothing observed in 3-D: every point is generated
-    other = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points * 1.3, model.config, depth_m=view.depth_m * 0.7)
+    other = prepare_inputs(
+        view.rgb, view.mask, view.camera, view.partial_points * 1.3, model.config, depth_m=view.depth_m * 0.7
+    )
     assert np.allclose(sample_completion(model, other).points, sample.points)  # depth and cloud are not read
 
 
@@ -114,22 +125,28 @@ def test_checkpoint_round_trip_with_weights_only(tiny_run):
 
 def test_resume_continues_from_the_saved_step(tiny_run):
     out, cache = tiny_run
-    train(preset("tiny", steps=3), out, cache_dir=cache, train_trees=2, log_every=1, resume=True, progress=lambda _: None)
+    train(
+        preset("tiny", steps=3), out, cache_dir=cache, train_trees=2, log_every=1, resume=True, progress=lambda _: None
+    )
     steps = [json.loads(line)["step"] for line in (out / "train_log.jsonl").read_text().splitlines()]
     assert steps == [1, 2, 3]
     with pytest.raises(DatrInputError, match="another configuration"):
-        train(preset("tiny", steps=4, width=16), out, cache_dir=cache, train_trees=2, resume=True, progress=lambda _: None)
+        train(
+            preset("tiny", steps=4, width=16), out, cache_dir=cache, train_trees=2, resume=True, progress=lambda _: None
+        )
 
 
 def test_reconstruction_keeps_the_partial_cloud_and_puts_generated_points_in_its_metres(view, tiny_run):
     model = load_model(tiny_run[0])
-    result = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=2, min_points=0)
+    result = reconstruct_view(
+        model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, samples=2, min_points=0
+    )
     partial = view.partial_points[np.isfinite(view.partial_points).all(1) & (view.partial_points[:, 2] > 0)]
     assert result.metric and len(result.samples_m) == 2 and len(partial) > 500
     # the observed points are the measured cloud itself, leading every sample, not its voxel anchors
-    assert result.observed.sum() == len(partial) and result.observed[:len(partial)].all()
+    assert result.observed.sum() == len(partial) and result.observed[: len(partial)].all()
     for sample in result.samples_m:
-        assert np.array_equal(sample[:len(partial)], partial)
+        assert np.array_equal(sample[: len(partial)], partial)
     # the generated points are the model's canonical output times the median depth: no height-ratio rescaling
     inputs = prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, model.config, depth_m=view.depth_m)
     assert result.metres_per_unit == inputs.depth_scale_m == pytest.approx(np.median(partial[:, 2]))
@@ -145,7 +162,11 @@ def test_rgb_only_reconstruction_is_not_metric_and_is_not_rescaled(view):
     result = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=0)
     assert not result.metric and not result.observed.any()
     inputs = prepare_inputs(view.rgb, view.mask, view.camera, None, model.config, depth_m=view.depth_m)
-    assert result.metres_per_unit == inputs.depth_scale_m == pytest.approx(np.median(view.depth_m[view.mask & (view.depth_m > 0)]))
+    assert (
+        result.metres_per_unit
+        == inputs.depth_scale_m
+        == pytest.approx(np.median(view.depth_m[view.mask & (view.depth_m > 0)]))
+    )
     assert np.allclose(result.points_m, inputs.depth_scale_m * sample_completion(model, inputs, seed=0).points)
     assert "scale retrieval" in result.scale_source and "pipeline" in result.scale_source
 
@@ -169,7 +190,9 @@ def test_mesh_from_points_wraps_a_branch():
 def test_bad_inputs_name_the_problem(view):
     config = preset("tiny")
     with pytest.raises(DatrInputError, match="mask"):
-        prepare_inputs(view.rgb, np.zeros_like(view.mask), view.camera, view.partial_points, config, depth_m=view.depth_m)
+        prepare_inputs(
+            view.rgb, np.zeros_like(view.mask), view.camera, view.partial_points, config, depth_m=view.depth_m
+        )
     with pytest.raises(DatrInputError, match="depth"):
         prepare_inputs(view.rgb, view.mask, view.camera, view.partial_points, config)
     with pytest.raises(DatrInputError, match="variant"):
@@ -180,18 +203,41 @@ def test_bad_inputs_name_the_problem(view):
 def test_sparse_completions_are_densified_by_further_draws(view, tiny_run):
     model = load_model(tiny_run[0])
     one = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=0)
-    dense = reconstruct_view(model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=len(one.points_m) + 1)
+    dense = reconstruct_view(
+        model, view.rgb, view.depth_m, view.mask, view.camera, view.partial_points, min_points=len(one.points_m) + 1
+    )
     assert len(dense.points_m) > len(one.points_m)
     assert dense.observed.sum() == one.observed.sum() == len(view.partial_points)  # observed points are kept once
-    assert np.array_equal(dense.points_m[:len(one.points_m)], one.points_m)  # further draws only add generated points
+    assert np.array_equal(dense.points_m[: len(one.points_m)], one.points_m)  # further draws only add generated points
 
 
 def test_datr_train_command_runs_and_resumes(tmp_path):
     from datr_tools.cli import main
 
     out, cache = tmp_path / "run", tmp_path / "cache"
-    assert main(["train", "--config", "tiny", "--out", str(out), "--cache", str(cache), "--steps", "1", "--trees", "1"]) == 0
-    assert main(["train", "--config", "tiny", "--out", str(out), "--cache", str(cache), "--steps", "2", "--trees", "1", "--resume"]) == 0
+    assert (
+        main(["train", "--config", "tiny", "--out", str(out), "--cache", str(cache), "--steps", "1", "--trees", "1"])
+        == 0
+    )
+    assert (
+        main(
+            [
+                "train",
+                "--config",
+                "tiny",
+                "--out",
+                str(out),
+                "--cache",
+                str(cache),
+                "--steps",
+                "2",
+                "--trees",
+                "1",
+                "--resume",
+            ]
+        )
+        == 0
+    )
     assert torch.load(out / "train_state.pt", weights_only=True)["step"] == 2
     assert MMReconConfig.load(out / "config.json").steps == 2
     assert main(["train", "--config", "tiny"]) == 2  # no --out: an error message, not a traceback

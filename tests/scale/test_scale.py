@@ -6,7 +6,7 @@ import trimesh
 
 from datr_tools.cli import main
 from datr_tools.errors import DatrInputError
-from datr_tools.io.clouds import read_cloud, write_cloud, write_mesh
+from datr_tools.io.clouds import read_cloud
 from datr_tools.scale import ScaleConfig, apply_scale, retrieve_scale
 from datr_tools.synth.generator import generate_tree
 
@@ -29,7 +29,9 @@ def _front_half(tree, n=16000, seed=0):
 def test_a_known_scale_is_recovered_within_two_percent(tree):
     reference = _front_half(tree) @ Z_UP_TO_CAMERA.T + [0.2, 1.1, 1.6]
     true_scale = 0.37
-    reconstruction = np.asarray(trimesh.sample.sample_surface(tree.mesh, 10000, seed=1)[0]) / true_scale @ Z_UP_TO_Y_UP.T
+    reconstruction = (
+        np.asarray(trimesh.sample.sample_surface(tree.mesh, 10000, seed=1)[0]) / true_scale @ Z_UP_TO_Y_UP.T
+    )
     result = retrieve_scale(reconstruction, reference)
     assert result.s == result.scale == pytest.approx(true_scale, rel=0.02)
     assert result.h_reference_m == pytest.approx(tree.traits.tree_height_m, rel=0.02)
@@ -74,7 +76,21 @@ def test_datr_scale_command(tree, tmp_path, capsys):
     scaled = read_cloud(out, mesh_points=5000).points_m
     assert np.ptp(scaled[:, 1]) == pytest.approx(tree.traits.tree_height_m, rel=0.02)
     # a cloud output, and a reference without units
-    assert main(["scale", str(recon), "--reference", str(reference), "--reference-units", "mm", "--out", str(tmp_path / "s.ply")]) == 0
+    assert (
+        main(
+            [
+                "scale",
+                str(recon),
+                "--reference",
+                str(reference),
+                "--reference-units",
+                "mm",
+                "--out",
+                str(tmp_path / "s.ply"),
+            ]
+        )
+        == 0
+    )
     assert np.ptp(read_cloud(tmp_path / "s.ply").points_m[:, 1]) == pytest.approx(tree.traits.tree_height_m, rel=0.02)
     assert main(["scale", str(recon), "--reference", str(reference), "--out", str(tmp_path / "x.ply")]) == 2
     assert "zed.npy" in capsys.readouterr().err

@@ -9,7 +9,13 @@ from datr_tools.synth.mesh import tube_mesh
 from datr_tools.traits import traits_from_skeleton
 
 # (height m, azimuth deg, elevation deg, length m); the last is a 6 cm stub
-PRIMARIES = [(0.55, 0, 0, 0.45), (0.80, 130, 10, 0.40), (1.05, 250, -5, 0.35), (1.30, 20, 20, 0.30), (0.95, 60, 0, 0.06)]
+PRIMARIES = [
+    (0.55, 0, 0, 0.45),
+    (0.80, 130, 10, 0.40),
+    (1.05, 250, -5, 0.35),
+    (1.30, 20, 20, 0.30),
+    (0.95, 60, 0, 0.06),
+]
 
 
 def _polyline(start, direction, length, spacing=0.02):
@@ -26,7 +32,11 @@ def hand_built_tree() -> TreeSkeleton:
     """A 1.6 m trunk (radius 2.5 -> 1.2 cm), four primaries, a 6 cm stub, one secondary on the first primary."""
     trunk = _polyline(np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.6)
     positions, radii = [trunk], [np.linspace(0.025, 0.012, len(trunk))]
-    parents, branch_ids, orders = [np.arange(-1, len(trunk) - 1)], [np.zeros(len(trunk), int)], [np.zeros(len(trunk), int)]
+    parents, branch_ids, orders = (
+        [np.arange(-1, len(trunk) - 1)],
+        [np.zeros(len(trunk), int)],
+        [np.zeros(len(trunk), int)],
+    )
     count = len(trunk)
     starts = {}
     for branch, (height, azimuth, elevation, length) in enumerate(PRIMARIES, start=1):
@@ -46,8 +56,13 @@ def hand_built_tree() -> TreeSkeleton:
     parents.append(np.concatenate([[node], count + np.arange(len(line) - 1)]))
     branch_ids.append(np.full(len(line), len(PRIMARIES) + 1))
     orders.append(np.full(len(line), 2))
-    return TreeSkeleton(np.concatenate(positions), np.concatenate(radii), np.concatenate(parents),
-                        np.concatenate(branch_ids), np.concatenate(orders))
+    return TreeSkeleton(
+        np.concatenate(positions),
+        np.concatenate(radii),
+        np.concatenate(parents),
+        np.concatenate(branch_ids),
+        np.concatenate(orders),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +92,7 @@ def test_skeleton_of_a_hand_built_tree(tree):
     low_trunk = trunk[(skeleton.positions_m[trunk, 2] > 0.1) & (skeleton.positions_m[trunk, 2] < 0.4)]
     assert np.median(skeleton.radii_m[low_trunk]) == pytest.approx(0.0235, rel=0.05)
     primaries = sorted((b for b in traits.branches if b.counted), key=lambda b: b.height_cm)
-    for found, (height, _, _, length) in zip(primaries, sorted(PRIMARIES[:4])):
+    for found, (height, _, _, length) in zip(primaries, sorted(PRIMARIES[:4]), strict=False):
         assert found.height_cm == pytest.approx(100 * height, abs=3)
         assert found.length_cm == pytest.approx(100 * length, abs=3)
     assert [b.order for b in traits.branches].count(2) == 1
@@ -103,7 +118,9 @@ def test_bumps_and_noise_do_not_make_branches(tree):
     bumps = np.concatenate([[0.027, 0, z] + rng.normal(0, 0.003, (40, 3)) for z in (0.3, 0.7, 1.2)])
     result = skeletonize(np.concatenate([points, bumps + rng.normal(0, 0.001, bumps.shape)]))
     assert traits_from_skeleton(result.skeleton).branch_count == 4
-    assert all(b.length_cm > SkeletonConfig().min_twig_length_cm for b in traits_from_skeleton(result.skeleton).branches)
+    assert all(
+        b.length_cm > SkeletonConfig().min_twig_length_cm for b in traits_from_skeleton(result.skeleton).branches
+    )
 
 
 def test_too_few_points_is_an_input_error():

@@ -77,7 +77,7 @@ def test_ground_plane_is_found_and_removed(tree_points):
 
 
 def test_declared_axis_and_far_clutter(tree_points):
-    points, height = tree_points
+    points, _height = tree_points
     clutter = np.random.default_rng(0).normal([2.0, 2.0, 1.0], 0.02, (200, 3))
     result = preprocess_cloud(np.concatenate([points, clutter]), config=PreprocessConfig(up_axis="+z"))
     assert result.up_source == "declared +z"
@@ -87,18 +87,20 @@ def test_declared_axis_and_far_clutter(tree_points):
 
 
 def test_strays_behind_the_tree_along_the_rays_are_found():
-    from datr_tools.io.camera import Camera
     from datr_tools.geometry.trunk_axis import strays_behind
+    from datr_tools.io.camera import Camera
 
     camera = Camera(fx=1262.0, fy=1262.0, cx=600.0, cy=960.0, width=1200, height=1920)
     rng = np.random.default_rng(0)
     trunk = np.stack([rng.uniform(-0.03, 0.03, 20000), rng.uniform(-0.5, 0.5, 20000), np.full(20000, 1.4)], axis=1)
     patch = trunk[(trunk[:, 1] > 0.40) & (trunk[:, 0] > 0)][:300] * (1 + 0.25 / 1.4)  # pushed 25 cm back along the rays
-    twig = np.stack([np.full(300, 0.2), np.linspace(-0.1, 0.1, 300), np.full(300, 1.41)], axis=1)  # apart, at the tree's depth
+    twig = np.stack(
+        [np.full(300, 0.2), np.linspace(-0.1, 0.1, 300), np.full(300, 1.41)], axis=1
+    )  # apart, at the tree's depth
     points = np.concatenate([trunk, patch, twig])
     stray = strays_behind(points, camera)
-    assert stray[len(trunk):len(trunk) + len(patch)].all()
-    assert not stray[:len(trunk)].any() and not stray[len(trunk) + len(patch):].any()
+    assert stray[len(trunk) : len(trunk) + len(patch)].all()
+    assert not stray[: len(trunk)].any() and not stray[len(trunk) + len(patch) :].any()
 
 
 def test_the_foot_is_the_main_structures_and_a_declared_axis_is_turned_onto_the_trunk(tree_points):

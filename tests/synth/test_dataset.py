@@ -6,10 +6,10 @@ import open3d as o3d
 import pytest
 import trimesh
 
-from datr_tools.io.camera import Camera
 from datr_tools.cli import main
+from datr_tools.io.camera import Camera
 from datr_tools.skeleton import TreeSkeleton
-from datr_tools.synth.dataset import SynthConfig, VAL_SEED_BASE, read_frame, render_view_set, robot_cameras, tree_seeds
+from datr_tools.synth.dataset import VAL_SEED_BASE, SynthConfig, read_frame, render_view_set, robot_cameras, tree_seeds
 from datr_tools.synth.generator import generate_tree
 from datr_tools.synth.mesh import section_diameter
 from datr_tools.synth.render import render
@@ -54,7 +54,10 @@ def test_layout_and_file_formats(written):
         assert len(points) > 1000 and np.all(points[:, 2] > 0) and np.max(points[:, 2]) <= 8.0 + 1e-3  # metres
     # The trajectory frame is two frames (the default stride) before the capture view in the pass:
     # 2 x 2 mph / 15 fps = 11.9 cm back along the row.
-    step = Camera.load(tree_dir / "frames" / "camera_0001.json").pose[:3, 3] - Camera.load(tree_dir / "frames" / "camera_0000.json").pose[:3, 3]
+    step = (
+        Camera.load(tree_dir / "frames" / "camera_0001.json").pose[:3, 3]
+        - Camera.load(tree_dir / "frames" / "camera_0000.json").pose[:3, 3]
+    )
     assert np.allclose(step, [-2 * 2 * 0.44704 / 15, 0, 0])
 
 
@@ -65,23 +68,34 @@ def test_trunk_diameter_matches_a_section_of_tree_ply(written):
     trunk = skeleton.positions_m[skeleton.branch_nodes(0)]
     centre = [np.interp(0.3, trunk[:, 2], trunk[:, k]) for k in range(2)]
     diameter_cm = 100 * section_diameter(mesh, height_m=0.3, centre_xy=centre, search_radius_m=0.08)
-    assert diameter_cm == pytest.approx(json.loads((tree_dir / "traits.json").read_text())["trunk_diameter_cm"], abs=0.1)
+    assert diameter_cm == pytest.approx(
+        json.loads((tree_dir / "traits.json").read_text())["trunk_diameter_cm"], abs=0.1
+    )
 
 
 def test_tree_depth_lies_on_the_mesh_within_the_noise_model(written):
     _, tree_dir = written
     mesh = trimesh.load(tree_dir / "tree.ply", process=False)
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32))
+    )
     reach = int(np.ceil(StereoConfig().fattening_px * SCALE)) + 1
     for index in (0, 1):
         frame = read_frame(tree_dir / "frames", index)
         tree = (frame.labels == LABELS["target_tree"]) & (frame.depth_m > 0)
         # Away from edges (fattening reach): no flying pixel or stray patch, which the model puts
         # on thin structures only, so the depth is the surface's within the noise.
-        others = cv2.dilate((frame.labels != LABELS["target_tree"]).astype(np.uint8), np.ones((2 * reach + 1,) * 2, np.uint8)) > 0
+        others = (
+            cv2.dilate(
+                (frame.labels != LABELS["target_tree"]).astype(np.uint8), np.ones((2 * reach + 1,) * 2, np.uint8)
+            )
+            > 0
+        )
         foot = int(np.ceil(StereoConfig().foot_reach_px * SCALE)) + 1  # where the trunk's foot may carry a stray patch
-        feet = cv2.dilate((frame.labels == LABELS["ground"]).astype(np.uint8), np.ones((2 * foot + 1,) * 2, np.uint8)) > 0
+        feet = (
+            cv2.dilate((frame.labels == LABELS["ground"]).astype(np.uint8), np.ones((2 * foot + 1,) * 2, np.uint8)) > 0
+        )
         for pixels_used in (tree & ~others & ~feet,):
             assert pixels_used.sum() > 200
             points, pixels = frame.camera.unproject(frame.depth_m, pixels_used, world=True)
@@ -100,15 +114,23 @@ def rendered():
 
 
 def test_labels_agree_with_geometry(rendered):
-    tree, scene, view = rendered
+    tree, _scene, view = rendered
     labels, depth, camera = view.labels, view.depth_m, view.camera
-    assert {LABELS[k] for k in ("sky", "target_tree", "neighbour_tree", "ground", "back_row_tree")} <= set(np.unique(labels))
+    assert {LABELS[k] for k in ("sky", "target_tree", "neighbour_tree", "ground", "back_row_tree")} <= set(
+        np.unique(labels)
+    )
     # The target tree alone, cast independently: labelled pixels are exactly its first hits.
     alone = o3d.t.geometry.RaycastingScene()
-    alone.add_triangles(o3d.core.Tensor(tree.mesh.vertices.astype(np.float32)), o3d.core.Tensor(tree.mesh.faces.astype(np.uint32)))
+    alone.add_triangles(
+        o3d.core.Tensor(tree.mesh.vertices.astype(np.float32)), o3d.core.Tensor(tree.mesh.faces.astype(np.uint32))
+    )
     rays = camera.pixel_rays().reshape(-1, 3) @ camera.pose[:3, :3].T
     origins = np.broadcast_to(camera.pose[:3, 3], rays.shape)
-    t_alone = alone.cast_rays(o3d.core.Tensor(np.concatenate([origins, rays], 1).astype(np.float32)))["t_hit"].numpy().reshape(camera.shape)
+    t_alone = (
+        alone.cast_rays(o3d.core.Tensor(np.concatenate([origins, rays], 1).astype(np.float32)))["t_hit"]
+        .numpy()
+        .reshape(camera.shape)
+    )
     target = labels == LABELS["target_tree"]
     assert np.allclose(depth[target], t_alone[target], atol=1e-4)
     hidden = np.isfinite(t_alone) & ~target
@@ -126,7 +148,9 @@ def test_labels_agree_with_geometry(rendered):
 def test_rendered_depth_error_follows_sigma_z(rendered):
     _, _, view = rendered
     stereo = simulate_stereo(view.depth_m, view.camera, seed=3, labels=view.labels)
-    clean = (view.depth_m > 0) & (stereo.depth_m > 0) & ~stereo.fattened & ~stereo.spurious & ~stereo.flying & ~stereo.stray
+    clean = (
+        (view.depth_m > 0) & (stereo.depth_m > 0) & ~stereo.fattened & ~stereo.spurious & ~stereo.flying & ~stereo.stray
+    )
     z, error = view.depth_m[clean], (stereo.depth_m - view.depth_m)[clean]
     checked = 0
     for low, high in ((1.5, 2.5), (2.5, 4.0), (4.0, 6.0)):
@@ -143,7 +167,13 @@ def test_same_seed_writes_the_same_files(written, tmp_path):
     _, tree_dir = written
     assert main([*RUN, "--out", str(tmp_path)]) == 0
     again = tmp_path / tree_dir.name
-    for name in ("frames/rgb_0001.png", "frames/depth_0001.png", "frames/labels_0000.png", "traits.json", "skeleton.json"):
+    for name in (
+        "frames/rgb_0001.png",
+        "frames/depth_0001.png",
+        "frames/labels_0000.png",
+        "traits.json",
+        "skeleton.json",
+    ):
         assert (again / name).read_bytes() == (tree_dir / name).read_bytes(), name
 
 
@@ -190,7 +220,7 @@ def test_the_first_split_is_made_with_the_first_engine(tmp_path):
     from datr_tools.synth.dataset import synthesize
 
     config = replace(SynthConfig(shadows=False), capture=replace(SynthConfig().capture, resolution_scale=0.1))
-    (tree_dir,) = synthesize(tmp_path, 1, 0, config, split="val")
+    (_tree_dir,) = synthesize(tmp_path, 1, 0, config, split="val")
     written = json.loads((tmp_path / "config.json").read_text())
     assert written["capture"]["intrinsics"] == "nominal" and written["stereo"]["stray_fraction"] == 0
     assert written["tree"]["young_fraction"] == 0
@@ -202,14 +232,33 @@ def test_release_form_is_read_back_like_a_field_frame(tmp_path):
     from datr_tools.io.frames import load_capture
     from datr_tools.recon import open_tree_captures
 
-    assert main(["synth", "--trees", "1", "--seed", "5", "--scale", "0.25", "--release-form", "--no-shadows", "--out", str(tmp_path)]) == 0
+    assert (
+        main(
+            [
+                "synth",
+                "--trees",
+                "1",
+                "--seed",
+                "5",
+                "--scale",
+                "0.25",
+                "--release-form",
+                "--no-shadows",
+                "--out",
+                str(tmp_path),
+            ]
+        )
+        == 0
+    )
     (release,) = (tmp_path / "release").iterdir()
     truth = Camera.load(tmp_path / release.name / "frames" / "camera_0000.json")
     assert (release / "color" / "frame_0000.png").exists() and (release / "masked_depth_colormap").is_dir()
     header = (release / "point" / "frame_0000.ply").read_bytes()[:400]
     assert b"property double x" in header and b"units" not in header
     capture = load_capture(release / "color" / "frame_0000.png", cloud=release / "point" / "frame_0000.ply")
-    assert any("inferred mm" in note for note in capture.notes) and any("pixel lattice" in note for note in capture.notes)
+    assert any("inferred mm" in note for note in capture.notes) and any(
+        "pixel lattice" in note for note in capture.notes
+    )
     for name in ("fx", "fy", "cx", "cy"):
         assert getattr(capture.camera, name) == pytest.approx(getattr(truth, name), abs=1e-6)
     labels = cv2.imread(str(tmp_path / release.name / "frames" / "labels_0000.png"), cv2.IMREAD_UNCHANGED)

@@ -10,7 +10,12 @@ from datr_tools.synth.mesh import section_diameter
 
 SEEDS = {"real2sim": (11, 12, 13), "procedural": (21, 22, 23)}
 # Every feature on every tree, the strongest lean.
-FEATURED = dict(graft_union_probability=1.0, knee_probability=1.0, low_branch_probability=1.0, lean_range_deg=(5.0, 5.0))
+FEATURED = {
+    "graft_union_probability": 1.0,
+    "knee_probability": 1.0,
+    "low_branch_probability": 1.0,
+    "lean_range_deg": (5.0, 5.0),
+}
 MAX_LEAN = np.radians(5.0)
 
 # The trees of the generator before the realism change (young trees, graft unions, lean, low
@@ -110,7 +115,11 @@ def test_primaries_leave_the_trunk_where_allowed(trees, featured):
 
 
 def test_young_trees_are_low_thin_and_sparse():
-    young = [generate_tree(seed, TreeConfig(mode=mode, young_fraction=1.0)) for mode in ("real2sim", "procedural") for seed in (31, 32, 33)]
+    young = [
+        generate_tree(seed, TreeConfig(mode=mode, young_fraction=1.0))
+        for mode in ("real2sim", "procedural")
+        for seed in (31, 32, 33)
+    ]
     lengths = []
     for tree in young:
         assert tree.kind == "young"
@@ -121,7 +130,12 @@ def test_young_trees_are_low_thin_and_sparse():
 
 
 def test_graft_union_swells_the_trunk_smoothly():
-    config = dict(graft_union_probability=1.0, strong_graft_union_probability=0.0, knee_probability=0.0, lean_range_deg=(0.0, 0.0))
+    config = {
+        "graft_union_probability": 1.0,
+        "strong_graft_union_probability": 0.0,
+        "knee_probability": 0.0,
+        "lean_range_deg": (0.0, 0.0),
+    }
     for mode, seed in (("real2sim", 41), ("real2sim", 42), ("procedural", 43)):
         tree = generate_tree(seed, TreeConfig(mode=mode, **config))
         union, (trunk, radii) = tree.graft_union, _trunk(tree)
@@ -129,13 +143,20 @@ def test_graft_union_swells_the_trunk_smoothly():
         assert tree.config.graft_union_height_range_m[0] <= union.height_m <= tree.config.graft_union_height_range_m[1]
         peak = int(np.flatnonzero(np.isclose(trunk[:, 2], union.height_m, atol=1e-9, rtol=0))[0])
         # The plain, linearly tapering trunk, from above the swelling.
-        plain = np.poly1d(np.polyfit(trunk[(trunk[:, 2] > 0.36) & (trunk[:, 2] < 0.44), 2],
-                                     radii[(trunk[:, 2] > 0.36) & (trunk[:, 2] < 0.44)], 1))
+        plain = np.poly1d(
+            np.polyfit(
+                trunk[(trunk[:, 2] > 0.36) & (trunk[:, 2] < 0.44), 2],
+                radii[(trunk[:, 2] > 0.36) & (trunk[:, 2] < 0.44)],
+                1,
+            )
+        )
         assert radii[peak] / plain(union.height_m) == pytest.approx(union.peak_ratio, rel=2e-3)
         # The taper adds at most 6 % between the union and 35 cm.
         assert low * 0.997 <= radii[peak] / _radius_at(tree, 0.35) <= high * 1.06
         # A bulge, above the rootstock below and the scion above.
-        assert radii[peak] > max(_radius_at(tree, union.height_m - 3 * union.width_m), _radius_at(tree, union.height_m + 3 * union.width_m))
+        assert radii[peak] > max(
+            _radius_at(tree, union.height_m - 3 * union.width_m), _radius_at(tree, union.height_m + 3 * union.width_m)
+        )
         assert 1.0 <= union.rootstock_ratio <= (1 + union.peak_ratio) / 2
         assert np.max(np.abs(np.diff(radii[trunk[:, 2] < 0.4]))) < 0.1 * radii[peak]  # smooth at node spacing
 
@@ -186,7 +207,15 @@ def test_no_two_branches_intersect_beyond_their_joint(trees, featured):
     for tree in trees + featured:
         sk = tree.skeleton
         ids = np.unique(sk.branch_ids)
-        samples = {b: (sk.branch_polyline(b), np.concatenate([[sk.radii_m[sk.branch_nodes(b)[0]]], sk.radii_m[sk.branch_nodes(b)]]) if b else sk.radii_m[sk.branch_nodes(b)]) for b in ids}
+        samples = {
+            b: (
+                sk.branch_polyline(b),
+                np.concatenate([[sk.radii_m[sk.branch_nodes(b)[0]]], sk.radii_m[sk.branch_nodes(b)]])
+                if b
+                else sk.radii_m[sk.branch_nodes(b)],
+            )
+            for b in ids
+        }
         for b in ids[1:]:
             points, radii = samples[b]
             free = np.linalg.norm(points - points[0], axis=1) > 2 * radii[0] + 0.01  # beyond the parent's surface

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import zed_x_mini_4mm
 from datr_tools.synth.stereo import StereoConfig, depth_sigma_m, simulate_stereo
 
 CAMERA = zed_x_mini_4mm(resolution_scale=0.25)  # 300 x 480
@@ -26,8 +26,8 @@ def test_sigma_z_does_not_depend_on_resolution():
 
 def test_thin_branch_fattens_against_far_background_and_sky():
     depth = np.zeros(CAMERA.shape, np.float32)
-    depth[240:, :] = 6.0            # far background in the lower half, sky above
-    depth[:, 148:152] = 1.5         # a 4-px branch in front of both
+    depth[240:, :] = 6.0  # far background in the lower half, sky above
+    depth[:, 148:152] = 1.5  # a 4-px branch in front of both
     result = simulate_stereo(depth, CAMERA, StereoConfig(disparity_noise_px=0, sky_spurious_fraction=0), seed=2)
     reach = StereoConfig().fattening_px * 0.25
     columns = np.flatnonzero(result.fattened[100])
@@ -94,13 +94,15 @@ def test_foreground_edges_lose_their_depth_and_thin_structures_fly_and_stray():
     result = simulate_stereo(depth, FULL, config, seed=8, labels=labels)
     row = result.depth_m[1000, 590:670]
     lost = np.flatnonzero(row[10:70] == 0)  # columns of the trunk without depth
-    assert 0 < len(lost) <= 2 * 4 + 2 and set(lost) <= set(range(0, 5)) | set(range(55, 60))
-    assert np.all(row[10 + 5:10 + 55] == pytest.approx(1.4))  # the trunk's inside keeps its depth
+    assert 0 < len(lost) <= 2 * 4 + 2 and set(lost) <= set(range(5)) | set(range(55, 60))
+    assert np.all(row[10 + 5 : 10 + 55] == pytest.approx(1.4))  # the trunk's inside keeps its depth
     assert not result.flying[:, 600:660].any()  # the trunk is not thin: no flying pixels there
     branch = result.flying[390:420, 700:880]
     assert branch.any()
     flying = result.depth_m[result.flying]
-    assert np.all((flying > 1.4) & (flying < 1.4 + config.flying_reach_m + 1e-6))  # between the edge and what lies behind
+    assert np.all(
+        (flying > 1.4) & (flying < 1.4 + config.flying_reach_m + 1e-6)
+    )  # between the edge and what lies behind
     strays = result.depth_m[result.stray]
     assert result.stray.any() and np.all((strays >= 1.4 + 0.08 - 1e-4) & (strays <= 1.4 + 0.35 + 1e-4))
 
@@ -111,8 +113,20 @@ def test_the_first_stereo_model_is_kept():
     assert not (old.edge_lost.any() or old.flying.any() or old.stray.any())
     noise_only = StereoConfig.v1(fattening_px=0, sky_spurious_fraction=0)
     a = simulate_stereo(depth, FULL, noise_only, seed=9).depth_m
-    b = simulate_stereo(depth, FULL, StereoConfig(fattening_px=0, sky_spurious_fraction=0, disparity_noise_px=0.2, edge_loss_px=(0, 0),
-                                                  flying_fraction=0, stray_fraction=0, foot_stray_probability=0), seed=9).depth_m
+    b = simulate_stereo(
+        depth,
+        FULL,
+        StereoConfig(
+            fattening_px=0,
+            sky_spurious_fraction=0,
+            disparity_noise_px=0.2,
+            edge_loss_px=(0, 0),
+            flying_fraction=0,
+            stray_fraction=0,
+            foot_stray_probability=0,
+        ),
+        seed=9,
+    ).depth_m
     assert np.array_equal(a, b)
     with pytest.raises(DatrInputError, match="edge_loss_px"):
         StereoConfig(edge_loss_px=(3.0, 1.0))

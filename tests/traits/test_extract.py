@@ -32,7 +32,9 @@ def test_complete_cloud_gives_the_ground_truth(tree):
     assert result.debug["point_nodes"].shape == (len(result.points_m),)
     counted = [b for b in found.branches if b.counted]
     assert all(b.order == 1 and b.length_cm >= 10 for b in counted)
-    assert np.median([b.crotch_angle_deg for b in counted]) == pytest.approx(np.median([b.crotch_angle_deg for b in truth.branches if b.counted]), abs=10)
+    assert np.median([b.crotch_angle_deg for b in counted]) == pytest.approx(
+        np.median([b.crotch_angle_deg for b in truth.branches if b.counted]), abs=10
+    )
 
 
 def test_one_side_of_the_tree(tree):
@@ -48,13 +50,13 @@ def test_units_and_frames_from_a_file(tree, tmp_path):
     points, _ = _sample(tree, 15000, seed=3)
     camera_frame = points @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]).T * 1000  # y down, millimetres
     np.save(tmp_path / "tree.npy", camera_frame)
-    with pytest.raises(DatrInputError, match="tree.npy.*units"):
+    with pytest.raises(DatrInputError, match=r"tree.npy.*units"):
         extract_traits_from_file(tmp_path / "tree.npy")
     result = extract_traits_from_file(tmp_path / "tree.npy", units="mm")
     assert result.up_source.startswith("input axis -y")
     assert result.traits.trunk_diameter_cm == pytest.approx(tree.traits.trunk_diameter_cm, abs=0.1)
     write_cloud(tmp_path / "stub.ply", np.random.default_rng(0).uniform(0, 0.2, (300, 3)))
-    with pytest.raises(DatrInputError, match="stub.ply"):
+    with pytest.raises(DatrInputError, match=r"stub.ply"):
         extract_traits_from_file(tmp_path / "stub.ply")
 
 
@@ -63,9 +65,9 @@ def test_configuration_round_trip_and_dotted_changes():
     assert config.skeleton.level_width_cm == 3.0 and config.traits.min_branch_length_cm == 5.0
     assert ExtractionConfig.from_dict(config.to_dict()) == config
     assert ExtractionConfig.from_dict({}) == ExtractionConfig()
-    with pytest.raises(DatrInputError, match="ExtractionConfig: unknown key 'skeleton.nope'"):
+    with pytest.raises(DatrInputError, match=r"ExtractionConfig: unknown key 'skeleton\.nope'"):
         ExtractionConfig().with_values({"skeleton.nope": 1})
-    with pytest.raises(DatrInputError, match="ExtractionConfig: unknown key 'trunk.nope'"):
+    with pytest.raises(DatrInputError, match=r"ExtractionConfig: unknown key 'trunk\.nope'"):
         ExtractionConfig.from_dict({"trunk": {"nope": 1}})
 
 

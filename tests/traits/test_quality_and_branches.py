@@ -30,7 +30,9 @@ def _tubes(tubes):
         # distance between each pixel's ray and the tube's axis line
         cross = np.cross(directions, direction)
         norm = np.linalg.norm(cross, axis=-1)
-        distance = np.abs((np.asarray(point) - origin) @ np.moveaxis(cross, -1, 0).reshape(3, -1)).reshape(CAMERA.shape) / np.maximum(norm, 1e-12)
+        distance = np.abs((np.asarray(point) - origin) @ np.moveaxis(cross, -1, 0).reshape(3, -1)).reshape(
+            CAMERA.shape
+        ) / np.maximum(norm, 1e-12)
         mask |= distance <= radius
     depth = np.where(mask, DISTANCE, np.nan).astype(np.float32)
     return CameraView(mask, CAMERA, depth, CAMERA_TO_TREE)
@@ -51,8 +53,16 @@ def _skeleton():
 
 
 def _branch():
-    return BranchTraits(branch_id=1, order=1, parent_branch_id=0, length_cm=50, basal_diameter_mm=40, crotch_angle_deg=90,
-                        height_cm=100, counted=True)
+    return BranchTraits(
+        branch_id=1,
+        order=1,
+        parent_branch_id=0,
+        length_cm=50,
+        basal_diameter_mm=40,
+        crotch_angle_deg=90,
+        height_cm=100,
+        counted=True,
+    )
 
 
 def test_silhouette_width_across_a_tube_at_any_inclination():
@@ -77,8 +87,12 @@ def test_basal_diameter_from_the_silhouette_and_capped_at_the_parent():
 def test_quality_flags_a_tree_cut_by_the_frame_and_implausible_values():
     view = _tubes([((0, 0, 0.8), (0, 0, 1), 0.025)])  # the tube runs out of the top of the image
     angle = np.random.default_rng(1).uniform(-np.pi / 2, np.pi / 2, 4000)  # the trunk's front half, no edge lost
-    points = np.stack([0.025 * np.sin(angle), -0.025 * np.cos(angle), np.random.default_rng(2).uniform(0, 1, 4000)], axis=1)
-    trunk = fit_trunk_section(points, _skeleton(), height_m=0.3, view=view, config=TrunkFitConfig(sensor_edge_loss_px=0))
+    points = np.stack(
+        [0.025 * np.sin(angle), -0.025 * np.cos(angle), np.random.default_rng(2).uniform(0, 1, 4000)], axis=1
+    )
+    trunk = fit_trunk_section(
+        points, _skeleton(), height_m=0.3, view=view, config=TrunkFitConfig(sensor_edge_loss_px=0)
+    )
     quality = assess_quality(trunk, (_branch(),), view)
     assert quality.height_truncated is True and quality.status.startswith("warn: height_truncated")
     assert quality.trunk_estimator == "silhouette" and quality.trunk_uncertainty_cm < 0.2

@@ -60,7 +60,7 @@ def test_one_colour_convention():
     assert skeleton_checker.TRUNK_COLOUR == common.COLOURS["trunk"] == synth.LABEL_COLOURS["target_tree"]
     assert tuple(mask_checker.KEPT_COLOUR) == common.COLOURS["kept"]
     assert tuple(mask_checker.DROPPED_COLOUR) == common.COLOURS["dropped"]
-    palette = common.branch_palette(range(0, 13))
+    palette = common.branch_palette(range(13))
     assert palette[0] == common.COLOURS["trunk"]
     others = {palette[b] for b in range(1, 13)}
     assert len(others) == 12 and not others & set(common.COLOURS.values())

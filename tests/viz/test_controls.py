@@ -16,9 +16,8 @@ def test_status_says_updating_while_the_body_runs():
     assert seen == [(UPDATING, True, True)]
     assert status.state == READY and BUSY_CLASS not in view._dom_classes
     assert status.history == [READY, UPDATING, READY]
-    with pytest.raises(ZeroDivisionError):
-        with status.updating("bad", busy=(view,)):
-            1 / 0
+    with pytest.raises(RuntimeError), status.updating("bad", busy=(view,)):
+        raise RuntimeError("the update failed")
     assert BUSY_CLASS not in view._dom_classes  # never left dimmed
 
 
@@ -31,8 +30,19 @@ def test_a_message_set_while_updating_stays():
 
 def test_sliders_call_back_with_their_option_and_are_grouped():
     calls = []
-    a = labelled_slider("sky.a", 1.0, 0.0, 2.0, 0.5, label="sky A", tooltip="tip A", on_change=lambda o, c: calls.append((o, c["new"])))
-    b = labelled_slider("ground.b", 0.1, 0.0, 1.0, 0.1, label="ground B", tooltip="tip B", on_change=lambda o, c: calls.append((o, c["new"])))
+    a = labelled_slider(
+        "sky.a", 1.0, 0.0, 2.0, 0.5, label="sky A", tooltip="tip A", on_change=lambda o, c: calls.append((o, c["new"]))
+    )
+    b = labelled_slider(
+        "ground.b",
+        0.1,
+        0.0,
+        1.0,
+        0.1,
+        label="ground B",
+        tooltip="tip B",
+        on_change=lambda o, c: calls.append((o, c["new"])),
+    )
     a.value = 1.5
     assert calls == [("sky.a", 1.5)]
     assert a.description == "sky A" and a.tooltip == "tip A" and not a.continuous_update

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from datr_tools.config import Config
@@ -97,23 +97,51 @@ class MMReconConfig(Config):
     def uses_depth(self) -> bool:
         return self.variant == "mm-recon"
 
-
     @classmethod
-    def load(cls, path: str | Path) -> "MMReconConfig":
+    def load(cls, path: str | Path) -> MMReconConfig:
         return cls.from_dict(read_json_object(path, what="MM-Recon configuration"), source=path)
 
 
 PRESETS = {
     # a model that runs in seconds (tests)
-    "tiny": MMReconConfig(image_height_px=64, image_width_px=40, image_channels=8, point_tokens=32, input_points=256,
-                          patch_neighbours=8, width=32, transformer_layers=1, heads=2, denoiser_width=32,
-                          denoiser_blocks=1, batch_trees=2, query_anchors=64, steps=2, sampling_steps=4, bf16=False),
+    "tiny": MMReconConfig(
+        image_height_px=64,
+        image_width_px=40,
+        image_channels=8,
+        point_tokens=32,
+        input_points=256,
+        patch_neighbours=8,
+        width=32,
+        transformer_layers=1,
+        heads=2,
+        denoiser_width=32,
+        denoiser_blocks=1,
+        batch_trees=2,
+        query_anchors=64,
+        steps=2,
+        sampling_steps=4,
+        bf16=False,
+    ),
     # the shipped CPU model: trains in <= 90 min on 2 cores
     "small": MMReconConfig(),
     # GPU size (--device cuda)
-    "base": MMReconConfig(image_height_px=512, image_width_px=320, image_channels=64, point_tokens=512, input_points=8192,
-                          width=384, transformer_layers=8, heads=8, denoiser_width=512, denoiser_blocks=6,
-                          batch_trees=16, query_anchors=2048, steps=60000, learning_rate=5e-4, sampling_steps=50),
+    "base": MMReconConfig(
+        image_height_px=512,
+        image_width_px=320,
+        image_channels=64,
+        point_tokens=512,
+        input_points=8192,
+        width=384,
+        transformer_layers=8,
+        heads=8,
+        denoiser_width=512,
+        denoiser_blocks=6,
+        batch_trees=16,
+        query_anchors=2048,
+        steps=60000,
+        learning_rate=5e-4,
+        sampling_steps=50,
+    ),
 }
 
 

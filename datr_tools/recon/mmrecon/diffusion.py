@@ -23,8 +23,15 @@ def q_sample(x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor, alpha_bar: 
 
 
 @torch.no_grad()
-def ddim_sample(eps_fn, shape: tuple[int, ...], alpha_bar: torch.Tensor, steps: int, *, generator: torch.Generator | None = None,
-                device: str | torch.device = "cpu") -> torch.Tensor:
+def ddim_sample(
+    eps_fn,
+    shape: tuple[int, ...],
+    alpha_bar: torch.Tensor,
+    steps: int,
+    *,
+    generator: torch.Generator | None = None,
+    device: str | torch.device = "cpu",
+) -> torch.Tensor:
     """Deterministic DDIM (eta = 0) from pure noise in ``steps`` steps.
 
     ``eps_fn(x_t, t)`` returns the predicted noise; ``t`` is a (rows,) long tensor.

@@ -11,8 +11,15 @@ def _project(points: np.ndarray, azimuth_deg: float) -> tuple[np.ndarray, np.nda
     return points[:, 0] * np.cos(a) + points[:, 1] * np.sin(a), points[:, 2]
 
 
-def reconstruction_panels(clouds: dict, *, azimuths_deg=(0.0, 90.0), colours: dict | None = None, max_points: int = 20000,
-                          seed: int = 0, title: str | None = None):
+def reconstruction_panels(
+    clouds: dict,
+    *,
+    azimuths_deg=(0.0, 90.0),
+    colours: dict | None = None,
+    max_points: int = 20000,
+    seed: int = 0,
+    title: str | None = None,
+):
     """Clouds side by side (columns) from several azimuths (rows), tree frame (z up).
 
     Parameters
@@ -33,7 +40,9 @@ def reconstruction_panels(clouds: dict, *, azimuths_deg=(0.0, 90.0), colours: di
 
     colours = colours or {}
     rng = np.random.default_rng(seed)
-    fig, axes = plt.subplots(len(azimuths_deg), len(clouds), figsize=(3.2 * len(clouds), 4.2 * len(azimuths_deg)), squeeze=False)
+    fig, axes = plt.subplots(
+        len(azimuths_deg), len(clouds), figsize=(3.2 * len(clouds), 4.2 * len(azimuths_deg)), squeeze=False
+    )
     limits = np.concatenate([np.asarray(c)[:, 2] for c in clouds.values()])
     for col, (name, points) in enumerate(clouds.items()):
         points = np.asarray(points)
@@ -68,8 +77,14 @@ def input_panels(model_inputs, *, title: str | None = None):
     fx, fy, cx, cy = model_inputs.intrinsics
     anchors = model_inputs.anchors
     if len(anchors):
-        dots = axes[2].scatter(fx * anchors[:, 0] / anchors[:, 2] + cx, fy * anchors[:, 1] / anchors[:, 2] + cy, s=0.2,
-                               c=anchors[:, 2], cmap="jet_r", linewidths=0)
+        dots = axes[2].scatter(
+            fx * anchors[:, 0] / anchors[:, 2] + cx,
+            fy * anchors[:, 1] / anchors[:, 2] + cy,
+            s=0.2,
+            c=anchors[:, 2],
+            cmap="jet_r",
+            linewidths=0,
+        )
         fig.colorbar(dots, ax=axes[2], shrink=0.7, label="depth / the tree's median depth")
     axes[2].set_xlim(0, model_inputs.rgb.shape[1])
     axes[2].set_ylim(model_inputs.rgb.shape[0], 0)

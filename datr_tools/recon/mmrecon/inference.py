@@ -30,8 +30,9 @@ class CanonicalSample:
 
 
 @torch.no_grad()
-def sample_completion(model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chunk: int = 2048,
-                      device: str = "cpu") -> CanonicalSample:
+def sample_completion(
+    model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chunk: int = 2048, device: str = "cpu"
+) -> CanonicalSample:
     """One completion of a view: counts per anchor, then DDIM over the offsets.
 
     Parameters
@@ -46,7 +47,7 @@ def sample_completion(model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chu
     config = model.config
     rng = np.random.default_rng(seed)
     generator = torch.Generator(device=device).manual_seed(seed)
-    as_tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device)  # noqa: E731
+    as_tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device)
     rgb = as_tensor(inputs.rgb).permute(2, 0, 1)[None]
     depth = as_tensor(inputs.depth_color).permute(2, 0, 1)[None]
     with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
@@ -54,9 +55,15 @@ def sample_completion(model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chu
     if config.uses_depth:
         anchors = inputs.anchors
     else:
-        anchors = lift_mask_pixels(inputs.mask, maps["depth_ratio"][0].float().cpu().numpy(), inputs.intrinsics, config.voxel_canon)
+        anchors = lift_mask_pixels(
+            inputs.mask, maps["depth_ratio"][0].float().cpu().numpy(), inputs.intrinsics, config.voxel_canon
+        )
     n = len(anchors)
-    draw = rng.permutation(n)[: config.input_points] if n >= config.input_points else rng.integers(0, n, config.input_points)
+    draw = (
+        rng.permutation(n)[: config.input_points]
+        if n >= config.input_points
+        else rng.integers(0, n, config.input_points)
+    )
     cloud = as_tensor(anchors[draw])[None]
     centre = as_tensor(np.median(anchors, 0))[None]
     intrinsics = as_tensor(inputs.intrinsics)[None]
@@ -64,7 +71,9 @@ def sample_completion(model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chu
     with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
         tokens = model.point_encoder.encode(cloud - centre[:, None]) if config.uses_depth else None
         for start in range(0, n, chunk):
-            context = model.fused_context(maps, intrinsics, centre, as_tensor(anchors[start:start + chunk])[None], cloud, tokens)[0]
+            context = model.fused_context(
+                maps, intrinsics, centre, as_tensor(anchors[start : start + chunk])[None], cloud, tokens
+            )[0]
             probabilities = model.count_head(context).float().softmax(-1)
             counts.append(torch.multinomial(probabilities, 1, generator=generator)[:, 0])
             contexts.append(context)
@@ -81,7 +90,9 @@ def sample_completion(model: MMRecon, inputs: ModelInputs, *, seed: int = 0, chu
             with torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16, enabled=config.bf16):
                 return model.denoiser(x, t, row_context)
 
-        offsets = ddim_sample(eps_fn, (len(rows), 3), alpha_bar, config.sampling_steps, generator=generator, device=device)
+        offsets = ddim_sample(
+            eps_fn, (len(rows), 3), alpha_bar, config.sampling_steps, generator=generator, device=device
+        )
         generated = anchors[rows.cpu().numpy()] + config.offset_std_canon * offsets.cpu().numpy()
     kept = anchors if config.uses_depth else np.zeros((0, 3), np.float32)
     points = np.concatenate([kept, generated]).astype(np.float32)

@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
 from datr_tools.recon.mmrecon.config import MMReconConfig
 
 
@@ -75,11 +75,20 @@ def _resample(image: np.ndarray, box, size_hw, interpolation) -> np.ndarray:
     top, left, h, w = box
     out_h, out_w = size_hw
     affine = np.array([[out_w / w, 0, -left * out_w / w], [0, out_h / h, -top * out_h / h]], np.float64)
-    return cv2.warpAffine(image, affine, (out_w, out_h), flags=interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return cv2.warpAffine(
+        image, affine, (out_w, out_h), flags=interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+    )
 
 
-def prepare_inputs(rgb: np.ndarray, mask: np.ndarray, camera: Camera, partial_points: np.ndarray | None,
-                   config: MMReconConfig, *, depth_m: np.ndarray | None = None) -> ModelInputs:
+def prepare_inputs(
+    rgb: np.ndarray,
+    mask: np.ndarray,
+    camera: Camera,
+    partial_points: np.ndarray | None,
+    config: MMReconConfig,
+    *,
+    depth_m: np.ndarray | None = None,
+) -> ModelInputs:
     """Crop, resize and canonicalise one view.
 
     Parameters
@@ -98,14 +107,19 @@ def prepare_inputs(rgb: np.ndarray, mask: np.ndarray, camera: Camera, partial_po
     """
     mask = np.asarray(mask, bool)
     if mask.shape != camera.shape or rgb.shape[:2] != camera.shape:
-        raise DatrInputError(f"images of shape {rgb.shape[:2]} / mask {mask.shape} do not match the camera {camera.shape}")
+        raise DatrInputError(
+            f"images of shape {rgb.shape[:2]} / mask {mask.shape} do not match the camera {camera.shape}"
+        )
     if mask.sum() < 50:
         raise DatrInputError("the tree mask is (nearly) empty: nothing to reconstruct")
     size = (config.image_height_px, config.image_width_px)
     box = _crop_box(mask, size[0] / size[1])
     top, left, h, w = box
     sy, sx = size[0] / h, size[1] / w
-    intrinsics = np.array([camera.fx * sx, camera.fy * sy, (camera.cx + 0.5 - left) * sx - 0.5, (camera.cy + 0.5 - top) * sy - 0.5], np.float32)
+    intrinsics = np.array(
+        [camera.fx * sx, camera.fy * sy, (camera.cx + 0.5 - left) * sx - 0.5, (camera.cy + 0.5 - top) * sy - 0.5],
+        np.float32,
+    )
     black = np.where(mask[..., None], np.asarray(rgb, np.uint8)[..., :3], 0).astype(np.uint8)
     rgb_c = _resample(black, box, size, cv2.INTER_AREA).astype(np.float32) / 255
     mask_c = _resample(mask.astype(np.uint8) * 255, box, size, cv2.INTER_AREA) > 40

@@ -53,7 +53,9 @@ def knn_gather(points: torch.Tensor, queries: torch.Tensor, k: int) -> torch.Ten
     """Offsets from each query to its k nearest points: (B, Q, k, 3)."""
     k = min(k, points.shape[1])
     idx = torch.cdist(queries, points).topk(k, dim=-1, largest=False).indices
-    neighbours = torch.gather(points.unsqueeze(1).expand(-1, queries.shape[1], -1, -1), 2, idx.unsqueeze(-1).expand(-1, -1, -1, 3))
+    neighbours = torch.gather(
+        points.unsqueeze(1).expand(-1, queries.shape[1], -1, -1), 2, idx.unsqueeze(-1).expand(-1, -1, -1, 3)
+    )
     return neighbours - queries.unsqueeze(2)
 
 
@@ -142,7 +144,9 @@ class Denoiser(nn.Module):
         return self.out(h)
 
 
-def sample_image(features: torch.Tensor, queries: torch.Tensor, intrinsics: torch.Tensor, size_hw: tuple[int, int]) -> torch.Tensor:
+def sample_image(
+    features: torch.Tensor, queries: torch.Tensor, intrinsics: torch.Tensor, size_hw: tuple[int, int]
+) -> torch.Tensor:
     """Features (B, C, h, w) of a crop at the pixels of canonical points (B, Q, 3) -> (B, Q, C).
 
     ``intrinsics`` (B, 4) are the crop's (fx, fy, cx, cy) for a crop of ``size_hw`` pixels;
@@ -153,7 +157,9 @@ def sample_image(features: torch.Tensor, queries: torch.Tensor, intrinsics: torc
     u = fx[:, None] * queries[..., 0] / z + cx[:, None]
     v = fy[:, None] * queries[..., 1] / z + cy[:, None]
     grid = torch.stack([(u + 0.5) / size_hw[1] * 2 - 1, (v + 0.5) / size_hw[0] * 2 - 1], -1).unsqueeze(1)
-    return F.grid_sample(features, grid.to(features.dtype), mode="bilinear", padding_mode="border", align_corners=False)[:, :, 0].transpose(1, 2)
+    return F.grid_sample(
+        features, grid.to(features.dtype), mode="bilinear", padding_mode="border", align_corners=False
+    )[:, :, 0].transpose(1, 2)
 
 
 class MMRecon(nn.Module):
@@ -186,8 +192,15 @@ class MMRecon(nn.Module):
             maps["depth_ratio"] = F.interpolate(ratio, size=rgb.shape[-2:], mode="bilinear", align_corners=False)[:, 0]
         return maps
 
-    def fused_context(self, maps: dict, intrinsics: torch.Tensor, centre: torch.Tensor, queries: torch.Tensor,
-                      points: torch.Tensor | None, tokens: torch.Tensor | None = None) -> torch.Tensor:
+    def fused_context(
+        self,
+        maps: dict,
+        intrinsics: torch.Tensor,
+        centre: torch.Tensor,
+        queries: torch.Tensor,
+        points: torch.Tensor | None,
+        tokens: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """z_fused of each query anchor (B, Q, 3) -> (B, Q, width).
 
         ``points`` (B, N, 3) is the shuffled partial cloud (mm-recon only); ``centre`` (B, 3)
@@ -198,6 +211,7 @@ class MMRecon(nn.Module):
         parts = [sample_image(maps["rgb"], queries, intrinsics, size)]
         local = queries - centre[:, None]
         if self.config.uses_depth:
+            assert points is not None  # mm-recon (uses_depth) is always given its partial cloud
             parts.append(sample_image(maps["depth"], queries, intrinsics, size))
             parts.append(self.point_encoder(points - centre[:, None], local, tokens))
         parts.append(self.position(local))

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from datr_tools.io.camera import Camera
 from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
 from datr_tools.recon.mmrecon.inference import point_spread, sample_completion
 from datr_tools.recon.mmrecon.inputs import ModelInputs, prepare_inputs
 from datr_tools.recon.mmrecon.model import MMRecon
@@ -78,7 +78,7 @@ def _generated_points(model: MMRecon, inputs: ModelInputs, seed: int, min_points
         Canonical frame.
     """
     anchors = len(inputs.anchors)
-    generated = []
+    generated: list[np.ndarray] = []
     for extra in range(8):
         if extra and anchors + sum(len(p) for p in generated) >= min_points:
             break
@@ -87,9 +87,19 @@ def _generated_points(model: MMRecon, inputs: ModelInputs, seed: int, min_points
     return np.concatenate(generated)
 
 
-def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, camera: Camera,
-                     partial_points_m: np.ndarray, *, samples: int = 1, seed: int = 0, min_points: int = MIN_POINTS,
-                     device: str = "cpu") -> MMReconResult:
+def reconstruct_view(
+    model: MMRecon,
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    mask: np.ndarray,
+    camera: Camera,
+    partial_points_m: np.ndarray,
+    *,
+    samples: int = 1,
+    seed: int = 0,
+    min_points: int = MIN_POINTS,
+    device: str = "cpu",
+) -> MMReconResult:
     """Complete one masked view with a trained model; nothing is rescaled here.
 
     Parameters
@@ -131,23 +141,39 @@ def reconstruct_view(model: MMRecon, rgb: np.ndarray, depth_m: np.ndarray, mask:
     if model.config.uses_depth:
         partial = np.asarray(partial_points_m, np.float64)
         kept = partial[np.isfinite(partial).all(1) & (partial[:, 2] > 0)]  # the points prepare_inputs measured
-        source = (f"metric capture: canonical x {metres:.4g} m (median depth of the partial cloud); "
-                  "observed points kept as measured")
+        source = (
+            f"metric capture: canonical x {metres:.4g} m (median depth of the partial cloud); "
+            "observed points kept as measured"
+        )
     else:
         kept = np.zeros((0, 3))
-        source = (f"not metric: canonical x {metres:.4g} m (median observed depth in the mask) only places the tree; "
-                  "scale retrieval (s = H_ZED / H_rec) is left to the pipeline")
-    samples_m = [np.concatenate([kept, metres * _generated_points(model, inputs, seed + k, min_points, device).astype(np.float64)])
-                 for k in range(samples)]
+        source = (
+            f"not metric: canonical x {metres:.4g} m (median observed depth in the mask) only places the tree; "
+            "scale retrieval (s = H_ZED / H_rec) is left to the pipeline"
+        )
+    samples_m = [
+        np.concatenate(
+            [kept, metres * _generated_points(model, inputs, seed + k, min_points, device).astype(np.float64)]
+        )
+        for k in range(samples)
+    ]
     observed = np.zeros(len(samples_m[0]), bool)
-    observed[:len(kept)] = True
+    observed[: len(kept)] = True
     return MMReconResult(
-        points_m=samples_m[0], observed=observed, point_spread_m=point_spread(samples_m), metres_per_unit=metres,
-        metric=model.config.uses_depth, scale_source=source, samples_m=samples_m, seconds=time.perf_counter() - start,
+        points_m=samples_m[0],
+        observed=observed,
+        point_spread_m=point_spread(samples_m),
+        metres_per_unit=metres,
+        metric=model.config.uses_depth,
+        scale_source=source,
+        samples_m=samples_m,
+        seconds=time.perf_counter() - start,
     )
 
 
-def mesh_from_points(points_m: np.ndarray, *, voxel_m: float = 0.006, radius_m: float = 0.009, slab_voxels: int = 96) -> tuple[np.ndarray, np.ndarray]:
+def mesh_from_points(
+    points_m: np.ndarray, *, voxel_m: float = 0.006, radius_m: float = 0.009, slab_voxels: int = 96
+) -> tuple[np.ndarray, np.ndarray]:
     """A surface around a cloud: marching cubes on the smoothed occupancy of the points dilated by ``radius_m``.
 
     The grid is processed in slabs along its longest axis so that memory stays bounded on a
