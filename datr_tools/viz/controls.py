@@ -125,6 +125,7 @@ class View3D:
         if self.live:
             self.plotter = draw(new_plotter(window_size=window_size, notebook=True))
             self.widget = show_plotter(self.plotter)
+            self.widget.layout.width = "100%"  # fill the panel (the view keeps its aspect ratio)
             self._box = widgets.Box([self.widget], layout=widgets.Layout(width=width))
         else:
             self.plotter = None

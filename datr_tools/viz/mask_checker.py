@@ -174,9 +174,9 @@ def kept_and_dropped_points(masked: MaskedCapture, *, max_points: int = 60000, s
 
 
 def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.0, window_size: tuple[int, int] = (700, 800),
-                  axes: bool = True):
+                  axes: bool = True, text: bool = True):
     """A pyvista view of the partial cloud in the tree frame: kept points green, dropped magenta
-    (:data:`~datr_tools.viz.common.COLOURS`), with axes in metres."""
+    (:data:`~datr_tools.viz.common.COLOURS`), with axes in metres and (``text``) the counts."""
     import pyvista as pv
 
     from datr_tools.viz.common import add_scale_bar, new_plotter
@@ -189,8 +189,9 @@ def cloud_plotter(masked: MaskedCapture, *, plotter=None, point_size: float = 2.
     for chosen, colour in ((~kept, DROPPED_COLOUR), (kept, KEPT_COLOUR)):
         if chosen.any():
             plotter.add_mesh(pv.PolyData(points[chosen]), color=tuple(int(c) for c in colour), point_size=point_size)
-    plotter.add_text(f"green: kept {int(kept.sum())} points\nmagenta: removed {int((~kept).sum())} points\n(metres, z up from the ground)",
-                     font_size=9, position="lower_left")
+    if text:
+        plotter.add_text(f"green: kept {int(kept.sum())} points\nmagenta: removed {int((~kept).sum())} points\n(metres, z up from the ground)",
+                         font_size=9, position="lower_left")
     if axes:
         add_scale_bar(plotter)
     plotter.view_xz()
@@ -291,7 +292,7 @@ class MaskChecker:
         self._status = Status()
         self._overlay = widgets.Image(value=_png(self.overlay()), format="png", layout=widgets.Layout(width="100%"))
         self._overlay.add_class("datr-overlay")
-        self._view = View3D(lambda plotter: cloud_plotter(self.masked, plotter=plotter, window_size=self.window_size),
+        self._view = View3D(lambda plotter: cloud_plotter(self.masked, plotter=plotter, window_size=self.window_size, text=False),
                             window_size=self.window_size, live=live, width="38%")
         self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="22%"))
         stages = widgets.ToggleButtons(options=list(STAGES), value=self.stage, description="show stage",

@@ -92,7 +92,7 @@ def _polyline_mesh(polylines: list[np.ndarray]):
 
 
 def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: float = 1.5, labels: bool = True,
-                     window_size: tuple[int, int] = (800, 900), axes: bool = True):
+                     window_size: tuple[int, int] = (800, 900), axes: bool = True, text: bool = True):
     """A pyvista plotter showing an extraction result (see the module docstring).
 
     Parameters
@@ -106,6 +106,8 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
     window_size : (int, int)
     axes : bool
         Draw labelled axes in metres (the view's scale).
+    text : bool
+        Write the main traits into the view (the checker shows them beside it instead).
     """
     import pyvista as pv
 
@@ -140,7 +142,8 @@ def skeleton_plotter(result: ExtractionResult, *, plotter=None, point_size: floa
         if chosen.any():
             plotter.add_mesh(pv.PolyData(slice_points[chosen]), color=colour, point_size=max(2.0, size * pixels))
     plotter.add_mesh(_polyline_mesh([trunk.circle_points_m()]), color=COLOURS["trunk_circle"], line_width=max(2.0, 4 * pixels))
-    plotter.add_text(summary_text(result), font_size=9, position="lower_left")
+    if text:
+        plotter.add_text(summary_text(result), font_size=9, position="lower_left")
     if axes:
         add_scale_bar(plotter)
     plotter.view_xz()
@@ -243,7 +246,7 @@ class SkeletonChecker:
         from datr_tools.viz.controls import Status, View3D, grouped_sliders, labelled_slider
 
         self._status = Status()
-        self._view = View3D(lambda plotter: skeleton_plotter(self.result, plotter=plotter, window_size=self.window_size),
+        self._view = View3D(lambda plotter: skeleton_plotter(self.result, plotter=plotter, window_size=self.window_size, text=False),
                             window_size=self.window_size, live=live, width="58%")
         self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="40%"))
         sliders = []
