@@ -9,9 +9,10 @@ the ground truth dark grey. Depth is drawn with :data:`DEPTH_CMAP`, uncertainty 
 
 **Live or static 3D.** :func:`view_mode` decides once per call: ``"live"`` — an interactive
 trame view in JupyterLab or VS Code (pyvista's own notebook mode, which renders in the kernel
-and streams the picture to the browser) — when the code runs in a Jupyter kernel and pyvista's
-trame backend imports; ``"static"`` — a rendered picture — in plain Python, with
-``PYVISTA_OFF_SCREEN=true`` (what ``make test`` sets for nbmake, which has no front end), with
+and streams the picture to the browser) — when the code runs in a Jupyter kernel that a
+notebook front end shows (:func:`notebook_front_end`) and pyvista's trame backend imports;
+``"static"`` — a rendered picture — in plain Python, in a kernel nobody watches (nbmake,
+nbclient), with ``PYVISTA_OFF_SCREEN=true`` (what ``make test`` sets), with
 ``DATR_STATIC_VIEWS=1``, or when trame is not installed. :func:`new_plotter` and
 :func:`show_plotter` follow it; :func:`offscreen_plotter` always renders off screen (the
 checkers' pictures).
@@ -98,6 +99,29 @@ def in_jupyter_kernel() -> bool:
     return shell is not None and getattr(shell, "kernel", None) is not None
 
 
+def notebook_front_end() -> str | None:
+    """The notebook front end this kernel serves, or None when nothing shows its outputs live.
+
+    A kernel started by a Jupyter server (JupyterLab, Notebook, JupyterHub) has the notebook's
+    path in ``JPY_SESSION_NAME``; VS Code puts ``__vsc_ipynb_file__`` into the kernel's namespace.
+    A kernel that nbmake, nbclient or papermill run has neither: its outputs are only saved.
+    ``DATR_LIVE_VIEWS=1`` declares a front end these checks do not know.
+    """
+    if _truthy("DATR_LIVE_VIEWS"):
+        return "declared by DATR_LIVE_VIEWS"
+    if os.environ.get("JPY_SESSION_NAME"):
+        return "Jupyter server"
+    try:
+        from IPython import get_ipython
+
+        shell = get_ipython()
+    except ImportError:
+        shell = None
+    if shell is not None and "__vsc_ipynb_file__" in getattr(shell, "user_ns", {}):
+        return "VS Code"
+    return None
+
+
 def trame_available() -> bool:
     """True when pyvista's trame notebook backend (``pip install "pyvista[jupyter]"``) imports."""
     try:
@@ -116,9 +140,12 @@ def view_mode() -> tuple[str, str]:
         return "static", "DATR_STATIC_VIEWS is set"
     if not in_jupyter_kernel():
         return "static", "not running in a Jupyter kernel"
+    front_end = notebook_front_end()
+    if front_end is None:
+        return "static", "no notebook front end (a kernel run by nbmake or nbclient; DATR_LIVE_VIEWS=1 declares one)"
     if not trame_available():
         return "static", 'trame is not installed (pip install "pyvista[jupyter]" for live views)'
-    return "live", "trame view in the notebook: drag to turn, scroll to zoom"
+    return "live", f"trame view in {front_end}: drag to turn, scroll to zoom"
 
 
 def live_views() -> bool:

@@ -6,7 +6,8 @@ trame, anywidget or wslink (tests/browser/without_trame/sitecustomize.py raises 
 ModuleNotFoundError a missing package raises). That exercises the real fallback, from the
 failed import in :func:`datr_tools.viz.common.trame_available` on, rather than a switch that
 pretends; and nothing forces static views (PYVISTA_OFF_SCREEN is removed from the kernel's
-environment), so the pictures are there only because trame is missing.
+environment, and the kernel is given the ``JPY_SESSION_NAME`` a Jupyter server gives its kernels),
+so the pictures are there only because trame is missing.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ WITHOUT_TRAME = Path(__file__).with_name("without_trame")
 PROBE = ("import importlib\n"
          "try:\n    importlib.import_module('trame_pyvista.jupyter')\n    print('trame importable')\n"
          "except ImportError:\n    print('trame missing')\n"
-         "from datr_tools.viz.common import view_mode\nprint(view_mode()[0])")
+         "from datr_tools.viz.common import view_mode\nprint(*view_mode(), sep='\\n')")
 
 
 def _run(notebook: Path, folder: Path):
@@ -34,6 +35,8 @@ def _run(notebook: Path, folder: Path):
     nb.cells.insert(0, nbformat.v4.new_code_cell(PROBE))
     env = lab_environment((str(WITHOUT_TRAME),))
     env["DATR_OUTPUTS"] = str(folder / "outputs")
+    # as JupyterLab gives its kernels: a front end is there, so only the missing trame can make the views static
+    env["JPY_SESSION_NAME"] = str(notebook)
     client = NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(notebook.parent)}})
     client.execute(env=env)  # starts the kernel with this environment, shuts it down after the last cell
     return nb
@@ -43,7 +46,8 @@ def _run(notebook: Path, folder: Path):
 def test_notebook_shows_pictures_without_trame(notebook, tmp_path):
     nb = _run(notebook, tmp_path)
     probe = "".join(o.get("text", "") for o in nb.cells[0].outputs)
-    assert probe.split() == ["trame", "missing", "static"], probe
+    lines = probe.splitlines()
+    assert lines[:2] == ["trame missing", "static"] and "trame is not installed" in lines[2], probe
     for index, cell in enumerate(nb.cells[1:], 1):
         if cell.cell_type != "code":
             continue

@@ -14,6 +14,7 @@ def in_kernel(monkeypatch):
     monkeypatch.delenv("PYVISTA_OFF_SCREEN", raising=False)
     monkeypatch.delenv("DATR_STATIC_VIEWS", raising=False)
     monkeypatch.setattr(common, "in_jupyter_kernel", lambda: True)
+    monkeypatch.setenv("JPY_SESSION_NAME", "notebooks/00_synthetic_orchard.ipynb")  # what jupyter_server gives its kernels
 
 
 def test_views_are_static_without_a_front_end(monkeypatch):
@@ -32,10 +33,21 @@ def test_views_are_static_without_a_front_end(monkeypatch):
     assert (red > 100).sum() > 100  # the sphere is drawn, in the trunk's red
 
 
+def test_a_kernel_nobody_watches_gets_pictures(in_kernel, monkeypatch):
+    monkeypatch.delenv("JPY_SESSION_NAME")  # as under nbmake / nbclient
+    monkeypatch.delenv("DATR_LIVE_VIEWS", raising=False)
+    assert common.notebook_front_end() is None
+    mode, why = common.view_mode()
+    assert mode == "static" and "no notebook front end" in why
+    assert not common.new_plotter().notebook
+    monkeypatch.setenv("DATR_LIVE_VIEWS", "1")
+    assert common.notebook_front_end() == "declared by DATR_LIVE_VIEWS"
+
+
 def test_views_are_live_in_a_kernel_with_trame(in_kernel):
     if not common.trame_available():
         pytest.fail('trame is not installed: the set-up installs "pyvista[jupyter]" (environment.txt)')
-    assert common.view_mode()[0] == "live"
+    assert common.view_mode() == ("live", "trame view in Jupyter server: drag to turn, scroll to zoom")
     plotter = common.new_plotter(window_size=(120, 90))
     assert plotter.notebook  # pyvista's notebook mode: the trame backend draws it live
     plotter.close()
