@@ -120,6 +120,7 @@ def skeleton_plotter(
     labels: bool = True,
     window_size: tuple[int, int] = (800, 900),
     axes: bool = True,
+    text: bool = True,
 ):
     """A pyvista plotter showing an extraction result (see the module docstring).
 
@@ -134,6 +135,8 @@ def skeleton_plotter(
     window_size : (int, int)
     axes : bool
         Draw labelled axes in metres (the view's scale).
+    text : bool
+        Write the main traits into the view (the checker shows them beside it instead).
     """
     import pyvista as pv
 
@@ -180,7 +183,8 @@ def skeleton_plotter(
     plotter.add_mesh(
         _polyline_mesh([trunk.circle_points_m()]), color=COLOURS["trunk_circle"], line_width=max(2.0, 4 * pixels)
     )
-    plotter.add_text(summary_text(result), font_size=9, position="lower_left")
+    if text:
+        plotter.add_text(summary_text(result), font_size=9, position="lower_left")
     if axes:
         add_scale_bar(plotter)
     plotter.view_xz()
@@ -305,7 +309,7 @@ class SkeletonChecker:
 
         self._status = Status()
         self._view = View3D(
-            lambda plotter: skeleton_plotter(self.result, plotter=plotter, window_size=self.window_size),
+            lambda plotter: skeleton_plotter(self.result, plotter=plotter, window_size=self.window_size, text=False),
             window_size=self.window_size,
             live=live,
             width="58%",
