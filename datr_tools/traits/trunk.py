@@ -434,6 +434,8 @@ def trunk_centreline(
     base = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)[0]]
     slab_heights, slab_centres = [], []
     centre = base[:2].copy()
+    # one cut to the heights the slabs span, then each slab from it: the same points, fewer passes over a large cloud
+    points = points[(points[:, 2] >= base[2] - step_m) & (points[:, 2] < base[2] + top_m + 2 * step_m)]
     for low in np.arange(base[2], base[2] + top_m, step_m):
         slab = points[(points[:, 2] >= low) & (points[:, 2] < low + step_m)]
         slab = slab[np.linalg.norm(slab[:, :2] - centre, axis=1) <= reach_m]
@@ -459,6 +461,29 @@ def trunk_centreline(
     return line
 
 
+def _slice_frame(
+    skeleton: TreeSkeleton, height_m: float, config: TrunkFitConfig, centreline=None
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The trunk slice at ``height_m``: its centre (3,), unit axis (3,) and lateral search radius (m)."""
+    point, axis, skeleton_radius = trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)
+    if centreline is not None:
+        point, axis = centreline(height_m)
+    return point, axis, max(config.search_radius_cm / 100, config.search_radius_factor * skeleton_radius)
+
+
+def _near_slices(
+    points: np.ndarray, skeleton: TreeSkeleton, heights: np.ndarray, config: TrunkFitConfig, centreline
+) -> np.ndarray:
+    """The points inside the box around every slice's reach: a slice takes points within half its
+    thickness along its axis and its search radius across it, so within that distance of its
+    centre; the slices measure the same points from this subset of a large cloud."""
+    frames = [_slice_frame(skeleton, float(h), config, centreline) for h in heights]
+    centres = np.array([point for point, _, _ in frames])
+    reach = max(float(np.hypot(config.slice_thickness_cm / 200, search)) for _, _, search in frames) + 1e-3
+    low, high = centres.min(axis=0) - reach, centres.max(axis=0) + reach
+    return points[np.all((points >= low) & (points <= high), axis=1)]
+
+
 def _measure_slice(
     points: np.ndarray,
     skeleton: TreeSkeleton,
@@ -467,11 +492,8 @@ def _measure_slice(
     config: TrunkFitConfig,
     centreline=None,
 ) -> _Slice:
-    point, axis, skeleton_radius = trunk_axis_line(skeleton, height_m, span_m=config.axis_span_cm / 100)
-    if centreline is not None:
-        point, axis = centreline(height_m)
+    point, axis, search = _slice_frame(skeleton, height_m, config, centreline)
     basis = plane_basis(axis)
-    search = max(config.search_radius_cm / 100, config.search_radius_factor * skeleton_radius)
     relative = points - point
     along = relative @ axis
     near = np.abs(along) <= config.slice_thickness_cm / 200
@@ -618,7 +640,8 @@ def fit_trunk_section(
     )
     heights = np.union1d(heights[heights <= top], [height_m])
     centreline = trunk_centreline(points, skeleton, top_m=config.profile_to_cm / 100 + config.axis_span_cm / 100)
-    slices = [_measure_slice(points, skeleton, float(h), view, config, centreline) for h in heights]
+    near = _near_slices(points, skeleton, heights, config, centreline)
+    slices = [_measure_slice(near, skeleton, float(h), view, config, centreline) for h in heights]
     chosen = [_choose(s, config, view is not None) for s in slices]
     values = np.array([s.values[c] if c else np.nan for s, c in zip(slices, chosen, strict=True)])
     if not np.isfinite(values).any():
