@@ -105,6 +105,7 @@ nav:
       - datr_tools.viz: api/viz.md
   - Notebooks:
       - notebooks.md
+      - Workshop guide: workshop.md
       - 00 Synthetic orchard: notebooks/00_synthetic_orchard.ipynb
       - 01 Masking: notebooks/01_masking.ipynb
       - 02 Single-view reconstruction: notebooks/02_single_view_reconstruction.ipynb
