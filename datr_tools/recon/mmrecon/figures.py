@@ -1,68 +1,6 @@
-"""Figures of MM-Recon results (matplotlib; nothing here is needed by the reconstruction itself)."""
+"""Figures of MM-Recon's inputs (matplotlib; nothing here is needed by the reconstruction itself)."""
 
 from __future__ import annotations
-
-import numpy as np
-
-
-def _project(points: np.ndarray, azimuth_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """Horizontal coordinate seen from ``azimuth_deg`` about the vertical (z up), and height."""
-    a = np.radians(azimuth_deg)
-    return points[:, 0] * np.cos(a) + points[:, 1] * np.sin(a), points[:, 2]
-
-
-def reconstruction_panels(
-    clouds: dict,
-    *,
-    azimuths_deg=(0.0, 90.0),
-    colours: dict | None = None,
-    max_points: int = 20000,
-    seed: int = 0,
-    title: str | None = None,
-):
-    """Clouds side by side (columns) from several azimuths (rows), tree frame (z up).
-
-    Parameters
-    ----------
-    clouds : dict of str -> ndarray, shape (N, 3)
-        Named clouds in one frame, metres.
-    azimuths_deg : sequence of float
-        Viewing directions about the vertical; 0 looks along +y (the camera's view across
-        the row for ``datr synth`` trees), 90 from the side, where the completion shows.
-    colours : dict of str -> ndarray, shape (N,), optional
-        Per-point values to colour a cloud by (e.g. observed vs generated, or uncertainty).
-
-    Returns
-    -------
-    matplotlib Figure
-    """
-    import matplotlib.pyplot as plt
-
-    colours = colours or {}
-    rng = np.random.default_rng(seed)
-    fig, axes = plt.subplots(
-        len(azimuths_deg), len(clouds), figsize=(3.2 * len(clouds), 4.2 * len(azimuths_deg)), squeeze=False
-    )
-    limits = np.concatenate([np.asarray(c)[:, 2] for c in clouds.values()])
-    for col, (name, points) in enumerate(clouds.items()):
-        points = np.asarray(points)
-        keep = rng.permutation(len(points))[:max_points]
-        value = colours.get(name)
-        for row, azimuth in enumerate(azimuths_deg):
-            ax = axes[row, col]
-            x, z = _project(points[keep], azimuth)
-            if value is None:
-                ax.scatter(x, z, s=0.3, c="0.25", linewidths=0)
-            else:
-                ax.scatter(x, z, s=0.3, c=np.asarray(value)[keep], cmap="viridis", linewidths=0)
-            ax.set_aspect("equal")
-            ax.set_ylim(limits.min() - 0.05, limits.max() + 0.05)
-            ax.set_title(f"{name} ({azimuth:.0f} deg)", fontsize=9)
-            ax.tick_params(labelsize=7)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    return fig
 
 
 def input_panels(model_inputs, *, title: str | None = None):
