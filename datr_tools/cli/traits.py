@@ -104,7 +104,7 @@ def run(args) -> int:
         try:
             cloud = read_cloud(path, units=args.units, plausible_span_m=TREE_SPAN_M)
             view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
-            result = extract_traits(cloud.points_m, config=config, view=view)
+            result = extract_traits(cloud.points_m, config=config, view=view, progress=_progress(tree_id, cloud))
             scale_source, scale_factor = f"metric input ({cloud.units}, {cloud.units_source})", 1.0
             sidecar = path.with_name(path.name + ".scale.json")
             if sidecar.exists():
@@ -174,6 +174,21 @@ def run(args) -> int:
         f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree measured"
     )
     return 1 if internal else 2 if failed else 0
+
+
+LARGE_CLOUD_POINTS = 1_000_000
+
+
+def _progress(tree_id, cloud):
+    """Step lines on stderr, with the time since reading, for a cloud large enough to take a while."""
+    import sys
+    import time
+
+    if len(cloud.points_m) < LARGE_CLOUD_POINTS:
+        return None
+    start = time.perf_counter()
+    print(f"{tree_id}: read {len(cloud.points_m):,} points", file=sys.stderr, flush=True)
+    return lambda line: print(f"{tree_id}: {time.perf_counter() - start:6.1f} s  {line}", file=sys.stderr, flush=True)
 
 
 def _write_failed_row(args, tree_id, path, status: str, config) -> None:

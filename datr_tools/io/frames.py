@@ -647,10 +647,21 @@ def fit_intrinsics_to_mask(
     return IntrinsicsFit(camera=camera, inside_fraction=inside_fraction, mask_coverage=coverage)
 
 
+# More pixel columns (or rows) than any depth camera's image: ratios with more distinct values
+# than this are not a back-projected depth map.
+MAX_LATTICE_VALUES = 8192
+
+
 def _lattice_axis(ratios: np.ndarray, tolerance_px: float) -> tuple[float, float] | None:
     """Focal length f and offset o with ``f * ratios + o`` integers (within ``tolerance_px``), when
     the ratios x/z (or y/z) of a back-projected depth map lie on a regular lattice; else None.
     ``o`` is determined up to an integer (the first lattice column is at o = -f * min(ratios))."""
+    if len(ratios) > 4 * MAX_LATTICE_VALUES:
+        # an evenly spread sample with more distinct values than any image has columns or rows
+        # rules out a lattice without sorting every point (a TLS scan has tens of millions)
+        sample = ratios[:: len(ratios) // (4 * MAX_LATTICE_VALUES)]
+        if len(np.unique(np.round(sample, 12))) > MAX_LATTICE_VALUES:
+            return None
     values = np.unique(np.round(ratios, 12))
     if len(values) < 20:
         return None

@@ -10,6 +10,7 @@ and ``tree_height_m`` (highest cleaned point above the base).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -96,6 +97,7 @@ def extract_traits(
     config: ExtractionConfig = ExtractionConfig(),
     view: CameraView | None = None,
     debug: bool = False,
+    progress: Callable[[str], None] | None = None,
 ) -> ExtractionResult:
     """Extract tree traits from a point cloud of one tree.
 
@@ -114,15 +116,21 @@ def extract_traits(
         silhouette.
     debug : bool
         Keep the per-point skeleton assignment and geodesic distances.
+    progress : callable, optional
+        Called with a short line as each step starts (what a command shows on a large cloud).
 
     Returns
     -------
     ExtractionResult
     """
+    report = progress or (lambda line: None)
     points = np.asarray(points_m, dtype=np.float64)
     if view is not None:
+        report(f"dropping strays behind the tree ({len(points):,} points)")
         points = points[~strays_behind(points, view)]
+    report(f"cleaning and down-sampling {len(points):,} points")
     prepared = preprocess_cloud(points, config=config.preprocess)
+    report(f"fitting the skeleton to {len(prepared.points_m):,} points")
     fitted = skeletonize(prepared.points_m, config=config.skeleton)
     upside_down, evidence = (
         _thick_at_the_top(fitted, prepared.points_m) if config.preprocess.check_upright else (False, "")
@@ -142,8 +150,10 @@ def extract_traits(
     height_m = config.traits.trunk_diameter_height_cm / 100
     tree_view = None if view is None else view.moved(prepared.transform)
     raw_tree = prepared.to_tree_frame(points)
+    report("fitting the trunk section")
     trunk = fit_trunk_section(raw_tree, skeleton, height_m=height_m, view=tree_view, config=config.trunk)
     from_skeleton = traits_from_skeleton(skeleton, config.traits, method=METHOD)
+    report(f"measuring {len(from_skeleton.branches)} branches")
     branches = measure_branches(
         from_skeleton.branches,
         skeleton,

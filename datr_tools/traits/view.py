@@ -118,6 +118,9 @@ def _axis_rotations() -> list[np.ndarray]:
     return sorted(rotations, key=lambda r: -np.trace(r))
 
 
+LATTICE_SAMPLE_POINTS = 100_000
+
+
 def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, margin_px: int = 8) -> CameraView | None:
     """The camera view of a stereo cloud that is a back-projected depth map (a ZED cloud as
     written, or turned by a multiple of 90 degrees about its axes), or None for any other cloud.
@@ -138,11 +141,22 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
     from datr_tools.io.frames import _lattice_axis, cloud_to_depth, lattice_intrinsics
 
     points = np.asarray(points_m, dtype=np.float64)
+    if len(points) >= 2 * LATTICE_SAMPLE_POINTS:
+        # a cloud whose evenly spread sample is no depth map is none (a TLS scan: seconds saved)
+        sample = points[:: len(points) // LATTICE_SAMPLE_POINTS]
+        if view_from_cloud(sample, mask=mask, margin_px=margin_px) is None:
+            return None
+    in_front_of: dict[tuple[int, int], np.ndarray] = {}  # 24 rotations, 6 optical axes (axis, sign)
     for rotation in _axis_rotations():
-        camera_points = points @ rotation  # rotation maps camera axes to the cloud's
-        if np.mean(camera_points[:, 2] > 0) < 0.999:
+        # rotation maps camera axes to the cloud's; a depth map lies in front of its camera
+        axis = int(np.flatnonzero(rotation[:, 2])[0])
+        sign = int(rotation[axis, 2])
+        if (axis, sign) not in in_front_of:
+            in_front_of[axis, sign] = sign * points[:, axis] > 0
+        in_front = in_front_of[axis, sign]
+        if np.mean(in_front) < 0.999:
             continue
-        camera_points = camera_points[camera_points[:, 2] > 0]
+        camera_points = points[in_front] @ rotation
         transform = np.eye(4)
         transform[:3, :3] = rotation
         if mask is not None:
