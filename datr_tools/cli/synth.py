@@ -63,6 +63,18 @@ def register(subparsers) -> None:
         "color/frame_0000.png (RGBA, alpha = tree mask) and point/frame_0000.ply (ZED cloud, mm, camera frame)",
     )
     parser.add_argument("--overwrite", action="store_true", help="rewrite trees already complete in --out")
+    parser.add_argument(
+        "--row-pass",
+        action="store_true",
+        help="one row of --trees trees filmed along its whole length: DIR/pass/ (the row-pass format), "
+        "DIR/<tree_id>/ ground truth, DIR/row.json (tree_id, position_m of every tree)",
+    )
+    parser.add_argument(
+        "--frame-stride",
+        type=int,
+        default=2,
+        help="with --row-pass: write every n-th frame of the 15 fps pass (2: 11.9 cm apart at 2 mph)",
+    )
     parser.set_defaults(handler=run)
 
 
@@ -84,6 +96,7 @@ def run(args) -> int:
         ("--random-views", args.random_views, 1),
         ("--view-size", args.view_size, 16),
         ("--cloud-stride", args.cloud_stride, 1),
+        ("--frame-stride", args.frame_stride, 1),
     ):
         if value is not None and value < low:
             raise DatrInputError(f"{option} must be at least {low}, got {value}")
@@ -104,6 +117,20 @@ def run(args) -> int:
         shadows=not args.no_shadows,
         release_form=args.release_form,
     )
+
+    if args.row_pass:
+        from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+
+        if args.split != "train" or args.view_sets or args.release_form or args.frames != 1:
+            raise DatrInputError(
+                "--row-pass writes one pass: --split, --view-sets, --release-form and --frames do not apply"
+            )
+        row = RowPassConfig(synth=config, frame_stride=args.frame_stride)
+        write_row_pass(
+            args.out, n_trees, args.seed, row, progress=lambda line: print(f"datr synth: {line}", flush=True)
+        )
+        print(f"datr synth: a pass along {n_trees} tree(s) in {args.out}/pass (truth in {args.out}/row.json)")
+        return 0
 
     def report(tree_dir):
         print(f"datr synth: wrote {tree_dir}", flush=True)

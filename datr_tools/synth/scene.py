@@ -241,6 +241,65 @@ def _row_positions(rng, spacing_range, count_per_side: int) -> list[float]:
     return sorted(left) + xs
 
 
+def _add_far_rows(soup, rng, coarse, config: SceneConfig, back_offset: float, row_span_x: tuple[float, float]):
+    """Rows beyond the back row (coarse meshes, labelled back row) along ``row_span_x`` widened
+    by the view's spread with distance; their y positions."""
+    far_rows = []
+    for row in range(2, config.far_rows + 2):
+        y0 = row * back_offset
+        half_length = config.back_row_half_length_m + 0.5 * y0  # the view widens with distance
+        x = row_span_x[0] - half_length + rng.uniform(0, 1.0)
+        while x <= row_span_x[1] + half_length:
+            transform = _turn(
+                rng.uniform(0, 2 * np.pi),
+                (x, y0 + rng.normal(0, config.row_jitter_m), 0.0),
+                mirror=bool(rng.random() < 0.5),
+            )
+            soup.add(
+                coarse[int(rng.integers(len(coarse)))],
+                label="back_row_tree",
+                material="bark",
+                tint=bark_tint(rng),
+                transform=transform,
+                bark=True,
+            )
+            x += rng.uniform(*config.tree_spacing_range_m)
+        far_rows.append(float(y0))
+    return far_rows
+
+
+def _add_post(soup, rng, config: SceneConfig, x: float, y0: float, posts: list) -> None:
+    post = trimesh.creation.cylinder(radius=config.post_diameter_m / 2, height=config.post_height_m, sections=16)
+    post.apply_translation([x, y0 + 0.05, config.post_height_m / 2])
+    soup.add(post, label="post", material="wood", tint=np.array([0.30, 0.24, 0.17]) * rng.uniform(0.8, 1.15))
+    posts.append([float(x), y0 + 0.05])
+
+
+def _add_wires(soup, config: SceneConfig, y0: float, span_x: tuple[float, float]) -> None:
+    for z in config.wire_heights_m:
+        wire = trimesh.creation.cylinder(radius=config.wire_diameter_m / 2, height=span_x[1] - span_x[0], sections=6)
+        wire.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+        wire.apply_translation([(span_x[0] + span_x[1]) / 2, y0 + 0.05 - config.post_diameter_m / 2, z])
+        soup.add(wire, label="wire", material="metal", tint=[0.42, 0.43, 0.45])
+
+
+def _add_ground_and_sky(soup, rng, config: SceneConfig, span_x: tuple[float, float]) -> Lighting:
+    lo, hi = span_x
+    ground = trimesh.Trimesh(
+        vertices=[[lo, -30, 0], [hi, -30, 0], [hi, 40, 0], [lo, 40, 0]], faces=[[0, 1, 2], [0, 2, 3]], process=False
+    )
+    soup.add(ground, label="ground", material="ground", tint=[1.0, 1.0, 1.0])
+    sky = (
+        config.sky
+        if config.sky != "random"
+        else ("overcast" if rng.random() < config.overcast_probability else "clear")
+    )
+    elevation = np.radians(rng.uniform(*config.sun_elevation_range_deg))
+    azimuth = rng.uniform(0, 2 * np.pi)
+    sun = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    return Lighting(sky=sky, sun_direction=sun, exposure=float(rng.uniform(0.85, 1.15)), seed=int(rng.integers(2**31)))
+
+
 def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig(), *, seed: int) -> OrchardScene:
     """The orchard around ``tree`` (placed at the origin), drawn from ``seed``.
 
@@ -285,27 +344,7 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
             )
             placed[label].append([float(v) for v in position])
     coarse = [tube_mesh(v.skeleton, trunk_sides=6, branch_sides=4, twig_sides=3, dome_rings=0) for v in variants]
-    far_rows = []
-    for row in range(2, config.far_rows + 2):
-        y0 = row * back_offset
-        half_length = config.back_row_half_length_m + 0.5 * y0  # the view widens with distance
-        x = -half_length + rng.uniform(0, 1.0)
-        while x <= half_length:
-            transform = _turn(
-                rng.uniform(0, 2 * np.pi),
-                (x, y0 + rng.normal(0, config.row_jitter_m), 0.0),
-                mirror=bool(rng.random() < 0.5),
-            )
-            soup.add(
-                coarse[int(rng.integers(len(coarse)))],
-                label="back_row_tree",
-                material="bark",
-                tint=bark_tint(rng),
-                transform=transform,
-                bark=True,
-            )
-            x += rng.uniform(*config.tree_spacing_range_m)
-        far_rows.append(float(y0))
+    far_rows = _add_far_rows(soup, rng, coarse, config, back_offset, (0.0, 0.0))
 
     # Trellis: posts halfway between two trees (the first one 0.45-3 m from the target, so
     # it is in view about half the time), then every post_spacing_m; wires along both rows.
@@ -320,34 +359,10 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
                 continue
             if len(gaps) and row_xs[0] < x < row_xs[-1]:
                 x = float(gaps[np.argmin(np.abs(gaps - x))])
-            post = trimesh.creation.cylinder(
-                radius=config.post_diameter_m / 2, height=config.post_height_m, sections=16
-            )
-            post.apply_translation([x, y0 + 0.05, config.post_height_m / 2])
-            soup.add(post, label="post", material="wood", tint=np.array([0.30, 0.24, 0.17]) * rng.uniform(0.8, 1.15))
-            posts.append([float(x), y0 + 0.05])
-        for z in config.wire_heights_m:
-            wire = trimesh.creation.cylinder(radius=config.wire_diameter_m / 2, height=2 * half_length, sections=6)
-            wire.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
-            wire.apply_translation([0.0, y0 + 0.05 - config.post_diameter_m / 2, z])
-            soup.add(wire, label="wire", material="metal", tint=[0.42, 0.43, 0.45])
-
-    ground = trimesh.Trimesh(
-        vertices=[[-40, -30, 0], [40, -30, 0], [40, 40, 0], [-40, 40, 0]], faces=[[0, 1, 2], [0, 2, 3]], process=False
-    )
-    soup.add(ground, label="ground", material="ground", tint=[1.0, 1.0, 1.0])
-
-    sky = (
-        config.sky
-        if config.sky != "random"
-        else ("overcast" if rng.random() < config.overcast_probability else "clear")
-    )
-    elevation = np.radians(rng.uniform(*config.sun_elevation_range_deg))
-    azimuth = rng.uniform(0, 2 * np.pi)
-    sun = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
-    lighting = Lighting(
-        sky=sky, sun_direction=sun, exposure=float(rng.uniform(0.85, 1.15)), seed=int(rng.integers(2**31))
-    )
+            _add_post(soup, rng, config, x, y0, posts)
+        _add_wires(soup, config, y0, (-half_length, half_length))
+    lighting = _add_ground_and_sky(soup, rng, config, (-40.0, 40.0))
+    sky, sun = lighting.sky, lighting.sun_direction
     parts = {
         "neighbour_trunks_xyz_m": placed["neighbour_tree"],
         "back_row_trunks_xyz_m": placed["back_row_tree"],
@@ -360,6 +375,73 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
         "sun_direction": sun.tolist(),
     }
     return OrchardScene(**soup.arrays(), lighting=lighting, target=tree, parts=parts)
+
+
+def build_row_scene(
+    trees: list[SyntheticTree], positions_x_m: list[float], config: SceneConfig = SceneConfig(), *, seed: int
+) -> OrchardScene:
+    """One orchard row of target trees along x (a robot pass's scene), drawn from ``seed``.
+
+    Tree ``k`` stands upright with its trunk base at ``(positions_x_m[k], y_k, 0)`` (``y_k`` a
+    ``row_jitter_m`` jitter), unturned, labelled ``target_tree``; ``neighbours_per_side``
+    neighbour trees continue the row beyond both ends; the back and far rows, posts every
+    ``post_spacing_m`` (between two trees), wires, ground and sky are as in
+    :func:`build_orchard_scene`. ``parts["row_trunks_xyz_m"]`` holds the row trees' trunk bases.
+    """
+    if len(trees) != len(positions_x_m) or not trees:
+        raise DatrInputError("a row scene needs one position per tree, and at least one tree")
+    rng = np.random.default_rng([int(seed), 17])
+    soup = _SoupBuilder()
+    row_trunks = []
+    for tree, x in zip(trees, positions_x_m, strict=True):
+        position = np.array([float(x), rng.normal(0, config.row_jitter_m), 0.0])
+        transform = np.eye(4)
+        transform[:3, 3] = position
+        soup.add(tree.mesh, label="target_tree", material="bark", tint=bark_tint(rng), transform=transform, bark=True)
+        row_trunks.append(position.tolist())
+    first, last = float(min(positions_x_m)), float(max(positions_x_m))
+    variant_seeds = rng.integers(0, 2**31, config.tree_variants)
+    variants = [generate_tree(int(s), config.neighbour_tree) for s in variant_seeds]
+    beyond = _row_positions(rng, config.tree_spacing_range_m, config.neighbours_per_side)
+    neighbour_x = [first + x for x in beyond if x < 0] + [last + x for x in beyond if x > 0]
+    back_offset = rng.uniform(*config.back_row_offset_range_m)
+    back_x, x = [], first - config.back_row_half_length_m + rng.uniform(0, 1.0)
+    while x <= last + config.back_row_half_length_m:
+        back_x.append(x)
+        x += rng.uniform(*config.tree_spacing_range_m)
+    placed: dict[str, list[list[float]]] = {"neighbour_tree": [], "back_row_tree": []}
+    for label, xs, y0 in (("neighbour_tree", neighbour_x, 0.0), ("back_row_tree", back_x, back_offset)):
+        for x in xs:
+            position = (x, y0 + rng.normal(0, config.row_jitter_m), 0.0)
+            transform = _turn(rng.uniform(0, 2 * np.pi), position, mirror=bool(rng.random() < 0.5))
+            variant = variants[int(rng.integers(len(variants)))]
+            soup.add(variant.mesh, label=label, material="bark", tint=bark_tint(rng), transform=transform, bark=True)
+            placed[label].append([float(v) for v in position])
+    coarse = [tube_mesh(v.skeleton, trunk_sides=6, branch_sides=4, twig_sides=3, dome_rings=0) for v in variants]
+    far_rows = _add_far_rows(soup, rng, coarse, config, back_offset, (first, last))
+    span = (first - config.back_row_half_length_m - 10.0, last + config.back_row_half_length_m + 10.0)
+    posts: list = []
+    for y0, row_xs in ((0.0, np.sort([*positions_x_m, *neighbour_x])), (back_offset, np.sort(back_x))):
+        gaps = (row_xs[1:] + row_xs[:-1]) / 2
+        x = float(row_xs[0]) + rng.uniform(0.0, config.post_spacing_m)
+        while x < row_xs[-1]:
+            _add_post(soup, rng, config, float(gaps[np.argmin(np.abs(gaps - x))]), y0, posts)
+            x += config.post_spacing_m
+        _add_wires(soup, config, y0, span)
+    lighting = _add_ground_and_sky(soup, rng, config, (span[0] - 30.0, span[1] + 30.0))
+    parts = {
+        "row_trunks_xyz_m": row_trunks,
+        "neighbour_trunks_xyz_m": placed["neighbour_tree"],
+        "back_row_trunks_xyz_m": placed["back_row_tree"],
+        "back_row_offset_m": float(back_offset),
+        "far_rows_y_m": far_rows,
+        "posts_xy_m": posts,
+        "wire_heights_m": list(config.wire_heights_m),
+        "neighbour_tree_seeds": [int(s) for s in variant_seeds],
+        "sky": lighting.sky,
+        "sun_direction": lighting.sun_direction.tolist(),
+    }
+    return OrchardScene(**soup.arrays(), lighting=lighting, target=trees[0], parts=parts)
 
 
 def tree_only_scene(tree: SyntheticTree, *, seed: int) -> OrchardScene:
