@@ -71,7 +71,7 @@ plugins:
   - mkdocs-jupyter:
       include: ["notebooks/*.ipynb"]
       execute: false
-      # No cache folder in the repository: the five notebooks have no outputs and convert quickly.
+      # No cache folder in the repository: the six notebooks have no outputs and convert quickly.
       cache: false
 
 nav:
@@ -84,6 +84,7 @@ nav:
       - Skeleton & traits: traits.md
       - Export and spreadsheets: export.md
       - The whole pipeline: pipeline.md
+      - Whole orchard rows: row.md
       - Evaluation: evaluation.md
       - Design decisions: design.md
   - File formats and conventions: formats.md
@@ -99,6 +100,7 @@ nav:
       - datr_tools.traits: api/traits.md
       - datr_tools.export: api/export.md
       - datr_tools.pipeline: api/pipeline.md
+      - datr_tools.row: api/row.md
       - datr_tools.synth: api/synth.md
       - datr_tools.evaluate: api/evaluate.md
       - datr_tools.training: api/training.md
@@ -111,6 +113,7 @@ nav:
       - 02 Single-view reconstruction: notebooks/02_single_view_reconstruction.ipynb
       - 03 Scale retrieval: notebooks/03_scale_retrieval.ipynb
       - 04 Trait extraction: notebooks/04_trait_extraction.ipynb
+      - 05 Orchard row: notebooks/05_orchard_row.ipynb
   - Results:
       - results/README.md
       - 2026-12-18: results/2026-12-18.md

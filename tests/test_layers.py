@@ -24,6 +24,7 @@ LAYERS = (
     ("datr_tools.traits",),
     ("datr_tools.export",),
     ("datr_tools.pipeline",),
+    ("datr_tools.row",),
     ("datr_tools.synth",),
     ("datr_tools.evaluate",),
     ("datr_tools.training",),

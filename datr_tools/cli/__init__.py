@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "datr_tools.cli.mask",
     "datr_tools.cli.reconstruct",
     "datr_tools.cli.run",
+    "datr_tools.cli.row",
     "datr_tools.cli.evaluate",
     "datr_tools.cli.traits",
     "datr_tools.cli.scale",
@@ -67,6 +68,7 @@ OUT_KINDS = {
     "mask-eval": "folder",
     "reconstruct": "folder",
     "run": "folder",
+    "row": "folder",
     "evaluate": "folder",
     "synth": "folder",
     "train": "folder",
@@ -158,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         folder, kind = getattr(args, "out", None), OUT_KINDS.get(args.command)
-        what = "trees" if args.command in ("run", "traits", "evaluate", "synth") else "outputs"
+        what = "trees" if args.command in ("run", "row", "traits", "evaluate", "synth") else "outputs"
         kept = (
             f"; finished {what} kept in {folder}" if folder and (kind == "folder" or args.command == "traits") else ""
         )

@@ -1,0 +1,327 @@
+"""Finding the trees along a row pass: trunk detections per frame, merged along the row.
+
+In each frame, the pixels with depth at the row's distance and in a band of heights above the
+ground plane (the ground stage's RANSAC plane, :func:`datr_tools.mask.ground.fit_ground_plane`)
+hold the trunks' lowest part; their trunks are found as the masking stage finds them (peaks of
+the column profile of vertical structures, :func:`datr_tools.mask.neighbours.find_trunks`). A
+detection wider than ``max_trunk_width_m`` is a trellis post and dropped. Each detection is put
+in the world frame with the frame's pose and given its distance along the row (from the first
+camera position, along the direction the robot drove); detections closer than
+``merge_distance_m`` along the row are one tree. A tree's capture view is its frame with the
+trunk nearest the image's middle column; a tree that would come to the middle column only
+before the first frame or after the last is reported as cut by the pass, and not measured.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.config import Config, check_range
+from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
+from datr_tools.mask.ground import fit_ground_plane, height_above_plane
+from datr_tools.mask.neighbours import NeighbourFilterConfig, find_trunks
+from datr_tools.row.passes import RowPass
+
+FOUND = "found"
+CUT_AT_START = "cut: start of the pass"
+CUT_AT_END = "cut: end of the pass"
+
+
+@dataclass(frozen=True)
+class TreeFindingConfig(Config):
+    """Options of tree finding along a pass.
+
+    Attributes
+    ----------
+    band_m : tuple of float
+        Heights above the ground plane (metres) of the trunk band looked at.
+    depth_range_m : tuple of float
+        Depths of the row in front of the camera (the row behind lies farther).
+    max_trunk_width_m : float
+        A detection wider than this is a trellis post (10 cm), not a trunk.
+    min_band_pixels : int
+        A frame with fewer band pixels has no trunk in view.
+    min_peak_fraction : float
+        A column-profile peak is a trunk when it reaches this fraction of the frame's highest.
+    merge_distance_m : float
+        Detections this close along the row are one trunk (trees stand 0.6 m apart or more).
+    min_detections : int
+        A trunk seen in fewer frames is not a tree (a speck, a stake).
+    max_centre_offset : float
+        A tree seen nearest the middle column in the pass's first (last) frame, farther from it
+        than this fraction of the image width and on the side the pass did not reach, was cut by
+        the pass: reported, not measured.
+    central_fraction : float
+        Its position is the median over the frames that show it within this fraction of the
+        width of the middle column (the least distorted); its uncertainty their spread.
+    """
+
+    band_m: tuple[float, float] = (0.12, 0.45)
+    depth_range_m: tuple[float, float] = (0.5, 2.6)
+    max_trunk_width_m: float = 0.085
+    min_band_pixels: int = 200
+    min_peak_fraction: float = 0.15
+    merge_distance_m: float = 0.25
+    min_detections: int = 3
+    max_centre_offset: float = 0.08
+    central_fraction: float = 0.25
+
+    def __post_init__(self):
+        check_range(self, "max_trunk_width_m", low=0.0, low_open=True)
+        check_range(self, "merge_distance_m", low=0.0, low_open=True)
+        check_range(self, "min_detections", low=1)
+        check_range(self, "max_centre_offset", low=0.0, high=0.5)
+        check_range(self, "central_fraction", low=0.0, high=0.5, low_open=True)
+        for name in ("band_m", "depth_range_m"):
+            low, high = getattr(self, name)
+            if not 0 <= low < high:
+                raise DatrInputError(f"TreeFindingConfig '{name}' must be (low, high) with 0 <= low < high")
+
+
+@dataclass(frozen=True)
+class TrunkDetection:
+    """A trunk seen in one frame.
+
+    Attributes
+    ----------
+    frame_index : int
+        Index of the frame in the pass (time order).
+    column_px : int
+        The trunk's column in the image.
+    centre_offset : float
+        Its distance from the middle column, as a fraction of the image width.
+    world_xy_m : ndarray, shape (2,)
+        The trunk band's centre in the world frame.
+    width_m : float
+        The band's visible width.
+    """
+
+    frame_index: int
+    column_px: int
+    centre_offset: float
+    world_xy_m: np.ndarray
+    width_m: float
+
+
+@dataclass(frozen=True)
+class FoundTree:
+    """A tree found along a pass.
+
+    Attributes
+    ----------
+    tree_id : str
+        ``<pass name>_t<NNN>``, numbered along the row (cut trees included).
+    position_m : float
+        Trunk distance along the row from the pass's first camera position.
+    position_sd_m : float
+        Spread (standard deviation) of that distance over the central detections.
+    status : str
+        ``"found"``, ``"cut: start of the pass"`` or ``"cut: end of the pass"``.
+    capture_frame : int
+        Frame number of its capture view (trunk nearest the middle column).
+    centre_offset : float
+        The trunk's distance from the middle column in that view (fraction of the width).
+    trajectory_frames : tuple of int
+        Frame numbers around the capture view, in time order (for multi-frame methods).
+    detections : int
+        Frames it was detected in.
+    """
+
+    tree_id: str
+    position_m: float
+    position_sd_m: float
+    status: str
+    capture_frame: int
+    centre_offset: float
+    trajectory_frames: tuple[int, ...]
+    detections: int
+
+    def to_dict(self) -> dict:
+        return {
+            "tree_id": self.tree_id,
+            "position_m": self.position_m,
+            "position_sd_m": self.position_sd_m,
+            "status": self.status,
+            "capture_frame": self.capture_frame,
+            "centre_offset": self.centre_offset,
+            "trajectory_frames": list(self.trajectory_frames),
+            "detections": self.detections,
+        }
+
+
+def detect_trunks(
+    depth_m: np.ndarray, camera: Camera, *, frame_index: int = 0, config: TreeFindingConfig = TreeFindingConfig()
+) -> list[TrunkDetection]:
+    """The trunks in one frame (see the module docstring).
+
+    Parameters
+    ----------
+    depth_m : ndarray, shape (H, W), float
+        Depth in metres, NaN where invalid.
+    camera : Camera
+        Intrinsics and camera-to-world pose.
+    """
+    plane, _ = fit_ground_plane(depth_m, camera)
+    if plane is None:
+        return []
+    height = height_above_plane(depth_m, camera, plane)
+    low, high = config.band_m
+    near, far = config.depth_range_m
+    with np.errstate(invalid="ignore"):
+        band = (depth_m >= near) & (depth_m <= far) & (height >= low) & (height <= high)
+    if band.sum() < config.min_band_pixels:
+        return []
+    pixels_per_m = camera.fx / float(np.median(depth_m[band]))
+    finder = NeighbourFilterConfig(
+        trunk_rows_fraction=1.0,
+        trunk_min_peak_fraction=config.min_peak_fraction,
+        trunk_min_run_m=0.5 * (high - low),
+    )
+    _, columns, _, _ = find_trunks(band, pixels_per_m, config=finder)
+    reach = int(np.ceil(config.max_trunk_width_m * pixels_per_m))
+    middle = (camera.width - 1) / 2
+    detections = []
+    for column in columns:
+        window = np.zeros_like(band)
+        window[:, max(column - reach, 0) : column + reach + 1] = True
+        window &= band
+        if window.sum() < config.min_band_pixels / 4:
+            continue
+        # the trunk itself: the pixels at its own depth (not a neighbour's behind it in the window)
+        depth = depth_m[window]
+        own = np.abs(depth - np.median(depth)) <= 0.1
+        rows, cols = np.nonzero(window)
+        rows, cols = rows[own], cols[own]
+        points, _ = camera.unproject(depth_m, _pixels_mask(band.shape, rows, cols), world=True)
+        width = (np.percentile(cols, 95) - np.percentile(cols, 5) + 1) * float(np.median(depth[own])) / camera.fx
+        if width > config.max_trunk_width_m:
+            continue  # a trellis post
+        detections.append(
+            TrunkDetection(
+                frame_index, int(column), abs(column - middle) / camera.width, np.median(points[:, :2], axis=0), width
+            )
+        )
+    return detections
+
+
+def _pixels_mask(shape, rows, cols) -> np.ndarray:
+    mask = np.zeros(shape, bool)
+    mask[rows, cols] = True
+    return mask
+
+
+def driving_direction(row_pass: RowPass) -> np.ndarray:
+    """Unit horizontal (x, y) direction from the first camera position to the last."""
+    centres = row_pass.camera_centres_m()
+    direction = centres[-1, :2] - centres[0, :2]
+    return direction / np.linalg.norm(direction)
+
+
+def find_trees(
+    row_pass: RowPass,
+    *,
+    trajectory_frames: int = 0,
+    config: TreeFindingConfig = TreeFindingConfig(),
+    progress=None,
+) -> list[FoundTree]:
+    """The trees along ``row_pass``, in row order (see the module docstring).
+
+    Parameters
+    ----------
+    row_pass : RowPass
+    trajectory_frames : int
+        Frames around each capture view to give a tree (as many before as after, in time order).
+    config : TreeFindingConfig
+    progress : callable, optional
+        Called with the frame index after each frame.
+    """
+    detections: list[TrunkDetection] = []
+    for index, camera in enumerate(row_pass.cameras):
+        detections += detect_trunks(row_pass.depth_m(index), camera, frame_index=index, config=config)
+        if progress is not None:
+            progress(index)
+    if not detections:
+        return []
+    direction = driving_direction(row_pass)
+    start = row_pass.camera_centres_m()[0, :2]
+    along = np.array([(d.world_xy_m - start) @ direction for d in detections])
+    order = np.argsort(along, kind="stable")
+    groups, current = [], [order[0]]
+    for previous, index in itertools.pairwise(order):
+        if along[index] - along[previous] > config.merge_distance_m:
+            groups.append(current)
+            current = []
+        current.append(index)
+    groups.append(current)
+    camera_along = (row_pass.camera_centres_m()[:, :2] - start) @ direction
+    trees = []
+    for number, group in enumerate(g for g in groups if len(g) >= config.min_detections):
+        seen = [detections[i] for i in group]
+        offsets = np.array([d.centre_offset for d in seen])
+        best = seen[int(np.argmin(offsets))]
+        central = offsets <= config.central_fraction
+        positions = along[group][central] if central.any() else along[group]
+        position = float(np.median(positions))
+        # cut: the trunk is off the middle column even in the pass's first or last frame, on
+        # the side the pass did not reach
+        status = FOUND
+        if best.centre_offset > config.max_centre_offset:
+            if best.frame_index == 0 and position < camera_along[0]:
+                status = CUT_AT_START
+            elif best.frame_index == len(row_pass.frames) - 1 and position > camera_along[-1]:
+                status = CUT_AT_END
+        trees.append(
+            FoundTree(
+                tree_id=f"{row_pass.name}_t{number:03d}",
+                position_m=position,
+                position_sd_m=float(np.std(positions)),
+                status=status,
+                capture_frame=row_pass.frames[best.frame_index],
+                centre_offset=float(best.centre_offset),
+                trajectory_frames=_around(row_pass.frames, best.frame_index, trajectory_frames),
+                detections=len(seen),
+            )
+        )
+    return trees
+
+
+def _around(frames: tuple[int, ...], index: int, count: int) -> tuple[int, ...]:
+    """``count`` frame numbers around ``frames[index]`` (it excluded), as many before as after
+    where the pass allows, in time order."""
+    before = list(range(index - 1, -1, -1))
+    after = list(range(index + 1, len(frames)))
+    chosen: list[int] = []
+    while len(chosen) < count and (before or after):
+        for side in (before, after):
+            if side and len(chosen) < count:
+                chosen.append(side.pop(0))
+    return tuple(frames[k] for k in sorted(chosen))
+
+
+def write_tree_capture(row_pass: RowPass, tree: FoundTree, folder: str | Path) -> Path:
+    """Write ``tree``'s capture as a ``datr synth`` tree folder (``folder/frames/``: its capture
+    view as frame 0000, its trajectory frames as 0001... in time order) that ``datr run`` reads.
+    Files are hard-linked where the file system allows (else copied); written under a hidden
+    name, then renamed. Returns ``folder``."""
+    folder = Path(folder)
+    partial = folder.with_name(f".{folder.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    (partial / "frames").mkdir(parents=True)
+    for new, frame in enumerate((tree.capture_frame, *tree.trajectory_frames)):
+        for kind in ("rgb", "depth", "camera"):
+            source = row_pass.frame_path(frame, kind)
+            target = partial / "frames" / f"{kind}_{new:04d}{source.suffix}"
+            try:
+                os.link(source, target)
+            except OSError:
+                shutil.copy2(source, target)
+    shutil.rmtree(folder, ignore_errors=True)
+    partial.rename(folder)
+    return folder

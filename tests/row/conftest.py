@@ -1,0 +1,18 @@
+"""A tiny synthetic row pass (3 trees, 240x384 px frames) shared by the row tests."""
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def tiny_row(tmp_path_factory):
+    """(folder, row.json) of a 3-tree pass written by ``write_row_pass``."""
+    import json
+    from dataclasses import replace
+
+    from datr_tools.synth.dataset import SynthConfig
+    from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+
+    synth = SynthConfig(shadows=False)
+    synth = replace(synth, capture=replace(synth.capture, resolution_scale=0.2))
+    folder = write_row_pass(tmp_path_factory.mktemp("row") / "row_a", 3, 21, RowPassConfig(synth=synth, frame_stride=3))
+    return folder, json.loads((folder / "row.json").read_text())
