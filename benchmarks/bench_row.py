@@ -60,9 +60,21 @@ def log_lines(out: Path) -> list[str]:
     return [json.loads(line)["tree_id"] for line in log.read_text().splitlines()] if log.exists() else []
 
 
+def pipeline_status(status: str) -> str:
+    """A row table's status without the row's own cross-check (``trunk_mismatch``), which
+    ``datr run`` does not make."""
+    parts = [p for p in str(status).removeprefix("warn: ").split("; ") if not p.startswith("trunk_mismatch")]
+    if str(status).startswith("warn: "):
+        return "warn: " + "; ".join(parts) if parts else "ok"
+    return str(status)
+
+
 def compare(a: pd.DataFrame, b: pd.DataFrame, columns) -> list[str]:
-    """The columns in which two tables (indexed by tree_id) differ."""
-    a, b = a.sort_index(), b.sort_index()
+    """The columns in which two tables (indexed by tree_id) differ (statuses without the row's
+    cross-check)."""
+    a, b = a.sort_index().copy(), b.sort_index().copy()
+    for table in (a, b):
+        table["status"] = table["status"].map(pipeline_status)
     if list(a.index) != list(b.index):
         return ["tree ids"]
     return [c for c in columns if not a[c].astype(str).equals(b[c].astype(str))]
@@ -123,6 +135,7 @@ def interrupted_run(pass_dir: Path, out: Path, method: str) -> dict:
             print(f"   killed worker process {busy.pid} with {done} trees done", flush=True)
         if done >= 8:
             process.send_signal(signal.SIGINT)
+            print(f"   SIGINT sent with {done} trees done", flush=True)
             break
         time.sleep(0.5)
     _, stderr = process.communicate(timeout=300)
@@ -139,13 +152,27 @@ def main() -> int:
     parser.add_argument("--method", default="mm-recon")
     parser.add_argument("--trees", type=int, default=20, help="trees of the pass made when --row is missing")
     parser.add_argument("--seed", type=int, default=17)
+    parser.add_argument(
+        "--parts", default="find,timing,traits,interrupted", help="comma-separated parts to run (default: all)"
+    )
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; method {args.method}", flush=True)
     if not (args.row / "row.json").exists():
         datr("synth", "--row-pass", "--trees", args.trees, "--seed", args.seed, "--out", args.row)
     pass_dir = args.row / "pass"
-    find_check(args.row)
+    if "find" in parts:
+        find_check(args.row)
+    if "timing" in parts:
+        timing(args, pass_dir)
+    if "traits" in parts:
+        traits_check(args)
+    if "interrupted" in parts:
+        interrupted_check(args, pass_dir)
+    return 0
 
+
+def timing(args, pass_dir: Path) -> None:
     times = {}
     for workers in (2, 1):
         out = args.work / f"workers_{workers}"
@@ -159,6 +186,8 @@ def main() -> int:
         flush=True,
     )
 
+
+def traits_check(args) -> None:
     two = pd.read_csv(args.work / "workers_2" / "row_traits.csv").set_index("tree_id")
     one = pd.read_csv(args.work / "workers_1" / "row_traits.csv").set_index("tree_id")
     captures = sorted((args.work / "workers_2" / "captures").iterdir())
@@ -178,6 +207,7 @@ def main() -> int:
                 "--method",
                 args.method,
                 "--no-progress",
+                "--force",
             ],
             stdout=subprocess.DEVNULL,
         )
@@ -194,6 +224,9 @@ def main() -> int:
         flush=True,
     )
 
+
+def interrupted_check(args, pass_dir: Path) -> None:
+    two = pd.read_csv(args.work / "workers_2" / "row_traits.csv").set_index("tree_id")
     interrupted = args.work / "interrupted"
     record = interrupted_run(pass_dir, interrupted, args.method)
     resumed = pd.read_csv(interrupted / "row_traits.csv").set_index("tree_id")
@@ -205,7 +238,6 @@ def main() -> int:
         f"{len(log)} times for {len(set(log))} trees (twice: {sorted({t for t in log if log.count(t) > 1}) or 'none'})",
         flush=True,
     )
-    return 0
 
 
 if __name__ == "__main__":

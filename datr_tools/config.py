@@ -112,6 +112,17 @@ class RangeError(DatrInputError):
         super().__init__(f"{owner} '{field}' {rule}, got {value!r}")
 
 
+def cpu_threads() -> int:
+    """CPU threads a computation may use: ``OMP_NUM_THREADS`` where it is set (Dask workers,
+    batch schedulers and users set it to share a machine), else every CPU of the machine."""
+    import os
+
+    try:
+        return max(1, int(os.environ["OMP_NUM_THREADS"]))
+    except (KeyError, ValueError):
+        return os.cpu_count() or 1
+
+
 def check_range(
     config: Any,
     name: str,

@@ -408,6 +408,34 @@ def synth_tree_folder(folder: Path, **replace: Path) -> Path:
     return folder
 
 
+def row_pass_folder(
+    folder: Path, *, drop: tuple[str, ...] = (), camera_1: Path | None = None, pass_json: str | None = None
+) -> Path:
+    """A two-frame row pass made of the sample tree's two frames (capture view, one trajectory
+    frame 11.9 cm along the row), with files dropped, frame 1's camera replaced or a pass.json."""
+    (folder / "frames").mkdir(parents=True)
+    for frame in ("0000", "0001"):
+        for kind, suffix in (("rgb", ".png"), ("depth", ".png"), ("camera", ".json")):
+            name = f"{kind}_{frame}{suffix}"
+            if name not in drop:
+                shutil.copy(SYNTH_FRAMES / name, folder / "frames" / name)
+    if camera_1 is not None:
+        shutil.copy(camera_1, folder / "frames" / "camera_0001.json")
+    if pass_json is not None:
+        _write(folder / "pass.json", pass_json)
+    return folder
+
+
+ROW_PASS_CASES = {
+    "missing_depth": {"drop": ("depth_0001.png",)},
+    "missing_camera": {"drop": ("camera_0001.json",)},
+    "one_frame": {"drop": ("rgb_0001.png", "depth_0001.png", "camera_0001.json")},
+    "static_poses": {"camera_1": SYNTH_FRAMES / "camera_0000.json"},
+    "bad_format": {"pass_json": json.dumps({"format": "zed recording"})},
+    "pass_json_not_json": {"pass_json": "{not json"},
+}
+
+
 # ------------------------------------------------------------------------------------------
 # the cases
 
@@ -536,6 +564,21 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         )
     add("evaluate-no-such-data", ["evaluate", "--data", str(folder / "no_such_folder"), "--out", out], "no_such_folder")
     add("evaluate-data-is-a-file", ["evaluate", "--data", f("corrupt.npy"), "--out", out], f("corrupt.npy"))
+    # row passes
+    for name in ROW_PASS_CASES:
+        add(f"row-pass-{name}", ["row", str(folder / "passes" / name), "--out", out], str(folder / "passes" / name))
+    for name in ("cam_nan_cx.json", "cam_pose_singular.json"):
+        if name in _CAMERA_NAMES:
+            add(f"row-pass-camera-{name}", ["row", str(folder / "passes" / f"camera-{name}"), "--out", out], name)
+    add("row-pass-no-tree", ["row", str(folder / "synth_pass"), "--out", out], str(folder / "synth_pass"))
+    add("row-no-such-pass", ["row", str(folder / "no_such_pass"), "--out", out], "no_such_pass")
+    add("row-pass-is-a-file", ["row", f("corrupt.npy"), "--out", out], f("corrupt.npy"))
+    add("row-workers-0", ["row", str(folder / "passes" / "missing_depth"), "--workers", "0", "--out", out], "--workers")
+    add(
+        "row-no-scheduler",
+        ["row", str(folder / "synth_pass"), "--scheduler", "tcp://127.0.0.1:9", "--out", out],
+        "tcp://127.0.0.1:9",
+    )
     # output paths
     blocker = str(folder / "good" / "rgb_0000.png")
     for command, argv in (
@@ -546,6 +589,7 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         ("reconstruct", ["reconstruct", str(folder / "synth_good")]),
         ("synth", ["synth"]),
         ("evaluate", ["evaluate", "--data", str(folder / "evaluate_data")]),
+        ("row", ["row", str(folder / "synth_pass")]),
     ):
         suffix = {"traits": ".csv", "scale": ".ply"}.get(command, "")
         add(f"{command}-out-under-a-file", argv + ["--out", f"{blocker}/x{suffix}"], f"{blocker}/x{suffix}")
@@ -588,6 +632,12 @@ def write_corpus(folder: Path) -> list[Case]:
         synth_tree_folder(folder / "trees" / f"camera-{name}", camera=files[name])
     for name in DATR_CLOUD_CASES:
         datr_frame_folder(folder / "datr" / f"cloud-{name}", cloud=files[name])
+    for name, changes in ROW_PASS_CASES.items():
+        row_pass_folder(folder / "passes" / name, **changes)
+    for name in ("cam_nan_cx.json", "cam_pose_singular.json"):
+        if name in files:
+            row_pass_folder(folder / "passes" / f"camera-{name}", camera_1=files[name])
+    row_pass_folder(folder / "synth_pass")
     (folder / "evaluate_data").mkdir(exist_ok=True)
     shutil.copytree(SYNTH_TREE, folder / "evaluate_data" / SYNTH_TREE.name)
     return cases(folder, files)

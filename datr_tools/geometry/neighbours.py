@@ -9,6 +9,8 @@ from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from datr_tools.config import cpu_threads
+
 
 def knn_graph(points: np.ndarray, *, neighbours: int, max_edge_m: float) -> sparse.csr_matrix:
     """Symmetric sparse graph linking each point to its ``neighbours`` nearest within ``max_edge_m``.
@@ -25,10 +27,12 @@ def knn_graph(points: np.ndarray, *, neighbours: int, max_edge_m: float) -> spar
     -------
     scipy.sparse.csr_matrix, shape (N, N)
         Edge weights are Euclidean lengths in metres (strictly positive).
+
+    The search runs on :func:`datr_tools.config.cpu_threads` threads.
     """
     n = len(points)
     k = min(neighbours + 1, n)
-    distance, index = cKDTree(points).query(points, k=k, distance_upper_bound=max_edge_m, workers=-1)
+    distance, index = cKDTree(points).query(points, k=k, distance_upper_bound=max_edge_m, workers=cpu_threads())
     rows = np.repeat(np.arange(n), k)
     distance, index = distance.ravel(), index.ravel()
     keep = np.isfinite(distance) & (index != rows) & (index < n)

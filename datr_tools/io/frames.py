@@ -24,8 +24,13 @@ A frame becomes one :class:`Capture`, the input of the masking stage. The reader
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
-from collections.abc import Mapping
+import sys
+import tempfile
+import threading
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -223,13 +228,46 @@ def _imread(path: Path, what: str) -> np.ndarray:
         )
     if size is not None and 0 in size:
         raise DatrInputError(f"the {what} image header declares a size of {size[0]}x{size[1]} px", path)
-    try:
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    except cv2.error as error:
-        raise DatrInputError(f"cannot read the {what} image ({error})", path) from None
+    decoder_error = ""
+    with _captured_stderr() as captured:
+        try:
+            image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        except cv2.error as error:
+            image, decoder_error = None, str(error)
     if image is None:
-        raise DatrInputError(f"cannot read the {what} image (not an image OpenCV can decode)", path)
+        said = "; ".join(line.strip() for line in [*captured.text.splitlines(), decoder_error] if line.strip())
+        raise DatrInputError(
+            f"cannot read the {what} image ({said[:300] or 'not an image OpenCV can decode'})", path
+        ) from None
+    if captured.text:  # a decoder's warnings about an image it did decode still reach stderr
+        sys.stderr.write(captured.text)
     return image
+
+
+@dataclass
+class _Captured:
+    text: str = ""
+
+
+_STDERR_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _captured_stderr() -> Iterator[_Captured]:
+    """Catch what C libraries write to the process's standard error (``libpng error: ...``)
+    inside the block; the text is in the yielded object's ``text`` afterwards."""
+    captured = _Captured()
+    sys.stderr.flush()
+    with _STDERR_LOCK, tempfile.TemporaryFile() as capture:
+        saved = os.dup(2)
+        os.dup2(capture.fileno(), 2)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            capture.seek(0)
+            captured.text = capture.read().decode("utf-8", "replace")
 
 
 def read_rgb(path: str | Path) -> tuple[np.ndarray, np.ndarray | None]:

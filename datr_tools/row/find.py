@@ -61,6 +61,10 @@ class TreeFindingConfig(Config):
     central_fraction : float
         Its position is the median over the frames that show it within this fraction of the
         width of the middle column (the least distorted); its uncertainty their spread.
+    max_trunk_offset_m : float
+        A tree whose measured trunk base (from its reconstruction) stands farther than this from
+        the trunk found along the row gets the warning ``trunk_mismatch``: its traits may be
+        another structure's (a post, a neighbour).
     """
 
     band_m: tuple[float, float] = (0.12, 0.45)
@@ -72,6 +76,7 @@ class TreeFindingConfig(Config):
     min_detections: int = 3
     max_centre_offset: float = 0.08
     central_fraction: float = 0.25
+    max_trunk_offset_m: float = 0.15
 
     def __post_init__(self):
         check_range(self, "max_trunk_width_m", low=0.0, low_open=True)
@@ -79,6 +84,7 @@ class TreeFindingConfig(Config):
         check_range(self, "min_detections", low=1)
         check_range(self, "max_centre_offset", low=0.0, high=0.5)
         check_range(self, "central_fraction", low=0.0, high=0.5, low_open=True)
+        check_range(self, "max_trunk_offset_m", low=0.0, low_open=True)
         for name in ("band_m", "depth_range_m"):
             low, high = getattr(self, name)
             if not 0 <= low < high:
@@ -132,6 +138,8 @@ class FoundTree:
         Frame numbers around the capture view, in time order (for multi-frame methods).
     detections : int
         Frames it was detected in.
+    world_xy_m : tuple of float
+        The trunk's position in the world frame (median of the central detections).
     """
 
     tree_id: str
@@ -142,6 +150,7 @@ class FoundTree:
     centre_offset: float
     trajectory_frames: tuple[int, ...]
     detections: int
+    world_xy_m: tuple[float, float]
 
     def to_dict(self) -> dict:
         return {
@@ -153,6 +162,7 @@ class FoundTree:
             "centre_offset": self.centre_offset,
             "trajectory_frames": list(self.trajectory_frames),
             "detections": self.detections,
+            "world_xy_m": list(self.world_xy_m),
         }
 
 
@@ -267,8 +277,10 @@ def find_trees(
         offsets = np.array([d.centre_offset for d in seen])
         best = seen[int(np.argmin(offsets))]
         central = offsets <= config.central_fraction
-        positions = along[group][central] if central.any() else along[group]
+        chosen = np.asarray(group)[central] if central.any() else np.asarray(group)
+        positions = along[chosen]
         position = float(np.median(positions))
+        world = np.median([detections[i].world_xy_m for i in chosen], axis=0)
         # cut: the trunk is off the middle column even in the pass's first or last frame, on
         # the side the pass did not reach
         status = FOUND
@@ -287,6 +299,7 @@ def find_trees(
                 centre_offset=float(best.centre_offset),
                 trajectory_frames=_around(row_pass.frames, best.frame_index, trajectory_frames),
                 detections=len(seen),
+                world_xy_m=(float(world[0]), float(world[1])),
             )
         )
     return trees

@@ -24,7 +24,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, file_lock, write_json_atomic
 from datr_tools.pipeline import PipelineConfig
 from datr_tools.row.config import TRAJECTORY_METHODS, RowRunConfig
-from datr_tools.row.find import FOUND, find_trees, write_tree_capture
+from datr_tools.row.find import FOUND, TreeFindingConfig, find_trees, write_tree_capture
 from datr_tools.row.passes import open_row_pass
 
 ROW_TABLES = ("row_traits.csv", "row_traits.xlsx")
@@ -60,8 +60,16 @@ def tree_task(capture: str, out: str, config: dict) -> dict:
     """One tree on a worker: :func:`~datr_tools.pipeline.run_trees` on its capture folder into
     the row's output; a tree already finished there is kept, not recomputed. Returns its id,
     status, whether it was computed, its time and the worker."""
+    import cv2
+    import torch
+
+    from datr_tools.config import cpu_threads
     from datr_tools.pipeline import run_trees
 
+    # a worker keeps to its share of the cores (OMP_NUM_THREADS, which Dask's nanny sets to 1),
+    # also in the libraries that do not read that variable themselves
+    cv2.setNumThreads(cpu_threads())
+    torch.set_num_threads(cpu_threads())
     start = time.perf_counter()
     (outcome,) = run_trees([capture], out, PipelineConfig.from_dict(config), progress=False, resume=True)
     computed = "kept" not in outcome.outputs
@@ -86,7 +94,7 @@ def _client(scheduler: str | None, config: RowRunConfig):
 
     if scheduler:
         try:
-            return Client(scheduler, timeout="20s"), None
+            return Client(scheduler, timeout="10s"), None
         except (OSError, TimeoutError) as error:
             raise DatrInputError(f"cannot reach the Dask scheduler at {scheduler} ({error})") from None
     cluster = LocalCluster(
@@ -169,14 +177,22 @@ def run_row(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     pipeline = pipeline.with_values({"mask.threads": 1})
-    found = find_row_trees(passes, out, pipeline, config)
+    # an unreachable scheduler fails before any work; a local cluster starts once there is work
+    client, cluster = _client(scheduler, config) if scheduler else (None, None)
+    try:
+        found = find_row_trees(passes, out, pipeline, config)
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
     write_json_atomic(out / "row_config.json", {"pipeline": pipeline.to_dict(), "row": config.to_dict()})
     if not resume:
         for entry in found:
             (out / entry["tree_id"] / "complete.json").unlink(missing_ok=True)
     measured = [entry for entry in found if entry["status"] == FOUND]
     computed: list[str] = []
-    client, cluster = _client(scheduler, config)
+    if client is None:
+        client, cluster = _client(None, config)
     dashboard = client.dashboard_link or ""
     if on_dashboard is not None:
         on_dashboard(dashboard)
@@ -194,18 +210,45 @@ def run_row(
                     computed.append(record["tree_id"])
                 bar.set_postfix_str(f"{record['tree_id']} {record['status'][:20]}")
                 bar.update(1)
-                write_row_tables(out, found)
+                write_row_tables(out, found, config.finding)
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
-    trees = write_row_tables(out, found, plot=True)
+    trees = write_row_tables(out, found, config.finding, plot=True)
     return RowResult(trees, computed, time.perf_counter() - start, dashboard)
 
 
-def row_table(out: Path, found: list[dict]) -> pd.DataFrame:
+def trunk_offset_m(tree_folder: Path, found_xy_m) -> float:
+    """Horizontal distance (m) between the trunk base a tree's reconstruction measured (the
+    tree frame's origin, put in the world with ``reconstruction.json``'s transforms) and its
+    trunk found along the row; NaN without a reconstruction."""
+    try:
+        saved = json.loads((tree_folder / "reconstruction.json").read_text())
+        camera_to_tree, pose = np.array(saved["camera_to_tree"]), np.array(saved["camera_pose"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return float("nan")
+    base = pose @ np.linalg.solve(camera_to_tree, [0.0, 0.0, 0.0, 1.0])
+    return float(np.hypot(*(base[:2] - np.asarray(found_xy_m, dtype=float))))
+
+
+def _with_trunk_check(status: str, offset_m: float, finding: TreeFindingConfig) -> str:
+    """``status`` with the warning ``trunk_mismatch`` when the measured trunk base stands more
+    than ``finding.max_trunk_offset_m`` from the trunk found along the row."""
+    if not (np.isfinite(offset_m) and offset_m > finding.max_trunk_offset_m) or status.startswith("failed"):
+        return status
+    warning = (
+        f"trunk_mismatch: the measured trunk base stands {offset_m:.2f} m from the trunk found along the row "
+        "(the traits may be of a post or a neighbour)"
+    )
+    return f"warn: {warning}" if status == "ok" else f"{status}; {warning}"
+
+
+def row_table(out: Path, found: list[dict], finding: TreeFindingConfig = TreeFindingConfig()) -> pd.DataFrame:
     """The row table: one row per tree found (cut ones too), its position and the columns of the
-    per-tree table (``out/traits.csv``); a tree not finished yet has status ``pending``."""
+    per-tree table (``out/traits.csv``) — a tree not finished yet has status ``pending`` — and
+    ``trunk_offset_m``, the measured trunk base's distance from the trunk found along the row
+    (past ``finding.max_trunk_offset_m`` its status warns ``trunk_mismatch``)."""
     from datr_tools.export import read_trait_tables
 
     per_tree = read_trait_tables(out / "traits.csv")["trees"] if (out / "traits.csv").exists() else pd.DataFrame()
@@ -228,6 +271,10 @@ def row_table(out: Path, found: list[dict]) -> pd.DataFrame:
                 row["status"] = values.pop("status")
                 values.pop("tree_id")
                 row.update(values)
+            if finished:
+                offset = trunk_offset_m(out / entry["tree_id"], entry["world_xy_m"])
+                row["trunk_offset_m"] = offset
+                row["status"] = _with_trunk_check(row["status"], offset, finding)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -237,12 +284,13 @@ def row_summary(trees: pd.DataFrame) -> pd.DataFrame:
     deviation, minimum and maximum of the key traits and of the trunk spacing."""
     status = trees["status"].astype(str)
     measured = trees[status.str.startswith(("ok", "warn"))]
-    lines = [
+    lines: list[tuple[str, float, str]] = [
         ("trees found", len(trees), "count"),
         ("measured: ok", int(status.eq("ok").sum()), "count"),
         ("measured: with warnings", int(status.str.startswith("warn").sum()), "count"),
         ("failed", int(status.str.startswith("failed").sum()), "count"),
         ("cut by the pass (not measured)", int(status.str.startswith("cut").sum()), "count"),
+        ("measured with trunk_mismatch (traits suspect)", int(status.str.contains("trunk_mismatch").sum()), "count"),
         ("pending", int(status.eq("pending").sum()), "count"),
     ]
     spacing = np.diff(np.sort(trees["position_m"].to_numpy(dtype=float)))
@@ -263,13 +311,15 @@ def row_summary(trees: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(lines, columns=["quantity", "value", "unit"])
 
 
-def write_row_tables(out: Path, found: list[dict], *, plot: bool = False) -> pd.DataFrame:
+def write_row_tables(
+    out: Path, found: list[dict], finding: TreeFindingConfig = TreeFindingConfig(), *, plot: bool = False
+) -> pd.DataFrame:
     """Write ``row_traits.csv`` and ``row_traits.xlsx`` (sheets ``trees``, ``summary``,
     ``branches``) atomically, and with ``plot`` the row picture; returns the row table."""
     from datr_tools.export import read_trait_tables
     from datr_tools.export.tables import CSV_FLOAT_FORMAT
 
-    trees = row_table(out, found)
+    trees = row_table(out, found, finding)
     summary = row_summary(trees)
     branches = read_trait_tables(out / "traits.csv")["branches"] if (out / "traits.csv").exists() else pd.DataFrame()
     if len(branches):

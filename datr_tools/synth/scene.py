@@ -349,7 +349,7 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
     # Trellis: posts halfway between two trees (the first one 0.45-3 m from the target, so
     # it is in view about half the time), then every post_spacing_m; wires along both rows.
     half_length = config.back_row_half_length_m + 10.0
-    posts = []
+    posts: list[list[float]] = []
     for y0, row_xs in ((0.0, np.sort([0.0, *row_x])), (back_offset, np.sort(back_x))):
         gaps = (row_xs[1:] + row_xs[:-1]) / 2
         near = gaps[(np.abs(gaps) >= 0.45) & (np.abs(gaps) <= 3.0)]
@@ -412,15 +412,15 @@ def build_row_scene(
     placed: dict[str, list[list[float]]] = {"neighbour_tree": [], "back_row_tree": []}
     for label, xs, y0 in (("neighbour_tree", neighbour_x, 0.0), ("back_row_tree", back_x, back_offset)):
         for x in xs:
-            position = (x, y0 + rng.normal(0, config.row_jitter_m), 0.0)
-            transform = _turn(rng.uniform(0, 2 * np.pi), position, mirror=bool(rng.random() < 0.5))
+            place = (x, y0 + rng.normal(0, config.row_jitter_m), 0.0)
+            transform = _turn(rng.uniform(0, 2 * np.pi), place, mirror=bool(rng.random() < 0.5))
             variant = variants[int(rng.integers(len(variants)))]
             soup.add(variant.mesh, label=label, material="bark", tint=bark_tint(rng), transform=transform, bark=True)
-            placed[label].append([float(v) for v in position])
+            placed[label].append([float(v) for v in place])
     coarse = [tube_mesh(v.skeleton, trunk_sides=6, branch_sides=4, twig_sides=3, dome_rings=0) for v in variants]
     far_rows = _add_far_rows(soup, rng, coarse, config, back_offset, (first, last))
     span = (first - config.back_row_half_length_m - 10.0, last + config.back_row_half_length_m + 10.0)
-    posts: list = []
+    posts: list[list[float]] = []
     for y0, row_xs in ((0.0, np.sort([*positions_x_m, *neighbour_x])), (back_offset, np.sort(back_x))):
         gaps = (row_xs[1:] + row_xs[:-1]) / 2
         x = float(row_xs[0]) + rng.uniform(0.0, config.post_spacing_m)

@@ -60,6 +60,7 @@ def capture_views_figure(row_pass: RowPass, trees: list[FoundTree], *, columns: 
 
     from datr_tools.io.frames import read_rgb
 
+    columns = max(1, min(columns, len(trees)))
     rows = max(1, int(np.ceil(len(trees) / columns)))
     figure, axes = plt.subplots(rows, columns, figsize=(2.0 * columns, 3.3 * rows), squeeze=False)
     for axis in axes.flat:

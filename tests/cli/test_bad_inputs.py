@@ -25,6 +25,7 @@ def test_the_corpus_is_large_and_covers_every_command():
         "run",
         "synth",
         "evaluate",
+        "row",
     }
 
 

@@ -119,6 +119,22 @@ def test_bad_depth_files_name_the_file(tmp_path, name, content, message):
     assert name in str(error.value)
 
 
+def test_a_corrupt_png_says_what_the_decoder_said_and_prints_nothing_else(tmp_path, capfd):
+    import cv2
+
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), np.random.default_rng(0).integers(0, 255, (40, 40, 3), dtype=np.uint8))
+    data = bytearray(good.read_bytes())
+    for k in range(60, len(data) - 20):  # signature and header kept, the rest scrambled
+        data[k] ^= 0x5A
+    corrupt = tmp_path / "corrupt.png"
+    corrupt.write_bytes(bytes(data))
+    with pytest.raises(DatrInputError, match=r"corrupt\.png: cannot read the RGB image \(libpng error"):
+        read_rgb(corrupt)
+    assert capfd.readouterr().err == ""
+    assert read_rgb(good)[0].shape == (40, 40, 3)
+
+
 def test_unreadable_rgb_names_the_file(tmp_path):
     (tmp_path / "bad.png").write_bytes(b"\x89PNG broken")
     with pytest.raises(DatrInputError, match=r"bad\.png.*cannot read the RGB"):

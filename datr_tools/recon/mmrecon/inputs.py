@@ -75,9 +75,17 @@ def _resample(image: np.ndarray, box, size_hw, interpolation) -> np.ndarray:
     top, left, h, w = box
     out_h, out_w = size_hw
     affine = np.array([[out_w / w, 0, -left * out_w / w], [0, out_h / h, -top * out_h / h]], np.float64)
-    return cv2.warpAffine(
-        image, affine, (out_w, out_h), flags=interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0
-    )
+    # on one thread: OpenCV's multi-threaded nearest-neighbour warp of a float image picks other
+    # source pixels with another thread count, and the model's input (so the traits) would
+    # depend on the machine's cores; the crop is small, one thread costs nothing
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return cv2.warpAffine(
+            image, affine, (out_w, out_h), flags=interpolation, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
+    finally:
+        cv2.setNumThreads(previous)
 
 
 def prepare_inputs(
