@@ -123,7 +123,15 @@ def interrupted_run(pass_dir: Path, out: Path, method: str) -> dict:
         "--no-progress",
     ]
     print("$ " + " ".join(command[2:]) + "   (a worker killed after 3 trees, SIGINT after 8)", flush=True)
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as at a terminal even when this script runs in the background (where the shell
+    # starts it with SIGINT ignored, and its children would inherit that)
+    process = subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     killed_worker = None
     while process.poll() is None:
         done = len(log_lines(out))

@@ -573,7 +573,8 @@ def finished_tree(folder: Path, source: Path | None, config: PipelineConfig) -> 
         return None
     if (
         not isinstance(saved, dict)
-        or saved.get("source") != str(source)
+        or not isinstance(saved.get("source"), str)
+        or Path(saved["source"]).resolve() != Path(str(source)).resolve()  # the same capture, however named
         or saved.get("config") != _json_ready(config.to_dict())
     ):
         return None

@@ -34,7 +34,7 @@ def counted(monkeypatch):
     return computed
 
 
-def test_a_rerun_keeps_finished_trees_and_redoes_the_rest(counted, sample_data, tmp_path):
+def test_a_rerun_keeps_finished_trees_and_redoes_the_rest(counted, sample_data, tmp_path, monkeypatch):
     trees = [str(sample_data / "synth" / name) for name in ("r2s_4_0001", "r2s_4_0002")]
     config = PipelineConfig(method="zed-single")
     first = run_trees(trees, tmp_path, config, progress=False)
@@ -46,6 +46,11 @@ def test_a_rerun_keeps_finished_trees_and_redoes_the_rest(counted, sample_data, 
     again = run_trees(trees, tmp_path, config, progress=False)
     assert counted == [] and all("kept" in o.outputs for o in again) and [o.status for o in again] == ["ok", "ok"]
     assert sorted(read_trait_tables(tmp_path / "traits.csv")["trees"]["tree_id"]) == ["r2s_4_0001", "r2s_4_0002"]
+
+    # the same captures named by a relative path are the same captures
+    monkeypatch.chdir(sample_data / "synth")
+    run_trees(["r2s_4_0001", "./r2s_4_0002"], tmp_path, config, progress=False)
+    assert counted == []
 
     # a tree folder without its marker (a run killed while writing it) is redone
     (tmp_path / "r2s_4_0002" / COMPLETION_MARKER).unlink()

@@ -19,7 +19,13 @@ import pytest
 
 from .lab import REPO, lab_environment
 
-NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
+# The notebooks that show 3D views (a notebook without any has nothing to fall back on; it
+# runs in the browser test)
+NOTEBOOKS = [
+    path
+    for path in sorted((REPO / "notebooks").glob("*.ipynb"))
+    if re.search(r"show_plotter\(|[cC]hecker\b[^\n]*\.widget\(", path.read_text())
+]
 WITHOUT_TRAME = Path(__file__).with_name("without_trame")
 PROBE = (
     "import importlib\n"

@@ -36,14 +36,10 @@ def test_two_traits_commands_into_one_spreadsheet_keep_every_row(sample_data, tm
     assert stale_temp_files(out) == []
 
 
-def test_two_run_commands_into_one_folder_keep_every_tree(sample_data, tmp_path):
-    trees = []
-    for name in ("r2s_4_0001", "r2s_4_0002"):
-        trees.append(tmp_path / "captures" / name)
-        shutil.copytree(sample_data / "synth" / name, trees[-1])
+def test_two_run_commands_into_one_folder_keep_every_tree(tiny_synth_trees, tmp_path):
     out = tmp_path / "out"
-    _finish([_start("run", tree, "--method", "zed-single", "--out", out, "--no-progress") for tree in trees])
+    _finish([_start("run", tree, "--method", "zed-single", "--out", out, "--no-progress") for tree in tiny_synth_trees])
     for table in ("traits.xlsx", "traits.csv"):
-        assert sorted(read_trait_tables(out / table)["trees"]["tree_id"]) == ["r2s_4_0001", "r2s_4_0002"]
+        assert sorted(read_trait_tables(out / table)["trees"]["tree_id"]) == sorted(t.name for t in tiny_synth_trees)
         assert stale_temp_files(out / table) == []
-    assert all((out / tree.name / "complete.json").is_file() for tree in trees)
+    assert all((out / tree.name / "complete.json").is_file() for tree in tiny_synth_trees)
