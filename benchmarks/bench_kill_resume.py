@@ -5,7 +5,9 @@ tables against an uninterrupted run's, finished trees not recomputed, no temp fi
 
 The five trees are ``datr synth --trees 5 --seed 7000`` (made in WORK/trees when missing). Each
 killed run starts where the previous one left off, into the same folder, and is killed after a
-random time drawn uniformly between 2 s and the uninterrupted run's time per tree times 1.5.
+random time drawn uniformly between 2 s and 2.5 times the uninterrupted run's time per tree
+(start-up included): each run gets through none, one or two trees, and the kills fall in the
+start-up, inside a tree and in the writing of its outputs and tables.
 A tree counts as recomputed when the final run rewrote its completion marker.
 """
 
@@ -75,14 +77,14 @@ def main() -> int:
     whole = args.work / "uninterrupted"
     clock = time.perf_counter()
     assert start(trees, whole, args.method).wait() == 0
-    per_tree = (time.perf_counter() - clock) / len(trees)
-    print(f"uninterrupted: {per_tree * len(trees):.0f} s ({per_tree:.0f} s a tree)", flush=True)
+    whole_s = time.perf_counter() - clock
+    print(f"uninterrupted: {whole_s:.0f} s ({whole_s / len(trees):.0f} s a tree, start-up included)", flush=True)
 
     rng = random.Random(args.seed)
     out = args.work / "killed"
     for k in range(args.kills):
         process = start(trees, out, args.method)
-        delay = rng.uniform(2.0, 1.5 * per_tree)
+        delay = rng.uniform(2.0, 2.5 * whole_s / len(trees))
         time.sleep(delay)
         finished = sum((out / t.name / "complete.json").exists() for t in trees)
         process.send_signal(signal.SIGKILL)
