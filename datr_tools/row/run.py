@@ -244,14 +244,14 @@ def _with_trunk_check(status: str, offset_m: float, finding: TreeFindingConfig) 
     return f"warn: {warning}" if status == "ok" else f"{status}; {warning}"
 
 
-def row_table(out: Path, found: list[dict], finding: TreeFindingConfig = TreeFindingConfig()) -> pd.DataFrame:
+def row_table(
+    out: Path, found: list[dict], per_tree: pd.DataFrame, finding: TreeFindingConfig = TreeFindingConfig()
+) -> pd.DataFrame:
     """The row table: one row per tree found (cut ones too), its position and the columns of the
-    per-tree table (``out/traits.csv``) — a tree not finished yet has status ``pending`` — and
-    ``trunk_offset_m``, the measured trunk base's distance from the trunk found along the row
-    (past ``finding.max_trunk_offset_m`` its status warns ``trunk_mismatch``)."""
-    from datr_tools.export import read_trait_tables
-
-    per_tree = read_trait_tables(out / "traits.csv")["trees"] if (out / "traits.csv").exists() else pd.DataFrame()
+    per-tree table ``per_tree`` (the trees sheet of ``out/traits.csv``) — a tree not finished yet
+    has status ``pending`` — and ``trunk_offset_m``, the measured trunk base's distance from the
+    trunk found along the row (past ``finding.max_trunk_offset_m`` its status warns
+    ``trunk_mismatch``)."""
     rows = []
     for entry in found:
         row = {
@@ -319,9 +319,10 @@ def write_row_tables(
     from datr_tools.export import read_trait_tables
     from datr_tools.export.tables import CSV_FLOAT_FORMAT
 
-    trees = row_table(out, found, finding)
+    per_tree = read_trait_tables(out / "traits.csv") if (out / "traits.csv").exists() else {}
+    trees = row_table(out, found, per_tree.get("trees", pd.DataFrame()), finding)
     summary = row_summary(trees)
-    branches = read_trait_tables(out / "traits.csv")["branches"] if (out / "traits.csv").exists() else pd.DataFrame()
+    branches = per_tree.get("branches", pd.DataFrame())
     if len(branches):
         branches = branches[branches["tree_id"].isin(trees["tree_id"])]
     with file_lock(out / ROW_TABLES[0]):
