@@ -48,6 +48,7 @@ from datr_tools.synth.release import RELEASE_FOLDER, ReleaseConfig, write_releas
 from datr_tools.synth.render import RenderResult, render
 from datr_tools.synth.scene import LABELS, OrchardScene, SceneConfig, build_orchard_scene, tree_only_scene
 from datr_tools.synth.stereo import StereoConfig, simulate_stereo
+from datr_tools.synth.streams import NUMBERINGS, stream
 from datr_tools.synth.views import (
     ZERO123PP_AZIMUTHS_DEG,
     ZERO123PP_ELEVATIONS_DEG,
@@ -95,6 +96,9 @@ class SynthConfig(Config):
         Also write the capture view in DATR's release form (``DIR/release/<tree_id>/``).
     release : ReleaseConfig
         How the release form's mask is made.
+    random_streams : {"named", "legacy"}
+        Numbering of the random streams (:mod:`datr_tools.synth.streams`); the frozen splits
+        ``val`` and ``val2`` always use ``"legacy"``, the numbering they were made with.
     """
 
     tree: TreeConfig = field(default_factory=TreeConfig)
@@ -110,6 +114,7 @@ class SynthConfig(Config):
     shadows: bool = True
     release_form: bool = False
     release: ReleaseConfig = field(default_factory=ReleaseConfig)
+    random_streams: str = "named"
 
     def __post_init__(self):
         if self.frames < 1:
@@ -117,6 +122,8 @@ class SynthConfig(Config):
         if self.cloud_stride < 1:
             raise DatrInputError(f"cloud stride must be at least 1, got {self.cloud_stride}")
         check_range(self, "random_views", low=1)
+        if self.random_streams not in NUMBERINGS:
+            raise DatrInputError(f"random_streams must be one of {', '.join(NUMBERINGS)}, got {self.random_streams!r}")
         check_range(self, "view_size_px", low=16)
         check_range(self, "view_fov_deg", low=0, high=180, low_open=True, high_open=True)
         unknown = [v for v in self.view_sets if v not in VIEW_SETS]
@@ -240,7 +247,7 @@ def render_view_set(
     """
     if kind not in VIEW_SETS:
         raise DatrInputError(f"unknown view set {kind!r}: choose from {', '.join(VIEW_SETS)}")
-    rng = np.random.default_rng([int(seed), 13])
+    rng = stream("training_views", seed)
     lo, hi = tree.mesh.bounds
     centre = (lo + hi) / 2
     radius = fit_radius(float(np.linalg.norm(hi - lo) / 2), fov_deg)
@@ -268,12 +275,25 @@ def render_capture(tree: SyntheticTree, scene: OrchardScene, cameras: list[Camer
     """Render the robot frames of a tree: yields (index, RenderResult, StereoDepth)."""
     raycaster = scene.raycasting_scene()
     for index, camera in enumerate(cameras):
-        view = render(scene, camera, raycaster=raycaster, shadows=config.shadows, sensor_seed=seed + index)
-        yield (
-            index,
-            view,
-            simulate_stereo(view.depth_m, camera, config.stereo, seed=seed + 1000 * index, labels=view.labels),
+        view = render(
+            scene,
+            camera,
+            raycaster=raycaster,
+            shadows=config.shadows,
+            sensor_seed=seed,
+            frame=index,
+            random_streams=config.random_streams,
         )
+        stereo = simulate_stereo(
+            view.depth_m,
+            camera,
+            config.stereo,
+            seed=seed,
+            frame=index,
+            random_streams=config.random_streams,
+            labels=view.labels,
+        )
+        yield index, view, stereo
 
 
 def robot_cameras(tree: SyntheticTree, config: SynthConfig, *, seed: int) -> list[Camera]:
@@ -332,6 +352,7 @@ def write_tree(
                 view.labels,
                 view.camera,
                 seed=tree_seed,
+                random_streams=config.random_streams,
                 config=config.release,
             )
     view_files = {}
@@ -394,6 +415,8 @@ def synthesize(
     trees = tree_seeds(n_trees, seed, split=split)
     if split == "val":
         config = config.v1()
+    if split in VAL_SPLITS:
+        config = replace(config, random_streams="legacy")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "config.json", {"split": split, "seed": seed, "n_trees": n_trees, **config.to_dict()})

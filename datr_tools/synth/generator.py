@@ -17,7 +17,8 @@ of the whole tree; and primaries leaving the trunk near the 30 cm trunk-diameter
 mostly towards the camera. :meth:`TreeConfig.v1` turns them off.
 
 A seed and a configuration fix the tree. The original model draws from one ``numpy`` generator
-seeded by the tree seed; the features draw from a second one (``[seed, REALISM_STREAM]``), so
+seeded by the tree seed; the features draw from a second one (the ``"tree_realism"`` stream of
+:mod:`datr_tools.synth.streams`), so
 that with them turned off the first stream, and the tree, stay what they were before the
 features existed.
 """
@@ -37,12 +38,12 @@ from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.synth.mesh import tube_mesh
 from datr_tools.synth.seeds import SeedTree, load_seeds
+from datr_tools.synth.streams import stream
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
 
 MODES = ("real2sim", "procedural", "mixed")
 UP = np.array([0.0, 0.0, 1.0])
 GOLDEN_ANGLE_DEG = 137.508
-REALISM_STREAM = 29
 # The robot stands on the -y side of the row (see datr_tools.synth.views): branches at this
 # azimuth point at the camera.
 CAMERA_AZIMUTH_DEG = -90.0
@@ -1050,7 +1051,7 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
     rng = np.random.default_rng(int(seed))
     # Every feature added after v1 draws from this second stream, which leaves ``rng``'s
     # sequence, and so the trees of TreeConfig.v1(), as they were.
-    realism = np.random.default_rng([int(seed), REALISM_STREAM])
+    realism = stream("tree_realism", seed)
     mode = _pick_mode(rng, config)
     kind = "young" if realism.random() < config.young_fraction else "mature"
     height_range, diameter_range, count_range = _kind_ranges(config, kind)

@@ -29,6 +29,7 @@ from datr_tools.config import Config
 from datr_tools.io.atomic import atomic_path
 from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.synth.scene import LABELS
+from datr_tools.synth.streams import stream
 
 RELEASE_FOLDER = "release"
 RELEASE_COMMENT = "datr synth: ZED-style cloud of a synthetic capture view (millimetres, camera frame)"
@@ -54,14 +55,19 @@ class ReleaseConfig(Config):
 
 
 def release_mask(
-    labels: np.ndarray, depth_mm: np.ndarray, *, seed: int, config: ReleaseConfig = ReleaseConfig()
+    labels: np.ndarray,
+    depth_mm: np.ndarray,
+    *,
+    seed: int,
+    random_streams: str = "named",
+    config: ReleaseConfig = ReleaseConfig(),
 ) -> np.ndarray:
     """The target tree's mask as DATR's masking would give it (bool, shape of ``labels``)."""
     tree = (np.asarray(labels) == LABELS["target_tree"]).astype(np.uint8)
     radius = int(round(config.edge_jitter_px * sensor_scale(tree.shape)))
     if radius >= 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-        rng = np.random.default_rng([int(seed), 17])
+        rng = stream("release_mask", seed, numbering=random_streams)
         region = cv2.GaussianBlur(
             rng.standard_normal(tree.shape).astype(np.float32), (0, 0), 20 * sensor_scale(tree.shape)
         )
@@ -111,6 +117,7 @@ def write_release_frame(
     camera: Camera,
     *,
     seed: int,
+    random_streams: str = "named",
     config: ReleaseConfig = ReleaseConfig(),
 ) -> dict[str, Path]:
     """Write one capture view in DATR's release form into ``folder`` (see the module docstring).
@@ -126,7 +133,9 @@ def write_release_frame(
     camera : Camera
         The view's camera (its intrinsics make the cloud; they are not written).
     seed : int
-        Seed of the mask's edge errors.
+        Seed of the mask's edge errors (the tree seed: its ``release_mask`` stream).
+    random_streams : {"named", "legacy"}
+        The streams' numbering (:mod:`datr_tools.synth.streams`).
 
     Returns
     -------
@@ -136,7 +145,7 @@ def write_release_frame(
     from datr_tools.mask.outputs import colourise_depth
 
     folder = Path(folder)
-    mask = release_mask(labels, depth_mm, seed=seed, config=config)
+    mask = release_mask(labels, depth_mm, seed=seed, random_streams=random_streams, config=config)
     rgba = np.zeros((*mask.shape, 4), np.uint8)
     rgba[mask, :3] = np.asarray(rgb)[mask][:, ::-1]
     rgba[mask, 3] = 255

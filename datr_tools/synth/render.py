@@ -16,6 +16,7 @@ from scipy.ndimage import gaussian_filter
 
 from datr_tools.io.camera import Camera
 from datr_tools.synth.scene import LABELS, MATERIALS, OrchardScene
+from datr_tools.synth.streams import stream
 
 _NOISE_SIZE = 256
 
@@ -288,6 +289,8 @@ def render(
     raycaster=None,
     shadows: bool = True,
     sensor_seed: int = 0,
+    frame: int = 0,
+    random_streams: str = "named",
     sensor_noise: float = 0.012,
     blur_px: float = 0.5,
 ) -> RenderResult:
@@ -303,7 +306,11 @@ def render(
     shadows : bool
         Sun shadows on clear days (one occlusion ray per sunlit pixel).
     sensor_seed : int
-        Seed of the sensor noise.
+        Seed of the sensor noise (the tree seed: its ``sensor_noise`` stream).
+    frame : int
+        Frame index (each frame draws its own noise).
+    random_streams : {"named", "legacy"}
+        The streams' numbering (:mod:`datr_tools.synth.streams`).
     sensor_noise : float
         Standard deviation of the additive image noise (linear 0-1 units).
     blur_px : float
@@ -319,9 +326,9 @@ def render(
     if scene.lighting.sky != "studio":
         u, v = np.meshgrid(np.linspace(-1, 1, w), np.linspace(-1, 1, h))
         linear *= (1 - 0.18 * (u**2 + v**2) / 2)[..., None]  # vignetting
-        linear += np.float32(sensor_noise) * np.random.default_rng(sensor_seed).standard_normal(
-            linear.shape, dtype=np.float32
-        )
+        linear += np.float32(sensor_noise) * stream(
+            "sensor_noise", sensor_seed, frame=frame, numbering=random_streams
+        ).standard_normal(linear.shape, dtype=np.float32)
     if blur_px > 0:
         linear = cv2.GaussianBlur(linear.astype(np.float32), (0, 0), blur_px)
     depth = hits["depth"].reshape(h, w)

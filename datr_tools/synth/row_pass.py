@@ -36,6 +36,7 @@ from datr_tools.io.atomic import write_json_atomic
 from datr_tools.synth.dataset import SynthConfig, render_capture, tree_seeds, write_view
 from datr_tools.synth.generator import generate_tree
 from datr_tools.synth.scene import LABELS, build_row_scene
+from datr_tools.synth.streams import stream
 from datr_tools.synth.views import capture_camera
 
 PASS_FOLDER = "pass"
@@ -68,7 +69,7 @@ class RowPassConfig(Config):
 
 def row_positions(n_trees: int, spacing_range_m: tuple[float, float], *, seed: int) -> list[float]:
     """Trunk positions along the row (metres, the first at 0), spaced as the scene configuration says."""
-    rng = np.random.default_rng([int(seed), 23])
+    rng = stream("row_positions", seed)
     return [0.0, *np.cumsum(rng.uniform(*spacing_range_m, n_trees - 1)).tolist()]
 
 

@@ -20,6 +20,7 @@ from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
 from datr_tools.synth.mesh import BARK_ATTRIBUTES, tube_mesh
+from datr_tools.synth.streams import stream
 
 LABELS = {
     "sky": 0,
@@ -316,7 +317,7 @@ def build_orchard_scene(tree: SyntheticTree, config: SceneConfig = SceneConfig()
     -------
     OrchardScene
     """
-    rng = np.random.default_rng([int(seed), 7])
+    rng = stream("scene_layout", seed)
     soup = _SoupBuilder()
     soup.add(tree.mesh, label="target_tree", material="bark", tint=bark_tint(rng), bark=True)
 
@@ -390,7 +391,7 @@ def build_row_scene(
     """
     if len(trees) != len(positions_x_m) or not trees:
         raise DatrInputError("a row scene needs one position per tree, and at least one tree")
-    rng = np.random.default_rng([int(seed), 17])
+    rng = stream("row_scene", seed)
     soup = _SoupBuilder()
     row_trunks = []
     for tree, x in zip(trees, positions_x_m, strict=True):
@@ -446,7 +447,7 @@ def build_row_scene(
 
 def tree_only_scene(tree: SyntheticTree, *, seed: int) -> OrchardScene:
     """The tree alone (no ground, trellis or neighbours), for object-centric training views."""
-    rng = np.random.default_rng([int(seed), 11])
+    rng = stream("tree_only_scene", seed)
     soup = _SoupBuilder()
     soup.add(tree.mesh, label="target_tree", material="bark", tint=bark_tint(rng), bark=True)
     lighting = Lighting(

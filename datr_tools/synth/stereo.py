@@ -41,6 +41,7 @@ import numpy as np
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera
+from datr_tools.synth.streams import stream
 
 
 @dataclass(frozen=True)
@@ -264,6 +265,8 @@ def simulate_stereo(
     config: StereoConfig = StereoConfig(),
     *,
     seed: int,
+    frame: int = 0,
+    random_streams: str = "named",
     labels: np.ndarray | None = None,
 ) -> StereoDepth:
     """ZED-like depth from an exact depth image.
@@ -276,7 +279,12 @@ def simulate_stereo(
         Gives f (``fx``), the baseline and the resolution scale.
     config : StereoConfig
     seed : int
-        Seed of the noise, fattening regions, sky blobs, edge bands and stray patches.
+        Seed of the noise, fattening regions, sky blobs, edge bands and stray patches (the
+        tree seed: its ``stereo_*`` streams, :mod:`datr_tools.synth.streams`).
+    frame : int
+        Frame index (each frame of a tree draws its own noise).
+    random_streams : {"named", "legacy"}
+        The streams' numbering (``"legacy"`` for the frozen validation splits).
     labels : ndarray, shape (H, W), uint8, optional
         The scene's labels (:data:`datr_tools.synth.scene.LABELS`): the trees whose thin
         branches carry flying pixels and strays, and where trunks meet the ground, for the
@@ -289,12 +297,12 @@ def simulate_stereo(
     depth_m = np.asarray(depth_m, dtype=np.float32)
     if depth_m.shape != camera.shape:
         raise DatrInputError(f"depth has shape {depth_m.shape}, camera expects {camera.shape}")
-    rng = np.random.default_rng([int(seed), 5])
+    rng = stream("stereo_noise", seed, frame=frame, numbering=random_streams)
     scale = _scale_of(camera)
     hit = np.isfinite(depth_m) & (depth_m > 0)
     near = np.where(hit, depth_m, np.float32(np.inf))
     edge_lost = flying = stray = np.zeros(depth_m.shape, bool)
-    realism = np.random.default_rng([int(seed), 7])
+    realism = stream("stereo_realism", seed, frame=frame, numbering=random_streams)
     with_edges = config.edge_loss_px[1] * scale >= 0.5
     # a disparity jump of j sensor pixels is a jump of j / (f B) in inverse depth (f at any scale: j scales with it)
     jump = config.edge_jump_px * scale / (camera.fx * camera.baseline_m)
@@ -346,7 +354,7 @@ def simulate_stereo(
         behind = np.minimum(farthest[flying], front + np.float32(config.flying_reach_m))
         out[flying] = front + realism.uniform(0.15, 0.85, int(flying.sum())).astype(np.float32) * (behind - front)
         out[edge_lost] = np.inf
-    strays = np.random.default_rng([int(seed), 11])
+    strays = stream("stereo_strays", seed, frame=frame, numbering=random_streams)
     if config.stray_fraction > 0 and hit.any():
         stray, push = _stray_patches(
             thin & np.isfinite(out) & ~flying, config.stray_fraction, config.stray_push_m, 6 * scale, strays

@@ -14,6 +14,7 @@ import numpy as np
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera, zed_x_mini_4mm, zed_x_mini_release
+from datr_tools.synth.streams import stream
 
 MPH = 0.44704  # m/s
 # Zero123++ v1.2 layout: six views at these azimuths (relative to the query) and absolute
@@ -124,7 +125,7 @@ def look_at(eye, target, *, up=(0.0, 0.0, 1.0), roll_deg: float = 0.0) -> np.nda
 
 def capture_camera(config: CaptureConfig = CaptureConfig(), *, seed: int) -> Camera:
     """The capture view: the robot abeam of the target tree, looking across the row (+y)."""
-    rng = np.random.default_rng([int(seed), 3])
+    rng = stream("capture_camera", seed)
     if config.intrinsics == "release":
         camera = zed_x_mini_release(resolution_scale=config.resolution_scale)
     else:

@@ -29,6 +29,9 @@ from datr_tools.training.mmrecon_views import synthetic_view
 # The run seed of the training trees (the data engine's ``tree_seeds(n, TRAIN_RUN_SEED, split="train")``);
 # its validation split (seeds 2**32 + i) is never trained on.
 TRAIN_RUN_SEED = 6
+# The shipped checkpoint's training views were drawn with the data engine's first stream
+# numbering (datr_tools.synth.streams): kept, so that its training command reproduces it.
+TRAINING_STREAMS = "legacy"
 
 
 @dataclass(frozen=True)
@@ -47,7 +50,7 @@ class CachedView:
 
 def make_cached_view(tree_seed: int, config: MMReconConfig, *, resolution_scale: float = 0.5) -> CachedView:
     """Generate the data engine's tree of ``tree_seed``, render its capture view and prepare it for training."""
-    view = synthetic_view(tree_seed, resolution_scale=resolution_scale)
+    view = synthetic_view(tree_seed, resolution_scale=resolution_scale, random_streams=TRAINING_STREAMS)
     inputs = prepare_inputs(
         view.rgb, view.mask, view.camera, view.partial_points, replace(config, variant="mm-recon"), depth_m=view.depth_m
     )

@@ -47,7 +47,7 @@ def validation_view(index: int, *, cache_dir: str | Path | None = None) -> Train
                     **{k: np.asarray(v) for k, v in json.loads(str(data["skeleton"])).items() if k != "units"}
                 ),
             )
-    view = synthetic_view(tree_seeds(index + 1, 0, split="val")[index][1])
+    view = synthetic_view(tree_seeds(index + 1, 0, split="val")[index][1], random_streams="legacy")
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp, open(tmp, "wb") as handle:

@@ -56,7 +56,11 @@ class TrainingView:
 
 
 def synthetic_view(
-    tree_seed: int, *, gt_surface_points: int = GT_SURFACE_POINTS, resolution_scale: float = 0.5
+    tree_seed: int,
+    *,
+    gt_surface_points: int = GT_SURFACE_POINTS,
+    resolution_scale: float = 0.5,
+    random_streams: str = "named",
 ) -> TrainingView:
     """The data engine's tree of ``tree_seed`` in its orchard, seen from its capture camera.
 
@@ -68,6 +72,8 @@ def synthetic_view(
         Points sampled on the ground-truth tube mesh.
     resolution_scale : float
         Image size relative to the 1200x1920 portrait ZED frame.
+    random_streams : {"named", "legacy"}
+        Numbering of the data engine's random streams (:mod:`datr_tools.synth.streams`).
     """
     import trimesh
 
@@ -78,12 +84,14 @@ def synthetic_view(
     from datr_tools.synth.stereo import simulate_stereo
     from datr_tools.synth.views import CaptureConfig, capture_camera
 
-    config = SynthConfig(capture=CaptureConfig(resolution_scale=resolution_scale))
+    config = SynthConfig(capture=CaptureConfig(resolution_scale=resolution_scale), random_streams=random_streams)
     tree = generate_tree(tree_seed, config.tree)
     scene = build_orchard_scene(tree, config.scene, seed=tree_seed)
     camera = capture_camera(config.capture, seed=tree_seed)
-    rendered = render(scene, camera, shadows=config.shadows, sensor_seed=tree_seed)
-    stereo = simulate_stereo(rendered.depth_m, camera, config.stereo, seed=tree_seed, labels=rendered.labels)
+    rendered = render(scene, camera, shadows=config.shadows, sensor_seed=tree_seed, random_streams=random_streams)
+    stereo = simulate_stereo(
+        rendered.depth_m, camera, config.stereo, seed=tree_seed, random_streams=random_streams, labels=rendered.labels
+    )
     mask = rendered.labels == LABELS["target_tree"]
     depth = np.where(mask, stereo.depth_m, 0).astype(np.float32)
     mask &= depth > 0
