@@ -40,6 +40,7 @@ from datr_tools.recon import (
 )
 from datr_tools.scale.retrieval import ScaleConfig
 from datr_tools.skeleton.preprocess import PreprocessConfig
+from datr_tools.status import Status
 from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
 from datr_tools.traits.view import CameraView
 
@@ -149,9 +150,10 @@ class TreeResult:
         factor and heights.
     extraction : ExtractionResult or None
         Traits, skeleton and trunk fit; None when trait extraction failed.
-    status : str
-        ``"ok"``, ``"warn: <warnings>"`` (traits measured, with the quality warnings of
-        :class:`~datr_tools.traits.definitions.TraitQuality`) or ``"failed: <stage>: <message>"``.
+    status : Status
+        ``ok``, ``warn: <warnings>`` (traits measured, with the mask's doubts
+        (:class:`~datr_tools.mask.confidence.MaskConfidence`) and the quality warnings of
+        :class:`~datr_tools.traits.definitions.TraitQuality`) or ``failed: <stage>: <message>``.
     seconds : dict
         Wall time per stage (``mask``, ``recon``, ``scale``, ``traits``) and ``total``.
     """
@@ -165,7 +167,7 @@ class TreeResult:
     scale_factor: float
     scale_source: str
     extraction: ExtractionResult | None
-    status: str
+    status: Status
     seconds: dict
 
     @property
@@ -349,18 +351,29 @@ def reconstruct_tree(
     if recon.has_mesh:
         assert recon.mesh_vertices_m is not None and recon.mesh_faces is not None  # has_mesh
         mesh = (transform_points(masked.camera_to_tree, recon.mesh_vertices_m), recon.mesh_faces)
-    scale, scale_source, status = 1.0, METRIC_SOURCES.get(recon.method, "metric sensor"), "ok"
+    scale, scale_source = 1.0, METRIC_SOURCES.get(recon.method, "metric sensor")
+    status = Status.ok().warned(*masked.confidence.warnings())
     if not recon.metric:  # the one place where a reconstruction is rescaled
         try:
             scale, scale_source = _scale_to_zed(points, masked, config.scale)
         except Exception as error:
-            scale_source, status = "scale retrieval failed (not metric)", f"failed: scale: {error}"
+            scale_source, status = "scale retrieval failed (not metric)", Status.failure("scale", str(error))
         points = points * scale
         mesh = None if mesh is None else (mesh[0] * scale, mesh[1])
     seconds["scale"] = time.perf_counter() - clock
     seconds["total"] = time.perf_counter() - start
     return TreeResult(
-        capture.tree_id, capture.source, masked, recon, points, mesh, scale, scale_source, None, status, seconds
+        tree_id=capture.tree_id,
+        source=capture.source,
+        masked=masked,
+        reconstruction=recon,
+        points_tree_m=points,
+        mesh_tree_m=mesh,
+        scale_factor=scale,
+        scale_source=scale_source,
+        extraction=None,
+        status=status,
+        seconds=seconds,
     )
 
 
@@ -391,18 +404,18 @@ def run_tree(
         ``"recon"``.
     """
     result = reconstruct_tree(capture, config, debug=debug)
-    if result.status != "ok":
+    if result.status.failed:
         return dataclasses.replace(result, seconds={**result.seconds, "traits": 0.0})
     clock = time.perf_counter()
-    extraction, status = None, "ok"
+    extraction, status = None, result.status
     try:
         extraction = extract_traits(
             result.points_tree_m, config=config.traits, view=capture_view(result.masked), debug=debug
         )
         assert extraction.traits.quality is not None  # measured traits carry their quality
-        status = extraction.traits.quality.status
+        status = status.warned(*extraction.traits.quality.warnings)
     except Exception as error:
-        status = f"failed: traits: {error}"
+        status = Status.failure("traits", str(error))
     traits_seconds = time.perf_counter() - clock
     seconds = {**result.seconds, "traits": traits_seconds, "total": result.seconds["total"] + traits_seconds}
     return dataclasses.replace(result, extraction=extraction, status=status, seconds=seconds)
@@ -414,18 +427,18 @@ class TreeOutcome:
 
     tree_id: str
     source: Path | None
-    status: str
+    status: Status
     result: TreeResult | None = None
     outputs: dict = field(default_factory=dict)
 
 
-def failure_status(error: BaseException) -> str:
-    """``"failed: <stage>: <message>"`` for an exception out of :func:`run_tree` or a reader."""
+def failure_status(error: BaseException) -> Status:
+    """``failed: <stage>: <message>`` for an exception out of :func:`run_tree` or a reader."""
     if isinstance(error, StageError):
-        return f"failed: {error.stage}: {error.error}"
+        return Status.failure(error.stage, str(error.error))
     if isinstance(error, DatrInputError):
-        return f"failed: input: {error}"
-    return f"failed: {type(error).__name__}: {error}"
+        return Status.failure("input", str(error))
+    return Status.failure(type(error).__name__, str(error))
 
 
 def iter_tree_sources(paths: Iterable[str | Path]):
@@ -488,7 +501,7 @@ def write_reconstruction(result: TreeResult, folder: str | Path, *, mask_outputs
             "camera_to_tree": result.camera_to_tree,
             "camera_pose": result.masked.camera.pose,
             "points": int(len(result.points_tree_m)),
-            "status": result.status,
+            "status": str(result.status),
             "seconds": result.seconds,
         },
     )
@@ -639,7 +652,7 @@ def run_trees(
                 TreeOutcome(
                     tree_id,
                     source,
-                    str(finished.get("status", "ok")),
+                    Status.parse(str(finished.get("status", "ok"))),
                     None,
                     {"kept": out / tree_id / COMPLETION_MARKER},
                 )
@@ -651,9 +664,8 @@ def run_trees(
             result = run_tree(opener(), config)
             outcome = TreeOutcome(tree_id, source, result.status, result, write_tree_outputs(result, out / tree_id))
         except Exception as error:
-            outcome = TreeOutcome(
-                tree_id, source, failure_status(error) if result is None else f"failed: outputs: {error}", result
-            )
+            failure = failure_status(error) if result is None else Status.failure("outputs", str(error))
+            outcome = TreeOutcome(tree_id, source, failure, result)
         outcomes.append(outcome)
         for name in tables:
             write_trait_tables(
@@ -662,9 +674,9 @@ def run_trees(
                 config=config.to_dict(),
                 run_info={"command": "datr run", "method": config.method},
             )
-        if not outcome.status.startswith("failed"):
+        if not outcome.status.failed:
             write_json_atomic(
                 out / tree_id / COMPLETION_MARKER,
-                {"source": str(source), "status": outcome.status, "config": _json_ready(config.to_dict())},
+                {"source": str(source), "status": str(outcome.status), "config": _json_ready(config.to_dict())},
             )
     return outcomes

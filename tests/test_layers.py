@@ -13,7 +13,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "datr_tools"
 # package's cloud preparation comes before scale retrieval, which measures heights with it.
 LAYERS = (
     ("datr_tools",),
-    ("datr_tools.errors",),
+    ("datr_tools.errors", "datr_tools.status"),
     ("datr_tools.config", "datr_tools.data", "datr_tools.sample_data"),
     ("datr_tools.io",),
     ("datr_tools.geometry",),

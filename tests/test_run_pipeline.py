@@ -87,7 +87,7 @@ def test_run_writes_each_tree_outputs(run_output):
 def test_run_tree_keeps_the_reconstruction_when_traits_fail(tiny_synth_trees):
     config = PipelineConfig(traits=PipelineConfig().traits.with_values({"preprocess.voxel_size_mm": 5000.0}))
     result = run_tree(tiny_synth_trees[0], config)
-    assert result.status.startswith("failed: traits:") and result.extraction is None
+    assert result.status.failed and result.status.stage == "traits" and result.extraction is None
     assert len(result.points_tree_m) > 100
 
 

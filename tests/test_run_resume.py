@@ -38,13 +38,13 @@ def test_a_rerun_keeps_finished_trees_and_redoes_the_rest(counted, sample_data, 
     trees = [str(sample_data / "synth" / name) for name in ("r2s_4_0001", "r2s_4_0002")]
     config = PipelineConfig(method="zed-single")
     first = run_trees(trees, tmp_path, config, progress=False)
-    assert counted == ["r2s_4_0001", "r2s_4_0002"] and [o.status for o in first] == ["ok", "ok"]
+    assert counted == ["r2s_4_0001", "r2s_4_0002"] and [str(o.status) for o in first] == ["ok", "ok"]
     marker = json.loads((tmp_path / "r2s_4_0001" / COMPLETION_MARKER).read_text())
     assert marker["status"] == "ok" and marker["source"].endswith("r2s_4_0001")
 
     counted.clear()
     again = run_trees(trees, tmp_path, config, progress=False)
-    assert counted == [] and all("kept" in o.outputs for o in again) and [o.status for o in again] == ["ok", "ok"]
+    assert counted == [] and all("kept" in o.outputs for o in again) and [str(o.status) for o in again] == ["ok", "ok"]
     assert sorted(read_trait_tables(tmp_path / "traits.csv")["trees"]["tree_id"]) == ["r2s_4_0001", "r2s_4_0002"]
 
     # the same captures named by a relative path are the same captures

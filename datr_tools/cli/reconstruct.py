@@ -68,5 +68,5 @@ def run(args: argparse.Namespace) -> int:
             f"{tree.tree_id}: {len(result.points_tree_m)} points, scale {result.scale_factor:.4g} ({result.scale_source}), "
             f"{result.status} -> {paths['reconstruction']}"
         )
-        failures += result.status != "ok"
+        failures += not result.status.is_ok
     return 1 if failures else 0

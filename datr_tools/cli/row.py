@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
 
     from datr_tools.errors import DatrInputError
     from datr_tools.row.config import RowRunConfig
-    from datr_tools.row.run import run_row
+    from datr_tools.row.run import row_state, run_row
 
     if args.workers < 1:
         raise DatrInputError(f"--workers must be at least 1, got {args.workers}")
@@ -94,21 +94,22 @@ def run(args: argparse.Namespace) -> int:
         on_dashboard=lambda link: print(f"datr row: Dask dashboard {link or 'not available'}", flush=True),
     )
     trees = result.trees
-    status = trees["status"].astype(str)
-    for _, tree in trees.iterrows():
+    states = trees["status"].map(row_state)
+    for (_, tree), state in zip(trees.iterrows(), states, strict=True):
         traits = ""
-        if str(tree["status"]).startswith(("ok", "warn")):
+        if state in ("ok", "warn"):
             traits = (
                 f"trunk {tree['trunk_diameter_cm']:.2f} ± {tree['trunk_diameter_uncertainty_cm']:.2f} cm, "
                 f"{int(tree['branch_count'])} branches, height {tree['tree_height_m']:.2f} m  "
             )
         print(f"{tree['tree_id']}  at {tree['position_m']:6.2f} m  {traits}[{tree['status']}]")
-    measured = int(status.str.startswith(("ok", "warn")).sum())
+    measured = int(states.isin(("ok", "warn")).sum())
+    failed = states == "failed"
     print(
-        f"{len(trees)} trees found, {measured} measured, {int(status.str.startswith('cut').sum())} cut by the pass, "
-        f"{int(status.str.startswith('failed').sum())} failed; {len(result.computed)} computed in {result.seconds:.0f} s; "
+        f"{len(trees)} trees found, {measured} measured, {int((states == 'cut').sum())} cut by the pass, "
+        f"{int(failed.sum())} failed; {len(result.computed)} computed in {result.seconds:.0f} s; "
         f"spreadsheet: {args.out}/row_traits.xlsx"
     )
-    for _, tree in trees[status.str.startswith("failed")].iterrows():
+    for _, tree in trees[failed].iterrows():
         print(f"datr row: error: tree {tree['tree_id']}: {tree['status']}", file=sys.stderr)
-    return 2 if measured == 0 and status.str.startswith("failed").any() else 0
+    return 2 if measured == 0 and failed.any() else 0

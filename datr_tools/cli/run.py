@@ -111,15 +111,16 @@ def run(args: argparse.Namespace) -> int:
             )
         kept = " (kept from an earlier run; --force recomputes)" if "kept" in outcome.outputs else ""
         print(f"{outcome.tree_id:<{width}}  {summary}[{outcome.status}]{kept}")
-    failed = sum(o.status.startswith("failed") for o in outcomes)
-    warned = sum(o.status.startswith("warn") for o in outcomes)
+    failed = sum(o.status.failed for o in outcomes)
+    warned = sum(o.status.is_warning for o in outcomes)
     print(
         f"{len(outcomes) - failed} of {len(outcomes)} trees measured ({warned} with warnings); spreadsheet: {args.out}/traits.xlsx"
     )
     for outcome in outcomes:
-        if outcome.status.startswith("failed"):
+        if outcome.status.failed:
             print(
-                f"datr run: error: {outcome.source}: {outcome.status.removeprefix('failed: ')} (tree {outcome.tree_id})",
+                f"datr run: error: {outcome.source}: {outcome.status.stage}: {'; '.join(outcome.status.reasons)} "
+                f"(tree {outcome.tree_id})",
                 file=sys.stderr,
             )
     return 2 if failed == len(outcomes) else 0

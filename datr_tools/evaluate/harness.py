@@ -219,13 +219,17 @@ def score_method(
     try:
         result = run_tree(tree_dir, pipeline_config)
     except Exception as error:
-        return {"status": "failed", "error": failure_status(error), "n_points": 0, **_trait_columns(None)}, None, None
+        return (
+            {"status": "failed", "error": str(failure_status(error)), "n_points": 0, **_trait_columns(None)},
+            None,
+            None,
+        )
     world = result.points_world_m()
     scores = geometry_scores(world, gt.surface_m, config=config.metrics)
-    failed = result.status.startswith("failed")
+    failed = result.status.failed
     row = {
         "status": "failed" if failed else "ok",
-        "error": result.status if failed else "",
+        "error": str(result.status) if failed else "",
         "n_points": len(world),
         **scores.as_row(),
         **_trait_columns(None if result.extraction is None else result.extraction.traits),

@@ -25,7 +25,7 @@ import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import Capture
-from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture
+from datr_tools.mask.pipeline import MaskConfig, mask_capture, stage_names
 
 THIN_BRANCH_MAX_WIDTH_PX = 3.0
 TREE_LABEL = 1
@@ -148,7 +148,9 @@ def ablation_records(
                 }
             )
         if leave_one_out:
-            for stage in STAGES:
+            for stage in stage_names(config.method):
+                if stage == "target":  # it removes nothing
+                    continue
                 reduced = config.with_values({stage: {"enabled": False}})
                 mask = mask_capture(capture, reduced, sky_estimator=estimator, require_tree=False).mask
                 records.append(
@@ -162,7 +164,7 @@ def ablation_records(
     return records
 
 
-def ablation_table(records: list[dict]):
+def ablation_table(records: list[dict], stages: tuple[str, ...]):
     """Mean scores per ablation row, with each stage's contribution (change of mean IoU).
 
     Returns a pandas DataFrame with columns ``ablation, stage, frames, iou, precision, recall,
@@ -173,7 +175,7 @@ def ablation_table(records: list[dict]):
 
     frame = pd.DataFrame.from_records(records)
     metrics = ["iou", "precision", "recall", "thin_recall"]
-    order = {name: i for i, name in enumerate(("input", *STAGES))}
+    order = {name: i for i, name in enumerate(("input", *stages))}
     table = (
         frame.groupby(["ablation", "stage"], sort=False)[metrics]
         .mean()
@@ -186,7 +188,7 @@ def ablation_table(records: list[dict]):
     )
     cumulative = table["ablation"] == "cumulative"
     table.loc[cumulative, "delta_iou"] = table.loc[cumulative, "iou"].diff()
-    full_iou = table.loc[cumulative & (table["stage"] == STAGES[-1]), "iou"]
+    full_iou = table.loc[cumulative & (table["stage"] == stages[-1]), "iou"]
     if len(full_iou):
         table.loc[~cumulative, "delta_iou"] = float(full_iou.iloc[0]) - table.loc[~cumulative, "iou"]
     return table[["ablation", "stage", "frames", *metrics, "delta_iou"]]
@@ -243,8 +245,9 @@ def run_mask_evaluation(
     import pandas as pd
 
     per_frame = pd.DataFrame.from_records(records)
-    table = ablation_table(records)
-    full = table[(table["ablation"] == "cumulative") & (table["stage"] == STAGES[-1])].iloc[0]
+    stages = stage_names(config.method)
+    table = ablation_table(records, stages)
+    full = table[(table["ablation"] == "cumulative") & (table["stage"] == stages[-1])].iloc[0]
     summary = {key: float(full[key]) for key in ("iou", "precision", "recall", "thin_recall")}
     summary["frames"] = int(full["frames"])
     markdown = _markdown_table(table)

@@ -168,7 +168,7 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
     axes[2].set_ylabel("height above the trunk base (m)")
     skeleton_axis = axes[3]
     if result.extraction is None:
-        skeleton_axis.text(0.5, 0.5, result.status, ha="center", va="center", wrap=True, fontsize=9)
+        skeleton_axis.text(0.5, 0.5, str(result.status), ha="center", va="center", wrap=True, fontsize=9)
         skeleton_axis.set_axis_off()
     else:
         extraction = result.extraction
@@ -206,6 +206,7 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
             fontsize=9,
             bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0},
         )
-    status = result.status if len(result.status) <= 110 else result.status[:107] + "..."
+    text = str(result.status)
+    status = text if len(text) <= 110 else text[:107] + "..."
     figure.suptitle(f"{result.tree_id} — {status}", fontsize=10)
     return save_figure(figure, path)

@@ -20,6 +20,7 @@ import pandas as pd
 from datr_tools import __version__
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, file_lock, remove_stale_temp_files, write_json_atomic
+from datr_tools.status import Status
 from datr_tools.traits.definitions import BRANCH_VARIABLES, QUALITY_VARIABLES, TREE_VARIABLES, TreeTraits
 
 METADATA_COLUMNS = (
@@ -82,8 +83,8 @@ class TreeRecord:
     ----------
     tree_id : str
     traits : TreeTraits
-    status : str
-        ``"ok"``, ``"warn: <warnings>"``, or why the tree failed (``"failed: <stage>: <reason>"``).
+    status : Status or str
+        ``ok``, ``warn: <warnings>``, or why the tree failed (``failed: <stage>: <reason>``).
     source_file : str
     date : str
         ISO date; today when empty.
@@ -96,7 +97,7 @@ class TreeRecord:
 
     tree_id: str
     traits: TreeTraits
-    status: str = "ok"
+    status: Status | str = "ok"
     source_file: str = ""
     date: str = ""
     scale_source: str = ""
@@ -108,7 +109,7 @@ class TreeRecord:
         summary = self.traits.summary()
         row = {
             "tree_id": str(self.tree_id),
-            "status": self.status,
+            "status": str(self.status),
             "source_file": str(self.source_file),
             "date": self.date or _dt.date.today().isoformat(),
             "method": summary.pop("method"),

@@ -38,6 +38,7 @@ import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import ZED_X_MINI_SENSOR_PX, Camera, sensor_scale, zed_x_mini_4mm
+from datr_tools.io.targets import TargetHint
 
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_SUFFIXES = (".png", ".npy", ".exr")
@@ -122,6 +123,8 @@ class Capture:
         ``"depth"`` (a depth image) or ``"cloud"`` (the ZED cloud projected: sparse).
     notes : tuple of str
         Decisions the reader took that a user should know (nominal intrinsics, inferred units).
+    target_hint : TargetHint, optional
+        Which tree the frame is of, from a ``target.json`` beside it (:mod:`datr_tools.io.targets`).
     """
 
     rgb: np.ndarray
@@ -132,6 +135,7 @@ class Capture:
     sources: Mapping[str, Path] = field(default_factory=dict)
     depth_source: str = "depth"
     notes: tuple[str, ...] = ()
+    target_hint: TargetHint | None = None
 
     def __post_init__(self):
         rgb = _read_only(np.asarray(self.rgb))

@@ -20,7 +20,7 @@ serves every resolution.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from itertools import pairwise
 
@@ -386,3 +386,51 @@ def clean_up(
         {"peeled": mask & ~peeled, "dropped": peeled & ~attached, "filled": filled & ~attached} if debug else None
     )
     return StageResult("cleanup", filled, info, debug_images)
+
+
+def cleanup_stage(frame, mask: np.ndarray, config: CleanupConfig) -> StageResult:
+    """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`clean_up`
+    around the target's trunk foot, within the frame's own mask when it has one."""
+    target = frame.require("target", "cleanup").target
+    result = clean_up(
+        mask,
+        rgb=frame.rgb,
+        depth_m=frame.depth_m,
+        trunk_pixel=(target.foot_row_px, target.column_px),
+        pixels_per_m=frame.pixels_per_m,
+        sensor_scale=frame.sensor_scale,
+        within=frame.initial_mask if frame.prior else None,
+        config=config,
+        debug=frame.debug,
+    )
+    kept = drop_regions(result.mask, target.anchor_px, frame.measured.get("drop_px", ()))
+    return replace(result, mask=kept, info={**result.info, "dropped_px": int((result.mask & ~kept).sum())})
+
+
+def drop_regions(mask: np.ndarray, keep_px: tuple[int, int], drop_px: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """The mask without the regions a user clicked to drop.
+
+    The mask is split between the target (``keep_px``, (row, column)) and each drop click ((x, y)
+    pixels) by a watershed of its distance to the background (scikit-image): the split runs along
+    the narrowest necks between them, where a neighbour's branch touches the tree. Clicks outside
+    the mask drop nothing.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+    """
+    from scipy import ndimage
+    from skimage.segmentation import watershed
+
+    mask = np.asarray(mask, dtype=bool)
+    drops = [(y, x) for x, y in drop_px if 0 <= y < mask.shape[0] and 0 <= x < mask.shape[1] and mask[y, x]]
+    if not drops:
+        return mask
+    markers = np.zeros(mask.shape, np.int32)
+    for row, col in drops:
+        markers[row, col] = 2
+    row, col = keep_px
+    if mask[row, col]:
+        markers[row, col] = 1
+    regions = watershed(-ndimage.distance_transform_edt(mask), markers, mask=mask)
+    return mask & (regions != 2)

@@ -9,7 +9,7 @@ is missing on thin branches and in the sky, and the sky stage decides those pixe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -128,3 +128,10 @@ def distance_filter(
     }
     debug_images = {"in_range": in_range, "invalid_depth": ~valid} if debug else None
     return StageResult("distance", mask & keep, info, debug_images)
+
+
+def distance_stage(frame, mask: np.ndarray, config: DistanceFilterConfig) -> StageResult:
+    """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`distance_filter`
+    on the frame's depth; ``products``: ``tree_depth_m`` (the central tree's depth, metres)."""
+    result = distance_filter(frame.depth_m, mask, config=config, debug=frame.debug)
+    return replace(result, products={"tree_depth_m": result.info["tree_depth_m"]})

@@ -13,7 +13,7 @@ three-point hypothesis.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -236,3 +236,11 @@ def ground_filter(
     with np.errstate(invalid="ignore"):
         ground = heights < config.min_height_m
     return StageResult("ground", mask & ~ground, info, {"height_above_ground_m": heights} if debug else None)
+
+
+def ground_stage(frame, mask: np.ndarray, config: GroundFilterConfig) -> StageResult:
+    """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`ground_filter`;
+    ``products``: ``ground_plane`` (camera frame, upward unit normal, or None)."""
+    result = ground_filter(frame.depth_m, frame.camera, mask, config=config, debug=frame.debug)
+    plane = result.info.get("plane")
+    return replace(result, products={"ground_plane": None if plane is None else np.asarray(plane, np.float64)})

@@ -12,12 +12,12 @@ filter keeps them, and their branches cross the target's in the image. The stage
 3. links clusters that touch in the image without a depth step larger than
    ``max_depth_step_m`` (branches crossing at different depths stay apart), or across a narrow
    gap filled by something nearer (an occluder), weighted by the distance between centroids;
-4. finds the trunks (peaks of the column profile of the lowest part of the mask; the target is
-   the one nearest the image centre) and gives every cluster to the trunk it reaches by the
-   shortest path through the cluster graph (Dijkstra). The left and right image borders act
-   as trunks too — for neighbours whose trunk is out of view — reached through
-   ``border_seed_distance_m``. Clusters no trunk reaches are kept when the target trunk is
-   the nearest sideways and within ``max_lateral_offset_m``;
+4. gives every cluster to the trunk it reaches by the shortest path through the cluster graph
+   (Dijkstra): the target stage's candidates (:mod:`datr_tools.mask.target`: the target, its
+   neighbours' trunks, posts) seed it with their clusters in and above the ground band. The left
+   and right image borders act as trunks too — for neighbours whose trunk is out of view —
+   reached through ``border_seed_distance_m``. Clusters no trunk reaches are kept when the
+   target trunk is the nearest sideways and within ``max_lateral_offset_m``;
 5. keeps the target's clusters; pixels without depth follow the nearest pixel with depth when
    it lies within ``max_depthless_reach_m`` (farther ones are sky or beyond the stereo range).
 
@@ -27,7 +27,7 @@ much nearer the target trunk is than any other owner tells a sure cluster from a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 
 import numpy as np
@@ -37,6 +37,7 @@ from datr_tools.io.camera import Camera
 from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.kmeans import kmeans
 from datr_tools.mask.stage import StageResult
+from datr_tools.mask.target import TargetChoice
 
 
 @dataclass(frozen=True)
@@ -64,16 +65,9 @@ class NeighbourFilterConfig(Config):
         Clusters no trunk reaches are kept only within this sideways distance of the target trunk.
     max_depthless_reach_m : float
         Pixels without depth are kept only this close to a kept pixel with depth.
-    trunk_rows_fraction : float
-        Trunks are looked for in the lowest part of the mask (this fraction of its height).
-    trunk_min_peak_fraction : float
-        A column-profile peak is a trunk when it reaches this fraction of the highest peak.
-    trunk_smoothing_m : float
-        Width (metres at the tree's distance) of the window that smooths the column profile.
-    trunk_min_run_m : float
-        Only vertical runs of the mask at least this long can be trunks.
-    trunk_max_gap_m : float
-        Gaps bridged along a trunk's vertical run (:func:`trunk_run_bottom`).
+    seed_width_m : float
+        A trunk's clusters are those within this width (metres at the tree's depth) around its
+        column, from the top of its band down.
     remove_wires : bool
         Drop trellis wires first (:func:`wire_mask`): straight lines of thin pixels at least
         ``min_wire_length_m`` long and within ``max_wire_tilt_deg`` of the image rows; thin
@@ -92,102 +86,13 @@ class NeighbourFilterConfig(Config):
     border_seed_distance_m: float = 1.0
     max_lateral_offset_m: float = 0.5
     max_depthless_reach_m: float = 0.01
-    trunk_rows_fraction: float = 0.2
-    trunk_min_peak_fraction: float = 0.3
-    trunk_smoothing_m: float = 0.08
-    trunk_min_run_m: float = 0.15
-    trunk_max_gap_m: float = 0.05
+    seed_width_m: float = 0.08
     remove_wires: bool = True
     min_wire_length_m: float = 0.8
     max_wire_tilt_deg: float = 4.0
     max_wire_width_m: float = 0.03
     min_wire_run_fraction: float = 0.1
     enabled: bool = True
-
-
-def find_trunks(
-    mask: np.ndarray, pixels_per_m: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
-) -> tuple[int, list[int], int, int]:
-    """Trunk columns: peaks of the column profile of the lowest part of the mask's vertical structures.
-
-    Only vertical runs at least ``trunk_min_run_m`` long count (the mask opened with a vertical
-    line — for finding trunks only, the mask itself is not opened), so specks of ground or
-    horizontal branches near the bottom cannot pose as trunks.
-
-    Parameters
-    ----------
-    mask : ndarray of bool, shape (H, W)
-    pixels_per_m : float
-        Image scale at the tree's distance.
-
-    Returns
-    -------
-    target_column : int
-        Column of the target trunk (the peak nearest the image centre).
-    trunk_columns : list of int
-        Columns of every trunk found (target included).
-    lowest_row : int
-        The lowest row of the mask's vertical structures (near the trunk base).
-    band_top : int
-        The top row of the band where the trunks were found (their bases lie within it).
-    """
-    import cv2
-    from scipy import ndimage, signal
-
-    run = max(3, int(round(config.trunk_min_run_m * pixels_per_m)))
-    vertical = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((run, 1), np.uint8)).astype(bool)
-    if vertical.any():
-        mask = vertical
-    rows = np.nonzero(mask.any(axis=1))[0]
-    if rows.size == 0:
-        return mask.shape[1] // 2, [mask.shape[1] // 2], mask.shape[0] - 1, mask.shape[0] - 1
-    top, bottom = rows[0], rows[-1]
-    band_top = int(bottom - config.trunk_rows_fraction * (bottom - top + 1))
-    profile = mask[band_top : bottom + 1].sum(axis=0).astype(np.float64)
-    window = max(3, int(round(config.trunk_smoothing_m * pixels_per_m)))
-    profile = ndimage.uniform_filter1d(profile, window)
-    peaks, _ = signal.find_peaks(profile, height=config.trunk_min_peak_fraction * profile.max(), distance=window)
-    if peaks.size == 0:
-        peaks = np.array([int(np.argmax(profile))])
-    target = int(peaks[np.argmin(np.abs(peaks - (mask.shape[1] - 1) / 2))])
-    return target, [int(p) for p in peaks], int(bottom), band_top
-
-
-def trunk_run_bottom(
-    mask: np.ndarray, column: int, pixels_per_m: float, *, config: NeighbourFilterConfig = NeighbourFilterConfig()
-) -> int:
-    """Lowest row of the trunk's own vertical run at ``column``: the foot as the image shows it
-    when a branch drooping in front of the trunk reaches lower in the image than the foot.
-
-    The longest run of rows holding vertical structure (as in :func:`find_trunks`) within the
-    smoothing window of ``column``, gaps up to ``trunk_max_gap_m`` bridged, followed down in the
-    mask itself (the vertical opening cuts a trunk where a branch crosses it) over half that width.
-    """
-    import cv2
-
-    run = max(3, int(round(config.trunk_min_run_m * pixels_per_m)))
-    window = max(3, int(round(config.trunk_smoothing_m * pixels_per_m)))
-    gap = max(1, int(round(config.trunk_max_gap_m * pixels_per_m)))
-    vertical = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, np.ones((run, 1), np.uint8)).astype(bool)
-    labels, lengths = _row_runs(vertical, column, window, gap)
-    if lengths.size == 0:
-        return mask.shape[0] - 1
-    bottom = int(np.nonzero(labels == int(np.argmax(lengths)) + 1)[0][-1])
-    unopened, _ = _row_runs(mask, column, window // 2, gap)
-    return int(np.nonzero(unopened == unopened[bottom])[0][-1]) if unopened[bottom] else bottom
-
-
-def _row_runs(mask: np.ndarray, column: int, width_px: int, max_gap_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """Runs of rows holding ``mask`` pixels in the band of columns ``column`` ± ``width_px``, gaps
-    up to ``max_gap_px`` rows bridged: (label per row, 0 outside runs; length of each run)."""
-    from scipy import ndimage
-
-    occupied = mask[:, max(0, column - width_px) : column + width_px + 1].any(axis=1)
-    bridged = ndimage.binary_closing(np.pad(occupied, max_gap_px), np.ones(max_gap_px + 1, bool))[
-        max_gap_px:-max_gap_px
-    ]
-    labels, _ = ndimage.label(bridged)
-    return labels, np.bincount(labels)[1:]
 
 
 def _pool(mask: np.ndarray, depth_m: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
@@ -379,9 +284,9 @@ def neighbour_filter(
     camera: Camera,
     mask: np.ndarray,
     tree_depth_m: float,
+    target: TargetChoice,
     *,
     trust_depthless: bool = False,
-    single_tree: bool = False,
     config: NeighbourFilterConfig = NeighbourFilterConfig(),
     threads: int = 1,
     debug: bool = False,
@@ -396,14 +301,12 @@ def neighbour_filter(
     mask : ndarray of bool, shape (H, W)
         Mask after the previous stage.
     tree_depth_m : float
-        Depth of the target tree (from the distance stage).
+        Depth of the target tree (metres).
+    target : TargetChoice
+        The target stage's candidates and choice: the trunks that own clusters.
     trust_depthless : bool
         Follow the nearest pixel with depth at any distance (the input is a prior mask that
         vouches for its pixels without depth), not only within ``max_depthless_reach_m``.
-    single_tree : bool
-        The mask holds the target tree only (a prior mask): ``info`` also gives
-        ``trunk_run_bottom_px`` (:func:`trunk_run_bottom`), the tree frame's second guess at
-        the trunk's foot.
     config : NeighbourFilterConfig
     threads : int
         CPU threads (the same result for any number).
@@ -415,7 +318,7 @@ def neighbour_filter(
     Returns
     -------
     StageResult
-        ``info``: trunk columns (full-resolution pixels), clusters, kept clusters;
+        ``info``: clusters, kept clusters, their owners;
         ``products``: the :func:`ownership_grids` on the working grid (absent when the stage
         is disabled or finds too few pixels with depth).
     """
@@ -426,31 +329,12 @@ def neighbour_filter(
     depth_m = np.asarray(depth_m, dtype=np.float32)
     pixels_per_m = camera.fx / tree_depth_m
     block = max(1, int(round(pixels_per_m / config.working_px_per_m)))
-    clustering = config.enabled and mask.any()
-    # Trunks are looked for among pixels with depth: a frame's depthless background must not pose
-    # as one. The working grid is pooled meanwhile.
-    trunks, pooled = run_concurrently(
-        [
-            lambda: find_trunks(mask & np.isfinite(depth_m), pixels_per_m, config=config),
-            lambda: _pool(mask, depth_m, block) if clustering else None,
-        ],
-        threads=threads,
-    )
-    target_column, trunk_columns, lowest_row, band_top = trunks
-    info = {
-        "enabled": config.enabled,
-        "target_trunk_column_px": target_column,
-        "trunk_columns_px": trunk_columns,
-        "lowest_row_px": lowest_row,
-    }
-    if single_tree:
-        info["trunk_run_bottom_px"] = trunk_run_bottom(
-            mask & np.isfinite(depth_m), target_column, pixels_per_m, config=config
-        )
-    if not clustering:
+    info: dict = {"enabled": config.enabled}
+    if not (config.enabled and mask.any()) or target.target is None:
         return StageResult("neighbours", mask, info)
-
-    small_mask, small_depth = pooled
+    target_column = target.target.column_px
+    trunk_columns = [candidate.column_px for candidate in target.candidates]
+    small_mask, small_depth = _pool(mask, depth_m, block)
     metres_per_cell = block / pixels_per_m
     wires = (
         wire_mask(small_mask, metres_per_cell, config=config)
@@ -477,12 +361,12 @@ def neighbour_filter(
     # the left/right image edge. Each group gets its own shortest-path distances.
     groups: list[tuple[str, np.ndarray]] = []
     score_rows = []
-    trunk_half_width = max(1, int(round(0.5 * config.trunk_smoothing_m * pixels_per_m / block)))
-    for column in trunk_columns:
-        c = column // block
-        seeds = label_image[band_top // block :, max(0, c - trunk_half_width) : c + trunk_half_width + 1]
+    trunk_half_width = max(1, int(round(0.5 * config.seed_width_m * pixels_per_m / block)))
+    for index, candidate in enumerate(target.candidates):
+        c = candidate.column_px // block
+        seeds = label_image[candidate.top_row_px // block :, max(0, c - trunk_half_width) : c + trunk_half_width + 1]
         seeds = np.unique(seeds[seeds >= 0])
-        groups.append(("target" if column == target_column else "neighbour", seeds))
+        groups.append(("target" if index == target.index else "neighbour", seeds))
         score_rows.append(
             dijkstra(graph, directed=False, indices=seeds, min_only=True) if len(seeds) else np.full(n_clusters, np.inf)
         )
@@ -554,3 +438,19 @@ def neighbour_filter(
     else:
         debug_images = None
     return StageResult("neighbours", mask & kept, info, debug_images, products)
+
+
+def neighbours_stage(frame, mask: np.ndarray, config: NeighbourFilterConfig) -> StageResult:
+    """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`neighbour_filter`
+    around the target stage's trunks; ``products``: ``ownership`` (:func:`ownership_grids`, for the refiner)."""
+    result = neighbour_filter(
+        frame.depth_m,
+        frame.camera,
+        mask,
+        frame.tree_depth_m,
+        frame.require("target", "neighbours"),
+        trust_depthless=frame.prior,
+        config=config,
+        debug=frame.debug,
+    )
+    return replace(result, products={"ownership": result.products} if result.products else {})

@@ -1,25 +1,27 @@
 """Background removal, stage by stage: :func:`mask_capture` turns a Capture into a MaskedCapture.
 
-Stages, in order (each one a function with its own configuration; see their modules):
+The stages share one contract (:mod:`datr_tools.mask.context`: a frame context in, a
+:class:`~datr_tools.mask.stage.StageResult` out) and run as a declared list (:data:`STAGE_LISTS`):
 
 1. ``distance`` — drop pixels beyond the central tree's depth (:mod:`datr_tools.mask.distance`);
 2. ``sky`` — drop sky pixels (a pluggable :class:`~datr_tools.mask.sky.SkyEstimator`);
 3. ``ground`` — drop pixels on a RANSAC ground plane (:mod:`datr_tools.mask.ground`);
-4. ``neighbours`` — K-means clusters of neighbouring trees dropped (:mod:`datr_tools.mask.neighbours`);
-5. ``cleanup`` — keep components attached to the tree, fill small holes (:mod:`datr_tools.mask.cleanup`);
-6. ``refine`` — a small learned net re-decides the ground stage's pixels from the stages' masks,
+4. ``target`` — choose the target tree among the trunks in the ground band, and say when the
+   choice is unsure (:mod:`datr_tools.mask.target`);
+5. ``neighbours`` — K-means clusters of neighbouring trees and posts dropped (:mod:`datr_tools.mask.neighbours`);
+6. ``cleanup`` — keep components attached to the tree, fill small holes (:mod:`datr_tools.mask.cleanup`);
+7. ``refine`` — a small learned net re-decides the ground stage's pixels from the stages' masks,
    colour, depth and trunk geometry (:mod:`datr_tools.mask.refine`).
 
 The mask after stage k is the mask with stages 1..k applied, so one run gives the stage-by-stage
 ablation. A frame that comes with a mask (DATR's RGBA) starts from it when ``use_prior_mask``;
-such a mask is DATR's own masking output, so the ground and neighbour stages keep all its pixels
-(and find no ground plane for the tree frame), and the learned refinement is skipped.
+such a mask is DATR's own masking output, so the ground, neighbour and learned stages are skipped
+(its cloud holds no ground; re-deciding neighbours found them in the tree itself) and the target
+is the trunk of its lowest structure.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,58 +29,86 @@ from typing import Any
 
 import numpy as np
 
-from datr_tools.config import Config, check_range
+from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
-from datr_tools.io.camera import Camera, sensor_scale
+from datr_tools.io.camera import Camera
 from datr_tools.io.frames import Capture
-from datr_tools.mask.cleanup import CleanupConfig, clean_up
-from datr_tools.mask.concurrency import run_concurrently
-from datr_tools.mask.distance import DistanceFilterConfig, distance_filter
-from datr_tools.mask.ground import GroundFilterConfig, ground_filter
-from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter
+from datr_tools.io.targets import TargetHint
+from datr_tools.mask.cleanup import CleanupConfig, cleanup_stage
+from datr_tools.mask.confidence import ConfidenceConfig, MaskConfidence, mask_confidence
+from datr_tools.mask.context import FrameContext, MaskStage, run_stages
+from datr_tools.mask.distance import DistanceFilterConfig, distance_stage
+from datr_tools.mask.ground import GroundFilterConfig, ground_stage
+from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbours_stage
 from datr_tools.mask.outputs import colourise_depth, masked_rgb_on_white, masked_rgba
-from datr_tools.mask.refine import RefineConfig, refine_mask
-from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, sky_mask
+from datr_tools.mask.refine import RefineConfig, refine_stage
+from datr_tools.mask.segment import SegmentConfig, segment_stage
+from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, sky_stage
 from datr_tools.mask.stage import StageResult
+from datr_tools.mask.target import TargetChoice, TargetConfig, target_stage
 from datr_tools.mask.tree_frame import TreeFrameConfig, to_tree_frame, tree_frame_transform
 
-STAGES = ("distance", "sky", "ground", "neighbours", "cleanup", "refine")
-PRIOR_MASK_KEPT = "prior mask (DATR's own masking): every pixel kept"
+# The stages every method starts with: what is near, not sky, not ground, and which tree.
+SHARED_STAGES = (
+    MaskStage("distance", "distance", distance_stage, starts_from="initial"),
+    MaskStage("sky", "sky", sky_stage, starts_from="initial"),
+    MaskStage("ground", "ground", ground_stage, starts_from="initial", with_prior_mask="skip"),
+    MaskStage("target", "target", target_stage),
+)
+STAGE_LISTS: dict[str, tuple[MaskStage, ...]] = {
+    "rules": (
+        *SHARED_STAGES,
+        MaskStage("neighbours", "neighbours", neighbours_stage, with_prior_mask="skip"),
+        MaskStage("cleanup", "cleanup", cleanup_stage),
+        MaskStage("refine", "refine", refine_stage, with_prior_mask="skip"),
+    ),
+    "learned": (*SHARED_STAGES, MaskStage("segment", "segment", segment_stage, with_prior_mask="skip")),
+}
+STAGES = tuple(stage.name for stage in STAGE_LISTS["rules"])
+METHODS = tuple(STAGE_LISTS)
+
+
+def stage_names(method: str) -> tuple[str, ...]:
+    """The names of a method's stages, in order."""
+    return tuple(stage.name for stage in STAGE_LISTS[method])
 
 
 @dataclass(frozen=True)
 class MaskConfig(Config):
-    """The whole masking configuration: one dataclass per stage.
+    """The whole masking configuration: the method and one dataclass per stage.
 
     Attributes
     ----------
+    method : str
+        The stage list (:data:`STAGE_LISTS`).
     use_prior_mask : bool
         Start from the frame's own mask (the alpha channel of DATR's RGBA frames) when it has one.
-    distance, sky, ground, neighbours, cleanup, refine : stage configurations
-        (``refine.enabled = False`` gives the heuristic pipeline alone)
+    distance, sky, ground, target, neighbours, cleanup, refine, segment : stage configurations
+    confidence : ConfidenceConfig
+        Limits of the checks of the final mask (:mod:`datr_tools.mask.confidence`).
     tree_frame : TreeFrameConfig
     depth_colour_range_m : (near, far) or None
         Range of the depth colour map; the tree's 1st-99th depth percentile when None.
-    threads : int
-        CPU threads for a frame's independent computations
-        (:func:`~datr_tools.mask.concurrency.run_concurrently`); the outputs are the same for
-        any number. Set 1 when frames are masked in parallel processes.
     """
 
+    method: str = "rules"
     use_prior_mask: bool = True
     distance: DistanceFilterConfig = field(default_factory=DistanceFilterConfig)
     sky: SkyMaskConfig = field(default_factory=SkyMaskConfig)
     ground: GroundFilterConfig = field(default_factory=GroundFilterConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
     neighbours: NeighbourFilterConfig = field(default_factory=NeighbourFilterConfig)
     cleanup: CleanupConfig = field(default_factory=CleanupConfig)
     refine: RefineConfig = field(default_factory=RefineConfig)
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
     tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
     depth_colour_range_m: tuple[float, float] | None = None
-    threads: int = 2
 
     def __post_init__(self):
-        check_range(self, "threads", low=1)
+        if self.method not in STAGE_LISTS:
+            raise DatrInputError(f"MaskConfig 'method' must be one of {', '.join(METHODS)}, got {self.method!r}")
 
 
 @dataclass(frozen=True)
@@ -111,6 +141,10 @@ class MaskedCapture:
         Ground plane (a, b, c, d) in the camera frame, upward unit normal.
     tree_frame_info : dict
         How the tree frame was found (up source, trunk radius, base).
+    target : TargetChoice
+        Which tree was masked: the trunk candidates, the chosen one, how sure.
+    confidence : MaskConfidence
+        How far the mask can be trusted, and why not.
     config : MaskConfig
     """
 
@@ -127,6 +161,8 @@ class MaskedCapture:
     camera_to_tree: np.ndarray
     ground_plane: np.ndarray | None
     tree_frame_info: Mapping[str, Any]
+    target: TargetChoice
+    confidence: MaskConfidence
     config: MaskConfig
 
     @property
@@ -165,6 +201,8 @@ class MaskedCapture:
             "ground_plane_camera": None if self.ground_plane is None else self.ground_plane.tolist(),
             "camera_to_tree": self.camera_to_tree.tolist(),
             "tree_frame": dict(self.tree_frame_info),
+            "target": self.target.to_dict(),
+            "confidence": self.confidence.to_dict(),
             "depth_colour_map": {
                 "name": "jet",
                 "near_m": self.depth_colour_range_m[0],
@@ -178,118 +216,49 @@ class MaskedCapture:
         }
 
 
-def _timed(function, *args, **kwargs) -> StageResult:
-    """Run a stage and record its wall time (seconds) in its info."""
-    start = time.perf_counter()
-    result = function(*args, **kwargs)
-    return dataclasses.replace(result, info={**result.info, "seconds": round(time.perf_counter() - start, 4)})
+def with_target_hint(config: MaskConfig, hint: TargetHint | None) -> MaskConfig:
+    """The configuration with a capture's ``target.json`` (:mod:`datr_tools.io.targets`) applied
+    where it holds no click, drop or expected position of its own."""
+    if hint is None:
+        return config
+    values: dict[str, Any] = {}
+    if config.target.click_px is None and hint.target_px is not None:
+        values["target.click_px"] = hint.target_px
+    if not config.target.drop_px and hint.drop_px:
+        values["target.drop_px"] = hint.drop_px
+    if config.target.expected_px is None and hint.expected_px is not None:
+        values["target.expected_px"] = hint.expected_px
+    return config.with_values(values) if values else config
 
 
-def run_stages(
+def frame_context(
     capture: Capture,
     config: MaskConfig = MaskConfig(),
     *,
     debug: bool = False,
     sky_estimator: SkyEstimator | None = None,
-) -> tuple[np.ndarray, tuple[StageResult, ...]]:
-    """Run the six stages; returns the initial mask and each stage's result (with its wall time).
-
-    The learned refinement was trained on frames with dense stereo depth; a frame with a prior
-    mask (DATR's release: sparse cloud-as-depth, the mask given) keeps the clean-up mask.
-    """
-    height, width = capture.shape
+) -> FrameContext:
+    """The context the stages start from: the frame's own mask (or every pixel), and the sky
+    estimator to reuse when one is given."""
     prior_mask = capture.prior_mask
-    use_prior = config.use_prior_mask and prior_mask is not None
-    initial = prior_mask.copy() if use_prior and prior_mask is not None else np.ones((height, width), dtype=bool)
-    # The first three stages each drop pixels found from the whole frame, whatever the mask
-    # before them, so they run side by side on the initial mask and are chained afterwards.
-    distance, sky, ground = run_concurrently(
-        [
-            lambda: _timed(distance_filter, capture.depth_m, initial, config=config.distance, debug=debug),
-            lambda: _timed(
-                sky_mask,
-                capture.rgb,
-                capture.depth_m,
-                capture.camera,
-                initial,
-                config=config.sky,
-                estimator=sky_estimator,
-                threads=config.threads,
-                debug=debug,
-            ),
-            lambda: _timed(ground_filter, capture.depth_m, capture.camera, initial, config=config.ground, debug=debug),
-        ],
-        threads=config.threads,
-    )
-    sky = dataclasses.replace(sky, mask=distance.mask & sky.mask)
-    if use_prior:
-        # A prior mask is the output of DATR's own masking (depth, sky, ground, neighbours): its
-        # cloud holds no ground, and re-deciding ground and neighbours finds them in the tree
-        # itself (planes in a trunk, a scaffold branch taken for a neighbour). Those two stages
-        # still run for what they measure (the trunk's image position), and keep every pixel.
-        ground = dataclasses.replace(
-            ground, mask=sky.mask, info={**ground.info, "plane": None, "skipped": PRIOR_MASK_KEPT}
-        )
-    else:
-        ground = dataclasses.replace(ground, mask=sky.mask & ground.mask)
-    tree_depth = distance.info["tree_depth_m"]
-    # A prior mask vouches for its pixels without depth (DATR's sparse cloud-as-depth).
-    neighbours = _timed(
-        neighbour_filter,
-        capture.depth_m,
-        capture.camera,
-        ground.mask,
-        tree_depth,
-        trust_depthless=use_prior,
-        single_tree=use_prior,
-        config=config.neighbours,
-        threads=config.threads,
-        debug=debug,
-    )
-    if use_prior:
-        neighbours = dataclasses.replace(
-            neighbours, mask=ground.mask, info={**neighbours.info, "skipped": PRIOR_MASK_KEPT}
-        )
-    trunk_pixel = (neighbours.info["lowest_row_px"], neighbours.info["target_trunk_column_px"])
-    frame_scale = sensor_scale(capture.shape)
-    cleanup = _timed(
-        clean_up,
-        neighbours.mask,
-        rgb=capture.rgb,
-        depth_m=capture.depth_m,
-        trunk_pixel=trunk_pixel,
-        pixels_per_m=capture.camera.fx / tree_depth,
-        sensor_scale=frame_scale,
-        within=initial if use_prior else None,
-        config=config.cleanup,
-        threads=config.threads,
-        debug=debug,
-    )
-    refine_config = dataclasses.replace(config.refine, enabled=config.refine.enabled and not use_prior)
-    refine = _timed(
-        refine_mask,
-        capture.rgb,
-        capture.depth_m,
-        ground.mask,
-        neighbours.mask,
-        cleanup.mask,
-        pixels_per_m=capture.camera.fx / tree_depth,
-        tree_depth_m=tree_depth,
-        target_column_px=neighbours.info["target_trunk_column_px"],
-        trunk_columns_px=neighbours.info["trunk_columns_px"],
-        lowest_row_px=neighbours.info["lowest_row_px"],
-        sensor_scale=frame_scale,
-        ownership=neighbours.products,
-        before_ground=sky.mask,
-        config=refine_config,
-        threads=config.threads,
-        debug=debug,
-    )
-    if use_prior and config.refine.enabled:
-        refine = dataclasses.replace(
-            refine, info={**refine.info, "skipped": "prior mask (sparse depth): clean-up mask kept"}
-        )
-    return initial, (distance, sky, ground, neighbours, cleanup, refine)
+    prior = config.use_prior_mask and prior_mask is not None
+    initial = prior_mask.copy() if prior and prior_mask is not None else np.ones(capture.shape, dtype=bool)
+    measured = {} if sky_estimator is None else {"sky_estimator": sky_estimator}
+    return FrameContext(capture, initial, prior, measured=measured, debug=debug)
+
+
+def mask_stages(
+    capture: Capture,
+    config: MaskConfig = MaskConfig(),
+    *,
+    debug: bool = False,
+    sky_estimator: SkyEstimator | None = None,
+) -> FrameContext:
+    """Run the configured method's stages on a frame; the context holds every stage's result
+    (``results``) and measurement (``measured``)."""
+    frame = frame_context(capture, config, debug=debug, sky_estimator=sky_estimator)
+    frame, _ = run_stages(frame, STAGE_LISTS[config.method], config)
+    return frame
 
 
 def mask_capture(
@@ -324,10 +293,11 @@ def mask_capture(
     DatrInputError
         With ``require_tree``, an empty mask: names the stage that emptied it and the frame.
     """
-    initial, stages = run_stages(capture, config, debug=debug, sky_estimator=sky_estimator)
+    config = with_target_hint(config, capture.target_hint)
+    frame = mask_stages(capture, config, debug=debug, sky_estimator=sky_estimator)
     if require_tree:
-        check_mask_not_empty(capture, initial, stages)
-    return assemble_masked_capture(capture, initial, stages, config)
+        check_mask_not_empty(capture, frame.initial_mask, frame.results)
+    return assemble_masked_capture(frame, config)
 
 
 def check_mask_not_empty(capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...]) -> None:
@@ -351,58 +321,32 @@ def check_mask_not_empty(capture: Capture, initial: np.ndarray, stages: tuple[St
     raise DatrInputError(f"empty mask: the {emptied.name} stage left no tree pixel with valid depth; {hint}", frame)
 
 
-def assemble_masked_capture(
-    capture: Capture, initial: np.ndarray, stages: tuple[StageResult, ...], config: MaskConfig = MaskConfig()
-) -> MaskedCapture:
-    """The reconstruction inputs from the stages' results (:func:`run_stages`): the cloud in the
+def assemble_masked_capture(frame: FrameContext, config: MaskConfig = MaskConfig()) -> MaskedCapture:
+    """The reconstruction inputs from the stages' results (:func:`mask_stages`): the cloud in the
     camera and tree frames, the masked images and the colourised depth."""
-    mask = stages[-1].mask
-    plane_list = stages[2].info.get("plane")
-    plane = None if plane_list is None else np.asarray(plane_list, dtype=np.float64)
-
-    neighbours = stages[3].info
-    trunk_pixel = (
-        (neighbours["lowest_row_px"], neighbours["target_trunk_column_px"]) if "lowest_row_px" in neighbours else None
+    capture = frame.capture
+    mask = frame.results[-1].mask
+    plane = frame.measured.get("ground_plane")
+    choice: TargetChoice = frame.require("target", "output")
+    target = choice.target
+    assert target is not None
+    points, pixels = capture.camera.unproject(capture.depth_m, mask)
+    camera_to_tree, frame_info = tree_frame_transform(
+        points,
+        capture.camera,
+        plane,
+        trunk_pixel=(target.foot_row_px, target.column_px),
+        second_trunk_pixel=None if choice.run_bottom_px is None else (choice.run_bottom_px, target.column_px),
+        config=config.tree_frame,
     )
-    run_foot = (
-        (neighbours["trunk_run_bottom_px"], neighbours["target_trunk_column_px"])
-        if "trunk_run_bottom_px" in neighbours
-        else None
-    )
-
-    def cloud_and_tree_frame():
-        points, pixels = capture.camera.unproject(capture.depth_m, mask)
-        return (
-            points,
-            pixels,
-            tree_frame_transform(
-                points,
-                capture.camera,
-                plane,
-                trunk_pixel=trunk_pixel,
-                second_trunk_pixel=run_foot,
-                config=config.tree_frame,
-            ),
-        )
-
-    (points, pixels, (camera_to_tree, frame_info)), (depth_colour, colour_range), on_white, with_alpha = (
-        run_concurrently(
-            [
-                cloud_and_tree_frame,
-                lambda: colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m),
-                lambda: masked_rgb_on_white(capture.rgb, mask),
-                lambda: masked_rgba(capture.rgb, mask),
-            ],
-            threads=config.threads,
-        )
-    )
+    depth_colour, colour_range = colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m)
     return MaskedCapture(
         capture=capture,
         mask=mask,
-        stages=stages,
-        initial_mask=initial,
-        masked_rgb_white=on_white,
-        masked_rgba=with_alpha,
+        stages=frame.results,
+        initial_mask=frame.initial_mask,
+        masked_rgb_white=masked_rgb_on_white(capture.rgb, mask),
+        masked_rgba=masked_rgba(capture.rgb, mask),
         depth_colour_rgba=depth_colour,
         depth_colour_range_m=colour_range,
         points_camera_m=points,
@@ -410,6 +354,14 @@ def assemble_masked_capture(
         camera_to_tree=camera_to_tree,
         ground_plane=plane,
         tree_frame_info=frame_info,
+        target=choice,
+        confidence=mask_confidence(
+            mask,
+            choice,
+            capture.camera.fx,
+            probability=frame.measured.get("segment_probability"),
+            config=config.confidence,
+        ),
         config=config,
     )
 

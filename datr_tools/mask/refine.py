@@ -818,3 +818,26 @@ def refine_mask(
         image[pixels] = probability
         debug_images = {"probability": image, "detached": decided & ~refined}
     return StageResult("refine", refined, info, debug_images)
+
+
+def refine_stage(frame, mask: np.ndarray, config: RefineConfig) -> StageResult:
+    """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`refine_mask`
+    of the ground stage's pixels, from the sky, ground, neighbour and clean-up masks."""
+    choice = frame.require("target", "refine")
+    return refine_mask(
+        frame.rgb,
+        frame.depth_m,
+        frame.mask_after("ground"),
+        frame.mask_after("neighbours"),
+        mask,
+        pixels_per_m=frame.pixels_per_m,
+        tree_depth_m=frame.tree_depth_m,
+        target_column_px=choice.target.column_px,
+        trunk_columns_px=[candidate.column_px for candidate in choice.candidates],
+        lowest_row_px=choice.target.foot_row_px,
+        sensor_scale=frame.sensor_scale,
+        ownership=frame.measured.get("ownership"),
+        before_ground=frame.mask_after("sky"),
+        config=config,
+        debug=frame.debug,
+    )

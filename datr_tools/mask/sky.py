@@ -397,3 +397,11 @@ def sky_mask(
     if hasattr(estimator, "details"):
         info.update(estimator.details())
     return StageResult("sky", mask & ~sky, info, {"sky_probability": probability} if debug else None)
+
+
+def sky_stage(frame, mask: np.ndarray, config: SkyMaskConfig) -> StageResult:
+    """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`sky_mask`,
+    with the estimator the caller put in ``frame.measured["sky_estimator"]`` (built from ``config``
+    when there is none)."""
+    estimator = frame.measured.get("sky_estimator")
+    return sky_mask(frame.rgb, frame.depth_m, frame.camera, mask, config=config, estimator=estimator, debug=frame.debug)

@@ -16,26 +16,36 @@ method asks for them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import Capture, load_capture
+from datr_tools.io.targets import read_target_hint
 
 CAPTURE_VIEW = "0000"
 
 
 @dataclass(frozen=True)
 class FrameFiles:
-    """The files of one frame; :meth:`load` reads them into a :class:`Capture`."""
+    """The files of one frame; :meth:`load` reads them into a :class:`Capture`.
+
+    ``target_folder`` (with ``target_frame`` in a folder of several frames) is where its
+    ``target.json`` would be (:mod:`datr_tools.io.targets`): capture views only.
+    """
 
     rgb: Path
     depth: Path | None = None
     camera: Path | None = None
     cloud: Path | None = None
+    target_folder: Path | None = None
+    target_frame: str | None = None
 
     def load(self) -> Capture:
-        return load_capture(self.rgb, depth=self.depth, camera=self.camera, cloud=self.cloud)
+        capture = load_capture(self.rgb, depth=self.depth, camera=self.camera, cloud=self.cloud)
+        if self.target_folder is None:
+            return capture
+        return replace(capture, target_hint=read_target_hint(self.target_folder, frame=self.target_frame))
 
 
 @dataclass(frozen=True)
@@ -80,8 +90,12 @@ def _synth_frame(frames: Path, index: str) -> FrameFiles:
 
 
 def _datr_frame(rgb: Path) -> FrameFiles:
+    """A DATR frame ``<tree>/color/<frame>.png`` with its cloud ``<tree>/point/<frame>.ply``; its
+    ``target.json`` in the tree folder (an entry keyed by the frame's name, or the whole file;
+    beside the image for a frame outside that layout)."""
     cloud = rgb.parent.parent / "point" / f"{rgb.stem}.ply"
-    return FrameFiles(rgb=rgb, cloud=cloud if cloud.exists() else None)
+    folder = rgb.parent.parent if rgb.parent.name == "color" else rgb.parent
+    return FrameFiles(rgb=rgb, cloud=cloud if cloud.exists() else None, target_folder=folder, target_frame=rgb.stem)
 
 
 def capture_sources(path: str | Path) -> list[tuple[str, Path, FrameFiles, tuple[FrameFiles, ...]]]:
@@ -99,7 +113,8 @@ def capture_sources(path: str | Path) -> list[tuple[str, Path, FrameFiles, tuple
         if CAPTURE_VIEW not in indices:
             raise DatrInputError(f"synthetic tree folder has no capture view frames/rgb_{CAPTURE_VIEW}.png", path)
         trajectory = tuple(_synth_frame(frames, i) for i in indices if i != CAPTURE_VIEW)
-        return [(path.name, path, _synth_frame(frames, CAPTURE_VIEW), trajectory)]
+        view = replace(_synth_frame(frames, CAPTURE_VIEW), target_folder=path)
+        return [(path.name, path, view, trajectory)]
     if path.is_dir() and (path / "color").is_dir():
         colours = sorted((path / "color").glob("*.png"))
         if not colours:

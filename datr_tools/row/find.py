@@ -3,7 +3,7 @@
 In each frame, the pixels with depth at the row's distance and in a band of heights above the
 ground plane (the ground stage's RANSAC plane, :func:`datr_tools.mask.ground.fit_ground_plane`)
 hold the trunks' lowest part; their trunks are found as the masking stage finds them (peaks of
-the column profile of vertical structures, :func:`datr_tools.mask.neighbours.find_trunks`). A
+vertical structures through the band, :func:`datr_tools.mask.target.find_candidates`). A
 detection wider than ``max_trunk_width_m`` is a trellis post and dropped. Each detection is put
 in the world frame with the frame's pose and given its distance along the row (from the first
 camera position, along the direction the robot drove); detections closer than
@@ -25,8 +25,15 @@ import numpy as np
 from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera
-from datr_tools.mask.ground import fit_ground_plane, height_above_plane
-from datr_tools.mask.neighbours import NeighbourFilterConfig, find_trunks
+from datr_tools.mask.ground import fit_ground_plane
+from datr_tools.mask.target import (
+    TargetConfig,
+    TrunkCandidate,
+    band_pixels,
+    find_candidates,
+    measure_candidate,
+    post_likeness,
+)
 from datr_tools.row.passes import RowPass
 
 FOUND = "found"
@@ -46,10 +53,6 @@ class TreeFindingConfig(Config):
         Depths of the row in front of the camera (the row behind lies farther).
     max_trunk_width_m : float
         A detection wider than this is a trellis post (10 cm), not a trunk.
-    min_band_pixels : int
-        A frame with fewer band pixels has no trunk in view.
-    min_peak_fraction : float
-        A column-profile peak is a trunk when it reaches this fraction of the frame's highest.
     merge_distance_m : float
         Detections this close along the row are one trunk (trees stand 0.6 m apart or more).
     min_detections : int
@@ -70,8 +73,6 @@ class TreeFindingConfig(Config):
     band_m: tuple[float, float] = (0.12, 0.45)
     depth_range_m: tuple[float, float] = (0.5, 2.6)
     max_trunk_width_m: float = 0.085
-    min_band_pixels: int = 200
-    min_peak_fraction: float = 0.15
     merge_distance_m: float = 0.25
     min_detections: int = 3
     max_centre_offset: float = 0.08
@@ -181,50 +182,39 @@ def detect_trunks(
     plane, _ = fit_ground_plane(depth_m, camera)
     if plane is None:
         return []
-    height = height_above_plane(depth_m, camera, plane)
-    low, high = config.band_m
-    near, far = config.depth_range_m
-    with np.errstate(invalid="ignore"):
-        band = (depth_m >= near) & (depth_m <= far) & (height >= low) & (height <= high)
-    if band.sum() < config.min_band_pixels:
-        return []
-    pixels_per_m = camera.fx / float(np.median(depth_m[band]))
-    finder = NeighbourFilterConfig(
-        trunk_rows_fraction=1.0,
-        trunk_min_peak_fraction=config.min_peak_fraction,
-        trunk_min_run_m=0.5 * (high - low),
-    )
-    _, columns, _, _ = find_trunks(band, pixels_per_m, config=finder)
-    reach = int(np.ceil(config.max_trunk_width_m * pixels_per_m))
+    finder = TargetConfig(band_m=config.band_m, depth_range_m=config.depth_range_m)
+    _, heights = band_pixels(depth_m, camera, plane, config=finder)
     middle = (camera.width - 1) / 2
     detections = []
-    for column in columns:
-        window = np.zeros_like(band)
-        window[:, max(column - reach, 0) : column + reach + 1] = True
-        window &= band
-        if window.sum() < config.min_band_pixels / 4:
-            continue
-        # the trunk itself: the pixels at its own depth (not a neighbour's behind it in the window)
-        depth = depth_m[window]
-        own = np.abs(depth - np.median(depth)) <= 0.1
-        rows, cols = np.nonzero(window)
-        rows, cols = rows[own], cols[own]
-        points, _ = camera.unproject(depth_m, _pixels_mask(band.shape, rows, cols), world=True)
-        width = (np.percentile(cols, 95) - np.percentile(cols, 5) + 1) * float(np.median(depth[own])) / camera.fx
-        if width > config.max_trunk_width_m:
+    for found in find_candidates(depth_m, camera, plane, config=finder):
+        candidate = measure_candidate(found, depth_m, heights, camera, config=finder)
+        if candidate.width_m > config.max_trunk_width_m or post_likeness(candidate) >= 0.5:
             continue  # a trellis post
+        points = _band_points(candidate, depth_m, camera)
         detections.append(
             TrunkDetection(
-                frame_index, int(column), abs(column - middle) / camera.width, np.median(points[:, :2], axis=0), width
+                frame_index,
+                candidate.column_px,
+                abs(candidate.column_px - middle) / camera.width,
+                np.median(points[:, :2], axis=0),
+                candidate.width_m,
             )
         )
     return detections
 
 
-def _pixels_mask(shape, rows, cols) -> np.ndarray:
-    mask = np.zeros(shape, bool)
-    mask[rows, cols] = True
-    return mask
+def _band_points(candidate: TrunkCandidate, depth_m: np.ndarray, camera: Camera) -> np.ndarray:
+    """World points (N, 3) of a candidate in the band: its rows, its width around its column, its depth."""
+    half = max(1, int(round(0.5 * candidate.width_m * camera.fx / candidate.depth_m)))
+    window = np.zeros(depth_m.shape, bool)
+    window[
+        candidate.top_row_px : candidate.base_row_px + 1,
+        max(0, candidate.column_px - half) : candidate.column_px + half + 1,
+    ] = True
+    with np.errstate(invalid="ignore"):
+        window &= np.abs(depth_m - candidate.depth_m) <= 0.1
+    points, _ = camera.unproject(depth_m, window, world=True)
+    return points
 
 
 def driving_direction(row_pass: RowPass) -> np.ndarray:

@@ -24,8 +24,9 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, file_lock, write_json_atomic
 from datr_tools.pipeline import PipelineConfig
 from datr_tools.row.config import TRAJECTORY_METHODS, RowRunConfig
-from datr_tools.row.find import FOUND, TreeFindingConfig, find_trees, write_tree_capture
+from datr_tools.row.find import CUT_AT_END, CUT_AT_START, FOUND, TreeFindingConfig, find_trees, write_tree_capture
 from datr_tools.row.passes import open_row_pass
+from datr_tools.status import Status
 
 ROW_TABLES = ("row_traits.csv", "row_traits.xlsx")
 ROW_PLOT = "row_plot.png"
@@ -75,7 +76,7 @@ def tree_task(capture: str, out: str, config: dict) -> dict:
     computed = "kept" not in outcome.outputs
     record = {
         "tree_id": outcome.tree_id,
-        "status": outcome.status,
+        "status": str(outcome.status),
         "computed": computed,
         "seconds": round(time.perf_counter() - start, 3),
         "worker_pid": os.getpid(),
@@ -176,7 +177,6 @@ def run_row(
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    pipeline = pipeline.with_values({"mask.threads": 1})
     # an unreachable scheduler fails before any work; a local cluster starts once there is work
     client, cluster = _client(scheduler, config) if scheduler else (None, None)
     try:
@@ -235,13 +235,13 @@ def trunk_offset_m(tree_folder: Path, found_xy_m) -> float:
 def _with_trunk_check(status: str, offset_m: float, finding: TreeFindingConfig) -> str:
     """``status`` with the warning ``trunk_mismatch`` when the measured trunk base stands more
     than ``finding.max_trunk_offset_m`` from the trunk found along the row."""
-    if not (np.isfinite(offset_m) and offset_m > finding.max_trunk_offset_m) or status.startswith("failed"):
+    if not (np.isfinite(offset_m) and offset_m > finding.max_trunk_offset_m):
         return status
     warning = (
         f"trunk_mismatch: the measured trunk base stands {offset_m:.2f} m from the trunk found along the row "
         "(the traits may be of a post or a neighbour)"
     )
-    return f"warn: {warning}" if status == "ok" else f"{status}; {warning}"
+    return str(Status.parse(status).warned(warning))
 
 
 def row_table(
@@ -257,7 +257,7 @@ def row_table(
         row = {
             "tree_id": entry["tree_id"],
             "position_m": entry["position_m"],
-            "status": entry["status"] if entry["status"] != FOUND else "pending",
+            "status": entry["status"] if entry["status"] != FOUND else PENDING,
             "position_sd_m": entry["position_sd_m"],
             "pass": entry["pass"],
             "capture_frame": entry["capture_frame"],
@@ -267,7 +267,7 @@ def row_table(
         if entry["status"] == FOUND and len(match):
             values = match.iloc[0].to_dict()
             finished = (out / entry["tree_id"] / "complete.json").exists()
-            if finished or str(values["status"]).startswith("failed"):
+            if finished or Status.parse(values["status"]).failed:
                 row["status"] = values.pop("status")
                 values.pop("tree_id")
                 row.update(values)
@@ -282,16 +282,20 @@ def row_table(
 def row_summary(trees: pd.DataFrame) -> pd.DataFrame:
     """The row summary sheet: counts by status and, over the measured trees, mean, standard
     deviation, minimum and maximum of the key traits and of the trunk spacing."""
-    status = trees["status"].astype(str)
-    measured = trees[status.str.startswith(("ok", "warn"))]
+    states = trees["status"].map(row_state)
+    measured = trees[states.isin(("ok", "warn"))]
     lines: list[tuple[str, float, str]] = [
         ("trees found", len(trees), "count"),
-        ("measured: ok", int(status.eq("ok").sum()), "count"),
-        ("measured: with warnings", int(status.str.startswith("warn").sum()), "count"),
-        ("failed", int(status.str.startswith("failed").sum()), "count"),
-        ("cut by the pass (not measured)", int(status.str.startswith("cut").sum()), "count"),
-        ("measured with trunk_mismatch (traits suspect)", int(status.str.contains("trunk_mismatch").sum()), "count"),
-        ("pending", int(status.eq("pending").sum()), "count"),
+        ("measured: ok", int((states == "ok").sum()), "count"),
+        ("measured: with warnings", int((states == "warn").sum()), "count"),
+        ("failed", int((states == "failed").sum()), "count"),
+        ("cut by the pass (not measured)", int((states == "cut").sum()), "count"),
+        (
+            "measured with trunk_mismatch (traits suspect)",
+            int(trees["status"].astype(str).str.contains("trunk_mismatch").sum()),
+            "count",
+        ),
+        ("pending", int((states == "pending").sum()), "count"),
     ]
     spacing = np.diff(np.sort(trees["position_m"].to_numpy(dtype=float)))
     columns = [("trunk_diameter_cm", "cm"), ("tree_height_m", "m"), ("branch_count", "count")]
@@ -340,10 +344,18 @@ def write_row_tables(
 
 
 STATUS_COLOURS = {"ok": "tab:green", "warn": "tab:orange", "failed": "tab:red", "cut": "0.6", "pending": "0.8"}
+# A row table's status is a tree's Status, or one of the row's own states: cut by the pass, not run yet.
+PENDING = "pending"
 
 
-def _status_kind(status: str) -> str:
-    return next((kind for kind in STATUS_COLOURS if str(status).startswith(kind)), "failed")
+def row_state(status: str) -> str:
+    """``ok``, ``warn``, ``failed`` (a tree's :class:`~datr_tools.status.Status`), ``cut`` or ``pending``."""
+    text = str(status)
+    if text == PENDING:
+        return PENDING
+    if text in (CUT_AT_START, CUT_AT_END):
+        return "cut"
+    return Status.parse(text).level
 
 
 def row_figure(trees: pd.DataFrame):
@@ -355,7 +367,7 @@ def row_figure(trees: pd.DataFrame):
         4, 1, figsize=(max(8.0, 0.45 * len(trees) + 4), 8.0), sharex=True, gridspec_kw={"height_ratios": [0.5, 1, 1, 1]}
     )
     positions = trees["position_m"].to_numpy(dtype=float)
-    colours = np.array([STATUS_COLOURS[_status_kind(s)] for s in trees["status"]], dtype=object)
+    colours = np.array([STATUS_COLOURS[row_state(s)] for s in trees["status"]], dtype=object)
     axes[0].scatter(positions, np.zeros(len(trees)), c=list(colours), s=80, marker="|", linewidths=3)
     for x, tree_id in zip(positions, trees["tree_id"], strict=True):
         axes[0].annotate(

@@ -52,19 +52,19 @@ def heuristic_stages(capture, config) -> dict:
     """The heuristic stages' outputs the refiner's inputs are made of (arrays and trunk geometry);
     ``candidate`` holds the pixels the refiner decides (:func:`~datr_tools.mask.refine.refine_candidates`)."""
     from datr_tools.io.camera import sensor_scale
-    from datr_tools.mask.pipeline import run_stages
+    from datr_tools.mask.pipeline import mask_stages
     from datr_tools.mask.refine import refine_candidates
 
-    _, stages = run_stages(capture, config.with_values({"refine.enabled": False}))
-    by_name = {stage.name: stage for stage in stages}
-    tree_depth = by_name["distance"].info["tree_depth_m"]
+    frame = mask_stages(capture, config.with_values({"refine.enabled": False}))
+    by_name = {stage.name: stage for stage in frame.results}
+    tree_depth = frame.tree_depth_m
     pixels_per_m = capture.camera.fx / tree_depth
-    info = by_name["neighbours"].info
+    choice = frame.measured["target"]
     candidate = refine_candidates(
         by_name["ground"].mask,
         by_name["sky"].mask,
         by_name["cleanup"].mask,
-        target_column_px=info["target_trunk_column_px"],
+        target_column_px=choice.target.column_px,
         pixels_per_m=pixels_per_m,
         trunk_foot_m=config.refine.trunk_foot_m,
     )
@@ -76,11 +76,11 @@ def heuristic_stages(capture, config) -> dict:
         "cleanup_mask": by_name["cleanup"].mask,
         "pixels_per_m": pixels_per_m,
         "tree_depth_m": tree_depth,
-        "target_column_px": info["target_trunk_column_px"],
-        "trunk_columns_px": list(info["trunk_columns_px"]),
-        "lowest_row_px": info["lowest_row_px"],
+        "target_column_px": choice.target.column_px,
+        "trunk_columns_px": [c.column_px for c in choice.candidates],
+        "lowest_row_px": choice.target.foot_row_px,
         "sensor_scale": sensor_scale(capture.shape),
-        "ownership": by_name["neighbours"].products,
+        "ownership": frame.measured.get("ownership"),
     }
 
 

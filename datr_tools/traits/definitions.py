@@ -15,6 +15,7 @@ import numpy as np
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
+from datr_tools.status import Status
 
 
 @dataclass(frozen=True)
@@ -93,9 +94,9 @@ class TraitQuality:
     warnings: tuple[str, ...] = ()
 
     @property
-    def status(self) -> str:
-        """``"ok"``, or ``"warn: <warnings>"``."""
-        return "warn: " + "; ".join(self.warnings) if self.warnings else "ok"
+    def status(self) -> Status:
+        """``ok``, or ``warn: <warnings>``."""
+        return Status.ok().warned(*self.warnings)
 
     def columns(self) -> dict:
         """The flags as the tree table's columns (:data:`QUALITY_VARIABLES`)."""
@@ -149,7 +150,7 @@ class TreeTraits:
     def to_dict(self) -> dict:
         data = {**self.summary(), "branches": [asdict(b) for b in self.branches], "config": asdict(self.config)}
         if self.quality is not None:
-            data["status"] = self.quality.status
+            data["status"] = str(self.quality.status)
         if self.trunk is not None:
             data["trunk"] = self.trunk
         return data

@@ -120,13 +120,13 @@ def test_datr_mask_bad_input(frame_files, capsys, arguments, message):
 def test_ablation_records_and_table():
     frames = list(synth_frames(sample_path("synth"), frames_per_tree=1))[:1]
     records = ablation_records(frames)
-    table = ablation_table(records)
+    table = ablation_table(records, STAGES)
     cumulative = table[table["ablation"] == "cumulative"]
     assert list(cumulative["stage"]) == ["input", *STAGES]
     assert cumulative["iou"].iloc[-1] > cumulative["iou"].iloc[0]
     assert np.isclose(cumulative["delta_iou"].iloc[1:].sum(), cumulative["iou"].iloc[-1] - cumulative["iou"].iloc[0])
     without = table[table["ablation"] == "without"]
-    assert list(without["stage"]) == list(STAGES) and (without["frames"] == 1).all()
+    assert list(without["stage"]) == [s for s in STAGES if s != "target"] and (without["frames"] == 1).all()
 
 
 def test_datr_mask_eval_on_existing_frames(tmp_path, capsys):

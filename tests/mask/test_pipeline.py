@@ -89,9 +89,9 @@ def test_synthetic_frame_tree_frame_matches_the_world(sample_data):
     assert np.abs(np.median(world[:, 0] - estimated[:, 0])) < 0.05
 
 
-def test_one_or_two_threads_give_the_same_outputs(sample_data):
+def test_masking_a_frame_twice_gives_the_same_outputs(sample_data):
     capture = load_synth_frame(sample_path("synth", "r2s_4_0002"), 0)
-    one, two = (mask_capture(capture, MaskConfig(threads=threads)) for threads in (1, 2))
+    one, two = mask_capture(capture), mask_capture(capture)
     for stage_one, stage_two in zip(one.stages, two.stages, strict=True):
         assert np.array_equal(stage_one.mask, stage_two.mask), stage_one.name
     for name in ("masked_rgb_white", "masked_rgba", "depth_colour_rgba", "points_camera_m", "camera_to_tree"):
@@ -122,9 +122,9 @@ def test_save_outputs_and_report(tmp_path, orchard_frame):
     assert rgba.shape[2] == 4 and (rgba[..., 3] == masked.masked_rgba[..., 3]).all()
     report = json.loads(paths["report"].read_text())
     assert report["pixel_counts"] == masked.pixel_counts
-    assert report["config"] == MaskConfig().to_dict()
+    assert MaskConfig.from_dict(report["config"]) == MaskConfig()
     assert report["depth_colour_map"]["name"] == "jet"
-    assert (tmp_path / "out" / "stages" / "5_cleanup.png").is_file()
+    assert (tmp_path / "out" / "stages" / f"{STAGES.index('cleanup') + 1}_cleanup.png").is_file()
     from datr_tools.io.clouds import read_cloud
 
     cloud = read_cloud(paths["cloud_tree"])
@@ -142,7 +142,7 @@ def test_config_round_trip_and_overrides(tmp_path):
         MaskConfig.from_dict({"skyy": {}})
     assert MaskConfig.from_dict({"ground": {"min_height_m": 0}}).ground.min_height_m == 0.0  # ints pass as floats
     for bad, key in (
-        ({"threads": "two"}, "threads"),
+        ({"method": "magic"}, "method"),
         ({"refine": {"threshold": "x"}}, "refine.threshold"),
         ({"use_prior_mask": 1}, "use_prior_mask"),
         ({"depth_colour_range_m": [1, "a"]}, "depth_colour_range_m"),
@@ -153,7 +153,8 @@ def test_config_round_trip_and_overrides(tmp_path):
 
 def test_disabled_stages_pass_the_mask(orchard_frame):
     capture, _ = orchard_frame
-    config = MaskConfig().with_values({f"{stage}.enabled": False for stage in STAGES})
+    # the target stage removes nothing: it has no switch
+    config = MaskConfig().with_values({f"{stage}.enabled": False for stage in STAGES if stage != "target"})
     masked = mask_capture(capture, config)
     assert masked.mask.all()
 

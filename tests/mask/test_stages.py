@@ -9,14 +9,7 @@ from datr_tools.mask.cleanup import CleanupConfig, attached_components, clean_up
 from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth, distance_filter
 from datr_tools.mask.ground import GroundFilterConfig, fit_ground_plane, ground_filter, height_above_plane, refit_plane
 from datr_tools.mask.kmeans import kmeans
-from datr_tools.mask.neighbours import (
-    NeighbourFilterConfig,
-    find_trunks,
-    neighbour_filter,
-    ownership_grids,
-    trunk_run_bottom,
-    wire_mask,
-)
+from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter, ownership_grids, wire_mask
 from datr_tools.mask.sky import (
     ColourSkyEstimator,
     SkyMaskConfig,
@@ -25,6 +18,7 @@ from datr_tools.mask.sky import (
     sky_estimator_names,
     sky_mask,
 )
+from datr_tools.mask.target import find_trunks, lowest_structure_choice, trunk_run_bottom
 
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
@@ -172,7 +166,9 @@ def test_neighbour_filter_drops_the_neighbour_tree(orchard_frame):
     before = ground_filter(capture.depth_m, capture.camera, before & np.isfinite(capture.depth_m)).mask
     target_column, trunks, _, _ = find_trunks(before, capture.camera.fx / TREE_DEPTH_M)
     assert abs(target_column - capture.shape[1] // 2) <= 3 and len(trunks) == 2
-    result = neighbour_filter(capture.depth_m, capture.camera, before, TREE_DEPTH_M, debug=True)
+    target = lowest_structure_choice(before, capture.depth_m, capture.camera, TREE_DEPTH_M, single_tree=False)
+    assert target.target is not None and target.target.column_px == target_column
+    result = neighbour_filter(capture.depth_m, capture.camera, before, TREE_DEPTH_M, target, debug=True)
     assert result.mask[labels == 2].mean() < 0.05
     assert result.mask[(labels == 1) & before].mean() > 0.97
     assert {"cluster_labels", "cluster_owner", "cluster_kept", "wires"} <= set(result.debug)
@@ -182,7 +178,7 @@ def test_neighbour_filter_drops_the_neighbour_tree(orchard_frame):
     assert (margin[owner == 1] >= 0).all() and (margin[(owner == 2) | (owner == 3)] <= 0).all()
     assert (margin[owner == 1] > 0.2).mean() > 0.5 and (margin[owner == 2] < -0.2).mean() > 0.5
     passed = neighbour_filter(
-        capture.depth_m, capture.camera, before, TREE_DEPTH_M, config=NeighbourFilterConfig(enabled=False)
+        capture.depth_m, capture.camera, before, TREE_DEPTH_M, target, config=NeighbourFilterConfig(enabled=False)
     )
     assert (passed.mask == before).all() and passed.products is None
 

@@ -100,4 +100,4 @@ def test_quality_flags_a_tree_cut_by_the_frame_and_implausible_values():
     warnings = assess_quality(trunk, (odd,), None, QualityConfig()).warnings
     assert any("crotch angle" in w for w in warnings) and any("thicker than the trunk" in w for w in warnings)
     assert assess_quality(trunk, (), None).height_truncated is None  # no camera frame: unknown
-    assert TraitQuality().status == "ok"
+    assert str(TraitQuality().status) == "ok"

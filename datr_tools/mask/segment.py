@@ -1,0 +1,448 @@
+"""The learned segmenter: the target tree's pixels, given where its trunk stands.
+
+The rule-based stages decide pixel by pixel what is near enough, not sky and not ground; which
+tree a branch belongs to is a question of the whole frame — where the branch leads, what it
+crosses, which trunk it grows from — and the rules answer it worst (a neighbour's branch crossing
+in front of the target at its depth, the crown of a tall tree against the sky, a thin young
+tree beside a post). The segmenter answers it with a network that sees the whole frame and is
+told where the target stands:
+
+- a **coarse U-Net** on a grid of about ``working_px_per_m`` cells per metre at the tree's depth
+  (a quarter of the sensor's pixels at 1.4 m; the same metric grid at every resolution). Per cell:
+  mean colour, depth relative to the target trunk's and how much of the cell has depth, height
+  above the ground plane, the sideways and vertical offset from the target's trunk (the target
+  stage's anchor, metres), and how much of the cell the rule-based stages keep (depth, sky and
+  ground). Five levels (16x coarser at the bottom) see about 1.4 m around each cell: a branch and
+  the trunk it leads to. It gives each cell a probability and features;
+- a **pixel head** (two hidden layers, per pixel) decides the full-resolution pixels of the cells
+  the coarse net is unsure of (probability within ``uncertain_band``) from those features
+  (bilinear between cells) and the pixel's own colour, colour against its surroundings, depth
+  relative to the trunk's, whether it has depth and the rule-based mask: edges, thin twigs and
+  stereo bleeding are decided at full resolution. Other pixels keep the coarse decision.
+
+Pixels with probability at least ``threshold`` stay where they connect to the target trunk's
+component across gaps of at most ``max_gap_m`` (detached fragments are neighbours' twigs).
+Trained only on the data engine's labelled frames (``datr mask-train``); the shipped weights and
+their card are in ``datr_tools/data/segmenter/``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.config import Config, check_range
+from datr_tools.errors import DatrInputError
+from datr_tools.io.camera import Camera
+from datr_tools.mask.cleanup import attached_components, drop_regions
+from datr_tools.mask.stage import StageResult
+from datr_tools.mask.target import TrunkCandidate
+
+COARSE_CHANNELS = 9
+PIXEL_CHANNELS = 9
+# Inputs are metres divided by these, so that they stay within a few units.
+DEPTH_SCALE_M = 0.5
+OFFSET_SCALE_M = 1.0
+HEIGHT_SCALE_M = 1.0
+MAX_RELATIVE_DEPTH = 3.0
+# The pixel head's colour context: the mean colour of a window this wide (metres at the tree's depth).
+COLOUR_WINDOW_M = 0.012
+WEIGHTS = ("segmenter", "segmenter.pt")
+
+
+@dataclass(frozen=True)
+class SegmentConfig(Config):
+    """Options of the learned segmenter.
+
+    Attributes
+    ----------
+    weights : str
+        A weights file (``.pt`` state dict with its ``.json`` architecture beside it); empty: the
+        shipped ones.
+    working_px_per_m : float
+        Cells per metre of the coarse grid at the target's depth (the shipped net's training value).
+    threshold : float
+        Pixels with at least this probability are the target's.
+    uncertain_band : (float, float)
+        Cells with a coarse probability inside this range are decided pixel by pixel.
+    max_gap_m : float
+        Kept pixels connect to the trunk's component across gaps of at most this (metres at the
+        tree's depth); 0 keeps every pixel above the threshold.
+    enabled : bool
+        False passes the mask through.
+    """
+
+    weights: str = ""
+    working_px_per_m: float = 225.0
+    threshold: float = 0.5
+    uncertain_band: tuple[float, float] = (0.03, 0.97)
+    max_gap_m: float = 0.03
+    enabled: bool = True
+
+    def __post_init__(self):
+        check_range(self, "working_px_per_m", low=10.0, high=2000.0)
+        check_range(self, "threshold", low=0.0, high=1.0, low_open=True, high_open=True)
+        check_range(self, "max_gap_m", low=0.0, high=1.0)
+        low, high = self.uncertain_band
+        if not 0 <= low < high <= 1:
+            raise DatrInputError(
+                f"SegmentConfig 'uncertain_band' must be (low, high) in [0, 1], got {self.uncertain_band}"
+            )
+
+
+def cell_size_px(pixels_per_m: float, working_px_per_m: float) -> int:
+    """Side of a coarse cell in image pixels (at least 1)."""
+    return max(1, int(round(pixels_per_m / working_px_per_m)))
+
+
+def _block_mean(image: np.ndarray, block: int, shape: tuple[int, int]) -> np.ndarray:
+    """Mean of each ``block`` x ``block`` cell (float32, ``shape`` cells; partial edge cells padded with their edge)."""
+    import cv2
+
+    height, width = shape
+    padded = cv2.copyMakeBorder(
+        image.astype(np.float32),
+        0,
+        height * block - image.shape[0],
+        0,
+        width * block - image.shape[1],
+        cv2.BORDER_REPLICATE,
+    )
+    return cv2.resize(padded, (width, height), interpolation=cv2.INTER_AREA)
+
+
+def coarse_inputs(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    camera: Camera,
+    plane: np.ndarray | None,
+    foreground: np.ndarray,
+    anchor: TrunkCandidate,
+    tree_depth_m: float,
+    block: int,
+) -> np.ndarray:
+    """The coarse net's inputs, float32 (``COARSE_CHANNELS``, h, w), h, w = the frame in cells of ``block`` px.
+
+    Channels: mean colour (3, 0-1), the nearest depth of the cell relative to the target's
+    (``DEPTH_SCALE_M``, 0 without depth), the fraction of the cell with depth, height above the
+    ground plane of that nearest point (``HEIGHT_SCALE_M``, 0 without depth or plane), sideways and
+    vertical offset from the target's anchor (``OFFSET_SCALE_M``, metres at the tree's depth) and
+    the fraction of the cell in ``foreground`` (the rule-based stages' mask).
+    """
+    import cv2
+
+    height, width = -(-depth_m.shape[0] // block), -(-depth_m.shape[1] // block)
+    valid = np.isfinite(depth_m)
+    nearest = cv2.erode(
+        np.where(valid, depth_m, np.inf).astype(np.float32),
+        np.ones((block, block), np.uint8),
+        anchor=(0, 0),
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=np.inf,
+    )[::block, ::block][:height, :width]
+    has_depth = np.isfinite(nearest)
+    relative = np.where(
+        has_depth, np.clip((nearest - tree_depth_m) / DEPTH_SCALE_M, -MAX_RELATIVE_DEPTH, MAX_RELATIVE_DEPTH), 0
+    )
+    heights = np.zeros((height, width), np.float32)
+    if plane is not None:
+        rows = (np.arange(height) * block + (block - 1) / 2)[:, None]
+        cols = (np.arange(width) * block + (block - 1) / 2)[None, :]
+        ray = plane[0] * (cols - camera.cx) / camera.fx + plane[1] * (rows - camera.cy) / camera.fy + plane[2]
+        heights = np.where(has_depth, (np.where(has_depth, nearest, 0) * ray + plane[3]) / HEIGHT_SCALE_M, 0)
+    metres_per_cell = block * tree_depth_m / camera.fx
+    anchor_row, anchor_col = anchor.anchor_px
+    sideways = (np.arange(width) - anchor_col / block)[None, :] * metres_per_cell / OFFSET_SCALE_M
+    downward = (np.arange(height) - anchor_row / block)[:, None] * metres_per_cell / OFFSET_SCALE_M
+    colour = _block_mean(rgb, block, (height, width)) / 255.0
+    return np.stack(
+        [
+            *np.moveaxis(colour, -1, 0),
+            relative,
+            _block_mean(valid, block, (height, width)),
+            np.clip(heights, -1.0, 5.0),
+            np.broadcast_to(sideways, (height, width)),
+            np.broadcast_to(downward, (height, width)),
+            _block_mean(foreground, block, (height, width)),
+        ]
+    ).astype(np.float32)
+
+
+def colour_context(rgb: np.ndarray, pixels_per_m: float) -> np.ndarray:
+    """Each pixel's colour minus the mean colour of a ``COLOUR_WINDOW_M`` window around it
+    (float32 (H, W, 3), 0-1 units): a twig against the sky, a trunk's edge against the grass."""
+    import cv2
+
+    window = max(3, int(round(COLOUR_WINDOW_M * pixels_per_m)) | 1)
+    image = rgb.astype(np.float32) / 255.0
+    return image - cv2.blur(image, (window, window))
+
+
+def pixel_inputs(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    foreground: np.ndarray,
+    context: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    tree_depth_m: float,
+) -> np.ndarray:
+    """The pixel head's own inputs, float32 (P, ``PIXEL_CHANNELS``), of the pixels (rows, cols).
+
+    Colour (3, 0-1), colour against its surroundings (3, :func:`colour_context`), depth relative
+    to the target's (``DEPTH_SCALE_M``, 0 without depth), whether it has depth, and the rule-based mask.
+    """
+    depth = depth_m[rows, cols]
+    has_depth = np.isfinite(depth)
+    relative = np.where(
+        has_depth,
+        np.clip(
+            (np.where(has_depth, depth, 0) - tree_depth_m) / DEPTH_SCALE_M, -MAX_RELATIVE_DEPTH, MAX_RELATIVE_DEPTH
+        ),
+        0,
+    )
+    return np.concatenate(
+        [
+            rgb[rows, cols].astype(np.float32) / 255.0,
+            context[rows, cols],
+            relative[:, None],
+            has_depth[:, None],
+            foreground[rows, cols][:, None],
+        ],
+        axis=1,
+    ).astype(np.float32)
+
+
+def build_segment_net(widths: tuple[int, ...] = (16, 32, 48, 64, 96), head_width: int = 32):
+    """The segmenter (torch.nn.Module): a coarse U-Net with ``len(widths)`` levels and a pixel head.
+
+    ``net.coarse(x)`` maps inputs (N, ``COARSE_CHANNELS``, h, w) to logits (N, 1, h, w) and
+    features (N, widths[0], h, w); ``net.head(features, inputs)`` maps the features sampled at
+    pixels (P, widths[0] + 1, the coarse logit last) and the pixels' inputs (P, ``PIXEL_CHANNELS``)
+    to logits (P,).
+    """
+    import torch
+    from torch import nn
+
+    def block(cin: int, cout: int) -> nn.Module:
+        return nn.Sequential(
+            nn.Conv2d(cin, cout, 3, padding=1, bias=False),
+            nn.BatchNorm2d(cout),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(cout, cout, 3, padding=1, bias=False),
+            nn.BatchNorm2d(cout),
+            nn.ReLU(inplace=True),
+        )
+
+    class SegmentNet(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.levels = len(widths)
+            self.encoders = nn.ModuleList(
+                block(a, b) for a, b in zip((COARSE_CHANNELS, *widths[:-1]), widths, strict=True)
+            )
+            self.decoders = nn.ModuleList(
+                block(widths[k + 1] + widths[k], widths[k]) for k in reversed(range(len(widths) - 1))
+            )
+            self.coarse_out = nn.Conv2d(widths[0], 1, 1)
+            self.pixel_head = nn.Sequential(
+                nn.Linear(widths[0] + 1 + PIXEL_CHANNELS, head_width),
+                nn.ReLU(inplace=True),
+                nn.Linear(head_width, head_width),
+                nn.ReLU(inplace=True),
+                nn.Linear(head_width, 1),
+            )
+
+        def coarse(self, x):
+            f = nn.functional
+            height, width = x.shape[-2:]
+            multiple = 2 ** (self.levels - 1)
+            x = f.pad(x, (0, -width % multiple, 0, -height % multiple), mode="replicate")
+            skips = []
+            for level, encoder in enumerate(self.encoders):
+                x = encoder(x if level == 0 else f.max_pool2d(x, 2))
+                skips.append(x)
+            x = skips.pop()
+            for decoder in self.decoders:
+                x = decoder(
+                    torch.cat(
+                        [f.interpolate(x, scale_factor=2.0, mode="bilinear", align_corners=False), skips.pop()], 1
+                    )
+                )
+            return self.coarse_out(x)[..., :height, :width], x[..., :height, :width]
+
+        def head(self, features, inputs):
+            return self.pixel_head(torch.cat([features, inputs], 1))[:, 0]
+
+    return SegmentNet()
+
+
+def sample_cells(features, logits, rows: np.ndarray, cols: np.ndarray, block: int):
+    """Coarse features and logit at full-resolution pixels, bilinear between cell centres: a tensor (P, F + 1).
+
+    ``features`` (1, F, h, w) and ``logits`` (1, 1, h, w) are torch tensors of one frame.
+    """
+    import torch
+
+    grid_h, grid_w = features.shape[-2:]
+    # a pixel's position in cell units, normalised to [-1, 1] over the cell centres (align_corners)
+    x = ((cols + 0.5) / block - 0.5) / max(grid_w - 1, 1) * 2 - 1
+    y = ((rows + 0.5) / block - 0.5) / max(grid_h - 1, 1) * 2 - 1
+    grid = torch.from_numpy(np.stack([x, y], axis=1).astype(np.float32))[None, None]
+    both = torch.cat([features, logits], 1)
+    sampled = torch.nn.functional.grid_sample(both, grid, mode="bilinear", padding_mode="border", align_corners=True)
+    return sampled[0, :, 0].T
+
+
+def default_weights_path() -> Path:
+    from datr_tools.data import packaged_path
+
+    return packaged_path(*WEIGHTS)
+
+
+_NETS: dict = {}
+
+
+def load_segment_net(path: str | Path | None = None):
+    """The segmenter with its weights (cached per file and modification time); None: the shipped ones.
+
+    The architecture is read from the ``.json`` beside the weights; the weights with
+    ``torch.load(weights_only=True)``.
+    """
+    import torch
+
+    path = Path(path) if path else default_weights_path()
+    if not path.exists():
+        raise DatrInputError("segmenter weights not found (train them with datr mask-train)", path)
+    key = (str(path.resolve()), path.stat().st_mtime)
+    if key not in _NETS:
+        card = path.with_suffix(".json")
+        architecture = json.loads(card.read_text()).get("architecture", {}) if card.exists() else {}
+        net = build_segment_net(**{k: tuple(v) if isinstance(v, list) else v for k, v in architecture.items()})
+        try:
+            net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+        except Exception as error:  # an unreadable or mismatched file is a bad input
+            raise DatrInputError(f"cannot load the segmenter weights ({type(error).__name__}: {error})", path) from None
+        _NETS[key] = net.eval()
+    return _NETS[key]
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """What the segmenter decided.
+
+    Attributes
+    ----------
+    mask : ndarray of bool, shape (H, W)
+        The target's pixels (attached to its trunk).
+    probability : ndarray of float32, shape (H, W)
+        Each pixel's probability of being the target's (the pixel head's where it ran, else the
+        coarse cell's).
+    block : int
+        Coarse cell size in pixels.
+    head_pixels : int
+        Pixels the pixel head decided.
+    detached_px : int
+        Pixels above the threshold dropped as detached from the trunk.
+    """
+
+    mask: np.ndarray
+    probability: np.ndarray
+    block: int
+    head_pixels: int
+    detached_px: int
+
+
+def _cell_pixels(cells: np.ndarray, block: int, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of every image pixel inside the marked cells."""
+    full = np.repeat(np.repeat(cells, block, axis=0), block, axis=1)[: shape[0], : shape[1]]
+    return np.nonzero(full)
+
+
+def segment(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    camera: Camera,
+    plane: np.ndarray | None,
+    foreground: np.ndarray,
+    anchor: TrunkCandidate,
+    *,
+    config: SegmentConfig = SegmentConfig(),
+) -> Segmentation:
+    """The target's mask from the frame and where its trunk stands (see the module notes).
+
+    Parameters
+    ----------
+    rgb : ndarray, shape (H, W, 3), uint8
+    depth_m : ndarray, shape (H, W), float
+        Metric depth, NaN where invalid.
+    camera : Camera
+    plane : ndarray, shape (4,), or None
+        Ground plane (camera frame, upward unit normal).
+    foreground : ndarray of bool, shape (H, W)
+        The rule-based stages' mask (distance, sky, ground).
+    anchor : TrunkCandidate
+        The target's trunk (the target stage's choice); its ``depth_m`` is the tree's depth.
+
+    Returns
+    -------
+    Segmentation
+    """
+    import cv2
+    import torch
+
+    net = load_segment_net(config.weights or None)
+    pixels_per_m = camera.fx / anchor.depth_m
+    block = cell_size_px(pixels_per_m, config.working_px_per_m)
+    inputs = coarse_inputs(rgb, depth_m, camera, plane, foreground, anchor, anchor.depth_m, block)
+    with torch.inference_mode():
+        logits, features = net.coarse(torch.from_numpy(inputs)[None])
+        coarse = torch.sigmoid(logits)[0, 0].numpy()
+        low, high = config.uncertain_band
+        unsure = cv2.dilate(((coarse > low) & (coarse < high)).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        rows, cols = _cell_pixels(unsure, block, depth_m.shape)
+        own = pixel_inputs(rgb, depth_m, foreground, colour_context(rgb, pixels_per_m), rows, cols, anchor.depth_m)
+        head = torch.sigmoid(net.head(sample_cells(features, logits, rows, cols, block), torch.from_numpy(own))).numpy()
+    probability = np.repeat(np.repeat(coarse, block, axis=0), block, axis=1)[
+        : depth_m.shape[0], : depth_m.shape[1]
+    ].copy()
+    probability[rows, cols] = head
+    decided = probability >= config.threshold
+    mask = decided
+    if config.max_gap_m > 0:
+        seed_box = max(3, int(round(0.03 * pixels_per_m)))
+        mask, _ = attached_components(
+            decided, anchor.anchor_px, config.max_gap_m * pixels_per_m, 3, seed_box_px=seed_box
+        )
+    return Segmentation(mask, probability.astype(np.float32), block, int(rows.size), int((decided & ~mask).sum()))
+
+
+def segment_stage(frame, mask: np.ndarray, config: SegmentConfig) -> StageResult:
+    """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`segment`
+    of the target the target stage chose, from the mask the rule-based stages left.
+
+    ``products``: ``segment_probability`` (the probability image, for the mask's confidence).
+    """
+    if not config.enabled:
+        return StageResult("segment", mask, {"enabled": False})
+    choice = frame.require("target", "segment")
+    anchor = choice.target
+    if not np.isfinite(anchor.depth_m):
+        raise DatrInputError(f"the target at pixel {anchor.anchor_px[::-1]} has no depth: click on the trunk itself")
+    result = segment(
+        frame.rgb, frame.depth_m, frame.camera, frame.measured.get("ground_plane"), mask, anchor, config=config
+    )
+    kept = drop_regions(result.mask, anchor.anchor_px, frame.measured.get("drop_px", ()))
+    info = {
+        "enabled": True,
+        "weights": config.weights or "/".join(("datr_tools/data", *WEIGHTS)),
+        "cell_px": result.block,
+        "head_pixels": result.head_pixels,
+        "detached_px": result.detached_px,
+        "dropped_px": int((result.mask & ~kept).sum()),
+    }
+    debug = {"probability": result.probability} if frame.debug else None
+    return StageResult("segment", kept, info, debug, {"segment_probability": result.probability})
