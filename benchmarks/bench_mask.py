@@ -1,16 +1,15 @@
 """Speed of background removal on a full-resolution (1920x1200) frame, stage by stage.
 
-    python benchmarks/bench_mask.py [--repeats 5] [--synth-tree DIR/<tree_id>]
+    python benchmarks/bench_mask.py [--repeats 5] [--synth-tree DIR/<tree_id>] [--method learned|rules]
 
 Without --synth-tree, one synthetic tree is rendered at full resolution (``datr synth --scale 1``)
 into a temporary folder. Times are wall clock and process CPU, median over the repeats after
 one warm-up run (imports, first allocations); reading the frame and writing the outputs are
-timed apart. ``mask_capture`` is timed as its two parts, ``run_stages`` and
-``assemble_masked_capture`` (cloud, tree frame, masked images, colourised depth). Stage times are
-each stage's own wall time: the distance, sky and ground stages run side by side
-(``MaskConfig.threads``), so they add up to more than the stages' wall time. The load average
-and the time of a fixed reference workload are printed because the machine is shared and its
-speed varies from hour to hour.
+timed apart. ``mask_capture`` is timed as its two parts, ``mask_stages`` and
+``assemble_masked_capture`` (cloud, tree frame, masked images, colourised depth, the mask's
+confidence), with each stage's own wall time. The stages run one after the other on the calling
+thread (numpy, OpenCV and torch use their own threads inside). The load average and the time of
+a fixed reference workload are printed because the machine is shared and its speed varies.
 """
 
 from __future__ import annotations
@@ -45,22 +44,18 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--synth-tree", type=Path, help="a datr synth tree folder (full resolution) to reuse")
     parser.add_argument("--seed", type=int, default=4242)
-    parser.add_argument("--threads", type=int, default=2, help="MaskConfig.threads")
     parser.add_argument(
-        "--alternate-threads",
-        action="store_true",
-        help="also time 1 and --threads threads alternately (--repeats each), in this process",
+        "--method", choices=("learned", "rules"), default=None, help="masking method (default: the default)"
     )
     args = parser.parse_args()
 
     from datr_tools.cli import main as datr
     from datr_tools.io.frames import load_synth_frame
     from datr_tools.mask.pipeline import (
-        STAGES,
         MaskConfig,
         assemble_masked_capture,
         mask_capture,
-        run_stages,
+        mask_stages,
         save_masked_capture,
     )
     from datr_tools.mask.sky import SkyMaskConfig, make_sky_estimator
@@ -77,45 +72,31 @@ def main() -> None:
             f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs; frame {capture.shape[1]}x{capture.shape[0]} ({tree.name})"
         )
         estimator = make_sky_estimator(SkyMaskConfig())
-        config = MaskConfig(threads=args.threads)
+        config = MaskConfig() if args.method is None else MaskConfig(method=args.method)
         print(f"reference workload before: {reference_workload_ms():.0f} ms")
         mask_capture(capture, config, sky_estimator=estimator)  # warm-up
-        walls, cpus, stage_walls, output_walls, stage_seconds = [], [], [], [], {name: [] for name in STAGES}
+        walls, cpus, stage_walls, output_walls, stage_seconds = [], [], [], [], {}
         for _ in range(args.repeats):
             wall, cpu = time.perf_counter(), time.process_time()
-            initial, stages = run_stages(capture, config, sky_estimator=estimator)
+            frame = mask_stages(capture, config, sky_estimator=estimator)
             stages_done = time.perf_counter()
-            masked = assemble_masked_capture(capture, initial, stages, config)
+            masked = assemble_masked_capture(frame, config)
             walls.append(time.perf_counter() - wall)
             cpus.append(time.process_time() - cpu)
             stage_walls.append(stages_done - wall)
             output_walls.append(time.perf_counter() - stages_done)
             for stage in masked.stages:
-                stage_seconds[stage.name].append(stage.info["seconds"])
+                stage_seconds.setdefault(stage.name, []).append(stage.info["seconds"])
         print(f"reference workload after: {reference_workload_ms():.0f} ms")
-        if args.alternate_threads:
-            alternating = {1: [], args.threads: []}
-            for _ in range(args.repeats):
-                for threads in alternating:
-                    wall = time.perf_counter()
-                    mask_capture(capture, MaskConfig(threads=threads), sky_estimator=estimator)
-                    alternating[threads].append(time.perf_counter() - wall)
-            print(
-                "alternately: "
-                + ", ".join(
-                    f"{threads} thread(s) median {statistics.median(walls_) * 1000:.0f} ms wall"
-                    for threads, walls_ in alternating.items()
-                )
-            )
         start = time.perf_counter()
         save_masked_capture(masked, Path(scratch) / "out")
         write_s = time.perf_counter() - start
     print(
-        f"mask_capture ({args.threads} threads): median {statistics.median(walls) * 1000:.0f} ms wall, "
+        f"mask_capture ({config.method}): median {statistics.median(walls) * 1000:.0f} ms wall, "
         f"{statistics.median(cpus) * 1000:.0f} ms CPU (min {min(walls) * 1000:.0f}, max {max(walls) * 1000:.0f} ms wall, "
         f"n={len(walls)})"
     )
-    print(f"  stages      median {statistics.median(stage_walls) * 1000:6.0f} ms wall (run_stages); each stage:")
+    print(f"  stages      median {statistics.median(stage_walls) * 1000:6.0f} ms wall (mask_stages); each stage:")
     for name, seconds in stage_seconds.items():
         print(f"    {name:<11} median {statistics.median(seconds) * 1000:6.0f} ms wall")
     print(f"  outputs     median {statistics.median(output_walls) * 1000:6.0f} ms wall (assemble_masked_capture)")

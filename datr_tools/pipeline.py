@@ -442,16 +442,23 @@ def failure_status(error: BaseException) -> Status:
 
 
 def iter_tree_sources(paths: Iterable[str | Path]):
-    """(tree_id, source, opener) for every tree in ``paths``; a path that is not a capture gives
-    one entry whose opener raises its error (so a batch reports it and goes on)."""
+    """(tree_id, source, opener, target) for every tree in ``paths`` (``target``: its
+    ``target.json`` entry as a dict, empty without one); a path that is not a capture gives one
+    entry whose opener raises its error (so a batch reports it and goes on)."""
     for path in paths:
         try:
             sources = capture_sources(path)
         except DatrInputError as error:
-            yield Path(path).name or str(path), Path(path), _raiser(error)
+            yield Path(path).name or str(path), Path(path), _raiser(error), {}
             continue
         for tree_id, source, view, trajectory in sources:
-            yield tree_id, source, (lambda t=tree_id, s=source, v=view, tr=trajectory: TreeCapture(t, v.load(), tr, s))
+            try:
+                hint = view.target_hint()
+            except DatrInputError as error:
+                yield tree_id, source, _raiser(error), {}
+                continue
+            opener = lambda t=tree_id, s=source, v=view, tr=trajectory: TreeCapture(t, v.load(), tr, s)
+            yield tree_id, source, opener, {} if hint is None else hint.to_dict()
 
 
 def _raiser(error: BaseException):
@@ -575,8 +582,9 @@ def _json_ready(value):
     return json.loads(json.dumps(value, default=str))
 
 
-def finished_tree(folder: Path, source: Path | None, config: PipelineConfig) -> dict | None:
-    """The completion marker of a tree folder when it was made from ``source`` with ``config``, else None."""
+def finished_tree(folder: Path, source: Path | None, config: PipelineConfig, target: dict) -> dict | None:
+    """The completion marker of a tree folder when it was made from ``source`` with ``config``
+    and the capture's ``target.json`` entry ``target``, else None."""
     import json
 
     marker = folder / COMPLETION_MARKER
@@ -589,6 +597,7 @@ def finished_tree(folder: Path, source: Path | None, config: PipelineConfig) -> 
         or not isinstance(saved.get("source"), str)
         or Path(saved["source"]).resolve() != Path(str(source)).resolve()  # the same capture, however named
         or saved.get("config") != _json_ready(config.to_dict())
+        or saved.get("target", {}) != target
     ):
         return None
     return saved
@@ -642,11 +651,11 @@ def run_trees(
     sources = list(iter_tree_sources(captures))
     outcomes: list[TreeOutcome] = []
     seen: dict[str, int] = {}
-    for tree_id, source, opener in tqdm(sources, desc="trees", unit="tree", disable=not progress):
+    for tree_id, source, opener, target in tqdm(sources, desc="trees", unit="tree", disable=not progress):
         seen[tree_id] = seen.get(tree_id, 0) + 1
         if seen[tree_id] > 1:  # two captures with one name (e.g. two DATR folders called the same)
             tree_id = f"{tree_id}_{seen[tree_id]}"
-        finished = finished_tree(out / tree_id, source, config) if resume else None
+        finished = finished_tree(out / tree_id, source, config, target) if resume else None
         if finished is not None and all((out / name).exists() for name in tables):
             outcomes.append(
                 TreeOutcome(
@@ -677,6 +686,11 @@ def run_trees(
         if not outcome.status.failed:
             write_json_atomic(
                 out / tree_id / COMPLETION_MARKER,
-                {"source": str(source), "status": str(outcome.status), "config": _json_ready(config.to_dict())},
+                {
+                    "source": str(source),
+                    "status": str(outcome.status),
+                    "config": _json_ready(config.to_dict()),
+                    "target": target,
+                },
             )
     return outcomes

@@ -1,8 +1,11 @@
 """The wheel works outside the checkout: built here, installed in a fresh virtual environment,
 and `datr run` on the field frame with the default settings (shipped weights from the package).
 
-The environment takes the pinned dependencies from the interpreter running the tests
-(``--system-site-packages``; CI is offline) but its own copy of ``datr_tools`` from the wheel."""
+The environment takes the pinned dependencies from whatever Python runs the tests — the system,
+a virtual environment or a conda environment (CI is offline): a ``.pth`` file lists that
+interpreter's site-packages after the environment's own, which holds ``datr_tools`` from the
+wheel. (``--system-site-packages`` would expose the base interpreter's packages, not an active
+virtual environment's.)"""
 
 import csv
 import os
@@ -46,7 +49,16 @@ def installed(tmp_path_factory):
         cwd=root,
     )
     wheel = next((root / "dist").glob("datr_tools-*.whl"))
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(root / "venv")], check=True)
+    subprocess.run([sys.executable, "-m", "venv", str(root / "venv")], check=True)
+    python = root / "venv" / "bin" / "python"
+    venv_site = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    ours = [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages") and Path(p).is_dir()]
+    (Path(venv_site) / "_test_dependencies.pth").write_text("\n".join(ours) + "\n")
     subprocess.run(
         [str(root / "venv" / "bin" / "python"), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
         check=True,

@@ -7,6 +7,9 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
+    from datr_tools.cli.options import add_target_arguments
+    from datr_tools.mask.pipeline import METHODS
+
     parser = subparsers.add_parser(
         "mask",
         help="remove the background of one field frame (mask, masked RGB, colourised depth, partial cloud)",
@@ -49,6 +52,8 @@ def register(subparsers) -> None:
         "--depth-pro-checkpoint", type=Path, help="local DepthPro checkpoint for --sky-estimator depth_pro"
     )
     options.add_argument("--no-prior-mask", action="store_true", help="ignore the alpha mask of an RGBA frame")
+    options.add_argument("--method", choices=METHODS, help="masking method (default: the configuration's, learned)")
+    add_target_arguments(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--debug-images", action="store_true", help="also write the mask after each stage (stages/)")
     parser.set_defaults(handler=run_mask)
@@ -73,33 +78,25 @@ def register(subparsers) -> None:
     evaluate.add_argument("--out", type=Path, required=True, help="output folder")
     evaluate.set_defaults(handler=run_mask_eval)
 
+    from datr_tools.cli.options import add_stage_arguments
+    from datr_tools.training.segmenter import SegmenterTrainingConfig
+
     train = subparsers.add_parser(
         "mask-train",
-        help="train the learned refinement stage of masking on datr synth frames",
+        help="train the learned segmenter of masking on datr synth frames",
         description=(
-            "Mask every frame of the --synth-dir folders with the heuristic stages and train the refinement "
-            "net on their ground-truth labels; writes OUT.pt (state dict), OUT.json and OUT_log.txt."
+            "Prepare every frame of the --synth-dir folders (the rule-based stages and the target stage run as at "
+            "inference; cached in --cache) and train the segmenter on their labels; writes OUT.pt (state dict), "
+            "OUT.json (architecture, training, data, every epoch) and OUT_log.txt. The shipped weights are "
+            "datr_tools/data/segmenter/segmenter.pt: their .json holds the command that made them."
         ),
     )
     train.add_argument("--synth-dir", type=Path, action="append", required=True, help="datr synth folder (repeatable)")
     train.add_argument(
         "--validation-dir", type=Path, action="append", default=[], help="datr synth folder scored after each epoch"
     )
-    train.add_argument("--frames", type=int, default=1, help="frames per tree (default 1)")
-    train.add_argument("--epochs", type=int, default=10)
-    train.add_argument(
-        "--crops-per-frame", type=int, default=6, help="training windows per frame and epoch (default 6)"
-    )
-    train.add_argument("--crop-cells", type=int, default=96, help="window side in block-grid cells (default 96)")
-    train.add_argument("--learning-rate", type=float, default=5e-3)
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument(
-        "--thin-weight",
-        type=float,
-        default=1.0,
-        help="loss weight of thin-branch pixels (ground truth <= 3 px wide; default 1)",
-    )
-    train.add_argument("--config", type=Path, help="JSON with (part of) a MaskConfig for the heuristic stages")
+    train.add_argument("--cache", type=Path, help="where prepared frames are kept (default: OUT_cache/ beside OUT)")
+    add_stage_arguments(train, "training", SegmenterTrainingConfig, title="training")
     train.add_argument("--out", type=Path, required=True, help="weights file (.pt)")
     train.set_defaults(handler=run_mask_train)
 
@@ -118,9 +115,11 @@ def run_mask(args: argparse.Namespace) -> int:
     import dataclasses
     import math
 
+    from datr_tools.cli.options import target_values
     from datr_tools.errors import DatrInputError
     from datr_tools.io.frames import load_capture, load_synth_frame
     from datr_tools.mask.pipeline import mask_capture, save_masked_capture
+    from datr_tools.mask.target import with_trajectory_hint
 
     if (args.rgb is None) == (args.synth_tree is None):
         raise DatrInputError("give either --rgb (with --depth and/or --cloud) or --synth-tree")
@@ -133,8 +132,13 @@ def run_mask(args: argparse.Namespace) -> int:
         config = config.with_values({"sky.estimator": args.sky_estimator})
     if args.depth_pro_checkpoint is not None:
         config = config.with_values({"sky.depth_pro_checkpoint": str(args.depth_pro_checkpoint)})
+    if args.method is not None:
+        config = config.with_values({"method": args.method})
+    config = config.with_values(target_values(args))
     if args.synth_tree is not None:
         capture = load_synth_frame(args.synth_tree, args.frame)
+        if args.frame != 0:  # a trajectory frame: the target is expected where the capture view saw it
+            capture = with_trajectory_hint(capture, load_synth_frame(args.synth_tree, 0, cloud=False))
     else:
         if args.depth is None and args.cloud is None:
             raise DatrInputError("a frame needs --depth or --cloud", args.rgb)
@@ -185,28 +189,22 @@ def run_mask_eval(args: argparse.Namespace) -> int:
 
 
 def run_mask_train(args: argparse.Namespace) -> int:
-    import itertools
     import shlex
     import sys
 
-    from datr_tools.evaluate.masks import synth_frames
-    from datr_tools.training.mask_refiner import train_refiner
+    from datr_tools.cli.options import stage_values
+    from datr_tools.training.segmenter import SegmenterTrainingConfig, train_segmenter
 
-    def frames(folders):
-        return itertools.chain.from_iterable(synth_frames(folder, frames_per_tree=args.frames) for folder in folders)
-
-    train_refiner(
-        frames(args.synth_dir),
-        validation=frames(args.validation_dir),
-        out_path=args.out.with_suffix(".pt"),
-        epochs=args.epochs,
-        crops_per_frame=args.crops_per_frame,
-        crop_cells=args.crop_cells,
-        learning_rate=args.learning_rate,
-        seed=args.seed,
-        thin_weight=args.thin_weight,
-        config=_load_config(args),
+    config = SegmenterTrainingConfig().with_values(stage_values(args, "training", SegmenterTrainingConfig))
+    out = args.out.with_suffix(".pt")
+    weights = train_segmenter(
+        args.synth_dir,
+        out,
+        validation_dirs=args.validation_dir,
+        cache_dir=args.cache or out.with_name(out.stem + "_cache"),
+        config=config,
         command="datr " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+        progress=lambda line: print(f"datr mask-train: {line}", flush=True),
     )
-    print(f"written: {args.out.with_suffix('.pt')} (+ .json, _log.txt)")
+    print(f"written: {weights} (+ .json, _log.txt)")
     return 0

@@ -150,3 +150,36 @@ def stage_values(args: argparse.Namespace, section: str, config_type: type) -> d
         for key, text in vars(args).items()
         if key.startswith(prefix)
     }
+
+
+def add_target_arguments(parser: argparse.ArgumentParser, *, per_tree: bool = False) -> None:
+    """``--target-px`` and ``--drop-px``: the one-click correction of which tree is masked (pixels
+    of the capture view; ``per_tree``: ``TREE_ID:X,Y`` for commands that run several trees)."""
+    group = parser.add_argument_group("target (which tree the mask is of)")
+    form = "TREE_ID:X,Y" if per_tree else "X,Y"
+    group.add_argument(
+        "--target-px",
+        metavar=form,
+        action="append" if per_tree else "store",
+        help="a click on the target tree's trunk, x = column, y = row of the capture view "
+        "(a target.json beside a capture does the same for batches)",
+    )
+    group.add_argument(
+        "--drop-px",
+        metavar=form,
+        action="append",
+        default=[],
+        help="a click on a region of the mask to drop (repeatable)",
+    )
+
+
+def target_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``mask.target`` fields ``--target-px`` and ``--drop-px`` set (dotted names within MaskConfig)."""
+    from datr_tools.io.targets import parse_pixel
+
+    values: dict[str, Any] = {}
+    if getattr(args, "target_px", None):
+        values["target.click_px"] = parse_pixel(args.target_px, "--target-px")
+    if getattr(args, "drop_px", None):
+        values["target.drop_px"] = tuple(parse_pixel(p, "--drop-px") for p in args.drop_px)
+    return values

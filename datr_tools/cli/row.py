@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from datr_tools.cli.options import add_method_arguments, add_stage_arguments
+from datr_tools.cli.options import add_method_arguments, add_stage_arguments, add_target_arguments
 from datr_tools.cli.run import STAGE_SECTIONS, pipeline_config
 
 
@@ -60,6 +60,7 @@ def register(subparsers) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--force", action="store_true", help="recompute every tree (default: finished trees are kept)")
     add_method_arguments(parser, default=None)
+    add_target_arguments(parser, per_tree=True)
     defaults = PipelineConfig()
     for section, title in STAGE_SECTIONS:
         add_stage_arguments(
@@ -88,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         pipeline_config(args),
         config,
+        corrections=row_corrections(args.target_px or [], args.drop_px),
         scheduler=args.scheduler,
         progress=not args.no_progress,
         resume=not args.force,
@@ -113,3 +115,25 @@ def run(args: argparse.Namespace) -> int:
     for _, tree in trees[failed].iterrows():
         print(f"datr row: error: tree {tree['tree_id']}: {tree['status']}", file=sys.stderr)
     return 2 if measured == 0 and failed.any() else 0
+
+
+def row_corrections(targets: list[str], drops: list[str]) -> dict:
+    """``--target-px TREE_ID:X,Y`` and ``--drop-px TREE_ID:X,Y`` as tree id -> TargetHint."""
+    from datr_tools.errors import DatrInputError
+    from datr_tools.io.targets import TargetHint, parse_pixel
+
+    def split(text: str, option: str) -> tuple[str, tuple[int, int]]:
+        tree_id, separator, pixel = text.rpartition(":")
+        if not separator or not tree_id:
+            raise DatrInputError(f"{option} must be TREE_ID:X,Y (a tree id of the row table), got {text!r}")
+        return tree_id, parse_pixel(pixel, option)
+
+    clicks = dict(split(text, "--target-px") for text in targets)
+    dropped: dict[str, list[tuple[int, int]]] = {}
+    for text in drops:
+        tree_id, pixel = split(text, "--drop-px")
+        dropped.setdefault(tree_id, []).append(pixel)
+    return {
+        tree_id: TargetHint(target_px=clicks.get(tree_id), drop_px=tuple(dropped.get(tree_id, ())))
+        for tree_id in sorted(set(clicks) | set(dropped))
+    }

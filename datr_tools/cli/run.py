@@ -10,7 +10,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from datr_tools.cli.options import add_method_arguments, add_stage_arguments, method_config, stage_values
+from datr_tools.cli.options import (
+    add_method_arguments,
+    add_stage_arguments,
+    add_target_arguments,
+    method_config,
+    stage_values,
+    target_values,
+)
 
 STAGE_SECTIONS = (
     ("mask", "masking options"),
@@ -54,6 +61,7 @@ def register(subparsers) -> None:
         help="recompute every tree (default: a tree already complete in DIR with the same configuration is kept)",
     )
     add_method_arguments(parser, default=None)
+    add_target_arguments(parser)
     parser.set_defaults(handler=run)
     defaults = PipelineConfig()
     for section, title in STAGE_SECTIONS:
@@ -89,6 +97,7 @@ def pipeline_config(args: argparse.Namespace):
         section: getattr(config, section).with_values(stage_values(args, section, type(getattr(config, section))))
         for section, _ in STAGE_SECTIONS
     }
+    changes["mask"] = changes["mask"].with_values(target_values(args))
     return replace(config, method=method, recon=recon, **changes)
 
 
@@ -96,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
     from datr_tools.pipeline import run_trees
 
     config = pipeline_config(args)
+    if config.mask.target.click_px is not None or config.mask.target.drop_px:
+        _check_one_capture(args.captures)
     outcomes = run_trees(args.captures, args.out, config, progress=not args.no_progress, resume=not args.force)
     width = max(len(o.tree_id) for o in outcomes)
     for outcome in outcomes:
@@ -124,3 +135,16 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
     return 2 if failed == len(outcomes) else 0
+
+
+def _check_one_capture(captures: list[str]) -> None:
+    """A click names a pixel of one capture view: refuse it for a batch."""
+    from datr_tools.errors import DatrInputError
+    from datr_tools.recon.capture import capture_sources
+
+    trees = [tree for capture in captures for tree in capture_sources(capture)]
+    if len(trees) > 1:
+        raise DatrInputError(
+            f"--target-px and --drop-px name pixels of one capture, and {len(trees)} trees were given: "
+            "put a target.json beside each capture instead (docs/masking.md)"
+        )

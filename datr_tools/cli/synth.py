@@ -43,6 +43,11 @@ def register(subparsers) -> None:
         "--mode", choices=("real2sim", "procedural", "mixed"), default="real2sim", help="tree generator mode"
     )
     parser.add_argument("--sky", choices=("random", "clear", "overcast"), default="random", help="sky of the scenes")
+    parser.add_argument(
+        "--distance-m",
+        metavar="NEAR,FAR",
+        help="range of the camera's distance from the row, metres (default 1.33,1.52: DATR's field frames)",
+    )
     parser.add_argument("--view-sets", default="", help="comma-separated training view sets to add: zero123pp, random")
     parser.add_argument("--view-size", type=int, default=320, help="side of the square training views (px)")
     parser.add_argument("--random-views", type=int, default=32, help="views in the random set")
@@ -104,10 +109,13 @@ def run(args) -> int:
         raise DatrInputError(f"--disparity-noise must be a number of pixels in [0, 100), got {args.disparity_noise}")
     n_trees = args.trees if args.trees is not None else (VAL_TREES if args.split != "train" else 1)
     stereo = StereoConfig() if args.disparity_noise is None else StereoConfig(disparity_noise_px=args.disparity_noise)
+    capture = CaptureConfig(resolution_scale=args.scale)
+    if args.distance_m is not None:
+        capture = capture.with_values({"distance_range_m": _distance_range(args.distance_m)})
     config = SynthConfig(
         tree=TreeConfig(mode=args.mode),
         scene=replace(SceneConfig(), sky=args.sky),
-        capture=CaptureConfig(resolution_scale=args.scale),
+        capture=capture,
         stereo=stereo,
         frames=args.frames,
         cloud_stride=args.cloud_stride,
@@ -140,3 +148,16 @@ def run(args) -> int:
     )
     print(f"datr synth: {len(written)} tree(s) in {args.out} ({args.split} split)")
     return 0
+
+
+def _distance_range(text: str) -> tuple[float, float]:
+    """``NEAR,FAR`` metres, 0.3 <= NEAR <= FAR <= 5 (the ZED X Mini's useful range for a tree)."""
+    from datr_tools.errors import DatrInputError
+
+    try:
+        near, far = (float(part) for part in text.split(","))
+    except ValueError:
+        raise DatrInputError(f"--distance-m must be NEAR,FAR in metres, got {text!r}") from None
+    if not 0.3 <= near <= far <= 5.0:
+        raise DatrInputError(f"--distance-m must satisfy 0.3 <= NEAR <= FAR <= 5 (metres), got {text!r}")
+    return near, far

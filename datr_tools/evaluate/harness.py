@@ -47,6 +47,10 @@ PER_TREE_COLUMNS = (
     "method",
     "status",
     "error",
+    "warnings",
+    "mask_iou",
+    "mask_precision",
+    "mask_recall",
     "n_points",
     "cd_l2_m",
     "cd_l2_sq_m2",
@@ -230,6 +234,8 @@ def score_method(
     row = {
         "status": "failed" if failed else "ok",
         "error": str(result.status) if failed else "",
+        "warnings": "; ".join(result.status.reasons) if result.status.is_warning else "",
+        **mask_scores(tree_dir, result.masked.mask),
         "n_points": len(world),
         **scores.as_row(),
         **_trait_columns(None if result.extraction is None else result.extraction.traits),
@@ -242,11 +248,26 @@ def score_method(
     return row, scores, world
 
 
+def mask_scores(tree_dir: Path, mask: np.ndarray) -> dict:
+    """IoU, precision and recall of a tree's capture-view mask against its labels (NaN for a
+    capture without labels, such as a release-form frame)."""
+    from datr_tools.evaluate.masks import read_tree_labels, score_mask
+
+    labels = Path(tree_dir) / "frames" / "labels_0000.png"
+    if not labels.exists():
+        return {"mask_iou": np.nan, "mask_precision": np.nan, "mask_recall": np.nan}
+    score = score_mask(mask, read_tree_labels(labels))
+    return {"mask_iou": score.iou, "mask_precision": score.precision, "mask_recall": score.recall}
+
+
 def read_per_tree(path: Path) -> pd.DataFrame:
     if not path.exists():
         return pd.DataFrame(columns=list(PER_TREE_COLUMNS))
-    frame = pd.read_csv(path, keep_default_na=True, dtype={"error": str, "status": str, "tree_id": str, "method": str})
-    frame["error"] = frame["error"].fillna("")
+    frame = pd.read_csv(
+        path, keep_default_na=True, dtype={"error": str, "warnings": str, "status": str, "tree_id": str, "method": str}
+    )
+    for column in ("error", "warnings"):
+        frame[column] = frame[column].fillna("") if column in frame else ""
     return frame
 
 

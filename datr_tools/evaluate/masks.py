@@ -109,6 +109,7 @@ def synth_frames(
 ) -> Iterator[tuple[str, Capture, np.ndarray]]:
     """(frame id, capture, ground-truth mask) for each frame of each tree in a ``datr synth`` folder."""
     from datr_tools.io.frames import load_synth_frame, synth_frame_indices
+    from datr_tools.mask.target import with_trajectory_hint
 
     synth_dir = Path(synth_dir)
     trees = sorted(p for p in synth_dir.iterdir() if (p / "frames").is_dir()) if synth_dir.is_dir() else []
@@ -116,8 +117,13 @@ def synth_frames(
         raise DatrInputError("no datr synth trees (folders with frames/) found", synth_dir)
     for tree in trees:
         indices = synth_frame_indices(tree)
+        view = None
         for index in indices[:frames_per_tree] if frames_per_tree else indices:
-            capture = load_synth_frame(tree, index)
+            capture = load_synth_frame(tree, index, cloud=False)
+            if index == 0:
+                view = capture
+            elif view is not None:  # the trajectory: the target is expected where the capture view saw it
+                capture = with_trajectory_hint(capture, view)
             truth = read_tree_labels(tree / "frames" / f"labels_{index:04d}.png")
             yield f"{tree.name}/{index:04d}", capture, truth
 

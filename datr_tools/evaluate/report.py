@@ -138,6 +138,38 @@ def _trait_table(summary: pd.DataFrame, prefix: str, published_rows: dict, digit
     return _table(header, rows)
 
 
+def _mask_section(per_tree: pd.DataFrame) -> list[str]:
+    """Each measured tree's mask IoU beside its trunk error and its warnings, the worst tree named."""
+    if "mask_iou" not in per_tree or not per_tree["mask_iou"].notna().any():
+        return []
+    rows = per_tree[per_tree["method"] != GT_METHOD].copy()
+    rows["trunk_error_cm"] = (rows["trunk_diameter_cm"] - rows["gt_trunk_diameter_cm"]).abs()
+    rows = rows.sort_values(["mask_iou", "trunk_error_cm"], ascending=[True, False])
+    worst = rows.iloc[0]
+    table = [
+        [
+            str(r.tree_id),
+            _label(r.method),
+            _cell(r.mask_iou, 3),
+            _cell(r.mask_precision, 3),
+            _cell(r.mask_recall, 3),
+            _cell(r.trunk_error_cm, 2),
+            str(r.warnings or r.error or "")[:120],
+        ]
+        for r in rows.itertuples()
+    ]
+    return [
+        "## Masks: each tree's mask beside its trunk",
+        "",
+        f"Mask of the capture view against the true tree pixels (labels), worst first. The worst tree is "
+        f"**{worst.tree_id}** ({_label(worst.method)}: mask IoU {worst.mask_iou:.3f}, trunk error "
+        f"{_cell(worst.trunk_error_cm, 2)} cm). Mean mask IoU {rows['mask_iou'].mean():.3f}.",
+        "",
+        _table(["tree", "method", "mask IoU", "precision", "recall", "trunk |error| (cm)", "warnings"], table),
+        "",
+    ]
+
+
 def write_report(
     summary: pd.DataFrame,
     per_tree: pd.DataFrame,
@@ -293,6 +325,7 @@ def write_report(
             _table(["trait", "mean spread", "worst tree"], spread),
             "",
         ]
+    lines += _mask_section(per_tree)
     failures = per_tree[per_tree["status"] != "ok"]
     if len(failures):
         lines += [

@@ -946,7 +946,13 @@ def synth_frame_paths(tree_dir: str | Path, frame: int) -> dict[str, Path]:
     return paths
 
 
-def load_synth_frame(tree_dir: str | Path, frame: int = 0) -> Capture:
-    """One frame of a ``datr synth`` tree as a Capture (RGB, depth PNG, camera JSON, ZED cloud)."""
+def load_synth_frame(tree_dir: str | Path, frame: int = 0, *, cloud: bool = True) -> Capture:
+    """One frame of a ``datr synth`` tree as a Capture (RGB, depth PNG, camera JSON, ZED cloud
+    unless ``cloud`` is False); the capture view (frame 0) with the tree folder's ``target.json``."""
+    from datr_tools.io.targets import read_target_hint
+
     paths = synth_frame_paths(tree_dir, frame)
-    return load_capture(paths["rgb"], depth=paths["depth"], camera=paths["camera"], cloud=paths.get("cloud"))
+    capture = load_capture(
+        paths["rgb"], depth=paths["depth"], camera=paths["camera"], cloud=paths.get("cloud") if cloud else None
+    )
+    return replace(capture, target_hint=read_target_hint(tree_dir)) if frame == 0 else capture

@@ -34,7 +34,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.camera import Camera
 from datr_tools.io.frames import Capture
-from datr_tools.io.targets import TargetHint
+from datr_tools.io.targets import TargetHint, write_target_hint
 from datr_tools.mask.cleanup import CleanupConfig, cleanup_stage
 from datr_tools.mask.confidence import ConfidenceConfig, MaskConfidence, mask_confidence
 from datr_tools.mask.context import FrameContext, MaskStage, run_stages
@@ -393,7 +393,9 @@ def save_masked_capture(masked: MaskedCapture, out_dir: str | Path, *, debug_ima
     Files: ``mask.png`` (uint8, 255 = tree), ``masked_rgb_white.png``, ``masked_rgba.png``,
     ``masked_depth_colour.png`` (RGBA, jet), ``partial_cloud_camera.ply`` and
     ``partial_cloud_tree.ply`` (metres, ``comment units m``), ``mask.json`` (parameters, pixel
-    counts per stage, decisions, camera, ground plane, camera-to-tree transform) and, with
+    counts per stage, decisions, camera, ground plane, camera-to-tree transform, the target
+    choice and the mask's confidence), ``target.json`` when a click, a drop or an expected
+    position told the masking which tree (:mod:`datr_tools.io.targets`) and, with
     ``debug_images``, ``stages/<k>_<stage>.png`` (the mask after each stage).
 
     Returns
@@ -412,6 +414,10 @@ def save_masked_capture(masked: MaskedCapture, out_dir: str | Path, *, debug_ima
     colours = masked.capture.rgb[masked.point_pixels[:, 0], masked.point_pixels[:, 1]] / 255.0
     write_cloud(paths["cloud_camera"], masked.points_camera_m, colors=colours)
     write_cloud(paths["cloud_tree"], masked.points_tree_m, colors=colours)
+    target = masked.config.target
+    hint = TargetHint(target_px=target.click_px, drop_px=target.drop_px, expected_px=target.expected_px)
+    if hint.to_dict():  # the correction travels with the outputs
+        paths["target"] = write_target_hint(out, hint)
     if debug_images:
         for index, (name, stage_mask) in enumerate(masked.stage_masks.items()):
             paths[f"stage_{name}"] = out / "stages" / f"{index}_{name}.png"

@@ -796,3 +796,41 @@ def target_stage(frame, mask: np.ndarray, config: TargetConfig) -> StageResult:
         where = band_pixels(frame.depth_m, frame.camera, plane, config=config)[0] if plane is not None else mask
         debug = {"trunk_search_region": where & np.isfinite(frame.depth_m)}
     return StageResult("target", mask, choice.to_dict(), debug, products)
+
+
+def expected_from_capture_view(view, frame) -> tuple[int, int] | None:
+    """Where a trajectory frame should see the target: the capture view's target stands on its
+    middle column at the central tree's depth (:func:`~datr_tools.mask.distance.central_tree_depth`);
+    that point, seen through both cameras' poses, in ``frame`` ((x, y) pixels), or None when it
+    falls outside the frame or the capture view shows no depth in its middle.
+
+    Parameters
+    ----------
+    view, frame : Capture
+        The capture view and another frame of the same pass, both with camera poses (world frame).
+    """
+    from datr_tools.io.camera import transform_points
+    from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth
+
+    try:
+        depth = central_tree_depth(view.depth_m, np.ones(view.shape, bool), config=DistanceFilterConfig())
+    except DatrInputError:
+        return None
+    camera = view.camera
+    ray = np.array([(camera.width - 1) / 2 - camera.cx, (camera.height - 1) / 2 - camera.cy, camera.fx]) / camera.fx
+    world = transform_points(camera.pose, (ray * depth)[None])
+    uv, z = frame.camera.project(world, world=True)
+    x, y = int(round(uv[0, 0])), int(round(uv[0, 1]))
+    inside = z[0] > 0 and 0 <= x < frame.camera.width and 0 <= y < frame.camera.height
+    return (x, y) if inside else None
+
+
+def with_trajectory_hint(frame, view):
+    """A trajectory frame (Capture) told where to expect the target (:func:`expected_from_capture_view`),
+    unless it already carries a hint."""
+    from datr_tools.io.targets import TargetHint
+
+    if frame.target_hint is not None:
+        return frame
+    expected = expected_from_capture_view(view, frame)
+    return frame if expected is None else replace(frame, target_hint=TargetHint(expected_px=expected))

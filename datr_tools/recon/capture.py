@@ -43,9 +43,11 @@ class FrameFiles:
 
     def load(self) -> Capture:
         capture = load_capture(self.rgb, depth=self.depth, camera=self.camera, cloud=self.cloud)
-        if self.target_folder is None:
-            return capture
-        return replace(capture, target_hint=read_target_hint(self.target_folder, frame=self.target_frame))
+        return replace(capture, target_hint=self.target_hint())
+
+    def target_hint(self):
+        """The frame's ``target.json`` entry (a :class:`~datr_tools.io.targets.TargetHint`), or None."""
+        return None if self.target_folder is None else read_target_hint(self.target_folder, frame=self.target_frame)
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ import numpy as np
 from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera
+from datr_tools.io.targets import TargetHint, read_target_hint, write_target_hint
 from datr_tools.mask.ground import fit_ground_plane
 from datr_tools.mask.target import (
     TargetConfig,
@@ -102,6 +103,8 @@ class TrunkDetection:
         Index of the frame in the pass (time order).
     column_px : int
         The trunk's column in the image.
+    row_px : int
+        The row of its middle in the ground band.
     centre_offset : float
         Its distance from the middle column, as a fraction of the image width.
     world_xy_m : ndarray, shape (2,)
@@ -112,6 +115,7 @@ class TrunkDetection:
 
     frame_index: int
     column_px: int
+    row_px: int
     centre_offset: float
     world_xy_m: np.ndarray
     width_m: float
@@ -135,6 +139,9 @@ class FoundTree:
         Frame number of its capture view (trunk nearest the middle column).
     centre_offset : float
         The trunk's distance from the middle column in that view (fraction of the width).
+    capture_px : (int, int)
+        Where the trunk stands in that view, (x, y) pixels (the middle of its ground band): the
+        capture's ``target.json`` tells the masking to expect the target there.
     trajectory_frames : tuple of int
         Frame numbers around the capture view, in time order (for multi-frame methods).
     detections : int
@@ -149,6 +156,7 @@ class FoundTree:
     status: str
     capture_frame: int
     centre_offset: float
+    capture_px: tuple[int, int]
     trajectory_frames: tuple[int, ...]
     detections: int
     world_xy_m: tuple[float, float]
@@ -161,6 +169,7 @@ class FoundTree:
             "status": self.status,
             "capture_frame": self.capture_frame,
             "centre_offset": self.centre_offset,
+            "capture_px": list(self.capture_px),
             "trajectory_frames": list(self.trajectory_frames),
             "detections": self.detections,
             "world_xy_m": list(self.world_xy_m),
@@ -195,6 +204,7 @@ def detect_trunks(
             TrunkDetection(
                 frame_index,
                 candidate.column_px,
+                candidate.anchor_px[0],
                 abs(candidate.column_px - middle) / camera.width,
                 np.median(points[:, :2], axis=0),
                 candidate.width_m,
@@ -287,6 +297,7 @@ def find_trees(
                 status=status,
                 capture_frame=row_pass.frames[best.frame_index],
                 centre_offset=float(best.centre_offset),
+                capture_px=(best.column_px, best.row_px),
                 trajectory_frames=_around(row_pass.frames, best.frame_index, trajectory_frames),
                 detections=len(seen),
                 world_xy_m=(float(world[0]), float(world[1])),
@@ -311,7 +322,8 @@ def _around(frames: tuple[int, ...], index: int, count: int) -> tuple[int, ...]:
 def write_tree_capture(row_pass: RowPass, tree: FoundTree, folder: str | Path) -> Path:
     """Write ``tree``'s capture as a ``datr synth`` tree folder (``folder/frames/``: its capture
     view as frame 0000, its trajectory frames as 0001... in time order) that ``datr run`` reads.
-    Files are hard-linked where the file system allows (else copied); written under a hidden
+    Files are hard-linked where the file system allows (else copied); ``target.json`` says where
+    the target stands in the capture view (:mod:`datr_tools.io.targets`). Written under a hidden
     name, then renamed. Returns ``folder``."""
     folder = Path(folder)
     partial = folder.with_name(f".{folder.name}.partial")
@@ -325,6 +337,9 @@ def write_tree_capture(row_pass: RowPass, tree: FoundTree, folder: str | Path) -
                 os.link(source, target)
             except OSError:
                 shutil.copy2(source, target)
+    earlier = read_target_hint(folder) if folder.is_dir() else None  # a user's click on this tree is kept
+    clicked = {} if earlier is None else {"target_px": earlier.target_px, "drop_px": earlier.drop_px}
+    write_target_hint(partial, TargetHint(expected_px=tree.capture_px, **clicked))
     shutil.rmtree(folder, ignore_errors=True)
     partial.rename(folder)
     return folder

@@ -109,9 +109,13 @@ def _client(scheduler: str | None, config: RowRunConfig):
     return Client(cluster), cluster
 
 
-def find_row_trees(passes, out: Path, pipeline: PipelineConfig, config: RowRunConfig, *, progress=None) -> list[dict]:
+def find_row_trees(
+    passes, out: Path, pipeline: PipelineConfig, config: RowRunConfig, *, corrections=None, progress=None
+) -> list[dict]:
     """Open every pass, find its trees, write each found tree's capture into ``out/captures/``
-    and the trees into ``out/found_trees.json``; returns them (``FoundTree.to_dict`` + pass, capture)."""
+    (with a user's ``corrections``: tree id to a :class:`~datr_tools.io.targets.TargetHint`, put
+    in its ``target.json``) and the trees into ``out/found_trees.json``; returns them
+    (``FoundTree.to_dict`` + pass, capture)."""
     trajectory = (
         config.trajectory_frames if config.trajectory_frames >= 0 else TRAJECTORY_METHODS.get(pipeline.method, 0)
     )
@@ -134,8 +138,28 @@ def find_row_trees(passes, out: Path, pipeline: PipelineConfig, config: RowRunCo
     ids = [entry["tree_id"] for entry in found]
     if len(set(ids)) != len(ids):
         raise DatrInputError("two passes have the same name: their tree ids would collide; rename one folder")
+    _apply_corrections(found, corrections or {})
     write_json_atomic(out / FOUND_TREES, {"trees": found})
     return found
+
+
+def _apply_corrections(found: list[dict], corrections) -> None:
+    """Write each corrected tree's click into its capture's ``target.json`` (its expected position kept)."""
+    from dataclasses import replace
+
+    from datr_tools.io.targets import read_target_hint, write_target_hint
+
+    captures = {entry["tree_id"]: entry["capture"] for entry in found if entry["capture"]}
+    unknown = sorted(set(corrections) - set(captures))
+    if unknown:
+        raise DatrInputError(
+            f"--target-px names tree(s) {', '.join(unknown)} that the pass does not hold as measured trees "
+            f"(found: {', '.join(captures) or 'none'})"
+        )
+    for tree_id, hint in corrections.items():
+        folder = Path(captures[tree_id])
+        earlier = read_target_hint(folder)
+        write_target_hint(folder, replace(hint, expected_px=None if earlier is None else earlier.expected_px))
 
 
 def run_row(
@@ -144,6 +168,7 @@ def run_row(
     pipeline: PipelineConfig = PipelineConfig(),
     config: RowRunConfig = RowRunConfig(),
     *,
+    corrections=None,
     scheduler: str | None = None,
     progress: bool = True,
     resume: bool = True,
@@ -166,6 +191,9 @@ def run_row(
         Address of a running Dask scheduler (``tcp://host:8786``); a local cluster otherwise.
     progress : bool
         A progress bar over the trees.
+    corrections : mapping of str to TargetHint, optional
+        A user's clicks: tree id to its click on the target (and regions to drop) in its capture
+        view; such a tree is measured again.
     resume : bool
         Keep trees finished by an earlier run into ``out`` (False: recompute every tree).
     on_dashboard : callable, optional
@@ -180,7 +208,7 @@ def run_row(
     # an unreachable scheduler fails before any work; a local cluster starts once there is work
     client, cluster = _client(scheduler, config) if scheduler else (None, None)
     try:
-        found = find_row_trees(passes, out, pipeline, config)
+        found = find_row_trees(passes, out, pipeline, config, corrections=corrections)
     except BaseException:
         if client is not None:
             client.close()

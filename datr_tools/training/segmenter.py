@@ -400,3 +400,82 @@ def train(
         if progress is not None:
             progress(record)
     return net.eval(), log
+
+
+def _anchor_sources(paths: list[Path]) -> dict[str, int]:
+    """How many prepared frames took their anchor from each source."""
+    counts: dict[str, int] = {}
+    for path in paths:
+        with np.load(path) as data:
+            source = str(data["anchor_source"])
+        counts[source] = counts.get(source, 0) + 1
+    return counts
+
+
+def train_segmenter(
+    synth_dirs: list[str | Path],
+    out_path: str | Path,
+    *,
+    validation_dirs: list[str | Path] = (),
+    cache_dir: str | Path,
+    config: SegmenterTrainingConfig = SegmenterTrainingConfig(),
+    command: str = "",
+    progress=print,
+) -> Path:
+    """Prepare the frames of ``synth_dirs`` (cached in ``cache_dir``), train a segmenter and write
+    ``out_path`` (``.pt``: the state dict), ``.json`` (architecture, training configuration, data,
+    every epoch's loss and validation IoU, the command) and ``_log.txt``. Returns the weights file."""
+    import json
+    import time
+
+    import torch
+
+    from datr_tools.io.atomic import atomic_path, write_json_atomic
+    from datr_tools.mask.segment import SegmentConfig
+
+    out_path = Path(out_path).with_suffix(".pt")
+    lines: list[str] = []
+
+    def say(line: str) -> None:
+        lines.append(line)
+        if progress is not None:
+            progress(line)
+
+    start = time.perf_counter()
+    train_paths = prepare_dataset(
+        list(synth_dirs), cache_dir, samples_per_frame=config.samples_per_frame, seed=config.seed
+    )
+    validation_paths = prepare_dataset(list(validation_dirs), cache_dir, seed=config.seed) if validation_dirs else []
+    say(
+        f"prepared {len(train_paths)} training and {len(validation_paths)} validation frames ({time.perf_counter() - start:.0f} s)"
+    )
+    net, log = train(
+        load_examples(train_paths),
+        load_examples(validation_paths),
+        config,
+        progress=lambda record: say(json.dumps(record)),
+    )
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out_path) as tmp:
+        torch.save(net.state_dict(), tmp)
+    write_json_atomic(
+        out_path.with_suffix(".json"),
+        {
+            "architecture": {"widths": list(config.widths), "head_width": config.head_width},
+            "working_px_per_m": SegmentConfig().working_px_per_m,
+            "training": config.to_dict(),
+            "data": {
+                "train": [str(d) for d in synth_dirs],
+                "train_frames": len(train_paths),
+                "train_anchor_sources": _anchor_sources(train_paths),
+                "validation": [str(d) for d in validation_dirs],
+                "validation_frames": len(validation_paths),
+            },
+            "epochs": log,
+            "command": command,
+            "seconds": round(time.perf_counter() - start, 1),
+        },
+    )
+    with atomic_path(out_path.with_name(out_path.stem + "_log.txt")) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return out_path

@@ -184,3 +184,62 @@ def png_bytes(image) -> bytes:
     if not ok:
         raise RuntimeError("PNG encoding failed")
     return data.tobytes()
+
+
+# A browser-side image that reports where it was clicked, in the image's own pixels (anywidget).
+_CLICK_IMAGE_ESM = """
+function render({ model, el }) {
+  const img = document.createElement("img");
+  img.style.width = "100%";
+  img.style.cursor = "crosshair";
+  img.className = "datr-click-image";
+  const show = () => { img.src = "data:image/png;base64," + model.get("png"); };
+  show();
+  model.on("change:png", show);
+  img.addEventListener("click", (event) => {
+    const box = img.getBoundingClientRect();
+    const x = Math.floor((event.clientX - box.left) * img.naturalWidth / box.width);
+    const y = Math.floor((event.clientY - box.top) * img.naturalHeight / box.height);
+    const count = (model.get("click").count || 0) + 1;
+    model.set("click", { x: x, y: y, shift: event.shiftKey, count: count });
+    model.save_changes();
+  });
+  el.appendChild(img);
+}
+export default { render };
+"""
+
+
+def click_image(png: bytes, on_click: Callable[[int, int, bool], None]):
+    """An image widget that calls ``on_click(x, y, shift)`` with the clicked pixel of the image
+    ((x, y) = (column, row) of the PNG's own pixels; ``shift`` when Shift was held). Needs
+    anywidget (installed with ``pyvista[jupyter]``); None without it, for the caller's fallback.
+
+    The widget's ``png`` trait (base64 text) sets the picture: :func:`set_click_image`.
+    """
+    try:
+        import anywidget
+        import traitlets
+    except ImportError:
+        return None
+
+    class ClickImage(anywidget.AnyWidget):
+        _esm = _CLICK_IMAGE_ESM
+        png = traitlets.Unicode("").tag(sync=True)
+        click = traitlets.Dict({}).tag(sync=True)
+
+    widget = ClickImage()
+    set_click_image(widget, png)
+    widget.observe(
+        lambda change: on_click(int(change["new"]["x"]), int(change["new"]["y"]), bool(change["new"].get("shift"))),
+        names="click",
+    )
+    widget.add_class("datr-click")
+    return widget
+
+
+def set_click_image(widget, png: bytes) -> None:
+    """Show PNG bytes in a :func:`click_image` widget."""
+    import base64
+
+    widget.png = base64.b64encode(png).decode("ascii")

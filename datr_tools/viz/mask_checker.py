@@ -14,17 +14,19 @@ a stage selector, an "updating…" status and the two views (the 3D one live whe
 from __future__ import annotations
 
 import html
+from pathlib import Path
 
 import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import Capture
-from datr_tools.mask.pipeline import STAGES, MaskConfig, MaskedCapture, mask_capture
+from datr_tools.io.targets import TargetHint, write_target_hint
+from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
 from datr_tools.viz.common import COLOURS
 
 # The thresholds the checker offers: dotted MaskConfig field -> (minimum, maximum, step).
 # distance.max_depth_m at 0 means "automatic" (the central tree's depth plus the margin).
-SLIDERS = {
+SHARED_SLIDERS = {
     "distance.max_depth_m": (0.0, 8.0, 0.1),
     "distance.tree_depth_margin_m": (0.1, 2.0, 0.05),
     "distance.min_depth_m": (0.0, 1.5, 0.05),
@@ -36,6 +38,10 @@ SLIDERS = {
     "ground.min_height_m": (0.0, 0.3, 0.005),
     "ground.ransac_distance_m": (0.005, 0.1, 0.005),
     "ground.max_tilt_deg": (5.0, 60.0, 1.0),
+    "target.position_sigma_m": (0.05, 1.0, 0.05),
+    "target.ambiguity_ratio": (0.1, 0.95, 0.05),
+}
+RULE_SLIDERS = {
     "neighbours.max_depth_step_m": (0.01, 0.3, 0.01),
     "neighbours.max_occlusion_gap_m": (0.0, 0.2, 0.01),
     "neighbours.max_depthless_reach_m": (0.0, 0.2, 0.005),
@@ -46,6 +52,10 @@ SLIDERS = {
     "cleanup.peel_colour_difference": (1.0, 40.0, 1.0),
     "cleanup.max_gap_m": (0.0, 0.3, 0.01),
     "cleanup.max_hole_area_cm2": (0.0, 30.0, 0.5),
+}
+SLIDERS_BY_METHOD = {
+    "learned": {**SHARED_SLIDERS, "segment.threshold": (0.05, 0.95, 0.05), "segment.max_gap_m": (0.0, 0.2, 0.005)},
+    "rules": {**SHARED_SLIDERS, **RULE_SLIDERS},
 }
 # Each slider in plain words: dotted option -> (label, what moving it does). Shown as the
 # slider's label and its tooltip; grouped under the stage it belongs to (STAGE_TITLES).
@@ -94,6 +104,22 @@ SLIDER_HELP = {
         "largest ground slope (degrees)",
         "A plane tilted more than this from level is not taken as the ground.",
     ),
+    "target.position_sigma_m": (
+        "how far off centre the tree may stand (m)",
+        "Trunks farther than this sideways from where the tree is expected (the middle) score much lower.",
+    ),
+    "target.ambiguity_ratio": (
+        "second trunk counts as a rival at (0-1)",
+        "When another trunk scores at least this share of the chosen one, the choice is flagged target_ambiguous.",
+    ),
+    "segment.threshold": (
+        "how sure before keeping a pixel (0-1)",
+        "The segmenter keeps a pixel when its probability of being the target is at least this. Lower keeps more.",
+    ),
+    "segment.max_gap_m": (
+        "gap to loose pieces kept (m)",
+        "Kept pieces must connect to the trunk across gaps of at most this; farther ones are a neighbour's twigs.",
+    ),
     "neighbours.max_depth_step_m": (
         "depth jump between trees (m)",
         "Touching patches belong together only where their depths differ by less than this.",
@@ -133,11 +159,13 @@ SLIDER_HELP = {
     "cleanup.max_hole_area_cm2": ("holes filled (cm\u00b2)", "Holes in the mask up to this area are filled."),
 }
 STAGE_TITLES = {
-    "distance": "1 \u00b7 Distance: remove what is too far or too near",
-    "sky": "2 \u00b7 Sky: remove the sky by its colour",
-    "ground": "3 \u00b7 Ground: remove the ground plane",
-    "neighbours": "4 \u00b7 Neighbours: give each patch to its own tree",
-    "cleanup": "5 \u00b7 Clean-up: halo, loose pieces and holes",
+    "distance": "Distance: remove what is too far or too near",
+    "sky": "Sky: remove the sky by its colour",
+    "ground": "Ground: remove the ground plane",
+    "target": "Target: which trunk is the tree (click the trunk in the picture to choose)",
+    "neighbours": "Neighbours: give each patch to its own tree",
+    "cleanup": "Clean-up: halo, loose pieces and holes",
+    "segment": "Segmenter: the learned net keeps the chosen tree's pixels",
 }
 KEPT_COLOUR = np.array(COLOURS["kept"], dtype=np.float32)
 DROPPED_COLOUR = np.array(COLOURS["dropped"], dtype=np.float32)
@@ -180,7 +208,7 @@ def stage_overlays(masked: MaskedCapture, *, width_px: int = 240) -> np.ndarray:
     import cv2
 
     tiles = []
-    for stage in STAGES:
+    for stage in (s.name for s in masked.stages):
         overlay = stage_overlay(masked, stage)
         scale = width_px / overlay.shape[1]
         tile = cv2.resize(overlay, (width_px, int(round(overlay.shape[0] * scale))), interpolation=cv2.INTER_AREA)
@@ -251,15 +279,34 @@ def _png(image: np.ndarray) -> bytes:
     return png_bytes(image)
 
 
+def target_markers(image: np.ndarray, masked: MaskedCapture) -> np.ndarray:
+    """``image`` (RGB uint8) with the target stage's trunk candidates marked: a ring on each, a
+    filled disc on the chosen one, a cross on each region clicked to drop."""
+    import cv2
+
+    out = np.ascontiguousarray(image.copy())
+    radius = max(6, int(0.012 * max(out.shape[:2])))
+    for index, candidate in enumerate(masked.target.candidates):
+        row, col = candidate.anchor_px
+        chosen = index == masked.target.index
+        colour = (255, 220, 0) if chosen else (0, 200, 255)
+        cv2.circle(out, (col, row), radius, colour, -1 if chosen else max(2, radius // 4), cv2.LINE_AA)
+    for x, y in masked.config.target.drop_px:
+        cv2.drawMarker(out, (x, y), (255, 60, 60), cv2.MARKER_TILTED_CROSS, 2 * radius, max(2, radius // 3))
+    return out
+
+
 class MaskChecker:
-    """A capture and a masking configuration, re-masked whenever a threshold changes.
+    """A capture and a masking configuration, re-masked whenever a threshold changes or the user clicks.
 
     Parameters
     ----------
     capture : Capture
     config : MaskConfig
-    stage : str
-        The stage whose overlay is shown first.
+    truth : ndarray of bool, shape (H, W), optional
+        The true tree mask (synthetic frames): the summary then gives IoU, precision and recall.
+    stage : str, optional
+        The stage whose overlay is shown first (default: the last).
     window_size : (int, int)
         Size of the rendered cloud view.
     """
@@ -269,34 +316,63 @@ class MaskChecker:
         capture: Capture,
         *,
         config: MaskConfig = MaskConfig(),
-        stage: str = "cleanup",
+        truth: np.ndarray | None = None,
+        stage: str | None = None,
         window_size: tuple[int, int] = (500, 600),
     ):
         self.capture = capture
         self.config = config
-        self.stage = stage
+        self.truth = None if truth is None else np.asarray(truth, dtype=bool)
         self.window_size = window_size
         self.message = ""
         self.masked = mask_capture(capture, config)
+        self.stage = stage or self.masked.stages[-1].name
 
-    def update(self, option: str, value) -> MaskedCapture:
-        """Set one threshold (a dotted :class:`MaskConfig` field) and mask again.
+    @property
+    def stages(self) -> tuple[str, ...]:
+        return tuple(stage.name for stage in self.masked.stages)
 
-        A value the masking cannot work with leaves the previous result in place and puts the
-        reason in :attr:`message`.
-        """
-        config = with_option(self.config, option, value)
+    def _mask_with(self, config: MaskConfig, what: str) -> MaskedCapture:
+        """Mask again with ``config``; a configuration the masking cannot work with leaves the
+        previous result in place and puts the reason in :attr:`message`."""
         try:
             self.masked = mask_capture(self.capture, config)
         except DatrInputError as error:
-            self.message = f"{option} = {value}: {error}"
+            self.message = f"{what}: {error}"
             return self.masked
         self.config, self.message = config, ""
         return self.masked
 
+    def update(self, option: str, value) -> MaskedCapture:
+        """Set one threshold (a dotted :class:`MaskConfig` field) and mask again."""
+        return self._mask_with(with_option(self.config, option, value), f"{option} = {value}")
+
     def handle_change(self, option: str, change: dict) -> MaskedCapture:
         """The ipywidgets ``observe`` handler of the slider of ``option`` (``change["new"]`` is the value)."""
         return self.update(option, change["new"])
+
+    def click(self, x: int, y: int, *, drop: bool = False) -> MaskedCapture:
+        """What a click on the picture does: the target's trunk is at (x, y) (column, row), or,
+        with ``drop``, the region of the mask there is dropped; then mask again."""
+        target = self.config.target
+        values = (
+            {"target.drop_px": (*target.drop_px, (int(x), int(y)))} if drop else {"target.click_px": (int(x), int(y))}
+        )
+        return self._mask_with(self.config.with_values(values), f"click at ({x}, {y})")
+
+    def clear_clicks(self) -> MaskedCapture:
+        """Forget the clicks: the target chosen automatically again."""
+        return self._mask_with(self.config.with_values({"target.click_px": None, "target.drop_px": ()}), "clear")
+
+    def target_hint(self) -> TargetHint:
+        """The clicks as a capture's ``target.json`` entry (:mod:`datr_tools.io.targets`)."""
+        target = self.config.target
+        return TargetHint(target_px=target.click_px, drop_px=target.drop_px)
+
+    def save_target(self, folder) -> Path:
+        """Write the clicks as ``folder/target.json`` (the capture folder), so that ``datr run``,
+        ``datr row`` and a batch mask that capture the same way; returns the file."""
+        return write_target_hint(folder, self.target_hint())
 
     def select_stage(self, change: dict) -> np.ndarray:
         """The ipywidgets handler of the stage selector: show that stage's overlay."""
@@ -304,8 +380,8 @@ class MaskChecker:
         return self.overlay()
 
     def overlay(self) -> np.ndarray:
-        """The selected stage's overlay (:func:`stage_overlay`)."""
-        return stage_overlay(self.masked, self.stage)
+        """The selected stage's overlay (:func:`stage_overlay`) with the trunk candidates marked."""
+        return target_markers(stage_overlay(self.masked, self.stage), self.masked)
 
     def render_cloud(self) -> np.ndarray:
         """The kept/dropped cloud rendered off screen, RGB uint8 (height, width, 3)."""
@@ -313,40 +389,76 @@ class MaskChecker:
 
         return render_and_close(cloud_plotter(self.masked, plotter=offscreen_plotter(window_size=self.window_size)))
 
+    def scores(self) -> dict | None:
+        """IoU, precision and recall of the shown stage's mask against the truth (None without one)."""
+        if self.truth is None:
+            return None
+        from datr_tools.evaluate.masks import score_mask
+
+        score = score_mask(self.masked.stage_masks[self.stage], self.truth)
+        return {"iou": score.iou, "precision": score.precision, "recall": score.recall}
+
     def summary_html(self) -> str:
-        """Pixel counts after each stage, the chosen thresholds and any message, as HTML."""
-        counts = self.masked.pixel_counts
-        rows = "".join(
-            f"<tr><td>{name}</td><td style='text-align:right'>{count}</td></tr>" for name, count in counts.items()
+        """The target chosen, the mask's confidence, the scores against the truth, pixel counts and any message, as HTML."""
+        return "".join(
+            [
+                f"<p style='color:#b00'>not applied: {html.escape(self.message)}</p>" if self.message else "",
+                _target_html(self.masked),
+                _scores_html(self.scores(), self.stage),
+                _counts_html(self.masked),
+            ]
         )
-        distance = self.masked.stage("distance").info
-        message = f"<p style='color:#b00'>not applied: {html.escape(self.message)}</p>" if self.message else ""
-        return (
-            f"{message}<p>the tree stands {distance['tree_depth_m']:.2f} m from the camera; everything beyond "
-            f"{distance.get('max_depth_m', float('nan')):.2f} m is removed; {len(self.masked.points_camera_m)} points kept</p>"
-            f"<table><tr><th>after stage</th><th>tree pixels</th></tr>{rows}</table>"
-        )
+
+    def _redraw(self) -> None:
+        if self.message:
+            self._status.show("not applied", self.message)
+        self._show_overlay()
+        self._view.refresh()
+        self._summary.value = self.summary_html()
+
+    def _show_overlay(self) -> None:
+        from datr_tools.viz.controls import set_click_image
+
+        png = _png(self.overlay())
+        if hasattr(self._overlay, "click"):
+            set_click_image(self._overlay, png)
+        else:
+            self._overlay.value = png
 
     def refresh(self, option: str, change: dict) -> None:
         """What a slider does: say "updating…", mask again, redraw the overlay, the 3D view and the summary."""
         label = SLIDER_HELP.get(option, (option,))[0]
-        with self._status.updating(f"{label} = {change['new']:.3g}", busy=(self._overlay, self._view.box)):
+        with self._status.updating(f"{label} = {change['new']:.3g}", busy=(self._view.box,)):
             self.handle_change(option, change)
-            if self.message:
-                self._status.show("not applied", self.message)
-            self._overlay.value = _png(self.overlay())
-            self._view.refresh()
-            self._summary.value = self.summary_html()
+            self._redraw()
 
-    def widget(self, options: dict = SLIDERS, *, live: bool | None = None):
-        """Sliders for ``options`` (dotted name -> (min, max, step)) grouped by stage, a stage
-        selector, the overlay, the 3D view (live where views are live) and the summary."""
+    def handle_click(self, x: int, y: int, shift: bool = False) -> None:
+        """What a click on the picture does (the click image's handler): the trunk of the target
+        there, or with Shift (or the "drop" mode) a region to drop; then redraw."""
+        drop = shift or self._mode.value == "drop"
+        with self._status.updating(f"{'drop' if drop else 'target'} at ({x}, {y})", busy=(self._view.box,)):
+            self.click(x, y, drop=drop)
+            self._redraw()
+
+    def handle_clear(self, _button=None) -> None:
+        """The "automatic" button: forget the clicks and redraw."""
+        with self._status.updating("automatic target", busy=(self._view.box,)):
+            self.clear_clicks()
+            self._redraw()
+
+    def widget(self, options: dict | None = None, *, live: bool | None = None):
+        """Sliders for ``options`` (dotted name -> (min, max, step); default: the method's,
+        :data:`SLIDERS_BY_METHOD`) grouped by stage, a stage selector, the overlay (click the
+        target's trunk to choose the tree; Shift-click, or the "drop" mode, drops a region), the
+        3D view (live where views are live) and the summary."""
         import ipywidgets as widgets
 
-        from datr_tools.viz.controls import Status, View3D, grouped_sliders, labelled_slider
+        from datr_tools.viz.controls import Status, View3D, click_image, grouped_sliders
 
         self._status = Status()
-        self._overlay = widgets.Image(value=_png(self.overlay()), format="png", layout=widgets.Layout(width="100%"))
+        self._overlay = click_image(_png(self.overlay()), self.handle_click) or widgets.Image(
+            value=_png(self.overlay()), format="png", layout=widgets.Layout(width="100%")
+        )
         self._overlay.add_class("datr-overlay")
         self._view = View3D(
             lambda plotter: cloud_plotter(self.masked, plotter=plotter, window_size=self.window_size, text=False),
@@ -356,16 +468,31 @@ class MaskChecker:
         )
         self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="22%"))
         stages = widgets.ToggleButtons(
-            options=list(STAGES),
+            options=list(self.stages),
             value=self.stage,
             description="show stage",
-            tooltips=[f"the mask after the {name} stage" for name in STAGES],
+            tooltips=[f"the mask after the {name} stage" for name in self.stages],
         )
+        stages.observe(lambda change: (self.select_stage(change), self._show_overlay()), names="value")
+        self.sliders = self._sliders(SLIDERS_BY_METHOD[self.config.method] if options is None else options)
+        overlay_box = widgets.VBox(
+            [self._overlay, self._click_controls(), _legend()], layout=widgets.Layout(width="40%")
+        )
+        box = widgets.VBox(
+            [
+                self._status.style,
+                grouped_sliders(self.sliders, STAGE_TITLES),
+                stages,
+                self._status.widget,
+                widgets.HBox([overlay_box, self._view.box, self._summary]),
+            ]
+        )
+        box.add_class("datr-mask-checker")
+        return box
 
-        def show_stage(change):
-            self._overlay.value = _png(self.select_stage(change))
+    def _sliders(self, options: dict) -> list:
+        from datr_tools.viz.controls import labelled_slider
 
-        stages.observe(show_stage, names="value")
         sliders = []
         for option, (low, high, step) in options.items():
             value = _config_value(self.config, option)
@@ -382,23 +509,70 @@ class MaskChecker:
                     on_change=self.refresh,
                 )
             )
-        self.sliders = sliders
-        legend = widgets.HTML(
-            f"<span style='color:rgb{tuple(int(c) for c in KEPT_COLOUR)}'>&#9632;</span> kept &nbsp; <span style='color:rgb{tuple(int(c) for c in DROPPED_COLOUR)}'>&#9632;</span> "
-            "removed by this stage &nbsp; dimmed: removed earlier"
+        return sliders
+
+    def _click_controls(self):
+        """The click mode (target or drop), an "automatic" button and, without a clickable image, x/y boxes."""
+        import ipywidgets as widgets
+
+        self._mode = widgets.ToggleButtons(
+            options=[("click = the target's trunk", "target"), ("click = drop this region", "drop")],
+            value="target",
         )
-        overlay_box = widgets.VBox([self._overlay, legend], layout=widgets.Layout(width="40%"))
-        box = widgets.VBox(
-            [
-                self._status.style,
-                grouped_sliders(sliders, STAGE_TITLES),
-                stages,
-                self._status.widget,
-                widgets.HBox([overlay_box, self._view.box, self._summary]),
-            ]
-        )
-        box.add_class("datr-mask-checker")
-        return box
+        automatic = widgets.Button(description="automatic target", tooltip="forget the clicks")
+        automatic.on_click(self.handle_clear)
+        controls = [self._mode, automatic]
+        if not hasattr(self._overlay, "click"):  # no anywidget: type the pixel
+            x = widgets.BoundedIntText(
+                description="x", min=0, max=self.capture.shape[1] - 1, layout=widgets.Layout(width="9em")
+            )
+            y = widgets.BoundedIntText(
+                description="y", min=0, max=self.capture.shape[0] - 1, layout=widgets.Layout(width="9em")
+            )
+            apply = widgets.Button(description="apply")
+            apply.on_click(lambda _button: self.handle_click(x.value, y.value))
+            controls += [x, y, apply]
+        return widgets.HBox(controls, layout=widgets.Layout(flex_flow="row wrap"))
+
+
+def _legend():
+    import ipywidgets as widgets
+
+    kept, dropped = (tuple(int(c) for c in colour) for colour in (KEPT_COLOUR, DROPPED_COLOUR))
+    return widgets.HTML(
+        f"<span style='color:rgb{kept}'>&#9632;</span> kept &nbsp; <span style='color:rgb{dropped}'>&#9632;</span> "
+        "removed by this stage &nbsp; dimmed: removed earlier &nbsp; "
+        "<span style='color:rgb(255,220,0)'>&#9679;</span> chosen trunk &nbsp; "
+        "<span style='color:rgb(0,200,255)'>&#9675;</span> other trunks"
+    )
+
+
+def _target_html(masked: MaskedCapture) -> str:
+    choice, confidence = masked.target, masked.confidence
+    how = {"click": "your click", "expected position": "where it was expected", "automatic": "automatically"}
+    chosen = f"<p>target chosen {how.get(choice.source, choice.source)} among {len(choice.candidates)} trunk(s)"
+    if choice.target is not None and np.isfinite(choice.target.depth_m):
+        chosen += f", {choice.target.depth_m:.2f} m from the camera"
+    doubts = "".join(f"<li>{html.escape(w)}</li>" for w in confidence.warnings())
+    verdict = f"<ul style='color:#b00'>{doubts}</ul>" if doubts else "<p style='color:#070'>no doubt about the mask</p>"
+    return f"{chosen}</p>{verdict}"
+
+
+def _scores_html(scores: dict | None, stage: str) -> str:
+    if scores is None:
+        return ""
+    return (
+        f"<p>against the truth, after {html.escape(stage)}: IoU {scores['iou']:.3f}, "
+        f"precision {scores['precision']:.3f}, recall {scores['recall']:.3f}</p>"
+    )
+
+
+def _counts_html(masked: MaskedCapture) -> str:
+    rows = "".join(
+        f"<tr><td>{name}</td><td style='text-align:right'>{count}</td></tr>"
+        for name, count in masked.pixel_counts.items()
+    )
+    return f"<p>{len(masked.points_camera_m)} points kept</p><table><tr><th>after stage</th><th>tree pixels</th></tr>{rows}</table>"
 
 
 def _depth_panel(
