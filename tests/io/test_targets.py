@@ -13,7 +13,11 @@ def test_a_hint_round_trips_through_its_file(tmp_path):
     path = write_target_hint(tmp_path, hint)
     read = read_target_hint(tmp_path)
     assert read == TargetHint(hint.target_px, hint.drop_px, hint.expected_px, source=path)
-    assert json.loads(path.read_text()) == {"target_px": [600, 1500], "drop_px": [[100, 200], [110, 210]], "expected_px": [590, 1490]}
+    assert json.loads(path.read_text()) == {
+        "target_px": [600, 1500],
+        "drop_px": [[100, 200], [110, 210]],
+        "expected_px": [590, 1490],
+    }
 
 
 def test_a_folder_of_several_frames_keys_its_entries_by_frame(tmp_path):

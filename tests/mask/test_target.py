@@ -37,14 +37,14 @@ def _with_post(capture: Capture, labels: np.ndarray) -> tuple[Capture, np.ndarra
 
 
 @pytest.fixture
-def frame_with_post(orchard_frame):  # noqa: F811  (the imported fixture)
+def frame_with_post(orchard_frame):
     return _with_post(*orchard_frame)
 
 
-def _choice(capture, config=TargetConfig()):
+def _choice(capture, config: TargetConfig | None = None):
     plane, _ = fit_ground_plane(capture.depth_m, capture.camera)
     assert plane is not None
-    return find_target(capture.depth_m, capture.camera, plane, config=config)
+    return find_target(capture.depth_m, capture.camera, plane, config=config or TargetConfig())
 
 
 def test_the_target_trunk_is_chosen_and_the_post_is_told_from_it(frame_with_post):
@@ -79,7 +79,7 @@ def test_a_click_chooses_the_tree_under_it(frame_with_post):
         _choice(capture, TargetConfig(click_px=(5000, 10)))
 
 
-def test_two_trunks_equally_near_the_middle_are_ambiguous(orchard_frame):  # noqa: F811
+def test_two_trunks_equally_near_the_middle_are_ambiguous(orchard_frame):
     capture, labels = orchard_frame
     # a twin of the target 70 px (0.7 m) to its left, the target expected halfway between them
     shift = 70
@@ -118,7 +118,7 @@ def test_a_target_hint_fills_what_the_configuration_leaves_open():
     assert with_target_hint(MaskConfig(), None) == MaskConfig()
 
 
-def test_a_trajectory_frame_expects_the_target_where_the_capture_view_saw_it(orchard_frame):  # noqa: F811
+def test_a_trajectory_frame_expects_the_target_where_the_capture_view_saw_it(orchard_frame):
     capture, _ = orchard_frame
     camera = capture.camera
     pose = np.eye(4)
