@@ -99,6 +99,9 @@ class TargetConfig(Config):
         A user's click on the target's trunk, (x, y) = (column, row) in image pixels.
     click_reach_m : float
         A candidate within this sideways distance of a click is the clicked tree.
+    max_trunk_width_m : float
+        A candidate wider than this in the band is a post whatever its shape (young tall-spindle
+        trunks are 2.5-6 cm, trellis posts 8-15 cm; raise it for older orchards).
     drop_px : tuple of (int, int)
         Clicks on regions of the mask to drop, (x, y) pixels (:func:`datr_tools.mask.cleanup.drop_regions`).
     expected_px : (int, int) or None
@@ -122,6 +125,7 @@ class TargetConfig(Config):
     ambiguity_ratio: float = 0.5
     click_px: tuple[int, int] | None = None
     click_reach_m: float = 0.15
+    max_trunk_width_m: float = 0.085
     drop_px: tuple[tuple[int, int], ...] = ()
     expected_px: tuple[int, int] | None = None
     lowest: LowestStructureConfig = field(default_factory=LowestStructureConfig)
@@ -141,6 +145,7 @@ class TargetConfig(Config):
         check_range(self, "position_sigma_m", low=0, low_open=True)
         check_range(self, "ambiguity_ratio", low=0, high=1, low_open=True)
         check_range(self, "click_reach_m", low=0, low_open=True)
+        check_range(self, "max_trunk_width_m", low=0, low_open=True)
         for name, point in (
             ("click_px", self.click_px),
             ("expected_px", self.expected_px),
@@ -488,18 +493,26 @@ def _soft_step(value: float, threshold: float, width: float) -> float:
     return float(1.0 / (1.0 + np.exp(-(value - threshold) / width)))
 
 
-def post_likeness(candidate: TrunkCandidate) -> float:
+def post_likeness(candidate: TrunkCandidate, *, max_trunk_width_m: float = 0.085) -> float:
     """How much a measured candidate looks like a trellis post rather than a trunk, in [0, 1].
 
-    Uniform width, a straight axis and a tall straight run make a post; width above
-    ``POST_MIN_WIDTH_M`` adds to it. A candidate without a measured profile scores 0.
+    Uniform width, a straight axis and a tall straight run make a post (width above
+    ``POST_MIN_WIDTH_M`` adds to it); so does a width in the band beyond ``max_trunk_width_m``
+    (metres) whatever its shape (a post half hidden behind branches). A candidate whose profile
+    could not be measured scores by its width alone.
     """
+    too_wide = (
+        _soft_step(candidate.width_m, max_trunk_width_m, POST_WIDTH_STEP_M / 2)
+        if np.isfinite(candidate.width_m)
+        else 0.0
+    )
     if not np.isfinite(candidate.width_spread) or candidate.followed_m < POST_MIN_FOLLOWED_M:
-        return 0.0
+        return too_wide
     uniform = _soft_step(-candidate.width_spread, -POST_MAX_WIDTH_SPREAD, POST_WIDTH_SPREAD_STEP)
     straight = _soft_step(-candidate.axis_wander_m, -POST_MAX_AXIS_WANDER_M, POST_AXIS_WANDER_STEP_M)
     wide = _soft_step(candidate.width_m, POST_MIN_WIDTH_M, POST_WIDTH_STEP_M)
-    return uniform * straight * (0.5 + 0.5 * wide)
+    shaped = uniform * straight * (0.5 + 0.5 * wide)
+    return 1.0 - (1.0 - shaped) * (1.0 - too_wide)
 
 
 def trunk_likeness(candidate: TrunkCandidate) -> float:
@@ -548,7 +561,7 @@ def choose_target(
     column = expected_column(camera, config)
     scored = []
     for candidate in candidates:
-        likeness = post_likeness(candidate)
+        likeness = post_likeness(candidate, max_trunk_width_m=config.max_trunk_width_m)
         with_likeness = replace(candidate, post_likeness=likeness)
         weight = _position_weight(with_likeness, column, camera, config.position_sigma_m)
         scored.append(replace(with_likeness, score=trunk_likeness(with_likeness) * weight))

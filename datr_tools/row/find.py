@@ -197,7 +197,7 @@ def detect_trunks(
     detections = []
     for found in find_candidates(depth_m, camera, plane, config=finder):
         candidate = measure_candidate(found, depth_m, heights, camera, config=finder)
-        if candidate.width_m > config.max_trunk_width_m or post_likeness(candidate) >= 0.5:
+        if post_likeness(candidate, max_trunk_width_m=config.max_trunk_width_m) >= 0.5:
             continue  # a trellis post
         points = _band_points(candidate, depth_m, camera)
         detections.append(

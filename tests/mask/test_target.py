@@ -98,14 +98,16 @@ def test_two_trunks_equally_near_the_middle_are_ambiguous(orchard_frame):
     assert not _choice(twins).ambiguous  # expected in the middle: the target stands there
 
 
-def test_post_likeness_needs_a_measured_profile():
+def test_post_likeness_from_shape_and_from_width():
     from datr_tools.mask.target import TrunkCandidate
 
-    unmeasured = TrunkCandidate(10, 20, 5, 20, (12, 10), 2.0, 0.1)
-    assert post_likeness(unmeasured) == 0.0
+    unmeasured = TrunkCandidate(10, 20, 5, 20, (12, 10), 2.0, 0.05)
+    assert post_likeness(unmeasured) < 0.01  # no profile, a trunk's width
+    assert post_likeness(dataclasses.replace(unmeasured, width_m=0.12)) > 0.99  # wider than any trunk
     straight = dataclasses.replace(unmeasured, width_spread=0.02, axis_wander_m=0.002, followed_m=1.0)
-    assert post_likeness(straight) > 0.8
+    assert post_likeness(straight) > 0.6
     assert post_likeness(dataclasses.replace(straight, width_spread=0.4)) < 0.1
+    assert post_likeness(dataclasses.replace(unmeasured, width_m=0.12), max_trunk_width_m=0.2) < 0.01
 
 
 def test_a_target_hint_fills_what_the_configuration_leaves_open():
