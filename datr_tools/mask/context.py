@@ -4,9 +4,9 @@ Every stage is a :class:`MaskStage`: a name, the :class:`~datr_tools.mask.pipeli
 field that holds its configuration, a function ``run(frame, mask, config) -> StageResult`` and
 two rules — which mask it starts from (``"initial"``: it decides from the whole frame, whatever
 the stages before it dropped, and its mask is then chained onto theirs; ``"previous"``: it
-refines the mask the stage before it left) and what it does on a frame that comes with its own
-mask (DATR's release form: ``"run"``, ``"measure"`` — it runs for what it measures and keeps
-every pixel — or ``"skip"``).
+refines the mask the stage before it left) and whether it runs on a frame that comes with its
+own mask (DATR's release form: ``"run"`` or ``"skip"``; which stages such a frame gets at all is
+the pipeline's list, :data:`datr_tools.mask.pipeline.PRIOR_MASK_STAGES`).
 
 A stage reads the frame and what earlier stages measured from the :class:`FrameContext`
 (``frame.measured["tree_depth_m"]``, ``frame.mask_after("ground")``) and hands its own
@@ -31,7 +31,6 @@ from datr_tools.io.camera import Camera, sensor_scale
 from datr_tools.io.frames import Capture
 from datr_tools.mask.stage import StageResult
 
-PRIOR_MASK_KEPT = "prior mask (DATR's own masking): every pixel kept"
 PRIOR_MASK_SKIPPED = "prior mask (DATR's own masking): stage skipped"
 
 
@@ -126,14 +125,14 @@ class MaskStage:
     run : callable
         ``run(frame, mask, config) -> StageResult``.
     starts_from : {"initial", "previous"}
-    with_prior_mask : {"run", "measure", "skip"}
+    with_prior_mask : {"run", "skip"}
     """
 
     name: str
     config_key: str
     run: StageFunction
     starts_from: Literal["initial", "previous"] = "previous"
-    with_prior_mask: Literal["run", "measure", "skip"] = "run"
+    with_prior_mask: Literal["run", "skip"] = "run"
 
 
 def run_stages(
@@ -172,7 +171,5 @@ def _run_one(stage: MaskStage, frame: FrameContext, mask: np.ndarray, config: An
     result = stage.run(frame, frame.initial_mask if stage.starts_from == "initial" else mask, config)
     if stage.starts_from == "initial":
         result = dataclasses.replace(result, mask=result.mask & mask)
-    if frame.prior and stage.with_prior_mask == "measure":
-        result = dataclasses.replace(result, mask=mask, info={**result.info, "skipped": PRIOR_MASK_KEPT})
     seconds = round(time.perf_counter() - start, 4)
     return dataclasses.replace(result, info={**result.info, "seconds": seconds})

@@ -56,15 +56,19 @@ SHARED_STAGES = (
     MaskStage("ground", "ground", ground_stage, starts_from="initial", with_prior_mask="skip"),
     MaskStage("target", "target", target_stage),
 )
+CLEANUP = MaskStage("cleanup", "cleanup", cleanup_stage)
 STAGE_LISTS: dict[str, tuple[MaskStage, ...]] = {
     "rules": (
         *SHARED_STAGES,
-        MaskStage("neighbours", "neighbours", neighbours_stage, with_prior_mask="skip"),
-        MaskStage("cleanup", "cleanup", cleanup_stage),
-        MaskStage("refine", "refine", refine_stage, with_prior_mask="skip"),
+        MaskStage("neighbours", "neighbours", neighbours_stage),
+        CLEANUP,
+        MaskStage("refine", "refine", refine_stage),
     ),
-    "learned": (*SHARED_STAGES, MaskStage("segment", "segment", segment_stage, with_prior_mask="skip")),
+    "learned": (*SHARED_STAGES, MaskStage("segment", "segment", segment_stage)),
 }
+# A frame with its own mask (DATR's release form) holds one tree, masked already: it is only
+# peeled of stereo bleeding and measured (the learned stages never saw its sparse cloud-as-depth).
+PRIOR_MASK_STAGES = (*SHARED_STAGES, CLEANUP)
 STAGES = tuple(stage.name for stage in STAGE_LISTS["rules"])
 METHODS = tuple(STAGE_LISTS)
 
@@ -257,7 +261,7 @@ def mask_stages(
     """Run the configured method's stages on a frame; the context holds every stage's result
     (``results``) and measurement (``measured``)."""
     frame = frame_context(capture, config, debug=debug, sky_estimator=sky_estimator)
-    frame, _ = run_stages(frame, STAGE_LISTS[config.method], config)
+    frame, _ = run_stages(frame, PRIOR_MASK_STAGES if frame.prior else STAGE_LISTS[config.method], config)
     return frame
 
 
