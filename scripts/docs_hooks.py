@@ -31,7 +31,7 @@ PACKAGE = "datr_tools"
 # Repository files shown on the site as pages of their own: file (from the repository root) -> page.
 INCLUDED_FILES = {
     "datr_tools/data/mmrecon/MODEL_CARD.md": "model-cards/mm-recon.md",
-    "datr_tools/data/mask_refiner/MODEL_CARD.md": "model-cards/mask-refiner.md",
+    "datr_tools/data/segmenter/MODEL_CARD.md": "model-cards/segmenter.md",
 }
 LINK = re.compile(r"\]\(([^)\s#]+)(#[^)\s]*)?\)")
 

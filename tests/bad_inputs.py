@@ -326,7 +326,7 @@ def _config_writers() -> dict[str, Callable[[Path], Path]]:
         "mask_negative_depth.json": lambda p: _write(p, json.dumps({"distance": {"max_depth_m": -1}})),
         "mask_nan_depth.json": lambda p: _write(p, '{"distance": {"max_depth_m": NaN}}'),
         "mask_negative_margin.json": lambda p: _write(p, json.dumps({"distance": {"tree_depth_margin_m": -0.2}})),
-        "mask_zero_threads.json": lambda p: _write(p, json.dumps({"threads": 0})),
+        "mask_zero_threshold.json": lambda p: _write(p, json.dumps({"segment": {"threshold": 0}})),
         "mask_not_object.json": lambda p: _write(p, "[1, 2]"),
         "mask_broken.json": lambda p: _write(p, "{"),
         "traits_string_number.json": lambda p: _write(p, json.dumps({"preprocess": {"voxel_size_mm": "four"}})),
@@ -336,7 +336,7 @@ def _config_writers() -> dict[str, Callable[[Path], Path]]:
         "traits_list.json": lambda p: _write(p, "[]"),
         "run_unknown_method.json": lambda p: _write(p, json.dumps({"method": "no-such-method"})),
         "run_unknown_key.json": lambda p: _write(p, json.dumps({"mask": {"sky": {"colour_tol": 3}}})),
-        "run_bad_type.json": lambda p: _write(p, json.dumps({"mask": {"threads": "two"}})),
+        "run_bad_type.json": lambda p: _write(p, json.dumps({"mask": {"segment": {"threshold": "two"}}})),
         "run_negative_depth.json": lambda p: _write(p, json.dumps({"mask": {"distance": {"max_depth_m": -1}}})),
         "run_broken.json": lambda p: _write(p, '{"mask": '),
     }

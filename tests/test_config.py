@@ -55,12 +55,12 @@ def test_round_trip_through_json_and_the_same_strictness(kind):
 def test_nested_keys_are_named_with_dots_and_types_checked():
     with pytest.raises(DatrInputError, match=r"MaskConfig: unknown key 'sky\.colour_tol'"):
         MaskConfig.from_dict({"sky": {"colour_tol": 1}})
-    with pytest.raises(DatrInputError, match=r"MaskConfig 'refine\.threshold' must be a number, got 'x'"):
-        MaskConfig.from_dict({"refine": {"threshold": "x"}})
+    with pytest.raises(DatrInputError, match=r"MaskConfig 'segment\.threshold' must be a number, got 'x'"):
+        MaskConfig.from_dict({"segment": {"threshold": "x"}})
     with pytest.raises(DatrInputError, match=r"'use_prior_mask' must be true or false, got 1"):
         MaskConfig.from_dict({"use_prior_mask": 1})
-    with pytest.raises(DatrInputError, match=r"'threads' must be an integer, got 2\.5"):
-        MaskConfig.from_dict({"threads": 2.5})
+    with pytest.raises(DatrInputError, match=r"'neighbours\.kmeans_iterations' must be an integer, got 2\.5"):
+        MaskConfig.from_dict({"neighbours": {"kmeans_iterations": 2.5}})
     with pytest.raises(DatrInputError, match=r"'sky' must be an object"):
         MaskConfig.from_dict({"sky": 3})
     assert MaskConfig.from_dict({"ground": {"min_height_m": 0}}).ground.min_height_m == 0.0
@@ -74,8 +74,8 @@ def test_nested_keys_are_named_with_dots_and_types_checked():
 def test_dotted_changes_check_like_the_file_does():
     config = ExtractionConfig().with_values({"skeleton.level_width_cm": 3, "traits.min_branch_length_cm": 5.0})
     assert config.skeleton.level_width_cm == 3.0 and config.traits.min_branch_length_cm == 5.0
-    assert MaskConfig().with_values({"refine": {"enabled": False}}) == MaskConfig().with_values(
-        {"refine.enabled": False}
+    assert MaskConfig().with_values({"segment": {"enabled": False}}) == MaskConfig().with_values(
+        {"segment.enabled": False}
     )
     with pytest.raises(DatrInputError, match=r"ExtractionConfig: unknown key 'skeleton\.nope'"):
         ExtractionConfig().with_values({"skeleton.nope": 1})
@@ -100,7 +100,7 @@ def test_values_from_command_line_text():
 
 def test_leaf_fields_walk_nested_configurations():
     names = [name for name, _, _ in leaf_fields(MaskConfig)]
-    assert "neighbours.max_depthless_reach_m" in names and "threads" in names and "neighbours" not in names
+    assert "neighbours.max_depthless_reach_m" in names and "method" in names and "neighbours" not in names
 
 
 def test_pipeline_configuration_reads_its_method_configuration():

@@ -59,9 +59,9 @@ def test_a_rerun_keeps_finished_trees_and_redoes_the_rest(counted, sample_data, 
 
     # another configuration, or resume=False (datr run --force), recomputes
     counted.clear()
-    run_trees(trees, tmp_path, config.with_values({"mask.threads": 1}), progress=False)
+    run_trees(trees, tmp_path, config.with_values({"mask.segment.threshold": 0.55}), progress=False)
     assert counted == ["r2s_4_0001", "r2s_4_0002"]
     counted.clear()
-    run_trees(trees, tmp_path, config.with_values({"mask.threads": 1}), progress=False, resume=False)
+    run_trees(trees, tmp_path, config.with_values({"mask.segment.threshold": 0.55}), progress=False, resume=False)
     assert counted == ["r2s_4_0001", "r2s_4_0002"]
     assert not list(tmp_path.glob(".*")), "no temporary or lock files left"

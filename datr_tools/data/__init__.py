@@ -1,6 +1,6 @@
 """Files shipped inside the package (so that an installed wheel works on its defaults).
 
-- ``mask_refiner/``: the mask refiner's weights (``refine_net.pt``), configuration and training log.
+- ``segmenter/``: the mask segmenter's weights (``segmenter.pt``), configuration, training log and model card.
 - ``mmrecon/``: the MM-Recon and ``rgb-only`` checkpoints, the model card and its figures.
 - ``seeds/``: the AppleQSM skeletons of five real trees that seed the Real2Sim generator
   (``ATTRIBUTION.md`` says where they come from).

@@ -21,13 +21,10 @@ serves every resolution.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import partial
-from itertools import pairwise
 
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
 
 
@@ -83,13 +80,10 @@ def _bounding_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     return None if width == 0 else (top, left, top + height, left + width)
 
 
-def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, *, threads: int = 1) -> np.ndarray:
+def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float) -> np.ndarray:
     """Which labels have a pixel within ``max_gap_px`` of a pixel whose label is a seed.
 
-    Distances are OpenCV's 3x3 chamfer L2 transform. A chamfer path no longer than the gap spans
-    fewer than :func:`_chamfer_reach` rows, so horizontal strips that overlap by that many rows
-    give the same answer as the whole image; ``threads`` strips are worked on side
-    by side.
+    Distances are OpenCV's 3x3 chamfer L2 transform.
 
     Parameters
     ----------
@@ -104,18 +98,8 @@ def labels_within_gap(labels: np.ndarray, seeds: np.ndarray, max_gap_px: float, 
     """
     import cv2
 
-    height = labels.shape[0]
-    reach = _chamfer_reach(max_gap_px)
-    bounds = np.linspace(0, height, max(1, min(threads, height // (4 * reach) + 1)) + 1).astype(int)
-
-    def strip(first: int, end: int) -> np.ndarray:
-        top, bottom = max(0, first - reach), min(height, end + reach)
-        distance = cv2.distanceTransform((~seeds[labels[top:bottom]]).view(np.uint8), cv2.DIST_L2, 3)
-        own = slice(first - top, end - top)
-        return np.bincount(labels[top:bottom][own][distance[own] <= max_gap_px], minlength=len(seeds)) > 0
-
-    strips = run_concurrently([partial(strip, first, end) for first, end in pairwise(bounds)], threads=threads)
-    return np.logical_or.reduce(strips)
+    distance = cv2.distanceTransform((~seeds[labels]).view(np.uint8), cv2.DIST_L2, 3)
+    return np.bincount(labels[distance <= max_gap_px], minlength=len(seeds)) > 0
 
 
 def attached_components(
@@ -124,8 +108,6 @@ def attached_components(
     max_gap_px: float,
     max_rounds: int,
     seed_box_px: int,
-    *,
-    threads: int = 1,
 ) -> tuple[np.ndarray, dict]:
     """The tree's connected component and the components within a gap of it.
 
@@ -141,8 +123,6 @@ def attached_components(
         Largest gap (pixels) between the tree and a component that still belongs to it.
     max_rounds : int
         Growth rounds.
-    threads : int
-        CPU threads (:func:`labels_within_gap`; the same result for any number).
 
     Returns
     -------
@@ -180,7 +160,7 @@ def attached_components(
         end_row = int((stats[labels_added, cv2.CC_STAT_TOP] + stats[labels_added, cv2.CC_STAT_HEIGHT]).max()) + reach
         end_col = int((stats[labels_added, cv2.CC_STAT_LEFT] + stats[labels_added, cv2.CC_STAT_WIDTH]).max()) + reach
         region = labels[first_row:end_row, first_col:end_col]
-        near = labels_within_gap(region, added, max_gap_px, threads=threads) & ~keep
+        near = labels_within_gap(region, added, max_gap_px) & ~keep
         near[0] = False
         if not near.any():
             break
@@ -220,8 +200,6 @@ def peel_bleeding(
     layers: int,
     max_difference: float,
     far_ratio: float,
-    *,
-    threads: int = 1,
 ) -> np.ndarray:
     """Peel mask boundary pixels that continue the background's colour (see the module notes).
 
@@ -238,8 +216,6 @@ def peel_bleeding(
     far_ratio : float
         The outside neighbour must be at least this many times farther (or have no depth):
         only a depth edge onto a far background can have been fattened.
-    threads : int
-        CPU threads (the same result for any number).
 
     Returns
     -------
@@ -262,17 +238,12 @@ def peel_bleeding(
     window = np.pad(mask[top:bottom, left:right], 1)
     in_image = np.pad(np.ones((bottom - top, right - left), bool), 1)
 
-    def box_lab():
-        # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
-        return np.pad(
-            cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0))
-        )
-
-    def box_depth():
-        depth = np.where(np.isfinite(depth_m[top:bottom, left:right]), depth_m[top:bottom, left:right], np.inf)
-        return np.pad(depth.astype(np.float32), 1, constant_values=np.inf)
-
-    lab, depth = run_concurrently([box_lab, box_depth], threads=threads)
+    # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
+    lab = np.pad(
+        cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0))
+    )
+    inside = depth_m[top:bottom, left:right]
+    depth = np.pad(np.where(np.isfinite(inside), inside, np.inf).astype(np.float32), 1, constant_values=np.inf)
     # Flat indices into the padded box: a neighbour is one addition away.
     width = window.shape[1]
     steps = np.array(
@@ -322,7 +293,6 @@ def clean_up(
     sensor_scale: float = 1.0,
     within: np.ndarray | None = None,
     config: CleanupConfig = CleanupConfig(),
-    threads: int = 1,
     debug: bool = False,
 ) -> StageResult:
     """Keep the tree's connected components and fill small holes.
@@ -344,8 +314,6 @@ def clean_up(
     within : ndarray of bool, shape (H, W), optional
         Hole filling never adds pixels outside this mask (a frame's own prior mask).
     config : CleanupConfig
-    threads : int
-        CPU threads (the same result for any number).
     debug : bool
         Also return the dropped components and the filled holes.
 
@@ -357,9 +325,7 @@ def clean_up(
     if not config.enabled:
         return StageResult("cleanup", mask, {"enabled": False})
     layers = int(round(config.max_edge_bleed_px * sensor_scale))
-    peeled = peel_bleeding(
-        mask, rgb, depth_m, layers, config.peel_colour_difference, config.peel_far_ratio, threads=threads
-    )
+    peeled = peel_bleeding(mask, rgb, depth_m, layers, config.peel_colour_difference, config.peel_far_ratio)
     max_gap_px = config.max_gap_m * pixels_per_m
     max_hole_px = int(round(config.max_hole_area_cm2 * 1e-4 * pixels_per_m**2))
     attached, info = attached_components(
@@ -368,7 +334,6 @@ def clean_up(
         max_gap_px,
         config.max_growth_rounds,
         seed_box_px=max(3, int(round(config.trunk_box_m * pixels_per_m))),
-        threads=threads,
     )
     filled = fill_small_holes(attached, max_hole_px)
     if within is not None:

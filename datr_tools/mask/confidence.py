@@ -34,16 +34,18 @@ class ConfidenceConfig(Config):
     max_trunk_width_excess_m : float
         The mask's trunk may be this much wider than the trunk's width in depth ...
     max_trunk_width_deficit_m : float
-        ... or this much narrower (stereo depth loses 1-3 px at each edge: the silhouette is
-        normally a few millimetres wider).
+        ... or this much narrower. Stereo depth loses 1-3 px at each edge and the band's depth
+        splits cut more: on 60 tuning frames the depth width read 0.65 cm (sd 0.64 cm) less than
+        the true trunk while the segmenter's trunk was within 0.3 cm of it; the limits are that
+        offset plus and minus about three standard deviations.
     max_uncertain_fraction : float
         At most this share of the mask's pixels may have a probability within ``uncertain_probability``.
     uncertain_probability : (float, float)
     """
 
-    area_range_m2: tuple[float, float] = (0.02, 2.0)
-    max_trunk_width_excess_m: float = 0.012
-    max_trunk_width_deficit_m: float = 0.006
+    area_range_m2: tuple[float, float] = (0.02, 1.0)
+    max_trunk_width_excess_m: float = 0.03
+    max_trunk_width_deficit_m: float = 0.013
     max_uncertain_fraction: float = 0.25
     uncertain_probability: tuple[float, float] = (0.2, 0.8)
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from datr_tools.config import cpu_threads
 
-def _nearest(features: np.ndarray, centres: np.ndarray, threads: int) -> np.ndarray:
+
+def _nearest(features: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Index of each (finite) feature's nearest centre: brute force for a few centres, a k-d tree for many."""
     if len(centres) <= 64:
         from scipy.cluster.vq import vq
@@ -13,12 +15,10 @@ def _nearest(features: np.ndarray, centres: np.ndarray, threads: int) -> np.ndar
         return vq(features, centres, check_finite=False)[0]
     from scipy.spatial import cKDTree
 
-    return cKDTree(centres).query(features, workers=max(1, threads))[1]
+    return cKDTree(centres).query(features, workers=cpu_threads())[1]
 
 
-def kmeans(
-    features: np.ndarray, centres: np.ndarray, iterations: int, *, threads: int = 1
-) -> tuple[np.ndarray, np.ndarray]:
+def kmeans(features: np.ndarray, centres: np.ndarray, iterations: int) -> tuple[np.ndarray, np.ndarray]:
     """Refine ``centres`` by ``iterations`` Lloyd steps; clusters that empty are dropped.
 
     Parameters
@@ -27,8 +27,6 @@ def kmeans(
     centres : ndarray, shape (K, D), float
         Starting centres (e.g. a regular grid, or a sample of the features).
     iterations : int
-    threads : int
-        CPU threads for the nearest-centre queries (the same result for any number).
 
     Returns
     -------
@@ -42,7 +40,7 @@ def kmeans(
     if not (np.isfinite(features).all() and np.isfinite(centres).all()):
         raise ValueError("K-means features and centres must be finite")
     for _ in range(iterations):
-        labels = _nearest(features, centres, threads)
+        labels = _nearest(features, centres)
         counts = np.bincount(labels, minlength=len(centres))
         used = counts > 0
         sums = np.stack(
@@ -50,7 +48,7 @@ def kmeans(
             axis=1,
         )
         centres = sums[used] / counts[used, None]
-    labels = _nearest(features, centres, threads)
+    labels = _nearest(features, centres)
     used = np.bincount(labels, minlength=len(centres)) > 0
     renumber = np.cumsum(used) - 1
     return centres[used], renumber[labels]

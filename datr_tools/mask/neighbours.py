@@ -28,13 +28,11 @@ much nearer the target trunk is than any other owner tells a sure cluster from a
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import partial
 
 import numpy as np
 
 from datr_tools.config import Config
 from datr_tools.io.camera import Camera
-from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.kmeans import kmeans
 from datr_tools.mask.stage import StageResult
 from datr_tools.mask.target import TargetChoice
@@ -198,7 +196,6 @@ def _cluster_graph(
     max_step: float,
     max_gap_px: int,
     removed: np.ndarray,
-    threads: int = 1,
 ):
     """Sparse graph of clusters that touch without a depth step, weighted by centroid distance.
 
@@ -235,7 +232,7 @@ def _cluster_graph(
             pairs.append(np.stack([a[linked], b[linked]], axis=1))
         return pairs
 
-    directions = run_concurrently([partial(touching, *d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))], threads=threads)
+    directions = [touching(*d) for d in ((0, 1), (1, -1), (1, 0), (1, 1))]
     n = len(centres)
     # The distinct pairs as one integer each (a 1-D unique is several times faster than by rows).
     keys = np.unique(np.concatenate([pair[:, 0] * n + pair[:, 1] for direction in directions for pair in direction]))
@@ -288,7 +285,6 @@ def neighbour_filter(
     *,
     trust_depthless: bool = False,
     config: NeighbourFilterConfig = NeighbourFilterConfig(),
-    threads: int = 1,
     debug: bool = False,
 ) -> StageResult:
     """Keep the target tree's K-means clusters; drop neighbouring trees (see the module notes).
@@ -308,8 +304,6 @@ def neighbour_filter(
         Follow the nearest pixel with depth at any distance (the input is a prior mask that
         vouches for its pixels without depth), not only within ``max_depthless_reach_m``.
     config : NeighbourFilterConfig
-    threads : int
-        CPU threads (the same result for any number).
     debug : bool
         Also return, on the working grid, the cluster labels (-1 outside the mask), each
         cluster's owner (0 unreached, 1 target, 2 neighbour trunk, 3 image border), the kept
@@ -350,12 +344,12 @@ def neighbour_filter(
     )
     spacing = np.array([config.cluster_spacing_m, config.cluster_spacing_m, config.cluster_depth_spacing_m])
     start = _grid_centres(features, spacing)
-    centres, labels = kmeans(features, start, config.kmeans_iterations, threads=threads)
+    centres, labels = kmeans(features, start, config.kmeans_iterations)
     n_clusters = len(centres)
     label_image = np.full(small_mask.shape, -1, dtype=np.int64)
     label_image[rows, cols] = labels
     max_gap_px = int(round(config.max_occlusion_gap_m / metres_per_cell))
-    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px, wires, threads)
+    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px, wires)
 
     # Trunk seeds: clusters of the lowest band near each trunk column; border seeds: clusters on
     # the left/right image edge. Each group gets its own shortest-path distances.

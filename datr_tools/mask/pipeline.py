@@ -1,23 +1,25 @@
 """Background removal, stage by stage: :func:`mask_capture` turns a Capture into a MaskedCapture.
 
 The stages share one contract (:mod:`datr_tools.mask.context`: a frame context in, a
-:class:`~datr_tools.mask.stage.StageResult` out) and run as a declared list (:data:`STAGE_LISTS`):
+:class:`~datr_tools.mask.stage.StageResult` out) and run as declared lists (:data:`STAGE_LISTS`).
+Every method starts with the same four (:data:`SHARED_STAGES`):
 
 1. ``distance`` — drop pixels beyond the central tree's depth (:mod:`datr_tools.mask.distance`);
 2. ``sky`` — drop sky pixels (a pluggable :class:`~datr_tools.mask.sky.SkyEstimator`);
 3. ``ground`` — drop pixels on a RANSAC ground plane (:mod:`datr_tools.mask.ground`);
 4. ``target`` — choose the target tree among the trunks in the ground band, and say when the
    choice is unsure (:mod:`datr_tools.mask.target`);
-5. ``neighbours`` — K-means clusters of neighbouring trees and posts dropped (:mod:`datr_tools.mask.neighbours`);
-6. ``cleanup`` — keep components attached to the tree, fill small holes (:mod:`datr_tools.mask.cleanup`);
-7. ``refine`` — a small learned net re-decides the ground stage's pixels from the stages' masks,
-   colour, depth and trunk geometry (:mod:`datr_tools.mask.refine`).
+
+then ``learned`` (the default) runs ``segment``, the learned segmenter told where the target
+stands (:mod:`datr_tools.mask.segment`), and ``rules`` the rule-based ``neighbours`` (K-means
+clusters given to the trunk they reach, :mod:`datr_tools.mask.neighbours`) and ``cleanup``
+(components attached to the tree, small holes filled, :mod:`datr_tools.mask.cleanup`).
 
 The mask after stage k is the mask with stages 1..k applied, so one run gives the stage-by-stage
 ablation. A frame that comes with a mask (DATR's RGBA) starts from it when ``use_prior_mask``;
-such a mask is DATR's own masking output, so the ground, neighbour and learned stages are skipped
-(its cloud holds no ground; re-deciding neighbours found them in the tree itself) and the target
-is the trunk of its lowest structure.
+such a mask is DATR's own masking output of one tree: it runs :data:`PRIOR_MASK_STAGES` (no
+ground in its cloud; the target is the trunk of its lowest structure; the clean-up peels stereo
+bleeding within the mask). Every final mask is checked (:mod:`datr_tools.mask.confidence`).
 """
 
 from __future__ import annotations
@@ -42,7 +44,6 @@ from datr_tools.mask.distance import DistanceFilterConfig, distance_stage
 from datr_tools.mask.ground import GroundFilterConfig, ground_stage
 from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbours_stage
 from datr_tools.mask.outputs import colourise_depth, masked_rgb_on_white, masked_rgba
-from datr_tools.mask.refine import RefineConfig, refine_stage
 from datr_tools.mask.segment import SegmentConfig, segment_stage
 from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, sky_stage
 from datr_tools.mask.stage import StageResult
@@ -62,14 +63,12 @@ STAGE_LISTS: dict[str, tuple[MaskStage, ...]] = {
         *SHARED_STAGES,
         MaskStage("neighbours", "neighbours", neighbours_stage),
         CLEANUP,
-        MaskStage("refine", "refine", refine_stage),
     ),
     "learned": (*SHARED_STAGES, MaskStage("segment", "segment", segment_stage)),
 }
 # A frame with its own mask (DATR's release form) holds one tree, masked already: it is only
 # peeled of stereo bleeding and measured (the learned stages never saw its sparse cloud-as-depth).
 PRIOR_MASK_STAGES = (*SHARED_STAGES, CLEANUP)
-STAGES = tuple(stage.name for stage in STAGE_LISTS["rules"])
 METHODS = tuple(STAGE_LISTS)
 
 
@@ -88,7 +87,7 @@ class MaskConfig(Config):
         The stage list (:data:`STAGE_LISTS`).
     use_prior_mask : bool
         Start from the frame's own mask (the alpha channel of DATR's RGBA frames) when it has one.
-    distance, sky, ground, target, neighbours, cleanup, refine, segment : stage configurations
+    distance, sky, ground, target, neighbours, cleanup, segment : stage configurations
     confidence : ConfidenceConfig
         Limits of the checks of the final mask (:mod:`datr_tools.mask.confidence`).
     tree_frame : TreeFrameConfig
@@ -96,7 +95,7 @@ class MaskConfig(Config):
         Range of the depth colour map; the tree's 1st-99th depth percentile when None.
     """
 
-    method: str = "rules"
+    method: str = "learned"
     use_prior_mask: bool = True
     distance: DistanceFilterConfig = field(default_factory=DistanceFilterConfig)
     sky: SkyMaskConfig = field(default_factory=SkyMaskConfig)
@@ -104,7 +103,6 @@ class MaskConfig(Config):
     target: TargetConfig = field(default_factory=TargetConfig)
     neighbours: NeighbourFilterConfig = field(default_factory=NeighbourFilterConfig)
     cleanup: CleanupConfig = field(default_factory=CleanupConfig)
-    refine: RefineConfig = field(default_factory=RefineConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
     tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
@@ -113,6 +111,10 @@ class MaskConfig(Config):
     def __post_init__(self):
         if self.method not in STAGE_LISTS:
             raise DatrInputError(f"MaskConfig 'method' must be one of {', '.join(METHODS)}, got {self.method!r}")
+
+
+STAGES = stage_names(MaskConfig().method)
+"""The default method's stage names, in order."""
 
 
 @dataclass(frozen=True)

@@ -93,25 +93,57 @@ class SegmentConfig(Config):
             )
 
 
-def cell_size_px(pixels_per_m: float, working_px_per_m: float) -> int:
-    """Side of a coarse cell in image pixels (at least 1)."""
-    return max(1, int(round(pixels_per_m / working_px_per_m)))
+# Integer cells (whole pixels per cell, as the training frames were prepared) are kept while they
+# give the working grid within this share of ``working_px_per_m``; other frames are resampled.
+CELL_TOLERANCE = 0.15
 
 
-def _block_mean(image: np.ndarray, block: int, shape: tuple[int, int]) -> np.ndarray:
-    """Mean of each ``block`` x ``block`` cell (float32, ``shape`` cells; partial edge cells padded with their edge)."""
+def cells_per_px(pixels_per_m: float, working_px_per_m: float) -> float:
+    """The coarse grid's scale: cells per image pixel.
+
+    ``1 / n`` for a whole number of pixels per cell when that grid lies within ``CELL_TOLERANCE``
+    of ``working_px_per_m`` (the ZED frames at 0.5 and 1 of the sensor: 2 and 4 px per cell at
+    1.4 m); otherwise exactly ``working_px_per_m / pixels_per_m`` (any other resolution or distance).
+    """
+    block = max(1, round(pixels_per_m / working_px_per_m))
+    if abs(pixels_per_m / block - working_px_per_m) <= CELL_TOLERANCE * working_px_per_m:
+        return 1.0 / block
+    return working_px_per_m / pixels_per_m
+
+
+def grid_shape(shape: tuple[int, int], scale: float) -> tuple[int, int]:
+    """(rows, columns) of the coarse grid of an image of ``shape`` at ``scale`` cells per pixel."""
+    return max(1, int(np.ceil(shape[0] * scale - 1e-6))), max(1, int(np.ceil(shape[1] * scale - 1e-6)))
+
+
+def _cell_mean(image: np.ndarray, scale: float, shape: tuple[int, int]) -> np.ndarray:
+    """Mean of the image over each cell (float32, ``shape`` cells; edge cells padded with the image's edge)."""
     import cv2
 
-    height, width = shape
-    padded = cv2.copyMakeBorder(
-        image.astype(np.float32),
-        0,
-        height * block - image.shape[0],
-        0,
-        width * block - image.shape[1],
-        cv2.BORDER_REPLICATE,
+    image = image.astype(np.float32)
+    block = 1.0 / scale
+    if float(block).is_integer():  # whole cells: their exact means
+        pad_rows, pad_cols = shape[0] * int(block) - image.shape[0], shape[1] * int(block) - image.shape[1]
+        image = cv2.copyMakeBorder(image, 0, pad_rows, 0, pad_cols, cv2.BORDER_REPLICATE)
+    interpolation = cv2.INTER_AREA if scale <= 1 else cv2.INTER_LINEAR
+    return cv2.resize(image, (shape[1], shape[0]), interpolation=interpolation)
+
+
+def _nearest_depth(depth_m: np.ndarray, scale: float, shape: tuple[int, int]) -> np.ndarray:
+    """The nearest valid depth within each cell (inf without one)."""
+    import cv2
+
+    side = max(1, int(np.ceil(1.0 / scale - 1e-6)))
+    nearest = cv2.erode(
+        np.where(np.isfinite(depth_m), depth_m, np.inf).astype(np.float32),
+        np.ones((side, side), np.uint8),
+        anchor=(0, 0),
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=np.inf,
     )
-    return cv2.resize(padded, (width, height), interpolation=cv2.INTER_AREA)
+    rows = np.minimum((np.arange(shape[0]) / scale).astype(int), depth_m.shape[0] - 1)
+    cols = np.minimum((np.arange(shape[1]) / scale).astype(int), depth_m.shape[1] - 1)
+    return nearest[np.ix_(rows, cols)]
 
 
 def coarse_inputs(
@@ -122,9 +154,9 @@ def coarse_inputs(
     foreground: np.ndarray,
     anchor: TrunkCandidate,
     tree_depth_m: float,
-    block: int,
+    scale: float,
 ) -> np.ndarray:
-    """The coarse net's inputs, float32 (``COARSE_CHANNELS``, h, w), h, w = the frame in cells of ``block`` px.
+    """The coarse net's inputs, float32 (``COARSE_CHANNELS``, h, w) on the grid of ``scale`` cells per pixel.
 
     Channels: mean colour (3, 0-1), the nearest depth of the cell relative to the target's
     (``DEPTH_SCALE_M``, 0 without depth), the fraction of the cell with depth, height above the
@@ -132,41 +164,33 @@ def coarse_inputs(
     vertical offset from the target's anchor (``OFFSET_SCALE_M``, metres at the tree's depth) and
     the fraction of the cell in ``foreground`` (the rule-based stages' mask).
     """
-    import cv2
-
-    height, width = -(-depth_m.shape[0] // block), -(-depth_m.shape[1] // block)
-    valid = np.isfinite(depth_m)
-    nearest = cv2.erode(
-        np.where(valid, depth_m, np.inf).astype(np.float32),
-        np.ones((block, block), np.uint8),
-        anchor=(0, 0),
-        borderType=cv2.BORDER_CONSTANT,
-        borderValue=np.inf,
-    )[::block, ::block][:height, :width]
+    shape = grid_shape(depth_m.shape, scale)
+    nearest = _nearest_depth(depth_m, scale, shape)
     has_depth = np.isfinite(nearest)
     relative = np.where(
         has_depth, np.clip((nearest - tree_depth_m) / DEPTH_SCALE_M, -MAX_RELATIVE_DEPTH, MAX_RELATIVE_DEPTH), 0
     )
-    heights = np.zeros((height, width), np.float32)
+    heights = np.zeros(shape, np.float32)
+    rows, cols = (np.arange(shape[0]) + 0.5) / scale - 0.5, (np.arange(shape[1]) + 0.5) / scale - 0.5
     if plane is not None:
-        rows = (np.arange(height) * block + (block - 1) / 2)[:, None]
-        cols = (np.arange(width) * block + (block - 1) / 2)[None, :]
-        ray = plane[0] * (cols - camera.cx) / camera.fx + plane[1] * (rows - camera.cy) / camera.fy + plane[2]
-        heights = np.where(has_depth, (np.where(has_depth, nearest, 0) * ray + plane[3]) / HEIGHT_SCALE_M, 0)
-    metres_per_cell = block * tree_depth_m / camera.fx
+        ray = plane[0] * (cols[None, :] - camera.cx) / camera.fx + plane[1] * (rows[:, None] - camera.cy) / camera.fy
+        heights = np.where(
+            has_depth, (np.where(has_depth, nearest, 0) * (ray + plane[2]) + plane[3]) / HEIGHT_SCALE_M, 0
+        )
+    metres_per_cell = tree_depth_m / (camera.fx * scale)
     anchor_row, anchor_col = anchor.anchor_px
-    sideways = (np.arange(width) - anchor_col / block)[None, :] * metres_per_cell / OFFSET_SCALE_M
-    downward = (np.arange(height) - anchor_row / block)[:, None] * metres_per_cell / OFFSET_SCALE_M
-    colour = _block_mean(rgb, block, (height, width)) / 255.0
+    sideways = (np.arange(shape[1]) - anchor_col * scale)[None, :] * metres_per_cell / OFFSET_SCALE_M
+    downward = (np.arange(shape[0]) - anchor_row * scale)[:, None] * metres_per_cell / OFFSET_SCALE_M
+    colour = _cell_mean(rgb, scale, shape) / 255.0
     return np.stack(
         [
             *np.moveaxis(colour, -1, 0),
             relative,
-            _block_mean(valid, block, (height, width)),
+            _cell_mean(np.isfinite(depth_m), scale, shape),
             np.clip(heights, -1.0, 5.0),
-            np.broadcast_to(sideways, (height, width)),
-            np.broadcast_to(downward, (height, width)),
-            _block_mean(foreground, block, (height, width)),
+            np.broadcast_to(sideways, shape),
+            np.broadcast_to(downward, shape),
+            _cell_mean(foreground, scale, shape),
         ]
     ).astype(np.float32)
 
@@ -280,7 +304,7 @@ def build_segment_net(widths: tuple[int, ...] = (16, 32, 48, 64, 96), head_width
     return SegmentNet()
 
 
-def sample_cells(features, logits, rows: np.ndarray, cols: np.ndarray, block: int):
+def sample_cells(features, logits, rows: np.ndarray, cols: np.ndarray, scale: float):
     """Coarse features and logit at full-resolution pixels, bilinear between cell centres: a tensor (P, F + 1).
 
     ``features`` (1, F, h, w) and ``logits`` (1, 1, h, w) are torch tensors of one frame.
@@ -289,8 +313,8 @@ def sample_cells(features, logits, rows: np.ndarray, cols: np.ndarray, block: in
 
     grid_h, grid_w = features.shape[-2:]
     # a pixel's position in cell units, normalised to [-1, 1] over the cell centres (align_corners)
-    x = ((cols + 0.5) / block - 0.5) / max(grid_w - 1, 1) * 2 - 1
-    y = ((rows + 0.5) / block - 0.5) / max(grid_h - 1, 1) * 2 - 1
+    x = ((cols + 0.5) * scale - 0.5) / max(grid_w - 1, 1) * 2 - 1
+    y = ((rows + 0.5) * scale - 0.5) / max(grid_h - 1, 1) * 2 - 1
     grid = torch.from_numpy(np.stack([x, y], axis=1).astype(np.float32))[None, None]
     both = torch.cat([features, logits], 1)
     sampled = torch.nn.functional.grid_sample(both, grid, mode="bilinear", padding_mode="border", align_corners=True)
@@ -341,8 +365,8 @@ class Segmentation:
     probability : ndarray of float32, shape (H, W)
         Each pixel's probability of being the target's (the pixel head's where it ran, else the
         coarse cell's).
-    block : int
-        Coarse cell size in pixels.
+    cells_per_px : float
+        Scale of the coarse grid (:func:`cells_per_px`).
     head_pixels : int
         Pixels the pixel head decided.
     detached_px : int
@@ -351,15 +375,26 @@ class Segmentation:
 
     mask: np.ndarray
     probability: np.ndarray
-    block: int
+    cells_per_px: float
     head_pixels: int
     detached_px: int
 
 
-def _cell_pixels(cells: np.ndarray, block: int, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols) of every image pixel inside the marked cells."""
-    full = np.repeat(np.repeat(cells, block, axis=0), block, axis=1)[: shape[0], : shape[1]]
-    return np.nonzero(full)
+def cell_of_pixels(shape: tuple[int, int], scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """(row index (H, 1), column index (1, W)) of the coarse cell each image pixel lies in."""
+    return (np.arange(shape[0]) * scale).astype(int)[:, None], (np.arange(shape[1]) * scale).astype(int)[None, :]
+
+
+def _coarse_pass(net, inputs: np.ndarray, config: SegmentConfig):
+    """The coarse net on one frame: (logits, features) tensors and the cells to decide pixel by pixel."""
+    import cv2
+    import torch
+
+    logits, features = net.coarse(torch.from_numpy(inputs)[None])
+    coarse = torch.sigmoid(logits)[0, 0].numpy()
+    low, high = config.uncertain_band
+    unsure = cv2.dilate(((coarse > low) & (coarse < high)).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return logits, features, coarse, unsure
 
 
 def segment(
@@ -391,24 +426,19 @@ def segment(
     -------
     Segmentation
     """
-    import cv2
     import torch
 
     net = load_segment_net(config.weights or None)
     pixels_per_m = camera.fx / anchor.depth_m
-    block = cell_size_px(pixels_per_m, config.working_px_per_m)
-    inputs = coarse_inputs(rgb, depth_m, camera, plane, foreground, anchor, anchor.depth_m, block)
+    scale = cells_per_px(pixels_per_m, config.working_px_per_m)
+    inputs = coarse_inputs(rgb, depth_m, camera, plane, foreground, anchor, anchor.depth_m, scale)
+    cell_rows, cell_cols = cell_of_pixels(depth_m.shape, scale)
     with torch.inference_mode():
-        logits, features = net.coarse(torch.from_numpy(inputs)[None])
-        coarse = torch.sigmoid(logits)[0, 0].numpy()
-        low, high = config.uncertain_band
-        unsure = cv2.dilate(((coarse > low) & (coarse < high)).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        rows, cols = _cell_pixels(unsure, block, depth_m.shape)
+        logits, features, coarse, unsure = _coarse_pass(net, inputs, config)
+        rows, cols = np.nonzero(unsure[cell_rows, cell_cols])
         own = pixel_inputs(rgb, depth_m, foreground, colour_context(rgb, pixels_per_m), rows, cols, anchor.depth_m)
-        head = torch.sigmoid(net.head(sample_cells(features, logits, rows, cols, block), torch.from_numpy(own))).numpy()
-    probability = np.repeat(np.repeat(coarse, block, axis=0), block, axis=1)[
-        : depth_m.shape[0], : depth_m.shape[1]
-    ].copy()
+        head = torch.sigmoid(net.head(sample_cells(features, logits, rows, cols, scale), torch.from_numpy(own))).numpy()
+    probability = coarse[cell_rows, cell_cols].astype(np.float32)
     probability[rows, cols] = head
     decided = probability >= config.threshold
     mask = decided
@@ -417,7 +447,7 @@ def segment(
         mask, _ = attached_components(
             decided, anchor.anchor_px, config.max_gap_m * pixels_per_m, 3, seed_box_px=seed_box
         )
-    return Segmentation(mask, probability.astype(np.float32), block, int(rows.size), int((decided & ~mask).sum()))
+    return Segmentation(mask, probability, scale, int(rows.size), int((decided & ~mask).sum()))
 
 
 def segment_stage(frame, mask: np.ndarray, config: SegmentConfig) -> StageResult:
@@ -439,7 +469,7 @@ def segment_stage(frame, mask: np.ndarray, config: SegmentConfig) -> StageResult
     info = {
         "enabled": True,
         "weights": config.weights or "/".join(("datr_tools/data", *WEIGHTS)),
-        "cell_px": result.block,
+        "cells_per_px": round(result.cells_per_px, 5),
         "head_pixels": result.head_pixels,
         "detached_px": result.detached_px,
         "dropped_px": int((result.mask & ~kept).sum()),

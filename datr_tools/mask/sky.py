@@ -17,7 +17,6 @@ Built in:
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +27,6 @@ import numpy as np
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera, sensor_scale
-from datr_tools.mask.concurrency import run_concurrently
 from datr_tools.mask.stage import StageResult
 
 
@@ -102,8 +100,7 @@ class SkyEstimator(Protocol):
 
     ``sky_probability(rgb, depth_m, camera)`` takes the (H, W, 3) uint8 RGB image, the (H, W)
     float32 depth in metres (NaN invalid) and the camera, and returns an (H, W) float32 array
-    in [0, 1]; an estimator whose method also takes a keyword ``threads`` is given the CPU
-    threads it may use. ``details`` (optional) returns a dict of JSON-able facts about the last call.
+    in [0, 1]. ``details`` (optional) returns a dict of JSON-able facts about the last call.
     """
 
     name: str
@@ -261,19 +258,14 @@ class ColourSkyEstimator:
         )
         return (sky, foreground), details
 
-    def sky_probability(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera, *, threads: int = 1) -> np.ndarray:
+    def sky_probability(self, rgb: np.ndarray, depth_m: np.ndarray, camera: Camera) -> np.ndarray:
         config = self.config
         colours = 2 ** (3 * _LUT_BITS)
-
-        def frame_colours():
-            # Decide once per colour present in the frame (6 bits per channel), then look it up.
-            index = _lut_index(rgb)
-            present = np.nonzero(np.bincount(index.ravel(), minlength=colours))[0]
-            return index, present, lab_colours(_lut_colours()[present])
-
-        (models, details), (index, present, table_lab) = run_concurrently(
-            [lambda: self._colour_models(rgb, depth_m), frame_colours], threads=threads
-        )
+        models, details = self._colour_models(rgb, depth_m)
+        # Decide once per colour present in the frame (6 bits per channel), then look it up.
+        index = _lut_index(rgb)
+        present = np.nonzero(np.bincount(index.ravel(), minlength=colours))[0]
+        table_lab = lab_colours(_lut_colours()[present])
         self.last_details = details
         if models is None:
             return np.zeros(rgb.shape[:2], dtype=np.float32)
@@ -355,7 +347,6 @@ def sky_mask(
     *,
     config: SkyMaskConfig = SkyMaskConfig(),
     estimator: SkyEstimator | None = None,
-    threads: int = 1,
     debug: bool = False,
 ) -> StageResult:
     """Drop sky pixels from a mask.
@@ -371,8 +362,6 @@ def sky_mask(
     config : SkyMaskConfig
     estimator : SkyEstimator, optional
         An estimator instance (reused across frames); ``make_sky_estimator(config)`` by default.
-    threads : int
-        CPU threads, for an estimator that takes them (the same result for any number).
     debug : bool
         Also return the sky probability image.
 
@@ -385,8 +374,7 @@ def sky_mask(
     if not config.enabled:
         return StageResult("sky", mask, {"enabled": False})
     estimator = make_sky_estimator(config) if estimator is None else estimator
-    takes_threads = "threads" in inspect.signature(estimator.sky_probability).parameters
-    probability = estimator.sky_probability(rgb, depth_m, camera, **({"threads": threads} if takes_threads else {}))
+    probability = estimator.sky_probability(rgb, depth_m, camera)
     probability = np.asarray(probability, dtype=np.float32)
     if probability.shape != mask.shape:
         raise DatrInputError(

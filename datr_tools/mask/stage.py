@@ -16,7 +16,7 @@ class StageResult:
     Attributes
     ----------
     name : str
-        Stage name (``"distance"``, ``"sky"``, ``"ground"``, ``"neighbours"``, ``"cleanup"``, ``"refine"``).
+        Stage name (``"distance"``, ``"sky"``, ``"ground"``, ``"target"``, ``"segment"``, ``"neighbours"``, ``"cleanup"``).
     mask : ndarray of bool, shape (H, W)
         The tree mask after this stage (the input mask with this stage applied).
     info : mapping

@@ -1,1 +1,1 @@
-"""Training of the learned parts (mask refiner, MM-Recon) on synthetic data; never imported by inference."""
+"""Training of the learned parts (the mask segmenter, MM-Recon) on synthetic data; never imported by inference."""

@@ -106,15 +106,15 @@ def conditioning_anchor(frame, labels: np.ndarray):
 
 
 def _head_samples(
-    truth: np.ndarray, foreground: np.ndarray, block: int, count: int, rng
+    truth: np.ndarray, foreground: np.ndarray, block: float, count: int, rng
 ) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols) of the pixels kept for the pixel head (see the module notes)."""
     import cv2
 
-    ring = np.ones((2 * 2 * block + 1,) * 2, np.uint8)
+    ring = np.ones((2 * round(2 * block) + 1,) * 2, np.uint8)
     near = cv2.dilate(truth.astype(np.uint8), ring).astype(bool)
     outline = near & ~cv2.erode(truth.astype(np.uint8), ring).astype(bool)
-    around = cv2.dilate(truth.astype(np.uint8), np.ones((6 * block + 1,) * 2, np.uint8)).astype(bool)
+    around = cv2.dilate(truth.astype(np.uint8), np.ones((round(6 * block) + 1,) * 2, np.uint8)).astype(bool)
     pools = [(outline, count // 2), (around, count // 3), (foreground | around, count - count // 2 - count // 3)]
     chosen = []
     for pool, n in pools:
@@ -132,7 +132,7 @@ def prepare_frame(tree_dir: str | Path, index: int, *, samples_per_frame: int = 
     -------
     dict
         ``coarse`` (float16, (9, h, w)), ``coarse_label`` (float16, (h, w): the target's share of
-        each cell), ``block`` (cell size, px), ``anchor`` ((row, col), px), ``rows``/``cols``
+        each cell), ``cells_per_px`` (the grid's scale), ``anchor`` ((row, col), px), ``rows``/``cols``
         (int32, the sampled pixels), ``pixels`` (float16, (P, 9)), ``pixel_label`` (uint8),
         ``anchor_source``.
     """
@@ -143,7 +143,8 @@ def prepare_frame(tree_dir: str | Path, index: int, *, samples_per_frame: int = 
     from datr_tools.mask.pipeline import SHARED_STAGES, MaskConfig, frame_context
     from datr_tools.mask.segment import (
         SegmentConfig,
-        cell_size_px,
+        _cell_mean,
+        cells_per_px,
         coarse_inputs,
         colour_context,
         pixel_inputs,
@@ -159,7 +160,7 @@ def prepare_frame(tree_dir: str | Path, index: int, *, samples_per_frame: int = 
     anchor, source = conditioning_anchor(frame, labels)
     truth = labels == TARGET_LABEL
     foreground = frame.mask_after("target")
-    block = cell_size_px(capture.camera.fx / anchor.depth_m, SegmentConfig().working_px_per_m)
+    scale = cells_per_px(capture.camera.fx / anchor.depth_m, SegmentConfig().working_px_per_m)
     coarse = coarse_inputs(
         capture.rgb,
         capture.depth_m,
@@ -168,17 +169,15 @@ def prepare_frame(tree_dir: str | Path, index: int, *, samples_per_frame: int = 
         foreground,
         anchor,
         anchor.depth_m,
-        block,
+        scale,
     )
-    from datr_tools.mask.segment import _block_mean
-
-    coarse_label = _block_mean(truth, block, coarse.shape[1:])
-    rows, cols = _head_samples(truth, foreground, block, samples_per_frame, np.random.default_rng([seed, index]))
+    coarse_label = _cell_mean(truth, scale, coarse.shape[1:])
+    rows, cols = _head_samples(truth, foreground, 1 / scale, samples_per_frame, np.random.default_rng([seed, index]))
     context = colour_context(capture.rgb, capture.camera.fx / anchor.depth_m)
     return {
         "coarse": coarse.astype(np.float16),
         "coarse_label": coarse_label.astype(np.float16),
-        "block": np.int32(block),
+        "cells_per_px": np.float64(scale),
         "anchor": np.array(anchor.anchor_px, np.int32),
         "rows": rows.astype(np.int32),
         "cols": cols.astype(np.int32),
@@ -230,7 +229,7 @@ class _Example:
 
     coarse: np.ndarray
     coarse_label: np.ndarray
-    block: int
+    scale: float
     anchor: np.ndarray
     rows: np.ndarray
     cols: np.ndarray
@@ -245,8 +244,9 @@ def load_examples(paths: list[Path]) -> list[_Example]:
         with np.load(path) as data:
             examples.append(
                 _Example(
-                    **{name: data[name] for name in _Example.__dataclass_fields__ if name != "block"},
-                    block=int(data["block"]),
+                    **{name: data[name] for name in _Example.__dataclass_fields__ if name != "scale"},
+                    # frames prepared before the grid could be resampled kept whole pixels per cell
+                    scale=float(data["cells_per_px"]) if "cells_per_px" in data else 1.0 / int(data["block"]),
                 )
             )
     return examples
@@ -260,7 +260,7 @@ CROP_ROWS = 448
 def _window(example: _Example, crop_cols: int, rng) -> tuple[int, int]:
     """(top, left) cell of a random window holding the anchor."""
     height, width = example.coarse.shape[1:]
-    anchor_row, anchor_col = example.anchor // example.block
+    anchor_row, anchor_col = (example.anchor * example.scale).astype(int)
     top = int(rng.integers(max(0, anchor_row - CROP_ROWS + 8), max(1, min(anchor_row - 8, height - CROP_ROWS) + 1)))
     left = int(rng.integers(max(0, anchor_col - crop_cols + 8), max(1, min(anchor_col - 8, width - crop_cols) + 1)))
     return max(0, min(top, max(0, height - CROP_ROWS))), max(0, min(left, max(0, width - crop_cols)))
@@ -287,9 +287,9 @@ def training_batch(examples: list[_Example], indices, config: SegmenterTrainingC
         x[:3] = np.clip(x[:3] * gain + shift, 0, 1)
         x[6] += rng.normal(0, config.anchor_jitter_m[0]) / OFFSET_SCALE_M
         x[7] += rng.normal(0, config.anchor_jitter_m[1]) / OFFSET_SCALE_M
-        rows, cols = example.rows - top * example.block, example.cols - left * example.block
+        rows, cols = example.rows - top / example.scale, example.cols - left / example.scale
         inside = (
-            (rows >= 0) & (rows < CROP_ROWS * example.block) & (cols >= 0) & (cols < config.crop_cells * example.block)
+            (rows >= 0) & (rows < CROP_ROWS / example.scale) & (cols >= 0) & (cols < config.crop_cells / example.scale)
         )
         chosen = rng.permutation(np.flatnonzero(inside))[: config.head_samples_per_crop]
         pixels = example.pixels[chosen].astype(np.float32)
@@ -299,10 +299,10 @@ def training_batch(examples: list[_Example], indices, config: SegmenterTrainingC
         if rng.random() < 0.5:  # mirrored: the sideways offset changes sign
             x, y = x[..., ::-1].copy(), y[..., ::-1].copy()
             x[6] = -x[6]
-            cols = config.crop_cells * example.block - 1 - cols
+            cols = config.crop_cells / example.scale - 1 - cols
         coarse.append(x)
         labels.append(y)
-        head.append((item, rows, cols, example.block, pixels, example.pixel_label[chosen].astype(np.float32)))
+        head.append((item, rows, cols, example.scale, pixels, example.pixel_label[chosen].astype(np.float32)))
     return {"coarse": np.stack(coarse), "labels": np.stack(labels), "head": head}
 
 
@@ -320,9 +320,9 @@ def batch_loss(net, batch: dict):
     dice = 1 - (2 * overlap + 1) / (probability.sum((1, 2, 3)) + labels.sum((1, 2, 3)) + 1)
     loss = functional.binary_cross_entropy_with_logits(logits, labels) + dice.mean()
     head_logits, head_labels = [], []
-    for item, rows, cols, block, pixels, pixel_labels in batch["head"]:
+    for item, rows, cols, scale, pixels, pixel_labels in batch["head"]:
         if len(rows):
-            sampled = sample_cells(features[item : item + 1], logits[item : item + 1], rows, cols, block)
+            sampled = sample_cells(features[item : item + 1], logits[item : item + 1], rows, cols, scale)
             head_logits.append(net.head(sampled, torch.from_numpy(pixels)))
             head_labels.append(torch.from_numpy(pixel_labels))
     if head_logits:
@@ -346,7 +346,7 @@ def validation_scores(net, examples: list[_Example]) -> dict:
             predicted, truth = logits[0, 0].numpy() >= 0, example.coarse_label.astype(np.float32) >= 0.5
             cells[0] += int((predicted & truth).sum())
             cells[1] += int((predicted | truth).sum())
-            sampled = sample_cells(features, logits, example.rows, example.cols, example.block)
+            sampled = sample_cells(features, logits, example.rows, example.cols, example.scale)
             head = net.head(sampled, torch.from_numpy(example.pixels.astype(np.float32))).numpy() >= 0
             label = example.pixel_label.astype(bool)
             pixels[0] += int((head & label).sum())

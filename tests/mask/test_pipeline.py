@@ -17,26 +17,37 @@ from datr_tools.sample_data import sample_path
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
 
-def test_stages_in_order_with_counts_and_scores(orchard_frame):
+RULES = MaskConfig(method="rules")
+
+
+def test_the_rule_stages_in_order_with_counts_and_scores(orchard_frame):
     capture, labels = orchard_frame
-    masked = mask_capture(capture, debug=True)
-    assert [stage.name for stage in masked.stages] == list(STAGES)
+    masked = mask_capture(capture, RULES, debug=True)
+    names = ["distance", "sky", "ground", "target", "neighbours", "cleanup"]
+    assert [stage.name for stage in masked.stages] == names
     counts = masked.pixel_counts
-    assert list(counts) == ["input", *STAGES]
+    assert list(counts) == ["input", *names]
     assert counts["input"] == capture.shape[0] * capture.shape[1]
     assert counts["distance"] > counts["sky"] > counts["ground"] > counts["neighbours"]
-    truth = labels == 1
-    final = score_mask(masked.mask, truth)
-    # The refiner is trained on rendered half-resolution frames with stereo losses (edge loss,
-    # flying pixels, strays); on this analytic 0.2-scale frame with perfect depth it drops about
-    # a sixth of the tree (IoU 0.84 against the clean-up's 0.96; docs/masking.md): the heuristic
-    # stages must be near perfect here, the refiner must not add anything wrong.
-    cleanup = score_mask(masked.stage_masks["cleanup"], truth)
-    assert cleanup.iou > 0.9 and cleanup.thin_recall > 0.7
-    assert final.iou > 0.8 and final.precision > 0.99 and final.thin_recall > 0.6
-    assert score_mask(masked.stage_masks["sky"], truth).iou < final.iou
+    # the rule-based stages are near perfect on this analytic frame (perfect depth, flat colours)
+    final = score_mask(masked.mask, labels == 1)
+    assert final.iou > 0.9 and final.thin_recall > 0.7
+    assert score_mask(masked.stage_masks["sky"], labels == 1).iou < final.iou
     assert all(stage.debug is not None for stage in masked.stages)
-    assert mask_capture(capture).stages[0].debug is None
+    assert mask_capture(capture, RULES).stages[0].debug is None
+
+
+def test_the_learned_segmenter_keeps_the_target_of_an_engine_frame(sample_data):
+    tree_dir = sample_path("synth", "r2s_4_0001")
+    capture = load_synth_frame(tree_dir, 0)
+    masked = mask_capture(capture, debug=True)
+    assert [stage.name for stage in masked.stages] == list(STAGES) == ["distance", "sky", "ground", "target", "segment"]
+    truth = read_tree_labels(tree_dir / "frames" / "labels_0000.png")
+    learned, rules = score_mask(masked.mask, truth), score_mask(mask_capture(capture, RULES).mask, truth)
+    assert learned.iou > 0.9 and learned.iou > rules.iou + 0.05
+    probability = masked.stage("segment").debug["probability"]
+    assert probability.shape == capture.shape and 0 <= probability.min() and probability.max() <= 1
+    assert masked.confidence.score == 1.0 and masked.confidence.warnings() == ()
 
 
 def test_multimodal_outputs(orchard_frame):
@@ -143,7 +154,7 @@ def test_config_round_trip_and_overrides(tmp_path):
     assert MaskConfig.from_dict({"ground": {"min_height_m": 0}}).ground.min_height_m == 0.0  # ints pass as floats
     for bad, key in (
         ({"method": "magic"}, "method"),
-        ({"refine": {"threshold": "x"}}, "refine.threshold"),
+        ({"segment": {"threshold": "x"}}, "segment.threshold"),
         ({"use_prior_mask": 1}, "use_prior_mask"),
         ({"depth_colour_range_m": [1, "a"]}, "depth_colour_range_m"),
     ):
