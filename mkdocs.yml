@@ -120,4 +120,4 @@ nav:
       - 2026-12-17: results/2026-12-17.md
   - Model cards:
       - MM-Recon: model-cards/mm-recon.md
-      - Mask refiner: model-cards/mask-refiner.md
+      - Mask segmenter: model-cards/segmenter.md

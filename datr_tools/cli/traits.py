@@ -63,7 +63,7 @@ def single_view_of(points_m, path, mask_path=None):
     frame's mask from ``mask_path``, or from DATR's release layout (``color/<stem>.png`` beside
     ``point/<stem>.ply``), or rebuilt from the points."""
     from datr_tools.errors import DatrInputError
-    from datr_tools.io.frames import read_rgb
+    from datr_tools.io.images import read_rgb
     from datr_tools.traits.view import view_from_cloud
 
     if mask_path is None and path.parent.name == "point":

@@ -108,7 +108,8 @@ def synth_frames(
     synth_dir: str | Path, *, frames_per_tree: int | None = None
 ) -> Iterator[tuple[str, Capture, np.ndarray]]:
     """(frame id, capture, ground-truth mask) for each frame of each tree in a ``datr synth`` folder."""
-    from datr_tools.io.frames import load_synth_frame, synth_frame_indices
+    from datr_tools.io.frames import load_synth_frame
+    from datr_tools.io.synth_layout import synth_frame_indices
     from datr_tools.mask.target import with_trajectory_hint
 
     synth_dir = Path(synth_dir)

@@ -21,9 +21,8 @@ from pathlib import Path
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import Capture, load_capture
+from datr_tools.io.synth_layout import CAPTURE_VIEW, FRAMES_FOLDER, frame_file, synth_frame_indices
 from datr_tools.io.targets import read_target_hint
-
-CAPTURE_VIEW = "0000"
 
 
 @dataclass(frozen=True)
@@ -79,15 +78,10 @@ class TreeCapture:
         return self.view.camera
 
 
-def _synth_frame(frames: Path, index: str) -> FrameFiles:
-    clouds = sorted(frames.glob(f"cloud_{index}.ply"))
-    depth = frames / f"depth_{index}.png"
-    camera = frames / f"camera_{index}.json"
+def _synth_frame(frames: Path, index: int) -> FrameFiles:
+    optional = {kind: frame_file(frames, kind, index) for kind in ("depth", "camera", "cloud")}
     return FrameFiles(
-        rgb=frames / f"rgb_{index}.png",
-        depth=depth if depth.exists() else None,
-        camera=camera if camera.exists() else None,
-        cloud=clouds[0] if clouds else None,
+        rgb=frame_file(frames, "rgb", index), **{kind: p if p.exists() else None for kind, p in optional.items()}
     )
 
 
@@ -109,11 +103,13 @@ def capture_sources(path: str | Path) -> list[tuple[str, Path, FrameFiles, tuple
         When ``path`` is none of the layouts of the module docstring.
     """
     path = Path(path)
-    if path.is_dir() and (path / "frames").is_dir():
-        frames = path / "frames"
-        indices = sorted(p.stem.split("_", 1)[1] for p in frames.glob("rgb_*.png"))
+    if path.is_dir() and (path / FRAMES_FOLDER).is_dir():
+        frames = path / FRAMES_FOLDER
+        indices = synth_frame_indices(path)
         if CAPTURE_VIEW not in indices:
-            raise DatrInputError(f"synthetic tree folder has no capture view frames/rgb_{CAPTURE_VIEW}.png", path)
+            raise DatrInputError(
+                f"synthetic tree folder has no capture view {frame_file(FRAMES_FOLDER, 'rgb', 0)}", path
+            )
         trajectory = tuple(_synth_frame(frames, i) for i in indices if i != CAPTURE_VIEW)
         view = replace(_synth_frame(frames, CAPTURE_VIEW), target_folder=path)
         return [(path.name, path, view, trajectory)]

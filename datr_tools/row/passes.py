@@ -23,7 +23,7 @@ import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera
-from datr_tools.io.frames import read_depth
+from datr_tools.io.images import read_depth
 from datr_tools.io.json_files import read_json_object
 
 PASS_FORMAT = "datr row pass"

@@ -22,7 +22,7 @@ import pandas as pd
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, file_lock, write_json_atomic
-from datr_tools.pipeline import PipelineConfig
+from datr_tools.pipeline import COMPLETION_MARKER, PipelineConfig
 from datr_tools.row.config import TRAJECTORY_METHODS, RowRunConfig
 from datr_tools.row.find import CUT_AT_END, CUT_AT_START, FOUND, TreeFindingConfig, find_trees, write_tree_capture
 from datr_tools.row.passes import open_row_pass
@@ -216,7 +216,7 @@ def run_row(
     write_json_atomic(out / "row_config.json", {"pipeline": pipeline.to_dict(), "row": config.to_dict()})
     if not resume:
         for entry in found:
-            (out / entry["tree_id"] / "complete.json").unlink(missing_ok=True)
+            (out / entry["tree_id"] / COMPLETION_MARKER).unlink(missing_ok=True)
     measured = [entry for entry in found if entry["status"] == FOUND]
     computed: list[str] = []
     if client is None:
@@ -294,7 +294,7 @@ def row_table(
         match = per_tree[per_tree["tree_id"] == entry["tree_id"]] if len(per_tree) else per_tree
         if entry["status"] == FOUND and len(match):
             values = match.iloc[0].to_dict()
-            finished = (out / entry["tree_id"] / "complete.json").exists()
+            finished = (out / entry["tree_id"] / COMPLETION_MARKER).exists()
             if finished or Status.parse(values["status"]).failed:
                 row["status"] = values.pop("status")
                 values.pop("tree_id")

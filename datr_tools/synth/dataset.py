@@ -43,6 +43,7 @@ from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.camera import Camera
 from datr_tools.io.clouds import write_cloud
 from datr_tools.io.json_files import read_json_object
+from datr_tools.io.synth_layout import FRAMES_FOLDER, frame_file
 from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
 from datr_tools.synth.release import RELEASE_FOLDER, ReleaseConfig, write_release_frame
 from datr_tools.synth.render import RenderResult, render
@@ -192,21 +193,20 @@ def write_view(
 
     ``depth_m`` is the depth to store (the simulated ZED depth; the exact depth by default).
     """
-    name = f"{index:04d}"
     depth_m = view.depth_m if depth_m is None else depth_m
-    _write_png(folder / f"rgb_{name}.png", view.rgb)
-    _write_png(folder / f"depth_{name}.png", depth_to_png_units(depth_m, view.camera))
-    _write_png(folder / f"labels_{name}.png", view.labels)
+    _write_png(frame_file(folder, "rgb", index), view.rgb)
+    _write_png(frame_file(folder, "depth", index), depth_to_png_units(depth_m, view.camera))
+    _write_png(frame_file(folder, "labels", index), view.labels)
     camera_data = view.camera.to_dict()
     if stereo is not None:
         camera_data["stereo"] = stereo
-    write_json_atomic(folder / f"camera_{name}.json", camera_data)
+    write_json_atomic(frame_file(folder, "camera", index), camera_data)
     if cloud_stride:
         sub = np.zeros(depth_m.shape, bool)
         sub[::cloud_stride, ::cloud_stride] = True
         points, pixels = view.camera.unproject(depth_m, sub)
         write_cloud(
-            folder / f"cloud_{name}.ply",
+            frame_file(folder, "cloud", index),
             points,
             colors=view.rgb[pixels[:, 0], pixels[:, 1]],
             single_precision=True,
@@ -324,7 +324,7 @@ def write_tree(
         return final
     partial = out_dir / f".{tree_id}.partial"
     shutil.rmtree(partial, ignore_errors=True)
-    frames = partial / "frames"
+    frames = partial / FRAMES_FOLDER
     frames.mkdir(parents=True)
 
     tree = generate_tree(tree_seed, config.tree)
@@ -441,11 +441,10 @@ class SynthFrame:
 def read_frame(folder: str | Path, index: int = 0) -> SynthFrame:
     """Read ``rgb/depth/labels/camera_XXXX`` from a ``frames/`` (or ``views/<set>/``) folder."""
     folder = Path(folder)
-    name = f"{index:04d}"
-    camera = Camera.load(folder / f"camera_{name}.json")
+    camera = Camera.load(frame_file(folder, "camera", index))
     images = {}
     for key, flag in (("rgb", cv2.IMREAD_COLOR), ("depth", cv2.IMREAD_UNCHANGED), ("labels", cv2.IMREAD_UNCHANGED)):
-        path = folder / f"{key}_{name}.png"
+        path = frame_file(folder, key, index)
         image = cv2.imread(str(path), flag)
         if image is None:
             raise DatrInputError("frame image missing or unreadable", path)

@@ -138,7 +138,8 @@ def prepare_frame(tree_dir: str | Path, index: int, *, samples_per_frame: int = 
     """
     import cv2
 
-    from datr_tools.io.frames import load_capture, synth_frame_paths
+    from datr_tools.io.frames import load_capture
+    from datr_tools.io.synth_layout import synth_frame_paths
     from datr_tools.mask.context import run_stages
     from datr_tools.mask.pipeline import SHARED_STAGES, MaskConfig, frame_context
     from datr_tools.mask.segment import (
@@ -191,7 +192,7 @@ def prepare_frame(tree_dir: str | Path, index: int, *, samples_per_frame: int = 
 
 def synth_frames(folders: list[str | Path]) -> list[tuple[Path, int]]:
     """(tree folder, frame index) of every frame of ``datr synth`` folders (finished trees only)."""
-    from datr_tools.io.frames import synth_frame_indices
+    from datr_tools.io.synth_layout import synth_frame_indices
 
     frames = []
     for folder in folders:

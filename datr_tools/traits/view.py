@@ -138,7 +138,8 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
     margin_px : int
         Border around a rebuilt image.
     """
-    from datr_tools.io.frames import _lattice_axis, cloud_to_depth, lattice_intrinsics
+    from datr_tools.io.intrinsics import lattice_axis, lattice_intrinsics
+    from datr_tools.io.zed_cloud import cloud_to_depth
 
     points = np.asarray(points_m, dtype=np.float64)
     if len(points) >= 2 * LATTICE_SAMPLE_POINTS:
@@ -166,7 +167,7 @@ def view_from_cloud(points_m: np.ndarray, *, mask: np.ndarray | None = None, mar
             camera = fit.camera
             return CameraView(mask, camera, cloud_to_depth(camera_points, camera), transform)
         ratios = camera_points[:, :2] / camera_points[:, 2:3]
-        x_axis, y_axis = (_lattice_axis(ratios[:, k], 0.01) for k in (0, 1))
+        x_axis, y_axis = (lattice_axis(ratios[:, k], 0.01) for k in (0, 1))
         if x_axis is None or y_axis is None:
             continue
         axes = [x_axis, y_axis]

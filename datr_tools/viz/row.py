@@ -58,7 +58,7 @@ def capture_views_figure(row_pass: RowPass, trees: list[FoundTree], *, columns: 
     dashed), titled with its id, position and status."""
     import matplotlib.pyplot as plt
 
-    from datr_tools.io.frames import read_rgb
+    from datr_tools.io.images import read_rgb
 
     columns = max(1, min(columns, len(trees)))
     rows = max(1, int(np.ceil(len(trees) / columns)))

@@ -68,7 +68,10 @@ def test_options_on_top_of_a_configuration_and_their_errors(first_run, tiny_synt
     tree, config = str(tiny_synth_trees[0]), str(first / "config.json")
     assert main(["run", tree, "--out", str(tmp_path / "a"), "--config", config, "--method", "zed-planar"]) == 2
     assert "differs from the configuration's method 'zed-single'" in capsys.readouterr().err
-    assert main(["run", tree, "--out", str(tmp_path / "b"), "--method", "zed-single", "--mask.segment.threshold", "high"]) == 2
+    assert (
+        main(["run", tree, "--out", str(tmp_path / "b"), "--method", "zed-single", "--mask.segment.threshold", "high"])
+        == 2
+    )
     assert "'--mask.segment.threshold' must be a number, got 'high'" in capsys.readouterr().err
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"method": "zed-single", "mask": {"sky": {"colour_tol": 1}}}))

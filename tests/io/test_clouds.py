@@ -143,7 +143,7 @@ def test_a_truncated_ply_is_refused_not_read_as_zero_points(tmp_path):
 def test_a_truncated_zed_cloud_is_refused(tmp_path):
     import open3d as o3d
 
-    from datr_tools.io.frames import read_zed_cloud
+    from datr_tools.io.zed_cloud import read_zed_cloud
 
     points = np.random.default_rng(0).uniform(500, 2000, (400, 3))
     path = tmp_path / "frame.ply"

@@ -6,19 +6,10 @@ import pytest
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera, zed_x_mini_4mm
-from datr_tools.io.frames import (
-    Capture,
-    cloud_to_depth,
-    fit_intrinsics_to_mask,
-    infer_cloud_unit,
-    lattice_intrinsics,
-    load_capture,
-    load_synth_frame,
-    nominal_camera,
-    read_depth,
-    read_rgb,
-    read_zed_cloud,
-)
+from datr_tools.io.frames import Capture, load_capture, load_synth_frame
+from datr_tools.io.images import read_depth, read_rgb
+from datr_tools.io.intrinsics import fit_intrinsics_to_mask, lattice_intrinsics, nominal_camera
+from datr_tools.io.zed_cloud import cloud_to_depth, infer_cloud_unit, read_zed_cloud
 
 CAMERA = zed_x_mini_4mm(portrait=True, resolution_scale=0.1)  # 120 x 192
 

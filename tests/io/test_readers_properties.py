@@ -17,7 +17,8 @@ from datr_tools.config import Config, leaf_fields
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import Camera
 from datr_tools.io.clouds import read_cloud
-from datr_tools.io.frames import read_depth, read_rgb, read_zed_cloud
+from datr_tools.io.images import read_depth, read_rgb
+from datr_tools.io.zed_cloud import read_zed_cloud
 
 SETTINGS = settings(
     max_examples=int(os.environ.get("DATR_HYPOTHESIS_EXAMPLES", "40")),

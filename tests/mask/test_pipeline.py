@@ -16,7 +16,6 @@ from datr_tools.sample_data import sample_path
 
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
 
-
 RULES = MaskConfig(method="rules")
 
 
@@ -46,7 +45,7 @@ def test_the_learned_segmenter_keeps_the_target_of_an_engine_frame(sample_data):
     learned, rules = score_mask(masked.mask, truth), score_mask(mask_capture(capture, RULES).mask, truth)
     assert learned.iou > 0.9 and learned.iou > rules.iou + 0.05
     probability = masked.stage("segment").debug["probability"]
-    assert probability.shape == capture.shape and 0 <= probability.min() and probability.max() <= 1
+    assert probability.shape == capture.shape and probability.min() >= 0 and probability.max() <= 1
     assert masked.confidence.score == 1.0 and masked.confidence.warnings() == ()
 
 

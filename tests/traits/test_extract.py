@@ -111,7 +111,8 @@ def test_measured_traits_carry_their_quality(tree):
 
 def test_the_real_field_frame_agrees_with_itself_however_it_is_read(sample_data):
     """datr traits on the raw cloud: its own mask (release layout), the cloud alone turned upside down."""
-    from datr_tools.io.frames import read_rgb, read_zed_cloud
+    from datr_tools.io.images import read_rgb
+    from datr_tools.io.zed_cloud import read_zed_cloud
     from datr_tools.traits.view import view_from_cloud
 
     points = read_zed_cloud(sample_data / "field_tree" / "point" / "frame_00001.ply").points_m
