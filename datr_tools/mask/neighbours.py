@@ -20,14 +20,11 @@ filter keeps them, and their branches cross the target's in the image. The stage
    target trunk is the nearest sideways and within ``max_lateral_offset_m``;
 5. keeps the target's clusters; pixels without depth follow the nearest pixel with depth when
    it lies within ``max_depthless_reach_m`` (farther ones are sky or beyond the stereo range).
-
-The shortest-path lengths also go to the learned refinement (:func:`ownership_grids`): how
-much nearer the target trunk is than any other owner tells a sure cluster from a close call.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -242,40 +239,6 @@ def _cluster_graph(
     return graph.maximum(graph.T)
 
 
-OWNERSHIP_SCALE_M = 1.0
-
-
-def ownership_grids(label_image: np.ndarray, to_target_m: np.ndarray, to_other_m: np.ndarray) -> dict[str, np.ndarray]:
-    """The refiner's view of cluster ownership, per working-grid cell (float32 images).
-
-    Parameters
-    ----------
-    label_image : ndarray of int, shape (h, w)
-        Cluster of each cell, -1 for cells without a cluster.
-    to_target_m, to_other_m : ndarray, shape (K,)
-        Shortest-path length of each cluster to the target trunk and to the nearest other owner
-        (a neighbour trunk or an image border), inf where none reaches it.
-
-    Returns
-    -------
-    dict
-        ``target_margin``: (other - target) / ``OWNERSHIP_SCALE_M`` clipped to [-1, 1] (1 when only
-        the target reaches the cluster, -1 when only another owner does, 0 without a cluster or
-        an owner); ``target_path``: target path length / ``OWNERSHIP_SCALE_M`` clipped to [0, 2]
-        (2 when the target does not reach it or the cell has no cluster).
-    """
-    with np.errstate(invalid="ignore"):
-        margin = np.clip((to_other_m - to_target_m) / OWNERSHIP_SCALE_M, -1.0, 1.0)
-    margin = np.where(np.isnan(margin), 0.0, margin)
-    path = np.clip(to_target_m / OWNERSHIP_SCALE_M, 0.0, 2.0)
-    has_cluster = label_image >= 0
-    index = np.maximum(label_image, 0)
-    return {
-        "target_margin": np.where(has_cluster, margin[index], 0.0).astype(np.float32),
-        "target_path": np.where(has_cluster, path[index], 2.0).astype(np.float32),
-    }
-
-
 def neighbour_filter(
     depth_m: np.ndarray,
     camera: Camera,
@@ -312,13 +275,8 @@ def neighbour_filter(
     Returns
     -------
     StageResult
-        ``info``: clusters, kept clusters, their owners;
-        ``products``: the :func:`ownership_grids` on the working grid (absent when the stage
-        is disabled or finds too few pixels with depth).
+        ``info``: clusters, kept clusters, their owners.
     """
-    import cv2
-    from scipy.sparse.csgraph import dijkstra
-
     mask = np.asarray(mask, dtype=bool)
     depth_m = np.asarray(depth_m, dtype=np.float32)
     pixels_per_m = camera.fx / tree_depth_m
@@ -326,117 +284,145 @@ def neighbour_filter(
     info: dict = {"enabled": config.enabled}
     if not (config.enabled and mask.any()) or target.target is None:
         return StageResult("neighbours", mask, info)
-    target_column = target.target.column_px
-    trunk_columns = [candidate.column_px for candidate in target.candidates]
     small_mask, small_depth = _pool(mask, depth_m, block)
     metres_per_cell = block / pixels_per_m
-    wires = (
-        wire_mask(small_mask, metres_per_cell, config=config)
-        if config.remove_wires
-        else np.zeros(small_mask.shape, bool)
-    )
+    wires = wire_mask(small_mask, metres_per_cell, config=config) if config.remove_wires else np.zeros_like(small_mask)
     small_mask &= ~wires
-    rows, cols = np.nonzero(small_mask & np.isfinite(small_depth))
-    if rows.size < 2:
+    clusters = _clusters(small_mask, small_depth, metres_per_cell, config)
+    if clusters is None:
         return StageResult("neighbours", mask, {**info, "clusters": 0})
-    features = np.stack([cols * metres_per_cell, rows * metres_per_cell, small_depth[rows, cols]], axis=1).astype(
-        np.float64
+    label_image, centres = clusters
+    graph = _cluster_graph(
+        label_image,
+        small_depth,
+        centres,
+        config.max_depth_step_m,
+        int(round(config.max_occlusion_gap_m / metres_per_cell)),
+        wires,
     )
-    spacing = np.array([config.cluster_spacing_m, config.cluster_spacing_m, config.cluster_depth_spacing_m])
-    start = _grid_centres(features, spacing)
-    centres, labels = kmeans(features, start, config.kmeans_iterations)
-    n_clusters = len(centres)
-    label_image = np.full(small_mask.shape, -1, dtype=np.int64)
-    label_image[rows, cols] = labels
-    max_gap_px = int(round(config.max_occlusion_gap_m / metres_per_cell))
-    graph = _cluster_graph(label_image, small_depth, centres, config.max_depth_step_m, max_gap_px, wires)
-
-    # Trunk seeds: clusters of the lowest band near each trunk column; border seeds: clusters on
-    # the left/right image edge. Each group gets its own shortest-path distances.
-    groups: list[tuple[str, np.ndarray]] = []
-    score_rows = []
-    trunk_half_width = max(1, int(round(0.5 * config.seed_width_m * pixels_per_m / block)))
-    for index, candidate in enumerate(target.candidates):
-        c = candidate.column_px // block
-        seeds = label_image[candidate.top_row_px // block :, max(0, c - trunk_half_width) : c + trunk_half_width + 1]
-        seeds = np.unique(seeds[seeds >= 0])
-        groups.append(("target" if index == target.index else "neighbour", seeds))
-        score_rows.append(
-            dijkstra(graph, directed=False, indices=seeds, min_only=True) if len(seeds) else np.full(n_clusters, np.inf)
-        )
-    for edge in (label_image[:, 0], label_image[:, -1]):
-        seeds = np.unique(edge[edge >= 0])
-        groups.append(("border", seeds))
-        score_rows.append(
-            dijkstra(graph, directed=False, indices=seeds, min_only=True) + config.border_seed_distance_m
-            if len(seeds)
-            else np.full(n_clusters, np.inf)
-        )
-    scores = np.stack(score_rows)
-    is_target = np.array([kind == "target" for kind, _ in groups])
-    products = ownership_grids(label_image, scores[is_target].min(axis=0), scores[~is_target].min(axis=0))
-    reached = np.isfinite(scores.min(axis=0))
-    owner = np.where(reached, np.argmin(scores, axis=0), -1)
-    keep_cluster = np.zeros(n_clusters, dtype=bool)
-    keep_cluster[reached] = [groups[g][0] == "target" for g in owner[reached]]
-
-    unreached = ~reached
-    if unreached.any():
-        centre_cols = centres[unreached, 0] / metres_per_cell * block
-        nearest_trunk = np.array(trunk_columns)[
-            np.argmin(np.abs(centre_cols[:, None] - np.array(trunk_columns)[None]), axis=1)
-        ]
-        lateral = np.abs(centre_cols - target_column) * centres[unreached, 2] / camera.fx
-        keep_cluster[unreached] = (nearest_trunk == target_column) & (lateral <= config.max_lateral_offset_m)
-
-    kept_small = np.zeros(small_mask.shape, dtype=bool)
-    kept_small[rows, cols] = keep_cluster[labels]
-    has_depth_small = np.zeros(small_mask.shape, dtype=bool)
-    has_depth_small[rows, cols] = True
-    without_depth = small_mask & ~has_depth_small
-    if without_depth.any():
-        # A block without depth follows the nearest block with depth (cv2 numbers the zero pixels
-        # of its input 1..N in raster order, the order of np.nonzero).
-        gap, nearest = cv2.distanceTransformWithLabels(
-            (~has_depth_small).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL
-        )
-        lookup = np.concatenate([[False], keep_cluster[labels]])
-        within_reach = (gap * metres_per_cell <= config.max_depthless_reach_m) | trust_depthless
-        kept_small[without_depth] = lookup[nearest[without_depth]] & within_reach[without_depth]
-    height, width = mask.shape
-    kept = np.repeat(np.repeat(kept_small, block, axis=0), block, axis=1)[:height, :width]
+    kinds = _owners(graph, label_image, target, block, pixels_per_m, config)
+    keep_cluster = np.array([owner_kind == "target" for owner_kind in kinds], dtype=bool)
+    unreached = np.array([owner_kind is None for owner_kind in kinds], dtype=bool)
+    keep_cluster[unreached] = _kept_unreached(centres[unreached], target, metres_per_cell, block, camera.fx, config)
+    kept_small = _kept_cells(label_image, keep_cluster, small_mask, metres_per_cell, trust_depthless, config)
+    kept = np.repeat(np.repeat(kept_small, block, axis=0), block, axis=1)[: mask.shape[0], : mask.shape[1]]
     info.update(
         {
             "wire_px": int(wires.sum() * block * block),
-            "clusters": int(n_clusters),
+            "clusters": len(centres),
             "kept_clusters": int(keep_cluster.sum()),
             "working_block_px": block,
             "unreached_clusters": int(unreached.sum()),
-            "clusters_by_owner": {
-                kind: int(sum(1 for g in owner[reached] if groups[g][0] == kind))
-                for kind in ("target", "neighbour", "border")
-            },
+            "clusters_by_owner": {kind: kinds.count(kind) for kind in OWNER_KINDS},
         }
     )
-    if debug:
-        owner_kind = np.array(
-            [{"target": 1, "neighbour": 2, "border": 3}[groups[g][0]] if g >= 0 else 0 for g in owner]
+    debug_images = _debug_images(label_image, kinds, kept_small, wires) if debug else None
+    return StageResult("neighbours", mask & kept, info, debug_images)
+
+
+OWNER_KINDS = ("target", "neighbour", "border")
+
+
+def _clusters(small_mask: np.ndarray, small_depth: np.ndarray, metres_per_cell: float, config: NeighbourFilterConfig):
+    """K-means clusters of the cells with depth: (label image, -1 off clusters; centres (K, 3) in
+    metres), or None with fewer than two such cells."""
+    rows, cols = np.nonzero(small_mask & np.isfinite(small_depth))
+    if rows.size < 2:
+        return None
+    features = np.stack([cols * metres_per_cell, rows * metres_per_cell, small_depth[rows, cols]], axis=1)
+    spacing = np.array([config.cluster_spacing_m, config.cluster_spacing_m, config.cluster_depth_spacing_m])
+    centres, labels = kmeans(features.astype(np.float64), _grid_centres(features, spacing), config.kmeans_iterations)
+    label_image = np.full(small_mask.shape, -1, dtype=np.int64)
+    label_image[rows, cols] = labels
+    return label_image, centres
+
+
+def _owners(graph, label_image: np.ndarray, target: TargetChoice, block: int, pixels_per_m: float, config) -> list:
+    """Each cluster's owner by the shortest path from the seeds: ``"target"``, ``"neighbour"``,
+    ``"border"``, or None when nothing reaches it.
+
+    Trunk seeds are the clusters in and above each candidate's ground band near its column;
+    border seeds the clusters on the left and right image edges, ``border_seed_distance_m`` away.
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    n_clusters = graph.shape[0]
+    half = max(1, int(round(0.5 * config.seed_width_m * pixels_per_m / block)))
+    groups: list[tuple[str, np.ndarray, float]] = []
+    for index, candidate in enumerate(target.candidates):
+        c = candidate.column_px // block
+        seeds = label_image[candidate.top_row_px // block :, max(0, c - half) : c + half + 1]
+        groups.append(("target" if index == target.index else "neighbour", np.unique(seeds[seeds >= 0]), 0.0))
+    for edge in (label_image[:, 0], label_image[:, -1]):
+        groups.append(("border", np.unique(edge[edge >= 0]), config.border_seed_distance_m))
+    scores = np.stack(
+        [
+            dijkstra(graph, directed=False, indices=seeds, min_only=True) + extra
+            if len(seeds)
+            else np.full(n_clusters, np.inf)
+            for _, seeds, extra in groups
+        ]
+    )
+    reached = np.isfinite(scores.min(axis=0))
+    owner = np.where(reached, np.argmin(scores, axis=0), -1)
+    return [groups[g][0] if g >= 0 else None for g in owner]
+
+
+def _kept_unreached(
+    centres: np.ndarray, target: TargetChoice, metres_per_cell: float, block: int, fx: float, config
+) -> np.ndarray:
+    """Clusters no trunk reaches (``centres`` (K, 3) in metres of the working grid) are kept when the
+    target is the trunk nearest them sideways and within ``max_lateral_offset_m`` of them."""
+    columns_px = centres[:, 0] / metres_per_cell * block
+    trunks = np.array([candidate.column_px for candidate in target.candidates])
+    nearest = trunks[np.argmin(np.abs(columns_px[:, None] - trunks[None]), axis=1)]
+    lateral_m = np.abs(columns_px - target.target.column_px) * centres[:, 2] / fx
+    return (nearest == target.target.column_px) & (lateral_m <= config.max_lateral_offset_m)
+
+
+def _kept_cells(
+    label_image: np.ndarray,
+    keep_cluster: np.ndarray,
+    small_mask: np.ndarray,
+    metres_per_cell: float,
+    trust_depthless: bool,
+    config: NeighbourFilterConfig,
+) -> np.ndarray:
+    """The kept cells of the working grid: those of kept clusters, and a cell without depth where
+    its nearest cell with depth is kept and lies within ``max_depthless_reach_m`` (any distance
+    with ``trust_depthless``)."""
+    import cv2
+
+    has_depth = label_image >= 0
+    kept = has_depth & keep_cluster[np.maximum(label_image, 0)]
+    without_depth = small_mask & ~has_depth
+    if without_depth.any():
+        # cv2 numbers the zero pixels of its input 1..N in raster order, the order of np.nonzero
+        gap, nearest = cv2.distanceTransformWithLabels(
+            (~has_depth).astype(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_PIXEL
         )
-        owner_image = np.where(label_image >= 0, owner_kind[np.maximum(label_image, 0)], -1)
-        debug_images = {
-            "cluster_labels": label_image,
-            "cluster_owner": owner_image,
-            "cluster_kept": kept_small,
-            "wires": wires,
-        }
-    else:
-        debug_images = None
-    return StageResult("neighbours", mask & kept, info, debug_images, products)
+        lookup = np.concatenate([[False], kept[has_depth]])
+        within_reach = (gap * metres_per_cell <= config.max_depthless_reach_m) | trust_depthless
+        kept[without_depth] = lookup[nearest[without_depth]] & within_reach[without_depth]
+    return kept
+
+
+def _debug_images(label_image, kinds, kept_small, wires) -> dict:
+    """The working grid's clusters, their owners (0 unreached, 1 target, 2 neighbour trunk, 3 image
+    border), the kept cells and the wires."""
+    code = {None: 0, "target": 1, "neighbour": 2, "border": 3}
+    owner_kind = np.array([code[kind] for kind in kinds])
+    return {
+        "cluster_labels": label_image,
+        "cluster_owner": np.where(label_image >= 0, owner_kind[np.maximum(label_image, 0)], -1),
+        "cluster_kept": kept_small,
+        "wires": wires,
+    }
 
 
 def neighbours_stage(frame, mask: np.ndarray, config: NeighbourFilterConfig) -> StageResult:
     """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`neighbour_filter`
-    around the target stage's trunks; ``products``: ``ownership`` (:func:`ownership_grids`, for the refiner)."""
+    around the target stage's trunks."""
     result = neighbour_filter(
         frame.depth_m,
         frame.camera,
@@ -447,4 +433,4 @@ def neighbours_stage(frame, mask: np.ndarray, config: NeighbourFilterConfig) -> 
         config=config,
         debug=frame.debug,
     )
-    return replace(result, products={"ownership": result.products} if result.products else {})
+    return result

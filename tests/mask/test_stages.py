@@ -9,7 +9,7 @@ from datr_tools.mask.cleanup import CleanupConfig, attached_components, clean_up
 from datr_tools.mask.distance import DistanceFilterConfig, central_tree_depth, distance_filter
 from datr_tools.mask.ground import GroundFilterConfig, fit_ground_plane, ground_filter, height_above_plane, refit_plane
 from datr_tools.mask.kmeans import kmeans
-from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter, ownership_grids, wire_mask
+from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbour_filter, wire_mask
 from datr_tools.mask.sky import (
     ColourSkyEstimator,
     SkyMaskConfig,
@@ -172,25 +172,13 @@ def test_neighbour_filter_drops_the_neighbour_tree(orchard_frame):
     assert result.mask[labels == 2].mean() < 0.05
     assert result.mask[(labels == 1) & before].mean() > 0.97
     assert {"cluster_labels", "cluster_owner", "cluster_kept", "wires"} <= set(result.debug)
-    margin = result.products["target_margin"]
     kept, owner = result.debug["cluster_kept"], result.debug["cluster_owner"]
-    assert margin.shape == kept.shape
-    assert (margin[owner == 1] >= 0).all() and (margin[(owner == 2) | (owner == 3)] <= 0).all()
-    assert (margin[owner == 1] > 0.2).mean() > 0.5 and (margin[owner == 2] < -0.2).mean() > 0.5
+    assert kept[owner == 1].all() and not kept[owner == 2].any()
+    assert result.info["clusters_by_owner"]["target"] > 0 and result.info["clusters_by_owner"]["neighbour"] > 0
     passed = neighbour_filter(
         capture.depth_m, capture.camera, before, TREE_DEPTH_M, target, config=NeighbourFilterConfig(enabled=False)
     )
-    assert (passed.mask == before).all() and passed.products is None
-
-
-def test_ownership_grids_say_how_sure_each_cluster_is():
-    labels = np.array([[0, 1, -1], [2, 3, 3]])
-    to_target = np.array([0.2, 1.5, np.inf, np.inf])
-    to_other = np.array([0.5, 1.4, 0.3, np.inf])
-    grids = ownership_grids(labels, to_target, to_other)
-    assert np.allclose(grids["target_margin"], [[0.3, -0.1, 0.0], [-1.0, 0.0, 0.0]])
-    assert np.allclose(grids["target_path"], [[0.2, 1.5, 2.0], [2.0, 2.0, 2.0]])
-    assert grids["target_margin"].dtype == np.float32
+    assert (passed.mask == before).all() and not passed.info["enabled"]
 
 
 def test_wires_are_found_but_not_branches():
