@@ -137,78 +137,25 @@ def load_capture(
         raise DatrInputError(f"intrinsics must be auto, nominal or fit, got '{intrinsics}'")
     rgb_path = Path(rgb)
     image, alpha_mask = read_rgb(rgb_path)
-    height, width = image.shape[:2]
     sources: dict[str, Path] = {"rgb": rgb_path}
     notes: list[str] = []
     if alpha_mask is not None:
         notes.append(f"{rgb_path.name}: the alpha channel is used as a prior mask ({int(alpha_mask.sum())} px)")
-
     zed_cloud = None
     if cloud is not None:
         zed_cloud = read_zed_cloud(cloud, unit=cloud_unit)
         sources["cloud"] = zed_cloud.path
         notes.append(f"{zed_cloud.path.name}: cloud unit {zed_cloud.unit} ({zed_cloud.unit_reason})")
-
     if camera is not None:
-        camera_path = Path(camera)
-        cam = Camera.load(camera_path)
-        sources["camera"] = camera_path
-        if cam.shape != (height, width):
-            raise DatrInputError(
-                f"camera is {cam.width}x{cam.height} but the RGB image {rgb_path.name} is {width}x{height}", camera_path
-            )
+        cam = _camera_file(Path(camera), image.shape[:2], rgb_path)
+        sources["camera"] = Path(camera)
     else:
-        fit_possible = zed_cloud is not None and alpha_mask is not None
-        if intrinsics == "fit" and not fit_possible:
-            raise DatrInputError("fitting intrinsics needs a ZED cloud and an RGBA image with an alpha mask", rgb_path)
-        cam = nominal_camera(width, height, source=rgb_path)
-        if intrinsics == "fit" or (intrinsics == "auto" and fit_possible):
-            assert zed_cloud is not None and alpha_mask is not None  # fit_possible (checked above)
-            fit = lattice_intrinsics(zed_cloud.points_m, alpha_mask, initial=cam)
-            how = "read from the cloud's pixel lattice"
-            if fit is None or fit.inside_fraction < 0.99:
-                fit = fit_intrinsics_to_mask(zed_cloud.points_m, alpha_mask, initial=cam)
-                how = "fitted so that the cloud projects onto the alpha mask"
-            cam = fit.camera
-            notes.append(
-                f"no camera JSON: intrinsics {how} "
-                f"(fx={cam.fx:.2f}, fy={cam.fy:.2f}, cx={cam.cx:.2f}, cy={cam.cy:.2f} px; "
-                f"{100 * fit.inside_fraction:.1f}% of points inside the mask)"
-            )
-        else:
-            notes.append(
-                f"no camera JSON: nominal ZED X Mini 4 mm intrinsics (f={cam.fx:.1f} px, principal point at the centre)"
-            )
-
+        cam, note = _camera_without_file(rgb_path, image.shape[:2], zed_cloud, alpha_mask, intrinsics)
+        notes.append(note)
+    depth_m, depth_source, note = _frame_depth(depth, zed_cloud, cam, sources, rgb_path)
     if depth is not None:
-        depth_path = Path(depth)
-        try:
-            depth_m = read_depth(depth_path, depth_scale_m=cam.depth_scale)
-        except DatrInputError as error:
-            if "depth_scale" in str(error) and "camera" in sources:  # the camera's depth_scale is the likely fault
-                raise DatrInputError(
-                    f"its depth_scale {cam.depth_scale:g} m per unit does not fit the depth image: {error}",
-                    sources["camera"],
-                ) from None
-            raise
-        sources["depth"] = depth_path
-        if depth_m.shape != (height, width):
-            raise DatrInputError(
-                f"depth is {depth_m.shape[1]}x{depth_m.shape[0]} but the RGB image {rgb_path.name} is {width}x{height}",
-                depth_path,
-            )
-        depth_source = "depth"
-    elif zed_cloud is not None:
-        depth_m = cloud_to_depth(zed_cloud.points_m, cam)
-        if not np.isfinite(depth_m).any():
-            raise DatrInputError("no cloud point projects into the image: no depth for this frame", zed_cloud.path)
-        depth_source = "cloud"
-        notes.append(
-            f"no depth image: the ZED cloud projected gives sparse depth ({int(np.isfinite(depth_m).sum())} px)"
-        )
-    else:
-        raise DatrInputError("a frame needs a depth image or a ZED cloud", rgb_path)
-
+        sources["depth"] = Path(depth)
+    notes += [note] if note else []
     return Capture(
         rgb=image,
         depth_m=depth_m,
@@ -219,6 +166,73 @@ def load_capture(
         depth_source=depth_source,
         notes=tuple(notes),
     )
+
+
+def _camera_file(path: Path, shape: tuple[int, int], rgb_path: Path) -> Camera:
+    """The frame's camera JSON, checked against the image's size."""
+    camera = Camera.load(path)
+    if camera.shape != shape:
+        raise DatrInputError(
+            f"camera is {camera.width}x{camera.height} but the RGB image {rgb_path.name} is {shape[1]}x{shape[0]}", path
+        )
+    return camera
+
+
+def _camera_without_file(
+    rgb_path: Path, shape: tuple[int, int], zed_cloud, alpha_mask: np.ndarray | None, intrinsics: str
+) -> tuple[Camera, str]:
+    """The camera of a frame without a camera JSON (nominal, or read from the cloud and the alpha
+    mask: :mod:`datr_tools.io.intrinsics`) and the note saying which."""
+    fit_possible = zed_cloud is not None and alpha_mask is not None
+    if intrinsics == "fit" and not fit_possible:
+        raise DatrInputError("fitting intrinsics needs a ZED cloud and an RGBA image with an alpha mask", rgb_path)
+    camera = nominal_camera(shape[1], shape[0], source=rgb_path)
+    if not (intrinsics == "fit" or (intrinsics == "auto" and fit_possible)):
+        return camera, (
+            f"no camera JSON: nominal ZED X Mini 4 mm intrinsics (f={camera.fx:.1f} px, principal point at the centre)"
+        )
+    assert zed_cloud is not None and alpha_mask is not None  # fit_possible (checked above)
+    fit = lattice_intrinsics(zed_cloud.points_m, alpha_mask, initial=camera)
+    how = "read from the cloud's pixel lattice"
+    if fit is None or fit.inside_fraction < 0.99:
+        fit = fit_intrinsics_to_mask(zed_cloud.points_m, alpha_mask, initial=camera)
+        how = "fitted so that the cloud projects onto the alpha mask"
+    camera = fit.camera
+    return camera, (
+        f"no camera JSON: intrinsics {how} "
+        f"(fx={camera.fx:.2f}, fy={camera.fy:.2f}, cx={camera.cx:.2f}, cy={camera.cy:.2f} px; "
+        f"{100 * fit.inside_fraction:.1f}% of points inside the mask)"
+    )
+
+
+def _frame_depth(depth, zed_cloud, camera: Camera, sources: dict, rgb_path: Path) -> tuple[np.ndarray, str, str]:
+    """(depth in metres, ``"depth"`` or ``"cloud"``, a note or "") of a frame: its depth image, else
+    its ZED cloud projected through the camera."""
+    height, width = camera.shape
+    if depth is not None:
+        depth_path = Path(depth)
+        try:
+            depth_m = read_depth(depth_path, depth_scale_m=camera.depth_scale)
+        except DatrInputError as error:
+            if "depth_scale" in str(error) and "camera" in sources:  # the camera's depth_scale is the likely fault
+                raise DatrInputError(
+                    f"its depth_scale {camera.depth_scale:g} m per unit does not fit the depth image: {error}",
+                    sources["camera"],
+                ) from None
+            raise
+        if depth_m.shape != (height, width):
+            raise DatrInputError(
+                f"depth is {depth_m.shape[1]}x{depth_m.shape[0]} but the RGB image {rgb_path.name} is {width}x{height}",
+                depth_path,
+            )
+        return depth_m, "depth", ""
+    if zed_cloud is not None:
+        depth_m = cloud_to_depth(zed_cloud.points_m, camera)
+        if not np.isfinite(depth_m).any():
+            raise DatrInputError("no cloud point projects into the image: no depth for this frame", zed_cloud.path)
+        note = f"no depth image: the ZED cloud projected gives sparse depth ({int(np.isfinite(depth_m).sum())} px)"
+        return depth_m, "cloud", note
+    raise DatrInputError("a frame needs a depth image or a ZED cloud", rgb_path)
 
 
 def load_synth_frame(tree_dir: str | Path, frame: int = 0, *, cloud: bool = True) -> Capture:

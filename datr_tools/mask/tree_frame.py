@@ -116,55 +116,61 @@ def tree_frame_transform(
     """
     points = np.asarray(points_camera_m, dtype=np.float64)
     if ground_plane is not None:
-        up = np.asarray(ground_plane[:3], dtype=np.float64)
-        offset = float(ground_plane[3])
-        up_source = "ground plane"
+        up, up_source, offset = np.asarray(ground_plane[:3], dtype=np.float64), "ground plane", float(ground_plane[3])
     else:
-        up, up_source = expected_up(camera)
-        offset = None
+        (up, up_source), offset = expected_up(camera), None
     up = up / np.linalg.norm(up)
     if len(points) >= 10:
         points = points[~strays_behind(points, camera, sensor_scale=sensor_scale(camera.shape), config=config.trunk)]
-        found: tuple[np.ndarray, str, np.ndarray, float] | None = None
         seeds = [(trunk_pixel, True)] + (
             [(second_trunk_pixel, False)] if second_trunk_pixel not in (None, trunk_pixel) else []
         )
-        for pixel, is_lowest in seeds:
-            trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=is_lowest)
-            foot, _ = trunk_foot(points[trunk], up, config.trunk)
-            if offset is not None or not np.allclose(camera.pose, np.eye(4)):
-                found = (up, up_source, trunk, foot)
-                break
-            axis = trunk_axis(points[trunk & (points @ up >= foot)], up, foot, config.trunk)
-            if axis is not None:
-                trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=is_lowest)
-                found = (
-                    axis,
-                    "trunk axis (no ground plane, no camera pose)",
-                    trunk,
-                    trunk_foot(points[trunk], axis, config.trunk)[0],
-                )
-                break
-            found = found or (up, up_source, trunk, foot)
-        assert found is not None  # seeds holds trunk_pixel at least
-        up, up_source, trunk, foot = found
+        up, up_source, trunk, foot = _trunk_of(points, camera, seeds, up, up_source, offset is not None, config)
         points = points[(points @ up >= foot) & trunk]
+    return _frame_at_base(points, up, up_source, offset, config)
+
+
+def _trunk_of(points, camera, seeds, up, up_source, has_plane: bool, config: TreeFrameConfig):
+    """(up, its source, the trunk's points (bool (N,)), the foot's height) from the first seed
+    pixel that gives a trunk: with a ground plane or a camera pose the up direction is known and
+    the first seed is taken; otherwise the trunk's axis refines it, and a seed on a branch drooping
+    beside the trunk (no straight vertical structure) gives way to the next."""
+    found = None
+    for pixel, is_lowest in seeds:
+        trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=is_lowest)
+        foot, _ = trunk_foot(points[trunk], up, config.trunk)
+        if has_plane or not np.allclose(camera.pose, np.eye(4)):
+            return up, up_source, trunk, foot
+        axis = trunk_axis(points[trunk & (points @ up >= foot)], up, foot, config.trunk)
+        if axis is not None:
+            trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=is_lowest)
+            return (
+                axis,
+                "trunk axis (no ground plane, no camera pose)",
+                trunk,
+                trunk_foot(points[trunk], axis, config.trunk)[0],
+            )
+        found = found or (up, up_source, trunk, foot)
+    assert found is not None  # seeds holds trunk_pixel at least
+    return found
+
+
+def _frame_at_base(
+    points, up, up_source: str, offset: float | None, config: TreeFrameConfig
+) -> tuple[np.ndarray, dict]:
+    """The transform to the frame with z = ``up`` and the origin under the trunk's axis (see the module notes)."""
     x_axis = np.array([1.0, 0.0, 0.0]) - up[0] * up
     x_axis /= np.linalg.norm(x_axis)
-    y_axis = np.cross(up, x_axis)
-    rotation = np.stack([x_axis, y_axis, up])
+    rotation = np.stack([x_axis, np.cross(up, x_axis), up])
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
     info = {"up_source": up_source}
     if len(points) == 0:
-        transform = np.eye(4)
-        transform[:3, :3] = rotation
         return transform, {**info, "trunk_radius_m": None, "base_camera_m": None}
-
     local = points @ rotation.T
     heights = local[:, 2]
     lowest = float(heights.min())
-    ground_height = -offset if offset is not None else lowest
     slice_points = local[heights <= lowest + config.trunk_slice_m]
-    sideways = float(np.median(slice_points[:, 0]))
     radius = float(
         np.clip(
             (np.quantile(slice_points[:, 0], 0.95) - np.quantile(slice_points[:, 0], 0.05)) / 2,
@@ -172,13 +178,15 @@ def tree_frame_transform(
             config.max_trunk_radius_m,
         )
     )
-    depthwise = float(np.median(slice_points[:, 1])) + radius
-    base_local = np.array([sideways, depthwise, ground_height])
-    transform = np.eye(4)
-    transform[:3, :3] = rotation
+    base_local = np.array(
+        [
+            float(np.median(slice_points[:, 0])),
+            float(np.median(slice_points[:, 1])) + radius,
+            -offset if offset is not None else lowest,
+        ]
+    )
     transform[:3, 3] = -base_local
-    base_camera = rotation.T @ base_local
-    return transform, {**info, "trunk_radius_m": radius, "base_camera_m": base_camera.tolist()}
+    return transform, {**info, "trunk_radius_m": radius, "base_camera_m": (rotation.T @ base_local).tolist()}
 
 
 def to_tree_frame(points_camera_m: np.ndarray, camera_to_tree: np.ndarray) -> np.ndarray:

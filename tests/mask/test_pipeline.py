@@ -134,7 +134,7 @@ def test_save_outputs_and_report(tmp_path, orchard_frame):
     assert report["pixel_counts"] == masked.pixel_counts
     assert MaskConfig.from_dict(report["config"]) == MaskConfig()
     assert report["depth_colour_map"]["name"] == "jet"
-    assert (tmp_path / "out" / "stages" / f"{STAGES.index('cleanup') + 1}_cleanup.png").is_file()
+    assert (tmp_path / "out" / "stages" / f"{len(STAGES)}_{STAGES[-1]}.png").is_file()
     from datr_tools.io.clouds import read_cloud
 
     cloud = read_cloud(paths["cloud_tree"])
