@@ -642,55 +642,54 @@ def run_trees(
     """
     from tqdm.auto import tqdm  # a progress bar widget in Jupyter, text in a terminal
 
-    from datr_tools.export import write_trait_tables
     from datr_tools.io.atomic import write_json_atomic
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", config.to_dict())
-    sources = list(iter_tree_sources(captures))
     outcomes: list[TreeOutcome] = []
     seen: dict[str, int] = {}
+    sources = list(iter_tree_sources(captures))
     for tree_id, source, opener, target in tqdm(sources, desc="trees", unit="tree", disable=not progress):
         seen[tree_id] = seen.get(tree_id, 0) + 1
         if seen[tree_id] > 1:  # two captures with one name (e.g. two DATR folders called the same)
             tree_id = f"{tree_id}_{seen[tree_id]}"
         finished = finished_tree(out / tree_id, source, config, target) if resume else None
         if finished is not None and all((out / name).exists() for name in tables):
-            outcomes.append(
-                TreeOutcome(
-                    tree_id,
-                    source,
-                    Status.parse(str(finished.get("status", "ok"))),
-                    None,
-                    {"kept": out / tree_id / COMPLETION_MARKER},
-                )
-            )
+            status = Status.parse(str(finished.get("status", "ok")))
+            outcomes.append(TreeOutcome(tree_id, source, status, None, {"kept": out / tree_id / COMPLETION_MARKER}))
             continue
         (out / tree_id / COMPLETION_MARKER).unlink(missing_ok=True)
-        result = None
-        try:
-            result = run_tree(opener(), config)
-            outcome = TreeOutcome(tree_id, source, result.status, result, write_tree_outputs(result, out / tree_id))
-        except Exception as error:
-            failure = failure_status(error) if result is None else Status.failure("outputs", str(error))
-            outcome = TreeOutcome(tree_id, source, failure, result)
-        outcomes.append(outcome)
-        for name in tables:
-            write_trait_tables(
-                [_trait_record(outcome)],
-                out / name,
-                config=config.to_dict(),
-                run_info={"command": "datr run", "method": config.method},
-            )
-        if not outcome.status.failed:
-            write_json_atomic(
-                out / tree_id / COMPLETION_MARKER,
-                {
-                    "source": str(source),
-                    "status": str(outcome.status),
-                    "config": _json_ready(config.to_dict()),
-                    "target": target,
-                },
-            )
+        outcomes.append(_run_and_write(tree_id, source, opener, out, config))
+        _record_tree(outcomes[-1], target, out, config, tables)
     return outcomes
+
+
+def _run_and_write(tree_id: str, source, opener, out: Path, config: PipelineConfig) -> TreeOutcome:
+    """One tree through :func:`run_tree` and :func:`write_tree_outputs`; a failure becomes its status."""
+    result = None
+    try:
+        result = run_tree(opener(), config)
+        return TreeOutcome(tree_id, source, result.status, result, write_tree_outputs(result, out / tree_id))
+    except Exception as error:
+        failure = failure_status(error) if result is None else Status.failure("outputs", str(error))
+        return TreeOutcome(tree_id, source, failure, result)
+
+
+def _record_tree(
+    outcome: TreeOutcome, target: dict, out: Path, config: PipelineConfig, tables: tuple[str, ...]
+) -> None:
+    """A tree's rows in the batch's tables, then (unless it failed) its completion marker."""
+    from datr_tools.export import write_trait_tables
+    from datr_tools.io.atomic import write_json_atomic
+
+    for name in tables:
+        write_trait_tables(
+            [_trait_record(outcome)],
+            out / name,
+            config=config.to_dict(),
+            run_info={"command": "datr run", "method": config.method},
+        )
+    if not outcome.status.failed:
+        marker = {"source": str(outcome.source), "status": str(outcome.status), "config": _json_ready(config.to_dict())}
+        write_json_atomic(out / outcome.tree_id / COMPLETION_MARKER, {**marker, "target": target})

@@ -24,7 +24,7 @@ def run_tree(tree, config):
     time.sleep(0.3)
     with open(sys.argv[2], "a") as log:
         log.write(tree.tree_id + "\n")
-    return SimpleNamespace(status="ok", tree_id=tree.tree_id)
+    return SimpleNamespace(status=Status.ok(), tree_id=tree.tree_id)
 
 def write_tree_outputs(result, folder):
     folder.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ import pytest
 import datr_tools.pipeline as pipeline
 from datr_tools.export import TreeRecord, read_trait_tables
 from datr_tools.pipeline import COMPLETION_MARKER, PipelineConfig, run_trees
+from datr_tools.status import Status
 from datr_tools.traits.definitions import TreeTraits
 
 
@@ -18,7 +19,7 @@ def counted(monkeypatch):
 
     def run_tree(tree, config):
         computed.append(tree.tree_id)
-        return SimpleNamespace(status="ok", tree_id=tree.tree_id)
+        return SimpleNamespace(status=Status.ok(), tree_id=tree.tree_id)
 
     def write_tree_outputs(result, folder):
         folder.mkdir(parents=True, exist_ok=True)

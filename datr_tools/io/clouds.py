@@ -167,39 +167,7 @@ def check_ply_body(path: str | Path) -> None:
         Naming the file, the vertices declared and what the file holds.
     """
     path = Path(path)
-    with open(path, "rb") as handle:
-        if handle.readline().strip() != b"ply":
-            raise DatrInputError("not a PLY file (no 'ply' magic)", path)
-        file_format = None
-        elements: list[list[Any]] = []  # [name, count, row size in bytes (None past a list property)]
-        for _ in range(10_000):
-            line = handle.readline()
-            if not line:
-                raise DatrInputError("PLY header has no end_header line", path)
-            parts = line.decode("ascii", "replace").split()
-            if not parts or parts[0] in ("comment", "obj_info"):
-                continue
-            if parts[0] == "end_header":
-                break
-            if parts[0] == "format" and len(parts) >= 2:
-                file_format = parts[1]
-            elif parts[0] == "element" and len(parts) == 3:
-                try:
-                    elements.append([parts[1], int(parts[2]), 0])
-                except ValueError:
-                    raise DatrInputError(f"PLY header: element count {parts[2]!r} is not a number", path) from None
-            elif parts[0] == "property" and elements:
-                if len(parts) < 3 or (parts[1] == "list" and len(parts) < 5):
-                    raise DatrInputError(
-                        f"PLY header: malformed property line {line.decode('ascii', 'replace').strip()!r}", path
-                    )
-                # a list property has no fixed row size: the size check stops before its element
-                elements[-1][2] = (
-                    None
-                    if parts[1] == "list" or elements[-1][2] is None
-                    else elements[-1][2] + _PLY_TYPE_BYTES.get(parts[1], 0)
-                )
-        body_start = handle.tell()
+    file_format, elements, body_start = _ply_header(path)
     names = [name for name, _, _ in elements]
     if "vertex" not in names:
         return
@@ -229,6 +197,43 @@ def check_ply_body(path: str | Path) -> None:
             f"({held} of {sum(sizes)} body bytes)",
             path,
         )
+
+
+def _ply_header(path: Path) -> tuple[str | None, list[list[Any]], int]:
+    """(format, elements as [name, count, row size in bytes or None past a list property], the
+    body's offset) of a PLY file's header."""
+    with open(path, "rb") as handle:
+        if handle.readline().strip() != b"ply":
+            raise DatrInputError("not a PLY file (no 'ply' magic)", path)
+        file_format = None
+        elements: list[list[Any]] = []
+        for _ in range(10_000):
+            line = handle.readline()
+            if not line:
+                raise DatrInputError("PLY header has no end_header line", path)
+            parts = line.decode("ascii", "replace").split()
+            if not parts or parts[0] in ("comment", "obj_info"):
+                continue
+            if parts[0] == "end_header":
+                break
+            if parts[0] == "format" and len(parts) >= 2:
+                file_format = parts[1]
+            elif parts[0] == "element" and len(parts) == 3:
+                try:
+                    elements.append([parts[1], int(parts[2]), 0])
+                except ValueError:
+                    raise DatrInputError(f"PLY header: element count {parts[2]!r} is not a number", path) from None
+            elif parts[0] == "property" and elements:
+                _add_property(elements[-1], parts, line, path)
+        return file_format, elements, handle.tell()
+
+
+def _add_property(element: list[Any], parts: list[str], line: bytes, path: Path) -> None:
+    """Add a property line's size to its element's row size (a list property has no fixed size:
+    the size check stops before its element)."""
+    if len(parts) < 3 or (parts[1] == "list" and len(parts) < 5):
+        raise DatrInputError(f"PLY header: malformed property line {line.decode('ascii', 'replace').strip()!r}", path)
+    element[2] = None if parts[1] == "list" or element[2] is None else element[2] + _PLY_TYPE_BYTES.get(parts[1], 0)
 
 
 def check_las_header(path: str | Path) -> None:

@@ -113,8 +113,8 @@ def fit_intrinsics_to_mask(
     -------
     IntrinsicsFit
     """
+    import cv2
     from scipy import ndimage, optimize
-    from scipy.signal import fftconvolve
 
     mask = np.asarray(mask, dtype=bool)
     height, width = mask.shape
@@ -124,15 +124,32 @@ def fit_intrinsics_to_mask(
     points = points[np.isfinite(points).all(axis=1) & (points[:, 2] > 0)]
     if points.shape[0] < 100 or mask.sum() < 100:
         raise DatrInputError("too few cloud points or mask pixels to fit intrinsics")
-    all_points = points
-    rng = np.random.default_rng(seed)
+    sample = points
     if points.shape[0] > max_points:
-        points = points[rng.choice(points.shape[0], max_points, replace=False)]
-    xy = points[:, :2] / points[:, 2:3]
+        sample = points[np.random.default_rng(seed).choice(points.shape[0], max_points, replace=False)]
+    xy = sample[:, :2] / sample[:, 2:3]
+    focal, cx, cy = _correlated_start(xy, mask, initial)
+    size = (int(round(width * working_scale)), int(round(height * working_scale)))
+    work = cv2.resize(mask.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    result = optimize.minimize(
+        _chamfer_2d,
+        np.array([focal, focal, cx, cy]) * working_scale,
+        args=(xy, ndimage.distance_transform_edt(~work), work, 50.0),
+        method="Nelder-Mead",
+        options={"xatol": 0.25, "fatol": 1e-3, "maxfev": 400},
+    )
+    fx, fy, cx, cy = result.x / working_scale
+    camera = replace(initial, fx=float(fx), fy=float(fy), cx=float(cx), cy=float(cy), width=width, height=height)
+    return _fit_quality(camera, points, mask)
+
+
+def _correlated_start(xy: np.ndarray, mask: np.ndarray, initial: Camera) -> tuple[float, float, float]:
+    """(focal, cx, cy) that best correlate the projected points with the mask: focal lengths within
+    20 % of ``initial``'s, each placed by an FFT correlation at quarter resolution."""
+    from scipy.signal import fftconvolve
 
     coarse = 0.25
-    small = np.asarray(mask, dtype=np.float32)[:: int(1 / coarse), :: int(1 / coarse)]
-    target = small * 2 - 1
+    target = np.asarray(mask, dtype=np.float32)[:: int(1 / coarse), :: int(1 / coarse)] * 2 - 1
     best = (-np.inf, initial.fx, initial.cx, initial.cy)
     for focal in initial.fx * np.linspace(0.8, 1.2, 21):
         u, v = focal * xy[:, 0] * coarse, focal * xy[:, 1] * coarse
@@ -146,34 +163,22 @@ def fit_intrinsics_to_mask(
         score = correlation[i, j] / occupancy.sum()
         if score > best[0]:
             best = (score, focal, (j - cols_o - u0) / coarse, (i - rows_o - v0) / coarse)
-    _, focal, cx, cy = best
+    return best[1], best[2], best[3]
 
-    work = np.asarray(mask, dtype=np.uint8)
+
+def _fit_quality(camera: Camera, points: np.ndarray, mask: np.ndarray) -> IntrinsicsFit:
+    """How well the cloud projects onto the mask through ``camera``: the share of points inside
+    the mask, and of mask pixels within 1 px of a point."""
     import cv2
 
-    work = cv2.resize(
-        work, (int(round(width * working_scale)), int(round(height * working_scale))), interpolation=cv2.INTER_NEAREST
-    ).astype(bool)
-    distance = ndimage.distance_transform_edt(~work)
-    start = np.array([focal, focal, cx, cy]) * working_scale
-    result = optimize.minimize(
-        _chamfer_2d,
-        start,
-        args=(xy, distance, work, 50.0),
-        method="Nelder-Mead",
-        options={"xatol": 0.25, "fatol": 1e-3, "maxfev": 400},
-    )
-    fx, fy, cx, cy = result.x / working_scale
-    camera = replace(initial, fx=float(fx), fy=float(fy), cx=float(cx), cy=float(cy), width=width, height=height)
-
-    uv, _ = camera.project(all_points, world=False)
+    height, width = mask.shape
+    uv, _ = camera.project(points, world=False)
     cols, rows = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
     inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
     inside_fraction = float(np.mean(inside & mask[np.clip(rows, 0, height - 1), np.clip(cols, 0, width - 1)]))
     occupied = np.zeros(mask.shape, dtype=np.uint8)
     occupied[rows[inside], cols[inside]] = 1
-    near_point = cv2.dilate(occupied, np.ones((3, 3), np.uint8)).astype(bool)
-    coverage = float(near_point[mask].mean())
+    coverage = float(cv2.dilate(occupied, np.ones((3, 3), np.uint8)).astype(bool)[mask].mean())
     return IntrinsicsFit(camera=camera, inside_fraction=inside_fraction, mask_coverage=coverage)
 
 

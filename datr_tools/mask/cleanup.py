@@ -223,8 +223,6 @@ def peel_bleeding(
     """
     import cv2
 
-    from datr_tools.mask.sky import lab_from_opencv
-
     mask = np.asarray(mask, dtype=bool)
     if layers <= 0 or not mask.any():
         return mask.copy()
@@ -237,15 +235,37 @@ def peel_bleeding(
     bottom, right = min(bottom + 1, mask.shape[0]), min(right + 1, mask.shape[1])
     window = np.pad(mask[top:bottom, left:right], 1)
     in_image = np.pad(np.ones((bottom - top, right - left), bool), 1)
-
     # Lab is converted to float only where it is compared; beyond the image is no evidence of bleeding.
     lab = np.pad(
         cv2.cvtColor(np.ascontiguousarray(rgb[top:bottom, left:right]), cv2.COLOR_RGB2Lab), ((1, 1), (1, 1), (0, 0))
     )
     inside = depth_m[top:bottom, left:right]
     depth = np.pad(np.where(np.isfinite(inside), inside, np.inf).astype(np.float32), 1, constant_values=np.inf)
-    # Flat indices into the padded box: a neighbour is one addition away.
+    boundary = window & ~cv2.erode(window.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
+    _peel_layers(window, in_image, lab, depth, np.flatnonzero(boundary), layers, max_difference, far_ratio)
+    peeled = mask.copy()
+    peeled[top:bottom, left:right] = window[1:-1, 1:-1]
+    return peeled
+
+
+def _peel_layers(
+    window: np.ndarray,
+    in_image: np.ndarray,
+    lab: np.ndarray,
+    depth: np.ndarray,
+    at: np.ndarray,
+    layers: int,
+    max_difference: float,
+    far_ratio: float,
+) -> None:
+    """Peel ``window`` (a padded box of the mask, changed in place, its ``depth`` too) layer by
+    layer from the pixels ``at`` (flat indices): layer 1 tests the boundary; a pixel can only
+    become peelable once a neighbour was peeled, so each later layer tests just the mask pixels
+    beside the previous layer's peeled ones."""
+    from datr_tools.mask.sky import lab_from_opencv
+
     width = window.shape[1]
+    # Flat indices into the padded box: a neighbour is one addition away.
     steps = np.array(
         [dr * width + dc for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))]
     )
@@ -255,10 +275,6 @@ def peel_bleeding(
         in_image.ravel(),
         lab.reshape(-1, 3),
     )
-    # Layer 1 tests the boundary; a pixel can only become peelable once a neighbour was peeled,
-    # so each later layer tests just the mask pixels beside the previous layer's peeled ones.
-    boundary = window & ~cv2.erode(window.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool)
-    at = np.flatnonzero(boundary)
     for _ in range(layers):
         colour, far_limit = lab_from_opencv(lab_flat[at]), far_ratio * depth_flat[at]
         peel = np.zeros(len(at), dtype=bool)
@@ -271,16 +287,13 @@ def peel_bleeding(
             ) <= max_difference**2
             peel |= test
         if not peel.any():
-            break
+            return
         at = at[peel]
         window_flat[at] = False
         depth_flat[at] = np.inf
         next_to_peeled = np.zeros(window_flat.size, dtype=bool)
         next_to_peeled[(at[:, None] + steps).ravel()] = True
         at = np.flatnonzero(next_to_peeled & window_flat)
-    peeled = mask.copy()
-    peeled[top:bottom, left:right] = window[1:-1, 1:-1]
-    return peeled
 
 
 def clean_up(
