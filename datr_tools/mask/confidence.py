@@ -41,6 +41,9 @@ class ConfidenceConfig(Config):
     max_uncertain_fraction : float
         At most this share of the mask's pixels may have a probability within ``uncertain_probability``.
     uncertain_probability : (float, float)
+    min_mirror_agreement : float
+        The segmenter's readings of the frame and of its mirror image must agree at least this
+        well (IoU of their coarse decisions).
     """
 
     area_range_m2: tuple[float, float] = (0.02, 1.0)
@@ -48,6 +51,7 @@ class ConfidenceConfig(Config):
     max_trunk_width_deficit_m: float = 0.013
     max_uncertain_fraction: float = 0.25
     uncertain_probability: tuple[float, float] = (0.2, 0.8)
+    min_mirror_agreement: float = 0.9
 
 
 @dataclass(frozen=True)
@@ -136,6 +140,7 @@ def mask_confidence(
     fx: float,
     *,
     probability: np.ndarray | None = None,
+    mirror_agreement: float | None = None,
     config: ConfidenceConfig = ConfidenceConfig(),
 ) -> MaskConfidence:
     """Check a final mask (see the module notes).
@@ -149,6 +154,8 @@ def mask_confidence(
         Focal length (px): pixel sizes at the trunk's depth.
     probability : ndarray of float, shape (H, W), optional
         The segmenter's per-pixel probability.
+    mirror_agreement : float, optional
+        How far the segmenter's readings of the frame and its mirror agree (IoU).
     """
     measures: dict = {}
     reasons = [reason for reason in choice.reasons if not reason.startswith("a second trunk")]
@@ -168,6 +175,10 @@ def mask_confidence(
         measures["uncertain_fraction"] = share
         if share > config.max_uncertain_fraction:
             reasons.append(f"the segmenter was unsure of {100 * share:.0f}% of the mask")
+    if mirror_agreement is not None and np.isfinite(mirror_agreement):
+        measures["mirror_agreement"] = mirror_agreement
+        if mirror_agreement < config.min_mirror_agreement:
+            reasons.append(f"the segmenter reads the frame and its mirror differently (IoU {mirror_agreement:.2f})")
     ambiguous = next((r for r in choice.reasons if r.startswith("a second trunk")), "") if choice.ambiguous else ""
     score = 0.5 ** (len(reasons) + bool(ambiguous))
     return MaskConfidence(score, tuple(reasons), ambiguous, {k: _json_number(v) for k, v in measures.items()})

@@ -366,6 +366,7 @@ def assemble_masked_capture(frame: FrameContext, config: MaskConfig = MaskConfig
             choice,
             capture.camera.fx,
             probability=frame.measured.get("segment_probability"),
+            mirror_agreement=frame.measured.get("mirror_agreement"),
             config=config.confidence,
         ),
         config=config,

@@ -68,6 +68,9 @@ class SegmentConfig(Config):
         Pixels with at least this probability are the target's.
     uncertain_band : (float, float)
         Cells with a coarse probability inside this range are decided pixel by pixel.
+    mirror_check : bool
+        Also read the mirrored frame (one more coarse pass) and report how far the two readings
+        agree (:class:`Segmentation`: ``mirror_agreement``), for the mask's confidence.
     max_gap_m : float
         Kept pixels connect to the trunk's component across gaps of at most this (metres at the
         tree's depth); 0 keeps every pixel above the threshold.
@@ -79,6 +82,7 @@ class SegmentConfig(Config):
     working_px_per_m: float = 225.0
     threshold: float = 0.5
     uncertain_band: tuple[float, float] = (0.03, 0.97)
+    mirror_check: bool = True
     max_gap_m: float = 0.03
     enabled: bool = True
 
@@ -371,6 +375,9 @@ class Segmentation:
         Pixels the pixel head decided.
     detached_px : int
         Pixels above the threshold dropped as detached from the trunk.
+    mirror_agreement : float
+        IoU of the coarse decisions of the frame and of its mirror image (flipped back): a net
+        sure of the tree reads it the same both ways (NaN when not checked).
     """
 
     mask: np.ndarray
@@ -378,6 +385,7 @@ class Segmentation:
     cells_per_px: float
     head_pixels: int
     detached_px: int
+    mirror_agreement: float = float("nan")
 
 
 def cell_of_pixels(shape: tuple[int, int], scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -395,6 +403,19 @@ def _coarse_pass(net, inputs: np.ndarray, config: SegmentConfig):
     low, high = config.uncertain_band
     unsure = cv2.dilate(((coarse > low) & (coarse < high)).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     return logits, features, coarse, unsure
+
+
+def _mirror_agreement(net, inputs: np.ndarray, coarse: np.ndarray) -> float:
+    """IoU of the coarse decisions (probability >= 0.5) of the frame and of its mirror, flipped back."""
+    import torch
+
+    mirrored = inputs[..., ::-1].copy()
+    mirrored[6] = -mirrored[6]  # the sideways offset changes sign
+    logits, _ = net.coarse(torch.from_numpy(mirrored)[None])
+    other = torch.sigmoid(logits)[0, 0].numpy()[..., ::-1] >= 0.5
+    ours = coarse >= 0.5
+    union = (ours | other).sum()
+    return float((ours & other).sum() / union) if union else 1.0
 
 
 def segment(
@@ -438,6 +459,7 @@ def segment(
         rows, cols = np.nonzero(unsure[cell_rows, cell_cols])
         own = pixel_inputs(rgb, depth_m, foreground, colour_context(rgb, pixels_per_m), rows, cols, anchor.depth_m)
         head = torch.sigmoid(net.head(sample_cells(features, logits, rows, cols, scale), torch.from_numpy(own))).numpy()
+        agreement = _mirror_agreement(net, inputs, coarse) if config.mirror_check else float("nan")
     probability = coarse[cell_rows, cell_cols].astype(np.float32)
     probability[rows, cols] = head
     decided = probability >= config.threshold
@@ -447,14 +469,15 @@ def segment(
         mask, _ = attached_components(
             decided, anchor.anchor_px, config.max_gap_m * pixels_per_m, 3, seed_box_px=seed_box
         )
-    return Segmentation(mask, probability, scale, int(rows.size), int((decided & ~mask).sum()))
+    return Segmentation(mask, probability, scale, int(rows.size), int((decided & ~mask).sum()), agreement)
 
 
 def segment_stage(frame, mask: np.ndarray, config: SegmentConfig) -> StageResult:
     """The masking stage (:class:`~datr_tools.mask.context.MaskStage` contract): :func:`segment`
     of the target the target stage chose, from the mask the rule-based stages left.
 
-    ``products``: ``segment_probability`` (the probability image, for the mask's confidence).
+    ``products``: ``segment_probability`` (the probability image) and ``mirror_agreement``, for
+    the mask's confidence.
     """
     if not config.enabled:
         return StageResult("segment", mask, {"enabled": False})
@@ -473,6 +496,8 @@ def segment_stage(frame, mask: np.ndarray, config: SegmentConfig) -> StageResult
         "head_pixels": result.head_pixels,
         "detached_px": result.detached_px,
         "dropped_px": int((result.mask & ~kept).sum()),
+        "mirror_agreement": round(result.mirror_agreement, 4) if np.isfinite(result.mirror_agreement) else None,
     }
     debug = {"probability": result.probability} if frame.debug else None
-    return StageResult("segment", kept, info, debug, {"segment_probability": result.probability})
+    products = {"segment_probability": result.probability, "mirror_agreement": result.mirror_agreement}
+    return StageResult("segment", kept, info, debug, products)

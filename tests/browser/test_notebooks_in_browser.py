@@ -34,7 +34,7 @@ NOTEBOOK_TIMEOUT_S = 300
 # The slider each checker's test moves, the key that moves it by one step, and the picture that
 # must change: the mask checker's stage overlay, the skeleton checker's 3D view.
 CHECKER_SLIDERS = {
-    "datr-mask-checker": ("datr-option-neighbours-max-depthless-reach-m", "ARROW_RIGHT", ".datr-overlay"),
+    "datr-mask-checker": ("datr-option-segment-threshold", "ARROW_LEFT", ".datr-overlay"),
     "datr-skeleton-checker": ("datr-option-skeleton-level-width-cm", "ARROW_RIGHT", ".datr-view3d"),
 }
 SCREENSHOT_NAMES = {"datr-mask-checker": "mask_checker", "datr-skeleton-checker": "skeleton_checker"}
