@@ -579,6 +579,31 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         ["row", str(folder / "synth_pass"), "--scheduler", "tcp://127.0.0.1:9", "--out", out],
         "tcp://127.0.0.1:9",
     )
+    # the target: clicks and target.json
+    for value in ("abc", "5", "-3,10", "1.5,2", "99999,10"):
+        add(
+            f"mask-target-px-{value}",
+            ["mask", "--rgb", rgb, "--depth", depth, "--camera", camera, "--target-px", value, "--out", out],
+            "--target-px" if value != "99999,10" else "(99999, 10)",
+        )
+    for name, content in (
+        ("not-json", "{"),
+        ("bad-pixel", '{"target_px": [1]}'),
+        ("unknown", '{"frame_x": {"clic": 1}}'),
+    ):
+        tree = synth_tree_folder(folder / f"synth_target_{name}")
+        (tree / "target.json").write_text(content)
+        add(f"run-target-json-{name}", ["run", str(tree), "--no-progress", "--out", out], str(tree / "target.json"))
+    add(
+        "run-target-px-for-a-batch",
+        ["run", str(folder / "synth_good"), str(folder / "synth_good"), "--target-px", "10,10", "--out", out],
+        "--target-px",
+    )
+    add(
+        "row-target-px-no-tree-id",
+        ["row", str(folder / "synth_pass"), "--target-px", "10,10", "--out", out],
+        "--target-px",
+    )
     # output paths
     blocker = str(folder / "good" / "rgb_0000.png")
     for command, argv in (

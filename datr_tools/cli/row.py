@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_row(
         args.passes,
         args.out,
-        pipeline_config(args),
+        pipeline_config(args, with_target=False),
         config,
         corrections=row_corrections(args.target_px or [], args.drop_px),
         scheduler=args.scheduler,

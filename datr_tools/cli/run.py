@@ -71,8 +71,9 @@ def register(subparsers) -> None:
     parser.epilog = f"--method defaults to the --config file's method, else {DEFAULT_METHOD}."
 
 
-def pipeline_config(args: argparse.Namespace):
-    """The run's :class:`~datr_tools.pipeline.PipelineConfig`: defaults, ``--config``, then the options given."""
+def pipeline_config(args: argparse.Namespace, *, with_target: bool = True):
+    """The run's :class:`~datr_tools.pipeline.PipelineConfig`: defaults, ``--config``, then the
+    options given (with ``with_target``, ``--target-px`` and ``--drop-px`` of one capture)."""
     from dataclasses import replace
 
     from datr_tools.errors import DatrInputError
@@ -97,7 +98,8 @@ def pipeline_config(args: argparse.Namespace):
         section: getattr(config, section).with_values(stage_values(args, section, type(getattr(config, section))))
         for section, _ in STAGE_SECTIONS
     }
-    changes["mask"] = changes["mask"].with_values(target_values(args))
+    if with_target:
+        changes["mask"] = changes["mask"].with_values(target_values(args))
     return replace(config, method=method, recon=recon, **changes)
 
 

@@ -104,14 +104,10 @@ def read_target_hint(folder: str | Path, *, frame: str | None = None) -> TargetH
     if not path.is_file():
         return None
     data = read_json_object(path, what="target file")
-    if set(data) <= set(KEYS):
-        return hint_from_dict(data, path)
-    if frame is not None and frame in data:
-        entry = data[frame]
-        if not isinstance(entry, Mapping):
-            raise DatrInputError(f"the entry of frame {frame} must be an object", path)
-        return hint_from_dict(entry, path)
-    return None
+    if frame is None or set(data) <= set(KEYS) or not all(isinstance(v, Mapping) for v in data.values()):
+        return hint_from_dict(data, path)  # one capture's entry (unknown keys refused)
+    entries = {name: hint_from_dict(entry, path) for name, entry in data.items()}  # every entry checked
+    return entries.get(frame)
 
 
 def write_target_hint(folder: str | Path, hint: TargetHint, *, frame: str | None = None) -> Path:

@@ -34,7 +34,8 @@ def test_a_folder_of_several_frames_keys_its_entries_by_frame(tmp_path):
         ('{"target_px": [1]}', "two pixel coordinates"),
         ('{"target_px": [1.5, 2]}', "whole pixels"),
         ('{"target_px": [-1, 2]}', "non-negative"),
-        ('{"click": [1, 2]}', None),  # an unknown key: read as a frame's entry, and none matches
+        ('{"click": [1, 2]}', "unknown key"),  # a typo in one capture's entry
+        ('{"frame_2": {"target_px": [1, 2]}}', None),  # another frame's entry: none for this one
         ('{"frame_1": {"clack": [1, 2]}}', "unknown key"),
         ('{"drop_px": [1, 2]}', "two pixel coordinates"),
     ],
