@@ -1101,19 +1101,19 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
     )
     traits = traits_from_skeleton(skeleton, config.traits, method="ground_truth")
     return SyntheticTree(
-        int(seed),
-        mode,
-        source,
-        skeleton,
-        mesh,
-        traits,
-        config,
-        dropped,
-        kind,
-        union,
-        float(lean_deg),
-        float(lean_azimuth_deg),
-        low_branches,
+        seed=int(seed),
+        mode=mode,
+        source=source,
+        skeleton=skeleton,
+        mesh=mesh,
+        traits=traits,
+        config=config,
+        dropped_branches=dropped,
+        kind=kind,
+        graft_union=union,
+        lean_deg=float(lean_deg),
+        lean_azimuth_deg=float(lean_azimuth_deg),
+        low_branches=low_branches,
     )
 
 
