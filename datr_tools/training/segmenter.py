@@ -59,6 +59,9 @@ class SegmenterTrainingConfig(Config):
     bfloat16 : bool
         Train under bfloat16 autocast (the weights stay float32): 1.5x faster steps on CPUs with
         bfloat16 instructions (this machine: 12 s against 18 s per step of 6 windows, shared cores).
+    init_weights : str
+        Start from these weights (a segmenter ``.pt`` of the same architecture) instead of at
+        random: training continues (fine-tuning) with this configuration's schedule.
     """
 
     epochs: int = 12
@@ -73,6 +76,7 @@ class SegmenterTrainingConfig(Config):
     head_width: int = 32
     threads: int = 2
     bfloat16: bool = True
+    init_weights: str = ""
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "crop_cells", "samples_per_frame", "head_samples_per_crop", "threads"):
@@ -376,6 +380,11 @@ def train(
     torch.set_num_threads(config.threads)
     rng = np.random.default_rng(config.seed)
     net = build_segment_net(config.widths, config.head_width)
+    if config.init_weights:
+        try:
+            net.load_state_dict(torch.load(config.init_weights, map_location="cpu", weights_only=True))
+        except (OSError, RuntimeError) as error:
+            raise DatrInputError(f"cannot start from these weights ({error})", config.init_weights) from None
     optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
     steps_per_epoch = max(1, len(examples) // config.batch_size)
     schedule = torch.optim.lr_scheduler.OneCycleLR(
