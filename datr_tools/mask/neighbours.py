@@ -373,6 +373,7 @@ def _kept_unreached(
 ) -> np.ndarray:
     """Clusters no trunk reaches (``centres`` (K, 3) in metres of the working grid) are kept when the
     target is the trunk nearest them sideways and within ``max_lateral_offset_m`` of them."""
+    assert target.target is not None, "a target is chosen before the neighbour stage"
     columns_px = centres[:, 0] / metres_per_cell * block
     trunks = np.array([candidate.column_px for candidate in target.candidates])
     nearest = trunks[np.argmin(np.abs(columns_px[:, None] - trunks[None]), axis=1)]

@@ -244,7 +244,10 @@ def pixel_inputs(
     ).astype(np.float32)
 
 
-def build_segment_net(widths: tuple[int, ...] = (16, 32, 48, 64, 96), head_width: int = 32):
+DEFAULT_WIDTHS = (16, 32, 48, 64, 96)
+
+
+def build_segment_net(widths: tuple[int, ...] = DEFAULT_WIDTHS, head_width: int = 32):
     """The segmenter (torch.nn.Module): a coarse U-Net with ``len(widths)`` levels and a pixel head.
 
     ``net.coarse(x)`` maps inputs (N, ``COARSE_CHANNELS``, h, w) to logits (N, 1, h, w) and
@@ -349,7 +352,9 @@ def load_segment_net(path: str | Path | None = None):
     if key not in _NETS:
         card = path.with_suffix(".json")
         architecture = json.loads(card.read_text()).get("architecture", {}) if card.exists() else {}
-        net = build_segment_net(**{k: tuple(v) if isinstance(v, list) else v for k, v in architecture.items()})
+        net = build_segment_net(
+            widths=tuple(architecture.get("widths", DEFAULT_WIDTHS)), head_width=int(architecture.get("head_width", 32))
+        )
         try:
             net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
         except Exception as error:  # an unreadable or mismatched file is a bad input
@@ -488,14 +493,17 @@ def segment_stage(frame, mask: np.ndarray, config: SegmentConfig) -> StageResult
     result = segment(
         frame.rgb, frame.depth_m, frame.camera, frame.measured.get("ground_plane"), mask, anchor, config=config
     )
-    kept = drop_regions(result.mask, anchor.anchor_px, frame.measured.get("drop_px", ()))
+    # The net may restore what the sky and ground stages took, never what lies beyond the depth band.
+    in_band = result.mask & frame.mask_after("distance")
+    kept = drop_regions(in_band, anchor.anchor_px, frame.measured.get("drop_px", ()))
     info = {
         "enabled": True,
         "weights": config.weights or "/".join(("datr_tools/data", *WEIGHTS)),
         "cells_per_px": round(result.cells_per_px, 5),
         "head_pixels": result.head_pixels,
         "detached_px": result.detached_px,
-        "dropped_px": int((result.mask & ~kept).sum()),
+        "beyond_depth_band_px": int((result.mask & ~in_band).sum()),
+        "dropped_px": int((in_band & ~kept).sum()),
         "mirror_agreement": round(result.mirror_agreement, 4) if np.isfinite(result.mirror_agreement) else None,
     }
     debug = {"probability": result.probability} if frame.debug else None

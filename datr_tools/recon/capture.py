@@ -79,9 +79,12 @@ class TreeCapture:
 
 
 def _synth_frame(frames: Path, index: int) -> FrameFiles:
-    optional = {kind: frame_file(frames, kind, index) for kind in ("depth", "camera", "cloud")}
+    def optional(kind: str) -> Path | None:
+        path = frame_file(frames, kind, index)
+        return path if path.exists() else None
+
     return FrameFiles(
-        rgb=frame_file(frames, "rgb", index), **{kind: p if p.exists() else None for kind, p in optional.items()}
+        rgb=frame_file(frames, "rgb", index), depth=optional("depth"), camera=optional("camera"), cloud=optional("cloud")
     )
 
 

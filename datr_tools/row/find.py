@@ -17,7 +17,7 @@ from __future__ import annotations
 import itertools
 import os
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -338,8 +338,10 @@ def write_tree_capture(row_pass: RowPass, tree: FoundTree, folder: str | Path) -
             except OSError:
                 shutil.copy2(source, target)
     earlier = read_target_hint(folder) if folder.is_dir() else None  # a user's click on this tree is kept
-    clicked = {} if earlier is None else {"target_px": earlier.target_px, "drop_px": earlier.drop_px}
-    write_target_hint(partial, TargetHint(expected_px=tree.capture_px, **clicked))
+    hint = TargetHint(expected_px=tree.capture_px)
+    if earlier is not None:
+        hint = replace(hint, target_px=earlier.target_px, drop_px=earlier.drop_px)
+    write_target_hint(partial, hint)
     shutil.rmtree(folder, ignore_errors=True)
     partial.rename(folder)
     return folder

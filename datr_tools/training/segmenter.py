@@ -18,6 +18,7 @@ a cosine schedule. The log, the configuration and each epoch's validation IoU go
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -126,7 +127,8 @@ def _head_samples(
         if index.size:
             chosen.append(rng.choice(index, size=min(n, index.size), replace=False))
     flat = np.unique(np.concatenate(chosen)) if chosen else np.zeros(0, np.int64)
-    return np.unravel_index(flat, truth.shape)
+    rows, cols = np.unravel_index(flat, truth.shape)
+    return rows, cols
 
 
 def prepare_frame(tree_dir: str | Path, index: int, *, samples_per_frame: int = 12000, seed: int = 0) -> dict:
@@ -431,7 +433,7 @@ def train_segmenter(
     synth_dirs: list[str | Path],
     out_path: str | Path,
     *,
-    validation_dirs: list[str | Path] = (),
+    validation_dirs: Sequence[str | Path] = (),
     cache_dir: str | Path,
     config: SegmenterTrainingConfig = SegmenterTrainingConfig(),
     command: str = "",

@@ -416,6 +416,10 @@ class MaskChecker:
         self._view.refresh()
         self._summary.value = self.summary_html()
 
+    def _on_stage(self, change: dict) -> None:
+        self.select_stage(change)
+        self._show_overlay()
+
     def _show_overlay(self) -> None:
         from datr_tools.viz.controls import set_click_image
 
@@ -473,7 +477,7 @@ class MaskChecker:
             description="show stage",
             tooltips=[f"the mask after the {name} stage" for name in self.stages],
         )
-        stages.observe(lambda change: (self.select_stage(change), self._show_overlay()), names="value")
+        stages.observe(self._on_stage, names="value")
         self.sliders = self._sliders(SLIDERS_BY_METHOD[self.config.method] if options is None else options)
         overlay_box = widgets.VBox(
             [self._overlay, self._click_controls(), _legend()], layout=widgets.Layout(width="40%")

@@ -136,7 +136,7 @@ def test_datr_mask_eval_on_existing_frames(tmp_path, capsys):
         ["mask-eval", "--synth-dir", str(synth), "--frames", "1", "--no-leave-one-out", "--out", str(tmp_path / "eval")]
     )
     assert code == 0
-    assert "| cumulative | + cleanup |" in capsys.readouterr().out
+    assert "| cumulative | + segment |" in capsys.readouterr().out
     summary = json.loads((tmp_path / "eval" / "mask_eval.json").read_text())["summary_full_pipeline"]
     assert summary["frames"] == 1 and 0.5 < summary["iou"] <= 1
     assert (tmp_path / "eval" / "mask_ablation.csv").is_file()

@@ -37,7 +37,7 @@ def test_the_rule_stages_in_order_with_counts_and_scores(orchard_frame):
 
 
 def test_the_learned_segmenter_keeps_the_target_of_an_engine_frame(sample_data):
-    tree_dir = sample_path("synth", "r2s_4_0001")
+    tree_dir = sample_path("synth", "r2s_4_0002")
     capture = load_synth_frame(tree_dir, 0)
     masked = mask_capture(capture, debug=True)
     assert [stage.name for stage in masked.stages] == list(STAGES) == ["distance", "sky", "ground", "target", "segment"]
@@ -47,6 +47,15 @@ def test_the_learned_segmenter_keeps_the_target_of_an_engine_frame(sample_data):
     probability = masked.stage("segment").debug["probability"]
     assert probability.shape == capture.shape and probability.min() >= 0 and probability.max() <= 1
     assert masked.confidence.score == 1.0 and masked.confidence.warnings() == ()
+
+
+def test_a_mask_the_segmenter_reads_two_ways_is_flagged(sample_data):
+    # neighbour branches cross this tree's crown at its depth: the mirrored frame reads them otherwise
+    tree_dir = sample_path("synth", "r2s_4_0001")
+    masked = mask_capture(load_synth_frame(tree_dir, 0))
+    learned = score_mask(masked.mask, read_tree_labels(tree_dir / "frames" / "labels_0000.png"))
+    assert 0.75 < learned.iou < 0.9
+    assert masked.confidence.score < 1 and "mask_uncertain" in masked.confidence.warnings()[0]
 
 
 def test_multimodal_outputs(orchard_frame):

@@ -105,7 +105,7 @@ def test_measured_traits_carry_their_quality(tree):
     row = traits.summary()
     assert row["height_truncated"] == "unknown" and row["trunk_estimator"] == "circle"
     record = traits.to_dict()
-    assert record["status"] == quality.status and record["trunk"]["profile"][0]["height_cm"] == 10
+    assert record["status"] == str(quality.status) and record["trunk"]["profile"][0]["height_cm"] == 10
     assert tree.traits.quality is None and "status" not in tree.traits.to_dict()  # ground truth
 
 

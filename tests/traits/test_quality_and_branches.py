@@ -94,7 +94,7 @@ def test_quality_flags_a_tree_cut_by_the_frame_and_implausible_values():
         points, _skeleton(), height_m=0.3, view=view, config=TrunkFitConfig(sensor_edge_loss_px=0)
     )
     quality = assess_quality(trunk, (_branch(),), view)
-    assert quality.height_truncated is True and quality.status.startswith("warn: height_truncated")
+    assert quality.height_truncated is True and str(quality.status).startswith("warn: height_truncated")
     assert quality.trunk_estimator == "silhouette" and quality.trunk_uncertainty_cm < 0.2
     odd = dataclasses.replace(_branch(), crotch_angle_deg=160.0, basal_diameter_source="capped")
     warnings = assess_quality(trunk, (odd,), None, QualityConfig()).warnings
