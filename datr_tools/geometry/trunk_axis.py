@@ -10,6 +10,7 @@ the up direction can be refined to the axis of the trunk above it (:func:`trunk_
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,31 +95,114 @@ def trunk_foot(
     return foot, heights >= foot
 
 
+def slab_centres(
+    points: np.ndarray,
+    up: np.ndarray,
+    *,
+    start_m: float,
+    length_m: float,
+    step_m: float,
+    reach_m: float,
+    centre: np.ndarray | None = None,
+    guide: Callable[[float], np.ndarray] | None = None,
+    leash_m: float = np.inf,
+    min_points: int = 5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The centres of a trunk's slabs, slab by slab upward (the trunk followed up its points).
+
+    Each slab is ``step_m`` thick along unit ``up``, from ``start_m`` (a height along ``up``) to
+    ``start_m + length_m``; its centre is the median of its points within ``reach_m`` (across
+    ``up``) of the centre of the slab below (the first slab: of ``centre``, or all its points
+    when that is None), so that a branch leaving the trunk does not pull it. With a ``guide``
+    (another estimate of the trunk's axis), a centre that lands farther than ``leash_m`` from
+    ``guide(height)`` is taken again around the guide instead: a branch that pulls one slab's
+    centre, or hides the trunk there, does not lead the next slabs away along it. Slabs with
+    fewer than ``min_points`` such points are skipped.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3)
+    up : ndarray, shape (3,)
+        The direction the slabs are stacked along (normalised here).
+    start_m, length_m, step_m, reach_m : float
+        In the units of ``points``.
+    centre : ndarray, shape (3,), optional
+        Where the first slab's search is centred.
+    guide : callable, optional
+        ``guide(height)`` -> a point (3,) on the guiding axis; ``height`` is the slab's middle,
+        measured from ``start_m``.
+    leash_m : float
+        See ``guide``.
+    min_points : int
+
+    Returns
+    -------
+    lows : ndarray, shape (K,)
+        The bottoms of the slabs that gave a centre, measured from ``start_m`` (their middles
+        lie ``step_m / 2`` higher).
+    centres : ndarray, shape (K, 3)
+        Their centres across ``up`` (the component along ``up`` is zero).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    along = points @ up
+    heights = along - start_m
+    # one cut to the heights the slabs span, then each slab from it: fewer passes over a large cloud
+    spanned = (heights >= -step_m) & (heights < length_m + step_m)
+    heights, lateral = heights[spanned], points[spanned] - np.outer(along[spanned], up)
+    found_lows, found_centres = [], []
+    previous = None if centre is None else _across(np.asarray(centre, dtype=np.float64), up)
+    for low in np.arange(0.0, length_m, step_m):
+        slab = (heights >= low) & (heights < low + step_m)
+        found = _slab_median(lateral, slab, previous, reach_m, min_points)
+        if found is not None and guide is not None:
+            guided = _across(np.asarray(guide(low + step_m / 2), dtype=np.float64), up)
+            if np.linalg.norm(found - guided) > leash_m:
+                found = _slab_median(lateral, slab, guided, reach_m, min_points)
+        if found is None:
+            continue
+        previous = found
+        found_lows.append(low)
+        found_centres.append(found)
+    return np.asarray(found_lows), np.asarray(found_centres).reshape(-1, 3)
+
+
+def _slab_median(
+    lateral: np.ndarray, slab: np.ndarray, search: np.ndarray | None, reach: float, min_points: int
+) -> np.ndarray | None:
+    """The median of the slab's points within ``reach`` of ``search`` (all of them without one),
+    None with fewer than ``min_points``."""
+    if search is not None:
+        slab = slab & (np.linalg.norm(lateral - search, axis=1) <= reach)
+    return np.median(lateral[slab], axis=0) if slab.sum() >= min_points else None
+
+
+def _across(point: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The component of ``point`` across unit ``up``."""
+    return point - (point @ up) * up
+
+
 def trunk_axis(
     points: np.ndarray, up: np.ndarray, foot_height: float, config: TrunkAxisConfig = TrunkAxisConfig()
 ) -> np.ndarray | None:
     """Unit direction of the trunk's axis (pointing along ``up``), or None when too few slabs hold points.
 
     Slab by slab upward from the foot, the centre is the median of the slab's points within
-    ``axis_radius_m`` of the centre below it (so that a branch leaving the trunk does not pull
-    it); a line through the centres is the axis.
+    ``axis_radius_m`` of the centre below it (:func:`slab_centres`: a branch leaving the trunk
+    does not pull it); a line through the centres is the axis.
     """
-    points = np.asarray(points, dtype=np.float64)
-    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
-    heights = points @ up - foot_height
-    lateral = points - np.outer(points @ up, up)
-    centres, centre = [], None
-    for low in np.arange(0.0, config.axis_length_m, config.axis_step_m):
-        slab = (heights >= low) & (heights < low + config.axis_step_m)
-        if centre is not None:
-            slab &= np.linalg.norm(lateral - centre, axis=1) <= config.axis_radius_m
-        if slab.sum() < 5:
-            continue
-        centre = np.median(lateral[slab], axis=0)
-        centres.append(centre + (foot_height + low + config.axis_step_m / 2) * up)
-    if len(centres) < 3:
+    lows, lateral = slab_centres(
+        points,
+        up,
+        start_m=foot_height,
+        length_m=config.axis_length_m,
+        step_m=config.axis_step_m,
+        reach_m=config.axis_radius_m,
+    )
+    if len(lows) < 3:
         return None
-    stacked = np.asarray(centres)
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    stacked = lateral + np.outer(foot_height + lows + config.axis_step_m / 2, up)
     direction = np.linalg.svd(stacked - stacked.mean(axis=0), full_matrices=False)[2][0]
     direction = direction if direction @ up > 0 else -direction
     if np.degrees(np.arccos(np.clip(direction @ up, -1, 1))) > config.max_refine_deg:
