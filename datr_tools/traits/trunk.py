@@ -813,14 +813,14 @@ def _set_aside(
 
 
 def _mark_departures(heights, values, slices: list[_Slice], spoiled: list[str], near_branch, config) -> None:
-    """Set aside the clean heights that depart from the trend of the clean heights (Theil-Sen).
+    """Set aside the clean heights that depart from the trend of the clean heights away from
+    branches (Theil-Sen; of all clean heights when fewer than three lie away from branches).
 
     On a noise-free surface (clean circles at half the heights measured by a circle, and at
     least ``min_clean_heights``), a circle that is not clean has a branch's or an occluder's
-    points on it: set aside. Elsewhere a circle, which carries its own standard error, is held
-    to ``junction_ratio`` of the trend and ``noise_sigmas`` of that error wherever it is; the
-    silhouette and the extent are held to ``junction_ratio`` near a branch only (away from
-    branches, the swelling test judges them)."""
+    points on it: set aside. Near a branch, a value departing from the trend by more than
+    ``junction_ratio`` of it, and by more than ``noise_sigmas`` standard errors of a circle's
+    own fit, shows the junction: set aside; one that follows the trend is kept."""
     clean = np.array([not why for why in spoiled])
     judged = clean & ~near_branch if (clean & ~near_branch).sum() >= 3 else clean
     if judged.sum() < 2:
@@ -832,7 +832,7 @@ def _mark_departures(heights, values, slices: list[_Slice], spoiled: list[str], 
     for k in np.flatnonzero(clean):
         if clean_surface and by_circle[k] and not trusted[k]:
             spoiled[k] = "junction" if near_branch[k] else "unclean arc"
-        elif by_circle[k] or near_branch[k]:
+        elif near_branch[k]:
             error = slices[k].standard_error_m if by_circle[k] else 0.0
             tolerance = max(config.junction_ratio * expected[k], config.noise_sigmas * error)
             if abs(values[k] - expected[k]) > tolerance:
