@@ -643,10 +643,12 @@ def _measure_silhouette(found: _Slice, view: CameraView, search: float, config: 
 def _measure_circle(found: _Slice, search: float, config: TrunkFitConfig) -> None:
     """The RANSAC circle of the slice (into ``found``), when its inliers cover ``min_arc_deg``.
 
-    The circle is clean when its inliers lie within ``clean_rms_mm`` (RMS) of it and make up
+    The circle is clean when its inliers lie within ``clean_rms_mm`` (RMS) of it, make up
     ``clean_inlier_fraction`` of the points near it (within ``clean_band_fraction`` of its
-    radius): the points of a branch leaving at that height lie farther out and do not make an
-    arc unclean; a noisy or flattened arc has points near the circle but off it."""
+    radius) and pin its diameter down to ``junction_ratio`` at ``noise_sigmas`` standard errors:
+    the points of a branch leaving at that height lie farther out and do not make an arc
+    unclean; a noisy or flattened arc has points near the circle but off it; a short arc leaves
+    the radius loose."""
     circle = _fit_slice(found.xy, search, config)
     if circle is None:
         return
@@ -659,13 +661,17 @@ def _measure_circle(found: _Slice, search: float, config: TrunkFitConfig) -> Non
     found.rms_mm = 1000 * float(np.sqrt(np.mean(residuals**2)))
     off = np.linalg.norm(found.xy - centre, axis=1) - radius
     near = np.abs(off) <= config.clean_band_fraction * radius
+    found.standard_error_m = _diameter_standard_error(found.xy[inliers], centre, radius)
+    # clean: the points on the circle, and an arc long enough to pin its diameter down to the
+    # junction test's tolerance (a short arc of a clean surface does not)
     found.clean = bool(
-        found.rms_mm <= config.clean_rms_mm and inliers.sum() >= config.clean_inlier_fraction * max(near.sum(), 1)
+        found.rms_mm <= config.clean_rms_mm
+        and inliers.sum() >= config.clean_inlier_fraction * max(near.sum(), 1)
+        and config.noise_sigmas * found.standard_error_m <= config.junction_ratio * 2 * radius
     )
     found.outside_fraction = float(
         np.mean((off > config.clean_band_fraction * radius) & (off <= config.junction_clearance_cm / 100))
     )
-    found.standard_error_m = _diameter_standard_error(found.xy[inliers], centre, radius)
     found.values["circle"] = 2 * radius
 
 
@@ -802,30 +808,36 @@ def _set_aside(
         if np.isfinite(rejected) and rejected > config.silhouette_agreement[1] * extent:
             spoiled[k] = "branch across"
     near_branch = _near_branches(heights, slices, skeleton, config)
-    _mark_graft_union(heights, values, spoiled, near_branch, height_m, config)
+    _mark_graft_union(heights, values, spoiled, height_m, config, among=~near_branch)
     clean = np.array([not why for why in spoiled])
     judged = clean & ~near_branch if (clean & ~near_branch).sum() >= 3 else np.isfinite(values)
     level = float(np.median(values[judged]))
     for swollen in np.flatnonzero(clean & (values > (1 + config.swelling_ratio) * level)):
         spoiled[swollen] = "junction" if near_branch[swollen] else "swelling"
     _mark_departures(heights, values, slices, spoiled, near_branch, config)
+    # once the junctions have shown themselves, the clean heights near branches are the scion's too
+    _mark_graft_union(heights, values, spoiled, height_m, config, among=np.ones(len(heights), bool))
     return spoiled
 
 
 def _mark_departures(heights, values, slices: list[_Slice], spoiled: list[str], near_branch, config) -> None:
-    """Set aside the clean heights that depart from the trend of the clean heights away from
-    branches (Theil-Sen; of all clean heights when fewer than three lie away from branches).
+    """Set aside the clean heights that show a branch's or an occluder's mark.
 
     On a noise-free surface (clean circles at half the heights measured by a circle, and at
     least ``min_clean_heights``), a circle that is not clean has a branch's or an occluder's
-    points on it: set aside. Near a branch, a value departing from the trend by more than
+    points on it: set aside. Near a branch, a value departing from the trunk's own level (the
+    trend of the clean heights that no branch widens: :func:`_lower_trend`) by more than
     ``junction_ratio`` of it, and by more than ``noise_sigmas`` standard errors of a circle's
-    own fit, shows the junction: set aside; one that follows the trend is kept."""
+    own fit, shows the junction: set aside; one that follows the trunk is kept."""
     clean = np.array([not why for why in spoiled])
-    judged = clean & ~near_branch if (clean & ~near_branch).sum() >= 3 else clean
-    if judged.sum() < 2:
+    scion = clean & (heights >= config.union_top_cm / 100)
+    away = scion & ~near_branch
+    if away.sum() >= 3:
+        expected = np.polyval(_trend(heights[away], values[away]), heights)
+    elif scion.sum() >= 2:
+        expected = np.polyval(_lower_trend(heights[scion], values[scion]), heights)
+    else:
         return
-    expected = np.polyval(_trend(heights[judged], values[judged]), heights)
     by_circle = np.array([v == s.values.get("circle") for v, s in zip(values, slices, strict=True)])
     trusted = np.array([_trusted_circle(s, config) for s in slices]) & by_circle
     clean_surface = trusted.sum() >= max(config.min_clean_heights, 0.5 * (clean & by_circle).sum())
@@ -834,9 +846,18 @@ def _mark_departures(heights, values, slices: list[_Slice], spoiled: list[str], 
             spoiled[k] = "junction" if near_branch[k] else "unclean arc"
         elif near_branch[k]:
             error = slices[k].standard_error_m if by_circle[k] else 0.0
-            tolerance = max(config.junction_ratio * expected[k], config.noise_sigmas * error)
-            if abs(values[k] - expected[k]) > tolerance:
-                spoiled[k] = "junction" if near_branch[k] else "swelling" if values[k] > expected[k] else "narrow"
+            if abs(values[k] - expected[k]) > max(config.junction_ratio * expected[k], config.noise_sigmas * error):
+                spoiled[k] = "junction"
+
+
+def _lower_trend(heights: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """A Theil-Sen line through the values at or below a first Theil-Sen line through all of them.
+
+    A branch's base only widens the trunk: where most heights lie near branches, the trunk's
+    own level is the lower envelope of the profile, not its middle."""
+    first = _trend(heights, values)
+    lower = values <= np.polyval(first, heights)
+    return _trend(heights[lower], values[lower]) if lower.sum() >= 2 else first
 
 
 def _near_branches(heights: np.ndarray, slices: list[_Slice], skeleton: TreeSkeleton, config) -> np.ndarray:
@@ -857,12 +878,12 @@ def _near_branches(heights: np.ndarray, slices: list[_Slice], skeleton: TreeSkel
 
 
 def _mark_graft_union(
-    heights, values, spoiled: list[str], near_branch: np.ndarray, height_m: float, config: TrunkFitConfig
+    heights, values, spoiled: list[str], height_m: float, config: TrunkFitConfig, *, among: np.ndarray
 ) -> None:
-    """The graft union: the clean heights away from branches below ``union_top_cm``, together more
-    than ``swelling_ratio`` wider than those above the measuring height, are set aside where
-    they are swollen."""
-    clean = np.array([not s for s in spoiled]) & ~near_branch
+    """The graft union: the clean heights (of those ``among``) below ``union_top_cm``, together
+    more than ``swelling_ratio`` wider than those above the measuring height, are set aside
+    where they are swollen."""
+    clean = np.array([not s for s in spoiled]) & among
     low, high = clean & (heights < config.union_top_cm / 100), clean & (heights > height_m)
     if low.sum() < 2 or high.sum() < 2:
         return
@@ -872,9 +893,9 @@ def _mark_graft_union(
             spoiled[swollen] = "graft union"
 
 
-def _union_top(heights: np.ndarray, spoiled: list[str], config: TrunkFitConfig) -> float:
-    """The highest height below ``union_top_cm`` set aside as the graft union or a swelling (a
-    union's bulge), -inf when there is none: the trunk below it is the rootstock."""
+def _union_top(heights: np.ndarray, spoiled: list[str]) -> float:
+    """The highest height set aside as the graft union, -inf when there is none: the trunk below
+    it is the rootstock."""
     swollen = [h for h, why in zip(heights, spoiled, strict=True) if why == "graft union"]
     return max(swollen) if swollen else -np.inf
 
@@ -908,7 +929,7 @@ def _diameter_at(
         return float(np.median(values[direct])), direct, False, scatter, how
     interpolated = not direct.any()
     pool = clean if clean.any() else np.isfinite(values)
-    above_union = pool & (heights > _union_top(heights, spoiled, config))
+    above_union = pool & (heights > _union_top(heights, spoiled))
     pool = above_union if above_union.any() else pool
     distance = np.abs(heights - height_m)
     used = pool & (distance <= max(config.interpolation_reach_cm / 100, np.min(distance[pool]) + 1e-9))

@@ -12,17 +12,18 @@ DISTANCE = 1.4  # camera on -y, looking along +y at the trunk (x right, z up in 
 
 
 def _trunk_skeleton(height=1.0, branch_at=None):
+    """A vertical trunk; ``branch_at`` (a height or a tuple of heights, m): 30 cm branches leaving there towards +x."""
     z = np.linspace(0, height, 51)
     positions = np.stack([np.zeros_like(z), np.zeros_like(z), z], axis=1)
     radii, parents, ids = np.full(len(z), 0.02), np.arange(-1, len(z) - 1), np.zeros(len(z))
-    if branch_at is not None:  # a 30 cm branch leaving towards +x at that height
-        attach = int(np.argmin(np.abs(z - branch_at)))
+    for number, at in enumerate(np.atleast_1d(branch_at if branch_at is not None else []), start=1):
+        attach = int(np.argmin(np.abs(z - at)))
         s = np.linspace(0.02, 0.3, 15)
-        branch = np.stack([s, np.zeros_like(s), branch_at + 0.3 * s], axis=1)
+        branch = np.stack([s, np.zeros_like(s), at + 0.3 * s], axis=1)
+        parents = np.concatenate([parents, [attach], len(positions) + np.arange(len(s) - 1)])
         positions = np.vstack([positions, branch])
         radii = np.concatenate([radii, np.full(len(s), 0.008)])
-        parents = np.concatenate([parents, [attach], len(z) + np.arange(len(s) - 1)])
-        ids = np.concatenate([ids, np.ones(len(s))])
+        ids = np.concatenate([ids, np.full(len(s), number)])
     orders = (ids > 0).astype(int)
     return TreeSkeleton(positions, radii, parents, ids, orders)
 
@@ -113,6 +114,36 @@ def test_a_junction_at_the_height_is_avoided_and_flagged():
     assert "interpolated" in fit.method
     assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.15)
     assert {p.spoiled for p in fit.profile if abs(p.height_cm - 30) <= 2} == {"junction"}
+
+
+def test_clean_heights_between_two_branches_are_kept():
+    # branches at 30 and 40 cm, each widening the silhouette only where it leaves
+    bulges = lambda z: RADIUS * (1.3 if min(abs(z - 0.3), abs(z - 0.4)) < 0.025 else 1.0)
+    fit = fit_trunk_section(_cylinder(180), _trunk_skeleton(branch_at=(0.3, 0.4)), height_m=0.3, view=_view(bulges))
+    between = {p.height_cm: p.spoiled for p in fit.profile if 34 <= p.height_cm <= 36}
+    assert between == {34.0: "", 36.0: ""}  # near both branches, but the trunk's own width there
+    assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.1)
+
+
+def test_the_trunk_is_not_read_below_a_graft_union_when_a_clean_height_lies_above_it():
+    """The only clean heights: the rootstock below a graft union, and the scion between two branches above it."""
+
+    def profile(z):
+        if z < 0.19:
+            return 1.17 * RADIUS  # the rootstock, thicker than the scion
+        if z < 0.26:
+            return 1.35 * RADIUS  # the graft union's bulge
+        junction = min(abs(z - at) for at in (0.3, 0.4, 0.48)) < 0.025
+        return RADIUS * (1.3 if junction else 1.0)
+
+    skeleton = _trunk_skeleton(branch_at=(0.3, 0.4, 0.48))  # every height from 23 cm up lies near a branch
+    fit = fit_trunk_section(_cylinder(180), skeleton, height_m=0.3, view=_view(profile))
+    assert fit.interpolated and fit.junction_near
+    assert fit.diameter_cm == pytest.approx(200 * RADIUS, abs=0.1)  # the scion's, not the rootstock's 5.85 cm
+    spoiled = {p.height_cm: p.spoiled for p in fit.profile}
+    assert "graft union" in spoiled.values() and all(spoiled[h] for h in range(10, 26, 2))
+    assert spoiled[34] == spoiled[36] == ""
+    assert "at 34-" in fit.method  # read from the scion's clean heights only
 
 
 def test_a_swelling_without_a_junction_is_set_aside():
