@@ -21,6 +21,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 from datr_tools.skeleton.levelsets import SkeletonConfig, skeletonize
 from datr_tools.skeleton.preprocess import PreprocessConfig, preprocess_cloud
+from datr_tools.skeleton.treelike import TreeLikeConfig, check_tree_like
 from datr_tools.traits.branches import BranchMeasureConfig, measure_branches
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
 from datr_tools.traits.quality import QualityConfig, assess_quality
@@ -45,6 +46,8 @@ class ExtractionConfig(Config):
         Per-branch measurement on the camera's view.
     quality : QualityConfig
         When a tree gets a warning.
+    tree_like : TreeLikeConfig
+        The quick look that refuses a cloud holding no tree before the expensive steps.
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -53,6 +56,7 @@ class ExtractionConfig(Config):
     traits: TraitConfig = field(default_factory=TraitConfig)
     branches: BranchMeasureConfig = field(default_factory=BranchMeasureConfig)
     quality: QualityConfig = field(default_factory=QualityConfig)
+    tree_like: TreeLikeConfig = field(default_factory=TreeLikeConfig)
 
 
 @dataclass(frozen=True)
@@ -122,9 +126,17 @@ def extract_traits(
     Returns
     -------
     ExtractionResult
+
+    Raises
+    ------
+    DatrInputError
+        When the cloud holds no tree (:func:`~datr_tools.skeleton.treelike.check_tree_like`,
+        within about a second whatever its size), or no trunk can be measured.
     """
     report = progress or (lambda line: None)
     points = np.asarray(points_m, dtype=np.float64)
+    report(f"checking that {len(points):,} points hold a tree")
+    check_tree_like(points, preprocess=config.preprocess, config=config.tree_like)
     if view is not None:
         report(f"dropping strays behind the tree ({len(points):,} points)")
         points = points[~strays_behind(points, view)]
