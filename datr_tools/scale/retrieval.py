@@ -21,6 +21,7 @@ import numpy as np
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.preprocess import PreprocessConfig, PreprocessResult, preprocess_cloud
+from datr_tools.skeleton.treelike import TreeLikeConfig, check_tree_like
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,9 @@ class ScaleConfig(Config):
     preprocess : PreprocessConfig
         Cleaning of both clouds (its ``up_axis`` is replaced by the two above). Its distances
         (voxel, gaps) are in metres of the reference, and in the reconstruction's own units.
+    tree_like : TreeLikeConfig
+        The quick look that refuses a reconstruction that is no tree, or a reference that holds
+        none, before the expensive steps.
     """
 
     reference_up_axis: str = "auto"
@@ -46,6 +50,7 @@ class ScaleConfig(Config):
     low_percentile: float = 0.1
     high_percentile: float = 99.9
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+    tree_like: TreeLikeConfig = field(default_factory=TreeLikeConfig)
 
     def __post_init__(self):
         if not 0 <= self.low_percentile < self.high_percentile <= 100:
@@ -91,6 +96,15 @@ class ScaleResult:
         return {**{k: v for k, v in asdict(self).items() if k != "config"}, "config": self.config.to_dict()}
 
 
+class NoTreeError(DatrInputError):
+    """A cloud of scale retrieval that holds no tree; ``role`` says which (``"reference"`` or
+    ``"reconstruction"``), so that a command can name its file."""
+
+    def __init__(self, message: str, role: str):
+        self.role = role
+        super().__init__(f"{message} (the {role})")
+
+
 def tree_height(prepared: PreprocessResult, *, low_percentile: float, high_percentile: float) -> float:
     """Robust height of a pre-processed tree: from its base (or ground) to the high percentile."""
     z = prepared.points_m[:, 2]
@@ -119,9 +133,13 @@ def retrieve_scale(
 
     Raises
     ------
+    NoTreeError
+        When the reference holds no tree or the reconstruction is none (a plane, random points:
+        :func:`~datr_tools.skeleton.treelike.check_tree_like`, within about a second each).
     DatrInputError
         When a cloud is empty or degenerate, or a height is not positive.
     """
+    _check_holds_a_tree(reconstruction, reference_m, config)
     reference = preprocess_cloud(
         reference_m, config=dataclasses.replace(config.preprocess, up_axis=config.reference_up_axis)
     )
@@ -148,6 +166,32 @@ def retrieve_scale(
     return ScaleResult(
         scale, h_reference, h_reconstruction, reference.up_source, recon.up_source, ground, source, config
     )
+
+
+TREE_SIZE_M = 3.0  # a reconstruction is brought to about a tree's size for the look at its shape
+
+
+def _check_holds_a_tree(reconstruction: np.ndarray, reference_m: np.ndarray, config: ScaleConfig) -> None:
+    """Refuse a reference that holds no tree (a capture: the ground, posts and the neighbours'
+    parts may come with it) or a reconstruction that is no tree (one tree, in any unit: brought
+    to a tree's size first, so that the up-axis rule's distances apply), naming which."""
+    recon = np.asarray(reconstruction, dtype=np.float64)
+    extent = float(np.linalg.norm(np.ptp(recon, axis=0))) if recon.ndim == 2 and len(recon) else 0.0
+    sized = recon * (TREE_SIZE_M / extent) if np.isfinite(extent) and extent > 0 else recon
+    for role, points, up_axis in (
+        ("reference", reference_m, config.reference_up_axis),
+        ("reconstruction", sized, config.reconstruction_up_axis),
+    ):
+        try:
+            check_tree_like(
+                points,
+                preprocess=dataclasses.replace(config.preprocess, up_axis=up_axis),
+                metric=role == "reference",
+                single_tree=role == "reconstruction",
+                config=config.tree_like,
+            )
+        except DatrInputError as error:
+            raise NoTreeError(str(error), role) from None
 
 
 def apply_scale(geometry, scale: float):
@@ -208,6 +252,8 @@ def scale_file(
         raise DatrInputError(str(error).replace("--units", "--reference-units")) from None
     try:
         result = retrieve_scale(recon.points_m, reference.points_m, config=config)
+    except NoTreeError as error:
+        raise DatrInputError(str(error), reference_path if error.role == "reference" else reconstruction_path) from None
     except DatrInputError as error:
         raise DatrInputError(
             f"scale retrieval failed against {reference_path} ({error})", reconstruction_path

@@ -7,7 +7,7 @@ import trimesh
 from datr_tools.cli import main
 from datr_tools.errors import DatrInputError
 from datr_tools.io.clouds import read_cloud
-from datr_tools.scale import ScaleConfig, apply_scale, retrieve_scale
+from datr_tools.scale import NoTreeError, ScaleConfig, apply_scale, retrieve_scale
 from datr_tools.synth.generator import generate_tree
 
 Z_UP_TO_CAMERA = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # y down
@@ -46,6 +46,18 @@ def test_ground_in_the_reference_is_the_base(tree):
     result = retrieve_scale(np.asarray(trimesh.sample.sample_surface(tree.mesh, 10000, seed=2)[0]) * 10, reference)
     assert result.reference_ground
     assert result.scale == pytest.approx(0.1, rel=0.02)
+
+
+def test_a_plane_or_random_points_are_refused_naming_which_cloud(tree):
+    reference = _front_half(tree)
+    reconstruction = np.asarray(trimesh.sample.sample_surface(tree.mesh, 10000, seed=3)[0]) * 4
+    square = np.random.default_rng(0).uniform(-1, 1, (20000, 2))
+    with pytest.raises(NoTreeError, match="plane") as refused:
+        retrieve_scale(np.column_stack([square, np.zeros(len(square))]), reference)
+    assert refused.value.role == "reconstruction"
+    with pytest.raises(NoTreeError, match="scattered") as refused:
+        retrieve_scale(reconstruction, np.random.default_rng(1).uniform(0, 2, (50000, 3)))
+    assert refused.value.role == "reference"
 
 
 def test_apply_scale_to_points_and_meshes():
