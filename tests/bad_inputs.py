@@ -218,6 +218,23 @@ def _other_cloud_writers() -> dict[str, Callable[[Path], Path]]:
     }
 
 
+def _not_a_tree_writers() -> dict[str, Callable[[Path], Path]]:
+    """Well-formed metric clouds that hold no tree (for datr traits and datr scale)."""
+    rng = _rng()
+    square = rng.uniform(-1.0, 1.0, (40000, 2))
+    ground = np.column_stack([square * 2, rng.normal(0.0, 0.005, len(square))])
+    return {
+        "noise.ply": lambda p: _write(p, ply_bytes(rng.uniform(0.0, 2.0, (100000, 3)))),
+        "flat_plane.ply": lambda p: _write(p, ply_bytes(np.column_stack([square, np.zeros(len(square))]))),
+        "vertical_plane.ply": lambda p: _write(
+            p, ply_bytes(np.column_stack([square[:, 0], 0 * square[:, 0], square[:, 1] + 1]))
+        ),
+        "empty_scene.ply": lambda p: _write(
+            p, ply_bytes(np.vstack([ground, rng.uniform(-2.0, 2.0, (300, 3)) + [0, 0, 2]]))
+        ),
+    }
+
+
 def _image_writers() -> dict[str, Callable[[Path], Path]]:
     good = (SYNTH_FRAMES / "rgb_0000.png").read_bytes()
     return {
@@ -364,6 +381,7 @@ def write_files(folder: Path) -> dict[str, Path]:
     for kind, writers in (
         ("cloud", _cloud_writers()),
         ("other", _other_cloud_writers()),
+        ("not_a_tree", _not_a_tree_writers()),
         ("image", _image_writers()),
         ("depth", _depth_writers()),
         ("camera", _camera_writers()),
@@ -523,6 +541,11 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         for command in ("run", "reconstruct"):
             argv = [command, str(folder / "datr" / f"cloud-{name}"), "--method", "zed-single", "--out", out]
             add(f"{command}-datr-{name}", argv + (["--no-progress"] if command == "run" else []), f"cloud-{name}")
+    # clouds that hold no tree: refused by the quick look before the expensive steps
+    for name in _NOT_A_TREE_NAMES:
+        add(f"traits-{name}", ["traits", f(name), "--out", f"{out}.csv"], f(name))
+        add(f"scale-recon-{name}", ["scale", f(name), "--reference", cloud, "--out", f"{out}.ply"], f(name))
+        add(f"scale-reference-{name}", ["scale", metric, "--reference", f(name), "--out", f"{out}.ply"], f(name))
     # the field sample's millimetre cloud (no unit in its header) declared as metres on the command line
     field_rgb, field_cloud = str(FIELD / "color" / "frame_00001.png"), str(FIELD / "point" / "frame_00001.ply")
     add(
@@ -593,6 +616,11 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
     ):
         suffix = {"traits": ".csv", "scale": ".ply"}.get(command, "")
         add(f"{command}-out-under-a-file", argv + ["--out", f"{blocker}/x{suffix}"], f"{blocker}/x{suffix}")
+        if command == "traits":  # the digital twins' folder is checked as --out is, before any tree is measured
+            add(
+                "traits-export-under-a-file", argv + ["--export", f"{blocker}/x", "--out", f"{out}.csv"], f"{blocker}/x"
+            )
+            add("traits-export-is-a-file", argv + ["--export", blocker, "--out", f"{out}.csv"], blocker)
         if suffix:
             add(f"{command}-out-is-a-folder", argv + ["--out", str(folder / "good")], str(folder / "good"))
             add(f"{command}-out-bad-suffix", argv + ["--out", f"{out}.docx"], "--out")
@@ -603,6 +631,7 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
 
 _CLOUD_NAMES: tuple[str, ...] = ()
 _OTHER_NAMES: tuple[str, ...] = ()
+_NOT_A_TREE_NAMES: tuple[str, ...] = ()
 _IMAGE_NAMES: tuple[str, ...] = ()
 _DEPTH_NAMES: tuple[str, ...] = ()
 _CAMERA_NAMES: tuple[str, ...] = ()
@@ -611,9 +640,10 @@ _CONFIG_NAMES: tuple[str, ...] = ()
 
 def _names_without_reading() -> None:
     """Fill the name lists from the writers' keys (the writers read the sample data: done once)."""
-    global _CLOUD_NAMES, _OTHER_NAMES, _IMAGE_NAMES, _DEPTH_NAMES, _CAMERA_NAMES, _CONFIG_NAMES
+    global _CLOUD_NAMES, _OTHER_NAMES, _NOT_A_TREE_NAMES, _IMAGE_NAMES, _DEPTH_NAMES, _CAMERA_NAMES, _CONFIG_NAMES
     _CLOUD_NAMES = tuple(_cloud_writers())
     _OTHER_NAMES = tuple(_other_cloud_writers())
+    _NOT_A_TREE_NAMES = tuple(_not_a_tree_writers())
     _IMAGE_NAMES = tuple(_image_writers())
     _DEPTH_NAMES = tuple(_depth_writers())
     _CAMERA_NAMES = tuple(_camera_writers())

@@ -78,9 +78,10 @@ OUT_KINDS = {
 }
 
 
-def check_output_path(out, kind: str) -> None:
+def check_output_path(out, kind: str, *, option: str = "--out") -> None:
     """Refuse an output path that cannot be written: a file where a folder is expected (or a
     folder where a file is), a path under a regular file, or a folder that cannot be written.
+    ``option`` names the option in the message.
 
     Raises
     ------
@@ -91,14 +92,16 @@ def check_output_path(out, kind: str) -> None:
 
     given, out = Path(out), Path(out).absolute()
     if kind == "folder" and out.exists() and not out.is_dir():
-        raise DatrInputError("--out is a file; it must be a folder (the command writes several files into it)", given)
+        raise DatrInputError(
+            f"{option} is a file; it must be a folder (the command writes several files into it)", given
+        )
     if kind == "file" and out.is_dir():
-        raise DatrInputError("--out is a folder; it must be a file name (e.g. with its suffix)", given)
+        raise DatrInputError(f"{option} is a folder; it must be a file name (e.g. with its suffix)", given)
     existing = next(p for p in (out, *out.parents) if p.exists())
     if existing != out and not existing.is_dir():
-        raise DatrInputError(f"--out lies under {existing}, which is a regular file, not a folder", given)
+        raise DatrInputError(f"{option} lies under {existing}, which is a regular file, not a folder", given)
     if not os.access(existing, os.W_OK):
-        raise DatrInputError(f"--out cannot be written: no write permission on {existing}", given)
+        raise DatrInputError(f"{option} cannot be written: no write permission on {existing}", given)
 
 
 def _output_folder(args: argparse.Namespace):

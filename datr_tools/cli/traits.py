@@ -84,6 +84,7 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
+    from datr_tools.cli import check_output_path
     from datr_tools.errors import DatrInputError
     from datr_tools.export import TreeRecord, export_qsm, write_trait_tables
     from datr_tools.io.clouds import TREE_SPAN_M, read_cloud
@@ -92,6 +93,8 @@ def run(args) -> int:
 
     if Path(args.out).suffix.lower() not in (".xlsx", ".csv"):
         raise DatrInputError("--out must name a .xlsx or .csv spreadsheet", args.out)
+    if args.export:  # checked before any tree is measured, as --out is
+        check_output_path(args.export, "folder", option="--export")
     config = ExtractionConfig()
     if args.config:
         config = ExtractionConfig.from_dict(read_json_object(args.config, what="configuration"), source=args.config)

@@ -86,6 +86,23 @@ def test_datr_traits_argument_errors(tree_file, tmp_path, capsys):
     assert "units" in capsys.readouterr().err
 
 
+def test_every_output_path_is_checked_before_any_tree_is_measured(tree_file, tmp_path, capsys):
+    _, folder = tree_file
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    out = tmp_path / "t.csv"
+    argv = ["traits", str(folder / "metric.ply"), "--out", str(out), "--export", str(blocker / "twins")]
+    assert main(argv) == 2
+    assert "--export lies under" in capsys.readouterr().err and not out.exists()  # refused before measuring
+
+
+def test_a_cloud_that_holds_no_tree_is_refused_naming_its_file(tmp_path, capsys):
+    noise = tmp_path / "noise.ply"
+    write_cloud(noise, np.random.default_rng(0).uniform(0, 2, (20000, 3)))
+    assert main(["traits", str(noise), "--out", str(tmp_path / "t.csv")]) == 2
+    assert f"datr traits: error: {noise}: no tree" in capsys.readouterr().err
+
+
 def test_datr_traits_on_the_field_cloud_with_a_written_negative_axis(sample_data, tmp_path, capsys):
     cloud = str(sample_data / "field_tree" / "point" / "frame_00001.ply")
     assert main(["traits", cloud, "--units", "mm", "--up", "-y", "--out", str(tmp_path / "t.csv")]) == 0
