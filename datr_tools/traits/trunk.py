@@ -63,9 +63,11 @@ class TrunkFitConfig(Config):
         Heights above the trunk base of the diameter profile.
     band_cm : float
         Clean heights within this distance of the measuring height give its diameter directly ...
-    min_band_heights : int
-        ... when there are at least this many; with fewer, the clean heights within
-        ``interpolation_reach_cm`` give it (a single clean height is not trusted alone).
+    min_band_circles : int
+        ... when there are at least this many and they are circles (a silhouette or an extent
+        counts from one): a one-sided arc's circle where a branch's surface merges into the
+        slice reads a few per cent off however clean, so one such circle is not trusted alone;
+        with fewer, the clean heights within ``interpolation_reach_cm`` give it.
     slice_thickness_cm : float
         Thickness of each slice of points along the trunk axis (circle and extent).
     axis_span_cm : float
@@ -153,7 +155,7 @@ class TrunkFitConfig(Config):
     profile_to_cm: float = 50.0
     profile_step_cm: float = 2.0
     band_cm: float = 2.0
-    min_band_heights: int = 2
+    min_band_circles: int = 2
     slice_thickness_cm: float = 2.0
     axis_span_cm: float = 15.0
     search_radius_cm: float = 8.0
@@ -904,6 +906,7 @@ def _diameter_at(
     heights: np.ndarray,
     values: np.ndarray,
     errors: np.ndarray,
+    circles: np.ndarray,
     spoiled: list[str],
     height_m: float,
     config: TrunkFitConfig,
@@ -911,9 +914,9 @@ def _diameter_at(
     """The diameter at ``height_m`` from the clean heights: (diameter, heights used, interpolated,
     scatter, how in words).
 
-    The median of the clean heights within ``band_cm`` when there are ``min_band_heights`` of
-    them and their own standard errors (``errors``, m) are within ``junction_ratio`` of their
-    values; otherwise the clean heights within ``interpolation_reach_cm`` (at least the nearest)
+    The median of the clean heights within ``band_cm`` when there are enough of them (one, or
+    ``min_band_circles`` when they are all ``circles``) and their own standard errors (``errors``,
+    m) are within ``junction_ratio`` of their values; otherwise the clean heights within ``interpolation_reach_cm`` (at least the nearest)
     give it: a line through them where they lie on both sides of the measuring height (clamped
     to their values), their median where they lie on one side only (no extrapolated slope) —
     across a junction, or more heights against a noisy surface's scatter. ``interpolated`` when
@@ -923,7 +926,8 @@ def _diameter_at(
     in_band = np.abs(heights - height_m) <= config.band_cm / 100 + 1e-9
     direct = clean & in_band
     precise = direct.any() and np.median(errors[direct]) <= config.junction_ratio * np.median(values[direct])
-    if direct.sum() >= config.min_band_heights and precise:
+    needed = config.min_band_circles if circles[direct].all() else 1
+    if direct.sum() >= needed and precise:
         scatter = float(np.std(values[direct]) / np.sqrt(direct.sum()))
         how = f"median of {int(direct.sum())} clean heights within {config.band_cm:g} cm"
         return float(np.median(values[direct])), direct, False, scatter, how
@@ -1071,8 +1075,11 @@ def fit_trunk_section(
             f"no height between {config.profile_from_cm:g} and {config.profile_to_cm:g} cm gives a trunk diameter"
         )
     spoiled = _set_aside(heights, values, slices, skeleton, height_m, config)
-    errors = np.array([s.standard_error_m if c == "circle" else 0.0 for s, c in zip(slices, chosen, strict=True)])
-    diameter, used, interpolated, scatter, how = _diameter_at(heights, values, errors, spoiled, height_m, config)
+    circles = np.array([c == "circle" for c in chosen])
+    errors = np.array([s.standard_error_m if c else 0.0 for s, c in zip(slices, circles, strict=True)])
+    diameter, used, interpolated, scatter, how = _diameter_at(
+        heights, values, errors, circles, spoiled, height_m, config
+    )
     estimators = [chosen[k] for k in np.flatnonzero(used)]
     estimator = max(set(estimators), key=estimators.count)
     uncertainty, difference = _uncertainty(slices, used, estimator, diameter, scatter, view, config)
