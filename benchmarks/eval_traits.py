@@ -9,13 +9,22 @@ declared), and the extracted traits are compared with the ground truth:
 - ``single_side``: the surface one camera sees from 2 m (open3d ray casting, no noise);
 - robustness variants (``--variants all``): a coarser re-tessellation of the same skeleton
   (``remesh``), denser and sparser sampling (``dense``, ``sparse``), 2 mm Gaussian noise
-  (``noisy``), and the single side seen from 2.5 m with 3 mm noise (``side_noisy``).
+  (``noisy``), the single side with 2 mm noise (``side_2mm``), and the single side seen from
+  2.5 m with 3 mm noise (``side_noisy``).
+
+No camera view comes with any of these clouds: the points alone are measured, as for a laser
+scan or another project's reconstruction.
 
 ``--seed-skeletons`` evaluates instead the five real AppleQSM seed skeletons (raw: leaning
-trunks, zig-zag branches, branches at the measuring height) meshed by another mesher — the
-cylinder-frustum QSM mesher of ``datr_tools.export`` with 16 sides — under the same conditions.
+trunks, zig-zag branches, branches at the measuring height) meshed by the cylinder-frustum QSM
+mesher of ``datr_tools.export`` with 16 sides (``--mesher qsm``) or by the data engine's tube
+mesher (``--mesher tube``), under the same conditions; ``--azimuths`` sees each single side from
+each of those azimuths instead of one drawn at random.
 
-Run ``python benchmarks/eval_traits.py --trees 10`` (add ``--variants all`` for every condition).
+Run ``python benchmarks/eval_traits.py --trees 10`` (add ``--variants all`` for every condition);
+the one-sided seed trees without a camera:
+``python benchmarks/eval_traits.py --seed-skeletons --mesher tube --variants single_side,side_2mm,complete
+--azimuths 0,45,90,135,180,225,270,315``.
 """
 
 from __future__ import annotations
@@ -36,7 +45,8 @@ from datr_tools.synth.mesh import tube_mesh
 from datr_tools.traits.extract import ExtractionConfig, extract_traits
 
 MAIN_VARIANTS = ("complete", "single_side")
-ALL_VARIANTS = MAIN_VARIANTS + ("remesh", "dense", "sparse", "noisy", "side_noisy")
+ALL_VARIANTS = MAIN_VARIANTS + ("remesh", "dense", "sparse", "noisy", "side_2mm", "side_noisy")
+SIDE_VARIANTS = ("single_side", "side_2mm", "side_noisy")
 TARGETS = {"complete": (0.09, 1.47), "single_side": (0.3, 3.0)}
 
 
@@ -86,12 +96,23 @@ def single_side_cloud(
     return r[seen][:, :3] + r[seen][:, 3:] * t[seen][:, None]
 
 
-def variant_cloud(tree, variant: str, *, n_points: int, rng: np.random.Generator) -> np.ndarray:
+def variant_cloud(
+    tree, variant: str, *, n_points: int, rng: np.random.Generator, azimuth_deg: float | None = None
+) -> np.ndarray:
+    """The cloud of one condition (module docstring); a single side from ``azimuth_deg``, or from
+    one drawn from ``rng`` when it is None."""
     seed = int(rng.integers(2**31))
+
+    def azimuth() -> float:  # drawn only for the single sides: the other conditions keep their draws
+        return rng.uniform(0, 360) if azimuth_deg is None else azimuth_deg
+
     if variant == "complete":
         return complete_cloud(tree.mesh, n_points, seed)
     if variant == "single_side":
-        return single_side_cloud(tree.mesh, azimuth_deg=rng.uniform(0, 360))
+        return single_side_cloud(tree.mesh, azimuth_deg=azimuth())
+    if variant == "side_2mm":
+        side = single_side_cloud(tree.mesh, azimuth_deg=azimuth())
+        return side + rng.normal(0, 0.002, side.shape)
     if variant == "remesh":
         coarse = tube_mesh(tree.skeleton, trunk_sides=16, branch_sides=7, twig_sides=5, dome_rings=1)
         return complete_cloud(coarse, n_points, seed)
@@ -102,46 +123,57 @@ def variant_cloud(tree, variant: str, *, n_points: int, rng: np.random.Generator
     if variant == "noisy":
         return complete_cloud(tree.mesh, n_points, seed) + rng.normal(0, 0.002, (n_points, 3))
     if variant == "side_noisy":
-        side = single_side_cloud(tree.mesh, distance_m=2.5, azimuth_deg=rng.uniform(0, 360))
+        side = single_side_cloud(tree.mesh, distance_m=2.5, azimuth_deg=azimuth())
         return side + rng.normal(0, 0.003, side.shape)
     raise ValueError(f"unknown variant {variant!r}")
 
 
-def _evaluate_tree(tree, seed: int, variants, n_points: int, config: ExtractionConfig) -> list[dict]:
+def _evaluate_tree(tree, seed: int, variants, n_points: int, config: ExtractionConfig, azimuths=None) -> list[dict]:
     rows = []
-    truth = tree.traits
     for variant in variants:
-        rng = np.random.default_rng([seed, len(variant)])
-        points = variant_cloud(tree, variant, n_points=n_points, rng=rng)
-        start = time.perf_counter()
-        try:
-            found = extract_traits(points, config=config).traits
-            estimate = (found.trunk_diameter_cm, found.branch_count, found.tree_height_m)
-        except Exception as error:  # report a failed tree, keep evaluating the others
-            print(f"tree {seed} {variant}: extraction failed: {error}", file=sys.stderr)
-            estimate = (np.nan, np.nan, np.nan)
-        rows.append(
-            {
-                "seed": seed,
-                "mode": tree.mode,
-                "variant": variant,
-                "points": len(points),
-                "trunk_true_cm": truth.trunk_diameter_cm,
-                "trunk_cm": estimate[0],
-                "branches_true": truth.branch_count,
-                "branches": estimate[1],
-                "height_true_m": truth.tree_height_m,
-                "height_m": estimate[2],
-                "seconds": time.perf_counter() - start,
-            }
-        )
-        print(
-            f"tree {seed} ({tree.mode}) {variant:12s} {len(points):7d} pts  trunk {truth.trunk_diameter_cm:5.2f} -> {estimate[0]:5.2f} cm"
-            f"  branches {truth.branch_count:3d} -> {estimate[1]:3.0f}  height {truth.tree_height_m:4.2f} -> {estimate[2]:4.2f} m"
-            f"  {rows[-1]['seconds']:.1f} s",
-            flush=True,
-        )
+        seen_from = azimuths if azimuths and variant in SIDE_VARIANTS else [None]
+        for azimuth in seen_from:
+            rng = np.random.default_rng([seed, len(variant)] + ([] if azimuth is None else [int(azimuth)]))
+            points = variant_cloud(tree, variant, n_points=n_points, rng=rng, azimuth_deg=azimuth)
+            rows.append(_measure(tree, seed, variant, azimuth, points, config))
     return rows
+
+
+def _measure(tree, seed: int, variant: str, azimuth, points: np.ndarray, config: ExtractionConfig) -> dict:
+    """One cloud through ``extract_traits``: the row of truth and estimates."""
+    truth = tree.traits
+    start = time.perf_counter()
+    try:
+        found = extract_traits(points, config=config).traits
+        estimate = (found.trunk_diameter_cm, found.branch_count, found.tree_height_m)
+        assert found.quality is not None
+        interpolated = found.quality.trunk_interpolated
+    except Exception as error:  # report a failed tree, keep evaluating the others
+        print(f"tree {seed} {variant}: extraction failed: {error}", file=sys.stderr)
+        estimate, interpolated = (np.nan, np.nan, np.nan), False
+    row = {
+        "seed": seed,
+        "mode": tree.mode,
+        "variant": variant,
+        "azimuth_deg": np.nan if azimuth is None else azimuth,
+        "points": len(points),
+        "trunk_true_cm": truth.trunk_diameter_cm,
+        "trunk_cm": estimate[0],
+        "trunk_interpolated": interpolated,
+        "branches_true": truth.branch_count,
+        "branches": estimate[1],
+        "height_true_m": truth.tree_height_m,
+        "height_m": estimate[2],
+        "seconds": time.perf_counter() - start,
+    }
+    seen = "" if azimuth is None else f" az {azimuth:5.1f}"
+    print(
+        f"tree {seed} ({tree.mode}) {variant:12s}{seen} {len(points):7d} pts  trunk {truth.trunk_diameter_cm:5.2f} -> "
+        f"{estimate[0]:5.2f} cm{' (interpolated)' if interpolated else ''}  branches {truth.branch_count:3d} -> "
+        f"{estimate[1]:3.0f}  height {truth.tree_height_m:4.2f} -> {estimate[2]:4.2f} m  {row['seconds']:.1f} s",
+        flush=True,
+    )
+    return row
 
 
 def evaluate(
@@ -154,8 +186,12 @@ def evaluate(
     return pd.DataFrame(rows)
 
 
-def evaluate_seed_skeletons(*, variants, n_points: int, config: ExtractionConfig, sides: int = 16) -> pd.DataFrame:
-    """:func:`evaluate` on the real seed skeletons meshed as cylinder frustums (QSM mesher)."""
+def evaluate_seed_skeletons(
+    *, variants, n_points: int, config: ExtractionConfig, sides: int = 16, mesher: str = "qsm", azimuths=None
+) -> pd.DataFrame:
+    """:func:`evaluate` on the real seed skeletons, meshed as cylinder frustums (``mesher="qsm"``,
+    ``sides`` per ring) or as the data engine's tubes (``"tube"``); single sides seen from each of
+    ``azimuths`` (degrees) when given."""
     from types import SimpleNamespace
 
     from datr_tools.export.qsm import qsm_mesh
@@ -167,11 +203,11 @@ def evaluate_seed_skeletons(*, variants, n_points: int, config: ExtractionConfig
         skeleton = load_seed_skeleton(path)
         tree = SimpleNamespace(
             skeleton=skeleton,
-            mesh=qsm_mesh(skeleton, sides=sides),
+            mesh=tube_mesh(skeleton) if mesher == "tube" else qsm_mesh(skeleton, sides=sides),
             traits=traits_from_skeleton(skeleton),
             mode=path.stem,
         )
-        rows += _evaluate_tree(tree, k, variants, n_points, config)
+        rows += _evaluate_tree(tree, k, variants, n_points, config, azimuths)
     return pd.DataFrame(rows)
 
 
@@ -199,6 +235,7 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
                 "branch_p75": branches["mae_p75"],
                 "branch_target": target[1],
                 "branch_bias": float(np.nanmean(group["branches"] - group["branches_true"])),
+                "trunk_interpolated": int(group["trunk_interpolated"].sum()),
                 "height_mae_m": height["mae"],
                 "height_worst_m": height["mae_max"],
                 "mean_seconds": float(group["seconds"].mean()),
@@ -221,11 +258,20 @@ def main(argv=None) -> int:
         action="store_true",
         help="the five real seed skeletons, meshed as 16-sided cylinder frustums",
     )
+    parser.add_argument(
+        "--mesher", choices=("qsm", "tube"), default="qsm", help="mesher of the seed skeletons (--seed-skeletons)"
+    )
+    parser.add_argument(
+        "--azimuths", help="comma list of degrees: every single side is seen from each (default: one at random)"
+    )
     parser.add_argument("--csv", type=Path, help="also write the per-tree results here")
     args = parser.parse_args(argv)
     variants = ALL_VARIANTS if args.variants == "all" else tuple(v.strip() for v in args.variants.split(","))
+    azimuths = [float(a) for a in args.azimuths.split(",")] if args.azimuths else None
     if args.seed_skeletons:
-        results = evaluate_seed_skeletons(variants=variants, n_points=args.points, config=ExtractionConfig())
+        results = evaluate_seed_skeletons(
+            variants=variants, n_points=args.points, config=ExtractionConfig(), mesher=args.mesher, azimuths=azimuths
+        )
     else:
         results = evaluate(
             args.trees,
