@@ -48,7 +48,9 @@ class TreeLikeConfig(Config):
     neighbours : int
         Voxels of each neighbourhood whose shape is judged ...
     queries : int
-        ... at this many voxels at most (a random subset).
+        ... at this many voxels at most (a random subset); ...
+    max_reach_voxels : float
+        ... a neighbourhood reaching farther than this many voxels is of isolated points.
     plane_distance_fraction : float
         RANSAC inlier distance of the plane, as a fraction of the sample's size.
     plane_fraction : float
@@ -76,6 +78,7 @@ class TreeLikeConfig(Config):
     voxel_fraction: float = 0.01
     neighbours: int = 30
     queries: int = 4000
+    max_reach_voxels: float = 20.0
     plane_distance_fraction: float = 0.01
     plane_fraction: float = 0.2
     plane_fill: float = 0.4
@@ -123,15 +126,15 @@ def check_tree_like(
     Raises
     ------
     DatrInputError
-        Saying what the cloud looks like instead of a tree (or that it is empty or degenerate:
-        :func:`~datr_tools.io.clouds.check_cloud`).
+        Saying what the cloud looks like instead of a tree (or that its sample is empty,
+        degenerate or not finite: :func:`~datr_tools.io.clouds.check_cloud`).
     """
-    voxels, voxel_m = _voxel_sample(check_cloud(points), config)
+    voxels, voxel_m = _voxel_sample(np.asarray(points), config)
     up, _, up_source = find_up_axis(voxels, preprocess)
     standing = _off_the_plane(voxels, voxel_m, config)
     if standing.sum() < config.neighbours + 1:
         raise DatrInputError("no tree: the points lie on a plane (a wall, or the ground alone)")
-    shapes = _neighbourhood_shapes(voxels, standing, config)
+    shapes = _neighbourhood_shapes(voxels, standing, voxel_m, config)
     linear = float(np.mean(shapes == 0))
     if linear < config.min_linear_fraction:
         looks = (
@@ -162,8 +165,9 @@ def _voxel_sample(points: np.ndarray, config: TreeLikeConfig) -> tuple[np.ndarra
     import open3d as o3d
 
     if len(points) > config.sample_points:
-        points = points[np.random.default_rng(config.seed).choice(len(points), config.sample_points, replace=False)]
-    points = np.array(points, dtype=np.float64)  # a writeable copy for open3d
+        # drawn with replacement (the voxels merge repeats): fast on tens of millions of points
+        points = points[np.random.default_rng(config.seed).integers(0, len(points), config.sample_points)]
+    points = check_cloud(np.array(points, dtype=np.float64))  # a writeable copy for open3d
     low, high = np.percentile(points, [0.5, 99.5], axis=0)
     voxel_m = config.voxel_fraction * float(np.max(high - low))
     if not voxel_m > 0:
@@ -177,14 +181,15 @@ def _off_the_plane(voxels: np.ndarray, voxel_m: float, config: TreeLikeConfig) -
     import open3d as o3d
 
     o3d.utility.random.seed(config.seed)
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(voxels))
-    distance = config.plane_distance_fraction * voxel_m / config.voxel_fraction
-    plane, inliers = cloud.segment_plane(max(distance, 1e-12), 3, 200)
-    on_plane = np.zeros(len(voxels), bool)
-    on_plane[np.asarray(inliers, dtype=np.int64)] = True
+    rng = np.random.default_rng(config.seed)
+    # RANSAC on at most 20k voxels (a plane needs few); its inliers are counted over all of them
+    fitted = voxels if len(voxels) <= 20000 else voxels[rng.choice(len(voxels), 20000, replace=False)]
+    distance = max(config.plane_distance_fraction * voxel_m / config.voxel_fraction, 1e-12)
+    plane, _ = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(fitted)).segment_plane(distance, 3, 200)
+    normal = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
+    on_plane = np.abs(voxels @ normal + plane[3] / np.linalg.norm(plane[:3])) <= distance
     if on_plane.mean() < config.plane_fraction:
         return np.ones(len(voxels), bool)
-    normal = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
     helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
     across = np.cross(normal, helper)
     across /= np.linalg.norm(across)
@@ -194,18 +199,20 @@ def _off_the_plane(voxels: np.ndarray, voxel_m: float, config: TreeLikeConfig) -
     return ~on_plane if len(cells) >= config.plane_fill * extent else np.ones(len(voxels), bool)
 
 
-def _neighbourhood_shapes(voxels: np.ndarray, among: np.ndarray, config: TreeLikeConfig) -> np.ndarray:
-    """Shape of the neighbourhoods of (at most ``queries``) voxels ``among``: 0 linear, 1 planar, 2 scattered."""
+def _neighbourhood_shapes(voxels: np.ndarray, among: np.ndarray, voxel_m: float, config: TreeLikeConfig) -> np.ndarray:
+    """Shape of the neighbourhoods of (at most ``queries``) voxels ``among``: 0 linear, 1 planar,
+    2 scattered. A neighbourhood reaching farther than ``max_reach_voxels`` voxels is of isolated
+    points, scattered whatever its shape (a few far-apart points line up by chance)."""
     kept = voxels[among]
     rng = np.random.default_rng(config.seed)
     centres = kept if len(kept) <= config.queries else kept[rng.choice(len(kept), config.queries, replace=False)]
     k = min(config.neighbours, len(kept))
-    _, index = cKDTree(kept).query(centres, k=k)
+    reach, index = cKDTree(kept).query(centres, k=k)
     neighbourhoods = kept[index] - kept[index].mean(axis=1, keepdims=True)
     covariance = np.einsum("nki,nkj->nij", neighbourhoods, neighbourhoods) / k
     eigen = np.maximum(np.linalg.eigvalsh(covariance)[:, ::-1], 1e-30)  # largest first
     features = np.stack([(eigen[:, 0] - eigen[:, 1]), (eigen[:, 1] - eigen[:, 2]), eigen[:, 2]], axis=1) / eigen[:, :1]
-    return np.argmax(features, axis=1)
+    return np.where(reach[:, -1] > config.max_reach_voxels * voxel_m, 2, np.argmax(features, axis=1))
 
 
 def _check_trunk_and_crown(
