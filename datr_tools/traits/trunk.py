@@ -71,7 +71,8 @@ class TrunkFitConfig(Config):
     slice_thickness_cm : float
         Thickness of each slice of points along the trunk axis (circle and extent).
     axis_span_cm : float
-        The trunk axis at a height is a line fitted to the skeleton's trunk nodes this close to it.
+        The skeleton's trunk line at a height is a RANSAC line through its trunk nodes this close
+        to it (the slices' direction, and what keeps the centreline to the trunk).
     search_radius_cm : float
         Points farther than this from the skeleton's trunk axis are left out of a slice ...
     search_radius_factor : float
@@ -87,7 +88,8 @@ class TrunkFitConfig(Config):
     clean_inlier_fraction : float
         A one-sided arc whose inliers make up at least this share of the slice's points near its
         circle (within ``clean_band_fraction`` of its radius), with an RMS residual under
-        ``clean_rms_mm``, is clean: its circle is the diameter. (A branch leaving at that height
+        ``clean_rms_mm`` and a diameter pinned down to ``junction_ratio`` at ``noise_sigmas``
+        standard errors, is clean: its circle is the diameter. (A branch leaving at that height
         puts its points farther out: they do not make the trunk's arc unclean.)
     clean_band_fraction : float
         See ``clean_inlier_fraction``.
@@ -104,14 +106,15 @@ class TrunkFitConfig(Config):
         point where it parts from it).
     swelling_ratio : float
         A value more than this fraction above the median of the clean heights away from branches
-        is a swelling (a circle that far below it is narrow: fitted to part of the arc).
+        is a swelling; the graft union's test uses it too (``union_top_cm``).
     noise_sigmas : float
         See ``junction_ratio``.
     junction_ratio : float
         A height near a junction (see ``junction_clearance_cm``) is set aside when it departs
-        from the trend of the clean heights by more than this fraction, and by more than
-        ``noise_sigmas`` standard errors of its own measurement (a noisy arc's circle is not set
-        aside for its own noise).
+        from the trunk's own level (the trend of the clean heights above ``union_top_cm`` away
+        from branches; where every one lies near a branch, their lower envelope) by more than
+        this fraction, and by more than ``noise_sigmas`` standard errors of a circle's own fit
+        (a noisy arc's circle is not set aside for its own noise).
     min_clean_heights : int
         A profile where clean circles (see ``clean_inlier_fraction``) make up at least half of the
         circles, and at least this many, is of a noise-free surface: there, a circle that is not
@@ -121,9 +124,9 @@ class TrunkFitConfig(Config):
         outside the circle (beyond ``clean_band_fraction`` of the radius, within
         ``junction_clearance_cm``): a branch leaving there that the skeleton did not find.
     union_top_cm : float
-        Heights below this are set aside as a graft union when they are, together, swollen
-        against the heights above the measuring height; the trunk is never read below a union
-        (or a swelling below this height) when a clean height lies above it.
+        Heights below this are set aside as a graft union where swollen when they are, together,
+        more than ``swelling_ratio`` wider than the clean heights above the measuring height;
+        the trunk is never read below a graft union when a clean height lies above it.
     interpolation_reach_cm : float
         Without a clean height within ``band_cm``, the clean heights this close to the measuring
         height (at least the nearest one) give its diameter.
