@@ -221,8 +221,8 @@ class ProfilePoint:
     edge_loss_px : float
         Mask pixels without depth at the trunk's edges, mean of the two sides (NaN without a view).
     spoiled : str
-        ``""`` for a clean height, else why it was set aside (``"junction"``, ``"branch across"``,
-        ``"swelling"``).
+        ``""`` for a clean height (or one that measured nothing), else why it was set aside
+        (``"junction"``, ``"branch across"``, ``"swelling"``, ``"graft union"``, ``"unclean arc"``).
     """
 
     height_cm: float
