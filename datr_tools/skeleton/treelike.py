@@ -7,18 +7,18 @@ in figures that mean nothing. :func:`check_tree_like` refuses it in about a seco
 size: it looks at a random sample of at most ``sample_points`` points, down-sampled to voxels of
 ``voxel_fraction`` of the sample's size, and asks in turn:
 
-1. Is there something besides a plane? A RANSAC plane (open3d) that fills its own extent (the
-   ground, a wall; not the branches of a tree trained flat, which cross a plane without filling
-   it) and holds ``plane_fraction`` of the voxels is set aside: the tree is what stands on it.
+1. Is there something besides a plane? A RANSAC plane (open3d) that is wide both ways, fills
+   its own extent (the ground, a wall; not the branches of a tree trained flat, which cross a
+   plane without filling it, nor a thin trunk standing in one) and holds ``plane_fraction`` of
+   the voxels is set aside: the tree is what stands on it.
 2. Is it made of thin parts? Trunks and branches are linear a few voxels across: at least
    ``min_linear_fraction`` of the neighbourhoods (``neighbours`` nearest voxels) of what is left
    must be linear — their covariance's largest eigenvalue dominating, Weinmann et al. (2015)'s
    linearity the largest of the three dimensionality features; random points are scattered,
    surfaces planar.
 3. (metric clouds) Is it tall enough to be a tree: at least ``min_height_m`` along the up axis?
-4. (one tree) Does it stand on a trunk and branch out? Somewhere in the lowest ``base_fraction``
-   of its height it is narrow (at most ``max_trunk_width_fraction`` of the height across), and
-   above that it reaches at least ``min_crown_widening`` times as wide.
+4. (one tree) Does it stand on a trunk? Somewhere in the lowest ``base_fraction`` of its height
+   it is narrow: at most ``max_trunk_width_fraction`` of the height across.
 """
 
 from __future__ import annotations
@@ -56,8 +56,10 @@ class TreeLikeConfig(Config):
     plane_fraction : float
         A plane holding at least this share of the voxels ...
     plane_fill : float
-        ... and filling at least this share of its own extent (voxels over the cells of their
-        bounding rectangle in the plane) is set aside.
+        ... filling at least this share of its own extent (voxels over the cells of their
+        bounding rectangle in the plane) ...
+    plane_min_side_fraction : float
+        ... and at least this share of the sample's size wide both ways is set aside.
     min_linear_fraction : float
         Of the neighbourhoods off that plane, at least this share must be linear.
     min_height_m : float
@@ -67,9 +69,7 @@ class TreeLikeConfig(Config):
     slab_fraction : float
         ... in slabs this share of the height thick: the narrowest ...
     max_trunk_width_fraction : float
-        ... must be at most this share of the height across (a trunk, not a bush or a wall) ...
-    min_crown_widening : float
-        ... and the tree above must reach at least this many times as wide (it branches out).
+        ... must be at most this share of the height across (a trunk, not a bush or a wall).
     seed : int
         Seed of the sample and of RANSAC.
     """
@@ -82,12 +82,12 @@ class TreeLikeConfig(Config):
     plane_distance_fraction: float = 0.01
     plane_fraction: float = 0.2
     plane_fill: float = 0.4
+    plane_min_side_fraction: float = 0.2
     min_linear_fraction: float = 0.3
     min_height_m: float = 0.3
     base_fraction: float = 0.2
     slab_fraction: float = 0.02
     max_trunk_width_fraction: float = 0.1
-    min_crown_widening: float = 3.0
     seed: int = 0
 
     def __post_init__(self):
@@ -154,7 +154,7 @@ def check_tree_like(
         )
     if single_tree:
         try:
-            _check_trunk_and_crown(voxels[standing], up, heights, foot, top - foot, config)
+            _check_trunk(voxels[standing], up, heights, foot, top - foot, config)
         except DatrInputError as error:
             # a tree lying along another axis than the one found looks like no tree: say which was used
             raise DatrInputError(f"{error} [up axis: {up_source}]") from None
@@ -195,8 +195,10 @@ def _off_the_plane(voxels: np.ndarray, voxel_m: float, config: TreeLikeConfig) -
     across /= np.linalg.norm(across)
     in_plane = voxels[on_plane] @ np.stack([across, np.cross(normal, across)]).T
     cells = np.unique(np.floor(in_plane / voxel_m).astype(np.int64), axis=0)
-    extent = np.prod(cells.max(axis=0) - cells.min(axis=0) + 1)
-    return ~on_plane if len(cells) >= config.plane_fill * extent else np.ones(len(voxels), bool)
+    sides = cells.max(axis=0) - cells.min(axis=0) + 1
+    # a wall or the ground is wide both ways and filled; a thin trunk standing in a plane is not
+    wide = sides.min() * config.voxel_fraction >= config.plane_min_side_fraction
+    return ~on_plane if wide and len(cells) >= config.plane_fill * np.prod(sides) else np.ones(len(voxels), bool)
 
 
 def _neighbourhood_shapes(voxels: np.ndarray, among: np.ndarray, voxel_m: float, config: TreeLikeConfig) -> np.ndarray:
@@ -215,37 +217,29 @@ def _neighbourhood_shapes(voxels: np.ndarray, among: np.ndarray, voxel_m: float,
     return np.where(reach[:, -1] > config.max_reach_voxels * voxel_m, 2, np.argmax(features, axis=1))
 
 
-def _check_trunk_and_crown(
+def _check_trunk(
     voxels: np.ndarray, up: np.ndarray, heights: np.ndarray, foot: float, height: float, config: TreeLikeConfig
 ) -> None:
-    """Refuse one tree's cloud that does not stand on a trunk and branch out.
+    """Refuse one tree's cloud that does not stand on a trunk.
 
-    The trunk: the narrowest of the slabs (``slab_fraction`` of the height thick) in the lowest
+    The narrowest of the slabs (``slab_fraction`` of the height thick) in the lowest
     ``base_fraction`` of the height — low branches widen some of them, not all — must be at most
-    ``max_trunk_width_fraction`` of the height across; the rest of the tree must reach at least
-    ``min_crown_widening`` times as far from it (twice the 90th percentile of the distances). A
-    slab's width is twice the median distance of its points from their median, across the up
-    axis: a branch tip drooping to the ground beside the trunk does not widen it."""
+    ``max_trunk_width_fraction`` of the height across. A slab's width is twice the median
+    distance of its points from their median, across the up axis: a branch tip drooping to the
+    ground beside the trunk does not widen it. (Whether it branches out is not asked: a young
+    whip, or a capture whose thin branches fell below a pixel, is still a tree.)"""
     lateral = voxels - np.outer(heights, up)
     step = config.slab_fraction * height
-    narrowest, centre = np.inf, None
+    narrowest = np.inf
     for low in np.arange(foot, foot + config.base_fraction * height, step):
         slab = lateral[(heights >= low) & (heights < low + step)]
         if len(slab) < 3:
             continue
         middle = np.median(slab, axis=0)
         width = 2 * float(np.median(np.linalg.norm(slab - middle, axis=1)))
-        if width < narrowest:
-            narrowest, centre = width, middle
-    if centre is None or narrowest > config.max_trunk_width_fraction * height:
+        narrowest = min(narrowest, width)
+    if narrowest > config.max_trunk_width_fraction * height:
         raise DatrInputError(
             f"no tree: no trunk near its base (its lowest {100 * config.base_fraction:.0f}% is nowhere narrower than "
             f"{narrowest / height:.2f} of its height; a trunk: at most {config.max_trunk_width_fraction:g})"
-        )
-    above = lateral[heights > foot + config.base_fraction * height]
-    reach = 2 * float(np.percentile(np.linalg.norm(above - centre, axis=1), 90)) if len(above) else 0.0
-    if reach < config.min_crown_widening * narrowest:
-        raise DatrInputError(
-            f"no tree: it does not branch out (it reaches {reach / max(narrowest, 1e-12):.1f} times its trunk's width "
-            f"across; a tree: at least {config.min_crown_widening:g})"
         )

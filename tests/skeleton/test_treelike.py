@@ -13,6 +13,15 @@ RNG = np.random.default_rng(3)
 SQUARE = RNG.uniform(-1.0, 1.0, (40000, 2))
 
 
+def _sticks(count: int = 60, length_m: float = 0.6) -> np.ndarray:
+    """Thin sticks lying every way over a 2 m square: thin parts, but no trunk to stand on."""
+    starts = np.column_stack([RNG.uniform(-1.0, 1.0, (count, 2)), RNG.uniform(0.0, 0.6, count)])
+    directions = RNG.normal(size=(count, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    along = RNG.uniform(0.0, length_m, (count, 300))
+    return (starts[:, None, :] + along[..., None] * directions[:, None, :]).reshape(-1, 3)
+
+
 @pytest.fixture(scope="module")
 def tree_points():
     tree = generate_tree(4)
@@ -28,6 +37,15 @@ def test_trees_pass_whole_or_one_sided_with_the_ground_or_in_a_camera_frame(tree
     check_tree_like(camera_frame)
     ground = np.column_stack([SQUARE, RNG.normal(0.0, 0.003, len(SQUARE))])
     check_tree_like(np.vstack([points, ground]), preprocess=PreprocessConfig(up_axis="+z"))
+
+
+def test_a_whip_without_branches_is_a_tree():
+    """A young tree's trunk alone, or a capture whose thin branches fell below a pixel: thin,
+    standing in a vertical plane without filling it."""
+    height = RNG.uniform(0.0, 1.8, 20000)
+    angle = RNG.uniform(-np.pi / 2, np.pi / 2, 20000)  # the half a camera sees
+    radius = 0.02 * (1 - 0.4 * height / 1.8)
+    check_tree_like(np.column_stack([radius * np.sin(angle), -radius * np.cos(angle), height]))
 
 
 def test_the_real_field_frame_passes(sample_data):
@@ -46,9 +64,12 @@ def test_the_real_field_frame_passes(sample_data):
             np.vstack([np.column_stack([SQUARE * 2, RNG.normal(0, 0.005, len(SQUARE))]), RNG.uniform(-2, 2, (300, 3))]),
             "no tree",
         ),
-        (np.column_stack([RNG.normal(0.0, 0.02, (20000, 2)), RNG.uniform(0.0, 2.0, 20000)]), "branch out"),
+        (
+            RNG.uniform(0.0, 2.0, (30000, 3)) * [1.0, 1.0, 0.2] + np.repeat([[0, 0, 0], [0, 0, 1]], 15000, axis=0),
+            "trunk",
+        ),
     ],
-    ids=["random points", "flat plane", "vertical plane", "empty scene", "a bare pole"],
+    ids=["random points", "flat plane", "vertical plane", "empty scene", "two layers of noise"],
 )
 def test_what_is_no_tree_is_refused(points, says):
     with pytest.raises(DatrInputError, match=says):
