@@ -119,8 +119,8 @@ def check_tree_like(
     metric : bool
         The cloud is in metres: its height is checked.
     single_tree : bool
-        The cloud is one tree (trait extraction, a reconstruction): it must stand on a trunk and
-        branch out. False for a capture that may hold the ground, neighbours and posts.
+        The cloud is one tree (trait extraction, a reconstruction): it must stand on a trunk.
+        False for a capture that may hold the ground, neighbours and posts.
     config : TreeLikeConfig
 
     Raises
