@@ -113,3 +113,20 @@ def test_the_foot_is_the_main_structures_and_a_declared_axis_is_turned_onto_the_
     assert "refined to the trunk axis" in declared.up_source and "refined to the trunk axis" in found.up_source
     np.testing.assert_allclose(declared.transform[:3, :3], found.transform[:3, :3], atol=1e-6)
     assert declared.points_m[:, 2].max() == pytest.approx(height, abs=0.03)
+
+
+def test_slab_centres_kept_to_a_guide_do_not_follow_a_branch_past_a_hidden_trunk():
+    from datr_tools.geometry.trunk_axis import slab_centres
+
+    rng = np.random.default_rng(0)
+    angle, z = rng.uniform(-np.pi / 2, np.pi / 2, 30000), rng.uniform(0.0, 0.6, 30000)
+    trunk = np.column_stack([0.025 * np.sin(angle), -0.025 * np.cos(angle), z])
+    trunk = trunk[(z < 0.24) | (z > 0.32)]  # a branch in front hides the trunk there
+    s = rng.uniform(0.0, 0.5, 20000)  # a branch leaving at 24 cm, 30 degrees from the trunk, densely seen
+    branch = np.column_stack([0.5 * s, np.zeros_like(s), 0.24 + 0.87 * s]) + rng.normal(0, 0.008, (len(s), 3))
+    points = np.vstack([trunk, branch])
+    up, kwargs = np.array([0.0, 0.0, 1.0]), {"start_m": 0.0, "length_m": 0.6, "step_m": 0.02, "reach_m": 0.06}
+    _, followed = slab_centres(points, up, centre=np.zeros(3), **kwargs)
+    _, kept = slab_centres(points, up, centre=np.zeros(3), guide=lambda height: np.zeros(3), leash_m=0.05, **kwargs)
+    assert np.linalg.norm(followed[-1]) > 0.1  # led away along the branch
+    assert np.linalg.norm(kept, axis=1).max() < 0.05  # kept to the trunk
