@@ -69,7 +69,8 @@ class TreeLikeConfig(Config):
     slab_fraction : float
         ... in slabs this share of the height thick: the narrowest ...
     max_trunk_width_fraction : float
-        ... must be at most this share of the height across (a trunk, not a bush or a wall).
+        ... must be at most this share of the height across (a trunk, not a bush, a hedge or a
+        row; lenient, as a tree whose low branches droop round its foot is still a tree).
     seed : int
         Seed of the sample and of RANSAC.
     """
@@ -87,7 +88,7 @@ class TreeLikeConfig(Config):
     min_height_m: float = 0.3
     base_fraction: float = 0.2
     slab_fraction: float = 0.02
-    max_trunk_width_fraction: float = 0.1
+    max_trunk_width_fraction: float = 0.25
     seed: int = 0
 
     def __post_init__(self):
@@ -222,22 +223,31 @@ def _check_trunk(
 ) -> None:
     """Refuse one tree's cloud that does not stand on a trunk.
 
-    The narrowest of the slabs (``slab_fraction`` of the height thick) in the lowest
-    ``base_fraction`` of the height — low branches widen some of them, not all — must be at most
+    The narrowest of the slabs (``slab_fraction`` of the height thick, and holding at least half
+    the median slab's voxels) in the lowest ``base_fraction`` of the height — low branches widen
+    some of them, not all — must be at most
     ``max_trunk_width_fraction`` of the height across. A slab's width is twice the median
     distance of its points from their median, across the up axis: a branch tip drooping to the
     ground beside the trunk does not widen it. (Whether it branches out is not asked: a young
     whip, or a capture whose thin branches fell below a pixel, is still a tree.)"""
     lateral = voxels - np.outer(heights, up)
     step = config.slab_fraction * height
-    narrowest = np.inf
-    for low in np.arange(foot, foot + config.base_fraction * height, step):
-        slab = lateral[(heights >= low) & (heights < low + step)]
-        if len(slab) < 3:
-            continue
-        middle = np.median(slab, axis=0)
-        width = 2 * float(np.median(np.linalg.norm(slab - middle, axis=1)))
-        narrowest = min(narrowest, width)
+    slabs = [
+        lateral[(heights >= low) & (heights < low + step)]
+        for low in np.arange(foot, foot + config.base_fraction * height, step)
+    ]
+    # a slab that a few stray voxels cross says nothing of the width there
+    enough = max(3.0, 0.5 * float(np.median([len(slab) for slab in slabs])))
+    narrowest = min(
+        (
+            2 * float(np.median(np.linalg.norm(slab - np.median(slab, axis=0), axis=1)))
+            for slab in slabs
+            if len(slab) >= enough
+        ),
+        default=np.inf,
+    )
+    if not np.isfinite(narrowest):
+        raise DatrInputError(f"no tree: no trunk near its base (its lowest {100 * config.base_fraction:.0f}% is empty)")
     if narrowest > config.max_trunk_width_fraction * height:
         raise DatrInputError(
             f"no tree: no trunk near its base (its lowest {100 * config.base_fraction:.0f}% is nowhere narrower than "

@@ -13,12 +13,13 @@ RNG = np.random.default_rng(3)
 SQUARE = RNG.uniform(-1.0, 1.0, (40000, 2))
 
 
-def _sticks(count: int = 60, length_m: float = 0.6) -> np.ndarray:
-    """Thin sticks lying every way over a 2 m square: thin parts, but no trunk to stand on."""
-    starts = np.column_stack([RNG.uniform(-1.0, 1.0, (count, 2)), RNG.uniform(0.0, 0.6, count)])
+def _hedge(count: int = 400, length_m: float = 0.3) -> np.ndarray:
+    """Short twigs every way in a 3 m long, 0.5 m deep, 1.5 m high box: thin parts, but no trunk
+    to stand on."""
+    starts = RNG.uniform([-1.5, -0.25, 0.0], [1.5, 0.25, 1.5], (count, 3))
     directions = RNG.normal(size=(count, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    along = RNG.uniform(0.0, length_m, (count, 300))
+    along = RNG.uniform(0.0, length_m, (count, 150))
     return (starts[:, None, :] + along[..., None] * directions[:, None, :]).reshape(-1, 3)
 
 
@@ -73,7 +74,7 @@ def test_the_real_field_frame_passes(sample_data):
 )
 def test_what_is_no_tree_is_refused(points, says):
     with pytest.raises(DatrInputError, match=says):
-        check_tree_like(points)
+        check_tree_like(points, preprocess=PreprocessConfig(up_axis="+z"))  # as a scanner's file stands
 
 
 def test_a_metric_cloud_must_be_tall_enough_and_a_capture_need_not_stand_on_one_trunk(tree_points):
