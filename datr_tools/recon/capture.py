@@ -84,7 +84,10 @@ def _synth_frame(frames: Path, index: int) -> FrameFiles:
         return path if path.exists() else None
 
     return FrameFiles(
-        rgb=frame_file(frames, "rgb", index), depth=optional("depth"), camera=optional("camera"), cloud=optional("cloud")
+        rgb=frame_file(frames, "rgb", index),
+        depth=optional("depth"),
+        camera=optional("camera"),
+        cloud=optional("cloud"),
     )
 
 
