@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import heapq
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse import csgraph
-from scipy.spatial import cKDTree
 
 from datr_tools.config import cpu_threads
 
+if TYPE_CHECKING:
+    import scipy.sparse
 
-def knn_graph(points: np.ndarray, *, neighbours: int, max_edge_m: float) -> sparse.csr_matrix:
+
+def knn_graph(points: np.ndarray, *, neighbours: int, max_edge_m: float) -> scipy.sparse.csr_matrix:
     """Symmetric sparse graph linking each point to its ``neighbours`` nearest within ``max_edge_m``.
 
     Parameters
@@ -30,6 +31,9 @@ def knn_graph(points: np.ndarray, *, neighbours: int, max_edge_m: float) -> spar
 
     The search runs on :func:`datr_tools.config.cpu_threads` threads.
     """
+    from scipy import sparse
+    from scipy.spatial import cKDTree
+
     n = len(points)
     k = min(neighbours + 1, n)
     distance, index = cKDTree(points).query(points, k=k, distance_upper_bound=max_edge_m, workers=cpu_threads())
@@ -42,8 +46,10 @@ def knn_graph(points: np.ndarray, *, neighbours: int, max_edge_m: float) -> spar
     return graph.maximum(graph.T).tocsr()
 
 
-def components(graph: sparse.spmatrix) -> np.ndarray:
+def components(graph: scipy.sparse.spmatrix) -> np.ndarray:
     """Connected-component label of each node of an undirected graph, shape (N,), int."""
+    from scipy.sparse import csgraph
+
     return csgraph.connected_components(graph, directed=False)[1]
 
 
@@ -73,6 +79,8 @@ def gap_links(points: np.ndarray, labels: np.ndarray, *, start: int, max_gap_m: 
         ``i`` in an earlier cluster, point ``j`` in the newly linked one. Clusters never reached
         get no link.
     """
+    from scipy.spatial import cKDTree
+
     points = np.asarray(points, dtype=np.float64)
     order = np.argsort(labels, kind="stable")
     bounds = np.searchsorted(labels[order], np.arange(int(labels.max()) + 2))

@@ -14,8 +14,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
-from scipy.spatial import cKDTree
 
 from datr_tools.config import Config
 from datr_tools.geometry.neighbours import components
@@ -54,6 +52,9 @@ def clusters(points: np.ndarray, config: TrunkAxisConfig = TrunkAxisConfig()) ->
     """Cluster label (N,) of each point: points linked by gaps under ``gap_m`` (every pair that
     close, not only nearest neighbours, so that a dense cloud links across a gap as a sparse one
     does), found on cells of a third of the gap."""
+    from scipy import sparse
+    from scipy.spatial import cKDTree
+
     points = np.asarray(points, dtype=np.float64)
     if len(points) < 2:
         return np.zeros(len(points), np.int64)

@@ -15,13 +15,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 
 from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import write_json_atomic
 from datr_tools.io.json_files import read_json_object
+
+if TYPE_CHECKING:
+    import networkx
 
 TRUNK_BRANCH_ID = 0
 
@@ -110,8 +113,10 @@ class TreeSkeleton:
         children = np.arange(1, self.n_nodes)
         return np.stack([self.parents[children], children], axis=1)
 
-    def to_networkx(self) -> nx.Graph:
+    def to_networkx(self) -> networkx.Graph:
         """An undirected graph with node attributes ``pos``, ``radius``, ``branch_id``, ``order``."""
+        import networkx as nx
+
         graph = nx.Graph()
         for i in range(self.n_nodes):
             graph.add_node(

@@ -18,8 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse import csgraph
 
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
@@ -137,6 +135,9 @@ def skeletonize(points_m: np.ndarray, *, config: SkeletonConfig = SkeletonConfig
     SkeletonResult
         The skeleton (branch 0 the trunk, orders by attachment) and each point's node.
     """
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
     points = np.asarray(points_m, dtype=np.float64)
     n = len(points)
     if n < 10:

@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from datr_tools.config import Config, check_range
 from datr_tools.errors import DatrInputError
@@ -206,6 +205,8 @@ def _neighbourhood_shapes(voxels: np.ndarray, among: np.ndarray, voxel_m: float,
     """Shape of the neighbourhoods of (at most ``queries``) voxels ``among``: 0 linear, 1 planar,
     2 scattered. A neighbourhood reaching farther than ``max_reach_voxels`` voxels is of isolated
     points, scattered whatever its shape (a few far-apart points line up by chance)."""
+    from scipy.spatial import cKDTree
+
     kept = voxels[among]
     rng = np.random.default_rng(config.seed)
     centres = kept if len(kept) <= config.queries else kept[rng.choice(len(kept), config.queries, replace=False)]
