@@ -187,6 +187,14 @@ def test_mesh_from_points_wraps_a_branch():
     assert 0.01 < np.median(radius) < 0.04  # a tube around the 2 cm branch
 
 
+def test_mesh_from_points_skips_a_slab_the_dilation_does_not_reach():
+    # found on an engine tree: a slab holding no dilated cell, only points within its search reach
+    # (the ball of radius 1.5 voxels reaches 1 voxel along an axis, the search 2)
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.001, 0.0], [0.12, 0.0, 0.0]])
+    vertices, faces = mesh_from_points(points, voxel_m=0.006, radius_m=0.009, slab_voxels=3)
+    assert len(faces) > 0 and vertices[:, 0].min() < 0.01 and vertices[:, 0].max() > 0.11
+
+
 def test_bad_inputs_name_the_problem(view):
     config = preset("tiny")
     with pytest.raises(DatrInputError, match="mask"):

@@ -206,6 +206,8 @@ def mesh_from_points(
             continue
         cells = (keys[inside][:, None, :] + ball[None]).reshape(-1, 3) - origin
         cells = cells[(cells[:, axis] >= lo) & (cells[:, axis] < hi)]
+        if not len(cells):  # points within the search reach, none of their ball inside the slab
+            continue
         corner = cells.min(0) - 3  # the slab's own bounding box, padded for the smoothing
         corner[axis] = lo
         size = cells.max(0) - corner + 4
