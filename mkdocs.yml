@@ -105,6 +105,7 @@ nav:
       - datr_tools.evaluate: api/evaluate.md
       - datr_tools.training: api/training.md
       - datr_tools.viz: api/viz.md
+      - datr_tools.workshop: api/workshop.md
   - Notebooks:
       - notebooks.md
       - Workshop guide: workshop.md

@@ -403,7 +403,12 @@ def run_tree(
         When masking or reconstruction fails (nothing to keep); ``stage`` is ``"mask"`` or
         ``"recon"``.
     """
-    result = reconstruct_tree(capture, config, debug=debug)
+    return measure_tree(reconstruct_tree(capture, config, debug=debug), config, debug=debug)
+
+
+def measure_tree(result: TreeResult, config: PipelineConfig = PipelineConfig(), *, debug: bool = False) -> TreeResult:
+    """Trait extraction on a reconstructed tree (:func:`reconstruct_tree`), the last stage of
+    :func:`run_tree`: ``extraction`` filled in, a failure reported in ``status``."""
     if result.status.failed:
         return dataclasses.replace(result, seconds={**result.seconds, "traits": 0.0})
     clock = time.perf_counter()

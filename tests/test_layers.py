@@ -29,6 +29,8 @@ LAYERS = (
     ("datr_tools.evaluate",),
     ("datr_tools.training",),
     ("datr_tools.viz",),
+    ("datr_tools.workshop",),
+    ("datr_tools.check",),
     ("datr_tools.cli",),
     ("datr_tools.__main__",),
 )

@@ -1,0 +1,92 @@
+"""The notebooks' front door (datr_tools.workshop) and the pre-workshop check (datr_tools.check)."""
+
+import json
+import shutil
+
+import pytest
+
+import datr_tools.workshop as dt
+from datr_tools.check import run_checks
+from datr_tools.errors import DatrInputError
+from datr_tools.mask.pipeline import MaskConfig
+from datr_tools.pipeline import PipelineConfig
+
+
+@pytest.fixture
+def release_folder(tmp_path, sample_data):
+    """Three trees in DATR's release layout (<tree>/color/*.png + point/*.ply), and two things
+    that are not trees."""
+    folder = tmp_path / "orchard"
+    for name in ("tree_a", "tree_b", "tree_c"):
+        for part in ("color", "point"):
+            shutil.copytree(sample_data / "field_tree" / part, folder / name / part)
+    (folder / "notes.txt").write_text("field notes")
+    (folder / "empty").mkdir()
+    return folder
+
+
+@pytest.fixture
+def outputs(tmp_path, monkeypatch):
+    monkeypatch.setenv("DATR_OUTPUTS", str(tmp_path / "outputs"))
+    return tmp_path / "outputs"
+
+
+def test_a_folder_of_release_folders_is_three_trees_and_says_what_it_left(release_folder, capsys):
+    frames = dt.open_frames(str(release_folder))
+    assert frames.tree_ids == ("tree_a", "tree_b", "tree_c")
+    assert [p.name for p in frames.captures] == ["tree_a", "tree_b", "tree_c"]
+    assert {p.name for p, _ in frames.skipped} == {"notes.txt", "empty"}
+    printed = capsys.readouterr().out
+    assert "3 tree(s)" in printed and "not used (2)" in printed and "empty: not a capture" in printed
+    assert frames.open("tree_b").tree_id == "tree_b"
+
+
+def test_a_home_path_is_expanded(release_folder, monkeypatch):
+    monkeypatch.setenv("HOME", str(release_folder.parent))
+    assert len(dt.open_frames("~/orchard", quiet=True)) == 3
+    with pytest.raises(DatrInputError, match="not found"):
+        dt.open_frames("~/no_such_orchard", quiet=True)
+
+
+def test_one_capture_synth_folders_and_the_default(sample_data):
+    assert dt.open_frames(quiet=True).tree_ids == ("field_tree",)
+    assert dt.open_frames(sample_data / "synth", quiet=True).tree_ids == ("r2s_4_0000", "r2s_4_0001", "r2s_4_0002")
+    assert dt.open_frames(sample_data / "synth" / "r2s_4_0000", quiet=True).tree_ids == ("r2s_4_0000",)
+
+
+def test_a_folder_without_captures_is_refused_with_the_reasons(tmp_path):
+    (tmp_path / "a.txt").write_text("")
+    with pytest.raises(DatrInputError, match=r"nor a folder of captures \(a.txt: not a frame"):
+        dt.open_frames(tmp_path, quiet=True)
+
+
+def test_three_release_trees_give_three_rows_with_the_saved_settings(release_folder, outputs):
+    tuned = MaskConfig().with_values({"ground.min_height_m": 0.05})
+    dt.save_settings(tuned)
+    trees = dt.spreadsheet(str(release_folder), "three", method="zed-single")
+    assert list(trees["tree_id"]) == ["tree_a", "tree_b", "tree_c"]
+    assert trees["status"].map(lambda s: not s.startswith("failed")).all()
+    saved = json.loads((outputs / "three" / "config.json").read_text())
+    assert saved["mask"]["ground"]["min_height_m"] == 0.05 and saved["method"] == "zed-single"
+
+
+def test_settings_default_and_round_trip(outputs):
+    assert dt.settings() == PipelineConfig()
+    dt.save_settings(MaskConfig().with_values({"ground.min_height_m": 0.07}))
+    assert dt.settings(method="zed-single").mask.ground.min_height_m == 0.07
+    with pytest.raises(DatrInputError):
+        dt.save_settings(42)
+
+
+def test_an_answer_that_no_longer_holds_fails(capsys):
+    assert dt.answer("branches", 15, 15) == 15
+    dt.answer("recall", 0.842, 0.843, within=0.01)
+    assert "answer sheet: 0.843" in capsys.readouterr().out
+    with pytest.raises(AssertionError, match="answer sheet says"):
+        dt.answer("recall", 0.7, 0.843, within=0.01)
+
+
+def test_the_pre_workshop_check_says_ready_on_one_screen():
+    lines = []
+    assert run_checks(quick=True, out=lines.append)
+    assert lines[-1] == "READY for the workshop" and len(lines) < 25
