@@ -17,7 +17,7 @@ Settings tuned in a checker travel to the batch through :func:`save_settings` (a
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,9 @@ from datr_tools.pipeline import (
 )
 from datr_tools.recon.capture import TreeCapture, capture_sources, open_tree_captures
 from datr_tools.sample_data import sample_path
+from datr_tools.viz.common import describe_views, file_link, outputs_dir, show_plotter
+
+__all__ = ["describe_views", "file_link", "outputs_dir", "show_plotter"]  # re-exported for the notebooks
 
 #: The one virtual tree of the workshop's story (notebooks 00–04) and the real field frame.
 STORY_TREE = "r2s_4_0000"
@@ -181,8 +184,6 @@ def _tree(tree: TreeCapture | Frames | str | Path | None) -> TreeCapture:
 
 
 def _outputs(name: str = "") -> Path:
-    from datr_tools.viz.common import outputs_dir
-
     return outputs_dir(name)
 
 
@@ -211,7 +212,8 @@ def save_settings(tuned: Any, path: str | Path | None = None) -> Path:
 
 def settings(path: str | Path | None = None, *, method: str | None = None) -> PipelineConfig:
     """The pipeline's configuration with what :func:`save_settings` kept (defaults where nothing
-    was saved); ``method`` chooses the reconstruction method."""
+    was saved); ``method`` chooses the reconstruction method. Saved trait settings keep the
+    pipeline's cloud preparation (the tree frame is z up, its origin at the trunk's foot)."""
     path = Path(path).expanduser() if path is not None else _outputs() / SETTINGS_FILE
     saved = json.loads(path.read_text()) if path.exists() else {}
     config = PipelineConfig()
@@ -221,6 +223,8 @@ def settings(path: str | Path | None = None, *, method: str | None = None) -> Pi
         from datr_tools.traits import ExtractionConfig
 
         traits = ExtractionConfig.from_dict(saved["traits"], source=path)
+        # the batch measures in the tree frame (z up, origin at the trunk's foot): its preparation stays
+        traits = replace(traits, preprocess=config.traits.preprocess)
         config = PipelineConfig(method=config.method, mask=config.mask, traits=traits)
     if method is not None:
         config = PipelineConfig(method=method, mask=config.mask, scale=config.scale, traits=config.traits)
@@ -276,13 +280,22 @@ def mask_checker(tree: TreeCapture | Frames | str | Path | None, *, config: Mask
 
 
 def reconstruct(
-    tree: TreeCapture | Frames | str | Path | None, method: str = "mm-recon", *, config: PipelineConfig | None = None
+    tree: TreeCapture | Frames | str | Path | None,
+    method: str = "mm-recon",
+    *,
+    samples: int | None = None,
+    config: PipelineConfig | None = None,
 ) -> TreeResult:
     """Mask, reconstruct and (for a method that is not metric) scale one tree
-    (:func:`datr_tools.pipeline.reconstruct_tree`, intermediate arrays kept)."""
+    (:func:`datr_tools.pipeline.reconstruct_tree`, intermediate arrays kept); ``samples``: how
+    many times MM-Recon is asked (their spread is its uncertainty)."""
     config = config or settings(method=method)
-    if config.method != method:
-        config = PipelineConfig(method=method, mask=config.mask, scale=config.scale, traits=config.traits)
+    recon = config.recon if config.method == method else None
+    if samples is not None:
+        from datr_tools.recon.mmrecon_backend import MMReconMethodConfig
+
+        recon = MMReconMethodConfig(samples=samples)
+    config = PipelineConfig(method=method, recon=recon, mask=config.mask, scale=config.scale, traits=config.traits)
     return reconstruct_tree(_tree(tree), config, debug=True)
 
 
@@ -308,13 +321,17 @@ def traits_table(*results: TreeResult, names: tuple[str, ...] = ()) -> pd.DataFr
     return pd.DataFrame(columns)
 
 
-def skeleton_checker(result: TreeResult, **options):
+def skeleton_checker(tree: TreeResult | np.ndarray, *, view=None, config=None, **options):
     """The interactive skeleton checker (:class:`datr_tools.viz.skeleton_checker.SkeletonChecker`)
-    on a reconstructed tree, in the tree frame with its capture view; ``.widget()`` shows it."""
+    on a reconstructed tree (tree frame, its capture view) or on a cloud (``view``: its camera's
+    view, :class:`~datr_tools.traits.view.CameraView`); ``.widget()`` shows it."""
+    from datr_tools.traits import ExtractionConfig
     from datr_tools.viz.skeleton_checker import SkeletonChecker
 
-    config = options.pop("config", None) or settings().traits
-    return SkeletonChecker(result.points_tree_m, view=capture_view(result.masked), config=config, **options)
+    if isinstance(tree, TreeResult):
+        config = config or settings().traits
+        return SkeletonChecker(tree.points_tree_m, view=capture_view(tree.masked), config=config, **options)
+    return SkeletonChecker(tree, view=view, config=config or ExtractionConfig(), **options)
 
 
 def spreadsheet(
@@ -367,6 +384,368 @@ def show(thing: Any, **options):
     from datr_tools.viz.common import show_plotter
 
     return show_plotter(thing)
+
+
+# --- notebook helpers: one call for what a cell shows ------------------------------------------
+
+
+@dataclass(frozen=True)
+class VirtualPhoto:
+    """A photo taken by hand of a virtual tree (:func:`virtual_photo`)."""
+
+    scene: Any
+    camera: Any
+    view: Any
+    zed: Any
+
+    def report(self) -> str:
+        from datr_tools.synth.scene import LABELS
+
+        tree = np.mean(self.view.labels == LABELS["target_tree"])
+        return (
+            f"{self.camera.width} x {self.camera.height} pixels; the tree covers {tree:.1%} of the photo;\n"
+            f"{np.mean(self.zed.depth_m == 0):.1%} of pixels have no depth, {self.zed.fattened.mean():.1%} "
+            f"have depth smeared from an edge, {self.zed.spurious.mean():.1%} have false depth in the sky"
+        )
+
+    def figure(self):
+        from datr_tools.viz.synth import frame_figure
+
+        return frame_figure(self.view.rgb, self.zed.depth_m, self.view.labels)
+
+
+def virtual_photo(tree, *, seed: int = 2024, resolution_scale: float = 0.25, sky: str = "clear") -> VirtualPhoto:
+    """Build the orchard around a virtual tree, place the camera, render the photo and simulate the
+    stereo camera's depth (:mod:`datr_tools.synth`), at ``resolution_scale`` of the ZED X Mini."""
+    from datr_tools.synth.render import render
+    from datr_tools.synth.scene import SceneConfig, build_orchard_scene
+    from datr_tools.synth.stereo import simulate_stereo
+    from datr_tools.synth.views import CaptureConfig, capture_camera
+
+    scene = build_orchard_scene(tree, SceneConfig(sky=sky), seed=seed)
+    camera = capture_camera(CaptureConfig(resolution_scale=resolution_scale), seed=seed)
+    view = render(scene, camera)
+    return VirtualPhoto(scene, camera, view, simulate_stereo(view.depth_m, camera, seed=seed))
+
+
+def model_inputs_figure(tree: TreeCapture, masked: MaskedCapture):
+    """What MM-Recon is given (:func:`datr_tools.recon.mmrecon.inputs.prepare_inputs`): the masked
+    photo, the colourised depth and the anchors' pixels."""
+    from datr_tools.recon.mmrecon.checkpoint import load_model
+    from datr_tools.recon.mmrecon.figures import input_panels
+    from datr_tools.recon.mmrecon.inputs import prepare_inputs
+    from datr_tools.recon.mmrecon_backend import shipped_checkpoint
+
+    model = load_model(shipped_checkpoint("mm-recon"))
+    view = tree.view
+    inputs = prepare_inputs(
+        view.rgb, masked.mask, view.camera, masked.points_camera_m, model.config, depth_m=view.depth_m
+    )
+    return input_panels(inputs, title=tree.tree_id)
+
+
+def _to_world(result: TreeResult, points_tree_m: np.ndarray) -> np.ndarray:
+    from datr_tools.io.camera import transform_points
+
+    tree_to_world = np.asarray(result.masked.camera.pose) @ np.linalg.inv(np.asarray(result.camera_to_tree))
+    return transform_points(tree_to_world, points_tree_m)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Several methods on one virtual tree beside its true surface (:func:`compare_methods`).
+
+    ``results``: each method's :class:`~datr_tools.pipeline.TreeResult`; ``truth_tree_m``: points
+    of the true surface in the tree frame; ``scores``: one row per method
+    (:func:`datr_tools.evaluate.metrics.geometry_scores`, world frame).
+    """
+
+    results: dict[str, TreeResult]
+    truth_tree_m: np.ndarray
+    scores: pd.DataFrame
+
+    def clouds(self) -> dict[str, np.ndarray]:
+        return {**{m: r.points_tree_m for m, r in self.results.items()}, "ground truth": self.truth_tree_m}
+
+    def observed(self, method: str) -> np.ndarray:
+        """Which points of ``method`` the camera measured (the others the model filled in)."""
+        result = self.results[method]
+        return np.asarray(result.reconstruction.debug.get("observed", np.ones(len(result.points_tree_m), bool)))
+
+    def figure(self):
+        from datr_tools.viz.recon import reconstruction_figure
+
+        observed = {m: self.observed(m) for m in self.results if m != "rgb-only"}
+        title = "what the camera measured, what the models add, the truth"
+        return reconstruction_figure(self.clouds(), observed=observed, title=title)
+
+    def plotter(self, method: str = "mm-recon"):
+        from datr_tools.viz.recon import reconstruction_plotter
+
+        points = self.results[method].points_tree_m
+        return reconstruction_plotter(points, observed=self.observed(method), reference_m=self.truth_tree_m)
+
+
+def compare_methods(tree: TreeCapture, methods=("zed-single", "mm-recon", "rgb-only")) -> Comparison:
+    """Reconstruct a virtual tree with each method (:func:`reconstruct`) and score each against
+    60,000 points of its true surface (``tree.ply``)."""
+    import trimesh
+    from tqdm.auto import tqdm
+
+    from datr_tools.evaluate.metrics import geometry_scores
+    from datr_tools.io.camera import transform_points
+
+    results = {m: reconstruct(tree, m) for m in tqdm(methods, desc="reconstructing", unit="method")}
+    assert tree.source is not None  # a virtual tree's folder
+    truth_world = trimesh.sample.sample_surface(trimesh.load(Path(tree.source) / "tree.ply"), 60000, seed=0)[0]
+    first = next(iter(results.values()))
+    world_to_tree = np.asarray(first.camera_to_tree) @ np.linalg.inv(np.asarray(first.masked.camera.pose))
+    scores = {m: geometry_scores(_to_world(r, r.points_tree_m), truth_world).as_row() for m, r in results.items()}
+    return Comparison(results, transform_points(world_to_tree, truth_world), pd.DataFrame(scores).T)
+
+
+def uncertainty_figure(result: TreeResult):
+    """The camera's points, the reconstruction and its per-point spread between samples (clipped at 5 cm)."""
+    from datr_tools.viz.recon import reconstruction_figure
+
+    recon = result.reconstruction
+    spread = None if recon.point_spread_m is None else recon.point_spread_m.clip(0, 0.05)
+    clouds = {"camera's points": result.masked.points_tree_m, "MM-Recon": result.points_tree_m}
+    clouds["MM-Recon uncertainty"] = result.points_tree_m
+    observed = {"MM-Recon": np.asarray(recon.debug.get("observed", np.ones(len(result.points_tree_m), bool)))}
+    return reconstruction_figure(
+        clouds, observed=observed, spread_m={"MM-Recon uncertainty": spread}, title=f"{result.tree_id} (spread ≤ 5 cm)"
+    )
+
+
+def sample_spread_table(result: TreeResult) -> pd.DataFrame:
+    """Trunk diameter and branch count on each of MM-Recon's samples: their mean and spread
+    (:func:`datr_tools.pipeline.sample_uncertainty`)."""
+    from datr_tools.pipeline import sample_uncertainty
+
+    found = sample_uncertainty(result)
+    if found is None:
+        raise DatrInputError("one sample only: reconstruct with samples=2 or more")
+    added = int((~np.asarray(result.reconstruction.debug.get("observed", []), bool)).sum())
+    rows = {"points": (len(result.points_tree_m), ""), "points added by the model": (added, "")}
+    for name, label in (("trunk_diameter_cm", "trunk diameter (cm)"), ("branch_count", "primary branches")):
+        rows[label] = (round(found["traits"][name]["mean"], 2), round(found["traits"][name]["std"], 2))
+    columns = [f"mean of {found['samples']} samples", "spread between them (sd)"]
+    return pd.DataFrame.from_dict(rows, orient="index", columns=columns)
+
+
+@dataclass(frozen=True)
+class ScaleDemo:
+    """A known scale on a virtual tree (:func:`scale_demo`): a shrunken, turned copy of its
+    surface as the "reconstruction", the camera's points as the reference."""
+
+    true_scale: float
+    recon_points: np.ndarray
+    reconstruction: Any
+    zed_points_m: np.ndarray
+    result: Any
+    tree_height_m: float
+
+    @property
+    def error_pct(self) -> float:
+        return 100 * (self.result.scale / self.true_scale - 1)
+
+    def table(self) -> pd.Series:
+        r = self.result
+        return pd.Series(
+            {
+                "scale found": round(r.scale, 4),
+                "true scale": self.true_scale,
+                "error (%)": round(self.error_pct, 2),
+                "height in the camera's points (m)": round(r.h_reference_m, 3),
+                "height of the whole tree (m)": self.tree_height_m,
+                "height in the reconstruction (its units)": round(r.h_reconstruction_m, 4),
+                "up found from (camera's points)": r.reference_up_source,
+                "up found from (reconstruction)": r.reconstruction_up_source,
+            }
+        )
+
+
+def scale_demo(tree_dir: str | Path, true_scale: float = 2.7, *, whole_tree: bool = False) -> ScaleDemo:
+    """Scale retrieval (:func:`datr_tools.scale.retrieve_scale`) on a virtual tree's surface shrunk
+    by ``true_scale`` and turned y up, against the camera's points of its capture view; by default
+    only the part of the surface the photo shows (``whole_tree``: all of it)."""
+    from datr_tools.io.clouds import read_cloud, read_mesh, write_mesh
+    from datr_tools.scale import apply_scale, retrieve_scale
+    from datr_tools.synth.dataset import read_frame
+
+    tree_dir = Path(tree_dir)
+    frame = read_frame(tree_dir / "frames", 0)
+    zed, _ = frame.camera.unproject(frame.depth_m, mask=frame.labels == 1)
+    z_up_to_y_up = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
+    mesh = read_mesh(tree_dir / "tree.ply")
+    surface = read_cloud(write_mesh(_outputs("03_scale") / "tree_surface.ply", mesh), mesh_points=80_000).points_m
+    if not whole_tree:
+        surface = surface[frame.camera.project(surface)[0][:, 1] >= 0]  # the part the photo shows
+    recon_points = apply_scale(surface, 1 / true_scale) @ z_up_to_y_up[:3, :3].T
+    reconstruction = apply_scale(mesh, 1 / true_scale)
+    reconstruction.apply_transform(z_up_to_y_up)
+    height = json.loads((tree_dir / "traits.json").read_text())["tree_height_m"]
+    return ScaleDemo(true_scale, recon_points, reconstruction, zed, retrieve_scale(recon_points, zed), height)
+
+
+def field_scale_table(stand_in_factor: float = 37.0) -> pd.DataFrame:
+    """The field cloud (millimetres) as the reference for a stand-in reconstruction ``factor``
+    times too large, with the up axis found (``auto``) and declared (``-y``)."""
+    from datr_tools.io.clouds import read_cloud
+    from datr_tools.scale import ScaleConfig, retrieve_scale
+
+    field = read_cloud(sample_path(FIELD_TREE, "point", "frame_00001.ply"), units="mm")
+    rows = {}
+    for up in ("auto", "-y"):
+        config = ScaleConfig(reference_up_axis=up, reconstruction_up_axis=up)
+        found = retrieve_scale(field.points_m * stand_in_factor, field.points_m, config=config)
+        rows[up] = {
+            "tree height in the camera's points (m)": round(found.h_reference_m, 3),
+            "scale found": round(found.scale, 5),
+            "scale expected": round(1 / stand_in_factor, 5),
+            "up from": found.reference_up_source,
+        }
+    return pd.DataFrame(rows).T
+
+
+TRAIT_NAMES = {"trunk_diameter_cm": "trunk diameter (cm)", "branch_count": "primary branches"}
+TRAIT_NAMES["tree_height_m"] = "tree height (m)"
+
+
+def true_traits(tree_dir: str | Path) -> dict:
+    """A virtual tree's true traits (its ``traits.json``)."""
+    return json.loads((Path(tree_dir) / "traits.json").read_text())
+
+
+def versus_truth(truth: dict | None = None, **measured) -> pd.DataFrame:
+    """The main traits, true (when given) and measured (keyword: column name, value: an
+    extraction result), one column each."""
+    columns = {} if truth is None else {"true": {TRAIT_NAMES[k]: truth[k] for k in TRAIT_NAMES}}
+    for name, extraction in measured.items():
+        summary = extraction.traits.summary()
+        columns[name.replace("_", " ")] = {TRAIT_NAMES[k]: summary[k] for k in TRAIT_NAMES}
+    return pd.DataFrame(columns)
+
+
+def measure_cloud(points_m: np.ndarray, *, view=None, config=None):
+    """Traits of a cloud (:func:`datr_tools.traits.extract_traits`)."""
+    from datr_tools.traits import ExtractionConfig, extract_traits
+
+    return extract_traits(points_m, config=config or ExtractionConfig(), view=view)
+
+
+def seen_by_the_camera(tree_dir: str | Path):
+    """A virtual tree's points in its capture view (its true pixels, the stereo camera's depth)
+    and that view (:class:`~datr_tools.traits.view.CameraView`)."""
+    from datr_tools.synth.dataset import read_frame
+    from datr_tools.traits.view import CameraView
+
+    frame = read_frame(Path(tree_dir) / "frames", 0)
+    pixels = frame.labels == 1
+    points, _ = frame.camera.unproject(frame.depth_m, mask=pixels)
+    depth = np.where(frame.depth_m > 0, frame.depth_m, np.nan)
+    return points, CameraView(pixels, frame.camera, depth, np.eye(4))
+
+
+def release_cloud(folder: str | Path | None = None):
+    """A DATR release frame's cloud (millimetres, camera frame) and the view rebuilt with the
+    colour frame's transparency mask (:func:`datr_tools.traits.view.view_from_cloud`)."""
+    from datr_tools.io.clouds import read_cloud
+    from datr_tools.io.frames import read_rgb
+    from datr_tools.traits.view import view_from_cloud
+
+    folder = _resolve(folder)
+    colour = sorted((folder / "color").glob("*.png"))[0]
+    cloud = read_cloud(folder / "point" / f"{colour.stem}.ply", units="mm")
+    _, alpha = read_rgb(colour)
+    return cloud, view_from_cloud(cloud.points_m, mask=alpha)
+
+
+def quality(extraction) -> None:
+    """Print how the trunk was measured and the quality notes (what to check before use)."""
+    from datr_tools.viz.skeleton_checker import quality_notes
+
+    trunk = extraction.trunk
+    print(f"trunk measured by {trunk.method}, ± {trunk.uncertainty_cm:.2f} cm")
+    notes = quality_notes(extraction)
+    print("check before use:" if notes else "no quality warnings")
+    for note in notes:
+        print(" -", note)
+
+
+def trait_record(tree_id: str, extraction, source: str | Path, scale_source: str = "metric sensor", **fields):
+    """A spreadsheet row (:class:`datr_tools.export.TreeRecord`) of measured traits; the status
+    comes from their quality flags."""
+    from datr_tools.export import TreeRecord
+
+    traits = extraction.traits
+    methods = {"trunk_diameter_cm": extraction.trunk.method}
+    return TreeRecord(
+        tree_id, traits, status=traits.quality.status, source_file=str(source), scale_source=scale_source,
+        trait_methods=methods, **fields,
+    )  # fmt: skip
+
+
+def write_records(records, path: str | Path, **options) -> dict[str, pd.DataFrame]:
+    """Write records into a spreadsheet (:func:`datr_tools.export.write_trait_tables`), show its
+    link and return its sheets."""
+    from IPython.display import display
+
+    from datr_tools.export import read_trait_tables, write_trait_tables
+
+    write_trait_tables(list(records), path, **options)
+    display(file_link(path, "the spreadsheet"))
+    return read_trait_tables(path)
+
+
+# --- notebook 05: a row pass ------------------------------------------------------------------
+
+ROW_COLUMNS = ["tree_id", "position_m", "status", "trunk_diameter_cm", "trunk_diameter_uncertainty_cm"]
+ROW_COLUMNS += ["branch_count", "tree_height_m", "height_truncated"]
+
+
+def open_row(path: str | Path | None = None, work: str | Path | None = None):
+    """A row pass (:func:`datr_tools.row.passes.open_row_pass`; ``~`` expanded) and, for the
+    default (None), a small virtual row of three trees filmed into ``work`` with its true tree
+    positions. Returns (row pass, true trees or None)."""
+    from datr_tools.row.passes import open_row_pass
+
+    truth = None
+    if path is None or str(path).strip() in ("", "sample"):
+        from datr_tools.synth.dataset import SynthConfig
+        from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+
+        small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.2})
+        row_dir = Path(work) if work is not None else _outputs("05_row") / "virtual_row"
+        if not (row_dir / "row.json").exists():
+            write_row_pass(row_dir, 3, 21, RowPassConfig(synth=small, frame_stride=3))
+        path, truth = row_dir / "pass", json.loads((row_dir / "row.json").read_text())["trees"]
+    row_pass = open_row_pass(Path(str(path)).expanduser())
+    centres = row_pass.camera_centres_m()
+    print(f"{row_pass.folder}: {len(row_pass.frames)} frames; the camera drove {centres[-1, 0] - centres[0, 0]:.2f} m")
+    return row_pass, truth
+
+
+def found_trees_table(trees, truth=None) -> pd.DataFrame:
+    """The trees found along a pass, one row each (with the true positions of a virtual row)."""
+    found = pd.DataFrame([tree.to_dict() for tree in trees]).drop(columns=["trajectory_frames"])
+    if truth is not None and len(truth) == len(trees):
+        found["true_position_m"] = [t["position_m"] for t in truth]
+    return found
+
+
+def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: int = 2):
+    """Every tree of a pass on a local Dask cluster (:func:`datr_tools.row.run.run_row`) with the
+    settings saved by :func:`save_settings`; prints the dashboard's link and the time."""
+    from datr_tools.row.config import RowRunConfig
+    from datr_tools.row.run import run_row as run
+
+    source = getattr(row_pass, "folder", row_pass)
+    dashboard = lambda link: print("Dask dashboard:", link or "not available")
+    result = run([source], out, settings(method=method), RowRunConfig(workers=workers), on_dashboard=dashboard)
+    print(f"{len(result.trees)} trees, {len(result.computed)} computed in {result.seconds:.0f} s")
+    return result
 
 
 # --- exercises --------------------------------------------------------------------------------

@@ -90,3 +90,19 @@ def test_the_pre_workshop_check_says_ready_on_one_screen():
     lines = []
     assert run_checks(quick=True, out=lines.append)
     assert lines[-1] == "READY for the workshop" and len(lines) < 25
+
+
+def test_the_participant_install_is_pinned_as_the_project_and_has_no_test_tools():
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    pins = lambda text: dict(
+        line.split("==", 1) for line in text.splitlines() if "==" in line and not line.startswith("#")
+    )
+    participant, project = (
+        pins((repo / "requirements-workshop.txt").read_text()),
+        pins((repo / "environment.txt").read_text()),
+    )
+    assert {name: project[name] for name in participant} == participant
+    assert not {"pytest", "nbmake", "selenium", "ruff", "mypy", "mkdocs", "hypothesis"} & set(participant)
+    assert {"torch", "jupyterlab", "pyvista[jupyter]", "ipywidgets", "distributed"} <= set(participant)
