@@ -302,6 +302,49 @@ def _kept_frame(
     return PreprocessResult(rotated, transform, f"{up_source}; base at the input's origin", plane, counts)
 
 
+def _cleaned(points_m: np.ndarray, config: PreprocessConfig, counts: dict[str, int]) -> np.ndarray:
+    """The cloud voxel down-sampled and without statistical outliers (``counts`` gets each step's size)."""
+    import open3d as o3d
+
+    points = check_cloud(points_m)
+    counts["input"] = len(points)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(points, dtype=np.float64)))
+    if config.voxel_size_mm > 0:
+        cloud = cloud.voxel_down_sample(config.voxel_size_mm / 1000)
+    counts["voxel"] = len(cloud.points)
+    if config.outlier_neighbours > 0 and len(cloud.points) > config.outlier_neighbours:
+        cloud, _ = cloud.remove_statistical_outlier(config.outlier_neighbours, config.outlier_std_ratio)
+    points = np.asarray(cloud.points).copy()
+    counts["outliers"] = len(points)
+    check_cloud(points)
+    return points
+
+
+def _up_along_the_trunk(points: np.ndarray, up: np.ndarray, up_source: str, plane, config: PreprocessConfig):
+    """The up direction turned onto the trunk's axis where that is asked and allowed, with the
+    points above the trunk's foot: (up, above, up_source)."""
+    foot, above = trunk_foot(points, up, config.trunk)
+    # a file's z axis is taken as gravity (scanners, LAS, world frames); other axes only say
+    # which way the tree stands and are turned onto the trunk
+    if not (config.refine_up_to_trunk and plane is None and abs(up[2]) < 1 - 1e-9):
+        return up, above, up_source
+    first = up
+    # twice: slabs across a first guess far from the trunk's axis cut it obliquely
+    for _ in range(2):
+        axis = trunk_axis(points[above], up, foot, config.trunk)
+        if axis is None:
+            break
+        up = axis
+        foot, above = trunk_foot(points, up, config.trunk)
+    turn = float(np.degrees(np.arccos(np.clip(up @ first, -1, 1))))
+    if turn > config.trunk.max_refine_deg:  # wandered off (from a crown, not a trunk): keep the first guess
+        up, turn = first, 0.0
+        foot, above = trunk_foot(points, up, config.trunk)
+    if turn > 0:
+        up_source = f"{up_source}; refined to the trunk axis ({turn:.1f} deg)"
+    return up, above, up_source
+
+
 def preprocess_cloud(
     points_m: np.ndarray,
     *,
@@ -326,20 +369,8 @@ def preprocess_cloud(
     PreprocessResult
         The cleaned points in the tree frame, the transform used and how the up axis was found.
     """
-    import open3d as o3d
-
-    points = check_cloud(points_m)
-    counts = {"input": len(points)}
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.array(points, dtype=np.float64)))
-    if config.voxel_size_mm > 0:
-        cloud = cloud.voxel_down_sample(config.voxel_size_mm / 1000)
-    counts["voxel"] = len(cloud.points)
-    if config.outlier_neighbours > 0 and len(cloud.points) > config.outlier_neighbours:
-        cloud, _ = cloud.remove_statistical_outlier(config.outlier_neighbours, config.outlier_std_ratio)
-    points = np.asarray(cloud.points).copy()
-    counts["outliers"] = len(points)
-    check_cloud(points)
-
+    counts: dict[str, int] = {}
+    points = _cleaned(points_m, config, counts)
     points = _connected_to_largest(points, config)
     counts["clusters"] = len(points)
     if up is None:
@@ -354,24 +385,7 @@ def preprocess_cloud(
     if config.keep_origin:
         # the input's frame already stands on the trunk's foot: points below it are not the tree
         return _kept_frame(points, up, up_source, plane, counts, config)
-    foot, above = trunk_foot(points, up, config.trunk)
-    # a file's z axis is taken as gravity (scanners, LAS, world frames); other axes only say
-    # which way the tree stands and are turned onto the trunk
-    if config.refine_up_to_trunk and plane is None and abs(up[2]) < 1 - 1e-9:
-        first = up
-        # twice: slabs across a first guess far from the trunk's axis cut it obliquely
-        for _ in range(2):
-            axis = trunk_axis(points[above], up, foot, config.trunk)
-            if axis is None:
-                break
-            up = axis
-            foot, above = trunk_foot(points, up, config.trunk)
-        turn = float(np.degrees(np.arccos(np.clip(up @ first, -1, 1))))
-        if turn > config.trunk.max_refine_deg:  # wandered off (from a crown, not a trunk): keep the first guess
-            up, turn = first, 0.0
-            foot, above = trunk_foot(points, up, config.trunk)
-        if turn > 0:
-            up_source = f"{up_source}; refined to the trunk axis ({turn:.1f} deg)"
+    up, above, up_source = _up_along_the_trunk(points, up, up_source, plane, config)
     points = check_cloud(points[above])
     counts["foot"] = len(points)
     rotation = rotation_to_z(up)

@@ -141,23 +141,7 @@ def extract_traits(
         report(f"dropping strays behind the tree ({len(points):,} points)")
         points = points[~strays_behind(points, view)]
     report(f"cleaning and down-sampling {len(points):,} points")
-    prepared = preprocess_cloud(points, config=config.preprocess)
-    report(f"fitting the skeleton to {len(prepared.points_m):,} points")
-    fitted = skeletonize(prepared.points_m, config=config.skeleton)
-    upside_down, evidence = (
-        _thick_at_the_top(fitted, prepared.points_m) if config.preprocess.check_upright else (False, "")
-    )
-    if upside_down:
-        if config.preprocess.up_axis not in ("auto", "pca"):
-            raise DatrInputError(
-                f"the declared up axis {config.preprocess.up_axis} stands the tree on its head ({evidence}); "
-                "declare the opposite axis, or let the up axis be found (auto)"
-            )
-        down = prepared.transform[:3, :3].T @ np.array([0.0, 0.0, -1.0])
-        prepared = preprocess_cloud(
-            points, config=config.preprocess, up=down, up_source=f"the opposite of {prepared.up_source} ({evidence})"
-        )
-        fitted = skeletonize(prepared.points_m, config=config.skeleton)
+    prepared, fitted = _upright_skeleton(points, config, report)
     skeleton = fitted.skeleton
     height_m = config.traits.trunk_diameter_height_cm / 100
     tree_view = None if view is None else view.moved(prepared.transform)
@@ -195,6 +179,29 @@ def extract_traits(
         prepared.counts,
         extra,
     )
+
+
+def _upright_skeleton(points: np.ndarray, config: ExtractionConfig, report: Callable[[str], None]):
+    """The prepared cloud and its skeleton, the tree's foot down: a skeleton thicker at its top
+    than at its base is refitted with the opposite up axis (or refused, when the axis was declared)."""
+    prepared = preprocess_cloud(points, config=config.preprocess)
+    report(f"fitting the skeleton to {len(prepared.points_m):,} points")
+    fitted = skeletonize(prepared.points_m, config=config.skeleton)
+    if not config.preprocess.check_upright:
+        return prepared, fitted
+    upside_down, evidence = _thick_at_the_top(fitted, prepared.points_m)
+    if not upside_down:
+        return prepared, fitted
+    if config.preprocess.up_axis not in ("auto", "pca"):
+        raise DatrInputError(
+            f"the declared up axis {config.preprocess.up_axis} stands the tree on its head ({evidence}); "
+            "declare the opposite axis, or let the up axis be found (auto)"
+        )
+    down = prepared.transform[:3, :3].T @ np.array([0.0, 0.0, -1.0])
+    prepared = preprocess_cloud(
+        points, config=config.preprocess, up=down, up_source=f"the opposite of {prepared.up_source} ({evidence})"
+    )
+    return prepared, skeletonize(prepared.points_m, config=config.skeleton)
 
 
 def _thick_at_the_top(

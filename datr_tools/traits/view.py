@@ -271,37 +271,13 @@ def silhouette_width(
         None when the point is behind the camera or outside the image, or no mask run holds it.
     """
     camera = view.camera
-    to_camera = view.points_to_camera
-    centre_c = transform_points(to_camera, np.asarray(centre, dtype=np.float64)[None])[0]
-    if centre_c[2] <= 0:
+    across = _across_the_stem(view, centre, axis)
+    if across is None:
         return None
-    direction_c = to_camera[:3, :3] @ (np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis))
-    centre_px = _project(camera, centre_c)
-    ahead = centre_c + 0.05 * direction_c
-    if ahead[2] <= 0:
-        return None
-    along = _project(camera, ahead) - centre_px
-    if np.linalg.norm(along) < 1e-6:
-        return None  # the stem points at the camera: no width across it in the image
-    along /= np.linalg.norm(along)
-    normal = np.array([-along[1], along[0]])
+    centre_c, direction_c, centre_px, along, normal = across
     reach_px = reach_m / view.pixel_size_m(centre_c[2])
     t = np.arange(-reach_px, reach_px + step_px / 2, step_px)
-    height, width = camera.shape
-    runs, depths, touches = [], [], False
-    for shift in range(-band_px, band_px + 1):
-        line = centre_px + shift * along + t[:, None] * normal
-        cols, rows = np.rint(line[:, 0]).astype(np.int64), np.rint(line[:, 1]).astype(np.int64)
-        inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
-        on = np.zeros(len(t), bool)
-        on[inside] = view.mask[rows[inside], cols[inside]]
-        run = _run_at_centre(on, int(np.argmin(np.abs(t))), int(round(max_gap_px / step_px)))
-        if run is None:
-            continue
-        start, stop = run
-        touches |= start == 0 or stop == len(t) - 1 or not inside[start] or not inside[stop]
-        runs.append((t[start], t[stop]))
-        depths.append(_depths_along(view.depth_m, rows[start : stop + 1], cols[start : stop + 1], t[start : stop + 1]))
+    runs, depths, touches = _mask_runs(view, centre_px, along, normal, t, band_px, int(round(max_gap_px / step_px)))
     if not runs:
         return None
     width_px = float(np.median([stop - start + step_px for start, stop in runs]))
@@ -328,6 +304,47 @@ def silhouette_width(
         edge_loss_px=(float(np.median([loss[0] for loss in losses])), float(np.median([loss[1] for loss in losses]))),
         touches_edge=bool(touches),
     )
+
+
+def _across_the_stem(view: CameraView, centre: np.ndarray, axis: np.ndarray):
+    """The stem's axis point and direction in the camera frame, its pixel, and the image's unit
+    vectors along and across the axis; None when it is behind the camera or points at it."""
+    to_camera = view.points_to_camera
+    centre_c = transform_points(to_camera, np.asarray(centre, dtype=np.float64)[None])[0]
+    if centre_c[2] <= 0:
+        return None
+    direction_c = to_camera[:3, :3] @ (np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis))
+    centre_px = _project(view.camera, centre_c)
+    ahead = centre_c + 0.05 * direction_c
+    if ahead[2] <= 0:
+        return None
+    along = _project(view.camera, ahead) - centre_px
+    if np.linalg.norm(along) < 1e-6:
+        return None  # the stem points at the camera: no width across it in the image
+    along /= np.linalg.norm(along)
+    return centre_c, direction_c, centre_px, along, np.array([-along[1], along[0]])
+
+
+def _mask_runs(view: CameraView, centre_px, along, normal, t: np.ndarray, band_px: int, max_gap_steps: int):
+    """On each of the ``2 * band_px + 1`` lines across the stem (offsets ``t`` px along
+    ``normal``), the run of mask pixels holding the axis point: its (start, stop) offsets, the
+    depths along it, and whether any run touches the image's or the line's end."""
+    height, width = view.camera.shape
+    runs, depths, touches = [], [], False
+    for shift in range(-band_px, band_px + 1):
+        line = centre_px + shift * along + t[:, None] * normal
+        cols, rows = np.rint(line[:, 0]).astype(np.int64), np.rint(line[:, 1]).astype(np.int64)
+        inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
+        on = np.zeros(len(t), bool)
+        on[inside] = view.mask[rows[inside], cols[inside]]
+        run = _run_at_centre(on, int(np.argmin(np.abs(t))), max_gap_steps)
+        if run is None:
+            continue
+        start, stop = run
+        touches |= start == 0 or stop == len(t) - 1 or not inside[start] or not inside[stop]
+        runs.append((t[start], t[stop]))
+        depths.append(_depths_along(view.depth_m, rows[start : stop + 1], cols[start : stop + 1], t[start : stop + 1]))
+    return runs, depths, touches
 
 
 def _ray_to_line(camera: Camera, pixel: np.ndarray, point: np.ndarray, direction: np.ndarray) -> float:
