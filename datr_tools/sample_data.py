@@ -20,7 +20,13 @@ def sample_data_dir() -> Path:
 
 
 def sample_path(*parts: str) -> Path:
-    """A file inside the sample data, e.g. ``sample_path("field_tree", "point", "frame_00001.ply")``."""
+    """A file inside the sample data; a clear error when it is missing.
+
+    Examples
+    --------
+    >>> sample_path("field_tree", "point", "frame_00001.ply").name
+    'frame_00001.ply'
+    """
     path = sample_data_dir().joinpath(*parts)
     if not path.exists():
         raise DatrInputError("sample file not found", path)

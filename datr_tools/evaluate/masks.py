@@ -57,7 +57,18 @@ def local_width_px(mask: np.ndarray) -> np.ndarray:
 
 
 def thin_structure_mask(truth: np.ndarray, *, max_width_px: float = THIN_BRANCH_MAX_WIDTH_PX) -> np.ndarray:
-    """Ground-truth tree pixels of structures at most ``max_width_px`` wide."""
+    """Ground-truth tree pixels of structures at most ``max_width_px`` wide.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> truth = np.zeros((30, 30), bool)
+    >>> truth[:, 5:15] = True  # a trunk 10 px wide
+    >>> truth[10, 15:28] = True  # a twig 1 px wide
+    >>> thin = thin_structure_mask(truth)
+    >>> bool(thin[10, 20]), bool(thin[10, 10])
+    (True, False)
+    """
     truth = np.asarray(truth, dtype=bool)
     return truth & (local_width_px(truth) <= max_width_px)
 
@@ -70,6 +81,22 @@ def score_mask(predicted: np.ndarray, truth: np.ndarray, *, thin: np.ndarray | N
     predicted, truth : ndarray of bool, shape (H, W)
     thin : ndarray of bool, shape (H, W), optional
         Thin-structure pixels of ``truth`` (computed when not given).
+
+    Returns
+    -------
+    MaskScore
+        NaN where a ratio has no denominator (an empty mask, no thin structure).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> truth = np.zeros((20, 20), bool)
+    >>> truth[2:18, 8:12] = True  # a stem 4 px wide
+    >>> predicted = truth.copy()
+    >>> predicted[2:18, 12] = True  # one column too many
+    >>> score = score_mask(predicted, truth)
+    >>> round(score.iou, 3), round(score.precision, 3), score.recall
+    (0.8, 0.8, 1.0)
     """
     predicted = np.asarray(predicted, dtype=bool)
     truth = np.asarray(truth, dtype=bool)

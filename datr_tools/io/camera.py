@@ -282,6 +282,15 @@ def sensor_scale(shape: tuple[int, int]) -> float:
 
 
 def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 rigid (or similarity) transform to points of shape (N, 3)."""
+    """Apply a 4x4 rigid (or similarity) transform to points of shape (N, 3).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> lift = np.eye(4)
+    >>> lift[:3, 3] = [0.0, 0.0, 1.5]  # 1.5 m up
+    >>> transform_points(lift, np.array([[0.1, 0.2, 0.0]]))
+    array([[0.1, 0.2, 1.5]])
+    """
     transform = np.asarray(transform, dtype=np.float64)
     return np.asarray(points, dtype=np.float64) @ transform[:3, :3].T + transform[:3, 3]

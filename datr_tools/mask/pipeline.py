@@ -298,6 +298,17 @@ def mask_capture(
     ------
     DatrInputError
         With ``require_tree``, an empty mask: names the stage that emptied it and the frame.
+
+    Examples
+    --------
+    >>> from datr_tools.io.frames import load_synth_frame
+    >>> from datr_tools.sample_data import sample_path
+    >>> capture = load_synth_frame(sample_path("synth", "r2s_4_0002"), 0)
+    >>> masked = mask_capture(capture)
+    >>> [stage.name for stage in masked.stages]
+    ['distance', 'sky', 'ground', 'target', 'segment']
+    >>> masked.target.source, masked.confidence.score
+    ('automatic', 1.0)
     """
     config = with_target_hint(config, capture.target_hint)
     frame = mask_stages(capture, config, debug=debug, sky_estimator=sky_estimator)

@@ -138,6 +138,17 @@ def retrieve_scale(
         :func:`~datr_tools.skeleton.treelike.check_tree_like`, within about a second each).
     DatrInputError
         When a cloud is empty or degenerate, or a height is not positive.
+
+    Examples
+    --------
+    A bundled tree's mesh, shrunk to a quarter as a scale-free reconstruction would be:
+
+    >>> from datr_tools.io.clouds import read_cloud
+    >>> from datr_tools.sample_data import sample_path
+    >>> tree = read_cloud(sample_path("synth", "r2s_4_0000", "tree.ply"), units="m", mesh_points=60_000)
+    >>> result = retrieve_scale(tree.points_m / 4, tree.points_m)
+    >>> round(result.scale, 1), round(result.h_reference_m, 2)
+    (4.0, 2.85)
     """
     _check_holds_a_tree(reconstruction, reference_m, config)
     reference = preprocess_cloud(
@@ -205,6 +216,12 @@ def apply_scale(geometry, scale: float):
     Returns
     -------
     Same type as ``geometry``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> apply_scale(np.array([[1.0, 2.0, 0.5]]), 2.0)
+    array([[2., 4., 1.]])
     """
     if not np.isfinite(scale) or scale <= 0:
         raise DatrInputError(f"scale factor must be positive and finite, got {scale}")

@@ -132,6 +132,17 @@ def extract_traits(
     DatrInputError
         When the cloud holds no tree (:func:`~datr_tools.skeleton.treelike.check_tree_like`,
         within about a second whatever its size), or no trunk can be measured.
+
+    Examples
+    --------
+    A bundled synthetic tree's mesh (its true trunk: 4.7 cm at 30 cm):
+
+    >>> from datr_tools.io.clouds import read_cloud
+    >>> from datr_tools.sample_data import sample_path
+    >>> tree = read_cloud(sample_path("synth", "r2s_4_0000", "tree.ply"), units="m", mesh_points=60_000)
+    >>> result = extract_traits(tree.points_m)
+    >>> round(result.traits.trunk_diameter_cm, 1), result.traits.branch_count, str(result.traits.quality.status)
+    (4.7, 32, 'ok')
     """
     report = progress or (lambda line: None)
     points = np.asarray(points_m, dtype=np.float64)
