@@ -117,6 +117,7 @@ nav:
       - 05 Orchard row: notebooks/05_orchard_row.ipynb
   - Results:
       - results/README.md
+      - 2026-12-24 raw frames: results/2026-12-24-masking.md
       - 2026-12-24 traits: results/2026-12-24-traits.md
       - 2026-12-18: results/2026-12-18.md
       - 2026-12-17: results/2026-12-17.md

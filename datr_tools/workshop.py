@@ -361,28 +361,31 @@ def spreadsheet(
 
 def show(thing: Any, **options):
     """Draw what a stage returned: a masked capture (its steps), a tree result (its one-page
-    summary), a measured tree (its skeleton in 3D), a checker (its widget), a pyvista plotter."""
-    from datr_tools.traits.extract import ExtractionResult
-
+    summary), a checker (its widget); a measured tree or a pyvista plotter go to :func:`show_3d`."""
     if hasattr(thing, "widget"):
         return thing.widget(**options)
     if isinstance(thing, MaskedCapture):
         from datr_tools.viz.mask_checker import stages_figure
 
         return stages_figure(thing, **options)
-    if isinstance(thing, TreeResult):
-        if options.pop("in_3d", False) and thing.extraction is not None:
-            return show(thing.extraction, **options)
+    if isinstance(thing, TreeResult) and not options.pop("in_3d", False):
         from datr_tools.export.figures import tree_sheet_figure
 
         return tree_sheet_figure(thing, **options)
+    return show_3d(thing, **options)
+
+
+def show_3d(thing: Any, **options):
+    """A 3D view: a measured tree (:class:`~datr_tools.traits.extract.ExtractionResult`, or a tree
+    result's) as its skeleton over its points, or a pyvista plotter; live where trame runs."""
+    from datr_tools.traits.extract import ExtractionResult
+
+    if isinstance(thing, TreeResult) and thing.extraction is not None:
+        thing = thing.extraction
     if isinstance(thing, ExtractionResult):
-        from datr_tools.viz.common import show_plotter
         from datr_tools.viz.skeleton_checker import skeleton_plotter
 
         return show_plotter(skeleton_plotter(thing, **options))
-    from datr_tools.viz.common import show_plotter
-
     return show_plotter(thing)
 
 

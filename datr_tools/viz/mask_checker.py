@@ -21,7 +21,7 @@ import numpy as np
 from datr_tools.errors import DatrInputError
 from datr_tools.io.frames import Capture
 from datr_tools.io.targets import TargetHint, write_target_hint
-from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
+from datr_tools.mask.pipeline import PRIOR_MASK_STAGES, MaskConfig, MaskedCapture, mask_capture
 from datr_tools.viz.common import COLOURS
 
 # The thresholds the checker offers: dotted MaskConfig field -> (minimum, maximum, step).
@@ -56,6 +56,12 @@ RULE_SLIDERS = {
 SLIDERS_BY_METHOD = {
     "learned": {**SHARED_SLIDERS, "segment.threshold": (0.05, 0.95, 0.05), "segment.max_gap_m": (0.0, 0.2, 0.005)},
     "rules": {**SHARED_SLIDERS, **RULE_SLIDERS},
+}
+# A frame with its own mask (DATR's release form) runs only these stages, whatever the method
+PRIOR_MASK_SLIDERS = {
+    option: limits
+    for option, limits in {**SHARED_SLIDERS, **RULE_SLIDERS}.items()
+    if option.split(".")[0] in {stage.config_key for stage in PRIOR_MASK_STAGES if stage.with_prior_mask == "run"}
 }
 # Each slider in plain words: dotted option -> (label, what moving it does). Shown as the
 # slider's label and its tooltip; grouped under the stage it belongs to (STAGE_TITLES).
@@ -471,6 +477,7 @@ class MaskChecker:
             width="38%",
         )
         self._summary = widgets.HTML(self.summary_html(), layout=widgets.Layout(width="22%"))
+        self._summary.add_class("datr-summary")
         stages = widgets.ToggleButtons(
             options=list(self.stages),
             value=self.stage,
@@ -478,7 +485,7 @@ class MaskChecker:
             tooltips=[f"the mask after the {name} stage" for name in self.stages],
         )
         stages.observe(self._on_stage, names="value")
-        self.sliders = self._sliders(SLIDERS_BY_METHOD[self.config.method] if options is None else options)
+        self.sliders = self._sliders(self.default_sliders() if options is None else options)
         overlay_box = widgets.VBox(
             [self._overlay, self._click_controls(), _legend()], layout=widgets.Layout(width="40%")
         )
@@ -493,6 +500,13 @@ class MaskChecker:
         )
         box.add_class("datr-mask-checker")
         return box
+
+    def default_sliders(self) -> dict:
+        """The sliders of the stages that run on this frame: the method's (:data:`SLIDERS_BY_METHOD`),
+        or, for a frame with its own mask, those of the stages it keeps (:data:`PRIOR_MASK_SLIDERS`)."""
+        if self.capture.prior_mask is not None and self.config.use_prior_mask:
+            return PRIOR_MASK_SLIDERS
+        return SLIDERS_BY_METHOD[self.config.method]
 
     def _sliders(self, options: dict) -> list:
         from datr_tools.viz.controls import labelled_slider

@@ -26,6 +26,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
+# A cell's call that shows a 3D view (a checker's widget counts apart: CHECKER_WIDGET)
+VIEW_CALL = r"\b(?:show_plotter|show_3d)\("
+CHECKER_WIDGET = r"\b\w*[cC]hecker\b[^\n]*\.widget\("
 CHROMIUM = os.environ.get("DATR_CHROMIUM", "/usr/bin/chromium")
 CHROMEDRIVER = os.environ.get("DATR_CHROMEDRIVER", "/usr/bin/chromedriver")
 

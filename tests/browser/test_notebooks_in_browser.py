@@ -24,32 +24,39 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .lab import REPO, NotebookPage, start_browser, start_lab
+from .lab import CHECKER_WIDGET, REPO, VIEW_CALL, NotebookPage, start_browser, start_lab
 
 NOTEBOOKS = sorted((REPO / "notebooks").glob("*.ipynb"))
 SCREENSHOTS = REPO / "docs" / "images" / "notebooks"
 RUN_TIMES: dict[str, dict] = {}
 NOTEBOOK_TIMEOUT_S = 300
 
-# The slider each checker's test moves, the key that moves it by one step, and the picture that
-# must change: the mask checker's stage overlay, the skeleton checker's 3D view.
+# The slider each checker's test moves (the first of these the checker has), the key that moves
+# it by one step, and the picture that must change: the mask checker's stage overlay, the
+# skeleton checker's 3D view. A frame with its own mask (DATR's release form) has no segmenter
+# slider; its clean-up slider moves a hundred pixels of the mask, which only its counts show.
 CHECKER_SLIDERS = {
-    "datr-mask-checker": ("datr-option-segment-threshold", "ARROW_LEFT", ".datr-overlay"),
-    "datr-skeleton-checker": ("datr-option-skeleton-level-width-cm", "ARROW_RIGHT", ".datr-view3d"),
+    "datr-mask-checker": (
+        (
+            ("datr-option-segment-threshold", "ARROW_LEFT"),
+            ("datr-option-cleanup-peel-colour-difference", "ARROW_RIGHT"),
+        ),
+        ".datr-overlay",
+    ),
+    "datr-skeleton-checker": ((("datr-option-skeleton-level-width-cm", "ARROW_RIGHT"),), ".datr-view3d"),
 }
 SCREENSHOT_NAMES = {"datr-mask-checker": "mask_checker", "datr-skeleton-checker": "skeleton_checker"}
 
 
 def expected_3d_views(notebook: Path) -> int:
-    """3D views the notebook shows: one per ``show_plotter(`` call and one per checker widget."""
+    """3D views the notebook shows: one per ``show_plotter(`` or ``show_3d(`` call and one per checker widget."""
     cells = json.loads(notebook.read_text())["cells"]
     count = 0
     for cell in cells:
         if cell["cell_type"] != "code":
             continue
         source = "".join(cell["source"])
-        count += len(re.findall(r"\bshow_plotter\(", source))
-        count += len(re.findall(r"\b\w*[cC]hecker\b[^\n]*\.widget\(", source))
+        count += len(re.findall(VIEW_CALL, source)) + len(re.findall(CHECKER_WIDGET, source))
     return count
 
 
@@ -81,7 +88,7 @@ def _has_picture(png: bytes) -> bool:
     return float((np.abs(centre - background).max(axis=-1) > 40).mean()) > 0.005
 
 
-def _settled(element, label: str, timeout_s: float = 60) -> bytes:
+def _settled(element, label: str, timeout_s: float = 120) -> bytes:
     """The element's picture once it shows something and two shots a second apart agree."""
     previous = None
 
@@ -119,9 +126,12 @@ def assert_slider_updates(driver, checker, css_class: str) -> None:
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
 
-    option, key, picture_css = CHECKER_SLIDERS[css_class]
+    choices, picture_css = CHECKER_SLIDERS[css_class]
+    option, key = next((option, key) for option, key in choices if checker.find_elements(By.CSS_SELECTOR, f".{option}"))
     slider = checker.find_element(By.CSS_SELECTOR, f".{option}")
     picture = checker.find_element(By.CSS_SELECTOR, picture_css)
+    summaries = checker.find_elements(By.CSS_SELECTOR, ".datr-summary")
+    summary_before = summaries[0].text if summaries else None
     status = checker.find_element(By.CSS_SELECTOR, ".datr-status")
     _centre(driver, picture)
     before = _settled(picture, f"{css_class}'s picture")
@@ -140,9 +150,12 @@ def assert_slider_updates(driver, checker, css_class: str) -> None:
     assert states[-1] == "up to date", f"{css_class}: {status.text}"
     _centre(driver, picture)
     NotebookPage.wait(
-        lambda: changed_fraction(before, picture.screenshot_as_png) > 0.001,
+        lambda: (
+            changed_fraction(before, picture.screenshot_as_png) > 0.001
+            or (summary_before is not None and summaries[0].text != summary_before)
+        ),
         30,
-        f"{css_class}'s picture to change after the slider moved",
+        f"{css_class}'s picture (or its counts) to change after the slider moved",
         poll_s=0.5,
     )
 

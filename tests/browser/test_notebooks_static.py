@@ -17,14 +17,14 @@ from pathlib import Path
 
 import pytest
 
-from .lab import REPO, lab_environment
+from .lab import CHECKER_WIDGET, REPO, VIEW_CALL, lab_environment
 
 # The notebooks that show 3D views (a notebook without any has nothing to fall back on; it
 # runs in the browser test)
 NOTEBOOKS = [
     path
     for path in sorted((REPO / "notebooks").glob("*.ipynb"))
-    if re.search(r"show_plotter\(|[cC]hecker\b[^\n]*\.widget\(", path.read_text())
+    if re.search(f"{VIEW_CALL}|{CHECKER_WIDGET}", path.read_text())
 ]
 WITHOUT_TRAME = Path(__file__).with_name("without_trame")
 PROBE = (
@@ -68,9 +68,7 @@ def test_notebook_shows_pictures_without_trame(notebook, tmp_path):
                     f"cell {index} wrote to stderr: {output.text[:300]}"
                 )
         source = cell.source
-        views = len(re.findall(r"\bshow_plotter\(", source)) + len(
-            re.findall(r"\b\w*[cC]hecker\b[^\n]*\.widget\(", source)
-        )
+        views = len(re.findall(VIEW_CALL, source)) + len(re.findall(CHECKER_WIDGET, source))
         if not views:
             continue
         pictures = [
@@ -79,7 +77,7 @@ def test_notebook_shows_pictures_without_trame(notebook, tmp_path):
             if o.output_type in ("display_data", "execute_result") and "image/png" in o.get("data", {})
         ]
         widgets = [o for o in cell.outputs if "application/vnd.jupyter.widget-view+json" in o.get("data", {})]
-        if "show_plotter(" in source:
+        if re.search(VIEW_CALL, source):
             assert pictures, (
                 f"cell {index} shows a 3D view but no picture: {[list(o.get('data', {})) for o in cell.outputs]}"
             )
