@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TreeSkeleton
-from datr_tools.synth.mesh import tube_mesh
+from datr_tools.skeleton.mesh import tube_mesh
 from datr_tools.synth.seeds import SeedTree, load_seeds
 from datr_tools.synth.streams import stream
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
@@ -160,7 +160,7 @@ class TreeConfig(Config):
     max_attempts : int
         Tries per branch (new source branch / azimuth) before it is dropped after a collision.
     trunk_sides, branch_sides, twig_sides : int
-        Mesh ring resolution (see :func:`datr_tools.synth.mesh.tube_mesh`).
+        Mesh ring resolution (see :func:`datr_tools.skeleton.mesh.tube_mesh`).
     seed_folder : str, optional
         Seed skeleton folder; the bundled ``datr_tools/data/seeds`` by default.
     traits : TraitConfig
@@ -359,7 +359,7 @@ class SyntheticTree:
     skeleton : TreeSkeleton
         Tree frame: metres, z up, trunk base at the origin.
     mesh : trimesh.Trimesh
-        Tube mesh in the same frame (see :func:`~datr_tools.synth.mesh.tube_mesh`).
+        Tube mesh in the same frame (see :func:`~datr_tools.skeleton.mesh.tube_mesh`).
     traits : TreeTraits
         Ground truth from :func:`~datr_tools.traits.traits_from_skeleton` (method ``"ground_truth"``).
     config : TreeConfig

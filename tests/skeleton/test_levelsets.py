@@ -5,7 +5,7 @@ import trimesh
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton import TreeSkeleton
 from datr_tools.skeleton.levelsets import SkeletonConfig, fit_circle_2d, skeletonize
-from datr_tools.synth.mesh import tube_mesh
+from datr_tools.skeleton.mesh import tube_mesh
 from datr_tools.traits import traits_from_skeleton
 
 # (height m, azimuth deg, elevation deg, length m); the last is a 6 cm stub

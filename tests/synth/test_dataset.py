@@ -11,7 +11,7 @@ from datr_tools.io.camera import Camera
 from datr_tools.skeleton import TreeSkeleton
 from datr_tools.synth.dataset import VAL_SEED_BASE, SynthConfig, read_frame, render_view_set, robot_cameras, tree_seeds
 from datr_tools.synth.generator import generate_tree
-from datr_tools.synth.mesh import section_diameter
+from datr_tools.skeleton.mesh import section_diameter
 from datr_tools.synth.render import render
 from datr_tools.synth.scene import LABELS, SceneConfig, build_orchard_scene
 from datr_tools.synth.stereo import StereoConfig, depth_sigma_m, simulate_stereo

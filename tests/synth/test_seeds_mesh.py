@@ -6,7 +6,7 @@ import trimesh
 
 from datr_tools.data import PACKAGED_DATA_DIR
 from datr_tools.errors import DatrInputError
-from datr_tools.synth.mesh import section_diameter, tube_mesh
+from datr_tools.skeleton.mesh import section_diameter, tube_mesh
 from datr_tools.synth.seeds import load_seed_skeleton, read_seed
 from datr_tools.traits import traits_from_skeleton
 from datr_tools.traits.definitions import trunk_diameter_at
