@@ -41,6 +41,7 @@ BRANCH_COLUMNS = (
     "order",
     "parent_branch_id",
     "counted",
+    "inferred",
     "length_cm",
     "basal_diameter_mm",
     "crotch_angle_deg",

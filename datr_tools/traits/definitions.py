@@ -46,7 +46,9 @@ class BranchTraits:
     """Traits of one branch (units in the names); ``basal_diameter_source`` says how the basal
     diameter was measured (``skeleton``: the skeleton's radii; ``silhouette``: the camera's mask
     across the branch; ``extent``: the branch's points across the view; ``capped``: measured
-    thicker than its parent, set to the parent's)."""
+    thicker than its parent, set to the parent's; ``inferred``: drawn by the crown prior);
+    ``inferred`` is True for a branch of the crown the frame cut off, which the crown prior
+    inferred (:mod:`datr_tools.crown`) rather than the camera saw."""
 
     branch_id: int
     order: int
@@ -57,6 +59,7 @@ class BranchTraits:
     height_cm: float
     counted: bool
     basal_diameter_source: str = "skeleton"
+    inferred: bool = False
 
 
 @dataclass(frozen=True)
@@ -114,11 +117,51 @@ class TraitQuality:
 
 
 @dataclass(frozen=True)
+class WholeTree:
+    """How a tree's ``tree_height_m`` and ``branch_count`` reach beyond what the frame saw.
+
+    Attributes
+    ----------
+    tree_height_seen_m : float
+        The height measured in the frame (a lower bound where the frame cuts the tree).
+    branch_count_seen : int
+        The primaries measured in the frame (a lower bound likewise).
+    tree_height_sd_m, branch_count_sd : float
+        One standard deviation of the whole-tree values: the spread of the crown prior's
+        samples and the measurement's own, in quadrature.
+    crown_inferred : bool
+        The crown above the frame was inferred (the tree is cut by the frame), so that
+        ``tree_height_m`` and ``branch_count`` are estimates of the whole tree.
+    samples : int
+        Crowns sampled (0 when none was inferred).
+    """
+
+    tree_height_seen_m: float
+    branch_count_seen: int | float  # NaN only on a failed tree's placeholder record
+    tree_height_sd_m: float
+    branch_count_sd: float
+    crown_inferred: bool
+    samples: int = 0
+
+    def columns(self) -> dict:
+        """The tree table's columns of the whole-tree estimate."""
+        return {
+            "tree_height_seen_m": self.tree_height_seen_m,
+            "branch_count_seen": self.branch_count_seen,
+            "tree_height_sd_m": self.tree_height_sd_m,
+            "branch_count_sd": self.branch_count_sd,
+            "crown_inferred": self.crown_inferred,
+        }
+
+
+@dataclass(frozen=True)
 class TreeTraits:
     """Traits of one tree, with the per-branch table and how they were obtained.
 
     ``quality`` comes with measured traits (None for ground truth); ``trunk`` holds the trunk
-    measurement (profile, estimators) as plain values for ``traits.json``.
+    measurement (profile, estimators) as plain values for ``traits.json``; ``whole`` says how
+    ``tree_height_m`` and ``branch_count`` reach beyond the frame (None: they are what was
+    measured, with no uncertainty given).
     """
 
     trunk_diameter_cm: float
@@ -129,15 +172,21 @@ class TreeTraits:
     config: TraitConfig = field(default_factory=TraitConfig)
     quality: TraitQuality | None = None
     trunk: dict | None = None
+    whole: WholeTree | None = None
 
     def summary(self) -> dict:
-        """Per-tree traits as a flat dict (what ``traits.json`` and the tree table hold)."""
-        primaries = [b for b in self.branches if b.order == 1 and b.counted]
+        """Per-tree traits as a flat dict (what ``traits.json`` and the tree table hold); the
+        branch means are over the measured primaries (inferred ones left out)."""
+        primaries = [b for b in self.branches if b.order == 1 and b.counted and not b.inferred]
+        whole = self.whole or WholeTree(
+            self.tree_height_m, self.branch_count, float("nan"), float("nan"), crown_inferred=False
+        )
         mean = lambda values: float(np.mean(values)) if values else float("nan")
         summary = {
             "trunk_diameter_cm": self.trunk_diameter_cm,
             "branch_count": self.branch_count,
             "tree_height_m": self.tree_height_m,
+            **whole.columns(),
             "mean_branch_length_cm": mean([b.length_cm for b in primaries]),
             "mean_branch_diameter_mm": mean([b.basal_diameter_mm for b in primaries]),
             "mean_crotch_angle_deg": mean([b.crotch_angle_deg for b in primaries]),
@@ -149,6 +198,8 @@ class TreeTraits:
 
     def to_dict(self) -> dict:
         data = {**self.summary(), "branches": [asdict(b) for b in self.branches], "config": asdict(self.config)}
+        if self.whole is not None:
+            data["whole_tree"] = asdict(self.whole)
         if self.quality is not None:
             data["status"] = str(self.quality.status)
         if self.trunk is not None:
@@ -160,11 +211,31 @@ TREE_VARIABLES = {
     "trunk_diameter_cm": ("cm", "Trunk diameter at trunk_diameter_height_cm (30 cm) above the trunk base."),
     "branch_count": (
         "count",
-        "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long; a lower bound where height_truncated.",
+        "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long, of the whole tree: where crown_inferred, those seen plus the crown prior's estimate of those above the frame (the mean over its samples, rounded); else those measured, a lower bound where height_truncated.",
     ),
     "tree_height_m": (
         "m",
-        "Height of the highest point of the tree above the trunk base; a lower bound where height_truncated.",
+        "Height of the highest point of the tree above the trunk base, of the whole tree: where crown_inferred, the crown prior's estimate (the mean over its samples); else the measured height, a lower bound where height_truncated.",
+    ),
+    "tree_height_seen_m": (
+        "m",
+        "The height measured in the frame (the highest point seen); a lower bound where height_truncated.",
+    ),
+    "branch_count_seen": (
+        "count",
+        "The primaries measured in the frame (counted as branch_count is); a lower bound where height_truncated.",
+    ),
+    "tree_height_sd_m": (
+        "m",
+        "One standard deviation of tree_height_m: the spread of the crown prior's samples and the measurement's own, in quadrature (calibrated: the truth lay within 2 sd on the engine's validation trees); empty where the crown prior was left out.",
+    ),
+    "branch_count_sd": (
+        "count",
+        "One standard deviation of branch_count, as tree_height_sd_m.",
+    ),
+    "crown_inferred": (
+        "bool",
+        "The frame cuts the tree and the crown above it was inferred by the crown prior (datr_tools/data/crown/MODEL_CARD.md): tree_height_m and branch_count are whole-tree estimates, the crown's points are labelled inferred in reconstruction.ply and its branches inferred in the branches table.",
     ),
     "mean_branch_length_cm": ("cm", "Mean length_cm of the counted primary branches."),
     "mean_branch_diameter_mm": ("mm", "Mean basal_diameter_mm of the counted primary branches."),
@@ -216,6 +287,10 @@ BRANCH_VARIABLES = {
     ),
     "height_cm": ("cm", "Height of the attachment point above the trunk base."),
     "order": ("-", "Branch order: 1 attached to the trunk, 2 attached to a primary branch."),
+    "inferred": (
+        "bool",
+        "True for a branch of the crown above the frame, drawn by the crown prior (one of its samples, the one nearest the median height and count); False for a branch the camera saw.",
+    ),
 }
 
 
