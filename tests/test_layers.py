@@ -22,6 +22,7 @@ LAYERS = (
     ("datr_tools.skeleton",),
     ("datr_tools.scale",),
     ("datr_tools.traits",),
+    ("datr_tools.crown",),
     ("datr_tools.export",),
     ("datr_tools.pipeline",),
     ("datr_tools.row",),

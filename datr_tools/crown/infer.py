@@ -1,0 +1,246 @@
+"""The crown stage of the pipeline: K crowns for what the frame cut off, the whole tree's traits
+with their uncertainty, and the surface of one crown to join with the observation.
+
+:func:`infer_crown` reads what the frame saw from a trait extraction (its skeleton, trunk
+diameter, the camera's view: :func:`~datr_tools.crown.tokens.seen_tree`), samples K crowns with
+the shipped diffusion prior (:func:`~datr_tools.crown.model.sample_crowns`), draws each onto the
+seen skeleton (:func:`~datr_tools.crown.build.join_crown`) and measures the inferred branches
+with the trait definitions (:func:`~datr_tools.traits.definitions.branch_traits`): the whole
+tree's height (the highest point, seen or inferred) and primary count (the seen ones and the
+inferred ones counted by the same rule) per sample, their mean and spread. The sample nearest the median height and count
+is the one whose surface (:func:`~datr_tools.crown.build.inferred_surface`) and branches are
+kept. :func:`whole_tree_traits` writes the result into the tree's traits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.config import Config, check_range
+from datr_tools.crown.build import BuildConfig, JoinedTree, inferred_surface, join_crown
+from datr_tools.crown.frame import FrameCut
+from datr_tools.io.camera import transform_points
+from datr_tools.traits.definitions import TraitConfig, TreeTraits, WholeTree, branch_traits
+from datr_tools.traits.view import CameraView
+
+TRUNCATED_PREFIX = "height_truncated:"
+
+
+@dataclass(frozen=True)
+class CrownConfig(Config):
+    """Options of the crown stage (``--crown.*``).
+
+    Attributes
+    ----------
+    checkpoint : str
+        Crown model folder (``model.pt`` + ``config.json``); empty: the shipped
+        ``datr_tools/data/crown``.
+    samples : int
+        K crowns sampled per tree.
+    seed : int
+        Seed of the sampling.
+    spread_scale : float
+        Factor on the samples' standard deviation (calibration: 1 keeps the model's own spread).
+    seen_height_sd_m : float
+        One standard deviation of the measured height of a tree the frame holds whole.
+    seen_count_sd_per_branch : float
+        One standard deviation of the seen primary count, per branch seen (the extraction's
+        misses and merges grow with the count).
+    build : BuildConfig
+        How inferred branches are drawn.
+    """
+
+    checkpoint: str = ""
+    samples: int = 16
+    seed: int = 0
+    spread_scale: float = 1.0
+    seen_height_sd_m: float = 0.03
+    seen_count_sd_per_branch: float = 0.12
+    build: BuildConfig = field(default_factory=BuildConfig)
+
+    def __post_init__(self):
+        check_range(self, "samples", low=2)
+        check_range(self, "spread_scale", low=0, low_open=True)
+        check_range(self, "seen_height_sd_m", low=0)
+        check_range(self, "seen_count_sd_per_branch", low=0)
+
+
+@dataclass(frozen=True)
+class CrownSample:
+    """One inferred crown joined with the seen skeleton, and the whole tree's height and count."""
+
+    joined: JoinedTree
+    tree_height_m: float
+    branch_count: int
+
+
+@dataclass(frozen=True)
+class CrownResult:
+    """The crown stage's output for one tree.
+
+    Attributes
+    ----------
+    samples : tuple of CrownSample
+        The K crowns (skeletons in the extraction's tree frame).
+    chosen : int
+        The sample kept (nearest the median height and count).
+    points_m : ndarray, shape (M, 3)
+        Its surface outside the frame, in the frame of the points given to the extraction.
+    whole : WholeTree
+        Seen values and the spread of the whole-tree estimates.
+    tree_height_m : float
+        Mean height over the samples.
+    branch_count : int
+        Mean primary count over the samples, rounded.
+    seconds : float
+    """
+
+    samples: tuple[CrownSample, ...]
+    chosen: int
+    points_m: np.ndarray
+    whole: WholeTree
+    tree_height_m: float
+    branch_count: int
+    seconds: float
+
+
+@lru_cache(maxsize=2)
+def _model(folder: str):
+    from datr_tools.crown.model import load_crown_model
+
+    return load_crown_model(folder)
+
+
+def shipped_crown_model() -> Path:
+    """The crown model folder shipped in ``datr_tools/data/crown``."""
+    from datr_tools.data import packaged_path
+
+    return packaged_path("crown")
+
+
+def seen_sd(tree_height_m: float, branch_count: int, config: CrownConfig) -> tuple[float, float]:
+    """The measurement's own standard deviations of the seen height (m) and primary count."""
+    return config.seen_height_sd_m, config.seen_count_sd_per_branch * max(float(branch_count), 1.0)
+
+
+def _chosen(heights: np.ndarray, counts: np.ndarray) -> int:
+    """The sample nearest the median height and count, each in units of its spread."""
+    spread = lambda v: max(float(np.std(v)), 1e-6)
+    distance = ((heights - np.median(heights)) / spread(heights)) ** 2 + (
+        (counts - np.median(counts)) / spread(counts)
+    ) ** 2
+    return int(np.argmin(distance))
+
+
+def infer_crown(
+    extraction,
+    view: CameraView,
+    *,
+    points_per_m2: float,
+    config: CrownConfig = CrownConfig(),
+    traits: TraitConfig = TraitConfig(),
+) -> CrownResult:
+    """Infer the crown the frame cut off a tree from what its trait extraction found.
+
+    Parameters
+    ----------
+    extraction : datr_tools.traits.extract.ExtractionResult
+        The traits measured on the reconstruction (skeleton, trunk diameter, height, count).
+    view : CameraView
+        The capture view, in the frame of the points given to the extraction.
+    points_per_m2 : float
+        Surface density of the inferred points (the reconstruction's points over the seen
+        skeleton's surface, so that the crown is sampled as densely as the rest of the tree).
+    config : CrownConfig
+    traits : TraitConfig
+        The trait definitions the whole tree is measured with.
+
+    Returns
+    -------
+    CrownResult
+    """
+    from datr_tools.crown.model import sample_crowns
+    from datr_tools.crown.tokens import leader_profile, seen_tree
+
+    start = time.perf_counter()
+    model = _model(str(Path(config.checkpoint) if config.checkpoint else shipped_crown_model()))
+    tree_view = view.moved(extraction.transform)
+    cut = FrameCut.from_camera_to_tree(tree_view.camera, tree_view.camera_to_points)
+    skeleton, measured = extraction.skeleton, extraction.traits
+    seen = seen_tree(
+        skeleton, cut, trunk_diameter_m=measured.trunk_diameter_cm / 100, profile=leader_profile(skeleton, tree_view)
+    )
+    samples = []
+    for tokens in sample_crowns(model, seen, samples=config.samples, seed=config.seed):
+        joined = join_crown(skeleton, seen, tokens, cut, config.build)
+        inferred = sum(branch_traits(joined.skeleton, b, traits).counted for b in joined.inferred_branch_ids)
+        top = joined.skeleton.positions_m[joined.inferred, 2] + joined.skeleton.radii_m[joined.inferred]
+        height = max(measured.tree_height_m, float(top.max()) if len(top) else 0.0)
+        samples.append(CrownSample(joined, height, int(measured.branch_count) + int(inferred)))
+    heights = np.array([s.tree_height_m for s in samples])
+    counts = np.array([s.branch_count for s in samples], dtype=float)
+    chosen = _chosen(heights, counts)
+    points = inferred_surface(samples[chosen].joined, cut, points_per_m2=points_per_m2, seed=config.seed)
+    height_sd, count_sd = seen_sd(measured.tree_height_m, measured.branch_count, config)
+    whole = WholeTree(
+        tree_height_seen_m=float(measured.tree_height_m),
+        branch_count_seen=int(measured.branch_count),
+        tree_height_sd_m=float(np.hypot(config.spread_scale * heights.std(), height_sd)),
+        branch_count_sd=float(np.hypot(config.spread_scale * counts.std(), count_sd)),
+        crown_inferred=True,
+        samples=len(samples),
+    )
+    return CrownResult(
+        samples=tuple(samples),
+        chosen=chosen,
+        points_m=transform_points(np.linalg.inv(extraction.transform), points),
+        whole=whole,
+        tree_height_m=float(heights.mean()),
+        branch_count=int(round(float(counts.mean()))),
+        seconds=time.perf_counter() - start,
+    )
+
+
+def whole_tree_traits(traits: TreeTraits, crown: CrownResult | None, config: CrownConfig = CrownConfig()) -> TreeTraits:
+    """The tree's traits with the whole tree's height and count.
+
+    With a crown: its estimates, its chosen sample's branches added (``inferred``), and the
+    quality's truncation warning saying which traits are inferred. Without one (the frame holds
+    the whole tree): the measured values, with the measurement's own spread.
+    """
+    if crown is None:
+        if traits.quality is not None and traits.quality.height_truncated:
+            return traits  # cut, and no crown: the measured lower bounds, with no spread to give
+        height_sd, count_sd = seen_sd(traits.tree_height_m, int(traits.branch_count), config)
+        whole = WholeTree(traits.tree_height_m, int(traits.branch_count), height_sd, count_sd, crown_inferred=False)
+        return dataclasses.replace(traits, whole=whole)
+    joined = crown.samples[crown.chosen].joined
+    inferred = tuple(
+        dataclasses.replace(
+            branch_traits(joined.skeleton, b, traits.config), inferred=True, basal_diameter_source="inferred"
+        )
+        for b in joined.inferred_branch_ids
+    )
+    quality = traits.quality
+    if quality is not None:
+        note = (
+            f"{TRUNCATED_PREFIX} the tree reaches the frame's top edge; tree_height_m and branch_count are inferred "
+            f"for the whole tree (crown prior, {crown.whole.samples} samples; tree_height_seen_m and branch_count_seen "
+            "are the measured lower bounds)"
+        )
+        warnings = tuple(note if w.startswith(TRUNCATED_PREFIX) else w for w in quality.warnings)
+        quality = dataclasses.replace(quality, warnings=warnings)
+    return dataclasses.replace(
+        traits,
+        tree_height_m=crown.tree_height_m,
+        branch_count=crown.branch_count,
+        branches=traits.branches + inferred,
+        quality=quality,
+        whole=crown.whole,
+    )
