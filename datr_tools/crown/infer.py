@@ -73,11 +73,13 @@ class CrownConfig(Config):
 
 @dataclass(frozen=True)
 class CrownSample:
-    """One inferred crown joined with the seen skeleton, and the whole tree's height and count."""
+    """One inferred crown joined with the seen skeleton, and the whole tree's height and count
+    (the seen primaries, those the view missed below the exit, and the inferred ones counted)."""
 
     joined: JoinedTree
     tree_height_m: float
     branch_count: int
+    missed_primaries: int
 
 
 @dataclass(frozen=True)
@@ -166,7 +168,7 @@ def infer_crown(
     CrownResult
     """
     from datr_tools.crown.model import sample_crowns
-    from datr_tools.crown.tokens import leader_profile, seen_tree
+    from datr_tools.crown.tokens import LEADER_FIELDS, leader_profile, seen_tree
 
     start = time.perf_counter()
     model = _model(str(Path(config.checkpoint) if config.checkpoint else shipped_crown_model()))
@@ -180,9 +182,10 @@ def infer_crown(
     for tokens in sample_crowns(model, seen, samples=config.samples, seed=config.seed):
         joined = join_crown(skeleton, seen, tokens, cut, config.build)
         inferred = sum(branch_traits(joined.skeleton, b, traits).counted for b in joined.inferred_branch_ids)
+        missed = max(0, int(round(float(tokens.leader[LEADER_FIELDS.index("missed_primaries")]))))
         top = joined.skeleton.positions_m[joined.inferred, 2] + joined.skeleton.radii_m[joined.inferred]
         height = max(measured.tree_height_m, float(top.max()) if len(top) else 0.0)
-        samples.append(CrownSample(joined, height, int(measured.branch_count) + int(inferred)))
+        samples.append(CrownSample(joined, height, int(measured.branch_count) + missed + int(inferred), missed))
     heights = np.array([s.tree_height_m for s in samples])
     counts = np.array([s.branch_count for s in samples], dtype=float)
     chosen = _chosen(heights, counts)

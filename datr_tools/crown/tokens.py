@@ -8,8 +8,9 @@ exact skeleton clipped to the frame (training) and the skeleton extracted from a
 - :class:`SeenTree` (the condition): the leader where the frame cuts it (its top node seen: the
   **exit**; position, direction, radius), the trunk diameter, where the camera stands, and one
   row per seen primary (:data:`SEEN_FIELDS`).
-- :class:`CrownTokens` (what the prior samples): the leader above the exit (:data:`LEADER_FIELDS`)
-  and the primaries it carries (:data:`PRIMARY_FIELDS`, lowest first). The seen primaries that
+- :class:`CrownTokens` (what the prior samples): the leader above the exit (:data:`LEADER_FIELDS`,
+  with how many counted primaries below the exit the seen tree lacks: an extraction misses some,
+  hidden behind the trunk or merged), and the primaries it carries (:data:`PRIMARY_FIELDS`, lowest first). The seen primaries that
   leave the frame are not continued: on the engine's trees, continuing them with their true
   lengths moved the whole-tree Chamfer distance by 0.0003 m (0.0315 to 0.0312 m, 36 cut trees),
   against 0.148 m without a crown.
@@ -54,6 +55,7 @@ LEADER_FIELDS = (
     "top_dx_m",  # leader top less the exit, crown frame
     "top_dy_m",
     "top_radius_ratio",  # leader radius at its top over its radius at the exit
+    "missed_primaries",  # counted primaries below the exit that the seen tree lacks (the extraction missed)
 )
 CONDITION_FIELDS = (
     "exit_z_m",
@@ -343,6 +345,7 @@ def crown_tokens(whole: TreeSkeleton, seen_features: SeenTree, cut: FrameCut) ->
             top[0] - exit_m[0],
             top[1] - exit_m[1],
             whole_c.radii_m[above[-1]] / max(whole_c.radii_m[above[0]], 1e-6),
+            0.0,  # an exact seen tree misses nothing
         ]
     )
     above_set = {int(n) for n in above[1:]}

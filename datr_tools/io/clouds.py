@@ -557,6 +557,8 @@ def write_cloud(
     points_m: np.ndarray,
     *,
     colors: np.ndarray | None = None,
+    labels: np.ndarray | None = None,
+    label_names: tuple[str, ...] = (),
     single_precision: bool = False,
     comments: tuple[str, ...] = (),
 ) -> Path:
@@ -568,6 +570,11 @@ def write_cloud(
         Points in metres.
     colors : ndarray, shape (N, 3), optional
         Colours (PLY only): uint8 as they are, floats in [0, 1] otherwise.
+    labels : ndarray, shape (N,), optional
+        A class per point (PLY only): the ``uchar label`` property, read back by
+        :func:`read_point_labels`.
+    label_names : tuple of str
+        What each label value means, recorded in the header as ``comment labels 0=a 1=b ...``.
     single_precision : bool
         PLY coordinates as float32 (half the size; 0.1 mm resolution at 1 km) instead of float64.
     comments : tuple of str
@@ -584,12 +591,19 @@ def write_cloud(
             if colors is not None:
                 fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
                 properties += "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+            if labels is not None:
+                fields.append(("label", "u1"))
+                properties += "property uchar label\n"
+                names = " ".join(f"{k}={name}" for k, name in enumerate(label_names))
+                comments = (*comments, *((f"labels {names}",) if names else ()))
             record = np.empty(len(points), dtype=fields)
             record["x"], record["y"], record["z"] = points.T
             if colors is not None:
                 colors = np.asarray(colors)
                 rgb = colors if colors.dtype == np.uint8 else np.clip(np.round(colors * 255), 0, 255).astype(np.uint8)
                 record["red"], record["green"], record["blue"] = rgb.T
+            if labels is not None:
+                record["label"] = np.asarray(labels, dtype=np.uint8)
             extra = "".join(f"comment {comment}\n" for comment in comments)
             header = f"ply\nformat binary_little_endian 1.0\ncomment units m\n{extra}element vertex {len(points)}\n{properties}end_header\n"
             with open(tmp, "wb") as handle:
@@ -603,6 +617,45 @@ def write_cloud(
         else:
             raise DatrInputError(f"cannot write clouds as {suffix!r}: use .ply, .xyz or .npy", path)
     return path
+
+
+_PLY_NUMPY = {"float": "<f4", "double": "<f8", "uchar": "u1", "uint8": "u1", "float32": "<f4", "float64": "<f8"}
+
+
+def read_point_labels(path: str | Path) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The per-point ``label`` property of a binary PLY cloud written by :func:`write_cloud`, and
+    the names its header gives the values (``comment labels 0=observed 1=completed ...``).
+
+    Returns
+    -------
+    labels : ndarray of uint8, shape (N,)
+    names : tuple of str
+        Names by value (empty when the header names none).
+
+    Raises
+    ------
+    DatrInputError
+        When the file is not such a PLY or has no label property.
+    """
+    path = Path(path)
+    check_ply_body(path)
+    with open(path, "rb") as handle:
+        lines = []
+        while (line := handle.readline()) and line.strip() != b"end_header":
+            lines.append(line.decode("ascii", "replace").split())
+        body = handle.read()
+    properties = [(words[2], words[1]) for words in lines if words[:1] == ["property"] and len(words) == 3]
+    if ["format", "binary_little_endian", "1.0"] not in lines or "label" not in dict(properties):
+        raise DatrInputError("not a binary PLY cloud with a per-point label property", path)
+    if any(kind not in _PLY_NUMPY for _, kind in properties):
+        raise DatrInputError("PLY with a property type other than float, double or uchar", path)
+    count = next(int(words[2]) for words in lines if words[:2] == ["element", "vertex"])
+    record = np.frombuffer(body, dtype=[(name, _PLY_NUMPY[kind]) for name, kind in properties], count=count)
+    names: dict[int, str] = {}
+    for words in lines:
+        if words[:2] == ["comment", "labels"]:
+            names.update((int(key), value) for key, _, value in (item.partition("=") for item in words[2:]))
+    return record["label"].copy(), tuple(names[k] for k in sorted(names))
 
 
 def write_mesh(path: str | Path, mesh) -> Path:

@@ -10,6 +10,7 @@ import importlib
 
 from datr_tools.recon.base import (
     DEFAULT_METHOD,
+    CrownOption,
     Reconstruction,
     ReconstructionMethod,
     available_methods,
@@ -31,6 +32,7 @@ for _module in BACKEND_MODULES:
 
 __all__ = [
     "DEFAULT_METHOD",
+    "CrownOption",
     "Reconstruction",
     "ReconstructionMethod",
     "available_methods",

@@ -57,6 +57,10 @@ class Reconstruction:
     point_spread_m : ndarray, shape (N,), optional
         Per point of ``points_m``, the spread over the samples (same units; 0 where a point was
         measured, not generated); None when the method does not measure it.
+    observed : ndarray of bool, shape (N,), optional
+        True for the points the camera measured, False for those the method generated near
+        them (MM-Recon's completion); None: every point is a measurement (the sensor methods,
+        and another tool's reconstruction, which the toolkit cannot tell apart).
     debug : dict
         Intermediate arrays of the method, filled only when asked (``debug=True``).
     """
@@ -70,6 +74,7 @@ class Reconstruction:
     seconds: float = 0.0
     samples_m: tuple[np.ndarray, ...] = ()
     point_spread_m: np.ndarray | None = None
+    observed: np.ndarray | None = None
     debug: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -82,6 +87,11 @@ class Reconstruction:
         object.__setattr__(self, "points_m", points)
         if (self.mesh_vertices_m is None) != (self.mesh_faces is None):
             raise DatrInputError(f"{self.method} reconstruction: mesh vertices and faces go together")
+        if self.observed is not None:
+            observed = np.array(self.observed, dtype=bool)
+            if observed.shape != (len(points),):
+                raise DatrInputError(f"{self.method} reconstruction: observed must have one flag per point")
+            object.__setattr__(self, "observed", observed)
         if self.mesh_vertices_m is not None:
             object.__setattr__(self, "mesh_vertices_m", np.array(self.mesh_vertices_m, dtype=np.float64))
             object.__setattr__(self, "mesh_faces", np.array(self.mesh_faces, dtype=np.int64))
@@ -89,6 +99,21 @@ class Reconstruction:
     @property
     def has_mesh(self) -> bool:
         return self.mesh_vertices_m is not None and self.mesh_faces is not None and len(self.mesh_faces) > 0
+
+
+@dataclass(frozen=True)
+class CrownOption(Config):
+    """The option every method of the capture view shares: whether the pipeline infers the crown
+    the frame cut off (:mod:`datr_tools.crown`) on top of the method's reconstruction.
+
+    Attributes
+    ----------
+    infer_crown : bool
+        False: only what was seen (observed and completed points; height and branch count then
+        stay the measured lower bounds on a tree the frame cuts).
+    """
+
+    infer_crown: bool = True
 
 
 ReconstructFunction = Callable[..., Reconstruction]
@@ -191,5 +216,6 @@ def reconstruct(
         seconds=time.perf_counter() - start,
         samples_m=result.samples_m,
         point_spread_m=result.point_spread_m,
+        observed=result.observed,
         debug=result.debug if debug else {},
     )

@@ -17,18 +17,20 @@ from pathlib import Path
 
 import numpy as np
 
-from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import transform_points
-from datr_tools.recon.base import Reconstruction, register_method
+from datr_tools.recon.base import CrownOption, Reconstruction, register_method
 
 
 @dataclass(frozen=True)
-class ExternalConfig(Config):
+class ExternalConfig(CrownOption):
     """Where the external reconstructions are and how to read them.
 
     Attributes
     ----------
+    infer_crown : bool
+        Off by default: another tool's reconstruction may hold the whole tree
+        (:class:`~datr_tools.recon.base.CrownOption`).
     folder : str
         Folder with one file per tree id.
     frame : {"world", "camera"}
@@ -41,6 +43,7 @@ class ExternalConfig(Config):
         Points sampled on a mesh surface.
     """
 
+    infer_crown: bool = False
     folder: str = "external"
     frame: str = "world"
     units: str | None = None

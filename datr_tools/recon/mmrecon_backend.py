@@ -22,14 +22,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
-from datr_tools.recon.base import Reconstruction, register_method
+from datr_tools.recon.base import CrownOption, Reconstruction, register_method
 
 
 @dataclass(frozen=True)
-class MMReconMethodConfig(Config):
-    """Options of the learned methods.
+class MMReconMethodConfig(CrownOption):
+    """Options of the learned methods (and ``infer_crown``, :class:`~datr_tools.recon.base.CrownOption`).
 
     Attributes
     ----------
@@ -104,6 +103,7 @@ def _reconstruct(method: str, tree, masked, config: MMReconMethodConfig, debug: 
         mesh_faces=faces,
         samples_m=tuple(result.samples_m) if config.samples > 1 else (),
         point_spread_m=result.point_spread_m,
+        observed=result.observed,
         debug=extras,
     )
 

@@ -36,17 +36,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import transform_points
-from datr_tools.recon.base import Reconstruction, register_method
+from datr_tools.recon.base import CrownOption, Reconstruction, register_method
 
 SAME_SURFACE, BEHIND, REJECTED, UNJUDGED = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
-class ZedPlanarConfig(Config):
-    """Parameters of ``zed-planar``.
+class ZedPlanarConfig(CrownOption):
+    """Parameters of ``zed-planar`` (and ``infer_crown``, :class:`~datr_tools.recon.base.CrownOption`).
 
     Attributes
     ----------

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
-from datr_tools.recon.base import Reconstruction, register_method
+from datr_tools.recon.base import CrownOption, Reconstruction, register_method
 
 
 @dataclass(frozen=True)
-class ZedSingleConfig(Config):
-    """``zed-single`` has no parameters: the masking configuration decides which points it gets."""
+class ZedSingleConfig(CrownOption):
+    """``zed-single`` has no parameters of its own (the masking configuration decides which points
+    it gets) beyond ``infer_crown`` (:class:`~datr_tools.recon.base.CrownOption`)."""
 
 
 @register_method("zed-single", config_type=ZedSingleConfig, description="the masked single-frame ZED cloud as it is")

@@ -164,3 +164,17 @@ def test_body_check_passes_a_vertex_element_with_a_list_property(tmp_path):
     row = np.array([0, 0, 1], "<f4").tobytes() + bytes([1]) + np.array([1], "<i4").tobytes()
     path.write_bytes(header.encode() + row + row)
     check_ply_body(path)
+
+
+def test_point_labels_are_written_and_read_back_with_their_names(tmp_path, points):
+    from datr_tools.io.clouds import read_point_labels
+
+    labels = np.arange(len(points)) % 3
+    path = write_cloud(
+        tmp_path / "labelled.ply", points, labels=labels, label_names=("observed", "completed", "inferred")
+    )
+    back, names = read_point_labels(path)
+    assert np.array_equal(back, labels) and names == ("observed", "completed", "inferred")
+    assert np.allclose(read_cloud(path).points_m, points)  # readers that ignore the label still read the points
+    with pytest.raises(DatrInputError, match="label"):
+        read_point_labels(write_cloud(tmp_path / "plain.ply", points))

@@ -1,0 +1,382 @@
+"""Training the crown prior (:mod:`datr_tools.crown`) on the data engine's trees.
+
+A training example is one generated tree (``generate_tree``: its skeleton only, nothing is
+rendered) seen by a capture camera (``capture_camera``): the skeleton clipped to the camera's
+image is what the frame saw (:func:`~datr_tools.crown.frame.clip_to_frame`), its features the
+condition (:func:`~datr_tools.crown.tokens.seen_tree`), the rest the target
+(:func:`~datr_tools.crown.tokens.crown_tokens`). Trees the frame does not cut are skipped.
+Extraction from a real reconstruction sees less and worse than the exact clipped skeleton, so
+each example's seen features are spoiled (:func:`spoil`) the way :class:`SeenNoiseConfig` says,
+values measured against the pipeline's extractions on 24 trees of seed 4242 (the model card).
+
+:func:`train_crown` fits :class:`~datr_tools.crown.model.CrownDenoiser` (DDPM, v-prediction,
+AdamW, cosine learning-rate decay) and writes ``model.pt``, ``config.json`` and
+``train_log.jsonl``; :func:`nearest_crowns` is the baseline the diffusion model is compared
+with: the crowns of the K training trees whose conditions are nearest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from datr_tools.config import Config, check_range
+from datr_tools.crown.model import CrownModelConfig
+from datr_tools.crown.tokens import LEADER_FIELDS, SEEN_FIELDS, CrownTokens, SeenTree
+from datr_tools.errors import DatrInputError
+from datr_tools.synth.generator import TreeConfig
+from datr_tools.synth.views import CaptureConfig
+
+
+@dataclass(frozen=True)
+class SeenNoiseConfig(Config):
+    """How an exact seen skeleton's features are spoiled to look like an extraction's.
+
+    Measured on the 23 cut trees of ``datr synth --trees 24 --seed 4242 --scale 1
+    --release-form`` through ``datr run`` (zed-single), extracted against exact: exit height
+    within 2 cm on 21 trees, off by 10-17 cm on 2 where the extracted leader ran into a branch
+    (its direction then 40-90 deg off, 1-8 deg otherwise); the silhouette's exit diameter 0.96x
+    (sd 0.05), its taper 1.04x (log sd 0.12); 87 % of the seen primaries found, their lengths 0.94x (log sd
+    0.33), crotch angles +-11 deg, skeleton basal radii 0.58x (log sd 0.45).
+
+    Attributes
+    ----------
+    exit_height_sd_m : float
+    leader_failure_probability : float
+        Chance that the leader's top is another branch: exit height off by
+        ``failure_height_sd_m``, direction tilted by 30-90 deg, taper 1-4x steeper.
+    failure_height_sd_m : float
+    direction_sd_deg : float
+    exit_diameter_log_mean, exit_diameter_log_sd : float
+    taper_log_mean, taper_log_sd : float
+    trunk_log_sd : float
+    camera_sd_m : float
+    miss_probability : float
+        Chance that a seen primary is missed.
+    length_log_mean, length_log_sd : float
+    angle_sd_deg, azimuth_sd_deg : float
+    radius_log_mean, radius_log_sd : float
+    """
+
+    exit_height_sd_m: float = 0.02
+    leader_failure_probability: float = 0.1
+    failure_height_sd_m: float = 0.15
+    direction_sd_deg: float = 4.0
+    exit_diameter_log_mean: float = -0.04
+    exit_diameter_log_sd: float = 0.06
+    taper_log_mean: float = 0.04
+    taper_log_sd: float = 0.12
+    trunk_log_sd: float = 0.03
+    camera_sd_m: float = 0.04
+    miss_probability: float = 0.13
+    length_log_mean: float = -0.06
+    length_log_sd: float = 0.3
+    angle_sd_deg: float = 11.0
+    azimuth_sd_deg: float = 10.0
+    radius_log_mean: float = -0.54
+    radius_log_sd: float = 0.45
+
+
+@dataclass(frozen=True)
+class CrownTrainConfig(Config):
+    """Everything ``datr crown-train`` needs (saved beside the weights).
+
+    Attributes
+    ----------
+    model : CrownModelConfig
+    trees : int
+        Generated training trees (run seed ``seed``: ``datr synth`` tree seeds).
+    seed : int
+    cameras_per_tree : int
+        Capture cameras per tree (the data engine's own for that tree, then others).
+    spoiled_copies : int
+        Spoiled copies of each example's seen features.
+    tree : TreeConfig
+        The generator (``tree.seed_folder`` picks the seed skeletons: a folder without one
+        of the five trains a model that has not seen it).
+    capture : CaptureConfig
+    noise : SeenNoiseConfig
+    batch : int
+    steps : int
+    learning_rate, weight_decay : float
+    threads : int
+        torch CPU threads.
+    workers : int
+        Processes that make the training examples.
+    """
+
+    model: CrownModelConfig = field(default_factory=CrownModelConfig)
+    trees: int = 6000
+    seed: int = 2512
+    cameras_per_tree: int = 2
+    spoiled_copies: int = 2
+    tree: TreeConfig = field(default_factory=TreeConfig)
+    capture: CaptureConfig = field(default_factory=CaptureConfig)
+    noise: SeenNoiseConfig = field(default_factory=SeenNoiseConfig)
+    batch: int = 256
+    steps: int = 12000
+    learning_rate: float = 1e-3
+    weight_decay: float = 1e-4
+    threads: int = 1
+    workers: int = 1
+
+    def __post_init__(self):
+        for name in ("trees", "cameras_per_tree", "spoiled_copies", "batch", "steps", "threads", "workers"):
+            check_range(self, name, low=1)
+        check_range(self, "learning_rate", low=0, low_open=True)
+
+
+@dataclass(frozen=True)
+class CrownExample:
+    """One training example: the exact seen tree, its true crown and the tree's truth."""
+
+    tree_seed: int
+    seen: SeenTree
+    crown: CrownTokens
+    tree_height_m: float
+    branch_count: int
+    seen_branch_count: int
+
+
+def crown_example(tree_seed: int, camera_seed: int, config: CrownTrainConfig) -> CrownExample | None:
+    """The example of one tree and one capture camera; None when the frame does not cut the tree."""
+    from datr_tools.crown.frame import FrameCut, clip_to_frame
+    from datr_tools.crown.tokens import crown_tokens, seen_tree
+    from datr_tools.synth.generator import generate_tree
+    from datr_tools.synth.views import capture_camera
+    from datr_tools.traits.definitions import traits_from_skeleton
+
+    tree = generate_tree(tree_seed, config.tree)
+    cut = FrameCut(capture_camera(config.capture, seed=camera_seed))
+    if cut.inside(tree.skeleton.positions_m).all():
+        return None
+    seen_skeleton = clip_to_frame(tree.skeleton, cut)
+    seen = seen_tree(seen_skeleton, cut, trunk_diameter_m=tree.traits.trunk_diameter_cm / 100)
+    return CrownExample(
+        tree_seed=int(tree_seed),
+        seen=seen,
+        crown=crown_tokens(tree.skeleton, seen, cut),
+        tree_height_m=float(tree.traits.tree_height_m),
+        branch_count=int(tree.traits.branch_count),
+        seen_branch_count=int(traits_from_skeleton(seen_skeleton).branch_count),
+    )
+
+
+def _tree_examples(tree_seed: int, config: CrownTrainConfig) -> list[CrownExample]:
+    """The examples of one tree: camera 0 is the one ``datr synth`` gives it, the others are
+    drawn from the ``crown_training`` stream of :mod:`datr_tools.synth.streams`."""
+    from datr_tools.synth.streams import stream
+
+    extra = stream("crown_training", tree_seed).integers(0, 2**32, config.cameras_per_tree - 1)
+    found = (crown_example(tree_seed, int(camera_seed), config) for camera_seed in [tree_seed, *extra.tolist()])
+    return [example for example in found if example is not None]
+
+
+def _chunk_examples(tree_seeds: list[int], config: CrownTrainConfig) -> list[CrownExample]:
+    return [example for seed in tree_seeds for example in _tree_examples(seed, config)]
+
+
+def crown_examples(config: CrownTrainConfig, *, progress=None) -> list[CrownExample]:
+    """The examples of ``config.trees`` trees (``datr synth`` seeds of run ``config.seed``), made
+    by ``config.workers`` processes in chunks of 100 trees; ``progress(trees done)`` after each chunk."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from datr_tools.synth.dataset import tree_seeds
+
+    seeds = [seed for _, seed in tree_seeds(config.trees, config.seed)]
+    chunks = [seeds[k : k + 100] for k in range(0, len(seeds), 100)]
+    examples: list[CrownExample] = []
+    if config.workers == 1:
+        results = (_chunk_examples(chunk, config) for chunk in chunks)
+        for done, found in enumerate(results, start=1):
+            examples += found
+            if progress is not None:
+                progress(min(100 * done, len(seeds)))
+        return examples
+    with ProcessPoolExecutor(config.workers) as pool:
+        for done, found in enumerate(pool.map(_chunk_examples, chunks, [config] * len(chunks)), start=1):
+            examples += found
+            if progress is not None:
+                progress(min(100 * done, len(seeds)))
+    return examples
+
+
+def _tilted(direction: np.ndarray, rng: np.random.Generator, angle_rad: float) -> np.ndarray:
+    axis = np.cross(direction, rng.normal(size=3))
+    axis /= max(np.linalg.norm(axis), 1e-9)
+    tilted = np.cos(angle_rad) * direction + np.sin(angle_rad) * np.cross(axis, direction)
+    return tilted if tilted[2] >= 0 else -tilted
+
+
+def spoil(
+    seen: SeenTree, crown: CrownTokens, rng: np.random.Generator, noise: SeenNoiseConfig, *, min_length_m: float = 0.1
+) -> tuple[SeenTree, CrownTokens]:
+    """The seen features of an exact skeleton made as uncertain as an extraction's, and the
+    crown measured from the exit they put, with the counted primaries (``min_length_m`` long,
+    the trait definition's) the spoiled tree lacks (new objects; the inputs are left as they are)."""
+    fields = {name: k for k, name in enumerate(SEEN_FIELDS)}
+    failed = rng.random() < noise.leader_failure_probability
+    dz = rng.normal(0, noise.failure_height_sd_m if failed else noise.exit_height_sd_m)
+    tilt = (
+        rng.uniform(np.radians(30), np.radians(90))
+        if failed
+        else abs(rng.normal(0, np.radians(noise.direction_sd_deg)))
+    )
+    taper = seen.taper_per_m * np.exp(rng.normal(noise.taper_log_mean, noise.taper_log_sd))
+    found = rng.random(len(seen.primaries)) >= noise.miss_probability
+    rows = seen.primaries[found].copy()
+    rows[:, fields["dz_m"]] -= dz
+    rows[:, fields["tip_dz_m"]] -= dz
+    rows[:, fields["length_m"]] *= np.exp(rng.normal(noise.length_log_mean, noise.length_log_sd, len(rows)))
+    rows[:, fields["start_angle_rad"]] += rng.normal(0, np.radians(noise.angle_sd_deg), len(rows))
+    turn = rng.normal(0, np.radians(noise.azimuth_sd_deg), len(rows))
+    cos, sin = rows[:, fields["cos_azimuth"]].copy(), rows[:, fields["sin_azimuth"]].copy()
+    rows[:, fields["cos_azimuth"]] = cos * np.cos(turn) - sin * np.sin(turn)
+    rows[:, fields["sin_azimuth"]] = sin * np.cos(turn) + cos * np.sin(turn)
+    rows[:, fields["radius_m"]] *= np.exp(rng.normal(noise.radius_log_mean, noise.radius_log_sd, len(rows)))
+    leader = crown.leader.copy()
+    leader[0] -= dz
+    lengths = seen.primaries[:, fields["length_m"]]
+    leader[LEADER_FIELDS.index("missed_primaries")] = float(np.sum(~found & (lengths >= min_length_m)))
+    primaries = crown.primaries.copy()
+    primaries[:, 0] -= dz
+    spoiled = dataclasses.replace(
+        seen,
+        exit_m=seen.exit_m + np.array([0.0, 0.0, dz]),
+        direction=_tilted(seen.direction, rng, tilt),
+        exit_diameter_m=seen.exit_diameter_m
+        * np.exp(rng.normal(noise.exit_diameter_log_mean, noise.exit_diameter_log_sd)),
+        taper_per_m=taper * (rng.uniform(1, 4) if failed else 1.0),
+        trunk_diameter_m=seen.trunk_diameter_m * np.exp(rng.normal(0, noise.trunk_log_sd)),
+        camera_m=seen.camera_m + rng.normal(0, noise.camera_sd_m, 3),
+        primaries=rows,
+        primary_ids=seen.primary_ids[found],
+    )
+    return spoiled, CrownTokens(leader=leader, primaries=primaries)
+
+
+def spoiled_pairs(examples: list[CrownExample], config: CrownTrainConfig) -> list[tuple[SeenTree, CrownTokens]]:
+    """``spoiled_copies`` spoiled (seen, crown) pairs per example (the ``crown_noise`` stream of the run seed)."""
+    from datr_tools.synth.streams import stream
+
+    rng = stream("crown_noise", config.seed)
+    return [spoil(e.seen, e.crown, rng, config.noise) for e in examples for _ in range(config.spoiled_copies)]
+
+
+def standardisation(pairs: list[tuple[SeenTree, CrownTokens]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Mean and deviation of every field over the training pairs (what the model's buffers hold)."""
+
+    def stats(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return rows.mean(axis=0), rows.std(axis=0)
+
+    return {
+        "condition": stats(np.stack([seen.condition() for seen, _ in pairs])),
+        "seen": stats(np.vstack([seen.primaries for seen, _ in pairs])),
+        "leader": stats(np.stack([crown.leader for _, crown in pairs])),
+        "primary": stats(np.vstack([crown.primaries for _, crown in pairs])),
+    }
+
+
+def encode_pairs(model, pairs: list[tuple[SeenTree, CrownTokens]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(condition (N, C), seen slots (N, S), state (N, D)) of the pairs, float32."""
+    from datr_tools.crown.model import encode_condition, encode_crown
+
+    conditions, seens, states = [], [], []
+    for seen, crown in pairs:
+        condition, slots = encode_condition(model, seen)
+        conditions.append(condition)
+        seens.append(slots)
+        states.append(encode_crown(model, crown))
+    return np.stack(conditions), np.stack(seens), np.stack(states)
+
+
+def train_crown(
+    config: CrownTrainConfig,
+    out: str | Path,
+    *,
+    examples: list[CrownExample] | None = None,
+    command: str = "",
+    progress=None,
+) -> Path:
+    """Train the crown prior and write ``out/model.pt``, ``config.json`` and ``train_log.jsonl``.
+
+    Parameters
+    ----------
+    config : CrownTrainConfig
+    out : path
+    examples : list of CrownExample, optional
+        The training examples (:func:`crown_examples` of ``config`` when not given).
+    command : str
+        The command that runs this training, recorded in the log's first line.
+    progress : callable, optional
+        Called with (step, loss) every 100 steps.
+    """
+    import torch
+
+    from datr_tools.crown.model import CrownDenoiser, alpha_bar, save_crown_model
+
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    start = time.perf_counter()
+    examples = crown_examples(config) if examples is None else examples
+    if not examples:
+        raise DatrInputError("no training tree is cut by its frame: nothing to learn")
+    pairs = spoiled_pairs(examples, config)
+    model = CrownDenoiser(config.model)
+    model.set_standardisation(standardisation(pairs))
+    condition, seen, state = (torch.from_numpy(a) for a in encode_pairs(model, pairs))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer, config.learning_rate, total_steps=config.steps, pct_start=0.03
+    )
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    log_path, log, running = out / "train_log.jsonl", [], []
+    data_seconds = time.perf_counter() - start
+    for step in range(1, config.steps + 1):
+        index = torch.randint(len(state), (config.batch,))
+        x0 = state[index]
+        t = torch.rand(config.batch)
+        ab = alpha_bar(t)[:, None]
+        noise = torch.randn_like(x0)
+        target = ab.sqrt() * noise - (1 - ab).sqrt() * x0
+        predicted = model(ab.sqrt() * x0 + (1 - ab).sqrt() * noise, condition[index], seen[index], t)
+        loss = torch.nn.functional.mse_loss(predicted, target)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+        running.append(float(loss))
+        if step % 100 == 0 or step == config.steps:
+            record = {"step": step, "loss": float(np.mean(running)), "seconds": round(time.perf_counter() - start, 1)}
+            log.append(record)
+            running = []
+            if progress is not None:
+                progress(step, record["loss"])
+    with log_path.open("w") as handle:
+        head = {
+            "command": command,
+            "examples": len(examples),
+            "pairs": len(pairs),
+            "data_seconds": round(data_seconds, 1),
+        }
+        handle.write(json.dumps(head) + "\n")
+        handle.writelines(json.dumps(record) + "\n" for record in log)
+    return save_crown_model(model.eval(), out, training=config.to_dict())
+
+
+def nearest_crowns(
+    library: list[tuple[SeenTree, CrownTokens]], stats: dict, seen: SeenTree, *, samples: int
+) -> list[CrownTokens]:
+    """The baseline: the crowns of the ``samples`` library pairs whose standardised conditions
+    (``stats["condition"]``) are nearest to ``seen``'s."""
+    mean, std = stats["condition"]
+    keys = (np.stack([s.condition() for s, _ in library]) - mean) / np.maximum(std, 1e-6)
+    query = (seen.condition() - mean) / np.maximum(std, 1e-6)
+    nearest = np.argsort(np.linalg.norm(keys - query, axis=1))[:samples]
+    return [library[int(k)][1] for k in nearest]
