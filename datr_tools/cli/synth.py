@@ -69,6 +69,13 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--overwrite", action="store_true", help="rewrite trees already complete in --out")
     parser.add_argument(
+        "--from-skeleton",
+        nargs="+",
+        metavar="FILE.json",
+        help="film these tree skeletons (AppleQSM real2sim JSON, centimetres, as in datr_tools/data/seeds) instead of "
+        "generated trees: DIR/<file stem>/ like any tree, its truth from the skeleton (--seed seeds the scenes)",
+    )
+    parser.add_argument(
         "--row-pass",
         action="store_true",
         help="one row of --trees trees filmed along its whole length: DIR/pass/ (the row-pass format), "
@@ -126,6 +133,22 @@ def run(args) -> int:
         release_form=args.release_form,
     )
 
+    def report(tree_dir):
+        print(f"datr synth: wrote {tree_dir}", flush=True)
+
+    if args.from_skeleton:
+        from datr_tools.synth.dataset import synthesize_from_skeletons
+
+        if args.row_pass or args.split != "train" or args.trees is not None or args.mode != "real2sim":
+            raise DatrInputError(
+                "--from-skeleton films the files given: --row-pass, --split, --trees and --mode do not apply"
+            )
+        written = synthesize_from_skeletons(
+            args.out, args.from_skeleton, args.seed, config, overwrite=args.overwrite, progress=report
+        )
+        print(f"datr synth: {len(written)} tree(s) from skeleton files in {args.out}")
+        return 0
+
     if args.row_pass:
         from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
 
@@ -139,9 +162,6 @@ def run(args) -> int:
         )
         print(f"datr synth: a pass along {n_trees} tree(s) in {args.out}/pass (truth in {args.out}/row.json)")
         return 0
-
-    def report(tree_dir):
-        print(f"datr synth: wrote {tree_dir}", flush=True)
 
     written = synthesize(
         args.out, n_trees, args.seed, config, split=args.split, overwrite=args.overwrite, progress=report

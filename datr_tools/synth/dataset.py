@@ -310,11 +310,14 @@ def write_tree(
     *,
     split: str = "train",
     overwrite: bool = False,
+    tree: SyntheticTree | None = None,
 ) -> Path:
     """Generate one tree, its orchard and frames, and write ``out_dir/<tree_id>/``.
 
     Returns the tree folder. An existing complete folder (with ``manifest.json``) is kept
-    unless ``overwrite``.
+    unless ``overwrite``. ``tree`` is the tree to film (one read from a skeleton file); by default
+    ``generate_tree(tree_seed, config.tree)``. Its scene, cameras and stereo noise draw from
+    ``tree_seed`` either way.
     """
     out_dir = Path(out_dir)
     final = out_dir / tree_id
@@ -327,7 +330,7 @@ def write_tree(
     frames = partial / "frames"
     frames.mkdir(parents=True)
 
-    tree = generate_tree(tree_seed, config.tree)
+    tree = generate_tree(tree_seed, config.tree) if tree is None else tree
     scene = build_orchard_scene(tree, config.scene, seed=tree_seed)
     cameras = robot_cameras(tree, config, seed=tree_seed)
     trimesh.Trimesh(tree.mesh.vertices, tree.mesh.faces, process=False).export(partial / "tree.ply")
@@ -423,6 +426,55 @@ def synthesize(
     written = []
     for tree_id, tree_seed in trees:
         written.append(write_tree(out_dir, tree_id, tree_seed, config, split=split, overwrite=overwrite))
+        if progress is not None:
+            progress(written[-1])
+    return written
+
+
+def skeleton_tree_seed(tree_id: str, seed: int) -> int:
+    """The 32-bit tree seed of a tree read from a skeleton file: from the run seed and the tree's id."""
+    import zlib
+
+    return int(np.random.SeedSequence([seed, zlib.crc32(tree_id.encode("utf-8"))]).generate_state(1)[0])
+
+
+def synthesize_from_skeletons(
+    out_dir: str | Path,
+    paths: list[str | Path],
+    seed: int,
+    config: SynthConfig = SynthConfig(),
+    *,
+    overwrite: bool = False,
+    progress=None,
+) -> list[Path]:
+    """Film given tree skeletons (AppleQSM JSON, :func:`~datr_tools.synth.generator.tree_from_skeleton`)
+    like generated trees: ``out_dir/<file stem>/`` in the layout of :func:`write_tree`, the
+    truth from each skeleton, and the run's ``config.json``.
+
+    Raises
+    ------
+    DatrInputError
+        When a file is not a skeleton, or two files have the same stem (the tree id).
+    """
+    from datr_tools.synth.generator import tree_from_skeleton
+
+    files = [Path(p) for p in paths]
+    stems = [p.stem for p in files]
+    repeated = sorted({stem for stem in stems if stems.count(stem) > 1})
+    if repeated:
+        raise DatrInputError(f"two skeleton files would be tree {repeated[0]!r}: give files with different names")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(
+        out_dir / "config.json", {"from_skeletons": [str(p) for p in files], "seed": seed, **config.to_dict()}
+    )
+    written = []
+    for path in files:
+        tree_seed = skeleton_tree_seed(path.stem, seed)
+        tree = tree_from_skeleton(path, config.tree, seed=tree_seed)
+        written.append(
+            write_tree(out_dir, path.stem, tree_seed, config, split="skeleton", overwrite=overwrite, tree=tree)
+        )
         if progress is not None:
             progress(written[-1])
     return written

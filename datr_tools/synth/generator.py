@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -37,7 +38,7 @@ from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TreeSkeleton
 from datr_tools.skeleton.mesh import tube_mesh
-from datr_tools.synth.seeds import SeedTree, load_seeds
+from datr_tools.synth.seeds import SeedTree, load_seed_skeleton, load_seeds
 from datr_tools.synth.streams import stream
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
 
@@ -353,9 +354,10 @@ class SyntheticTree:
     seed : int
         The tree seed.
     mode : str
-        ``"real2sim"`` or ``"procedural"`` (what ``"mixed"`` chose).
+        ``"real2sim"`` or ``"procedural"`` (what ``"mixed"`` chose); ``"skeleton"`` for a tree
+        read from a skeleton file (:func:`tree_from_skeleton`).
     source : str
-        The seed tree whose trunk was used (real2sim) or ``"procedural"``.
+        The seed tree whose trunk was used (real2sim), ``"procedural"``, or the skeleton file's name.
     skeleton : TreeSkeleton
         Tree frame: metres, z up, trunk base at the origin.
     mesh : trimesh.Trimesh
@@ -367,7 +369,8 @@ class SyntheticTree:
     dropped_branches : int
         Branches removed by collision removal.
     kind : str
-        ``"young"`` or ``"mature"`` (see ``TreeConfig.young_fraction``).
+        ``"young"`` or ``"mature"`` (see ``TreeConfig.young_fraction``); ``"given"`` for a tree
+        read from a skeleton file.
     graft_union : GraftUnion or None
         The tree's graft union, None without one.
     lean_deg, lean_azimuth_deg : float
@@ -1145,4 +1148,34 @@ def _assemble(branches: list[_Branch]) -> TreeSkeleton:
         np.concatenate(parents),
         np.concatenate(branch_ids),
         np.concatenate(orders),
+    )
+
+
+def tree_from_skeleton(path: str | Path, config: TreeConfig = TreeConfig(), *, seed: int) -> SyntheticTree:
+    """A tree given as an AppleQSM skeleton file (the real2sim JSON of the seeds, centimetres),
+    meshed and measured like a generated one: its truth is that skeleton.
+
+    Parameters
+    ----------
+    path : str or Path
+        The skeleton JSON (:func:`~datr_tools.synth.seeds.read_seed`); the file carries the
+        trunk's base radius only, so the trunk tapers by ``config.trunk_taper``.
+    config : TreeConfig
+        Mesh resolution, trunk taper and trait definitions.
+    seed : int
+        The tree's seed (its scene, camera and stereo noise draw from it).
+
+    Raises
+    ------
+    DatrInputError
+        When the file is not a readable skeleton (naming it).
+    """
+    path = Path(path)
+    skeleton = load_seed_skeleton(path, trunk_taper=config.trunk_taper)
+    mesh = tube_mesh(
+        skeleton, trunk_sides=config.trunk_sides, branch_sides=config.branch_sides, twig_sides=config.twig_sides
+    )
+    traits = traits_from_skeleton(skeleton, config.traits, method="ground_truth")
+    return SyntheticTree(
+        int(seed), "skeleton", path.name, skeleton, mesh, traits, config, 0, "given", None, 0.0, 0.0, 0
     )

@@ -18,8 +18,8 @@ import trimesh
 
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
-from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
 from datr_tools.skeleton.mesh import BARK_ATTRIBUTES, tube_mesh
+from datr_tools.synth.generator import SyntheticTree, TreeConfig, generate_tree
 from datr_tools.synth.streams import stream
 
 LABELS = {

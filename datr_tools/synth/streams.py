@@ -33,6 +33,8 @@ STREAMS: dict[str, int] = {
     "stereo_strays": 37,
     "release_mask": 41,
     "sensor_noise": 43,
+    "crown_training": 47,
+    "crown_noise": 53,
 }
 LEGACY_IDS: dict[str, int] = {"stereo_realism": 7, "stereo_strays": 11, "release_mask": 17}
 # How the legacy numbering told frames apart: the seed moved by this much per frame.

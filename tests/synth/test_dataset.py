@@ -9,9 +9,9 @@ import trimesh
 from datr_tools.cli import main
 from datr_tools.io.camera import Camera
 from datr_tools.skeleton import TreeSkeleton
+from datr_tools.skeleton.mesh import section_diameter
 from datr_tools.synth.dataset import VAL_SEED_BASE, SynthConfig, read_frame, render_view_set, robot_cameras, tree_seeds
 from datr_tools.synth.generator import generate_tree
-from datr_tools.skeleton.mesh import section_diameter
 from datr_tools.synth.render import render
 from datr_tools.synth.scene import LABELS, SceneConfig, build_orchard_scene
 from datr_tools.synth.stereo import StereoConfig, depth_sigma_m, simulate_stereo
@@ -268,3 +268,31 @@ def test_release_form_is_read_back_like_a_field_frame(tmp_path):
     (opened,) = open_tree_captures(release)
     assert opened.tree_id == release.name == "r2s_5_0000"
     assert json.loads((tmp_path / release.name / "manifest.json").read_text())["release"] == "release/r2s_5_0000"
+
+
+def test_a_given_skeleton_is_filmed_with_its_own_truth(tmp_path, capsys):
+    from datr_tools.data import packaged_path
+    from datr_tools.synth.seeds import load_seed_skeleton
+    from datr_tools.traits.definitions import traits_from_skeleton
+
+    seed_file = packaged_path("seeds", "tree5.json")
+    out = tmp_path / "given"
+    assert main(["synth", "--from-skeleton", str(seed_file), "--scale", "0.1", "--no-shadows", "--out", str(out)]) == 0
+    tree = out / "tree5"
+    manifest = json.loads((tree / "manifest.json").read_text())
+    assert manifest["mode"] == "skeleton" and manifest["source"] == "tree5.json"
+    truth = traits_from_skeleton(load_seed_skeleton(seed_file))
+    assert json.loads((tree / "traits.json").read_text())["branch_count"] == truth.branch_count
+    assert np.allclose(TreeSkeleton.load(tree / "skeleton.json").positions_m, load_seed_skeleton(seed_file).positions_m)
+    labels = cv2.imread(str(tree / "frames" / "labels_0000.png"), cv2.IMREAD_UNCHANGED)
+    assert (labels == LABELS["target_tree"]).sum() > 100  # the camera films it like any tree
+
+
+def test_a_given_skeleton_that_is_not_one_is_refused_by_name(tmp_path, capsys):
+    bad = tmp_path / "notes.json"
+    bad.write_text('{"trunk_points": []}')
+    assert main(["synth", "--from-skeleton", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "notes.json" in capsys.readouterr().err
+    twice = [str(bad), str(tmp_path / "other" / "notes.json")]
+    assert main(["synth", "--from-skeleton", *twice, "--out", str(tmp_path / "o")]) == 2
+    assert "two skeleton files" in capsys.readouterr().err
