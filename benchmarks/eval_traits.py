@@ -31,8 +31,8 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from datr_tools.evaluate.metrics import error_statistics
-from datr_tools.synth.generator import TreeConfig, generate_tree
 from datr_tools.skeleton.mesh import tube_mesh
+from datr_tools.synth.generator import TreeConfig, generate_tree
 from datr_tools.traits.extract import ExtractionConfig, extract_traits
 
 MAIN_VARIANTS = ("complete", "single_side")

@@ -5,8 +5,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from datr_tools.errors import DatrInputError
-from datr_tools.synth.generator import CAMERA_AZIMUTH_DEG, TreeConfig, generate_tree
 from datr_tools.skeleton.mesh import section_diameter
+from datr_tools.synth.generator import CAMERA_AZIMUTH_DEG, TreeConfig, generate_tree
 
 SEEDS = {"real2sim": (11, 12, 13), "procedural": (21, 22, 23)}
 # Every feature on every tree, the strongest lean.
