@@ -5,6 +5,19 @@ from __future__ import annotations
 from datr_tools.cli.options import DefaultsHelpFormatter
 
 DEFAULT_FRAMES = 21  # the capture view + 20 trajectory frames (the paper's R2S-NeRF: 15-30 views)
+# The whole tree beyond the frame (datr_tools.evaluate.crown), printed after each summary.
+WHOLE_TREE_COLUMNS = (
+    "method",
+    "cut_trees",
+    "cd_l2_m",
+    "cd_above_m",
+    "height_cut_mae_m",
+    "height_cut_max_m",
+    "branch_cut_mae",
+    "branch_cut_max",
+    "height_within_2sd",
+    "count_within_2sd",
+)
 
 
 def register(subparsers) -> None:
@@ -121,6 +134,11 @@ def run(args) -> int:
         )
     columns = ["method", "n_ok", "cd_l2_m", "jsd", "fscore_1cm", "trunk_mae_cm", "branch_mae", "seconds_per_tree"]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(
+        summary[[c for c in WHOLE_TREE_COLUMNS if c in summary]].to_string(
+            index=False, float_format=lambda v: f"{v:.4g}"
+        )
+    )
     print(f"report: {args.out}/report.md")
     return 0
 
@@ -160,5 +178,10 @@ def run_release(args, methods: list[str]) -> int:
         "crotch_mae_deg",
     ]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    print(
+        summary[[c for c in WHOLE_TREE_COLUMNS if c in summary]].to_string(
+            index=False, float_format=lambda v: f"{v:.3g}"
+        )
+    )
     print(f"report: {args.out}/report.md")
     return 0

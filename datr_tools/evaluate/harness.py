@@ -36,6 +36,13 @@ import pandas as pd
 
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
+from datr_tools.evaluate.crown import (
+    CROWN_COLUMNS,
+    above_frame_scores,
+    capture_camera_of,
+    tree_is_cut,
+    whole_tree_columns,
+)
 from datr_tools.evaluate.metrics import MetricConfig, geometry_scores
 from datr_tools.evaluate.report import GT_METHOD, method_agreement, summarise, write_csv_atomic, write_report
 from datr_tools.io.atomic import write_json_atomic
@@ -64,10 +71,12 @@ PER_TREE_COLUMNS = (
     "gt_branch_count",
     "tree_height_m",
     "gt_tree_height_m",
+    *CROWN_COLUMNS,
     "scale_factor",
     "seconds_mask",
     "seconds_recon",
     "seconds_traits",
+    "seconds_crown",
     "seconds_total",
 )
 
@@ -102,6 +111,7 @@ class GroundTruth:
     surface_m: np.ndarray
     traits: dict
     mesh_path: Path
+    camera: object = None  # the capture view's Camera (world pose): what lies above the frame
 
 
 def load_ground_truth(tree_dir: str | Path, *, points: int, seed: int) -> GroundTruth:
@@ -115,7 +125,7 @@ def load_ground_truth(tree_dir: str | Path, *, points: int, seed: int) -> Ground
         raise DatrInputError("not a datr synth tree folder with ground truth (tree.ply, traits.json)", tree_dir)
     traits = ground_truth_traits(tree_dir)
     surface = read_cloud(mesh_path, units="m", mesh_points=points, seed=seed).points_m
-    return GroundTruth(tree_dir.name, surface, traits, mesh_path)
+    return GroundTruth(tree_dir.name, surface, traits, mesh_path, capture_camera_of(tree_dir))
 
 
 def ground_truth_traits(tree_dir: str | Path) -> dict:
@@ -198,7 +208,14 @@ def score_ground_truth(gt: GroundTruth, *, config: EvaluationConfig) -> tuple[di
         gt.mesh_path, units="m", mesh_points=config.gt_trait_points, seed=config.metrics.seed + 7
     ).points_m
     scores = geometry_scores(resample, gt.surface_m, config=config.metrics)
-    row = {"status": "ok", "error": "", "n_points": len(resample), **scores.as_row(), "scale_factor": 1.0}
+    row = {
+        "status": "ok",
+        "error": "",
+        "n_points": len(resample),
+        **scores.as_row(),
+        **above_frame_scores(scores.reconstruction_points, scores.ground_truth_points, gt.camera),
+        "scale_factor": 1.0,
+    }
     clock = time.perf_counter()
     try:
         row.update(_trait_columns(extract_traits(resample, config=PipelineConfig().traits).traits))
@@ -207,6 +224,7 @@ def score_ground_truth(gt: GroundTruth, *, config: EvaluationConfig) -> tuple[di
     row.update(
         seconds_mask=0.0,
         seconds_recon=0.0,
+        seconds_crown=0.0,
         seconds_traits=time.perf_counter() - clock,
         seconds_total=time.perf_counter() - start,
     )
@@ -230,6 +248,11 @@ def score_method(
         )
     world = result.points_world_m()
     scores = geometry_scores(world, gt.surface_m, config=config.metrics)
+    above = above_frame_scores(scores.reconstruction_points, scores.ground_truth_points, capture_camera_of(tree_dir))
+    whole = {}
+    if result.extraction is not None:
+        truth = {"tree_height_m": gt.traits["tree_height_m"], "branch_count": gt.traits["branch_count"]}
+        whole = whole_tree_columns(result.extraction.traits.summary(), truth)
     failed = result.status.failed
     row = {
         "status": "failed" if failed else "ok",
@@ -239,10 +262,13 @@ def score_method(
         "n_points": len(world),
         **scores.as_row(),
         **_trait_columns(None if result.extraction is None else result.extraction.traits),
+        **above,
+        **whole,
         "scale_factor": result.scale_factor,
         "seconds_mask": result.seconds["mask"],
         "seconds_recon": result.seconds["recon"],
         "seconds_traits": result.seconds["traits"],
+        "seconds_crown": result.seconds.get("crown", 0.0),
         "seconds_total": result.seconds["total"],
     }
     return row, scores, world
@@ -330,6 +356,7 @@ def evaluate(
             "gt_trunk_diameter_cm": float(gt.traits["trunk_diameter_cm"]),
             "gt_branch_count": float(gt.traits["branch_count"]),
             "gt_tree_height_m": float(gt.traits["tree_height_m"]),
+            "cut": tree_is_cut(tree_dir),
         }
         forward_xy = _camera_forward_xy(tree_dir)
         for method in todo:

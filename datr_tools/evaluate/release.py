@@ -15,7 +15,11 @@ trait table is scored against the ground truth:
   the top row of the capture view);
 - ``mean_branch_diameter_mm`` and ``mean_crotch_angle_deg`` against the ground truth's counted
   primaries that the camera sees (attachment inside the capture view's image): relative error
-  and absolute error of the per-tree means.
+  and absolute error of the per-tree means;
+- the geometry of each run's ``reconstruction.ply`` (put in the tree's world frame through the
+  capture camera's pose, as ``datr evaluate`` does; :func:`release_geometry`): CD-l2 of the whole
+  tree and of the part above the frame, and the whole-tree traits of the cut trees with the
+  share of trees whose truth lies within 2 sd (:mod:`datr_tools.evaluate.crown`).
 
 Every statistic comes with its worst tree; ``agreement.csv`` holds, per tree, the spread of the
 methods' estimates. A run folder made by another version of the toolkit (``datr run
@@ -30,8 +34,9 @@ import numpy as np
 import pandas as pd
 
 from datr_tools.errors import DatrInputError
+from datr_tools.evaluate.crown import whole_tree_summary
 from datr_tools.evaluate.metrics import error_statistics
-from datr_tools.evaluate.report import write_csv_atomic
+from datr_tools.evaluate.report import whole_tree_section, write_csv_atomic
 from datr_tools.io.atomic import atomic_path
 
 RELEASE = "release"
@@ -93,6 +98,32 @@ def release_ground_truth(tree_dir: str | Path) -> dict:
     }
 
 
+def release_geometry(tree_dir: Path, tree_run: Path, *, config=None) -> dict:
+    """Whole-tree and above-frame CD-l2 of one tree's run folder against its ground truth (NaN
+    columns when the run wrote no reconstruction)."""
+    from datr_tools.evaluate.crown import above_frame_scores, capture_camera_of
+    from datr_tools.evaluate.harness import load_ground_truth
+    from datr_tools.evaluate.metrics import MetricConfig, geometry_scores
+    from datr_tools.io.camera import transform_points
+    from datr_tools.io.clouds import read_cloud
+    from datr_tools.io.json_files import read_json_object
+
+    config = config or MetricConfig()
+    if not (tree_run / "reconstruction.ply").exists():
+        return dict.fromkeys(("cd_l2_m", "cd_above_m", "gt_above_share", "recon_above_share", "seconds_crown"), np.nan)
+    record = read_json_object(tree_run / "reconstruction.json", what="reconstruction record")
+    camera = capture_camera_of(tree_dir)
+    tree_to_world = camera.pose @ np.linalg.inv(np.asarray(record["camera_to_tree"], dtype=np.float64))
+    points = transform_points(tree_to_world, read_cloud(tree_run / "reconstruction.ply", units="m").points_m)
+    gt = load_ground_truth(tree_dir, points=100_000, seed=config.seed)
+    scores = geometry_scores(points, gt.surface_m, config=config)
+    return {
+        "cd_l2_m": scores.cd_l2_m,
+        **above_frame_scores(scores.reconstruction_points, scores.ground_truth_points, camera),
+        "seconds_crown": float(record.get("seconds", {}).get("crown", np.nan)),
+    }
+
+
 def _read_run(run_dir: Path) -> pd.DataFrame:
     from datr_tools.export.tables import read_trait_tables
 
@@ -124,16 +155,22 @@ def score_runs(data_dir: str | Path, runs: dict[str, str | Path], out: str | Pat
     DataFrame
         The summary, one row per method.
     """
+    from datr_tools.evaluate.crown import whole_tree_columns
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    truths = {tree_id: release_ground_truth(tree_dir) for tree_id, tree_dir, _ in release_trees(data_dir)}
+    folders = {tree_id: tree_dir for tree_id, tree_dir, _ in release_trees(data_dir)}
+    truths = {tree_id: release_ground_truth(tree_dir) for tree_id, tree_dir in folders.items()}
     rows = []
     for method, run_dir in runs.items():
         table = _read_run(Path(run_dir)).set_index("tree_id")
         for tree_id, truth in truths.items():
             row = {"tree_id": tree_id, "method": method, **{f"gt_{k}": v for k, v in truth.items()}}
+            row["cut"] = bool(truth["height_truncated"])
+            row.update(release_geometry(folders[tree_id], Path(run_dir) / tree_id))
             if tree_id in table.index:
                 found = table.loc[tree_id]
+                row.update(whole_tree_columns(found.to_dict(), truth))
                 row["status"] = str(found.get("status", ""))
                 for column in TRAIT_COLUMNS:
                     row[column] = float(found[column]) if column in found and pd.notna(found[column]) else float("nan")
@@ -190,6 +227,12 @@ def summarise_release(per_tree: pd.DataFrame) -> pd.DataFrame:
         row["branch_diameter_rel_bias"] = float(np.nanmean(ratio))
         stats = error_statistics(group["mean_crotch_angle_deg"], group["gt_mean_crotch_angle_deg"])
         row["crotch_mae_deg"], row["crotch_worst_deg"] = stats["mae"], stats["mae_max"]
+        row.update(whole_tree_summary(group, height="gt_tree_height_m", count="gt_branch_count"))
+        row["cd_l2_m"] = float(group["cd_l2_m"].mean()) if group["cd_l2_m"].notna().any() else np.nan
+        row["cd_l2_max_m"] = float(group["cd_l2_m"].max()) if group["cd_l2_m"].notna().any() else np.nan
+        row["seconds_crown_per_tree"] = (
+            float(group["seconds_crown"].mean()) if group["seconds_crown"].notna().any() else np.nan
+        )
         if "trunk_diameter_uncertainty_cm" in group:
             error = np.abs(group["trunk_diameter_cm"] - group["gt_trunk_diameter_cm"])
             sigma = group["trunk_diameter_uncertainty_cm"]
@@ -268,6 +311,7 @@ def write_release_report(summary: pd.DataFrame, agreement: pd.DataFrame, per_tre
             )
             + " |"
         )
+    lines += [""] + whole_tree_section(summary)
     if len(agreement) and agreement["methods"].max() > 1:
         lines += [
             "",

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from datr_tools.evaluate import published
+from datr_tools.evaluate.crown import whole_tree_summary
 from datr_tools.evaluate.metrics import MetricConfig, error_statistics
 from datr_tools.io.atomic import atomic_path
 
@@ -60,7 +61,10 @@ def summarise(per_tree: pd.DataFrame) -> pd.DataFrame:
             row[f"{prefix}_mape_std_pct"] = stats["mape_std_pct"]
             row[f"{prefix}_mape_p75_pct"] = stats["mape_p75_pct"]
             row[f"{prefix}_n_failed"] = stats["n_failed"]
+        if method != GT_METHOD:
+            row.update(whole_tree_summary(group, height="gt_tree_height_m", count="gt_branch_count"))
         row["seconds_per_tree"] = _mean_std(group["seconds_total"])[0]
+        row["seconds_crown_per_tree"] = _mean_std(group["seconds_crown"])[0] if "seconds_crown" in group else np.nan
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -136,6 +140,57 @@ def _trait_table(summary: pd.DataFrame, prefix: str, published_rows: dict, digit
             + ["– / 30"]
         )
     return _table(header, rows)
+
+
+def whole_tree_section(summary: pd.DataFrame) -> list[str]:
+    """The whole tree beyond the frame: one row per method (the crown prior's figures)."""
+    if "cut_trees" not in summary or not summary["cut_trees"].notna().any():
+        return []
+    rows = [
+        [
+            _label(str(r["method"])),
+            f"{int(r['cut_trees'])}",
+            _cell(r["cd_l2_m"], 4),
+            _cell(r["cd_above_m"], 4),
+            _cell(r["cd_above_max_m"], 4),
+            _cell(r["height_cut_mae_m"], 3),
+            _cell(r["height_cut_max_m"], 2),
+            _cell(r["branch_cut_mae"], 2),
+            _cell(r["branch_cut_max"], 0),
+            _cell(r["height_within_2sd"], 2),
+            _cell(r["count_within_2sd"], 2),
+            _cell(r["seconds_crown_per_tree"], 2),
+        ]
+        for _, r in summary.iterrows()
+        if r["method"] != GT_METHOD
+    ]
+    return [
+        "## The whole tree beyond the frame",
+        "",
+        "CD-l2 of the whole tree (as Table I) and of the part above the frame (the scored points outside the capture "
+        "view's image, reconstruction against ground truth; – without reconstructed points there); height and "
+        "whole-tree primary-count errors on the trees the frame cuts; the share of trees whose truth lies within 2 sd "
+        "of the estimate (`tree_height_sd_m`, `branch_count_sd`; trees without an sd left out).",
+        "",
+        _table(
+            [
+                "method",
+                "cut trees",
+                "CD whole (m)",
+                "CD above frame (m)",
+                "worst",
+                "height MAE, cut (m)",
+                "worst",
+                "count MAE, cut",
+                "worst",
+                "height within 2 sd",
+                "count within 2 sd",
+                "crown s / tree",
+            ],
+            rows,
+        ),
+        "",
+    ]
 
 
 def _mask_section(per_tree: pd.DataFrame) -> list[str]:
@@ -325,6 +380,7 @@ def write_report(
             _table(["trait", "mean spread", "worst tree"], spread),
             "",
         ]
+    lines += whole_tree_section(summary)
     lines += _mask_section(per_tree)
     failures = per_tree[per_tree["status"] != "ok"]
     if len(failures):
