@@ -26,6 +26,10 @@ SHIPPED = (
     "datr_tools/data/seeds/tree1.json",
     "datr_tools/data/ATTRIBUTION.md",
     "datr_tools/data/mmrecon/MODEL_CARD.md",
+    "datr_tools/data/crown/model.pt",
+    "datr_tools/data/crown/config.json",
+    "datr_tools/data/crown/train_log.jsonl",
+    "datr_tools/data/crown/MODEL_CARD.md",
 )
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from datr_tools.config import Config, check_range
 from datr_tools.crown.frame import FrameCut
-from datr_tools.crown.tokens import PRIMARY_FIELDS, CrownTokens, SeenTree
+from datr_tools.crown.tokens import LEADER_FIELDS, PRIMARY_FIELDS, CrownTokens, SeenTree
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 
 MAX_HALF_TURN_RAD = np.radians(75.0)  # a branch bends by at most 150 deg from its start to its tip
@@ -126,7 +126,9 @@ def _taper(n: int, basal_m: float, taper: float, min_m: float) -> np.ndarray:
 
 def _leader(seen: SeenTree, tokens: CrownTokens, config: BuildConfig) -> tuple[np.ndarray, np.ndarray]:
     """Nodes (crown frame, exit excluded) and radii of the leader above the exit."""
-    height, dx, dy, top_ratio = tokens.leader
+    leader = dict(zip(LEADER_FIELDS, tokens.leader, strict=True))
+    height, dx, dy = leader["height_m"], leader["top_dx_m"], leader["top_dy_m"]
+    top_ratio = leader["top_radius_ratio"]
     chord = np.array([dx, dy, max(height, 0.0)])
     if np.linalg.norm(chord) < config.node_spacing_cm / 100:
         return np.empty((0, 3)), np.empty(0)

@@ -2,8 +2,9 @@
 with their uncertainty, and the surface of one crown to join with the observation.
 
 :func:`infer_crown` reads what the frame saw from a trait extraction (its skeleton, trunk
-diameter, the camera's view: :func:`~datr_tools.crown.tokens.seen_tree`), samples K crowns with
-the shipped diffusion prior (:func:`~datr_tools.crown.model.sample_crowns`), draws each onto the
+diameter, the camera's view: :func:`~datr_tools.crown.tokens.seen_tree`), takes K crowns from the
+prior — the shipped nearest-neighbour library (:class:`~datr_tools.crown.nearest.CrownLibrary`),
+or a diffusion model (:func:`~datr_tools.crown.model.sample_crowns`) — draws each onto the
 seen skeleton (:func:`~datr_tools.crown.build.join_crown`) and measures the inferred branches
 with the trait definitions (:func:`~datr_tools.traits.definitions.branch_traits`): the whole
 tree's height (the highest point, seen or inferred) and primary count (the seen ones and the
@@ -25,11 +26,13 @@ import numpy as np
 from datr_tools.config import Config, check_range
 from datr_tools.crown.build import BuildConfig, JoinedTree, inferred_surface, join_crown
 from datr_tools.crown.frame import FrameCut
+from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import transform_points
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, WholeTree, branch_traits
 from datr_tools.traits.view import CameraView
 
 TRUNCATED_PREFIX = "height_truncated:"
+PRIORS = ("nearest", "diffusion")
 
 
 @dataclass(frozen=True)
@@ -38,37 +41,46 @@ class CrownConfig(Config):
 
     Attributes
     ----------
+    prior : {"nearest", "diffusion"}
+        ``nearest``: the crowns of the K training pairs that saw most alike (``library.npz``);
+        ``diffusion``: K crowns sampled by a diffusion model (``model.pt``, trained by
+        ``datr crown-train --training.steps N``; none is shipped: it measured worse).
     checkpoint : str
-        Crown model folder (``model.pt`` + ``config.json``); empty: the shipped
-        ``datr_tools/data/crown``.
+        Crown prior folder (``config.json`` and ``library.npz`` or ``model.pt``); empty: the
+        shipped ``datr_tools/data/crown``.
     samples : int
-        K crowns sampled per tree.
+        K crowns per tree.
     seed : int
-        Seed of the sampling.
+        Seed of the sampling (the diffusion's noise, the crown surface's points).
     spread_scale : float
-        Factor on the samples' standard deviation (calibration: 1 keeps the model's own spread).
+        Factor on the samples' standard deviation: 1.2 brought the truth within 2 sd of the
+        estimate on 96-100 % of the 24 trees of the tuning seed 4242 (both methods; the model card).
     seen_height_sd_m : float
         One standard deviation of the measured height of a tree the frame holds whole.
-    seen_count_sd_per_branch : float
-        One standard deviation of the seen primary count, per branch seen (the extraction's
-        misses and merges grow with the count).
+    seen_count_variance_per_branch : float
+        Variance of the seen primary count per branch seen: an extraction finds each primary
+        with a probability of about 0.87 (tuning seed 4242), so the count's variance is about
+        0.87 x 0.13 per branch.
     build : BuildConfig
         How inferred branches are drawn.
     """
 
+    prior: str = "nearest"
     checkpoint: str = ""
     samples: int = 16
     seed: int = 0
-    spread_scale: float = 1.0
+    spread_scale: float = 1.2
     seen_height_sd_m: float = 0.03
-    seen_count_sd_per_branch: float = 0.12
+    seen_count_variance_per_branch: float = 0.11
     build: BuildConfig = field(default_factory=BuildConfig)
 
     def __post_init__(self):
+        if self.prior not in PRIORS:
+            raise DatrInputError(f"crown prior must be one of {', '.join(PRIORS)}, got {self.prior!r}")
         check_range(self, "samples", low=2)
         check_range(self, "spread_scale", low=0, low_open=True)
         check_range(self, "seen_height_sd_m", low=0)
-        check_range(self, "seen_count_sd_per_branch", low=0)
+        check_range(self, "seen_count_variance_per_branch", low=0)
 
 
 @dataclass(frozen=True)
@@ -113,10 +125,25 @@ class CrownResult:
 
 
 @lru_cache(maxsize=2)
-def _model(folder: str):
+def _prior(folder: str, prior: str):
+    if prior == "nearest":
+        from datr_tools.crown.nearest import CrownLibrary
+
+        return CrownLibrary.load(folder)
     from datr_tools.crown.model import load_crown_model
 
     return load_crown_model(folder)
+
+
+def prior_crowns(seen, config: CrownConfig) -> list:
+    """K crowns (:class:`~datr_tools.crown.tokens.CrownTokens`) for a seen tree from the configured prior."""
+    from datr_tools.crown.model import sample_crowns
+
+    folder = str(Path(config.checkpoint) if config.checkpoint else shipped_crown_model())
+    prior = _prior(folder, config.prior)
+    if config.prior == "nearest":
+        return prior.nearest(seen, samples=config.samples)
+    return sample_crowns(prior, seen, samples=config.samples, seed=config.seed)
 
 
 def shipped_crown_model() -> Path:
@@ -128,7 +155,7 @@ def shipped_crown_model() -> Path:
 
 def seen_sd(tree_height_m: float, branch_count: int, config: CrownConfig) -> tuple[float, float]:
     """The measurement's own standard deviations of the seen height (m) and primary count."""
-    return config.seen_height_sd_m, config.seen_count_sd_per_branch * max(float(branch_count), 1.0)
+    return config.seen_height_sd_m, float(np.sqrt(config.seen_count_variance_per_branch * max(float(branch_count), 1.0)))
 
 
 def _chosen(heights: np.ndarray, counts: np.ndarray) -> int:
@@ -167,11 +194,9 @@ def infer_crown(
     -------
     CrownResult
     """
-    from datr_tools.crown.model import sample_crowns
     from datr_tools.crown.tokens import LEADER_FIELDS, leader_profile, seen_tree
 
     start = time.perf_counter()
-    model = _model(str(Path(config.checkpoint) if config.checkpoint else shipped_crown_model()))
     tree_view = view.moved(extraction.transform)
     cut = FrameCut.from_camera_to_tree(tree_view.camera, tree_view.camera_to_points)
     skeleton, measured = extraction.skeleton, extraction.traits
@@ -179,7 +204,7 @@ def infer_crown(
         skeleton, cut, trunk_diameter_m=measured.trunk_diameter_cm / 100, profile=leader_profile(skeleton, tree_view)
     )
     samples = []
-    for tokens in sample_crowns(model, seen, samples=config.samples, seed=config.seed):
+    for tokens in prior_crowns(seen, config):
         joined = join_crown(skeleton, seen, tokens, cut, config.build)
         inferred = sum(branch_traits(joined.skeleton, b, traits).counted for b in joined.inferred_branch_ids)
         missed = max(0, int(round(float(tokens.leader[LEADER_FIELDS.index("missed_primaries")]))))

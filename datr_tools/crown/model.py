@@ -50,7 +50,7 @@ class CrownModelConfig(Config):
 
     max_primaries: int = 32
     seen_slots: int = 16
-    width: int = 256
+    width: int = 192
     blocks: int = 4
     diffusion_steps: int = 1000
     sampling_steps: int = 25

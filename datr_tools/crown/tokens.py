@@ -66,6 +66,7 @@ CONDITION_FIELDS = (
     "trunk_diameter_m",
     "exit_to_trunk_ratio",
     "taper_per_m",  # slope of the leader's diameter with height, over the trunk diameter (1/m)
+    "taper_top_m",  # where that line would reach TAPER_TOP_RATIO of its diameter at the ground
     "camera_y_m",
     "camera_z_m",
     "top_normal_y",
@@ -73,8 +74,12 @@ CONDITION_FIELDS = (
     "seen_primaries",
     "seen_at_edge",
 )
+# Young trees taper to about 60 % of their base diameter at the top (the data engine's -0.4 and
+# AppleQSM's trunks); where the leader's line reaches that is a direct cue to its length.
+TAPER_TOP_RATIO = 0.6
+TAPER_TOP_MAX_M = 8.0
 LEADER_SPAN_M = 0.5  # the leader's direction at the exit: over its top 50 cm seen
-PROFILE_FROM_M = 0.5  # the leader's diameter profile: from this height (above the graft union) to the exit
+PROFILE_FROM_M = 0.35  # the leader's diameter profile: from this height (above the graft union) to the exit
 PROFILE_ABOVE, PROFILE_BELOW = 0.06, 0.12  # the clean profile: within these shares of its line
 EDGE_MARGIN = 0.005  # a seen tip this close to the image's edge (share of the image height) leaves the frame
 
@@ -117,6 +122,17 @@ class SeenTree:
     primaries: np.ndarray
     primary_ids: np.ndarray
 
+    def taper_top_m(self) -> float:
+        """Height (m) at which the leader's diameter line reaches ``TAPER_TOP_RATIO`` of its value
+        at the ground (``TAPER_TOP_MAX_M`` for a line that does not narrow)."""
+        slope = self.taper_per_m * self.trunk_diameter_m
+        if slope >= -1e-6:
+            return TAPER_TOP_MAX_M
+        ground = self.exit_diameter_m - slope * self.exit_m[2]
+        return float(
+            np.clip(self.exit_m[2] + (TAPER_TOP_RATIO * ground - self.exit_diameter_m) / slope, 0, TAPER_TOP_MAX_M)
+        )
+
     def condition(self) -> np.ndarray:
         """The global condition, shape (len(CONDITION_FIELDS),), float64."""
         return np.array(
@@ -127,6 +143,7 @@ class SeenTree:
                 self.trunk_diameter_m,
                 self.exit_diameter_m / max(self.trunk_diameter_m, 1e-6),
                 self.taper_per_m,
+                self.taper_top_m(),
                 self.camera_m[1],
                 self.camera_m[2] - self.exit_m[2],
                 self.top_normal[1],
@@ -180,7 +197,7 @@ def leader_exit(skeleton: TreeSkeleton) -> tuple[int, np.ndarray]:
     return int(nodes[-1]), direction if direction[2] >= 0 else -direction
 
 
-def leader_profile(skeleton: TreeSkeleton, view: CameraView | None = None, *, step_m: float = 0.04):
+def leader_profile(skeleton: TreeSkeleton, view: CameraView | None = None, *, step_m: float = 0.02):
     """The leader's diameter against height from ``PROFILE_FROM_M`` to its top seen.
 
     Parameters

@@ -2,6 +2,7 @@
 
 - ``mask_refiner/``: the mask refiner's weights (``refine_net.pt``), configuration and training log.
 - ``mmrecon/``: the MM-Recon and ``rgb-only`` checkpoints, the model card and its figures.
+- ``crown/``: the crown prior (``model.pt``, ``config.json``, ``train_log.jsonl``, ``MODEL_CARD.md``).
 - ``seeds/``: the AppleQSM skeletons of five real trees that seed the Real2Sim generator
   (``ATTRIBUTION.md`` says where they come from).
 """

@@ -9,10 +9,10 @@ Extraction from a real reconstruction sees less and worse than the exact clipped
 each example's seen features are spoiled (:func:`spoil`) the way :class:`SeenNoiseConfig` says,
 values measured against the pipeline's extractions on 24 trees of seed 4242 (the model card).
 
-:func:`train_crown` fits :class:`~datr_tools.crown.model.CrownDenoiser` (DDPM, v-prediction,
-AdamW, cosine learning-rate decay) and writes ``model.pt``, ``config.json`` and
-``train_log.jsonl``; :func:`nearest_crowns` is the baseline the diffusion model is compared
-with: the crowns of the K training trees whose conditions are nearest.
+:func:`train_crown` writes the nearest-neighbour library of the spoiled pairs
+(:class:`~datr_tools.crown.nearest.CrownLibrary`, the shipped prior) and, when asked
+(``steps`` > 0), fits the diffusion prior (:func:`fit_diffusion`,
+:class:`~datr_tools.crown.model.CrownDenoiser`) on the same pairs.
 """
 
 from __future__ import annotations
@@ -40,8 +40,8 @@ class SeenNoiseConfig(Config):
     Measured on the 23 cut trees of ``datr synth --trees 24 --seed 4242 --scale 1
     --release-form`` through ``datr run`` (zed-single), extracted against exact: exit height
     within 2 cm on 21 trees, off by 10-17 cm on 2 where the extracted leader ran into a branch
-    (its direction then 40-90 deg off, 1-8 deg otherwise); the silhouette's exit diameter 0.96x
-    (sd 0.05), its taper 1.04x (log sd 0.12); 87 % of the seen primaries found, their lengths 0.94x (log sd
+    (its direction then 40-90 deg off, 1-8 deg otherwise); the silhouette's exit diameter 0.974x
+    (log sd 0.025), its taper 1.04x (log sd 0.11); 87 % of the seen primaries found, their lengths 0.94x (log sd
     0.33), crotch angles +-11 deg, skeleton basal radii 0.58x (log sd 0.45).
 
     Attributes
@@ -67,10 +67,10 @@ class SeenNoiseConfig(Config):
     leader_failure_probability: float = 0.1
     failure_height_sd_m: float = 0.15
     direction_sd_deg: float = 4.0
-    exit_diameter_log_mean: float = -0.04
-    exit_diameter_log_sd: float = 0.06
+    exit_diameter_log_mean: float = -0.026
+    exit_diameter_log_sd: float = 0.03
     taper_log_mean: float = 0.04
-    taper_log_sd: float = 0.12
+    taper_log_sd: float = 0.11
     trunk_log_sd: float = 0.03
     camera_sd_m: float = 0.04
     miss_probability: float = 0.13
@@ -103,6 +103,8 @@ class CrownTrainConfig(Config):
     noise : SeenNoiseConfig
     batch : int
     steps : int
+        Training steps of the diffusion prior; 0 builds the nearest-neighbour library only (the
+        shipped prior).
     learning_rate, weight_decay : float
     threads : int
         torch CPU threads.
@@ -119,15 +121,16 @@ class CrownTrainConfig(Config):
     capture: CaptureConfig = field(default_factory=CaptureConfig)
     noise: SeenNoiseConfig = field(default_factory=SeenNoiseConfig)
     batch: int = 256
-    steps: int = 12000
+    steps: int = 0
     learning_rate: float = 1e-3
     weight_decay: float = 1e-4
     threads: int = 1
     workers: int = 1
 
     def __post_init__(self):
-        for name in ("trees", "cameras_per_tree", "spoiled_copies", "batch", "steps", "threads", "workers"):
+        for name in ("trees", "cameras_per_tree", "spoiled_copies", "batch", "threads", "workers"):
             check_range(self, name, low=1)
+        check_range(self, "steps", low=0)
         check_range(self, "learning_rate", low=0, low_open=True)
 
 
@@ -295,38 +298,16 @@ def encode_pairs(model, pairs: list[tuple[SeenTree, CrownTokens]]) -> tuple[np.n
     return np.stack(conditions), np.stack(seens), np.stack(states)
 
 
-def train_crown(
-    config: CrownTrainConfig,
-    out: str | Path,
-    *,
-    examples: list[CrownExample] | None = None,
-    command: str = "",
-    progress=None,
-) -> Path:
-    """Train the crown prior and write ``out/model.pt``, ``config.json`` and ``train_log.jsonl``.
-
-    Parameters
-    ----------
-    config : CrownTrainConfig
-    out : path
-    examples : list of CrownExample, optional
-        The training examples (:func:`crown_examples` of ``config`` when not given).
-    command : str
-        The command that runs this training, recorded in the log's first line.
-    progress : callable, optional
-        Called with (step, loss) every 100 steps.
-    """
+def fit_diffusion(pairs: list[tuple[SeenTree, CrownTokens]], config: CrownTrainConfig, *, progress=None):
+    """The diffusion prior (:class:`~datr_tools.crown.model.CrownDenoiser`) fitted to the pairs
+    (DDPM, v-prediction, AdamW with one-cycle learning rate); returns (model, log records)."""
     import torch
 
-    from datr_tools.crown.model import CrownDenoiser, alpha_bar, save_crown_model
+    from datr_tools.crown.model import CrownDenoiser, alpha_bar
 
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     start = time.perf_counter()
-    examples = crown_examples(config) if examples is None else examples
-    if not examples:
-        raise DatrInputError("no training tree is cut by its frame: nothing to learn")
-    pairs = spoiled_pairs(examples, config)
     model = CrownDenoiser(config.model)
     model.set_standardisation(standardisation(pairs))
     condition, seen, state = (torch.from_numpy(a) for a in encode_pairs(model, pairs))
@@ -334,10 +315,7 @@ def train_crown(
     schedule = torch.optim.lr_scheduler.OneCycleLR(
         optimizer, config.learning_rate, total_steps=config.steps, pct_start=0.03
     )
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    log_path, log, running = out / "train_log.jsonl", [], []
-    data_seconds = time.perf_counter() - start
+    log, running = [], []
     for step in range(1, config.steps + 1):
         index = torch.randint(len(state), (config.batch,))
         x0 = state[index]
@@ -351,32 +329,66 @@ def train_crown(
         loss.backward()
         optimizer.step()
         schedule.step()
-        running.append(float(loss))
+        running.append(loss.item())
         if step % 100 == 0 or step == config.steps:
-            record = {"step": step, "loss": float(np.mean(running)), "seconds": round(time.perf_counter() - start, 1)}
-            log.append(record)
+            log.append(
+                {"step": step, "loss": float(np.mean(running)), "seconds": round(time.perf_counter() - start, 1)}
+            )
             running = []
             if progress is not None:
-                progress(step, record["loss"])
-    with log_path.open("w") as handle:
-        head = {
-            "command": command,
-            "examples": len(examples),
-            "pairs": len(pairs),
-            "data_seconds": round(data_seconds, 1),
-        }
-        handle.write(json.dumps(head) + "\n")
-        handle.writelines(json.dumps(record) + "\n" for record in log)
-    return save_crown_model(model.eval(), out, training=config.to_dict())
+                progress(f"step {step}: loss {log[-1]['loss']:.4f}")
+    return model.eval(), log
 
 
-def nearest_crowns(
-    library: list[tuple[SeenTree, CrownTokens]], stats: dict, seen: SeenTree, *, samples: int
-) -> list[CrownTokens]:
-    """The baseline: the crowns of the ``samples`` library pairs whose standardised conditions
-    (``stats["condition"]``) are nearest to ``seen``'s."""
-    mean, std = stats["condition"]
-    keys = (np.stack([s.condition() for s, _ in library]) - mean) / np.maximum(std, 1e-6)
-    query = (seen.condition() - mean) / np.maximum(std, 1e-6)
-    nearest = np.argsort(np.linalg.norm(keys - query, axis=1))[:samples]
-    return [library[int(k)][1] for k in nearest]
+def train_crown(
+    config: CrownTrainConfig,
+    out: str | Path,
+    *,
+    examples: list[CrownExample] | None = None,
+    command: str = "",
+    progress=None,
+) -> Path:
+    """Build the crown prior: ``out/library.npz`` (the nearest-neighbour library of the spoiled
+    pairs), with ``config.steps`` > 0 the diffusion model ``out/model.pt`` too, ``config.json``
+    (the training configuration; the model's where there is one) and ``train_log.jsonl``.
+
+    Parameters
+    ----------
+    config : CrownTrainConfig
+    out : path
+    examples : list of CrownExample, optional
+        The training examples (:func:`crown_examples` of ``config`` when not given).
+    command : str
+        The command that runs this, recorded in the log's first line.
+    progress : callable, optional
+        Called with a line of text as the work goes on.
+    """
+    from datr_tools.crown.model import save_crown_model
+    from datr_tools.crown.nearest import CrownLibrary
+    from datr_tools.io.atomic import atomic_path, write_json_atomic
+
+    report = progress or (lambda line: None)
+    start = time.perf_counter()
+    report(f"making the examples of {config.trees} trees")
+    examples = crown_examples(config, progress=lambda done: report(f"{done} trees")) if examples is None else examples
+    if not examples:
+        raise DatrInputError("no training tree is cut by its frame: nothing to learn")
+    pairs = spoiled_pairs(examples, config)
+    out = Path(out)
+    library = CrownLibrary.from_pairs(pairs).save(out)
+    head = {
+        "command": command,
+        "examples": len(examples),
+        "pairs": len(pairs),
+        "library": library.name,
+        "data_seconds": round(time.perf_counter() - start, 1),
+    }
+    log = []
+    if config.steps > 0:
+        model, log = fit_diffusion(pairs, config, progress=report)
+        save_crown_model(model, out, training=config.to_dict())
+    else:
+        write_json_atomic(out / "config.json", {"training": config.to_dict()})
+    with atomic_path(out / "train_log.jsonl") as tmp:
+        tmp.write_text("".join(json.dumps(record) + "\n" for record in [head, *log]))
+    return out
