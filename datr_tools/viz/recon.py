@@ -1,5 +1,6 @@
 """Views of reconstructions in the colour convention of every notebook (:data:`~datr_tools.viz.common.COLOURS`):
-points the camera measured blue, points the model filled in orange, the ground truth dark grey,
+points the camera measured blue, points the model filled in orange, the crown the crown prior
+inferred above the frame teal, the ground truth dark grey,
 the spread between samples (uncertainty) in :data:`~datr_tools.viz.common.UNCERTAINTY_CMAP`
 with a colour bar in centimetres; axes in metres, z up from the ground.
 """
@@ -8,7 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from datr_tools.viz.common import COLOURS, UNCERTAINTY_CMAP, add_scale_bar, colour, new_plotter
+from datr_tools.viz.common import COLOUR_MEANINGS, COLOURS, UNCERTAINTY_CMAP, add_scale_bar, colour, new_plotter
+
+COLOUR_NAMES = {"observed": "blue", "generated": "orange", "inferred": "teal"}
 
 # Which colour a named cloud gets when it has no per-point colouring.
 CLOUD_COLOURS = {"ground truth": "ground_truth"}
@@ -93,19 +96,28 @@ def reconstruction_figure(
     return fig
 
 
+# The colour of each point label of a pipeline's reconstruction (datr_tools.pipeline.POINT_LABELS).
+LABEL_COLOURS = {"observed": "observed", "completed": "generated", "inferred": "inferred"}
+
+
 def reconstruction_plotter(
     points_m: np.ndarray,
     *,
-    observed: np.ndarray | None = None,
+    labels: np.ndarray | None = None,
     spread_m: np.ndarray | None = None,
     reference_m: np.ndarray | None = None,
     plotter=None,
     window_size=(700, 800),
     point_size: float = 2.0,
 ):
-    """A 3D view of a reconstruction (tree frame, z up): measured points blue, filled-in orange, or
-    coloured by their spread (cm, with a colour bar); ``reference_m`` (e.g. the ground truth) dark grey."""
+    """A 3D view of a reconstruction (tree frame, z up): with ``labels`` (per point, its index in
+    :data:`datr_tools.pipeline.POINT_LABELS`, as ``TreeResult.point_labels`` and the ``label`` of
+    ``reconstruction.ply`` hold it) measured points blue, filled-in orange, inferred above the
+    frame teal; or coloured by their spread (cm, with a colour bar); ``reference_m`` (e.g. the
+    ground truth) dark grey."""
     import pyvista as pv
+
+    from datr_tools.pipeline import POINT_LABELS
 
     if plotter is None:
         plotter = new_plotter(window_size=window_size)
@@ -127,12 +139,16 @@ def reconstruction_plotter(
             scalar_bar_args={"title": "spread between samples (cm)", "vertical": True},
         )
         text = "colour: how much the samples disagree (cm)"
-    elif observed is not None:
-        observed = np.asarray(observed, bool)
-        for chosen, key in ((observed, "observed"), (~observed, "generated")):
+    elif labels is not None:
+        labels = np.asarray(labels)
+        lines = []
+        for value, name in enumerate(POINT_LABELS):
+            chosen = labels == value
+            key = LABEL_COLOURS[name]
             if chosen.any():
                 plotter.add_mesh(pv.PolyData(points_m[chosen]), color=COLOURS[key], point_size=point_size)
-        text = f"blue: measured by the camera ({int(observed.sum())})\norange: filled in by the model ({int((~observed).sum())})"
+            lines.append(f"{COLOUR_NAMES[key]}: {COLOUR_MEANINGS[key]} ({int(chosen.sum())})")
+        text = "\n".join(lines)
     else:
         plotter.add_mesh(pv.PolyData(points_m), color=COLOURS["observed"], point_size=point_size)
         text = f"{len(points_m)} points"
