@@ -112,3 +112,32 @@ def test_rerun_updates_rows_instead_of_duplicating(tiny_synth_trees, tmp_path):
     run_trees([tiny_synth_trees[1]], tmp_path, progress=False, tables=("traits.csv",))
     trees = pd.read_csv(tmp_path / "traits.csv")
     assert list(trees["tree_id"]) == [tiny_synth_trees[1].name]
+
+
+def test_the_crown_above_the_frame_joins_the_observation_as_it_was_measured(sample_data, tmp_path):
+    from datr_tools.crown.frame import FrameCut
+    from datr_tools.io.clouds import read_point_labels
+    from datr_tools.pipeline import POINT_LABELS, write_reconstruction
+    from datr_tools.recon.zed_single import ZedSingleConfig
+
+    capture = sample_data / "synth" / "r2s_4_0000"  # the frame cuts its crown
+    whole = run_tree(capture, PipelineConfig(method="zed-single"))
+    seen = run_tree(capture, PipelineConfig(method="zed-single", recon=ZedSingleConfig(infer_crown=False)))
+    labels = whole.point_labels
+    observed, inferred = labels == POINT_LABELS.index("observed"), labels == POINT_LABELS.index("inferred")
+    assert np.array_equal(whole.points_tree_m[observed], seen.points_tree_m)  # bit for bit
+    assert inferred.sum() > 100 and observed.sum() + inferred.sum() == len(labels)
+    view = whole.masked
+    cut = FrameCut.from_camera_to_tree(view.camera, view.camera_to_tree)
+    assert not cut.inside(whole.points_tree_m[inferred]).any()
+    estimate, measured = whole.extraction.traits.summary(), seen.extraction.traits.summary()
+    assert estimate["crown_inferred"] is True and measured["crown_inferred"] is False
+    assert estimate["tree_height_seen_m"] == measured["tree_height_m"]
+    assert estimate["branch_count_seen"] == measured["branch_count"]
+    assert estimate["tree_height_m"] > measured["tree_height_m"] and estimate["branch_count"] >= measured["branch_count"]
+    assert estimate["tree_height_sd_m"] > 0 and estimate["branch_count_sd"] > 0
+    assert estimate["trunk_diameter_cm"] == measured["trunk_diameter_cm"]
+    assert "tree_height_m and branch_count are inferred" in str(whole.status)
+    assert any(b.inferred for b in whole.extraction.traits.branches)
+    back, names = read_point_labels(write_reconstruction(whole, tmp_path, mask_outputs=False)["reconstruction"])
+    assert np.array_equal(back, labels) and names == POINT_LABELS
