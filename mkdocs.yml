@@ -98,6 +98,7 @@ nav:
       - datr_tools.skeleton: api/skeleton.md
       - datr_tools.scale: api/scale.md
       - datr_tools.traits: api/traits.md
+      - datr_tools.crown: api/crown.md
       - datr_tools.export: api/export.md
       - datr_tools.pipeline: api/pipeline.md
       - datr_tools.row: api/row.md
@@ -116,8 +117,10 @@ nav:
       - 05 Orchard row: notebooks/05_orchard_row.ipynb
   - Results:
       - results/README.md
+      - 2026-12-24 (crown): results/2026-12-24-crown.md
       - 2026-12-18: results/2026-12-18.md
       - 2026-12-17: results/2026-12-17.md
   - Model cards:
       - MM-Recon: model-cards/mm-recon.md
+      - Crown prior: model-cards/crown.md
       - Mask refiner: model-cards/mask-refiner.md
