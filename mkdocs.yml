@@ -118,9 +118,10 @@ nav:
   - Results:
       - results/README.md
       - 2026-12-24 (crown): results/2026-12-24-crown.md
+      - 2026-12-24 traits: results/2026-12-24-traits.md
       - 2026-12-18: results/2026-12-18.md
       - 2026-12-17: results/2026-12-17.md
   - Model cards:
       - MM-Recon: model-cards/mm-recon.md
       - Crown prior: model-cards/crown.md
-      - Mask refiner: model-cards/mask-refiner.md
+      - Mask segmenter: model-cards/segmenter.md

@@ -134,7 +134,9 @@ def test_the_crown_above_the_frame_joins_the_observation_as_it_was_measured(samp
     assert estimate["crown_inferred"] is True and measured["crown_inferred"] is False
     assert estimate["tree_height_seen_m"] == measured["tree_height_m"]
     assert estimate["branch_count_seen"] == measured["branch_count"]
-    assert estimate["tree_height_m"] > measured["tree_height_m"] and estimate["branch_count"] >= measured["branch_count"]
+    assert (
+        estimate["tree_height_m"] > measured["tree_height_m"] and estimate["branch_count"] >= measured["branch_count"]
+    )
     assert estimate["tree_height_sd_m"] > 0 and estimate["branch_count_sd"] > 0
     assert estimate["trunk_diameter_cm"] == measured["trunk_diameter_cm"]
     assert "tree_height_m and branch_count are inferred" in str(whole.status)

@@ -8,6 +8,7 @@ import pytest
 import datr_tools.pipeline as pipeline
 from datr_tools.export import TreeRecord, read_trait_tables
 from datr_tools.pipeline import COMPLETION_MARKER, PipelineConfig, run_trees
+from datr_tools.status import Status
 from datr_tools.traits.definitions import TreeTraits
 
 
@@ -18,7 +19,7 @@ def counted(monkeypatch):
 
     def run_tree(tree, config):
         computed.append(tree.tree_id)
-        return SimpleNamespace(status="ok", tree_id=tree.tree_id)
+        return SimpleNamespace(status=Status.ok(), tree_id=tree.tree_id)
 
     def write_tree_outputs(result, folder):
         folder.mkdir(parents=True, exist_ok=True)
@@ -59,9 +60,9 @@ def test_a_rerun_keeps_finished_trees_and_redoes_the_rest(counted, sample_data, 
 
     # another configuration, or resume=False (datr run --force), recomputes
     counted.clear()
-    run_trees(trees, tmp_path, config.with_values({"mask.threads": 1}), progress=False)
+    run_trees(trees, tmp_path, config.with_values({"mask.segment.threshold": 0.55}), progress=False)
     assert counted == ["r2s_4_0001", "r2s_4_0002"]
     counted.clear()
-    run_trees(trees, tmp_path, config.with_values({"mask.threads": 1}), progress=False, resume=False)
+    run_trees(trees, tmp_path, config.with_values({"mask.segment.threshold": 0.55}), progress=False, resume=False)
     assert counted == ["r2s_4_0001", "r2s_4_0002"]
     assert not list(tmp_path.glob(".*")), "no temporary or lock files left"

@@ -63,7 +63,7 @@ def single_view_of(points_m, path, mask_path=None):
     frame's mask from ``mask_path``, or from DATR's release layout (``color/<stem>.png`` beside
     ``point/<stem>.ply``), or rebuilt from the points."""
     from datr_tools.errors import DatrInputError
-    from datr_tools.io.frames import read_rgb
+    from datr_tools.io.images import read_rgb
     from datr_tools.traits.view import view_from_cloud
 
     if mask_path is None and path.parent.name == "point":
@@ -84,6 +84,7 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
+    from datr_tools.cli import check_output_path
     from datr_tools.errors import DatrInputError
     from datr_tools.export import TreeRecord, export_qsm, write_trait_tables
     from datr_tools.io.clouds import TREE_SPAN_M, read_cloud
@@ -92,6 +93,8 @@ def run(args) -> int:
 
     if Path(args.out).suffix.lower() not in (".xlsx", ".csv"):
         raise DatrInputError("--out must name a .xlsx or .csv spreadsheet", args.out)
+    if args.export:  # checked before any tree is measured, as --out is
+        check_output_path(args.export, "folder", option="--export")
     config = ExtractionConfig()
     if args.config:
         config = ExtractionConfig.from_dict(read_json_object(args.config, what="configuration"), source=args.config)

@@ -155,7 +155,9 @@ def shipped_crown_model() -> Path:
 
 def seen_sd(tree_height_m: float, branch_count: int, config: CrownConfig) -> tuple[float, float]:
     """The measurement's own standard deviations of the seen height (m) and primary count."""
-    return config.seen_height_sd_m, float(np.sqrt(config.seen_count_variance_per_branch * max(float(branch_count), 1.0)))
+    return config.seen_height_sd_m, float(
+        np.sqrt(config.seen_count_variance_per_branch * max(float(branch_count), 1.0))
+    )
 
 
 def _chosen(heights: np.ndarray, counts: np.ndarray) -> int:

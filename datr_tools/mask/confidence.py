@@ -34,18 +34,24 @@ class ConfidenceConfig(Config):
     max_trunk_width_excess_m : float
         The mask's trunk may be this much wider than the trunk's width in depth ...
     max_trunk_width_deficit_m : float
-        ... or this much narrower (stereo depth loses 1-3 px at each edge: the silhouette is
-        normally a few millimetres wider).
+        ... or this much narrower. Stereo depth loses 1-3 px at each edge and the band's depth
+        splits cut more: on 60 tuning frames the depth width read 0.65 cm (sd 0.64 cm) less than
+        the true trunk while the segmenter's trunk was within 0.3 cm of it; the limits are that
+        offset plus and minus about three standard deviations.
     max_uncertain_fraction : float
         At most this share of the mask's pixels may have a probability within ``uncertain_probability``.
     uncertain_probability : (float, float)
+    min_mirror_agreement : float
+        The segmenter's readings of the frame and of its mirror image must agree at least this
+        well (IoU of their coarse decisions).
     """
 
-    area_range_m2: tuple[float, float] = (0.02, 2.0)
-    max_trunk_width_excess_m: float = 0.012
-    max_trunk_width_deficit_m: float = 0.006
+    area_range_m2: tuple[float, float] = (0.02, 1.0)
+    max_trunk_width_excess_m: float = 0.03
+    max_trunk_width_deficit_m: float = 0.013
     max_uncertain_fraction: float = 0.25
     uncertain_probability: tuple[float, float] = (0.2, 0.8)
+    min_mirror_agreement: float = 0.9
 
 
 @dataclass(frozen=True)
@@ -134,6 +140,7 @@ def mask_confidence(
     fx: float,
     *,
     probability: np.ndarray | None = None,
+    mirror_agreement: float | None = None,
     config: ConfidenceConfig = ConfidenceConfig(),
 ) -> MaskConfidence:
     """Check a final mask (see the module notes).
@@ -147,6 +154,8 @@ def mask_confidence(
         Focal length (px): pixel sizes at the trunk's depth.
     probability : ndarray of float, shape (H, W), optional
         The segmenter's per-pixel probability.
+    mirror_agreement : float, optional
+        How far the segmenter's readings of the frame and its mirror agree (IoU).
     """
     measures: dict = {}
     reasons = [reason for reason in choice.reasons if not reason.startswith("a second trunk")]
@@ -166,6 +175,10 @@ def mask_confidence(
         measures["uncertain_fraction"] = share
         if share > config.max_uncertain_fraction:
             reasons.append(f"the segmenter was unsure of {100 * share:.0f}% of the mask")
+    if mirror_agreement is not None and np.isfinite(mirror_agreement):
+        measures["mirror_agreement"] = mirror_agreement
+        if mirror_agreement < config.min_mirror_agreement:
+            reasons.append(f"the segmenter reads the frame and its mirror differently (IoU {mirror_agreement:.2f})")
     ambiguous = next((r for r in choice.reasons if r.startswith("a second trunk")), "") if choice.ambiguous else ""
     score = 0.5 ** (len(reasons) + bool(ambiguous))
     return MaskConfidence(score, tuple(reasons), ambiguous, {k: _json_number(v) for k, v in measures.items()})

@@ -16,23 +16,23 @@ class StageResult:
     Attributes
     ----------
     name : str
-        Stage name (``"distance"``, ``"sky"``, ``"ground"``, ``"neighbours"``, ``"cleanup"``, ``"refine"``).
+        Stage name (``"distance"``, ``"sky"``, ``"ground"``, ``"target"``, ``"segment"``, ``"neighbours"``, ``"cleanup"``).
     mask : ndarray of bool, shape (H, W)
         The tree mask after this stage (the input mask with this stage applied).
     info : mapping
         The values the stage chose (thresholds, plane, clusters...), JSON-serialisable.
     debug : mapping of str to ndarray, optional
         Intermediate images, only when the stage was asked for them (``debug=True``).
-    products : mapping of str to ndarray, optional
-        Arrays a later stage reads (the neighbour stage's ownership grids for the refiner);
-        not written out.
+    products : mapping of str to object, optional
+        What a later stage reads (the ground plane, the target choice, the segmenter's
+        probabilities); not written out.
     """
 
     name: str
     mask: np.ndarray
     info: Mapping[str, Any] = field(default_factory=dict)
     debug: Mapping[str, np.ndarray] | None = None
-    products: Mapping[str, np.ndarray] | None = None
+    products: Mapping[str, Any] | None = None
 
     def __post_init__(self):
         mask = np.array(self.mask, dtype=bool, copy=True)
