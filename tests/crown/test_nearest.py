@@ -1,0 +1,48 @@
+"""The nearest-neighbour crown prior: its library round-trips and picks the pairs that saw most alike."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from datr_tools.crown.nearest import LIBRARY_FILE, CrownLibrary
+from datr_tools.crown.tokens import CrownTokens
+from datr_tools.errors import DatrInputError
+
+
+def _pairs(cut_tree, n=5):
+    """n pairs whose seen exits lie 10 cm apart, each crown's leader as tall as its index."""
+    _, _, _, seen, crown = cut_tree
+    pairs = []
+    for k in range(n):
+        moved = dataclasses.replace(seen, exit_m=seen.exit_m + np.array([0.0, 0.0, 0.1 * k]))
+        leader = crown.leader.copy()
+        leader[0] = float(k)
+        pairs.append((moved, CrownTokens(leader=leader, primaries=crown.primaries[: k + 1].copy())))
+    return pairs
+
+
+def test_a_library_comes_back_from_its_file(cut_tree, tmp_path):
+    library = CrownLibrary.from_pairs(_pairs(cut_tree))
+    assert library.save(tmp_path) == tmp_path / LIBRARY_FILE
+    back = CrownLibrary.load(tmp_path)
+    for name in ("conditions", "leaders", "primaries", "offsets"):
+        assert np.array_equal(getattr(back, name), getattr(library, name))
+    crown = back.crown(2)
+    assert crown.leader[0] == 2.0 and len(crown.primaries) == 3
+
+
+def test_the_nearest_crowns_are_those_of_the_pairs_that_saw_most_alike(cut_tree):
+    pairs = _pairs(cut_tree)
+    library = CrownLibrary.from_pairs(pairs)
+    crowns = library.nearest(pairs[3][0], samples=3)
+    assert crowns[0].leader[0] == 3.0  # its own pair first
+    assert sorted(c.leader[0] for c in crowns[1:]) == [2.0, 4.0]
+
+
+def test_a_file_that_is_not_a_library_is_refused(tmp_path):
+    with pytest.raises(DatrInputError, match="not a crown library"):
+        CrownLibrary.load(tmp_path)
+    np.savez(tmp_path / LIBRARY_FILE, conditions=np.zeros((2, 3)))
+    with pytest.raises(DatrInputError, match="not a crown library"):
+        CrownLibrary.load(tmp_path)
