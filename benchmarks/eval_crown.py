@@ -1,0 +1,74 @@
+"""``datr evaluate`` on saved trees with the crown stage varied: left out, or another prior.
+
+    OMP_NUM_THREADS=1 python benchmarks/eval_crown.py --data DIR --variant VARIANT --out REPORT \
+        [--methods zed-single,mm-recon] [--crown-folder DIR]
+
+``--variant``: ``off`` (``infer_crown = False``: only what was seen, today's lower bounds),
+``nearest`` or ``diffusion`` (``CrownConfig.prior``; ``--crown-folder`` instead of the shipped
+``datr_tools/data/crown``). Everything else is ``datr evaluate --data DIR --no-figures`` (the
+same harness, the same scores: ``datr_tools.evaluate.harness.evaluate``); the default variant
+of the pipeline is what ``datr evaluate`` itself runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+COLUMNS = (
+    "method",
+    "cut_trees",
+    "cd_l2_m",
+    "cd_above_m",
+    "height_cut_mae_m",
+    "height_cut_max_m",
+    "branch_cut_mae",
+    "branch_cut_max",
+    "height_within_2sd",
+    "count_within_2sd",
+)
+
+
+def main() -> int:
+    from datr_tools.crown.infer import CrownConfig
+    from datr_tools.evaluate.harness import EvaluationConfig, evaluate, tree_folders
+    from datr_tools.pipeline import PipelineConfig
+    from datr_tools.recon import get_method
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--variant", choices=("off", "nearest", "diffusion"), required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--methods", default="zed-single,mm-recon")
+    parser.add_argument("--crown-folder", default="")
+    args = parser.parse_args()
+    methods = args.methods.split(",")
+    configs = {}
+    for method in methods:
+        recon = get_method(method).config_type()
+        if args.variant == "off":
+            recon = dataclasses.replace(recon, infer_crown=False)
+        crown = CrownConfig(prior="nearest" if args.variant == "off" else args.variant, checkpoint=args.crown_folder)
+        configs[method] = PipelineConfig(method=method, recon=recon, crown=crown)
+    summary = evaluate(
+        tree_folders(args.data),
+        methods,
+        args.out,
+        config=EvaluationConfig(figures=False),
+        pipeline_configs=configs,
+        data_description=f"{args.data} (crown: {args.variant})",
+    )
+    print(summary[[c for c in COLUMNS if c in summary]].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    seconds = summary.get("seconds_per_tree")
+    if seconds is not None:
+        print(summary[["method", "seconds_per_tree"]].to_string(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
