@@ -28,6 +28,7 @@ SHIPPED = (
     "datr_tools/data/seeds/tree1.json",
     "datr_tools/data/ATTRIBUTION.md",
     "datr_tools/data/mmrecon/MODEL_CARD.md",
+    "datr_tools/data/crown/library.npz",
     "datr_tools/data/crown/model.pt",
     "datr_tools/data/crown/config.json",
     "datr_tools/data/crown/train_log.jsonl",

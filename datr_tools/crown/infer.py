@@ -44,7 +44,7 @@ class CrownConfig(Config):
     prior : {"nearest", "diffusion"}
         ``nearest``: the crowns of the K training pairs that saw most alike (``library.npz``);
         ``diffusion``: K crowns sampled by a diffusion model (``model.pt``, trained by
-        ``datr crown-train --training.steps N``; none is shipped: it measured worse).
+        ``datr crown-train --training.steps N``; shipped, but it measured worse: the model card).
     checkpoint : str
         Crown prior folder (``config.json`` and ``library.npz`` or ``model.pt``); empty: the
         shipped ``datr_tools/data/crown``.
@@ -53,8 +53,10 @@ class CrownConfig(Config):
     seed : int
         Seed of the sampling (the diffusion's noise, the crown surface's points).
     spread_scale : float
-        Factor on the samples' standard deviation: 1.2 brought the truth within 2 sd of the
-        estimate on 96-100 % of the 24 trees of the tuning seed 4242 (both methods; the model card).
+        Factor on the samples' standard deviation. With 1.2 and the shipped library, on the 15
+        cut trees of the tuning set ``datr synth --trees 16 --seed 4242 --frames 1``, the truth
+        lay within 2 sd of the estimate for the height on all of them and for the count on 94 %
+        (zed-single) and 100 % (mm-recon) (the model card).
     seen_height_sd_m : float
         One standard deviation of the measured height of a tree the frame holds whole.
     seen_count_variance_per_branch : float

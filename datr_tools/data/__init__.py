@@ -2,7 +2,8 @@
 
 - ``segmenter/``: the mask segmenter's weights (``segmenter.pt``), configuration, training log and model card.
 - ``mmrecon/``: the MM-Recon and ``rgb-only`` checkpoints, the model card and its figures.
-- ``crown/``: the crown prior (``model.pt``, ``config.json``, ``train_log.jsonl``, ``MODEL_CARD.md``).
+- ``crown/``: the crown priors (the nearest-neighbour library ``library.npz``, the diffusion model's
+  ``model.pt``), ``config.json``, ``train_log.jsonl`` and ``MODEL_CARD.md``.
 - ``seeds/``: the AppleQSM skeletons of five real trees that seed the Real2Sim generator
   (``ATTRIBUTION.md`` says where they come from).
 """
