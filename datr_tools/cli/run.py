@@ -23,6 +23,7 @@ STAGE_SECTIONS = (
     ("mask", "masking options"),
     ("scale", "scale retrieval options (methods that are not metric)"),
     ("traits", "trait extraction options"),
+    ("crown", "crown prior options (where the frame cuts the tree and the method's --infer-crown is on)"),
 )
 
 
