@@ -32,6 +32,7 @@ PACKAGE = "datr_tools"
 INCLUDED_FILES = {
     "datr_tools/data/mmrecon/MODEL_CARD.md": "model-cards/mm-recon.md",
     "datr_tools/data/segmenter/MODEL_CARD.md": "model-cards/segmenter.md",
+    "datr_tools/data/crown/MODEL_CARD.md": "model-cards/crown.md",
 }
 LINK = re.compile(r"\]\(([^)\s#]+)(#[^)\s]*)?\)")
 

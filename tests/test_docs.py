@@ -27,4 +27,4 @@ def test_docs_site_builds_strictly(tmp_path):
     html = mask_page.read_text(encoding="utf-8")
     # the API page documents the functions with their docstrings
     assert 'id="datr_tools.mask.pipeline.mask_capture"' in html
-    assert "Re-decide the candidate pixels with the learned refiner" in html
+    assert "The learned segmenter: the target tree" in html
