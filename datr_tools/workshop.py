@@ -485,8 +485,37 @@ class Comparison:
     def plotter(self, method: str = "mm-recon"):
         from datr_tools.viz.recon import reconstruction_plotter
 
-        points = self.results[method].points_tree_m
-        return reconstruction_plotter(points, observed=self.observed(method), reference_m=self.truth_tree_m)
+        result = self.results[method]
+        return reconstruction_plotter(result.points_tree_m, labels=result.point_labels, reference_m=self.truth_tree_m)
+
+
+def whole_tree(tree: TreeCapture | Frames | str | Path | None) -> TreeResult:
+    """The whole pipeline on one tree, as ``datr run`` measures it (the settings of
+    :func:`save_settings`, the crown prior filling in what the frame cut off)."""
+    from datr_tools.pipeline import run_tree
+
+    return run_tree(_tree(tree), settings())
+
+
+def whole_tree_view(result: TreeResult, comparison: Comparison):
+    """A 3D view of a whole-pipeline result over the true tree of a comparison of the same tree:
+    measured points blue, filled in orange, inferred above the frame teal."""
+    from datr_tools.viz.recon import reconstruction_plotter
+
+    return reconstruction_plotter(result.points_tree_m, labels=result.point_labels, reference_m=comparison.truth_tree_m)
+
+
+def whole_tree_table(result: TreeResult, tree: TreeCapture) -> pd.DataFrame:
+    """Height and primary branches: what the frame saw, the whole-tree estimate with its sd, the truth."""
+    assert result.extraction is not None and tree.source is not None  # a measured virtual tree
+    estimate, truth = result.extraction.traits.summary(), true_traits(tree.source)
+    columns = {
+        "seen in the frame": [estimate["tree_height_seen_m"], estimate["branch_count_seen"]],
+        "whole tree (estimate)": [estimate["tree_height_m"], estimate["branch_count"]],
+        "sd": [estimate["tree_height_sd_m"], estimate["branch_count_sd"]],
+        "truth": [truth["tree_height_m"], truth["branch_count"]],
+    }
+    return pd.DataFrame(columns, index=["height (m)", "primary branches"]).round(2)
 
 
 def compare_methods(tree: TreeCapture, methods=("zed-single", "mm-recon", "rgb-only")) -> Comparison:

@@ -6,7 +6,7 @@ with 2 mm noise. No camera view comes with the points: the trunk is measured on 
 import numpy as np
 import pytest
 
-from datr_tools.synth.mesh import tube_mesh
+from datr_tools.skeleton.mesh import tube_mesh
 from datr_tools.synth.seeds import load_seed_skeleton, seed_paths
 from datr_tools.traits.definitions import traits_from_skeleton
 from datr_tools.traits.extract import extract_traits
