@@ -28,19 +28,20 @@ from __future__ import annotations
 import functools
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
-from scipy.ndimage import gaussian_filter1d
-from scipy.spatial import cKDTree
 
 from datr_tools.config import Config
 from datr_tools.errors import DatrInputError
 from datr_tools.skeleton.graph import TreeSkeleton
-from datr_tools.skeleton.mesh import tube_mesh
 from datr_tools.synth.seeds import SeedTree, load_seed_skeleton, load_seeds
 from datr_tools.synth.streams import stream
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
+
+if TYPE_CHECKING:
+    import trimesh
+    from scipy.spatial import cKDTree
 
 MODES = ("real2sim", "procedural", "mixed")
 UP = np.array([0.0, 0.0, 1.0])
@@ -438,6 +439,8 @@ def _smooth_noise(rng: np.random.Generator, s: np.ndarray, amplitude: float, wav
 
 def smooth_polyline(points: np.ndarray, sigma_m: float) -> np.ndarray:
     """A polyline smoothed along its length (Gaussian of ``sigma_m``), first point kept."""
+    from scipy.ndimage import gaussian_filter1d
+
     dense = resample_polyline(points, 0.01)
     if sigma_m <= 0 or len(dense) < 3:
         return dense
@@ -491,6 +494,8 @@ def _straighten_base(trunk: np.ndarray, height_m: float = 0.6) -> np.ndarray:
     smoothed over a few centimetres, so the ground-truth section at 30 cm is a horizontal cut
     of an upright cylinder (no tilt, no ellipse).
     """
+    from scipy.ndimage import gaussian_filter1d
+
     dense = resample_polyline(trunk, 0.01)
     z = dense[:, 2]
     anchor = np.array([np.interp(height_m, z, dense[:, k]) for k in range(2)])
@@ -678,6 +683,8 @@ class _Collider:
 
     def first_collision(self, points: np.ndarray, radii: np.ndarray, ignore: tuple[int, ...]) -> float | None:
         """Arc length along the new branch of its first collision, or None."""
+        from scipy.spatial import cKDTree
+
         if len(self.points) == 0:
             return None
         if self._tree is None:
@@ -1049,6 +1056,8 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
         Skeleton, tube mesh and ground-truth traits in the tree frame (metres, z up, trunk
         base at the origin).
     """
+    from datr_tools.skeleton.mesh import tube_mesh
+
     if int(seed) < 0:
         raise DatrInputError(f"tree seed must be non-negative, got {seed}")
     rng = np.random.default_rng(int(seed))
@@ -1170,6 +1179,8 @@ def tree_from_skeleton(path: str | Path, config: TreeConfig = TreeConfig(), *, s
     DatrInputError
         When the file is not a readable skeleton (naming it).
     """
+    from datr_tools.skeleton.mesh import tube_mesh
+
     path = Path(path)
     skeleton = load_seed_skeleton(path, trunk_taper=config.trunk_taper)
     mesh = tube_mesh(

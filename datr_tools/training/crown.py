@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from datr_tools.config import Config, check_range
-from datr_tools.crown.model import CrownModelConfig
+from datr_tools.crown.config import CrownModelConfig
 from datr_tools.crown.tokens import LEADER_FIELDS, SEEN_FIELDS, CrownTokens, SeenTree
 from datr_tools.errors import DatrInputError
 from datr_tools.synth.generator import TreeConfig
