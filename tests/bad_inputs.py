@@ -614,8 +614,10 @@ def cases(folder: Path, files: dict[str, Path] | None) -> list[Case]:
         ("bad-pixel", '{"target_px": [1]}'),
         ("unknown", '{"frame_x": {"clic": 1}}'),
     ):
-        tree = synth_tree_folder(folder / f"synth_target_{name}")
-        (tree / "target.json").write_text(content)
+        tree = folder / f"synth_target_{name}"
+        if files is not None:  # only the names and command lines otherwise: nothing is written
+            synth_tree_folder(tree)
+            (tree / "target.json").write_text(content)
         add(f"run-target-json-{name}", ["run", str(tree), "--no-progress", "--out", out], str(tree / "target.json"))
     add(
         "run-target-px-for-a-batch",

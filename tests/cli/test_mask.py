@@ -145,3 +145,19 @@ def test_datr_mask_eval_on_existing_frames(tmp_path, capsys):
 def test_mask_evaluation_generates_frames(tmp_path):
     result = run_mask_evaluation(tmp_path, trees=1, seed=77, frames=1, scale=0.2, leave_one_out=False)
     assert (tmp_path / "synth").is_dir() and result["summary"]["frames"] == 1
+
+
+def test_target_px_on_the_command_line_masks_the_tree_clicked(tmp_path):
+    frames = sample_path("synth", "r2s_4_0001", "frames")
+    frame = ["--rgb", str(frames / "rgb_0000.png"), "--depth", str(frames / "depth_0000.png")]
+    frame += ["--camera", str(frames / "camera_0000.json")]
+    assert main(["mask", *frame, "--out", str(tmp_path / "auto")]) == 0
+    auto = json.loads((tmp_path / "auto" / "mask.json").read_text())["target"]
+    other = next(c for k, c in enumerate(auto["candidates"]) if k != auto["index"])
+    row, column = other["anchor_px"]
+    assert main(["mask", *frame, "--target-px", f"{column},{row}", "--out", str(tmp_path / "click")]) == 0
+    clicked = json.loads((tmp_path / "click" / "mask.json").read_text())["target"]
+    assert clicked["source"] == "click" and clicked["candidates"][clicked["index"]]["column_px"] == column
+    mask = cv2.imread(str(tmp_path / "click" / "mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    before = cv2.imread(str(tmp_path / "auto" / "mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    assert mask[row, column] and not before[row, column]  # the clicked tree's trunk is now the mask's
