@@ -1,5 +1,6 @@
 # The two commands of the README: `make demo` (main job on sample_data/) and `make test`.
 # Both run the set-up first; it is skipped while environment.txt and pyproject.toml are unchanged.
+# `make test-fast` runs the unit tests only (no browser, wheel, docs or whole-pipeline tests).
 # `make docs` builds the documentation site (mkdocs.yml) into site/, failing on any warning.
 PYTHON ?= python3
 STAMP := .setup.stamp
@@ -7,7 +8,7 @@ export VTK_DEFAULT_OPENGL_WINDOW := vtkEGLRenderWindow
 export PYVISTA_OFF_SCREEN := true
 export MPLBACKEND := Agg
 
-.PHONY: setup demo test bench docs lint clean
+.PHONY: setup demo test test-fast bench docs lint clean
 
 $(STAMP): environment.txt pyproject.toml scripts/setup.sh
 	PYTHON=$(PYTHON) bash scripts/setup.sh
@@ -20,6 +21,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PYTHON) -m pytest
+
+test-fast: $(STAMP)
+	$(PYTHON) -m pytest -m "not slow"
 
 bench: $(STAMP)
 	$(PYTHON) benchmarks/run_all.py

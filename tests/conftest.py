@@ -12,6 +12,35 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_DATA = REPO / "sample_data"
 
+# Whole-pipeline, browser, wheel, docs and lint tests (measured: over 15 s a module under CI's
+# load); `make test-fast` (`pytest -m "not slow"`) leaves them out, `make test` runs everything.
+SLOW_MODULES = frozenset(
+    {
+        "tests/browser/test_notebooks_in_browser.py",
+        "tests/browser/test_notebooks_static.py",
+        "tests/cli/test_concurrent_commands.py",
+        "tests/cli/test_mask.py",
+        "tests/evaluate/test_harness.py",
+        "tests/evaluate/test_release.py",
+        "tests/mask/test_checker.py",
+        "tests/recon/test_mmrecon.py",
+        "tests/recon/test_mmrecon_backend.py",
+        "tests/row/test_row_run.py",
+        "tests/test_docs.py",
+        "tests/test_lint.py",
+        "tests/test_run_interrupted.py",
+        "tests/test_run_pipeline.py",
+        "tests/test_wheel.py",
+        "tests/traits/test_one_sided.py",
+    }
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.nodeid.split("::")[0] in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture(scope="session")
 def sample_data() -> Path:

@@ -68,3 +68,10 @@ def test_command_line_lists_every_stage():
     assert len(commands) >= len(COMMAND_MODULES)
     for name in commands:
         assert name in result.stdout
+
+
+def test_every_module_marked_slow_exists():
+    from tests.conftest import REPO, SLOW_MODULES
+
+    missing = sorted(module for module in SLOW_MODULES if not (REPO / module).is_file())
+    assert not missing, f"tests/conftest.py marks modules that do not exist: {missing}"
