@@ -139,12 +139,12 @@ def _prior(folder: str, prior: str):
 
 def prior_crowns(seen, config: CrownConfig) -> list:
     """K crowns (:class:`~datr_tools.crown.tokens.CrownTokens`) for a seen tree from the configured prior."""
-    from datr_tools.crown.model import sample_crowns
-
     folder = str(Path(config.checkpoint) if config.checkpoint else shipped_crown_model())
     prior = _prior(folder, config.prior)
     if config.prior == "nearest":
         return prior.nearest(seen, samples=config.samples)
+    from datr_tools.crown.model import sample_crowns  # torch: only for the diffusion prior
+
     return sample_crowns(prior, seen, samples=config.samples, seed=config.seed)
 
 
