@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "datr_tools"
 LAYERS = (
     ("datr_tools",),
     ("datr_tools.errors", "datr_tools.status"),
-    ("datr_tools.config", "datr_tools.data", "datr_tools.sample_data"),
+    ("datr_tools.config", "datr_tools.data", "datr_tools.sample_data", "datr_tools.colours"),
     ("datr_tools.io",),
     ("datr_tools.geometry",),
     ("datr_tools.mask",),

@@ -146,7 +146,9 @@ def _side_scatter(
 
 
 def tree_sheet_figure(result, *, path: str | Path | None = None):
-    """One page per tree: input frame, mask, reconstruction, skeleton with its traits.
+    """One page per tree: the input frame, the mask, the reconstruction (measured, filled in,
+    inferred above the frame), the skeleton, and a table of the traits with how each was
+    measured and the status in full.
 
     Parameters
     ----------
@@ -154,59 +156,101 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
         A tree through :func:`datr_tools.pipeline.run_tree` (traits may have failed: the
         skeleton panel then says why).
     """
-    figure = Figure(figsize=(13, 6.5), layout="constrained")
-    axes = figure.subplots(1, 4, gridspec_kw={"width_ratios": [1, 1, 1.1, 1.4]})
+    figure = Figure(figsize=(15, 9.5), layout="constrained")
+    grid = figure.add_gridspec(2, 4, height_ratios=[3.2, 1.25], width_ratios=[1, 1, 1.2, 1.2])
+    axes = [figure.add_subplot(grid[0, k]) for k in range(4)]
     rgb = result.masked.capture.rgb
     axes[0].imshow(rgb)
-    axes[0].set_title("input (capture view)")
+    axes[0].set_title("input (capture view)", fontsize=11)
     axes[1].imshow(_mask_overlay(rgb, result.masked.mask))
-    axes[1].set_title(f"mask ({int(result.masked.mask.sum())} px)")
+    axes[1].set_title(f"mask: {int(result.masked.mask.sum()):,} px", fontsize=11)
     for axis in axes[:2]:
         axis.set_axis_off()
-    _side_scatter(axes[2], result.points_tree_m, colour=RECON_COLOUR)
-    axes[2].set_title(f"{result.reconstruction.method}: {len(result.points_tree_m)} points")
+    _labelled_scatter(axes[2], result)
+    axes[2].set_title(f"{result.reconstruction.method}: {len(result.points_tree_m):,} points", fontsize=11)
     axes[2].set_ylabel("height above the trunk base (m)")
-    skeleton_axis = axes[3]
     if result.extraction is None:
-        skeleton_axis.text(0.5, 0.5, str(result.status), ha="center", va="center", wrap=True, fontsize=9)
-        skeleton_axis.set_axis_off()
+        axes[3].text(0.5, 0.5, "no traits", ha="center", va="center", fontsize=11)
+        axes[3].set_axis_off()
     else:
-        extraction = result.extraction
-        _side_scatter(skeleton_axis, extraction.points_m, colour="#c7c7c7", size=0.2)
-        skeleton = extraction.skeleton
-        screen = project_side_view(skeleton.positions_m, 0.0)
-        palette = [f"C{i}" for i in range(10)]
-        for parent, child in skeleton.edges():
-            branch = int(skeleton.branch_ids[child])
-            colour = "black" if branch == 0 else palette[branch % len(palette)]
-            skeleton_axis.plot(
-                screen[[parent, child], 0],
-                screen[[parent, child], 1],
-                color=colour,
-                linewidth=2.0 if branch == 0 else 1.0,
-            )
-        traits = extraction.traits
-        quality = traits.quality
-        bound = " (lower bound: cut by the frame)" if quality.height_truncated else ""
-        skeleton_axis.set_title("skeleton (trunk black)")
-        skeleton_axis.text(
-            0.02,
-            0.98,
-            "\n".join(
-                [
-                    f"trunk diameter {traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm ({quality.trunk_estimator}"
-                    f"{', interpolated' if quality.trunk_interpolated else ''})",
-                    f"primary branches {traits.branch_count}{bound}",
-                    f"height {traits.tree_height_m:.2f} m{bound}",
-                    f"scale {result.scale_factor:.3f} ({result.scale_source})",
-                ]
-            ),
-            transform=skeleton_axis.transAxes,
-            va="top",
-            fontsize=9,
-            bbox={"facecolor": "white", "alpha": 0.85, "linewidth": 0},
-        )
-    text = str(result.status)
-    status = text if len(text) <= 110 else text[:107] + "..."
-    figure.suptitle(f"{result.tree_id} — {status}", fontsize=10)
+        _skeleton_panel(axes[3], result.extraction)
+    _traits_table(figure.add_subplot(grid[1, :]), result)
+    figure.suptitle(result.tree_id, fontsize=13, fontweight="bold")
     return save_figure(figure, path)
+
+
+def _labelled_scatter(axis, result) -> None:
+    """The reconstruction seen from the camera's side, each point coloured by what it is."""
+    from datr_tools.colours import hex_colour
+
+    screen = project_side_view(result.points_tree_m, 0.0)
+    labels = np.asarray(getattr(result, "point_labels", np.zeros(len(screen), np.uint8)))
+    names = (("observed", "measured"), ("generated", "filled in"), ("inferred", "inferred above the frame"))
+    for index, (colour, label) in enumerate(names):
+        chosen = labels == index
+        if chosen.any():
+            axis.scatter(*screen[chosen].T, s=0.3, c=hex_colour(colour), linewidths=0, label=label)
+    axis.set_aspect("equal")
+    axis.set_xlabel("m")
+    axis.legend(loc="lower right", markerscale=15, fontsize=8, frameon=True)
+
+
+def _skeleton_panel(axis, extraction) -> None:
+    """The skeleton over the measured points: trunk in the trunk colour, each primary its own."""
+    from datr_tools.colours import hex_colour
+
+    _side_scatter(axis, extraction.points_m, colour="#d0d0d0", size=0.2)
+    skeleton = extraction.skeleton
+    screen = project_side_view(skeleton.positions_m, 0.0)
+    palette = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#17becf", "#bcbd22", "#e377c2"]
+    for parent, child in skeleton.edges():
+        branch = int(skeleton.branch_ids[child])
+        colour = hex_colour("trunk") if branch == 0 else palette[branch % len(palette)]
+        axis.plot(*screen[[parent, child]].T, color=colour, linewidth=2.2 if branch == 0 else 1.0)
+    axis.set_title("skeleton (trunk red)", fontsize=11)
+
+
+def _trait_rows(result) -> list[list[str]]:
+    """(trait, value, how it was measured) for the table of :func:`tree_sheet_figure`."""
+    traits = result.extraction.traits
+    quality, whole = traits.quality, traits.whole
+    trunk_how = f"{quality.trunk_estimator}{', interpolated' if quality.trunk_interpolated else ''} at 30 cm"
+    rows = [["trunk diameter", f"{traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm", trunk_how]]
+    if whole is not None and whole.crown_inferred:
+        seen = f"seen in the frame: {whole.tree_height_seen_m:.2f} m, {whole.branch_count_seen} primaries"
+        rows += [
+            [
+                "tree height",
+                f"{traits.tree_height_m:.2f} ± {whole.tree_height_sd_m:.2f} m",
+                f"whole tree, crown inferred; {seen}",
+            ],
+            ["primary branches", f"{traits.branch_count} ± {whole.branch_count_sd:.1f}", "whole tree, crown inferred"],
+        ]
+    else:
+        bound = "lower bound: the frame cuts the tree" if quality.height_truncated else "measured"
+        rows += [
+            ["tree height", f"{traits.tree_height_m:.2f} m", bound],
+            ["primary branches", f"{traits.branch_count}", bound],
+        ]
+    rows.append(["scale", f"{result.scale_factor:.3f}", result.scale_source])
+    return rows
+
+
+def _traits_table(axis, result) -> None:
+    """The traits as a table and, under it, the status with every reason, wrapped."""
+    import textwrap
+
+    axis.set_axis_off()
+    if result.extraction is not None:
+        table = axis.table(
+            cellText=_trait_rows(result),
+            colLabels=["trait", "value", "how"],
+            colWidths=[0.16, 0.18, 0.66],
+            cellLoc="left",
+            loc="upper center",
+        )
+        table.auto_set_font_size(False)
+        table.set_fontsize(10)
+        table.scale(1, 1.45)
+    status = textwrap.fill(f"status: {result.status}", width=170)
+    axis.text(0.0, 0.0, status, transform=axis.transAxes, va="bottom", fontsize=9.5, family="monospace")

@@ -33,36 +33,8 @@ os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import pyvista as pv
 
-# --- the colour convention (RGB, 0-255) ------------------------------------------------------
-COLOURS = {
-    "trunk": (210, 35, 35),
-    "higher_order": (125, 125, 125),
-    "cloud": (150, 150, 150),
-    "kept": (40, 200, 60),
-    "dropped": (220, 40, 220),
-    "observed": (40, 110, 220),
-    "generated": (245, 145, 20),
-    "inferred": (30, 170, 140),
-    "ground_truth": (70, 70, 70),
-    "trunk_slice": (60, 60, 255),
-    "trunk_slice_inlier": (255, 210, 0),
-    "trunk_circle": (255, 120, 0),
-}
-# What each colour means, in the words the notebooks use (legends, captions).
-COLOUR_MEANINGS = {
-    "trunk": "trunk",
-    "higher_order": "side shoots (2nd order and higher)",
-    "cloud": "all measured points",
-    "kept": "kept by the mask",
-    "dropped": "removed by the mask",
-    "observed": "measured by the camera",
-    "generated": "filled in by the model",
-    "inferred": "inferred above the frame (crown prior)",
-    "ground_truth": "ground truth",
-    "trunk_slice": "trunk slice at 30 cm",
-    "trunk_slice_inlier": "slice points on the fitted circle",
-    "trunk_circle": "fitted trunk circle",
-}
+from datr_tools.colours import COLOUR_MEANINGS, COLOURS, hex_colour  # noqa: F401  (the convention, re-exported)
+
 DEPTH_CMAP = "turbo"  # near blue, far red
 UNCERTAINTY_CMAP = "viridis"  # low dark, high yellow
 # Primary branches: a qualitative palette without red (the trunk), green/magenta (the mask) or grey.
