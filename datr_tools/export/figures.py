@@ -183,8 +183,12 @@ def _labelled_scatter(axis, result) -> None:
     """The reconstruction seen from the camera's side, each point coloured by what it is."""
     from datr_tools.colours import hex_colour
 
-    screen = project_side_view(result.points_tree_m, 0.0)
-    labels = np.asarray(getattr(result, "point_labels", np.zeros(len(screen), np.uint8)))
+    points = np.asarray(result.points_tree_m, dtype=np.float64)
+    labels = np.asarray(getattr(result, "point_labels", np.zeros(len(points), np.uint8)))
+    if len(points) > 30_000:  # as many as the page shows apart (as _side_scatter draws)
+        keep = np.random.default_rng(0).choice(len(points), 30_000, replace=False)
+        points, labels = points[keep], labels[keep]
+    screen = project_side_view(points, 0.0)
     names = (("observed", "measured"), ("generated", "filled in"), ("inferred", "inferred above the frame"))
     for index, (colour, label) in enumerate(names):
         chosen = labels == index
