@@ -138,6 +138,14 @@ def open_frames(path: str | Path | None = None, *, quiet: bool = False) -> Frame
     DatrInputError
         When ``path`` does not exist, or holds no capture at all (the message lists why each
         entry was refused).
+
+    Examples
+    --------
+    >>> frames = open_frames(sample("synth"), quiet=True)
+    >>> frames.tree_ids
+    ('r2s_4_0000', 'r2s_4_0001', 'r2s_4_0002')
+    >>> [(path.name, why) for path, why in frames.skipped][0]
+    ('README.md', 'not a frame (a file that is not an image)')
     """
     path = _resolve(path)
     if not path.exists():
@@ -235,7 +243,16 @@ def settings(path: str | Path | None = None, *, method: str | None = None) -> Pi
 
 
 def mask(tree: TreeCapture | Frames | str | Path | None, config: MaskConfig | None = None) -> MaskedCapture:
-    """Mask a tree's capture view (:func:`datr_tools.mask.pipeline.mask_capture`, every step kept)."""
+    """Mask a tree's capture view (:func:`datr_tools.mask.pipeline.mask_capture`, every step kept).
+
+    Examples
+    --------
+    >>> masked = mask(story_tree())
+    >>> [step.name for step in masked.stages]
+    ['distance', 'sky', 'ground', 'target', 'segment']
+    >>> round(float(mask_scores(masked, truth_mask(story_tree()))["iou"].iloc[-1]), 2)
+    0.69
+    """
     return mask_capture(_tree(tree).view, config or MaskConfig(), debug=True)
 
 
@@ -786,7 +803,17 @@ def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: i
 def answer(question: str, value: Any, expected: Any, *, within: float = 0.0) -> Any:
     """An exercise's answer, checked: prints ``value`` beside the answer sheet's ``expected`` and
     raises AssertionError when they differ (numbers: by more than ``within``), so that running a
-    notebook checks its answers against what it computes."""
+    notebook checks its answers against what it computes.
+
+    Examples
+    --------
+    >>> answer("primary branches of at least 20 cm", 15, 15)
+    primary branches of at least 20 cm: 15  (answer sheet: 15)
+    15
+    >>> answer("recall", 0.80, 0.893, within=0.015)
+    Traceback (most recent call last):
+    AssertionError: the answer to 'recall' is now 0.8, the answer sheet says 0.893
+    """
     if isinstance(expected, (int, float)) and not isinstance(expected, bool):
         agrees = abs(float(value) - float(expected)) <= within
     else:

@@ -13,6 +13,7 @@ MODULES = (
     "datr_tools.sample_data",
     "datr_tools.scale.retrieval",
     "datr_tools.traits.extract",
+    "datr_tools.workshop",
 )
 
 
