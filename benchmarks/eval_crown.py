@@ -20,21 +20,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-COLUMNS = (
-    "method",
-    "cut_trees",
-    "cd_l2_m",
-    "cd_above_m",
-    "height_cut_mae_m",
-    "height_cut_max_m",
-    "branch_cut_mae",
-    "branch_cut_max",
-    "height_within_2sd",
-    "count_within_2sd",
-)
-
 
 def main() -> int:
+    from datr_tools.cli.evaluate import whole_tree_summary
     from datr_tools.crown.infer import CrownConfig
     from datr_tools.evaluate.harness import EvaluationConfig, evaluate, tree_folders
     from datr_tools.pipeline import PipelineConfig
@@ -63,7 +51,7 @@ def main() -> int:
         pipeline_configs=configs,
         data_description=f"{args.data} (crown: {args.variant})",
     )
-    print(summary[[c for c in COLUMNS if c in summary]].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(whole_tree_summary(summary, digits=4))
     seconds = summary.get("seconds_per_tree")
     if seconds is not None:
         print(summary[["method", "seconds_per_tree"]].to_string(index=False))

@@ -5,19 +5,15 @@ from __future__ import annotations
 from datr_tools.cli.options import DefaultsHelpFormatter
 
 DEFAULT_FRAMES = 21  # the capture view + 20 trajectory frames (the paper's R2S-NeRF: 15-30 views)
-# The whole tree beyond the frame (datr_tools.evaluate.crown), printed after each summary.
-WHOLE_TREE_COLUMNS = (
-    "method",
-    "cut_trees",
-    "cd_l2_m",
-    "cd_above_m",
-    "height_cut_mae_m",
-    "height_cut_max_m",
-    "branch_cut_mae",
-    "branch_cut_max",
-    "height_within_2sd",
-    "count_within_2sd",
-)
+
+
+def whole_tree_summary(summary, *, digits: int) -> str:
+    """The whole-tree columns (:data:`~datr_tools.evaluate.crown.WHOLE_TREE_SUMMARY_COLUMNS`) of a
+    summary table, as printed text."""
+    from datr_tools.evaluate.crown import WHOLE_TREE_SUMMARY_COLUMNS
+
+    columns = [c for c in WHOLE_TREE_SUMMARY_COLUMNS if c in summary]
+    return summary[columns].to_string(index=False, float_format=lambda v: f"{v:.{digits}g}")
 
 
 def register(subparsers) -> None:
@@ -134,11 +130,7 @@ def run(args) -> int:
         )
     columns = ["method", "n_ok", "cd_l2_m", "jsd", "fscore_1cm", "trunk_mae_cm", "branch_mae", "seconds_per_tree"]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    print(
-        summary[[c for c in WHOLE_TREE_COLUMNS if c in summary]].to_string(
-            index=False, float_format=lambda v: f"{v:.4g}"
-        )
-    )
+    print(whole_tree_summary(summary, digits=4))
     print(f"report: {args.out}/report.md")
     return 0
 
@@ -178,10 +170,6 @@ def run_release(args, methods: list[str]) -> int:
         "crotch_mae_deg",
     ]
     print(summary[columns].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
-    print(
-        summary[[c for c in WHOLE_TREE_COLUMNS if c in summary]].to_string(
-            index=False, float_format=lambda v: f"{v:.3g}"
-        )
-    )
+    print(whole_tree_summary(summary, digits=3))
     print(f"report: {args.out}/report.md")
     return 0

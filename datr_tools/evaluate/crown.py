@@ -27,6 +27,19 @@ import pandas as pd
 from datr_tools.evaluate.metrics import chamfer_distance, error_statistics
 
 MIN_ABOVE_POINTS = 20
+# The whole tree beyond the frame, per method: what `datr evaluate` prints after each summary.
+WHOLE_TREE_SUMMARY_COLUMNS = (
+    "method",
+    "cut_trees",
+    "cd_l2_m",
+    "cd_above_m",
+    "height_cut_mae_m",
+    "height_cut_max_m",
+    "branch_cut_mae",
+    "branch_cut_max",
+    "height_within_2sd",
+    "count_within_2sd",
+)
 CROWN_COLUMNS = (
     "cut",
     "cd_above_m",
