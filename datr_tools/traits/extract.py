@@ -153,11 +153,29 @@ def extract_traits(
         points = points[~strays_behind(points, view)]
     report(f"cleaning and down-sampling {len(points):,} points")
     prepared, fitted = _upright_skeleton(points, config, report)
-    skeleton = fitted.skeleton
-    height_m = config.traits.trunk_diameter_height_cm / 100
     tree_view = None if view is None else view.moved(prepared.transform)
-    raw_tree = prepared.to_tree_frame(points)
+    trunk, traits = _measured_traits(
+        prepared, fitted.skeleton, prepared.to_tree_frame(points), tree_view, config, report
+    )
+    extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
+    return ExtractionResult(
+        traits,
+        fitted.skeleton,
+        trunk,
+        prepared.points_m,
+        prepared.transform,
+        prepared.up_source,
+        config,
+        prepared.counts,
+        extra,
+    )
+
+
+def _measured_traits(prepared, skeleton, raw_tree: np.ndarray, tree_view, config: ExtractionConfig, report):
+    """The trunk section and the tree's traits: the skeleton's, with the trunk and every branch
+    measured on the cloud in the tree frame (``raw_tree``, before down-sampling) and the view."""
     report("fitting the trunk section")
+    height_m = config.traits.trunk_diameter_height_cm / 100
     trunk = fit_trunk_section(raw_tree, skeleton, height_m=height_m, view=tree_view, config=config.trunk)
     from_skeleton = traits_from_skeleton(skeleton, config.traits, method=METHOD)
     report(f"measuring {len(from_skeleton.branches)} branches")
@@ -178,18 +196,7 @@ def extract_traits(
         quality=assess_quality(trunk, branches, tree_view, config.quality),
         trunk=trunk.to_dict(),
     )
-    extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
-    return ExtractionResult(
-        traits,
-        skeleton,
-        trunk,
-        prepared.points_m,
-        prepared.transform,
-        prepared.up_source,
-        config,
-        prepared.counts,
-        extra,
-    )
+    return trunk, traits
 
 
 def _upright_skeleton(points: np.ndarray, config: ExtractionConfig, report: Callable[[str], None]):
