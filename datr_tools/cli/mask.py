@@ -7,6 +7,12 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
+    _register_mask(subparsers)
+    _register_mask_eval(subparsers)
+    _register_mask_train(subparsers)
+
+
+def _register_mask(subparsers) -> None:
     from datr_tools.cli.options import add_target_arguments
     from datr_tools.mask.pipeline import METHODS
 
@@ -58,6 +64,8 @@ def register(subparsers) -> None:
     parser.add_argument("--debug-images", action="store_true", help="also write the mask after each stage (stages/)")
     parser.set_defaults(handler=run_mask)
 
+
+def _register_mask_eval(subparsers) -> None:
     evaluate = subparsers.add_parser(
         "mask-eval",
         help="score masks against synthetic ground truth, stage by stage (ablation table)",
@@ -78,6 +86,8 @@ def register(subparsers) -> None:
     evaluate.add_argument("--out", type=Path, required=True, help="output folder")
     evaluate.set_defaults(handler=run_mask_eval)
 
+
+def _register_mask_train(subparsers) -> None:
     from datr_tools.cli.options import add_stage_arguments
     from datr_tools.training.segmenter import SegmenterTrainingConfig
 
