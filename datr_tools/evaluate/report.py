@@ -225,37 +225,10 @@ def _mask_section(per_tree: pd.DataFrame) -> list[str]:
     ]
 
 
-def write_report(
-    summary: pd.DataFrame,
-    per_tree: pd.DataFrame,
-    out: str | Path,
-    *,
-    metric_config: MetricConfig = MetricConfig(),
-    data_description: str = "",
-    tree_figures: dict[str, list[Path]] | None = None,
-) -> Path:
-    """Write ``out/report.md`` and its bar charts (``out/figures/bar_*.png``).
-
-    Parameters
-    ----------
-    summary : DataFrame
-        From :func:`summarise`.
-    per_tree : DataFrame
-        The per-tree rows (for the failure list).
-    out : path
-        The report folder.
-    metric_config : MetricConfig
-        The metric parameters stated in the report.
-    data_description : str
-        Which trees were evaluated (seeds, split, frames), in words.
-    tree_figures : dict, optional
-        Per method, the per-tree overlay figures to link (relative to ``out``).
-    """
+def _bar_charts(ours: dict, figures: Path) -> None:
+    """One bar chart per headline metric, ours beside the paper's published rows."""
     from datr_tools.export.figures import metric_bar_chart
 
-    out = Path(out)
-    figures = out / "figures"
-    ours = {r["method"]: r for _, r in summary.iterrows()}
     bars = [
         ("cd_l2_m", "CD-l2 (m)", {k: v["cd_l2_m"] for k, v in published.TABLE_I.items()}),
         ("jsd", "JSD", {k: v["jsd"] for k, v in published.TABLE_I.items()}),
@@ -272,7 +245,9 @@ def write_report(
             path=figures / f"bar_{column}.png",
         )
 
-    n_trees = int(summary["n_trees"].max()) if len(summary) else 0
+
+def _geometry_rows(ours: dict) -> list[list[str]]:
+    """Table I's rows: each method of this run, then the paper's published ones."""
     geometry_rows = []
     for method, r in ours.items():
         geometry_rows.append(
@@ -300,8 +275,13 @@ def write_report(
             ]
             + ["–"] * 5
         )
+    return geometry_rows
+
+
+def _report_header(n_trees: int, data_description: str, metric_config: MetricConfig) -> list[str]:
+    """The report's title, what was evaluated and the metric definitions."""
     c = metric_config
-    lines = [
+    return [
         "# DATR Tools evaluation report",
         "",
         f"{n_trees} trees. {data_description}".strip(),
@@ -328,6 +308,94 @@ def write_report(
         "- The **gt** row: geometry of a second, independent sample of the ground-truth mesh against the first (the floor of "
         "CD at this point count); traits of the ground-truth cloud through our trait extractor (the paper's R2S-Val row).",
         "",
+    ]
+
+
+def _agreement_section(per_tree: pd.DataFrame) -> list[str]:
+    """How far the methods' estimates of each trait spread on the same tree (none for one method)."""
+    agreement = method_agreement(per_tree)
+    if len(agreement) and agreement["methods"].max() > 1:
+        spread = [
+            [
+                prefix,
+                _cell(agreement[f"{prefix}_spread{unit}"].mean(), 2),
+                _cell(agreement[f"{prefix}_spread{unit}"].max(), 2),
+            ]
+            for prefix, _, _, unit in TRAITS
+        ]
+        return [
+            "## Agreement between methods on the same tree",
+            "",
+            "Spread (largest less smallest estimate over the methods) per tree, mean and worst tree "
+            "(`agreement.csv` has every tree).",
+            "",
+            _table(["trait", "mean spread", "worst tree"], spread),
+            "",
+        ]
+    return []
+
+
+def _failures_section(per_tree: pd.DataFrame) -> list[str]:
+    """Every run that did not end ``ok``, with its error."""
+    failures = per_tree[per_tree["status"] != "ok"]
+    if len(failures):
+        return [
+            "## Failures",
+            "",
+            _table(
+                ["tree", "method", "status", "error"],
+                [[str(r.tree_id), r.method, r.status, str(r.error)[:160]] for r in failures.itertuples()],
+            ),
+            "",
+        ]
+    return []
+
+
+def _figures_section(tree_figures: dict[str, list[Path]] | None) -> list[str]:
+    """Links to the per-tree overlay figures, by method."""
+    if not tree_figures:
+        return []
+    lines = [
+        "## Per-tree views (reconstruction in red over the ground truth in grey; azimuth 0° = the capture view, and 45°)",
+        "",
+    ]
+    for method, paths in tree_figures.items():
+        lines += [f"### {method}", ""] + [f"![{Path(p).stem}]({Path(p).as_posix()})" for p in paths] + [""]
+    return lines
+
+
+def write_report(
+    summary: pd.DataFrame,
+    per_tree: pd.DataFrame,
+    out: str | Path,
+    *,
+    metric_config: MetricConfig = MetricConfig(),
+    data_description: str = "",
+    tree_figures: dict[str, list[Path]] | None = None,
+) -> Path:
+    """Write ``out/report.md`` and its bar charts (``out/figures/bar_*.png``).
+
+    Parameters
+    ----------
+    summary : DataFrame
+        From :func:`summarise`.
+    per_tree : DataFrame
+        The per-tree rows (for the failure list).
+    out : path
+        The report folder.
+    metric_config : MetricConfig
+        The metric parameters stated in the report.
+    data_description : str
+        Which trees were evaluated (seeds, split, frames), in words.
+    tree_figures : dict, optional
+        Per method, the per-tree overlay figures to link (relative to ``out``).
+    """
+    out = Path(out)
+    ours = {r["method"]: r for _, r in summary.iterrows()}
+    _bar_charts(ours, out / "figures")
+    n_trees = int(summary["n_trees"].max()) if len(summary) else 0
+    lines = [
+        *_report_header(n_trees, data_description, metric_config),
         "## Table I — geometric reconstruction quality (synthetic trees)",
         "",
         _table(
@@ -343,7 +411,7 @@ def write_report(
                 "uncovered 5 cm",
                 "s / tree",
             ],
-            geometry_rows,
+            _geometry_rows(ours),
         ),
         "",
         "![CD-l2](figures/bar_cd_l2_m.png) ![JSD](figures/bar_jsd.png) ![F-score](figures/bar_fscore_1cm.png)",
@@ -361,45 +429,11 @@ def write_report(
         "![branch MAE](figures/bar_branch_mae.png)",
         "",
     ]
-    agreement = method_agreement(per_tree)
-    if len(agreement) and agreement["methods"].max() > 1:
-        spread = [
-            [
-                prefix,
-                _cell(agreement[f"{prefix}_spread{unit}"].mean(), 2),
-                _cell(agreement[f"{prefix}_spread{unit}"].max(), 2),
-            ]
-            for prefix, _, _, unit in TRAITS
-        ]
-        lines += [
-            "## Agreement between methods on the same tree",
-            "",
-            "Spread (largest less smallest estimate over the methods) per tree, mean and worst tree "
-            "(`agreement.csv` has every tree).",
-            "",
-            _table(["trait", "mean spread", "worst tree"], spread),
-            "",
-        ]
+    lines += _agreement_section(per_tree)
     lines += whole_tree_section(summary)
     lines += _mask_section(per_tree)
-    failures = per_tree[per_tree["status"] != "ok"]
-    if len(failures):
-        lines += [
-            "## Failures",
-            "",
-            _table(
-                ["tree", "method", "status", "error"],
-                [[str(r.tree_id), r.method, r.status, str(r.error)[:160]] for r in failures.itertuples()],
-            ),
-            "",
-        ]
-    if tree_figures:
-        lines += [
-            "## Per-tree views (reconstruction in red over the ground truth in grey; azimuth 0° = the capture view, and 45°)",
-            "",
-        ]
-        for method, paths in tree_figures.items():
-            lines += [f"### {method}", ""] + [f"![{Path(p).stem}]({Path(p).as_posix()})" for p in paths] + [""]
+    lines += _failures_section(per_tree)
+    lines += _figures_section(tree_figures)
     path = out / "report.md"
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
