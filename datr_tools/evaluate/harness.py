@@ -297,6 +297,58 @@ def read_per_tree(path: Path) -> pd.DataFrame:
     return frame
 
 
+def _evaluate_tree(
+    tree_dir: Path, todo: list[str], per_tree: pd.DataFrame, out: Path, pipeline_configs, config, progress
+) -> pd.DataFrame:
+    """Score ``todo`` (methods, the ground truth included) on one tree; each row is appended to
+    ``out/per_tree.csv`` as soon as it is measured (a rerun resumes). Returns the grown table."""
+    gt = load_ground_truth(tree_dir, points=config.gt_surface_points, seed=config.metrics.seed)
+    truth = {
+        "gt_trunk_diameter_cm": float(gt.traits["trunk_diameter_cm"]),
+        "gt_branch_count": float(gt.traits["branch_count"]),
+        "gt_tree_height_m": float(gt.traits["tree_height_m"]),
+        "cut": tree_is_cut(tree_dir),
+    }
+    forward_xy = _camera_forward_xy(tree_dir)
+    for method in todo:
+        if method == GT_METHOD:
+            row, scores = score_ground_truth(gt, config=config)
+            whole = None
+        else:
+            row, scores, whole = score_method(tree_dir, gt, pipeline_configs[method], config=config)
+        if scores is not None:
+            _save_scored(out, method, gt.tree_id, scores, whole, config.figures, forward_xy)
+        row = {"tree_id": gt.tree_id, "method": method, **truth, **row}
+        per_tree = (
+            pd.concat([per_tree, pd.DataFrame([row])], ignore_index=True) if len(per_tree) else pd.DataFrame([row])
+        )
+        write_csv_atomic(per_tree.reindex(columns=list(PER_TREE_COLUMNS)), out / "per_tree.csv")
+        if progress is not None:
+            progress(gt.tree_id, method)
+    return per_tree
+
+
+def _write_summary(
+    out: Path, per_tree: pd.DataFrame, tree_paths: list[Path], methods: list[str], config, description: str
+) -> pd.DataFrame:
+    """The summary, the agreement table and the report of the evaluated trees; returns the summary."""
+    per_tree = per_tree[per_tree["tree_id"].astype(str).isin([p.name for p in tree_paths])].reindex(
+        columns=list(PER_TREE_COLUMNS)
+    )
+    summary = summarise(per_tree)
+    write_csv_atomic(summary, out / "summary.csv")
+    write_csv_atomic(method_agreement(per_tree), out / "agreement.csv")
+    figures = {
+        m: sorted(Path("figures", m, p.name) for p in (out / "figures" / m).glob("*.png"))
+        for m in methods
+        if (out / "figures" / m).is_dir()
+    }
+    write_report(
+        summary, per_tree, out, metric_config=config.metrics, data_description=description, tree_figures=figures
+    )
+    return summary
+
+
 def evaluate(
     tree_dirs: Iterable[str | Path],
     methods: Iterable[str],
@@ -344,48 +396,11 @@ def evaluate(
             "pipeline": {m: c.to_dict() for m, c in pipeline_configs.items()},
         },
     )
-    per_tree_path = out / "per_tree.csv"
-    per_tree = read_per_tree(per_tree_path)
+    per_tree = read_per_tree(out / "per_tree.csv")
     done = set(zip(per_tree["tree_id"].astype(str), per_tree["method"].astype(str), strict=True))
     for tree_dir in tree_paths:
         todo = [m for m in [GT_METHOD, *methods] if (tree_dir.name, m) not in done]
         if not todo:
             continue
-        gt = load_ground_truth(tree_dir, points=config.gt_surface_points, seed=config.metrics.seed)
-        truth = {
-            "gt_trunk_diameter_cm": float(gt.traits["trunk_diameter_cm"]),
-            "gt_branch_count": float(gt.traits["branch_count"]),
-            "gt_tree_height_m": float(gt.traits["tree_height_m"]),
-            "cut": tree_is_cut(tree_dir),
-        }
-        forward_xy = _camera_forward_xy(tree_dir)
-        for method in todo:
-            if method == GT_METHOD:
-                row, scores = score_ground_truth(gt, config=config)
-                whole = None
-            else:
-                row, scores, whole = score_method(tree_dir, gt, pipeline_configs[method], config=config)
-            if scores is not None:
-                _save_scored(out, method, gt.tree_id, scores, whole, config.figures, forward_xy)
-            row = {"tree_id": gt.tree_id, "method": method, **truth, **row}
-            per_tree = (
-                pd.concat([per_tree, pd.DataFrame([row])], ignore_index=True) if len(per_tree) else pd.DataFrame([row])
-            )
-            write_csv_atomic(per_tree.reindex(columns=list(PER_TREE_COLUMNS)), per_tree_path)
-            if progress is not None:
-                progress(gt.tree_id, method)
-    per_tree = per_tree[per_tree["tree_id"].astype(str).isin([p.name for p in tree_paths])].reindex(
-        columns=list(PER_TREE_COLUMNS)
-    )
-    summary = summarise(per_tree)
-    write_csv_atomic(summary, out / "summary.csv")
-    write_csv_atomic(method_agreement(per_tree), out / "agreement.csv")
-    figures = {
-        m: sorted(Path("figures", m, p.name) for p in (out / "figures" / m).glob("*.png"))
-        for m in [GT_METHOD, *methods]
-        if (out / "figures" / m).is_dir()
-    }
-    write_report(
-        summary, per_tree, out, metric_config=config.metrics, data_description=data_description, tree_figures=figures
-    )
-    return summary
+        per_tree = _evaluate_tree(tree_dir, todo, per_tree, out, pipeline_configs, config, progress)
+    return _write_summary(out, per_tree, tree_paths, [GT_METHOD, *methods], config, data_description)
