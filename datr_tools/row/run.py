@@ -162,6 +162,30 @@ def _apply_corrections(found: list[dict], corrections) -> None:
         write_target_hint(folder, replace(hint, expected_px=None if earlier is None else earlier.expected_px))
 
 
+def _measure_on(client, measured: list[dict], found: list[dict], out: Path, pipeline, config, *, progress: bool):
+    """Each found tree as a task on ``client``; the row tables are rewritten as each finishes.
+    Returns the ids of the trees computed now (the others were finished by an earlier run)."""
+    from dask.distributed import as_completed
+    from tqdm.auto import tqdm
+
+    computed: list[str] = []
+    futures = [
+        client.submit(
+            tree_task, entry["capture"], str(out), pipeline.to_dict(), key=f"tree-{entry['tree_id']}", pure=False
+        )
+        for entry in measured
+    ]
+    with tqdm(total=len(futures), desc="trees", unit="tree", disable=not progress) as bar:
+        for future in as_completed(futures):
+            record = future.result()
+            if record["computed"]:
+                computed.append(record["tree_id"])
+            bar.set_postfix_str(f"{record['tree_id']} {record['status'][:20]}")
+            bar.update(1)
+            write_row_tables(out, found, config.finding)
+    return computed
+
+
 def run_row(
     passes,
     out: str | Path,
@@ -199,9 +223,6 @@ def run_row(
     on_dashboard : callable, optional
         Called with the dashboard's address once the cluster is up.
     """
-    from dask.distributed import as_completed
-    from tqdm.auto import tqdm
-
     start = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -218,27 +239,13 @@ def run_row(
         for entry in found:
             (out / entry["tree_id"] / COMPLETION_MARKER).unlink(missing_ok=True)
     measured = [entry for entry in found if entry["status"] == FOUND]
-    computed: list[str] = []
     if client is None:
         client, cluster = _client(None, config)
     dashboard = client.dashboard_link or ""
     if on_dashboard is not None:
         on_dashboard(dashboard)
     try:
-        futures = [
-            client.submit(
-                tree_task, entry["capture"], str(out), pipeline.to_dict(), key=f"tree-{entry['tree_id']}", pure=False
-            )
-            for entry in measured
-        ]
-        with tqdm(total=len(futures), desc="trees", unit="tree", disable=not progress) as bar:
-            for future in as_completed(futures):
-                record = future.result()
-                if record["computed"]:
-                    computed.append(record["tree_id"])
-                bar.set_postfix_str(f"{record['tree_id']} {record['status'][:20]}")
-                bar.update(1)
-                write_row_tables(out, found, config.finding)
+        computed = _measure_on(client, measured, found, out, pipeline, config, progress=progress)
     finally:
         client.close()
         if cluster is not None:
