@@ -354,6 +354,7 @@ def assemble_masked_capture(frame: FrameContext, config: MaskConfig = MaskConfig
         plane,
         trunk_pixel=(target.foot_row_px, target.column_px),
         second_trunk_pixel=None if choice.run_bottom_px is None else (choice.run_bottom_px, target.column_px),
+        trunk_depth_m=target.depth_m,
         config=config.tree_frame,
     )
     depth_colour, colour_range = colourise_depth(capture.depth_m, mask, depth_range_m=config.depth_colour_range_m)

@@ -39,6 +39,11 @@ class TreeFrameConfig(Config):
         not above it by more) seed the trunk ...
     trunk_reach_m : float
         ... whose foot and axis are found among the points this close to the seed's vertical.
+    foot_depth_tolerance_m : float
+        With the trunk's depth known, only points this close to it seed the foot.
+    foot_height_m : float
+        When no point at the trunk's depth projects near the trunk's lowest pixel, those at most
+        this much above the lowest one at that depth seed the foot.
     trunk : TrunkAxisConfig
         The trunk's foot and axis (used without a ground plane).
     """
@@ -47,6 +52,8 @@ class TreeFrameConfig(Config):
     max_trunk_radius_m: float = 0.08
     foot_window_px: float = 60.0
     trunk_reach_m: float = 0.15
+    foot_depth_tolerance_m: float = 0.15
+    foot_height_m: float = 0.05
     trunk: TrunkAxisConfig = field(default_factory=TrunkAxisConfig)
 
 
@@ -58,20 +65,32 @@ def _trunk_region(
     config: TreeFrameConfig,
     *,
     foot_is_lowest: bool = True,
+    trunk_depth_m: float | None = None,
 ) -> np.ndarray:
     """Boolean (N,): the points within ``trunk_reach_m`` of the line along ``up`` through the
     trunk's foot as the image shows it (the points projecting near the trunk's lowest pixels;
     unless ``foot_is_lowest``, not much lower: other structures reach below it); every point
-    without a ``trunk_pixel``."""
+    without a ``trunk_pixel``.
+
+    With ``trunk_depth_m`` (camera depth, m) only the points within ``foot_depth_tolerance_m``
+    of it seed the foot; when none of them projects near the lowest pixel (a branch hanging in
+    front of the foot reaches lower in the image than the trunk), the lowest of them in the
+    trunk's columns do."""
     if trunk_pixel is None:
         return np.ones(len(points), bool)
     rows, cols = trunk_pixel
     scale = sensor_scale(camera.shape)
     uv, z = camera.project(points, world=False)
     window = config.foot_window_px * scale
-    near_foot = (np.abs(uv[:, 0] - cols) <= window) & (uv[:, 1] >= rows - window) & (z > 0)
+    in_columns = (np.abs(uv[:, 0] - cols) <= window) & (z > 0)
+    if trunk_depth_m is not None:
+        in_columns &= np.abs(z - trunk_depth_m) <= config.foot_depth_tolerance_m
+    near_foot = in_columns & (uv[:, 1] >= rows - window)
     if not foot_is_lowest:
         near_foot &= uv[:, 1] <= rows + window / 4
+    if near_foot.sum() < 5 and trunk_depth_m is not None and in_columns.sum() >= 5:
+        heights = points @ up
+        near_foot = in_columns & (heights <= heights[in_columns].min() + config.foot_height_m)
     if near_foot.sum() < 5:
         return np.ones(len(points), bool)
     seed = np.median(points[near_foot], axis=0)
@@ -86,6 +105,7 @@ def tree_frame_transform(
     *,
     trunk_pixel: tuple[int, int] | None = None,
     second_trunk_pixel: tuple[int, int] | None = None,
+    trunk_depth_m: float | None = None,
     config: TreeFrameConfig = TreeFrameConfig(),
 ) -> tuple[np.ndarray, dict]:
     """The camera-to-tree transform of a partial tree cloud.
@@ -106,6 +126,9 @@ def tree_frame_transform(
         for a frame with one tree), tried when no trunk axis is found from ``trunk_pixel``
         (only without ground plane and pose): a seed on a branch drooping to the ground beside the
         trunk gives no straight vertical structure.
+    trunk_depth_m : float, optional
+        The trunk's distance from the camera (m, from the target stage): points nearer or farther
+        (a branch hanging in front of the foot) do not seed the foot.
 
     Returns
     -------
@@ -125,25 +148,29 @@ def tree_frame_transform(
         seeds = [(trunk_pixel, True)] + (
             [(second_trunk_pixel, False)] if second_trunk_pixel not in (None, trunk_pixel) else []
         )
-        up, up_source, trunk, foot = _trunk_of(points, camera, seeds, up, up_source, offset is not None, config)
+        up, up_source, trunk, foot = _trunk_of(
+            points, camera, seeds, up, up_source, offset is not None, config, trunk_depth_m
+        )
         points = points[(points @ up >= foot) & trunk]
     return _frame_at_base(points, up, up_source, offset, config)
 
 
-def _trunk_of(points, camera, seeds, up, up_source, has_plane: bool, config: TreeFrameConfig):
+def _trunk_of(points, camera, seeds, up, up_source, has_plane: bool, config: TreeFrameConfig, trunk_depth_m=None):
     """(up, its source, the trunk's points (bool (N,)), the foot's height) from the first seed
     pixel that gives a trunk: with a ground plane or a camera pose the up direction is known and
     the first seed is taken; otherwise the trunk's axis refines it, and a seed on a branch drooping
     beside the trunk (no straight vertical structure) gives way to the next."""
     found = None
     for pixel, is_lowest in seeds:
-        trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=is_lowest)
+        trunk = _trunk_region(points, camera, pixel, up, config, foot_is_lowest=is_lowest, trunk_depth_m=trunk_depth_m)
         foot, _ = trunk_foot(points[trunk], up, config.trunk)
         if has_plane or not np.allclose(camera.pose, np.eye(4)):
             return up, up_source, trunk, foot
         axis = trunk_axis(points[trunk & (points @ up >= foot)], up, foot, config.trunk)
         if axis is not None:
-            trunk = _trunk_region(points, camera, pixel, axis, config, foot_is_lowest=is_lowest)
+            trunk = _trunk_region(
+                points, camera, pixel, axis, config, foot_is_lowest=is_lowest, trunk_depth_m=trunk_depth_m
+            )
             return (
                 axis,
                 "trunk axis (no ground plane, no camera pose)",

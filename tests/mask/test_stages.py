@@ -291,3 +291,29 @@ def test_the_tree_frame_tries_the_trunks_own_foot_when_the_first_seed_gives_no_t
     base = np.asarray(info["base_camera_m"])
     assert base[1] == pytest.approx(0.6, abs=0.02) and abs(base[0]) < 0.03
     assert info["up_source"].startswith("trunk axis")
+
+
+def test_a_branch_hanging_in_front_of_the_foot_does_not_move_the_tree_frame():
+    """The image's lowest pixel of the target's column lies on a branch 35 cm nearer the camera
+    than the trunk (it hangs in front of the foot and reaches lower in the image): given the
+    trunk's depth, the frame's origin stays under the trunk."""
+    from datr_tools.mask.tree_frame import tree_frame_transform
+
+    camera = zed_x_mini_4mm(resolution_scale=0.5)
+    rng = np.random.default_rng(1)
+    ground = np.array([0.0, -1.0, 0.0, 1.0])  # camera y points down: the ground 1 m below the camera
+    up = np.linspace(-1.0, 0.0, 2000)  # heights 0 (y = 1) .. 1 m (y = 0)
+    trunk = np.stack([rng.uniform(-0.03, 0.03, up.size), 1.0 + up, 1.6 + rng.uniform(0, 0.005, up.size)], axis=1)
+    t = np.linspace(0, 1, 3000)[:, None]
+    start, low = np.array([0.0, 0.6, 1.55]), np.array([0.02, 0.72, 1.2])  # from 40 cm down to 28 cm, nearer
+    branch = start + t * (low - start) + rng.normal(0, 0.005, (t.size, 3))
+    points = np.concatenate([trunk, branch])
+    ((u, v),) = camera.project(np.array([low]), world=False)[0]
+    foot_pixel = int(round(v)), int(round(u))
+
+    _, fooled = tree_frame_transform(points, camera, ground, trunk_pixel=foot_pixel)
+    _, info = tree_frame_transform(points, camera, ground, trunk_pixel=foot_pixel, trunk_depth_m=1.6)
+    assert fooled["base_camera_m"][2] < 1.45  # seeded on the branch: the origin in front of the trunk
+    base = np.asarray(info["base_camera_m"])
+    assert base[2] == pytest.approx(1.63, abs=0.02) and abs(base[0]) < 0.02  # the axis behind the front face
+    assert info["trunk_radius_m"] == pytest.approx(0.03, abs=0.01)
