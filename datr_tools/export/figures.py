@@ -125,6 +125,13 @@ def metric_bar_chart(
     return save_figure(figure, path)
 
 
+def _display_step(height_px: int, *, shown_px: int = 700) -> int:
+    """The pixel stride that draws an image of ``height_px`` rows with at least ``shown_px``: the
+    page shows a frame about 700 px high, so a full-resolution frame is drawn from every second
+    pixel (a quarter of the work, the same picture)."""
+    return max(1, height_px // shown_px)
+
+
 def _mask_overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The image dimmed outside the mask, the mask tinted."""
     image = rgb.astype(np.float32) / 255
@@ -159,10 +166,11 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
     figure = Figure(figsize=(15, 9.5), layout="constrained")
     grid = figure.add_gridspec(2, 4, height_ratios=[3.2, 1.25], width_ratios=[1, 1, 1.2, 1.2])
     axes = [figure.add_subplot(grid[0, k]) for k in range(4)]
-    rgb = result.masked.capture.rgb
+    step = _display_step(result.masked.capture.rgb.shape[0])
+    rgb, mask = result.masked.capture.rgb[::step, ::step], result.masked.mask[::step, ::step]
     axes[0].imshow(rgb)
     axes[0].set_title("input (capture view)", fontsize=11)
-    axes[1].imshow(_mask_overlay(rgb, result.masked.mask))
+    axes[1].imshow(_mask_overlay(rgb, mask))
     axes[1].set_title(f"mask: {int(result.masked.mask.sum()):,} px", fontsize=11)
     for axis in axes[:2]:
         axis.set_axis_off()
@@ -205,12 +213,20 @@ def _skeleton_panel(axis, extraction) -> None:
 
     _side_scatter(axis, extraction.points_m, colour="#d0d0d0", size=0.2)
     skeleton = extraction.skeleton
+    from matplotlib.collections import LineCollection
+
     screen = project_side_view(skeleton.positions_m, 0.0)
     palette = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#17becf", "#bcbd22", "#e377c2"]
-    for parent, child in skeleton.edges():
-        branch = int(skeleton.branch_ids[child])
-        colour = hex_colour("trunk") if branch == 0 else palette[branch % len(palette)]
-        axis.plot(*screen[[parent, child]].T, color=colour, linewidth=2.2 if branch == 0 else 1.0)
+    edges = np.array(list(skeleton.edges()), dtype=int).reshape(-1, 2)
+    branch = skeleton.branch_ids[edges[:, 1]].astype(int)
+    colours = [hex_colour("trunk") if b == 0 else palette[b % len(palette)] for b in branch]
+    # one collection for the whole skeleton, the trunk drawn over the branches (one artist per
+    # edge made this panel the page's slowest)
+    order = np.argsort(branch == 0, kind="stable")
+    segments = screen[edges[order]]
+    widths = np.where(branch[order] == 0, 2.2, 1.0)
+    axis.add_collection(LineCollection(segments, colors=[colours[k] for k in order], linewidths=widths))
+    axis.autoscale_view()
     axis.set_title("skeleton (trunk red)", fontsize=11)
 
 
