@@ -630,19 +630,18 @@ def _trait_record(outcome: TreeOutcome):
     """The spreadsheet record of a tree (:class:`datr_tools.export.TreeRecord`); NaN traits when
     its traits could not be extracted, so that it still has its row and status."""
     from datr_tools.export import TreeRecord
-    from datr_tools.traits.definitions import TreeTraits
 
     result = outcome.result
-    nan = float("nan")
-    if result is None or result.extraction is None:
-        method = "failed" if result is None else f"{result.reconstruction.method} reconstruction; traits failed"
-        return TreeRecord(
+    if result is None:
+        return TreeRecord.failed(outcome.tree_id, outcome.status, source_file=str(outcome.source or ""))
+    if result.extraction is None:
+        return TreeRecord.failed(
             outcome.tree_id,
-            TreeTraits(nan, nan, nan, (), method=method),
-            status=outcome.status,
+            outcome.status,
             source_file=str(outcome.source or ""),
-            scale_source="" if result is None else result.scale_source,
-            scale_factor=nan if result is None else result.scale_factor,
+            method=f"{result.reconstruction.method} reconstruction; traits failed",
+            scale_source=result.scale_source,
+            scale_factor=result.scale_factor,
         )
     traits = result.extraction.traits
     traits = dataclasses.replace(traits, method=f"{result.reconstruction.method} reconstruction + {traits.method}")

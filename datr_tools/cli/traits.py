@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from datr_tools.skeleton.preprocess import UP_AXIS_CHOICES
 
 
@@ -80,20 +82,60 @@ def single_view_of(points_m, path, mask_path=None):
 
 
 def run(args) -> int:
-    import dataclasses
+    """Measure every INPUT and write its row after each one (a long batch keeps what it did).
+
+    One tree's bad input becomes its row's ``failed: input: ...`` status, an internal error its
+    ``failed: internal error: ...`` status with the traceback saved; a batch goes on either way
+    (a single INPUT's internal error is raised, for the command's own traceback log)."""
     import sys
-    from pathlib import Path
+
+    from datr_tools.errors import DatrInputError
+
+    config, paths = _checked_options(args)
+    failed = internal = 0
+    for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id), strict=True):
+        try:
+            record, result = _measured(path, tree_id, args, config)
+        except DatrInputError as error:
+            message = str(error) if error.path else f"{path}: {error}"
+            print(f"datr traits: error: {message} (tree {tree_id})", file=sys.stderr)
+            failed += 1
+            if len(paths) > 1:  # a batch keeps a row for every input, with why it failed
+                _write_row(args, _failed_record(args, tree_id, path, f"failed: input: {message}"), config)
+            continue
+        except (KeyboardInterrupt, MemoryError):
+            raise
+        except Exception as error:
+            if len(paths) == 1:
+                raise
+            failed, internal = failed + 1, internal + 1
+            _write_row(args, _failed_record(args, tree_id, path, _internal_error(args, path, error)), config)
+            continue
+        _write_row(args, record, config)
+        if args.export:
+            from datr_tools.export import export_qsm
+
+            export_qsm(result.skeleton, Path(args.export) / tree_id)
+        print(_summary_line(tree_id, result.traits))
+    print(
+        f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree measured"
+    )
+    return 1 if internal else 2 if failed else 0
+
+
+def _checked_options(args):
+    """The extraction configuration and the input paths, every option checked before any tree is
+    measured (an unusable ``--out`` or ``--export`` fails now, not after the batch)."""
+    import dataclasses
 
     from datr_tools.cli import check_output_path
     from datr_tools.errors import DatrInputError
-    from datr_tools.export import TreeRecord, export_qsm, write_trait_tables
-    from datr_tools.io.clouds import TREE_SPAN_M, read_cloud
     from datr_tools.io.json_files import read_json_object
-    from datr_tools.traits.extract import ExtractionConfig, extract_traits
+    from datr_tools.traits.extract import ExtractionConfig
 
     if Path(args.out).suffix.lower() not in (".xlsx", ".csv"):
         raise DatrInputError("--out must name a .xlsx or .csv spreadsheet", args.out)
-    if args.export:  # checked before any tree is measured, as --out is
+    if args.export:
         check_output_path(args.export, "folder", option="--export")
     config = ExtractionConfig()
     if args.config:
@@ -102,81 +144,90 @@ def run(args) -> int:
     paths = [Path(p) for p in args.inputs]
     if args.mask and len(paths) != 1:
         raise DatrInputError("--mask belongs to one cloud: give a single INPUT")
-    failed = internal = 0
-    for path, tree_id in zip(paths, _tree_ids(paths, args.tree_id), strict=True):
-        try:
-            cloud = read_cloud(path, units=args.units, plausible_span_m=TREE_SPAN_M)
-            view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
-            result = extract_traits(cloud.points_m, config=config, view=view, progress=_progress(tree_id, cloud))
-            scale_source, scale_factor = f"metric input ({cloud.units}, {cloud.units_source})", 1.0
-            sidecar = path.with_name(path.name + ".scale.json")
-            if sidecar.exists():
-                scale = read_json_object(sidecar, what="scale")
-                try:
-                    scale_source, scale_factor = (
-                        f"scale retrieval ({scale.get('source', '')})",
-                        float(scale.get("scale", 1.0)),
-                    )
-                except (TypeError, ValueError):
-                    raise DatrInputError(f"'scale' must be a number, got {scale.get('scale')!r}", sidecar) from None
-        except DatrInputError as error:
-            message = str(error) if error.path else f"{path}: {error}"
-            print(f"datr traits: error: {message} (tree {tree_id})", file=sys.stderr)
-            failed += 1
-            if len(paths) > 1:  # a batch keeps a row for every input, with why it failed
-                _write_failed_row(args, tree_id, path, f"failed: input: {message}", config)
-            continue
-        except (KeyboardInterrupt, MemoryError):
-            raise
-        except Exception as error:
-            if len(paths) == 1:
-                raise
-            # a bug met on one tree of a batch: the others go on; the traceback is saved
-            from datr_tools.cli import save_traceback
+    return config, paths
 
-            log = save_traceback(args, error)
-            print(
-                f"datr traits: internal error on {path}: {type(error).__name__}: {error} (traceback in {log}); going on",
-                file=sys.stderr,
-            )
-            failed += 1
-            internal += 1
-            _write_failed_row(
-                args, tree_id, path, f"failed: internal error: {type(error).__name__} (traceback in {log})", config
-            )
-            continue
-        assert result.traits.quality is not None  # measured traits carry their quality
-        record = TreeRecord(
-            tree_id,
-            result.traits,
-            status=result.traits.quality.status,
-            source_file=str(path),
-            date=args.date,
-            scale_source=scale_source,
-            scale_factor=scale_factor,
-            units_source=f"{cloud.units} ({cloud.units_source})",
-            trait_methods={"trunk_diameter_cm": result.trunk.method},
-        )
-        # written after every tree, so that a long batch keeps what it has done
-        write_trait_tables(
-            [record],
-            args.out,
-            config=config.to_dict(),
-            run_info={"inputs": " ".join(args.inputs), "units": args.units or "from the files"},
-        )
-        if args.export:
-            export_qsm(result.skeleton, Path(args.export) / tree_id)
-        traits = result.traits
-        assert traits.quality is not None
-        print(
-            f"{tree_id}: trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm "
-            f"({traits.quality.trunk_estimator}), {traits.branch_count} primary branches, height {traits.tree_height_m:.2f} m"
-            f"  [{traits.quality.status}]"
-        )
-    print(
-        f"wrote {args.out} ({len(paths) - failed} of {len(paths)} trees)" if failed < len(paths) else "no tree measured"
+
+def _measured(path: Path, tree_id: str, args, config):
+    """(the tree's spreadsheet record, its extraction) for one INPUT."""
+    from datr_tools.export import TreeRecord
+    from datr_tools.io.clouds import TREE_SPAN_M, read_cloud
+    from datr_tools.traits.extract import extract_traits
+
+    cloud = read_cloud(path, units=args.units, plausible_span_m=TREE_SPAN_M)
+    view = single_view_of(cloud.points_m, path, Path(args.mask) if args.mask else None)
+    result = extract_traits(cloud.points_m, config=config, view=view, progress=_progress(tree_id, cloud))
+    scale_source, scale_factor = _scale_of(path, cloud)
+    assert result.traits.quality is not None  # measured traits carry their quality
+    record = TreeRecord(
+        tree_id,
+        result.traits,
+        status=result.traits.quality.status,
+        source_file=str(path),
+        date=args.date,
+        scale_source=scale_source,
+        scale_factor=scale_factor,
+        units_source=f"{cloud.units} ({cloud.units_source})",
+        trait_methods={"trunk_diameter_cm": result.trunk.method},
     )
-    return 1 if internal else 2 if failed else 0
+    return record, result
+
+
+def _scale_of(path: Path, cloud) -> tuple[str, float]:
+    """(scale_source, scale_factor): from ``INPUT.scale.json`` (written by ``datr scale``) when
+    there is one, else the input's own metric units."""
+    from datr_tools.errors import DatrInputError
+    from datr_tools.io.json_files import read_json_object
+
+    sidecar = path.with_name(path.name + ".scale.json")
+    if not sidecar.exists():
+        return f"metric input ({cloud.units}, {cloud.units_source})", 1.0
+    scale = read_json_object(sidecar, what="scale")
+    try:
+        return f"scale retrieval ({scale.get('source', '')})", float(scale.get("scale", 1.0))
+    except (TypeError, ValueError):
+        raise DatrInputError(f"'scale' must be a number, got {scale.get('scale')!r}", sidecar) from None
+
+
+def _internal_error(args, path: Path, error: Exception) -> str:
+    """A bug met on one tree of a batch: the traceback saved, a line on stderr, the row's status."""
+    import sys
+
+    from datr_tools.cli import save_traceback
+
+    log = save_traceback(args, error)
+    print(
+        f"datr traits: internal error on {path}: {type(error).__name__}: {error} (traceback in {log}); going on",
+        file=sys.stderr,
+    )
+    return f"failed: internal error: {type(error).__name__} (traceback in {log})"
+
+
+def _failed_record(args, tree_id: str, path: Path, status: str):
+    """The row of a batch input that could not be measured: NaN traits and why, in ``status``."""
+    from datr_tools.export import TreeRecord
+
+    return TreeRecord.failed(tree_id, status, source_file=str(path), date=args.date)
+
+
+def _write_row(args, record, config) -> None:
+    """One tree's rows into ``--out`` (rows of trees already there are updated by tree_id)."""
+    from datr_tools.export import write_trait_tables
+
+    write_trait_tables(
+        [record],
+        args.out,
+        config=config.to_dict(),
+        run_info={"inputs": " ".join(args.inputs), "units": args.units or "from the files"},
+    )
+
+
+def _summary_line(tree_id: str, traits) -> str:
+    assert traits.quality is not None
+    return (
+        f"{tree_id}: trunk {traits.trunk_diameter_cm:.2f} ± {traits.quality.trunk_uncertainty_cm:.2f} cm "
+        f"({traits.quality.trunk_estimator}), {traits.branch_count} primary branches, height {traits.tree_height_m:.2f} m"
+        f"  [{traits.quality.status}]"
+    )
 
 
 LARGE_CLOUD_POINTS = 1_000_000
@@ -192,26 +243,3 @@ def _progress(tree_id, cloud):
     start = time.perf_counter()
     print(f"{tree_id}: read {len(cloud.points_m):,} points", file=sys.stderr, flush=True)
     return lambda line: print(f"{tree_id}: {time.perf_counter() - start:6.1f} s  {line}", file=sys.stderr, flush=True)
-
-
-def _write_failed_row(args, tree_id, path, status: str, config) -> None:
-    """The row of a batch input that could not be measured: NaN traits and why, in ``status``."""
-    from datr_tools.export import TreeRecord, write_trait_tables
-    from datr_tools.traits.definitions import TreeTraits
-
-    nan = float("nan")
-    record = TreeRecord(
-        tree_id,
-        TreeTraits(nan, nan, nan, (), method="failed"),
-        status=status,
-        source_file=str(path),
-        date=args.date,
-        scale_source="",
-        scale_factor=nan,
-    )
-    write_trait_tables(
-        [record],
-        args.out,
-        config=config.to_dict(),
-        run_info={"inputs": " ".join(args.inputs), "units": args.units or "from the files"},
-    )

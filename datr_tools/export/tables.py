@@ -106,6 +106,30 @@ class TreeRecord:
     units_source: str = ""
     trait_methods: dict = field(default_factory=dict)
 
+    @classmethod
+    def failed(
+        cls,
+        tree_id: str,
+        status: Status | str,
+        *,
+        source_file: str = "",
+        method: str = "failed",
+        date: str = "",
+        scale_source: str = "",
+        scale_factor: float = float("nan"),
+    ) -> TreeRecord:
+        """The row of a tree that could not be measured: NaN traits, and why in ``status``."""
+        nan = float("nan")
+        return cls(
+            tree_id,
+            TreeTraits(nan, nan, nan, (), method=method),
+            status=status,
+            source_file=source_file,
+            date=date,
+            scale_source=scale_source,
+            scale_factor=scale_factor,
+        )
+
     def tree_row(self) -> dict:
         summary = self.traits.summary()
         row = {
