@@ -9,6 +9,7 @@ import pytest
 MODULES = (
     "datr_tools.evaluate.masks",
     "datr_tools.io.camera",
+    "datr_tools.io.clouds",
     "datr_tools.mask.pipeline",
     "datr_tools.sample_data",
     "datr_tools.scale.retrieval",

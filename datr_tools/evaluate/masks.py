@@ -340,6 +340,21 @@ def agreement_where_depth(predicted: np.ndarray, reference: np.ndarray, depth_m:
     dict
         ``reference_px``, ``reference_with_depth_fraction``, and on pixels with depth:
         ``iou``, ``precision``, ``recall`` of ``predicted`` against ``reference``.
+
+    Examples
+    --------
+    A reference mask of 20 px whose lower half only has depth, and a mask made from that depth
+    one column too wide (the upper half, without depth, is not held against it):
+
+    >>> import numpy as np
+    >>> reference = np.zeros((10, 10), bool)
+    >>> reference[:, 4:6] = True
+    >>> depth_m = np.full((10, 10), np.nan)
+    >>> depth_m[5:] = 1.5
+    >>> predicted = np.zeros((10, 10), bool)
+    >>> predicted[5:, 4:7] = True
+    >>> {k: round(v, 3) for k, v in agreement_where_depth(predicted, reference, depth_m).items()}
+    {'reference_px': 20, 'reference_with_depth_fraction': 0.5, 'iou': 0.667, 'precision': 0.667, 'recall': 1.0}
     """
     with_depth = np.isfinite(depth_m)
     reference = np.asarray(reference, dtype=bool)

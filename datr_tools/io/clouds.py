@@ -459,6 +459,24 @@ def read_cloud(
         Missing or unreadable file, unknown unit, non-finite coordinates, coordinates beyond
         ``MAX_COORDINATE_M``, an extent outside ``plausible_span_m``, empty or degenerate (fewer
         than 10 points, or all points on a line) cloud.
+
+    Examples
+    --------
+    A bundled synthetic tree's mesh sampled to points (the tree stands 2.87 m tall), and DATR's
+    field cloud, whose PLY states no unit (the camera's depths are in millimetres):
+
+    >>> import numpy as np
+    >>> from datr_tools.sample_data import sample_path
+    >>> tree = read_cloud(sample_path("synth", "r2s_4_0000", "tree.ply"), units="m", mesh_points=10_000)
+    >>> tree.points_m.shape, tree.from_mesh, round(float(np.ptp(tree.points_m[:, 2])), 2)
+    ((10000, 3), True, 2.87)
+    >>> read_cloud(sample_path("field_tree", "point", "frame_00001.ply"))
+    Traceback (most recent call last):
+    ...
+    datr_tools.errors.DatrInputError: ...frame_00001.ply: the file does not state its units: declare them ...
+    >>> field = read_cloud(sample_path("field_tree", "point", "frame_00001.ply"), units="mm")
+    >>> len(field.points_m), field.units_source, round(float(np.median(field.points_m[:, 2])), 2)
+    (110875, 'declared', 1.41)
     """
     path = Path(path)
     declared = parse_units(units)
@@ -584,6 +602,34 @@ def write_cloud(
         PLY coordinates as float32 (half the size; 0.1 mm resolution at 1 km) instead of float64.
     comments : tuple of str
         Extra PLY header comments (e.g. the frame the points are in).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Examples
+    --------
+    A cloud written to PLY records its unit, so :func:`read_cloud` needs none to read it back:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> points = np.random.default_rng(0).uniform(0.0, 1.0, (100, 3))
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = write_cloud(Path(folder) / "cloud.ply", points)
+    ...     header = path.read_bytes().split(b"end_header")[0].decode().strip()
+    ...     back = read_cloud(path)
+    >>> print(header)
+    ply
+    format binary_little_endian 1.0
+    comment units m
+    element vertex 100
+    property double x
+    property double y
+    property double z
+    >>> back.units, back.units_source, bool(np.array_equal(back.points_m, points))
+    ('m', 'PLY header comment', True)
     """
     path = Path(path)
     points = np.asarray(points_m, dtype=np.float64)
