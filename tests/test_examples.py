@@ -8,6 +8,7 @@ import pytest
 # modules whose functions the notebooks call and whose docstrings carry Examples
 MODULES = (
     "datr_tools.evaluate.masks",
+    "datr_tools.export.qsm",
     "datr_tools.io.camera",
     "datr_tools.io.clouds",
     "datr_tools.mask.pipeline",

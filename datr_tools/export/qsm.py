@@ -158,6 +158,24 @@ def export_qsm(
     -------
     dict
         ``qsm_<format>``, ``cylinders``, ``skeleton_json`` and ``skeleton_ply`` paths.
+
+    Examples
+    --------
+    The cylinder model of a bundled synthetic tree's true skeleton, one cylinder per edge:
+
+    >>> import tempfile
+    >>> import pandas as pd
+    >>> from datr_tools.sample_data import sample_path
+    >>> skeleton = TreeSkeleton.load(sample_path("synth", "r2s_4_0000", "skeleton.json"))
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     paths = export_qsm(skeleton, folder, formats=("ply",))
+    ...     cylinders = pd.read_csv(paths["cylinders"])
+    >>> sorted(paths)
+    ['cylinders', 'qsm_ply', 'skeleton_json', 'skeleton_ply']
+    >>> skeleton.n_nodes, len(cylinders)
+    (1248, 1247)
+    >>> cylinders.groupby("order").size().to_dict()  # trunk, primary branches, higher orders
+    {0: 177, 1: 958, 2: 112}
     """
     unknown = set(formats) - set(QSM_FORMATS)
     if unknown:
