@@ -93,6 +93,26 @@ class MaskConfig(Config):
     tree_frame : TreeFrameConfig
     depth_colour_range_m : (near, far) or None
         Range of the depth colour map; the tree's 1st-99th depth percentile when None.
+
+    Examples
+    --------
+    The defaults, their stages, and a configuration that ignores the frame's own mask and
+    gives the bottom 20 cm to the ground (one value changed by its dotted name):
+
+    >>> config = MaskConfig()
+    >>> config.method, config.use_prior_mask, config.ground.min_height_m
+    ('learned', True, 0.03)
+    >>> stage_names(config.method)
+    ('distance', 'sky', 'ground', 'target', 'segment')
+    >>> stage_names("rules")
+    ('distance', 'sky', 'ground', 'target', 'neighbours', 'cleanup')
+    >>> ours = MaskConfig(use_prior_mask=False).with_values({"ground.min_height_m": 0.2})
+    >>> ours.use_prior_mask, ours.ground.min_height_m, ours.sky == config.sky
+    (False, 0.2, True)
+    >>> MaskConfig(method="grabcut")
+    Traceback (most recent call last):
+    ...
+    datr_tools.errors.DatrInputError: MaskConfig 'method' must be one of rules, learned, got 'grabcut'
     """
 
     method: str = "learned"
