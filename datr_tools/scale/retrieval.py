@@ -247,6 +247,33 @@ def scale_file(
     the points are written (PLY, XYZ, NPY). The result is also written beside the output as
     ``<out>.scale.json``. The reconstruction's units need not be known (the scale absorbs them):
     without ``units`` and without a unit in the file its coordinates are taken as they are.
+
+    Examples
+    --------
+    A bundled tree's mesh points as the reference (a PLY in metres) and, a quarter of their
+    size, as a reconstruction in an NPY (no unit):
+
+    >>> import json
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from datr_tools.io.clouds import read_cloud, write_cloud
+    >>> from datr_tools.sample_data import sample_path
+    >>> tree = read_cloud(sample_path("synth", "r2s_4_0000", "tree.ply"), units="m", mesh_points=20_000)
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     folder = Path(folder)
+    ...     reference = write_cloud(folder / "zed.ply", tree.points_m)
+    ...     np.save(folder / "recon.npy", tree.points_m / 4)
+    ...     result = scale_file(folder / "recon.npy", reference, folder / "recon_scaled.ply")
+    ...     written = sorted(path.name for path in folder.iterdir())
+    ...     recorded = json.loads((folder / "recon_scaled.ply.scale.json").read_text())
+    ...     scaled = read_cloud(folder / "recon_scaled.ply").points_m
+    >>> round(result.scale, 2), round(recorded["scale"], 2)
+    (4.0, 4.0)
+    >>> written
+    ['recon.npy', 'recon_scaled.ply', 'recon_scaled.ply.scale.json', 'zed.ply']
+    >>> round(float(np.ptp(scaled[:, 2])), 2)  # the tree's height again (m)
+    2.86
     """
     from datr_tools.io.atomic import write_json_atomic
     from datr_tools.io.clouds import (
