@@ -14,6 +14,7 @@ MODULES = (
     "datr_tools.mask.pipeline",
     "datr_tools.sample_data",
     "datr_tools.scale.retrieval",
+    "datr_tools.skeleton.mesh",
     "datr_tools.traits.extract",
     "datr_tools.workshop",
 )

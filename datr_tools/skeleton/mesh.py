@@ -174,6 +174,28 @@ def section_diameter(
     ``centre_xy`` (the trunk centreline at that height) bound one section, whose area A gives
     the diameter 2 sqrt(A / pi). Used to check ground-truth trunk diameters against meshes;
     the section must be clear of other branches.
+
+    Examples
+    --------
+    A 5 cm cylinder, then a bundled synthetic tree's trunk cut at 30 cm around its centreline,
+    beside the tree's true trunk diameter (cm):
+
+    >>> import json
+    >>> import numpy as np
+    >>> import trimesh
+    >>> from datr_tools.io.clouds import read_mesh
+    >>> from datr_tools.sample_data import sample_path
+    >>> post = trimesh.creation.cylinder(radius=0.025, height=1.0, sections=64)
+    >>> round(section_diameter(post, height_m=0.3, centre_xy=np.zeros(2)), 3)
+    0.05
+    >>> tree = sample_path("synth", "r2s_4_0000")
+    >>> skeleton = TreeSkeleton.load(tree / "skeleton.json")
+    >>> trunk = skeleton.positions_m[skeleton.branch_nodes(TRUNK_BRANCH_ID)]
+    >>> centre = np.array([np.interp(0.3, trunk[:, 2], trunk[:, k]) for k in range(2)])
+    >>> cut_cm = 100 * section_diameter(read_mesh(tree / "tree.ply"), height_m=0.3, centre_xy=centre)
+    >>> truth_cm = json.loads((tree / "traits.json").read_text())["trunk_diameter_cm"]
+    >>> round(cut_cm, 2), round(truth_cm, 2)
+    (4.72, 4.73)
     """
     segments = trimesh.intersections.mesh_plane(mesh, plane_normal=[0, 0, 1], plane_origin=[0, 0, height_m])
     if len(segments) == 0:
