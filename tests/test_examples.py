@@ -15,6 +15,7 @@ MODULES = (
     "datr_tools.sample_data",
     "datr_tools.scale.retrieval",
     "datr_tools.skeleton.mesh",
+    "datr_tools.synth.dataset",
     "datr_tools.traits.extract",
     "datr_tools.workshop",
 )

@@ -491,7 +491,26 @@ class SynthFrame:
 
 
 def read_frame(folder: str | Path, index: int = 0) -> SynthFrame:
-    """Read ``rgb/depth/labels/camera_XXXX`` from a ``frames/`` (or ``views/<set>/``) folder."""
+    """Read ``rgb/depth/labels/camera_XXXX`` from a ``frames/`` (or ``views/<set>/``) folder.
+
+    Examples
+    --------
+    A bundled tree's capture view (0.4 x the ZED X Mini's resolution, portrait), its target
+    tree's pixels and their depth (m), and the trajectory frame 11.9 cm back along the row:
+
+    >>> import numpy as np
+    >>> from datr_tools.sample_data import sample_path
+    >>> frames = sample_path("synth", "r2s_4_0000", "frames")
+    >>> frame = read_frame(frames, 0)
+    >>> frame.rgb.shape, frame.depth_m.dtype, frame.camera.shape
+    ((768, 480, 3), dtype('float32'), (768, 480))
+    >>> tree = frame.labels == LABELS["target_tree"]
+    >>> seen = tree & (frame.depth_m > 0)  # the stereo depth misses most thin branches
+    >>> int(tree.sum()), int(seen.sum()), round(float(np.median(frame.depth_m[seen])), 2)
+    (29999, 17733, 1.45)
+    >>> np.round(read_frame(frames, 1).camera.pose[:3, 3] - frame.camera.pose[:3, 3], 3)
+    array([-0.119,  0.   ,  0.   ])
+    """
     folder = Path(folder)
     camera = Camera.load(frame_file(folder, "camera", index))
     images = {}
@@ -512,7 +531,22 @@ def read_frame(folder: str | Path, index: int = 0) -> SynthFrame:
 
 
 def read_manifest(tree_dir: str | Path) -> dict:
-    """A tree folder's ``manifest.json``."""
+    """A tree folder's ``manifest.json``.
+
+    Examples
+    --------
+    >>> from datr_tools.sample_data import sample_path
+    >>> manifest = read_manifest(sample_path("synth", "r2s_4_0000"))
+    >>> manifest["tree_id"], manifest["mode"], manifest["frames"], manifest["scene"]["sky"]
+    ('r2s_4_0000', 'real2sim', 2, 'overcast')
+    >>> {name: round(value, 2) for name, value in manifest["traits"].items() if name != "method"}
+    {'trunk_diameter_cm': 4.73, 'branch_count': 32, 'tree_height_m': 2.87, 'mean_branch_length_cm': 58.5,
+     'mean_branch_diameter_mm': 17.95, 'mean_crotch_angle_deg': 78.2}
+    >>> read_manifest(sample_path("synth"))
+    Traceback (most recent call last):
+    ...
+    datr_tools.errors.DatrInputError: ...synth...: not a complete datr synth tree folder (no manifest.json)
+    """
     return read_json_object(
         Path(tree_dir) / "manifest.json",
         what="manifest",
