@@ -16,6 +16,7 @@ MODULES = (
     "datr_tools.scale.retrieval",
     "datr_tools.skeleton.mesh",
     "datr_tools.synth.dataset",
+    "datr_tools.synth.generator",
     "datr_tools.traits.extract",
     "datr_tools.workshop",
 )

@@ -167,6 +167,26 @@ class TreeConfig(Config):
         Seed skeleton folder; the bundled ``datr_tools/data/seeds`` by default.
     traits : TraitConfig
         Trait definitions used for the ground truth.
+
+    Examples
+    --------
+    The defaults, the first generator's configuration, and one seed drawn as a young and as a
+    mature tree (height in m, primary branches):
+
+    >>> config = TreeConfig()
+    >>> config.mode, config.height_range_m, config.young_fraction
+    ('real2sim', (2.5, 3.85), 0.4)
+    >>> TreeConfig.v1().young_fraction, TreeConfig.v1().graft_union_probability
+    (0.0, 0.0)
+    >>> for fraction in (1.0, 0.0):
+    ...     tree = generate_tree(0, TreeConfig(mode="procedural", young_fraction=fraction))
+    ...     print(tree.kind, round(tree.traits.tree_height_m, 2), tree.traits.branch_count)
+    young 2.34 6
+    mature 3.36 15
+    >>> TreeConfig(mode="bonsai")
+    Traceback (most recent call last):
+    ...
+    datr_tools.errors.DatrInputError: tree mode must be one of real2sim, procedural, mixed, got 'bonsai'
     """
 
     mode: str = "real2sim"
@@ -1055,6 +1075,20 @@ def generate_tree(seed: int, config: TreeConfig = TreeConfig()) -> SyntheticTree
     SyntheticTree
         Skeleton, tube mesh and ground-truth traits in the tree frame (metres, z up, trunk
         base at the origin).
+
+    Examples
+    --------
+    The tree of notebook 00, grown from a real tree's skeleton; the same seed gives it again:
+
+    >>> import numpy as np
+    >>> tree = generate_tree(2024, TreeConfig(mode="real2sim"))
+    >>> tree.source, tree.kind, tree.skeleton.n_nodes, len(tree.mesh.faces), tree.mesh.is_watertight
+    ('tree2', 'mature', 1035, 40104, True)
+    >>> traits = tree.traits
+    >>> round(traits.trunk_diameter_cm, 2), traits.branch_count, round(traits.tree_height_m, 2)
+    (3.75, 24, 3.43)
+    >>> bool(np.array_equal(generate_tree(2024).skeleton.positions_m, tree.skeleton.positions_m))
+    True
     """
     from datr_tools.skeleton.mesh import tube_mesh
 
