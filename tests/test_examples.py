@@ -12,6 +12,8 @@ MODULES = (
     "datr_tools.io.camera",
     "datr_tools.io.clouds",
     "datr_tools.mask.pipeline",
+    "datr_tools.row.find",
+    "datr_tools.row.run",
     "datr_tools.sample_data",
     "datr_tools.scale.retrieval",
     "datr_tools.skeleton.mesh",

@@ -251,6 +251,34 @@ def find_trees(
     config : TreeFindingConfig
     progress : callable, optional
         Called with the frame index after each frame.
+
+    Returns
+    -------
+    list of FoundTree
+
+    Examples
+    --------
+    A virtual row of two trees filmed at a tenth of the ZED X Mini's resolution (a second or
+    so), its trees found near their true positions (m along the row):
+
+    >>> import json
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from datr_tools.row.passes import open_row_pass
+    >>> from datr_tools.synth.dataset import SynthConfig
+    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     row = write_row_pass(Path(folder) / "row", 2, 21, RowPassConfig(synth=small, frame_stride=3))
+    ...     truth = json.loads((row / "row.json").read_text())["trees"]
+    ...     row_pass = open_row_pass(row / "pass")
+    ...     trees = find_trees(row_pass, trajectory_frames=2)
+    >>> len(row_pass.frames), [round(tree["position_m"], 2) for tree in truth]
+    (9, [0.25, 1.34])
+    >>> for tree in trees:
+    ...     print(tree.tree_id, tree.status, round(tree.position_m, 2), tree.capture_frame, tree.trajectory_frames)
+    row_t000 found 0.24 2 (1, 3)
+    row_t001 found 1.33 8 (6, 7)
     """
     detections: list[TrunkDetection] = []
     for index, camera in enumerate(row_pass.cameras):

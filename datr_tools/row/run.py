@@ -395,7 +395,35 @@ def row_state(status: str) -> str:
 
 def row_figure(trees: pd.DataFrame):
     """The row along its length: each trunk's position, and its trunk diameter (with its
-    uncertainty), height and primary branch count, coloured by status."""
+    uncertainty), height and primary branch count, coloured by status.
+
+    Examples
+    --------
+    Three trees of a row table (:attr:`RowResult.trees`): one ok, one whose height the frame
+    cut (a warning), one the pass cut (not measured); the trunks coloured by status:
+
+    >>> import matplotlib.pyplot as plt
+    >>> import pandas as pd
+    >>> from matplotlib.colors import to_hex
+    >>> trees = pd.DataFrame(
+    ...     {
+    ...         "tree_id": ["row_t000", "row_t001", "row_t002"],
+    ...         "position_m": [0.24, 1.33, 2.05],
+    ...         "status": ["ok", "warn: height_truncated", "cut: end of the pass"],
+    ...         "trunk_diameter_cm": [4.1, 3.6, None],
+    ...         "trunk_diameter_uncertainty_cm": [0.2, 0.3, None],
+    ...         "tree_height_m": [2.9, 2.4, None],
+    ...         "branch_count": [24, 17, None],
+    ...         "height_truncated": [False, True, None],
+    ...     }
+    ... )
+    >>> figure = row_figure(trees)
+    >>> figure.get_suptitle(), [axis.get_ylabel() for axis in figure.axes]
+    ('3 trees along the row', ['trunks', 'trunk diameter (cm)', 'height (m)', 'primary branches'])
+    >>> [to_hex(colour) for colour in figure.axes[0].collections[0].get_facecolors()]  # ok, warn, cut
+    ['#2ca02c', '#ff7f0e', '#999999']
+    >>> plt.close(figure)
+    """
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(
