@@ -18,7 +18,36 @@ def _colour(tree: FoundTree) -> str:
 def pass_overview_figure(row_pass: RowPass, trees: list[FoundTree], *, truth_m: list[float] | None = None):
     """The pass along the row: the camera's track (position along the row of every frame, time
     on the vertical axis) and every tree found at its position (green measured, grey cut by
-    the pass), its capture view marked on the track; ``truth_m`` adds true positions."""
+    the pass), its capture view marked on the track; ``truth_m`` adds true positions.
+
+    Examples
+    --------
+    A virtual row of two trees (a tenth of the ZED X Mini's resolution), its trees found at
+    0.24 m and 1.33 m along the row, beside their true positions:
+
+    >>> import json
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import matplotlib.pyplot as plt
+    >>> from datr_tools.row.find import find_trees
+    >>> from datr_tools.row.passes import open_row_pass
+    >>> from datr_tools.synth.dataset import SynthConfig
+    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    >>> work = tempfile.TemporaryDirectory()
+    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
+    >>> row = write_row_pass(Path(work.name) / "row", 2, 21, RowPassConfig(synth=small, frame_stride=3))
+    >>> row_pass = open_row_pass(row / "pass")
+    >>> trees = find_trees(row_pass)
+    >>> truth_m = [tree["position_m"] for tree in json.loads((row / "row.json").read_text())["trees"]]
+    >>> figure = pass_overview_figure(row_pass, trees, truth_m=truth_m)
+    >>> (axis,) = figure.axes
+    >>> [round(float(line.get_xdata()[0]), 2) for line in axis.lines[1:]]  # one line per tree found
+    [0.24, 1.33]
+    >>> [text.get_text() for text in axis.texts], axis.get_legend_handles_labels()[1]
+    (['t000', 't001'], ['camera (one dot per frame)', 'true trunk positions'])
+    >>> plt.close(figure)
+    >>> work.cleanup()
+    """
     import matplotlib.pyplot as plt
 
     start = row_pass.camera_centres_m()[0, :2]
@@ -55,7 +84,33 @@ def pass_overview_figure(row_pass: RowPass, trees: list[FoundTree], *, truth_m: 
 
 def capture_views_figure(row_pass: RowPass, trees: list[FoundTree], *, columns: int = 6):
     """Each tree's capture view (the frame with its trunk nearest the image's middle column,
-    dashed), titled with its id, position and status."""
+    dashed), titled with its id, position and status.
+
+    Examples
+    --------
+    The capture views of the two trees of a virtual row (a tenth of the ZED X Mini's resolution):
+
+    >>> import json
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import matplotlib.pyplot as plt
+    >>> from datr_tools.row.find import find_trees
+    >>> from datr_tools.row.passes import open_row_pass
+    >>> from datr_tools.synth.dataset import SynthConfig
+    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    >>> work = tempfile.TemporaryDirectory()
+    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
+    >>> row = write_row_pass(Path(work.name) / "row", 2, 21, RowPassConfig(synth=small, frame_stride=3))
+    >>> row_pass = open_row_pass(row / "pass")
+    >>> trees = find_trees(row_pass)
+    >>> figure = capture_views_figure(row_pass, trees)
+    >>> [axis.get_title().splitlines() for axis in figure.axes]
+    [['t000 at 0.24 m', 'found'], ['t001 at 1.33 m', 'found']]
+    >>> figure.axes[0].images[0].get_array().shape  # the frame's photo
+    (192, 120, 3)
+    >>> plt.close(figure)
+    >>> work.cleanup()
+    """
     import matplotlib.pyplot as plt
 
     from datr_tools.io.images import read_rgb
