@@ -21,6 +21,7 @@ MODULES = (
     "datr_tools.synth.generator",
     "datr_tools.traits.extract",
     "datr_tools.viz.row",
+    "datr_tools.viz.synth",
     "datr_tools.workshop",
 )
 

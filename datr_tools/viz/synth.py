@@ -53,7 +53,23 @@ def frame_panel(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, max
 
 
 def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, max_depth_m: float = 8.0):
-    """A matplotlib figure: RGB, depth (with a colour bar in metres) and labels (with a legend)."""
+    """A matplotlib figure: RGB, depth (with a colour bar in metres) and labels (with a legend).
+
+    Examples
+    --------
+    A bundled tree's capture view; the legend names the labels present in the frame:
+
+    >>> import matplotlib.pyplot as plt
+    >>> from datr_tools.sample_data import sample_path
+    >>> from datr_tools.synth.dataset import read_frame
+    >>> frame = read_frame(sample_path("synth", "r2s_4_0000", "frames"), 0)
+    >>> figure = frame_figure(frame.rgb, frame.depth_m, frame.labels)
+    >>> [axis.get_title() for axis in figure.axes[:3]], figure.axes[3].get_ylabel()  # the colour bar
+    (['RGB', 'ZED depth (black: invalid)', 'labels'], 'depth (m)')
+    >>> [text.get_text() for text in figure.axes[2].get_legend().get_texts()]
+    ['0 sky', '1 target_tree', '2 neighbour_tree', '3 ground', '4 post', '5 wire', '6 back_row_tree']
+    >>> plt.close(figure)
+    """
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
 
@@ -83,7 +99,24 @@ def frame_figure(rgb: np.ndarray, depth_m: np.ndarray, labels: np.ndarray, *, ma
 def tree_plotter(tree, *, show_mesh: bool = True, window_size=(700, 900)):
     """A pyvista plotter with the tree mesh and its skeleton in the colour convention of every
     view (:data:`~datr_tools.viz.common.COLOURS`): trunk red, each primary branch its own colour,
-    higher orders grey; axes in metres."""
+    higher orders grey; axes in metres.
+
+    Examples
+    --------
+    Notebook 00's tree: one line per branch (54), the mesh and the axes, framed to its height:
+
+    >>> import numpy as np
+    >>> from datr_tools.synth.generator import generate_tree
+    >>> tree = generate_tree(2024)
+    >>> plotter = tree_plotter(tree, window_size=(300, 400))
+    >>> type(plotter).__name__, len(np.unique(tree.skeleton.branch_ids)), len(plotter.actors)
+    ('Plotter', 54, 56)
+    >>> round(plotter.bounds[5], 2), round(tree.traits.tree_height_m, 2)  # top of the view, the tree's height
+    (3.43, 3.43)
+    >>> plotter.close()
+    >>> len(tree_plotter(tree, show_mesh=False).actors)
+    55
+    """
     import pyvista as pv
 
     from datr_tools.viz.common import COLOURS, add_scale_bar, branch_palette, new_plotter
@@ -109,7 +142,25 @@ def tree_plotter(tree, *, show_mesh: bool = True, window_size=(700, 900)):
 
 def scene_plotter(scene, camera=None, *, window_size=(1000, 700), max_faces: int = 400_000):
     """A pyvista plotter of an :class:`~datr_tools.synth.scene.OrchardScene`, coloured by label,
-    with the camera's position and viewing direction when given."""
+    with the camera's position and viewing direction when given.
+
+    Examples
+    --------
+    The orchard built around notebook 00's tree with its capture camera: one mesh per label
+    present (the sky has no faces), the legend, and the camera's sphere and arrow:
+
+    >>> from datr_tools.synth.generator import generate_tree
+    >>> from datr_tools.synth.scene import build_orchard_scene
+    >>> from datr_tools.synth.views import capture_camera
+    >>> scene = build_orchard_scene(generate_tree(2024), seed=2024)
+    >>> plotter = scene_plotter(scene, capture_camera(seed=2024), window_size=(300, 200))
+    >>> legend = plotter.legend
+    >>> [legend.GetEntryString(k) for k in range(legend.GetNumberOfEntries())]
+    ['target_tree', 'neighbour_tree', 'ground', 'post', 'wire', 'back_row_tree']
+    >>> len(plotter.actors)
+    9
+    >>> plotter.close()
+    """
     import pyvista as pv
 
     from datr_tools.viz.common import new_plotter
@@ -138,6 +189,20 @@ class FrameBrowser:
 
     ``update(index, layer)`` returns the image to show (a plain function a test can call);
     :meth:`widget` wires it to an ipywidgets slider and toggle.
+
+    Examples
+    --------
+    A bundled tree's two frames; ``"all"`` puts RGB, depth and labels side by side:
+
+    >>> import numpy as np
+    >>> from datr_tools.sample_data import sample_path
+    >>> browser = FrameBrowser(sample_path("synth", "r2s_4_0000"))
+    >>> browser.n_frames, browser.update(0, "rgb").shape, browser.update(1, "all").shape
+    (2, (768, 480, 3), (768, 1440, 3))
+    >>> bool(np.array_equal(browser.update(0, "rgb"), browser.update(1, "rgb")))  # another frame of the pass
+    False
+    >>> browser.png(0, "labels")[1:4]  # what the image widget shows
+    b'PNG'
     """
 
     LAYERS = ("rgb", "depth", "labels", "all")
