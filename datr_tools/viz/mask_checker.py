@@ -253,7 +253,27 @@ def cloud_plotter(
     text: bool = True,
 ):
     """A pyvista view of the partial cloud in the tree frame: kept points green, dropped magenta
-    (:data:`~datr_tools.viz.common.COLOURS`), with axes in metres and (``text``) the counts."""
+    (:data:`~datr_tools.viz.common.COLOURS`), with axes in metres and (``text``) the counts.
+
+    Examples
+    --------
+    A bundled tree in DATR's release form (its own mask, kept; its cloud, the only depth):
+
+    >>> from datr_tools.io.frames import load_capture
+    >>> from datr_tools.mask.pipeline import mask_capture
+    >>> from datr_tools.sample_data import sample_path
+    >>> release = sample_path("synth", "release", "r2s_4_0000")
+    >>> capture = load_capture(release / "color" / "frame_0000.png", cloud=release / "point" / "frame_0000.ply")
+    >>> masked = mask_capture(capture)
+    >>> plotter = cloud_plotter(masked, window_size=(300, 350))
+    >>> [type(actor).__name__ for actor in plotter.actors.values()]  # dropped, kept, counts, axes
+    ['Actor', 'Actor', 'CornerAnnotation', 'CubeAxesActor']
+    >>> print(next(a for a in plotter.actors.values() if type(a).__name__ == "CornerAnnotation").GetText(0))
+    green: kept 17583 points
+    magenta: removed 23 points
+    (metres, z up from the ground)
+    >>> plotter.close()
+    """
     import pyvista as pv
 
     from datr_tools.viz.common import add_scale_bar, new_plotter
@@ -613,7 +633,32 @@ def _pixel_axes(axis) -> None:
 
 def capture_figure(capture: Capture, *, truth: np.ndarray | None = None, max_depth_m: float = 8.0):
     """A frame as the camera gives it: the photo, the depth (colour bar in metres) and, when
-    given, the ground-truth tree (synthetic frames only)."""
+    given, the ground-truth tree (synthetic frames only).
+
+    Examples
+    --------
+    A bundled tree's capture view with its true tree (the labels of its frame), then without:
+
+    >>> import matplotlib.pyplot as plt
+    >>> from datr_tools.io.frames import load_synth_frame
+    >>> from datr_tools.sample_data import sample_path
+    >>> from datr_tools.synth.dataset import read_frame
+    >>> from datr_tools.synth.scene import LABELS
+    >>> tree = sample_path("synth", "r2s_4_0000")
+    >>> truth = read_frame(tree / "frames", 0).labels == LABELS["target_tree"]
+    >>> figure = capture_figure(load_synth_frame(tree, 0, cloud=False), truth=truth)
+    >>> for axis in figure.axes:
+    ...     print(axis.get_title().splitlines()[0] if axis.get_title() else axis.get_ylabel())
+    photo (RGB)
+    depth from the stereo camera
+    ground truth: the tree to keep (red)
+    distance from the camera (m)
+    >>> plt.close(figure)
+    >>> figure = capture_figure(load_synth_frame(tree, 0, cloud=False))
+    >>> len(figure.axes)  # photo, depth and its colour bar
+    3
+    >>> plt.close(figure)
+    """
     import matplotlib.pyplot as plt
 
     panels = 3 if truth is not None else 2
@@ -653,7 +698,27 @@ def stages_figure(masked: MaskedCapture, *, width_px: int = 240):
 
 def inputs_figure(masked: MaskedCapture):
     """The two pictures reconstruction gets: the masked photo and the colourised depth (``jet``
-    between the tree's nearest and farthest 1 %, as in DATR's release), with its colour bar in metres."""
+    between the tree's nearest and farthest 1 %, as in DATR's release), with its colour bar in metres.
+
+    Examples
+    --------
+    A bundled tree in DATR's release form; the colour bar spans the tree's depths (m):
+
+    >>> import matplotlib.pyplot as plt
+    >>> import numpy as np
+    >>> from datr_tools.io.frames import load_capture
+    >>> from datr_tools.mask.pipeline import mask_capture
+    >>> from datr_tools.sample_data import sample_path
+    >>> release = sample_path("synth", "release", "r2s_4_0000")
+    >>> capture = load_capture(release / "color" / "frame_0000.png", cloud=release / "point" / "frame_0000.ply")
+    >>> masked = mask_capture(capture)
+    >>> figure = inputs_figure(masked)
+    >>> [axis.get_title() for axis in figure.axes[:2]], figure.axes[0].images[0].get_array().shape
+    (['masked photo', 'colourised depth (near blue, far red)'], (768, 480, 3))
+    >>> np.round(figure.axes[2].get_ylim(), 2), np.round(masked.depth_colour_range_m, 2)
+    (array([0.92, 1.99]), array([0.92, 1.99]))
+    >>> plt.close(figure)
+    """
     import matplotlib.pyplot as plt
     from matplotlib import cm, colors
 
@@ -675,7 +740,25 @@ def inputs_figure(masked: MaskedCapture):
 
 
 def release_figure(capture: Capture, masked: MaskedCapture):
-    """DATR's released frame: its masked photo, which pixels have a cloud point, our colourised depth."""
+    """DATR's released frame: its masked photo, which pixels have a cloud point, our colourised depth.
+
+    Examples
+    --------
+    DATR's field frame (sample data): its cloud gives depth to 110875 pixels, drawn white:
+
+    >>> import matplotlib.pyplot as plt
+    >>> from datr_tools.io.frames import load_capture
+    >>> from datr_tools.mask.pipeline import mask_capture
+    >>> from datr_tools.sample_data import sample_path
+    >>> field = sample_path("field_tree")
+    >>> capture = load_capture(field / "color" / "frame_00001.png", cloud=field / "point" / "frame_00001.ply")
+    >>> figure = release_figure(capture, mask_capture(capture))
+    >>> [axis.get_title() for axis in figure.axes[:3]]
+    ['released photo (masked by DATR)', 'pixels with a cloud point (white)', 'our colourised depth']
+    >>> int(figure.axes[1].images[0].get_array().sum())
+    110875
+    >>> plt.close(figure)
+    """
     import matplotlib.pyplot as plt
     from matplotlib import cm, colors
 
