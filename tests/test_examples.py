@@ -20,6 +20,7 @@ MODULES = (
     "datr_tools.synth.dataset",
     "datr_tools.synth.generator",
     "datr_tools.traits.extract",
+    "datr_tools.viz.common",
     "datr_tools.viz.mask_checker",
     "datr_tools.viz.row",
     "datr_tools.viz.synth",

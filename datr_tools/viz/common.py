@@ -141,7 +141,15 @@ def live_views() -> bool:
 
 
 def describe_views() -> str:
-    """One line for a notebook's first cell: how its 3D views will be shown, and why."""
+    """One line for a notebook's first cell: how its 3D views will be shown, and why.
+
+    Examples
+    --------
+    Outside a Jupyter kernel (plain Python, ``make test``) views are pictures:
+
+    >>> describe_views()
+    '3D views: static pictures (...)'
+    """
     mode, why = view_mode()
     return f"3D views: {'live' if mode == 'live' else 'static pictures'} ({why})"
 
@@ -182,6 +190,21 @@ def show_plotter(plotter: pv.Plotter):
     The live widget comes from pyvista's trame backend in its ``server`` mode (rendered in the
     kernel, streamed to the browser as pictures; drag to turn, scroll to zoom). The picture is a PIL image, which Jupyter shows inline and plain
     Python can save. A plotter made for pictures (off screen) always gives a picture.
+
+    Examples
+    --------
+    A sphere in the trunk's red, drawn by an off-screen plotter (closed once drawn):
+
+    >>> import numpy as np
+    >>> import pyvista as pv
+    >>> plotter = offscreen_plotter(window_size=(120, 90))
+    >>> _ = plotter.add_mesh(pv.Sphere(), color=COLOURS["trunk"])
+    >>> picture = show_plotter(plotter)
+    >>> type(picture).__name__, picture.size
+    ('Image', (120, 90))
+    >>> red = np.asarray(picture)[..., 0].astype(int) - np.asarray(picture)[..., 1]
+    >>> bool((red > 100).sum() > 100)
+    True
     """
     if getattr(plotter, "notebook", False) and live_views():
         _skip_vtk_wasm_download()
@@ -218,6 +241,14 @@ def outputs_dir(name: str = "", *, root: str | Path | None = None) -> Path:
 
     ``root`` defaults to the ``outputs`` folder beside the running notebook (a notebook's working
     directory is its own folder in JupyterLab, VS Code and nbmake); ``DATR_OUTPUTS`` overrides it.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as root:
+    ...     folder = outputs_dir("03_scale", root=root)
+    ...     print(folder.name, folder.is_dir(), folder.parent == Path(root).resolve())
+    03_scale True True
     """
     base = Path(root) if root is not None else Path(os.environ.get("DATR_OUTPUTS", "outputs"))
     folder = (base / name) if name else base
@@ -226,7 +257,15 @@ def outputs_dir(name: str = "", *, root: str | Path | None = None) -> Path:
 
 
 def file_link(path: str | Path, text: str | None = None):
-    """A link to ``path`` for a notebook (opens the file in JupyterLab); plain text outside Jupyter."""
+    """A link to ``path`` for a notebook (opens the file in JupyterLab); plain text outside Jupyter.
+
+    Examples
+    --------
+    Outside a Jupyter kernel, the text and the file's absolute path:
+
+    >>> print(file_link("outputs/04_traits/traits.xlsx", "the trait tables"))
+    the trait tables: ...outputs/04_traits/traits.xlsx
+    """
     path = Path(path)
     if not in_jupyter_kernel():
         return f"{text or path.name}: {path.resolve()}"
