@@ -342,11 +342,17 @@ def _open_one(capture: TreeCapture | str | Path) -> TreeCapture:
 
 
 def reconstruct_tree(
-    capture: TreeCapture | str | Path, config: PipelineConfig = PipelineConfig(), *, debug: bool = False
+    capture: TreeCapture | str | Path,
+    config: PipelineConfig = PipelineConfig(),
+    *,
+    debug: bool = False,
+    masked: MaskedCapture | None = None,
 ) -> TreeResult:
     """Masking, reconstruction and scale retrieval of one tree (no traits: ``extraction`` is None).
 
-    Parameters are those of :func:`run_tree`. The reconstruction is moved to the tree frame; a
+    Parameters are those of :func:`run_tree`, and ``masked``: the capture view masked already
+    (checked in the mask checker, or read back from a notebook's outputs), used instead of
+    masking it again with ``config.mask``. The reconstruction is moved to the tree frame; a
     method that is not metric (``Reconstruction.metric`` False, e.g. ``rgb-only``) is scaled
     there once by s = H_ZED / H_rec (:func:`_scale_to_zed`), the only scale retrieval of the
     pipeline; a metric one (``zed-single``, ``zed-planar``, ``mm-recon``) keeps its metres
@@ -357,7 +363,7 @@ def reconstruct_tree(
     seconds = {}
     start = time.perf_counter()
     try:
-        masked = mask_capture(capture.view, config.mask, debug=debug)
+        masked = masked if masked is not None else mask_capture(capture.view, config.mask, debug=debug)
     except Exception as error:
         raise StageError("mask", error) from error
     seconds["mask"] = time.perf_counter() - start

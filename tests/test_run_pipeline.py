@@ -99,6 +99,21 @@ def test_run_tree_reports_the_failing_stage(tiny_synth_trees):
         PipelineConfig(method="zed-single", recon=ZedPlanarConfig())
 
 
+def test_a_tree_masked_already_is_reconstructed_from_that_mask(tiny_synth_trees):
+    from datr_tools.mask.pipeline import mask_capture, with_final_mask
+    from datr_tools.pipeline import reconstruct_tree
+    from datr_tools.recon.capture import open_tree_captures
+
+    capture = open_tree_captures(tiny_synth_trees[0])[0]
+    masked = mask_capture(capture.view)
+    lower = masked.mask.copy()
+    lower[: lower.shape[0] // 2] = False  # not what masking gives: the result must come from this one
+    given = with_final_mask(masked, lower)
+    result = reconstruct_tree(capture, PipelineConfig(method="zed-single"), masked=given)
+    assert result.masked is given and result.seconds["mask"] < 0.01
+    np.testing.assert_allclose(result.points_tree_m, given.points_tree_m)
+
+
 def test_world_frame_puts_the_reconstruction_on_the_ground_truth(tiny_synth_trees):
     result = run_tree(tiny_synth_trees[0], PipelineConfig(method="zed-planar"))
     truth = read_cloud(tiny_synth_trees[0] / "tree.ply", units="m", mesh_points=20_000).points_m

@@ -384,6 +384,41 @@ def assemble_masked_capture(frame: FrameContext, config: MaskConfig = MaskConfig
     )
 
 
+def with_final_mask(masked: MaskedCapture, mask: np.ndarray, *, name: str = "saved", info=None) -> MaskedCapture:
+    """``masked`` ending with another final mask (one saved earlier and read back, an edit).
+
+    The mask is added as one more step ``name`` after the stages that ran (they keep their
+    masks and decisions; the ground plane and the target's trunk are theirs), and what follows
+    from the final mask is made again from it: the partial cloud, the masked images, the
+    colourised depth, the tree frame and the confidence.
+
+    Parameters
+    ----------
+    masked : MaskedCapture
+        The capture view masked by :func:`mask_capture`.
+    mask : ndarray of bool, shape (H, W)
+        The final mask (the capture view's pixels).
+    name : str
+        The added step's name (its ``StageResult.name``).
+    info : mapping, optional
+        What is recorded as the added step's decisions (e.g. where the mask was read from).
+
+    Raises
+    ------
+    DatrInputError
+        When ``mask`` is not of the capture view's shape.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != masked.mask.shape:
+        raise DatrInputError(f"a mask of {mask.shape} pixels for a capture view of {masked.mask.shape}")
+    measured: dict[str, Any] = {}
+    for stage in masked.stages:
+        measured.update(stage.products or {})
+    prior = masked.config.use_prior_mask and masked.capture.prior_mask is not None
+    frame = FrameContext(masked.capture, masked.initial_mask, prior, measured=measured, results=masked.stages)
+    return assemble_masked_capture(frame.after(StageResult(name, mask, dict(info or {}))), masked.config)
+
+
 OUTPUT_FILES = {
     "mask": "mask.png",
     "masked_rgb_white": "masked_rgb_white.png",

@@ -11,7 +11,7 @@ from datr_tools.evaluate.masks import read_tree_labels, score_mask, thin_structu
 from datr_tools.io.camera import transform_points
 from datr_tools.io.frames import Capture, load_capture, load_synth_frame
 from datr_tools.mask.outputs import colourise_depth, fill_depth_from_nearest
-from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, save_masked_capture
+from datr_tools.mask.pipeline import STAGES, MaskConfig, mask_capture, save_masked_capture, with_final_mask
 from datr_tools.sample_data import sample_path
 
 from .orchard_scene import orchard_frame  # noqa: F401  (fixture)
@@ -115,6 +115,23 @@ def test_masking_a_frame_twice_gives_the_same_outputs(sample_data):
         assert np.array_equal(stage_one.mask, stage_two.mask), stage_one.name
     for name in ("masked_rgb_white", "masked_rgba", "depth_colour_rgba", "points_camera_m", "camera_to_tree"):
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
+
+
+def test_a_final_mask_given_afterwards_is_one_more_step_and_its_cloud(orchard_frame):
+    capture, _ = orchard_frame
+    masked = mask_capture(capture)
+    same = with_final_mask(masked, masked.mask, name="read back", info={"source": "mask.png"})
+    assert [stage.name for stage in same.stages] == [*STAGES, "read back"]
+    assert same.stage("read back").info == {"source": "mask.png"}
+    for name in ("points_camera_m", "camera_to_tree", "masked_rgba", "depth_colour_rgba"):
+        assert np.array_equal(getattr(same, name), getattr(masked, name)), name
+    top_cut = masked.mask.copy()
+    top_cut[: capture.shape[0] // 2] = False
+    cut = with_final_mask(masked, top_cut)
+    assert np.array_equal(cut.mask, top_cut) and cut.target == masked.target
+    assert len(cut.points_camera_m) == int((top_cut & np.isfinite(capture.depth_m)).sum())
+    with pytest.raises(DatrInputError, match="a mask of"):
+        with_final_mask(masked, top_cut[1:])
 
 
 def test_datr_release_frame_honours_its_alpha_mask(sample_data):
