@@ -302,10 +302,12 @@ def reconstruct(
     *,
     samples: int | None = None,
     config: PipelineConfig | None = None,
+    masked: MaskedCapture | None = None,
 ) -> TreeResult:
     """Mask, reconstruct and (for a method that is not metric) scale one tree
     (:func:`datr_tools.pipeline.reconstruct_tree`, intermediate arrays kept); ``samples``: how
-    many times MM-Recon is asked (their spread is its uncertainty)."""
+    many times MM-Recon is asked (their spread is its uncertainty); ``masked``: the tree's
+    capture view masked already (:func:`saved_mask`), used instead of masking it again."""
     config = config or settings(method=method)
     recon = config.recon if config.method == method else None
     if samples is not None:
@@ -313,7 +315,7 @@ def reconstruct(
 
         recon = MMReconMethodConfig(samples=samples)
     config = PipelineConfig(method=method, recon=recon, mask=config.mask, scale=config.scale, traits=config.traits)
-    return reconstruct_tree(_tree(tree), config, debug=True)
+    return reconstruct_tree(_tree(tree), config, debug=True, masked=masked)
 
 
 def measure(
@@ -506,12 +508,12 @@ class Comparison:
         return reconstruction_plotter(result.points_tree_m, labels=result.point_labels, reference_m=self.truth_tree_m)
 
 
-def whole_tree(tree: TreeCapture | Frames | str | Path | None) -> TreeResult:
+def whole_tree(tree: TreeCapture | Frames | str | Path | None, *, masked: MaskedCapture | None = None) -> TreeResult:
     """The whole pipeline on one tree, as ``datr run`` measures it (the settings of
-    :func:`save_settings`, the crown prior filling in what the frame cut off)."""
-    from datr_tools.pipeline import run_tree
-
-    return run_tree(_tree(tree), settings())
+    :func:`save_settings`, the crown prior filling in what the frame cut off); ``masked``: its
+    capture view masked already (:func:`saved_mask`)."""
+    config = settings()
+    return measure_tree(reconstruct_tree(_tree(tree), config, masked=masked), config)
 
 
 def whole_tree_view(result: TreeResult, comparison: Comparison):
@@ -535,16 +537,20 @@ def whole_tree_table(result: TreeResult, tree: TreeCapture) -> pd.DataFrame:
     return pd.DataFrame(columns, index=["height (m)", "primary branches"]).round(2)
 
 
-def compare_methods(tree: TreeCapture, methods=("zed-single", "mm-recon", "rgb-only")) -> Comparison:
-    """Reconstruct a virtual tree with each method (:func:`reconstruct`) and score each against
-    60,000 points of its true surface (``tree.ply``)."""
+def compare_methods(
+    tree: TreeCapture, methods=("zed-single", "mm-recon", "rgb-only"), *, masked: MaskedCapture | None = None
+) -> Comparison:
+    """Reconstruct a virtual tree with each method (:func:`reconstruct`; from ``masked``, its
+    capture view masked already, when given) and score each against 60,000 points of its true
+    surface (``tree.ply``)."""
     import trimesh
     from tqdm.auto import tqdm
 
     from datr_tools.evaluate.metrics import geometry_scores
     from datr_tools.io.camera import transform_points
 
-    results = {m: reconstruct(tree, m) for m in tqdm(methods, desc="reconstructing", unit="method")}
+    methods = tqdm(methods, desc="reconstructing", unit="method")
+    results = {m: reconstruct(tree, m, masked=masked) for m in methods}
     assert tree.source is not None  # a virtual tree's folder
     truth_world = trimesh.sample.sample_surface(trimesh.load(Path(tree.source) / "tree.ply"), 60000, seed=0)[0]
     first = next(iter(results.values()))
@@ -746,6 +752,373 @@ def write_records(records, path: str | Path, **options) -> dict[str, pd.DataFram
     write_trait_tables(list(records), path, **options)
     display(file_link(path, "the spreadsheet"))
     return read_trait_tables(path)
+
+
+# --- one tree's story: what each notebook keeps for the next -----------------------------------
+#
+# 00 runs the story tree through ``datr run`` (where the day ends); 01 keeps its mask beside its
+# settings; 02 starts from them and keeps its reconstructions; 03 scales 02's rgb-only one and 04
+# measures 02's MM-Recon one. Each reader says in one printed line what it found, and when the
+# notebook before was not run it makes the same thing again with the default settings.
+
+DAY_END_OUTPUTS, MASK_OUTPUTS, RECON_OUTPUTS = "00_day_end", "01_masking", "02_reconstruction"
+DAY_END_COLUMNS = ["status", "trunk_diameter_cm", "branch_count", "tree_height_m", "tree_height_seen_m"]
+DAY_END_COLUMNS += ["branch_count_seen", "scale_source"]
+
+
+@dataclass(frozen=True)
+class DayEnd:
+    """One tree through ``datr run`` (:func:`day_end`).
+
+    Attributes
+    ----------
+    row : pd.Series
+        The tree's main columns of the spreadsheet's ``trees`` sheet (:data:`DAY_END_COLUMNS`;
+        diameters in cm, heights in m).
+    spreadsheet : Path
+        The spreadsheet (``traits.xlsx``).
+    summary : Path
+        The tree's one-page figure (``<tree_id>/summary.png``).
+    """
+
+    row: pd.Series
+    spreadsheet: Path
+    summary: Path
+
+    def figure(self):
+        """The one-page figure, for a notebook cell to show."""
+        from IPython.display import Image
+
+        return Image(filename=str(self.summary))
+
+
+def day_end(
+    tree: str | Path | None = None,
+    *,
+    method: str = "zed-single",
+    out: str = DAY_END_OUTPUTS,
+    config: PipelineConfig | None = None,
+) -> DayEnd:
+    """Where the day ends: a tree through the whole chain into a spreadsheet row and its
+    ``summary.png``, as ``datr run`` writes them (:func:`spreadsheet`). A second call finds the
+    finished tree and reads it back.
+
+    Parameters
+    ----------
+    tree : str or Path, optional
+        A capture holding one tree; default :func:`story_tree`.
+    method : str
+        The reconstruction: ``zed-single`` (the camera's points alone, a few seconds) or
+        ``mm-recon`` (``datr run``'s default).
+    out : str
+        A folder in the notebooks' outputs folder.
+    config : PipelineConfig, optional
+        The pipeline's settings, ``method`` included; default: the shipped ones (not what a
+        checker saved: the day's end comes before any tuning).
+
+    Returns
+    -------
+    DayEnd
+        The tree's row (diameters in cm, heights in m) and where its files are.
+    """
+    frames = open_frames(story_tree() if tree is None else tree, quiet=True)
+    trees = spreadsheet(frames, out, config=config or PipelineConfig(method=method))
+    folder = _outputs(out)
+    row = trees.set_index("tree_id").iloc[0]
+    return DayEnd(row[DAY_END_COLUMNS].rename(row.name), folder / "traits.xlsx", folder / str(row.name) / "summary.png")
+
+
+def _read_mask(path: Path) -> np.ndarray:
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise DatrInputError("cannot read the mask", path)
+    return image > 127
+
+
+def save_mask(checked: Any, *, name: str = MASK_OUTPUTS) -> Path:
+    """Keep a mask for the next notebook, which :func:`saved_mask` reads.
+
+    Parameters
+    ----------
+    checked : MaskChecker or MaskedCapture
+        A mask checker (its current mask) or a masked capture.
+    name : str
+        The folder in the notebooks' outputs folder. It gets what
+        :func:`datr_tools.mask.pipeline.save_masked_capture` writes: ``mask.png``, the masked
+        photo, the colourised depth, the tree's points (metres, camera and tree frame) and
+        ``mask.json`` (settings, decisions, the photo it was made from).
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
+    from datr_tools.mask.pipeline import save_masked_capture
+
+    masked = getattr(checked, "masked", checked)
+    if not isinstance(masked, MaskedCapture):
+        raise DatrInputError(f"cannot save the mask of a {type(checked).__name__}")
+    folder = _outputs(name)
+    save_masked_capture(masked, folder)
+    print(f"mask ({int(masked.mask.sum()):,} tree pixels) saved to {folder}")
+    return folder
+
+
+def saved_mask(tree: TreeCapture | Frames | str | Path | None, *, name: str = MASK_OUTPUTS) -> MaskedCapture:
+    """The tree's mask as notebook 01 kept it (:func:`save_mask`, :func:`save_settings`).
+
+    The tree is masked with the saved settings (clicks included), which gives the masking's
+    steps and decisions; where the saved ``mask.png`` differs, it is the final mask
+    (:func:`datr_tools.mask.pipeline.with_final_mask`). One printed line says what was found.
+
+    Parameters
+    ----------
+    tree : TreeCapture, Frames, str or Path
+        The tree (as :func:`mask` takes it).
+    name : str
+        The folder in the notebooks' outputs folder that :func:`save_mask` wrote.
+
+    Returns
+    -------
+    MaskedCapture
+        Without a saved mask of this tree's photo (01 not run, or run on another tree), the
+        tree masked with the default settings.
+    """
+    from datr_tools.mask.pipeline import with_final_mask
+
+    tree, folder = _tree(tree), _outputs(name)
+    report = folder / "mask.json"
+    saved = json.loads(report.read_text()) if report.exists() else {}
+    photo = str(Path(tree.view.sources.get("rgb", "")).resolve())
+    if not saved or str(Path(saved.get("sources", {}).get("rgb", "")).resolve()) != photo:
+        where = f"is not in {folder}" if not saved else f"in {folder} is of another photo"
+        print(f"notebook 01's mask {where} (run 01 first to start from it): masking with the default settings")
+        return mask(tree, MaskConfig())
+    masked = mask(tree, settings().mask)
+    kept = _read_mask(folder / "mask.png")
+    differ = int((kept != masked.mask).sum()) if kept.shape == masked.mask.shape else kept.size
+    if differ:
+        masked = with_final_mask(masked, kept, name="01's mask", info={"source": str(folder / "mask.png")})
+    again = f"; {differ:,} pixels differ from masking again, 01's kept" if differ else ""
+    print(f"notebook 01's mask and settings ({folder}): {int(kept.sum()):,} tree pixels{again}")
+    return masked
+
+
+def save_reconstructions(comparison: Comparison, *, name: str = RECON_OUTPUTS) -> Path:
+    """Keep a comparison's reconstructions for the next notebooks, which
+    :func:`saved_reconstruction` reads.
+
+    Parameters
+    ----------
+    comparison : Comparison
+        Reconstructions of one tree from one mask (:func:`compare_methods`).
+    name : str
+        The folder in the notebooks' outputs folder. Each method gets ``<method>/`` with
+        ``reconstruction.ply`` (tree frame, metres) and ``reconstruction.json`` (the scale
+        factor applied and where it came from; :func:`datr_tools.pipeline.write_reconstruction`);
+        their mask goes once into ``mask/``, with the camera's points of the tree (metres): the
+        reference of scale retrieval.
+
+    Returns
+    -------
+    Path
+        The folder.
+    """
+    from datr_tools.mask.pipeline import save_masked_capture
+    from datr_tools.pipeline import write_reconstruction
+
+    folder = _outputs(name)
+    for method, result in comparison.results.items():
+        write_reconstruction(result, folder / method, mask_outputs=False)
+    save_masked_capture(next(iter(comparison.results.values())).masked, folder / "mask")
+    print(f"saved to {folder}: {', '.join(comparison.results)} and their mask")
+    return folder
+
+
+@dataclass(frozen=True)
+class SavedReconstruction:
+    """A reconstruction notebook 02 kept for the next ones (:func:`saved_reconstruction`).
+
+    Attributes
+    ----------
+    tree_id, method : str
+    points_tree_m : ndarray, shape (N, 3)
+        The reconstruction in the tree frame (metres, z up, the trunk's foot at the origin), as
+        the pipeline wrote it: a method that is not metric is scaled already (``scale_factor``).
+    scale_factor : float
+        The scale s the pipeline applied (1 for a metric method).
+    scale_source : str
+        Where its metres came from.
+    camera_points_tree_m : ndarray, shape (M, 3)
+        The camera's (ZED) points of the tree in the same frame, metres: the scale's reference.
+    view : CameraView
+        What the capture camera saw (mask, depth, camera), for trait extraction.
+    source : Path
+        The tree's capture folder.
+    folder : Path or None
+        Where it was read from; None when it was made again (02's outputs missing).
+    """
+
+    tree_id: str
+    method: str
+    points_tree_m: np.ndarray
+    scale_factor: float
+    scale_source: str
+    camera_points_tree_m: np.ndarray
+    view: Any
+    source: Path
+    folder: Path | None
+
+    @property
+    def as_reconstructed(self) -> np.ndarray:
+        """The points in the method's own unit, before scale retrieval (``points_tree_m / scale_factor``)."""
+        return self.points_tree_m / self.scale_factor
+
+    def traits(self, *, config=None):
+        """Its traits (:func:`datr_tools.traits.extract_traits`) as the pipeline measures them:
+        in the tree frame, with the camera's view (default: the trait settings of :func:`settings`)."""
+        from datr_tools.traits import extract_traits
+
+        return extract_traits(self.points_tree_m, config=config or settings().traits, view=self.view)
+
+
+def _made_again(result: TreeResult) -> SavedReconstruction:
+    return SavedReconstruction(
+        tree_id=result.tree_id,
+        method=result.reconstruction.method,
+        points_tree_m=result.points_tree_m,
+        scale_factor=result.scale_factor,
+        scale_source=result.scale_source,
+        camera_points_tree_m=result.masked.points_tree_m,
+        view=capture_view(result.masked),
+        source=Path(str(result.source)),
+        folder=None,
+    )
+
+
+def saved_reconstruction(
+    method: str = "mm-recon", *, tree: TreeCapture | str | Path | None = None, name: str = RECON_OUTPUTS
+) -> SavedReconstruction:
+    """A reconstruction of a tree as notebook 02 kept it (:func:`save_reconstructions`); one
+    printed line says what was found.
+
+    Parameters
+    ----------
+    method : str
+        The reconstruction method whose result to read.
+    tree : TreeCapture, str or Path, optional
+        The tree; default :func:`story_tree` (its capture gives the view's camera and depth).
+    name : str
+        The folder in the notebooks' outputs folder that :func:`save_reconstructions` wrote.
+
+    Returns
+    -------
+    SavedReconstruction
+        Without 02's reconstruction of this tree, the tree reconstructed now with ``method`` and
+        the default settings (``folder`` None).
+    """
+    from datr_tools.io.clouds import read_cloud
+    from datr_tools.traits.view import CameraView
+
+    tree = _tree(story_tree() if tree is None else tree)
+    folder = _outputs(name)
+    info_file = folder / method / "reconstruction.json"
+    info = json.loads(info_file.read_text()) if info_file.exists() else {}
+    if info.get("tree_id") != tree.tree_id:
+        where = f"is not in {folder}" if not info else f"in {folder} is of {info.get('tree_id')}"
+        print(f"notebook 02's {method} reconstruction {where} (run 02 first): reconstructing it now, default settings")
+        return _made_again(reconstruct(tree, method, config=PipelineConfig(method=method)))
+    points = read_cloud(folder / method / "reconstruction.ply", units="m").points_m
+    camera_points = read_cloud(folder / "mask" / "partial_cloud_tree.ply", units="m").points_m
+    mask_m = _read_mask(folder / "mask" / "mask.png")
+    view = CameraView(mask_m, tree.view.camera, tree.view.depth_m, np.asarray(info["camera_to_tree"]))
+    scale, source = float(info["scale_factor"]), str(info["scale_source"])
+    print(f"notebook 02's {method} reconstruction ({folder / method}): {len(points):,} points, scale {scale:.4g}")
+    return SavedReconstruction(
+        tree.tree_id, method, points, scale, source, camera_points, view, Path(str(tree.source)), folder / method
+    )
+
+
+@dataclass(frozen=True)
+class ScaleCheck:
+    """Scale retrieval on a saved reconstruction beside what the true tree gives (:func:`scale_check`).
+
+    ``found``: against the camera's points; ``true``: against the true tree's surface below the
+    photo's top edge (``truth_tree_m``, tree frame, metres), what the camera's points would give
+    if they held every point of the tree they see.
+    """
+
+    saved: SavedReconstruction
+    found: Any
+    true: Any
+    truth_tree_m: np.ndarray
+
+    @property
+    def scaled_points(self) -> np.ndarray:
+        """The reconstruction in metres (its own unit times the scale found), tree frame."""
+        from datr_tools.scale import apply_scale
+
+        return apply_scale(self.saved.as_reconstructed, self.found.scale)
+
+    @property
+    def error_pct(self) -> float:
+        """The scale found against the true one, percent."""
+        return 100 * (self.found.scale / self.true.scale - 1)
+
+    def table(self) -> pd.Series:
+        found, true = self.found, self.true
+        rows = {
+            "scale found (s = H_ZED / H_rec)": round(found.scale, 4),
+            "scale notebook 02 applied": round(self.saved.scale_factor, 4),
+            "height in the camera's points (m)": round(found.h_reference_m, 3),
+            "height in the reconstruction (its units)": round(found.h_reconstruction_m, 3),
+            "true height of the tree in the photo (m)": round(true.h_reference_m, 3),
+            "scale the true height gives": round(true.scale, 4),
+            "error (%)": round(self.error_pct, 2),
+        }
+        return pd.Series(rows, name=f"{self.saved.method}, {self.saved.tree_id}")
+
+    def figure(self):
+        """The camera's points, the scaled reconstruction and the true tree in the photo, front and side."""
+        from datr_tools.viz.recon import reconstruction_figure
+
+        scaled = f"{self.saved.method}, scaled"
+        clouds = {"camera's points": self.saved.camera_points_tree_m, scaled: self.scaled_points}
+        clouds["ground truth"] = self.truth_tree_m
+        made = {scaled: np.zeros(len(self.scaled_points), bool)}  # every point of it is the model's (orange)
+        return reconstruction_figure(clouds, observed=made, title="the same part of the tree, in metres")
+
+
+def scale_check(saved: SavedReconstruction) -> ScaleCheck:
+    """Scale retrieval (:func:`datr_tools.scale.retrieve_scale`: s = H_ZED / H_rec, both clouds
+    in the tree frame, z up) of a saved reconstruction in its own unit, against the camera's
+    points and against the true surface below the photo's top edge.
+
+    Parameters
+    ----------
+    saved : SavedReconstruction
+        A reconstruction of a virtual tree (its capture folder holds the true surface ``tree.ply``).
+
+    Returns
+    -------
+    ScaleCheck
+        Both scale retrievals (heights in metres for the clouds in metres) and the true surface
+        the photo shows (80,000 points sampled, tree frame, metres).
+    """
+    from datr_tools.io.camera import transform_points
+    from datr_tools.io.clouds import read_cloud
+    from datr_tools.pipeline import TREE_FRAME_SCALE
+    from datr_tools.scale import retrieve_scale
+
+    camera = saved.view.camera
+    surface = read_cloud(saved.source / "tree.ply", units="m", mesh_points=80_000).points_m
+    surface = surface[camera.project(surface)[0][:, 1] >= 0]  # the part the photo shows
+    truth = transform_points(np.asarray(saved.view.camera_to_points) @ np.linalg.inv(camera.pose), surface)
+    recon = saved.as_reconstructed
+    found = retrieve_scale(recon, saved.camera_points_tree_m, config=TREE_FRAME_SCALE)
+    return ScaleCheck(saved, found, retrieve_scale(recon, truth, config=TREE_FRAME_SCALE), truth)
 
 
 # --- notebook 05: a row pass ------------------------------------------------------------------

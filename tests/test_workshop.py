@@ -3,6 +3,8 @@
 import json
 import shutil
 
+import numpy as np
+import pandas as pd
 import pytest
 
 import datr_tools.workshop as dt
@@ -106,3 +108,57 @@ def test_the_participant_install_is_pinned_as_the_project_and_has_no_test_tools(
     assert {name: project[name] for name in participant} == participant
     assert not {"pytest", "nbmake", "selenium", "ruff", "mypy", "mkdocs", "hypothesis"} & set(participant)
     assert {"torch", "jupyterlab", "pyvista[jupyter]", "ipywidgets", "distributed"} <= set(participant)
+
+
+# --- one tree's story: each notebook starts from what the one before saved ----------------------
+
+
+def test_the_day_end_is_the_trees_row_and_its_summary(tiny_synth_trees, outputs, capsys):
+    day = dt.day_end(tiny_synth_trees[0])
+    assert day.row.name == tiny_synth_trees[0].name and list(day.row.index) == dt.DAY_END_COLUMNS
+    assert day.row["scale_source"] == "metric sensor" and 1 < day.row["trunk_diameter_cm"] < 10
+    assert day.summary == outputs / "00_day_end" / tiny_synth_trees[0].name / "summary.png"
+    assert day.summary.stat().st_size > 10_000 and day.spreadsheet.exists()
+    config = json.loads((outputs / "00_day_end" / "config.json").read_text())
+    assert PipelineConfig.from_dict(config) == PipelineConfig(method="zed-single")  # the shipped settings
+
+
+def test_02_masks_with_the_defaults_until_01_saved_its_mask_and_then_starts_from_it(tiny_synth_trees, outputs, capsys):
+    from datr_tools.mask.pipeline import STAGES, with_final_mask
+
+    tree = dt.open_frames(tiny_synth_trees[0], quiet=True).open(0)
+    first = dt.saved_mask(tree)
+    assert "not in" in capsys.readouterr().out and [s.name for s in first.stages] == list(STAGES)
+    dt.save_mask(first)
+    again = dt.saved_mask(tree)
+    assert "0 pixels differ" not in capsys.readouterr().out and np.array_equal(again.mask, first.mask)
+    lower = first.mask.copy()
+    lower[: lower.shape[0] // 2] = False
+    dt.save_mask(with_final_mask(first, lower))  # a mask that masking again would not give
+    kept = dt.saved_mask(tree)
+    assert "differ from masking again, 01's kept" in capsys.readouterr().out
+    assert np.array_equal(kept.mask, lower) and kept.stages[-1].name == "01's mask"
+    other = dt.saved_mask(tiny_synth_trees[1])
+    assert "of another photo" in capsys.readouterr().out and other.mask.shape == lower.shape
+
+
+def test_03_and_04_rebuild_the_tree_until_02_saved_it_and_then_read_it(tiny_synth_trees, outputs, capsys):
+    import dataclasses
+
+    tree = dt.open_frames(tiny_synth_trees[0], quiet=True).open(0)
+    made = dt.saved_reconstruction("zed-single", tree=tree)
+    assert "is not in" in capsys.readouterr().out and made.folder is None
+    result = dt.reconstruct(tree, "zed-single", masked=dt.mask(tree))
+    dt.save_reconstructions(dt.Comparison({"zed-single": result}, np.zeros((0, 3)), pd.DataFrame()))
+    saved = dt.saved_reconstruction("zed-single", tree=tree)
+    assert saved.folder == outputs / "02_reconstruction" / "zed-single" and saved.scale_factor == 1.0
+    np.testing.assert_allclose(saved.points_tree_m, result.points_tree_m, atol=1e-6)
+    np.testing.assert_allclose(saved.camera_points_tree_m, result.masked.points_tree_m, atol=1e-6)
+    assert np.array_equal(saved.view.mask, result.masked.mask)
+    np.testing.assert_allclose(saved.view.camera_to_points, result.camera_to_tree)
+    assert saved.traits().traits.trunk_diameter_cm > 1
+    # a reconstruction twice too large "in its own unit": the scale retrieval finds one half
+    check = dt.scale_check(dataclasses.replace(saved, scale_factor=0.5))
+    assert check.found.scale == pytest.approx(0.5, rel=0.02) and -25 < check.error_pct < 0  # the camera: short
+    np.testing.assert_allclose(check.scaled_points, saved.points_tree_m, rtol=0.02, atol=0.02)
+    assert len(check.table()) == 7
