@@ -48,12 +48,33 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
 def sample(*parts: str) -> Path:
-    """A path in the checkout's sample data: ``sample("field_tree")``, ``sample("synth", STORY_TREE)``."""
+    """A path in the checkout's sample data: ``sample("field_tree")``, ``sample("synth", STORY_TREE)``.
+
+    Examples
+    --------
+    The real field frame's photo, and the story tree's true traits:
+
+    >>> sample("field_tree", "color", "frame_00001.png").name
+    'frame_00001.png'
+    >>> sample("synth", STORY_TREE, "traits.json").relative_to(sample()).as_posix()
+    'synth/r2s_4_0000/traits.json'
+    """
     return sample_path(*parts)
 
 
 def story_tree() -> Path:
-    """The virtual tree the notebooks follow (``sample_data/synth/r2s_4_0000``)."""
+    """The virtual tree the notebooks follow (``sample_data/synth/r2s_4_0000``).
+
+    Examples
+    --------
+    Its folder: the true tree (surface, skeleton, traits) and the two frames the camera took:
+
+    >>> tree = story_tree()
+    >>> tree.name, sorted(path.name for path in tree.iterdir())
+    ('r2s_4_0000', ['frames', 'manifest.json', 'skeleton.json', 'traits.json', 'tree.ply'])
+    >>> sorted(path.name for path in (tree / "frames").glob("rgb_*.png"))
+    ['rgb_0000.png', 'rgb_0001.png']
+    """
     return sample_path("synth", STORY_TREE)
 
 
@@ -199,7 +220,21 @@ def save_settings(tuned: Any, path: str | Path | None = None) -> Path:
     """Keep the settings of a checker (:class:`~datr_tools.viz.mask_checker.MaskChecker` or
     :class:`~datr_tools.viz.skeleton_checker.SkeletonChecker`) or a ``MaskConfig`` /
     ``ExtractionConfig`` for the batch: merged into ``settings.json`` (default: the notebooks'
-    outputs folder), which :func:`settings` reads."""
+    outputs folder), which :func:`settings` reads.
+
+    Examples
+    --------
+    A tuned ground threshold kept in a temporary ``settings.json``, and the batch's settings read back:
+
+    >>> import json
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = save_settings(MaskConfig().with_values({"ground.min_height_m": 0.05}), Path(folder) / "settings.json")
+    ...     print(list(json.loads(path.read_text())), settings(path).mask.ground.min_height_m)
+    mask settings saved to .../settings.json
+    ['mask'] 0.05
+    """
     from datr_tools.traits import ExtractionConfig
 
     config = getattr(tuned, "config", tuned)
@@ -258,7 +293,18 @@ def mask(tree: TreeCapture | Frames | str | Path | None, config: MaskConfig | No
 
 def truth_mask(tree: TreeCapture | Frames | str | Path | None) -> np.ndarray | None:
     """The true tree pixels of a virtual tree's capture view (``frames/labels_0000.png``); None
-    for a field frame."""
+    for a field frame.
+
+    Examples
+    --------
+    The story tree covers 29,999 of its photo's 480 x 768 pixels; the field frame has no truth:
+
+    >>> truth = truth_mask(story_tree())
+    >>> truth.shape, int(truth.sum())
+    ((768, 480), 29999)
+    >>> truth_mask(sample("field_tree")) is None
+    True
+    """
     from datr_tools.evaluate.masks import read_tree_labels
 
     source = _tree(tree).source
@@ -268,7 +314,21 @@ def truth_mask(tree: TreeCapture | Frames | str | Path | None) -> np.ndarray | N
 
 def mask_scores(masked: MaskedCapture, truth: np.ndarray) -> pd.DataFrame:
     """Tree pixels, IoU, precision, recall and thin recall after every masking step
-    (:func:`datr_tools.evaluate.masks.score_mask`)."""
+    (:func:`datr_tools.evaluate.masks.score_mask`).
+
+    Examples
+    --------
+    The story tree masked with the default settings: each rule-based step drops background,
+    the segmenter then keeps the tree:
+
+    >>> scores = mask_scores(mask(story_tree()), truth_mask(story_tree()))
+    >>> list(scores.columns)
+    ['tree pixels', 'iou', 'precision', 'recall', 'thin_recall']
+    >>> scores["tree pixels"].astype(int).to_dict()
+    {'input': 368640, 'distance': 277471, 'sky': 154301, 'ground': 80720, 'target': 80720, 'segment': ...}
+    >>> float(scores.loc["ground", "iou"]), round(float(scores.loc["segment", "iou"]), 1)
+    (0.355, 0.7)
+    """
     from datr_tools.evaluate.masks import score_mask, thin_structure_mask
 
     thin = thin_structure_mask(truth)
@@ -281,14 +341,44 @@ def mask_scores(masked: MaskedCapture, truth: np.ndarray) -> pd.DataFrame:
 
 
 def mask_decisions(masked: MaskedCapture) -> pd.DataFrame:
-    """What each masking step decided (its ``info``: what ``datr mask`` writes to ``mask.json``)."""
+    """What each masking step decided (its ``info``: what ``datr mask`` writes to ``mask.json``).
+
+    Examples
+    --------
+    The field frame: DATR's own mask is kept, so no ground is looked for, and the cleanup
+    replaces the segmenter:
+
+    >>> decisions = mask_decisions(mask(sample("field_tree")))
+    >>> list(decisions.index)
+    ['distance', 'sky', 'ground', 'target', 'cleanup']
+    >>> decisions.loc["ground", "skipped"]
+    "prior mask (DATR's own masking): stage skipped"
+    >>> decisions.loc["distance", "threshold_source"], round(decisions.loc["distance", "max_depth_m"], 2)
+    ('central tree depth + margin', 2.21)
+    """
     plain = lambda info: pd.Series({k: v for k, v in info.items() if not isinstance(v, (list, dict))})
     return pd.DataFrame({stage.name: plain(stage.info) for stage in masked.stages}).T.fillna("")
 
 
 def mask_checker(tree: TreeCapture | Frames | str | Path | None, *, config: MaskConfig | None = None, **options):
     """The interactive mask checker (:class:`datr_tools.viz.mask_checker.MaskChecker`) on a
-    tree's capture view, with its truth when the tree is virtual; ``.widget()`` shows it."""
+    tree's capture view, with its truth when the tree is virtual; ``.widget()`` shows it.
+
+    ``config`` defaults to the mask settings :func:`save_settings` kept.
+
+    Examples
+    --------
+    Notebook 01's exercise on the story tree (the shipped settings): taking the bottom 20 cm
+    as ground costs the trunk's foot, and recall drops:
+
+    >>> checker = mask_checker(story_tree(), config=MaskConfig(), window_size=(300, 400))
+    >>> checker.stages
+    ('distance', 'sky', 'ground', 'target', 'segment')
+    >>> before = checker.scores()["recall"]
+    >>> _ = checker.update("ground.min_height_m", 0.20)
+    >>> round(before, 2), round(checker.scores()["recall"], 2)
+    (0.91, 0.89)
+    """
     from datr_tools.viz.mask_checker import MaskChecker
 
     tree = _tree(tree)
@@ -380,7 +470,25 @@ def spreadsheet(
 
 def show(thing: Any, **options):
     """Draw what a stage returned: a masked capture (its steps), a tree result (its one-page
-    summary), a checker (its widget); a measured tree or a pyvista plotter go to :func:`show_3d`."""
+    summary), a checker (its widget); a measured tree or a pyvista plotter go to :func:`show_3d`.
+
+    Examples
+    --------
+    The story tree's photo in DATR's release form, masked (each step: kept green, removed
+    magenta), then measured (its one-page summary):
+
+    >>> import matplotlib.pyplot as plt
+    >>> tree = open_frames(sample("synth", "release", STORY_TREE), quiet=True).open(0)
+    >>> figure = show(mask(tree))
+    >>> [text.get_text() for text in figure.legends[0].get_texts()]
+    ['kept after this stage', 'removed by this stage', 'removed earlier']
+    >>> plt.close(figure)
+    >>> config = PipelineConfig(method="zed-single")
+    >>> figure = show(measure(reconstruct(tree, "zed-single", config=config), config=config))
+    >>> figure.get_suptitle(), len(figure.axes)
+    ('r2s_4_0000', 5)
+    >>> plt.close(figure)
+    """
     if hasattr(thing, "widget"):
         return thing.widget(**options)
     if isinstance(thing, MaskedCapture):
@@ -438,7 +546,23 @@ class VirtualPhoto:
 
 def virtual_photo(tree, *, seed: int = 2024, resolution_scale: float = 0.25, sky: str = "clear") -> VirtualPhoto:
     """Build the orchard around a virtual tree, place the camera, render the photo and simulate the
-    stereo camera's depth (:mod:`datr_tools.synth`), at ``resolution_scale`` of the ZED X Mini."""
+    stereo camera's depth (:mod:`datr_tools.synth`), at ``resolution_scale`` of the ZED X Mini.
+
+    Examples
+    --------
+    Notebook 00's tree (seed 2024) photographed at a tenth of the ZED X Mini's resolution:
+
+    >>> import matplotlib.pyplot as plt
+    >>> from datr_tools.synth.generator import TreeConfig, generate_tree
+    >>> photo = virtual_photo(generate_tree(2024, TreeConfig(mode="real2sim")), resolution_scale=0.1)
+    >>> print(photo.report())
+    120 x 192 pixels; the tree covers 5.3% of the photo;
+    29.0% of pixels have no depth, 10.2% have depth smeared from an edge, 1.3% have false depth in the sky
+    >>> figure = photo.figure()
+    >>> [axis.get_title() for axis in figure.axes[:3]]
+    ['RGB', 'ZED depth (black: invalid)', 'labels']
+    >>> plt.close(figure)
+    """
     from datr_tools.synth.render import render
     from datr_tools.synth.scene import SceneConfig, build_orchard_scene
     from datr_tools.synth.stereo import simulate_stereo
@@ -811,7 +935,7 @@ def day_end(
         The reconstruction: ``zed-single`` (the camera's points alone, a few seconds) or
         ``mm-recon`` (``datr run``'s default).
     out : str
-        A folder in the notebooks' outputs folder.
+        A folder in the notebooks' outputs folder (an absolute path: that folder).
     config : PipelineConfig, optional
         The pipeline's settings, ``method`` included; default: the shipped ones (not what a
         checker saved: the day's end comes before any tuning).
@@ -820,6 +944,25 @@ def day_end(
     -------
     DayEnd
         The tree's row (diameters in cm, heights in m) and where its files are.
+
+    Examples
+    --------
+    The story tree (the default) into a temporary folder: the photo cuts its top, so the row is
+    a warning, with the height and branch count seen in the frame beside the whole tree's; a
+    second call reads the finished tree back:
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     day = day_end(out=out)
+    ...     again = day_end(out=out)
+    ...     print(day.spreadsheet.name, day.summary.relative_to(out).as_posix(), day.summary.exists())
+    spreadsheet: .../traits.xlsx
+    spreadsheet: .../traits.xlsx
+    traits.xlsx r2s_4_0000/summary.png True
+    >>> day.row.name, day.row["status"].split(":")[0], day.row["scale_source"], again.row.equals(day.row)
+    ('r2s_4_0000', 'warn', 'metric sensor', True)
+    >>> round(float(day.row["trunk_diameter_cm"]), 1), bool(day.row["tree_height_m"] > day.row["tree_height_seen_m"])
+    (4.2, True)
     """
     frames = open_frames(story_tree() if tree is None else tree, quiet=True)
     trees = spreadsheet(frames, out, config=config or PipelineConfig(method=method))
@@ -845,7 +988,7 @@ def save_mask(checked: Any, *, name: str = MASK_OUTPUTS) -> Path:
     checked : MaskChecker or MaskedCapture
         A mask checker (its current mask) or a masked capture.
     name : str
-        The folder in the notebooks' outputs folder. It gets what
+        The folder in the notebooks' outputs folder (an absolute path: that folder). It gets what
         :func:`datr_tools.mask.pipeline.save_masked_capture` writes: ``mask.png``, the masked
         photo, the colourised depth, the tree's points (metres, camera and tree frame) and
         ``mask.json`` (settings, decisions, the photo it was made from).
@@ -854,6 +997,18 @@ def save_mask(checked: Any, *, name: str = MASK_OUTPUTS) -> Path:
     -------
     Path
         The folder.
+
+    Examples
+    --------
+    The story tree's photo in DATR's release form, masked, kept in a temporary folder:
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     kept = save_mask(mask(sample("synth", "release", STORY_TREE)), name=folder)
+    ...     print(sorted(path.name for path in kept.iterdir()))
+    mask (29,836 tree pixels) saved to ...
+    ['mask.json', 'mask.png', 'masked_depth_colour.png', 'masked_rgb_white.png', 'masked_rgba.png',
+     'partial_cloud_camera.ply', 'partial_cloud_tree.ply']
     """
     from datr_tools.mask.pipeline import save_masked_capture
 
