@@ -397,7 +397,20 @@ def reconstruct(
     """Mask, reconstruct and (for a method that is not metric) scale one tree
     (:func:`datr_tools.pipeline.reconstruct_tree`, intermediate arrays kept); ``samples``: how
     many times MM-Recon is asked (their spread is its uncertainty); ``masked``: the tree's
-    capture view masked already (:func:`saved_mask`), used instead of masking it again."""
+    capture view masked already (:func:`saved_mask`), used instead of masking it again.
+    ``config`` defaults to the settings :func:`save_settings` kept.
+
+    Examples
+    --------
+    The field frame with the camera's own points (``zed-single``: metric, nothing to scale) and
+    the shipped settings:
+
+    >>> result = reconstruct(sample("field_tree"), "zed-single", config=PipelineConfig(method="zed-single"))
+    >>> str(result.status), result.reconstruction.method, result.scale_source, result.scale_factor
+    ('ok', 'zed-single', 'metric sensor', 1.0)
+    >>> result.points_tree_m.shape
+    (110710, 3)
+    """
     config = config or settings(method=method)
     recon = config.recon if config.method == method else None
     if samples is not None:
@@ -576,7 +589,19 @@ def virtual_photo(tree, *, seed: int = 2024, resolution_scale: float = 0.25, sky
 
 def model_inputs_figure(tree: TreeCapture, masked: MaskedCapture):
     """What MM-Recon is given (:func:`datr_tools.recon.mmrecon.inputs.prepare_inputs`): the masked
-    photo, the colourised depth and the anchors' pixels."""
+    photo, the colourised depth and the anchors' pixels.
+
+    Examples
+    --------
+    The story tree's photo in DATR's release form (its own mask, kept):
+
+    >>> import matplotlib.pyplot as plt
+    >>> tree = open_frames(sample("synth", "release", STORY_TREE), quiet=True).open(0)
+    >>> figure = model_inputs_figure(tree, mask(tree))
+    >>> [axis.get_title() for axis in figure.axes[:3]]
+    ['masked RGB (crop)', 'colourised depth (crop)', '7493 anchors (partial cloud)']
+    >>> plt.close(figure)
+    """
     from datr_tools.recon.mmrecon.checkpoint import load_model
     from datr_tools.recon.mmrecon.figures import input_panels
     from datr_tools.recon.mmrecon.inputs import prepare_inputs
@@ -635,21 +660,66 @@ class Comparison:
 def whole_tree(tree: TreeCapture | Frames | str | Path | None, *, masked: MaskedCapture | None = None) -> TreeResult:
     """The whole pipeline on one tree, as ``datr run`` measures it (the settings of
     :func:`save_settings`, the crown prior filling in what the frame cut off); ``masked``: its
-    capture view masked already (:func:`saved_mask`)."""
+    capture view masked already (:func:`saved_mask`).
+
+    Examples
+    --------
+    The story tree: MM-Recon (``datr run``'s method) and its trait extraction; the photo cuts
+    the tree, so the crown prior infers the whole tree's height above what the frame saw:
+
+    >>> result = whole_tree(open_frames(story_tree(), quiet=True).open(0))
+    >>> result.reconstruction.method, result.status.level
+    ('mm-recon', 'warn')
+    >>> summary = result.extraction.traits.summary()
+    >>> summary["crown_inferred"], round(summary["tree_height_seen_m"], 1), summary["tree_height_m"] > 2.5
+    (True, 2.0, True)
+    """
     config = settings()
     return measure_tree(reconstruct_tree(_tree(tree), config, masked=masked), config)
 
 
 def whole_tree_view(result: TreeResult, comparison: Comparison):
     """A 3D view of a whole-pipeline result over the true tree of a comparison of the same tree:
-    measured points blue, filled in orange, inferred above the frame teal."""
+    measured points blue, filled in orange, inferred above the frame teal.
+
+    Examples
+    --------
+    The story tree, compared with the camera's points alone and measured whole from the same
+    mask; the view's corner text counts each kind of point:
+
+    >>> tree = open_frames(story_tree(), quiet=True).open(0)
+    >>> comparison = compare_methods(tree, ("zed-single",))
+    >>> whole = whole_tree(tree, masked=comparison.results["zed-single"].masked)
+    >>> plotter = whole_tree_view(whole, comparison)
+    >>> text = next(a for a in plotter.actors.values() if type(a).__name__ == "CornerAnnotation").GetText(0)
+    >>> print(text)
+    blue: measured by the camera (...)
+    orange: filled in by the model (...)
+    teal: inferred above the frame (crown prior) (...)
+    (metres, z up from the ground)
+    >>> f"({len(comparison.results['zed-single'].points_tree_m)})" in text.splitlines()[0]  # the camera's own
+    True
+    >>> plotter.close()
+    """
     from datr_tools.viz.recon import reconstruction_plotter
 
     return reconstruction_plotter(result.points_tree_m, labels=result.point_labels, reference_m=comparison.truth_tree_m)
 
 
 def whole_tree_table(result: TreeResult, tree: TreeCapture) -> pd.DataFrame:
-    """Height and primary branches: what the frame saw, the whole-tree estimate with its sd, the truth."""
+    """Height and primary branches: what the frame saw, the whole-tree estimate with its sd, the truth.
+
+    Examples
+    --------
+    The story tree measured whole (:func:`whole_tree`); the truth is 2.87 m and 32 primary branches:
+
+    >>> tree = open_frames(story_tree(), quiet=True).open(0)
+    >>> table = whole_tree_table(whole_tree(tree), tree)
+    >>> list(table.columns)
+    ['seen in the frame', 'whole tree (estimate)', 'sd', 'truth']
+    >>> table["truth"].tolist(), round(float(table.loc["height (m)", "seen in the frame"]), 1)
+    ([2.87, 32.0], 2.0)
+    """
     assert result.extraction is not None and tree.source is not None  # a measured virtual tree
     estimate, truth = result.extraction.traits.summary(), true_traits(tree.source)
     columns = {
@@ -666,7 +736,22 @@ def compare_methods(
 ) -> Comparison:
     """Reconstruct a virtual tree with each method (:func:`reconstruct`; from ``masked``, its
     capture view masked already, when given) and score each against 60,000 points of its true
-    surface (``tree.ply``)."""
+    surface (``tree.ply``).
+
+    Examples
+    --------
+    The story tree with the camera's points alone (the cheapest method): a Chamfer distance of
+    0.13 m to its true surface, a quarter of which lies farther than 5 cm from any point (the
+    camera sees one side):
+
+    >>> comparison = compare_methods(open_frames(story_tree(), quiet=True).open(0), ("zed-single",))
+    >>> list(comparison.scores.columns)
+    ['cd_l2_m', 'cd_l2_sq_m2', 'jsd', 'fscore_1cm', 'fscore_2cm', 'gt_uncovered_5cm']
+    >>> comparison.scores.loc["zed-single", ["cd_l2_m", "gt_uncovered_5cm"]].astype(float).round(2).tolist()
+    [0.13, 0.25]
+    >>> list(comparison.results), comparison.truth_tree_m.shape
+    (['zed-single'], (60000, 3))
+    """
     import trimesh
     from tqdm.auto import tqdm
 
@@ -684,7 +769,21 @@ def compare_methods(
 
 
 def uncertainty_figure(result: TreeResult):
-    """The camera's points, the reconstruction and its per-point spread between samples (clipped at 5 cm)."""
+    """The camera's points, the reconstruction and its per-point spread between samples (clipped at 5 cm).
+
+    Examples
+    --------
+    MM-Recon asked twice on the story tree's photo in DATR's release form (the shipped settings):
+
+    >>> import matplotlib.pyplot as plt
+    >>> tree = sample("synth", "release", STORY_TREE)
+    >>> figure = uncertainty_figure(reconstruct(tree, "mm-recon", samples=2, config=PipelineConfig()))
+    >>> figure.get_suptitle()
+    'r2s_4_0000 (spread ≤ 5 cm)'
+    >>> [axis.get_title().splitlines()[0] for axis in figure.axes[:3]]
+    ["camera's points", 'MM-Recon', 'MM-Recon uncertainty']
+    >>> plt.close(figure)
+    """
     from datr_tools.viz.recon import reconstruction_figure
 
     recon = result.reconstruction
@@ -699,7 +798,25 @@ def uncertainty_figure(result: TreeResult):
 
 def sample_spread_table(result: TreeResult) -> pd.DataFrame:
     """Trunk diameter and branch count on each of MM-Recon's samples: their mean and spread
-    (:func:`datr_tools.pipeline.sample_uncertainty`)."""
+    (:func:`datr_tools.pipeline.sample_uncertainty`).
+
+    Examples
+    --------
+    MM-Recon asked twice on the story tree's photo in DATR's release form (the shipped settings);
+    a method without samples has no spread:
+
+    >>> tree = sample("synth", "release", STORY_TREE)
+    >>> table = sample_spread_table(reconstruct(tree, "mm-recon", samples=2, config=PipelineConfig()))
+    >>> list(table.columns)
+    ['mean of 2 samples', 'spread between them (sd)']
+    >>> list(table.index)
+    ['points', 'points added by the model', 'trunk diameter (cm)', 'primary branches']
+    >>> round(float(table.loc["trunk diameter (cm)", "mean of 2 samples"]), 1)
+    3.5
+    >>> sample_spread_table(reconstruct(tree, "zed-single", config=PipelineConfig(method="zed-single")))
+    Traceback (most recent call last):
+    datr_tools.errors.DatrInputError: one sample only: reconstruct with samples=2 or more
+    """
     from datr_tools.pipeline import sample_uncertainty
 
     found = sample_uncertainty(result)
@@ -748,7 +865,27 @@ class ScaleDemo:
 def scale_demo(tree_dir: str | Path, true_scale: float = 2.7, *, whole_tree: bool = False) -> ScaleDemo:
     """Scale retrieval (:func:`datr_tools.scale.retrieve_scale`) on a virtual tree's surface shrunk
     by ``true_scale`` and turned y up, against the camera's points of its capture view; by default
-    only the part of the surface the photo shows (``whole_tree``: all of it)."""
+    only the part of the surface the photo shows (``whole_tree``: all of it). The surface is
+    written to ``03_scale/tree_surface.ply`` in the notebooks' outputs folder.
+
+    Examples
+    --------
+    The story tree's surface 2.7 times too small: against the camera's points scale retrieval
+    finds it within a few percent; with the whole tree, which the photo cuts, 31 % short
+    (the outputs folder a temporary one here):
+
+    >>> import os
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from unittest import mock
+    >>> with tempfile.TemporaryDirectory() as outputs, mock.patch.dict(os.environ, DATR_OUTPUTS=outputs):
+    ...     demo = scale_demo(story_tree(), true_scale=2.7)
+    ...     whole = scale_demo(story_tree(), whole_tree=True)
+    ...     print(sorted(path.name for path in (Path(outputs) / "03_scale").iterdir()))
+    ['tree_surface.ply']
+    >>> round(demo.result.scale, 2), round(demo.error_pct, 1), round(whole.error_pct)
+    (2.63, -2.6, -31)
+    """
     from datr_tools.io.clouds import read_cloud, read_mesh, write_mesh
     from datr_tools.scale import apply_scale, retrieve_scale
     from datr_tools.synth.dataset import read_frame
@@ -770,7 +907,21 @@ def scale_demo(tree_dir: str | Path, true_scale: float = 2.7, *, whole_tree: boo
 
 def field_scale_table(stand_in_factor: float = 37.0) -> pd.DataFrame:
     """The field cloud (millimetres) as the reference for a stand-in reconstruction ``factor``
-    times too large, with the up axis found (``auto``) and declared (``-y``)."""
+    times too large, with the up axis found (``auto``) and declared (``-y``).
+
+    Examples
+    --------
+    Both ways of finding up (from the cloud's principal axis, or declared) give the stand-in's
+    scale back, 1 / 37, within half a percent:
+
+    >>> table = field_scale_table(37.0)
+    >>> list(table.index), table["scale found"].tolist(), table["scale expected"].tolist()
+    (['auto', '-y'], [0.02713, 0.02713], [0.02703, 0.02703])
+    >>> table["tree height in the camera's points (m)"].tolist()
+    [1.973, 1.973]
+    >>> [source.split(" (")[0].split(";")[0] for source in table["up from"]]
+    ['input axis -y', 'declared -y']
+    """
     from datr_tools.io.clouds import read_cloud
     from datr_tools.scale import ScaleConfig, retrieve_scale
 
@@ -1033,13 +1184,32 @@ def saved_mask(tree: TreeCapture | Frames | str | Path | None, *, name: str = MA
     tree : TreeCapture, Frames, str or Path
         The tree (as :func:`mask` takes it).
     name : str
-        The folder in the notebooks' outputs folder that :func:`save_mask` wrote.
+        The folder in the notebooks' outputs folder that :func:`save_mask` wrote (an absolute
+        path: that folder).
 
     Returns
     -------
     MaskedCapture
         Without a saved mask of this tree's photo (01 not run, or run on another tree), the
         tree masked with the default settings.
+
+    Examples
+    --------
+    In an empty temporary folder, no mask: the tree (here the story tree's photo in DATR's
+    release form) is masked with the default settings; once :func:`save_mask` kept one, it is
+    read back:
+
+    >>> import tempfile
+    >>> tree = open_frames(sample("synth", "release", STORY_TREE), quiet=True).open(0)
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     first = saved_mask(tree, name=folder)
+    ...     _ = save_mask(first, name=folder)
+    ...     again = saved_mask(tree, name=folder)
+    notebook 01's mask is not in ... (run 01 first to start from it): masking with the default settings
+    mask (29,836 tree pixels) saved to ...
+    notebook 01's mask and settings (...): 29,836 tree pixels
+    >>> bool((again.mask == first.mask).all()), [step.name for step in again.stages]
+    (True, ['distance', 'sky', 'ground', 'target', 'cleanup'])
     """
     from datr_tools.mask.pipeline import with_final_mask
 
@@ -1080,6 +1250,23 @@ def save_reconstructions(comparison: Comparison, *, name: str = RECON_OUTPUTS) -
     -------
     Path
         The folder.
+
+    Examples
+    --------
+    The story tree's reconstruction from the camera's points kept in a temporary folder (an
+    absolute ``name``), then read back by :func:`saved_reconstruction`:
+
+    >>> import tempfile
+    >>> comparison = compare_methods(open_frames(story_tree(), quiet=True).open(0), ("zed-single",))
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     kept = save_reconstructions(comparison, name=folder)
+    ...     print(sorted(path.name for path in kept.iterdir()), sorted(p.name for p in (kept / "zed-single").iterdir()))
+    ...     back = saved_reconstruction("zed-single", name=folder)
+    saved to ...: zed-single and their mask
+    ['mask', 'zed-single'] ['reconstruction.json', 'reconstruction.ply']
+    notebook 02's zed-single reconstruction (...zed-single): ... points, scale 1
+    >>> back.tree_id, back.scale_factor, len(back.points_tree_m) == len(comparison.results["zed-single"].points_tree_m)
+    ('r2s_4_0000', 1.0, True)
     """
     from datr_tools.mask.pipeline import save_masked_capture
     from datr_tools.pipeline import write_reconstruction
@@ -1173,6 +1360,20 @@ def saved_reconstruction(
     SavedReconstruction
         Without 02's reconstruction of this tree, the tree reconstructed now with ``method`` and
         the default settings (``folder`` None).
+
+    Examples
+    --------
+    In an empty temporary folder (notebook 02 not run), the story tree is reconstructed now,
+    from the camera's points (metric: scale 1):
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     saved = saved_reconstruction("zed-single", name=folder)
+    notebook 02's zed-single reconstruction is not in ... (run 02 first): reconstructing it now, default settings
+    >>> saved.tree_id, saved.method, saved.scale_factor, saved.scale_source, saved.folder
+    ('r2s_4_0000', 'zed-single', 1.0, 'metric sensor', None)
+    >>> saved.points_tree_m.shape[1], saved.view.mask.shape, saved.source.name
+    (3, (768, 480), 'r2s_4_0000')
     """
     from datr_tools.io.clouds import read_cloud
     from datr_tools.traits.view import CameraView
@@ -1261,6 +1462,21 @@ def scale_check(saved: SavedReconstruction) -> ScaleCheck:
     ScaleCheck
         Both scale retrievals (heights in metres for the clouds in metres) and the true surface
         the photo shows (80,000 points sampled, tree frame, metres).
+
+    Examples
+    --------
+    Notebook 03's check on the story tree's RGB-only reconstruction (made now: no notebook 02
+    outputs in the temporary folder): the camera's points, short of the true tree in the photo,
+    give a scale a few percent low:
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     check = scale_check(saved_reconstruction("rgb-only", name=folder))
+    notebook 02's rgb-only reconstruction is not in ... (run 02 first): reconstructing it now, default settings
+    >>> round(check.found.scale, 2), round(check.true.scale, 2), round(check.error_pct)
+    (1.03, 1.06, -3)
+    >>> len(check.table())  # the scales, the heights they come from, the error
+    7
     """
     from datr_tools.io.camera import transform_points
     from datr_tools.io.clouds import read_cloud
