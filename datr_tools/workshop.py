@@ -446,7 +446,19 @@ def traits_table(*results: TreeResult, names: tuple[str, ...] = ()) -> pd.DataFr
 def skeleton_checker(tree: TreeResult | np.ndarray, *, view=None, config=None, **options):
     """The interactive skeleton checker (:class:`datr_tools.viz.skeleton_checker.SkeletonChecker`)
     on a reconstructed tree (tree frame, its capture view) or on a cloud (``view``: its camera's
-    view, :class:`~datr_tools.traits.view.CameraView`); ``.widget()`` shows it."""
+    view, :class:`~datr_tools.traits.view.CameraView`); ``.widget()`` shows it.
+
+    Examples
+    --------
+    Notebook 04's exercise on the field frame: counting only the primary branches of 20 cm or
+    more leaves 15 of 22:
+
+    >>> cloud, view = release_cloud(sample("field_tree"))
+    >>> checker = skeleton_checker(cloud.points_m, view=view, window_size=(300, 400))
+    >>> before = checker.result.traits.branch_count
+    >>> before, checker.update("traits.min_branch_length_cm", 20).traits.branch_count
+    (22, 15)
+    """
     from datr_tools.traits import ExtractionConfig
     from datr_tools.viz.skeleton_checker import SkeletonChecker
 
@@ -468,6 +480,21 @@ def spreadsheet(
 
     ``out`` is a folder name in the notebooks' outputs folder (or a path). Returns the
     spreadsheet's ``trees`` sheet: one row per tree, its status first.
+
+    Examples
+    --------
+    The three bundled virtual trees in DATR's release form, with the camera's points
+    (``zed-single``) and the shipped settings, into a temporary folder:
+
+    >>> import tempfile
+    >>> frames = open_frames(sample("synth", "release"), quiet=True)
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     trees = spreadsheet(frames, out, config=PipelineConfig(method="zed-single"))
+    spreadsheet: .../traits.xlsx
+    >>> list(trees["tree_id"]), [status.split(":")[0] for status in trees["status"]]
+    (['r2s_4_0000', 'r2s_4_0001', 'r2s_4_0002'], ['warn', 'warn', 'warn'])
+    >>> trees["trunk_diameter_cm"].round(1).tolist(), trees["branch_count_seen"].tolist()
+    ([4.5, 3.3, 3.4], [22, 22, 7])
     """
     from datr_tools.export import read_trait_tables
 
@@ -517,7 +544,17 @@ def show(thing: Any, **options):
 
 def show_3d(thing: Any, **options):
     """A 3D view: a measured tree (:class:`~datr_tools.traits.extract.ExtractionResult`, or a tree
-    result's) as its skeleton over its points, or a pyvista plotter; live where trame runs."""
+    result's) as its skeleton over its points, or a pyvista plotter; live where trame runs.
+
+    Examples
+    --------
+    The story tree as the camera saw it, measured: outside Jupyter (or off screen) a picture:
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> picture = show_3d(measure_cloud(points, view=view), window_size=(300, 400))
+    >>> type(picture).__name__, picture.size
+    ('Image', (300, 400))
+    """
     from datr_tools.traits.extract import ExtractionResult
 
     if isinstance(thing, TreeResult) and thing.extraction is not None:
@@ -944,13 +981,33 @@ TRAIT_NAMES["tree_height_m"] = "tree height (m)"
 
 
 def true_traits(tree_dir: str | Path) -> dict:
-    """A virtual tree's true traits (its ``traits.json``)."""
+    """A virtual tree's true traits (its ``traits.json``).
+
+    Examples
+    --------
+    >>> truth = true_traits(story_tree())
+    >>> round(truth["trunk_diameter_cm"], 2), truth["branch_count"], round(truth["tree_height_m"], 2), truth["method"]
+    (4.73, 32, 2.87, 'ground_truth')
+    """
     return json.loads((Path(tree_dir) / "traits.json").read_text())
 
 
 def versus_truth(truth: dict | None = None, **measured) -> pd.DataFrame:
     """The main traits, true (when given) and measured (keyword: column name, value: an
-    extraction result), one column each."""
+    extraction result), one column each.
+
+    Examples
+    --------
+    The story tree's true surface measured, beside its true traits:
+
+    >>> from datr_tools.io.clouds import read_cloud
+    >>> surface = read_cloud(story_tree() / "tree.ply", units="m", mesh_points=60_000)
+    >>> versus_truth(true_traits(story_tree()), all_round=measure_cloud(surface.points_m)).round(2)
+                          true  all round
+    trunk diameter (cm)   4.73       4.72
+    primary branches     32.00      32.00
+    tree height (m)       2.87       2.87
+    """
     columns = {} if truth is None else {"true": {TRAIT_NAMES[k]: truth[k] for k in TRAIT_NAMES}}
     for name, extraction in measured.items():
         summary = extraction.traits.summary()
@@ -959,7 +1016,20 @@ def versus_truth(truth: dict | None = None, **measured) -> pd.DataFrame:
 
 
 def measure_cloud(points_m: np.ndarray, *, view=None, config=None):
-    """Traits of a cloud (:func:`datr_tools.traits.extract_traits`)."""
+    """Traits of a cloud (:func:`datr_tools.traits.extract_traits`).
+
+    Examples
+    --------
+    The story tree as the camera saw it (its true pixels, the stereo camera's depth): one side
+    of it, cut at the photo's top edge (the height and branch count are lower bounds):
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> traits = measure_cloud(points, view=view).traits
+    >>> round(traits.trunk_diameter_cm, 1), traits.branch_count, round(traits.tree_height_m, 2)
+    (4.5, 21, 1.95)
+    >>> traits.quality.height_truncated, str(traits.quality.status).split(":")[0]
+    (True, 'warn')
+    """
     from datr_tools.traits import ExtractionConfig, extract_traits
 
     return extract_traits(points_m, config=config or ExtractionConfig(), view=view)
@@ -967,7 +1037,16 @@ def measure_cloud(points_m: np.ndarray, *, view=None, config=None):
 
 def seen_by_the_camera(tree_dir: str | Path):
     """A virtual tree's points in its capture view (its true pixels, the stereo camera's depth)
-    and that view (:class:`~datr_tools.traits.view.CameraView`)."""
+    and that view (:class:`~datr_tools.traits.view.CameraView`).
+
+    Examples
+    --------
+    The stereo camera gives depth to 17,733 of the story tree's 29,999 pixels:
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> points.shape, view.mask.shape, int(view.mask.sum())
+    ((17733, 3), (768, 480), 29999)
+    """
     from datr_tools.synth.dataset import read_frame
     from datr_tools.traits.view import CameraView
 
@@ -980,7 +1059,17 @@ def seen_by_the_camera(tree_dir: str | Path):
 
 def release_cloud(folder: str | Path | None = None):
     """A DATR release frame's cloud (millimetres, camera frame) and the view rebuilt with the
-    colour frame's transparency mask (:func:`datr_tools.traits.view.view_from_cloud`)."""
+    colour frame's transparency mask (:func:`datr_tools.traits.view.view_from_cloud`).
+
+    Examples
+    --------
+    The field frame (also the default, None): 110,875 points read as millimetres (declared, not
+    guessed), and DATR's mask of its 1200 x 1920 photo:
+
+    >>> cloud, view = release_cloud(sample("field_tree"))
+    >>> cloud.points_m.shape, cloud.units_source, view.mask.shape, int(view.mask.sum())
+    ((110875, 3), 'declared', (1920, 1200), 188467)
+    """
     from datr_tools.io.clouds import read_cloud
     from datr_tools.io.frames import read_rgb
     from datr_tools.traits.view import view_from_cloud
@@ -993,7 +1082,18 @@ def release_cloud(folder: str | Path | None = None):
 
 
 def quality(extraction) -> None:
-    """Print how the trunk was measured and the quality notes (what to check before use)."""
+    """Print how the trunk was measured and the quality notes (what to check before use).
+
+    Examples
+    --------
+    The story tree as the camera saw it: the photo cuts its top.
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> quality(measure_cloud(points, view=view))
+    trunk measured by median of 3 clean heights within 2 cm of 30 cm, by silhouette, ± 0.42 cm
+    check before use:
+     - The tree reaches the top of the photo: its height and branch count are at least these values.
+    """
     from datr_tools.viz.skeleton_checker import quality_notes
 
     trunk = extraction.trunk
@@ -1006,7 +1106,20 @@ def quality(extraction) -> None:
 
 def trait_record(tree_id: str, extraction, source: str | Path, scale_source: str = "metric sensor", **fields):
     """A spreadsheet row (:class:`datr_tools.export.TreeRecord`) of measured traits; the status
-    comes from their quality flags."""
+    comes from their quality flags.
+
+    Examples
+    --------
+    The story tree as the camera saw it (a warning: the photo cuts its top):
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> source = story_tree() / "frames" / "depth_0000.png"
+    >>> record = trait_record("r2s_4_0000_zed", measure_cloud(points, view=view), source)
+    >>> record.tree_id, record.status.level, record.scale_source, record.traits.branch_count
+    ('r2s_4_0000_zed', 'warn', 'metric sensor', 21)
+    >>> record.trait_methods
+    {'trunk_diameter_cm': 'median of 3 clean heights within 2 cm of 30 cm, by silhouette'}
+    """
     from datr_tools.export import TreeRecord
 
     traits = extraction.traits
@@ -1019,7 +1132,22 @@ def trait_record(tree_id: str, extraction, source: str | Path, scale_source: str
 
 def write_records(records, path: str | Path, **options) -> dict[str, pd.DataFrame]:
     """Write records into a spreadsheet (:func:`datr_tools.export.write_trait_tables`), show its
-    link and return its sheets."""
+    link and return its sheets.
+
+    Examples
+    --------
+    One record into a temporary spreadsheet (outside Jupyter the link is its path):
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> record = trait_record("r2s_4_0000_zed", measure_cloud(points, view=view), story_tree())
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     sheets = write_records([record], Path(folder) / "traits.xlsx")
+    the spreadsheet: .../traits.xlsx
+    >>> list(sheets), sheets["trees"]["tree_id"].tolist(), sheets["trees"]["branch_count"].tolist()
+    (['trees', 'branches', 'variables', 'run'], ['r2s_4_0000_zed'], [21])
+    """
     from IPython.display import display
 
     from datr_tools.export import read_trait_tables, write_trait_tables
@@ -1501,7 +1629,21 @@ ROW_COLUMNS += ["branch_count", "tree_height_m", "height_truncated"]
 def open_row(path: str | Path | None = None, work: str | Path | None = None):
     """A row pass (:func:`datr_tools.row.passes.open_row_pass`; ``~`` expanded) and, for the
     default (None), a small virtual row of three trees filmed into ``work`` with its true tree
-    positions. Returns (row pass, true trees or None)."""
+    positions. Returns (row pass, true trees or None).
+
+    Examples
+    --------
+    The default row (a fifth of the ZED X Mini's resolution, a second or so) filmed into a
+    temporary folder:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as work:
+    ...     row_pass, truth = open_row(None, Path(work) / "virtual_row")
+    /...virtual_row/pass: 16 frames; the camera drove 2.68 m
+    >>> len(row_pass.frames), [round(tree["position_m"], 2) for tree in truth]
+    (16, [0.25, 1.34, 2.52])
+    """
     from datr_tools.row.passes import open_row_pass
 
     truth = None
@@ -1521,7 +1663,26 @@ def open_row(path: str | Path | None = None, work: str | Path | None = None):
 
 
 def found_trees_table(trees, truth=None) -> pd.DataFrame:
-    """The trees found along a pass, one row each (with the true positions of a virtual row)."""
+    """The trees found along a pass, one row each (with the true positions of a virtual row).
+
+    Examples
+    --------
+    The default virtual row of :func:`open_row` (filmed into a temporary folder): each tree
+    found within a few centimetres of where it stands:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from datr_tools.row.find import find_trees
+    >>> with tempfile.TemporaryDirectory() as work:
+    ...     row_pass, truth = open_row(None, Path(work) / "virtual_row")
+    ...     found = found_trees_table(find_trees(row_pass), truth)
+    /...virtual_row/pass: 16 frames; the camera drove 2.68 m
+    >>> found[["tree_id", "status", "position_m", "true_position_m"]].round(2)
+                tree_id status  position_m  true_position_m
+    0  virtual_row_t000  found        0.24             0.25
+    1  virtual_row_t001  found        1.33             1.34
+    2  virtual_row_t002  found        2.50             2.52
+    """
     found = pd.DataFrame([tree.to_dict() for tree in trees]).drop(columns=["trajectory_frames"])
     if truth is not None and len(truth) == len(trees):
         found["true_position_m"] = [t["position_m"] for t in truth]
@@ -1530,7 +1691,30 @@ def found_trees_table(trees, truth=None) -> pd.DataFrame:
 
 def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: int = 2):
     """Every tree of a pass on a local Dask cluster (:func:`datr_tools.row.run.run_row`) with the
-    settings saved by :func:`save_settings`; prints the dashboard's link and the time."""
+    settings saved by :func:`save_settings`; prints the dashboard's link and the time.
+
+    Examples
+    --------
+    A virtual row of one tree at a tenth of the ZED X Mini's resolution on a cluster of one
+    worker (starting it takes most of the few seconds); the pass also shows the tree before it,
+    cut by the pass's start:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from datr_tools.synth.dataset import SynthConfig
+    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
+    >>> with tempfile.TemporaryDirectory() as work:
+    ...     row = write_row_pass(Path(work) / "row", 1, 21, RowPassConfig(synth=small, frame_stride=3))
+    ...     result = run_row(row / "pass", Path(work) / "out", workers=1)
+    Dask dashboard: ...
+    2 trees, 1 computed in ... s
+    >>> trees = result.trees[ROW_COLUMNS]
+    >>> trees["tree_id"].tolist(), [status.split(":")[0] for status in trees["status"]]
+    (['row_t000', 'row_t001'], ['cut', 'warn'])
+    >>> trees["position_m"].round(2).tolist(), trees["trunk_diameter_cm"].notna().tolist()  # measured?
+    ([-0.4, 0.24], [False, True])
+    """
     from datr_tools.row.config import RowRunConfig
     from datr_tools.row.run import run_row as run
 
