@@ -36,18 +36,14 @@ MODULES = (
     "datr_tools.workshop",
 )
 
-# The front door (datr_tools/workshop.py) is being rewritten in a parallel branch: the functions
-# defined there are left out of test_every_object_the_notebooks_call_has_examples until that
-# branch is merged. Then delete this constant and its one use (the workshop is in MODULES already,
-# so the Examples it has run either way). What the workshop re-exports from other modules
-# (dt.show_plotter: datr_tools.viz.common) is checked now.
-FRONT_DOOR_NOT_CHECKED_YET = "datr_tools.workshop"
-
 EXAMPLES_SECTION = re.compile(r"^Examples\n-{3,}$", re.MULTILINE)
 
 
 @pytest.mark.parametrize("name", MODULES)
-def test_the_examples_run(name):
+def test_the_examples_run(name, tmp_path, monkeypatch):
+    # the notebooks' outputs folder (settings.json, what a function writes by default) a temporary
+    # one: an example never reads a participant's saved settings nor writes into the repository
+    monkeypatch.setenv("DATR_OUTPUTS", str(tmp_path / "outputs"))
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
     assert result.attempted > 0, f"{name} has no Examples"
@@ -108,9 +104,8 @@ def test_every_object_the_notebooks_call_has_examples():
         for name, obj in found.items():
             objects[name] = obj
             where.setdefault(name, []).append(notebook.stem[:2])
-    checked = {name: obj for name, obj in objects.items() if obj.__module__ != FRONT_DOOR_NOT_CHECKED_YET}
     problems = []
-    for name, obj in sorted(checked.items()):
+    for name, obj in sorted(objects.items()):
         if not EXAMPLES_SECTION.search(inspect.getdoc(obj) or ""):
             problems.append(f"{name} (notebooks {', '.join(where[name])}): no Examples section in its docstring")
         if obj.__module__ not in MODULES:
