@@ -1368,11 +1368,11 @@ def save_reconstructions(comparison: Comparison, *, name: str = RECON_OUTPUTS) -
     comparison : Comparison
         Reconstructions of one tree from one mask (:func:`compare_methods`).
     name : str
-        The folder in the notebooks' outputs folder. Each method gets ``<method>/`` with
-        ``reconstruction.ply`` (tree frame, metres) and ``reconstruction.json`` (the scale
-        factor applied and where it came from; :func:`datr_tools.pipeline.write_reconstruction`);
-        their mask goes once into ``mask/``, with the camera's points of the tree (metres): the
-        reference of scale retrieval.
+        The folder in the notebooks' outputs folder (an absolute path: that folder). Each
+        method gets ``<method>/`` with ``reconstruction.ply`` (tree frame, metres) and
+        ``reconstruction.json`` (the scale factor applied and where it came from;
+        :func:`datr_tools.pipeline.write_reconstruction`); their mask goes once into ``mask/``,
+        with the camera's points of the tree (metres): the reference of scale retrieval.
 
     Returns
     -------
@@ -1481,7 +1481,8 @@ def saved_reconstruction(
     tree : TreeCapture, str or Path, optional
         The tree; default :func:`story_tree` (its capture gives the view's camera and depth).
     name : str
-        The folder in the notebooks' outputs folder that :func:`save_reconstructions` wrote.
+        The folder in the notebooks' outputs folder that :func:`save_reconstructions` wrote (an
+        absolute path: that folder).
 
     Returns
     -------
