@@ -48,12 +48,33 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
 def sample(*parts: str) -> Path:
-    """A path in the checkout's sample data: ``sample("field_tree")``, ``sample("synth", STORY_TREE)``."""
+    """A path in the checkout's sample data: ``sample("field_tree")``, ``sample("synth", STORY_TREE)``.
+
+    Examples
+    --------
+    The real field frame's photo, and the story tree's true traits:
+
+    >>> sample("field_tree", "color", "frame_00001.png").name
+    'frame_00001.png'
+    >>> sample("synth", STORY_TREE, "traits.json").relative_to(sample()).as_posix()
+    'synth/r2s_4_0000/traits.json'
+    """
     return sample_path(*parts)
 
 
 def story_tree() -> Path:
-    """The virtual tree the notebooks follow (``sample_data/synth/r2s_4_0000``)."""
+    """The virtual tree the notebooks follow (``sample_data/synth/r2s_4_0000``).
+
+    Examples
+    --------
+    Its folder: the true tree (surface, skeleton, traits) and the two frames the camera took:
+
+    >>> tree = story_tree()
+    >>> tree.name, sorted(path.name for path in tree.iterdir())
+    ('r2s_4_0000', ['frames', 'manifest.json', 'skeleton.json', 'traits.json', 'tree.ply'])
+    >>> sorted(path.name for path in (tree / "frames").glob("rgb_*.png"))
+    ['rgb_0000.png', 'rgb_0001.png']
+    """
     return sample_path("synth", STORY_TREE)
 
 
@@ -199,7 +220,21 @@ def save_settings(tuned: Any, path: str | Path | None = None) -> Path:
     """Keep the settings of a checker (:class:`~datr_tools.viz.mask_checker.MaskChecker` or
     :class:`~datr_tools.viz.skeleton_checker.SkeletonChecker`) or a ``MaskConfig`` /
     ``ExtractionConfig`` for the batch: merged into ``settings.json`` (default: the notebooks'
-    outputs folder), which :func:`settings` reads."""
+    outputs folder), which :func:`settings` reads.
+
+    Examples
+    --------
+    A tuned ground threshold kept in a temporary ``settings.json``, and the batch's settings read back:
+
+    >>> import json
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = save_settings(MaskConfig().with_values({"ground.min_height_m": 0.05}), Path(folder) / "settings.json")
+    ...     print(list(json.loads(path.read_text())), settings(path).mask.ground.min_height_m)
+    mask settings saved to .../settings.json
+    ['mask'] 0.05
+    """
     from datr_tools.traits import ExtractionConfig
 
     config = getattr(tuned, "config", tuned)
@@ -258,7 +293,18 @@ def mask(tree: TreeCapture | Frames | str | Path | None, config: MaskConfig | No
 
 def truth_mask(tree: TreeCapture | Frames | str | Path | None) -> np.ndarray | None:
     """The true tree pixels of a virtual tree's capture view (``frames/labels_0000.png``); None
-    for a field frame."""
+    for a field frame.
+
+    Examples
+    --------
+    The story tree covers 29,999 of its photo's 480 x 768 pixels; the field frame has no truth:
+
+    >>> truth = truth_mask(story_tree())
+    >>> truth.shape, int(truth.sum())
+    ((768, 480), 29999)
+    >>> truth_mask(sample("field_tree")) is None
+    True
+    """
     from datr_tools.evaluate.masks import read_tree_labels
 
     source = _tree(tree).source
@@ -268,7 +314,21 @@ def truth_mask(tree: TreeCapture | Frames | str | Path | None) -> np.ndarray | N
 
 def mask_scores(masked: MaskedCapture, truth: np.ndarray) -> pd.DataFrame:
     """Tree pixels, IoU, precision, recall and thin recall after every masking step
-    (:func:`datr_tools.evaluate.masks.score_mask`)."""
+    (:func:`datr_tools.evaluate.masks.score_mask`).
+
+    Examples
+    --------
+    The story tree masked with the default settings: each rule-based step drops background,
+    the segmenter then keeps the tree:
+
+    >>> scores = mask_scores(mask(story_tree()), truth_mask(story_tree()))
+    >>> list(scores.columns)
+    ['tree pixels', 'iou', 'precision', 'recall', 'thin_recall']
+    >>> scores["tree pixels"].astype(int).to_dict()
+    {'input': 368640, 'distance': 277471, 'sky': 154301, 'ground': 80720, 'target': 80720, 'segment': ...}
+    >>> float(scores.loc["ground", "iou"]), round(float(scores.loc["segment", "iou"]), 1)
+    (0.355, 0.7)
+    """
     from datr_tools.evaluate.masks import score_mask, thin_structure_mask
 
     thin = thin_structure_mask(truth)
@@ -281,14 +341,44 @@ def mask_scores(masked: MaskedCapture, truth: np.ndarray) -> pd.DataFrame:
 
 
 def mask_decisions(masked: MaskedCapture) -> pd.DataFrame:
-    """What each masking step decided (its ``info``: what ``datr mask`` writes to ``mask.json``)."""
+    """What each masking step decided (its ``info``: what ``datr mask`` writes to ``mask.json``).
+
+    Examples
+    --------
+    The field frame: DATR's own mask is kept, so no ground is looked for, and the cleanup
+    replaces the segmenter:
+
+    >>> decisions = mask_decisions(mask(sample("field_tree")))
+    >>> list(decisions.index)
+    ['distance', 'sky', 'ground', 'target', 'cleanup']
+    >>> decisions.loc["ground", "skipped"]
+    "prior mask (DATR's own masking): stage skipped"
+    >>> decisions.loc["distance", "threshold_source"], round(decisions.loc["distance", "max_depth_m"], 2)
+    ('central tree depth + margin', 2.21)
+    """
     plain = lambda info: pd.Series({k: v for k, v in info.items() if not isinstance(v, (list, dict))})
     return pd.DataFrame({stage.name: plain(stage.info) for stage in masked.stages}).T.fillna("")
 
 
 def mask_checker(tree: TreeCapture | Frames | str | Path | None, *, config: MaskConfig | None = None, **options):
     """The interactive mask checker (:class:`datr_tools.viz.mask_checker.MaskChecker`) on a
-    tree's capture view, with its truth when the tree is virtual; ``.widget()`` shows it."""
+    tree's capture view, with its truth when the tree is virtual; ``.widget()`` shows it.
+
+    ``config`` defaults to the mask settings :func:`save_settings` kept.
+
+    Examples
+    --------
+    Notebook 01's exercise on the story tree (the shipped settings): taking the bottom 20 cm
+    as ground costs the trunk's foot, and recall drops:
+
+    >>> checker = mask_checker(story_tree(), config=MaskConfig(), window_size=(300, 400))
+    >>> checker.stages
+    ('distance', 'sky', 'ground', 'target', 'segment')
+    >>> before = checker.scores()["recall"]
+    >>> _ = checker.update("ground.min_height_m", 0.20)
+    >>> round(before, 2), round(checker.scores()["recall"], 2)
+    (0.91, 0.89)
+    """
     from datr_tools.viz.mask_checker import MaskChecker
 
     tree = _tree(tree)
@@ -307,7 +397,20 @@ def reconstruct(
     """Mask, reconstruct and (for a method that is not metric) scale one tree
     (:func:`datr_tools.pipeline.reconstruct_tree`, intermediate arrays kept); ``samples``: how
     many times MM-Recon is asked (their spread is its uncertainty); ``masked``: the tree's
-    capture view masked already (:func:`saved_mask`), used instead of masking it again."""
+    capture view masked already (:func:`saved_mask`), used instead of masking it again.
+    ``config`` defaults to the settings :func:`save_settings` kept.
+
+    Examples
+    --------
+    The field frame with the camera's own points (``zed-single``: metric, nothing to scale) and
+    the shipped settings:
+
+    >>> result = reconstruct(sample("field_tree"), "zed-single", config=PipelineConfig(method="zed-single"))
+    >>> str(result.status), result.reconstruction.method, result.scale_source, result.scale_factor
+    ('ok', 'zed-single', 'metric sensor', 1.0)
+    >>> result.points_tree_m.shape
+    (110710, 3)
+    """
     config = config or settings(method=method)
     recon = config.recon if config.method == method else None
     if samples is not None:
@@ -343,7 +446,19 @@ def traits_table(*results: TreeResult, names: tuple[str, ...] = ()) -> pd.DataFr
 def skeleton_checker(tree: TreeResult | np.ndarray, *, view=None, config=None, **options):
     """The interactive skeleton checker (:class:`datr_tools.viz.skeleton_checker.SkeletonChecker`)
     on a reconstructed tree (tree frame, its capture view) or on a cloud (``view``: its camera's
-    view, :class:`~datr_tools.traits.view.CameraView`); ``.widget()`` shows it."""
+    view, :class:`~datr_tools.traits.view.CameraView`); ``.widget()`` shows it.
+
+    Examples
+    --------
+    Notebook 04's exercise on the field frame: counting only the primary branches of 20 cm or
+    more leaves 15 of 22:
+
+    >>> cloud, view = release_cloud(sample("field_tree"))
+    >>> checker = skeleton_checker(cloud.points_m, view=view, window_size=(300, 400))
+    >>> before = checker.result.traits.branch_count
+    >>> before, checker.update("traits.min_branch_length_cm", 20).traits.branch_count
+    (22, 15)
+    """
     from datr_tools.traits import ExtractionConfig
     from datr_tools.viz.skeleton_checker import SkeletonChecker
 
@@ -365,6 +480,21 @@ def spreadsheet(
 
     ``out`` is a folder name in the notebooks' outputs folder (or a path). Returns the
     spreadsheet's ``trees`` sheet: one row per tree, its status first.
+
+    Examples
+    --------
+    The three bundled virtual trees in DATR's release form, with the camera's points
+    (``zed-single``) and the shipped settings, into a temporary folder:
+
+    >>> import tempfile
+    >>> frames = open_frames(sample("synth", "release"), quiet=True)
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     trees = spreadsheet(frames, out, config=PipelineConfig(method="zed-single"))
+    spreadsheet: .../traits.xlsx
+    >>> list(trees["tree_id"]), [status.split(":")[0] for status in trees["status"]]
+    (['r2s_4_0000', 'r2s_4_0001', 'r2s_4_0002'], ['warn', 'warn', 'warn'])
+    >>> trees["trunk_diameter_cm"].round(1).tolist(), trees["branch_count_seen"].tolist()
+    ([4.5, 3.3, 3.4], [22, 22, 7])
     """
     from datr_tools.export import read_trait_tables
 
@@ -380,7 +510,25 @@ def spreadsheet(
 
 def show(thing: Any, **options):
     """Draw what a stage returned: a masked capture (its steps), a tree result (its one-page
-    summary), a checker (its widget); a measured tree or a pyvista plotter go to :func:`show_3d`."""
+    summary), a checker (its widget); a measured tree or a pyvista plotter go to :func:`show_3d`.
+
+    Examples
+    --------
+    The story tree's photo in DATR's release form, masked (each step: kept green, removed
+    magenta), then measured (its one-page summary):
+
+    >>> import matplotlib.pyplot as plt
+    >>> tree = open_frames(sample("synth", "release", STORY_TREE), quiet=True).open(0)
+    >>> figure = show(mask(tree))
+    >>> [text.get_text() for text in figure.legends[0].get_texts()]
+    ['kept after this stage', 'removed by this stage', 'removed earlier']
+    >>> plt.close(figure)
+    >>> config = PipelineConfig(method="zed-single")
+    >>> figure = show(measure(reconstruct(tree, "zed-single", config=config), config=config))
+    >>> figure.get_suptitle(), len(figure.axes)
+    ('r2s_4_0000', 5)
+    >>> plt.close(figure)
+    """
     if hasattr(thing, "widget"):
         return thing.widget(**options)
     if isinstance(thing, MaskedCapture):
@@ -396,7 +544,17 @@ def show(thing: Any, **options):
 
 def show_3d(thing: Any, **options):
     """A 3D view: a measured tree (:class:`~datr_tools.traits.extract.ExtractionResult`, or a tree
-    result's) as its skeleton over its points, or a pyvista plotter; live where trame runs."""
+    result's) as its skeleton over its points, or a pyvista plotter; live where trame runs.
+
+    Examples
+    --------
+    The story tree as the camera saw it, measured: outside Jupyter (or off screen) a picture:
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> picture = show_3d(measure_cloud(points, view=view), window_size=(300, 400))
+    >>> type(picture).__name__, picture.size
+    ('Image', (300, 400))
+    """
     from datr_tools.traits.extract import ExtractionResult
 
     if isinstance(thing, TreeResult) and thing.extraction is not None:
@@ -438,7 +596,23 @@ class VirtualPhoto:
 
 def virtual_photo(tree, *, seed: int = 2024, resolution_scale: float = 0.25, sky: str = "clear") -> VirtualPhoto:
     """Build the orchard around a virtual tree, place the camera, render the photo and simulate the
-    stereo camera's depth (:mod:`datr_tools.synth`), at ``resolution_scale`` of the ZED X Mini."""
+    stereo camera's depth (:mod:`datr_tools.synth`), at ``resolution_scale`` of the ZED X Mini.
+
+    Examples
+    --------
+    Notebook 00's tree (seed 2024) photographed at a tenth of the ZED X Mini's resolution:
+
+    >>> import matplotlib.pyplot as plt
+    >>> from datr_tools.synth.generator import TreeConfig, generate_tree
+    >>> photo = virtual_photo(generate_tree(2024, TreeConfig(mode="real2sim")), resolution_scale=0.1)
+    >>> print(photo.report())
+    120 x 192 pixels; the tree covers 5.3% of the photo;
+    29.0% of pixels have no depth, 10.2% have depth smeared from an edge, 1.3% have false depth in the sky
+    >>> figure = photo.figure()
+    >>> [axis.get_title() for axis in figure.axes[:3]]
+    ['RGB', 'ZED depth (black: invalid)', 'labels']
+    >>> plt.close(figure)
+    """
     from datr_tools.synth.render import render
     from datr_tools.synth.scene import SceneConfig, build_orchard_scene
     from datr_tools.synth.stereo import simulate_stereo
@@ -452,7 +626,19 @@ def virtual_photo(tree, *, seed: int = 2024, resolution_scale: float = 0.25, sky
 
 def model_inputs_figure(tree: TreeCapture, masked: MaskedCapture):
     """What MM-Recon is given (:func:`datr_tools.recon.mmrecon.inputs.prepare_inputs`): the masked
-    photo, the colourised depth and the anchors' pixels."""
+    photo, the colourised depth and the anchors' pixels.
+
+    Examples
+    --------
+    The story tree's photo in DATR's release form (its own mask, kept):
+
+    >>> import matplotlib.pyplot as plt
+    >>> tree = open_frames(sample("synth", "release", STORY_TREE), quiet=True).open(0)
+    >>> figure = model_inputs_figure(tree, mask(tree))
+    >>> [axis.get_title() for axis in figure.axes[:3]]
+    ['masked RGB (crop)', 'colourised depth (crop)', '7493 anchors (partial cloud)']
+    >>> plt.close(figure)
+    """
     from datr_tools.recon.mmrecon.checkpoint import load_model
     from datr_tools.recon.mmrecon.figures import input_panels
     from datr_tools.recon.mmrecon.inputs import prepare_inputs
@@ -511,21 +697,66 @@ class Comparison:
 def whole_tree(tree: TreeCapture | Frames | str | Path | None, *, masked: MaskedCapture | None = None) -> TreeResult:
     """The whole pipeline on one tree, as ``datr run`` measures it (the settings of
     :func:`save_settings`, the crown prior filling in what the frame cut off); ``masked``: its
-    capture view masked already (:func:`saved_mask`)."""
+    capture view masked already (:func:`saved_mask`).
+
+    Examples
+    --------
+    The story tree: MM-Recon (``datr run``'s method) and its trait extraction; the photo cuts
+    the tree, so the crown prior infers the whole tree's height above what the frame saw:
+
+    >>> result = whole_tree(open_frames(story_tree(), quiet=True).open(0))
+    >>> result.reconstruction.method, result.status.level
+    ('mm-recon', 'warn')
+    >>> summary = result.extraction.traits.summary()
+    >>> summary["crown_inferred"], round(summary["tree_height_seen_m"], 1), summary["tree_height_m"] > 2.5
+    (True, 2.0, True)
+    """
     config = settings()
     return measure_tree(reconstruct_tree(_tree(tree), config, masked=masked), config)
 
 
 def whole_tree_view(result: TreeResult, comparison: Comparison):
     """A 3D view of a whole-pipeline result over the true tree of a comparison of the same tree:
-    measured points blue, filled in orange, inferred above the frame teal."""
+    measured points blue, filled in orange, inferred above the frame teal.
+
+    Examples
+    --------
+    The story tree, compared with the camera's points alone and measured whole from the same
+    mask; the view's corner text counts each kind of point:
+
+    >>> tree = open_frames(story_tree(), quiet=True).open(0)
+    >>> comparison = compare_methods(tree, ("zed-single",))
+    >>> whole = whole_tree(tree, masked=comparison.results["zed-single"].masked)
+    >>> plotter = whole_tree_view(whole, comparison)
+    >>> text = next(a for a in plotter.actors.values() if type(a).__name__ == "CornerAnnotation").GetText(0)
+    >>> print(text)
+    blue: measured by the camera (...)
+    orange: filled in by the model (...)
+    teal: inferred above the frame (crown prior) (...)
+    (metres, z up from the ground)
+    >>> f"({len(comparison.results['zed-single'].points_tree_m)})" in text.splitlines()[0]  # the camera's own
+    True
+    >>> plotter.close()
+    """
     from datr_tools.viz.recon import reconstruction_plotter
 
     return reconstruction_plotter(result.points_tree_m, labels=result.point_labels, reference_m=comparison.truth_tree_m)
 
 
 def whole_tree_table(result: TreeResult, tree: TreeCapture) -> pd.DataFrame:
-    """Height and primary branches: what the frame saw, the whole-tree estimate with its sd, the truth."""
+    """Height and primary branches: what the frame saw, the whole-tree estimate with its sd, the truth.
+
+    Examples
+    --------
+    The story tree measured whole (:func:`whole_tree`); the truth is 2.87 m and 32 primary branches:
+
+    >>> tree = open_frames(story_tree(), quiet=True).open(0)
+    >>> table = whole_tree_table(whole_tree(tree), tree)
+    >>> list(table.columns)
+    ['seen in the frame', 'whole tree (estimate)', 'sd', 'truth']
+    >>> table["truth"].tolist(), round(float(table.loc["height (m)", "seen in the frame"]), 1)
+    ([2.87, 32.0], 2.0)
+    """
     assert result.extraction is not None and tree.source is not None  # a measured virtual tree
     estimate, truth = result.extraction.traits.summary(), true_traits(tree.source)
     columns = {
@@ -542,7 +773,22 @@ def compare_methods(
 ) -> Comparison:
     """Reconstruct a virtual tree with each method (:func:`reconstruct`; from ``masked``, its
     capture view masked already, when given) and score each against 60,000 points of its true
-    surface (``tree.ply``)."""
+    surface (``tree.ply``).
+
+    Examples
+    --------
+    The story tree with the camera's points alone (the cheapest method): a Chamfer distance of
+    0.13 m to its true surface, a quarter of which lies farther than 5 cm from any point (the
+    camera sees one side):
+
+    >>> comparison = compare_methods(open_frames(story_tree(), quiet=True).open(0), ("zed-single",))
+    >>> list(comparison.scores.columns)
+    ['cd_l2_m', 'cd_l2_sq_m2', 'jsd', 'fscore_1cm', 'fscore_2cm', 'gt_uncovered_5cm']
+    >>> comparison.scores.loc["zed-single", ["cd_l2_m", "gt_uncovered_5cm"]].astype(float).round(2).tolist()
+    [0.13, 0.25]
+    >>> list(comparison.results), comparison.truth_tree_m.shape
+    (['zed-single'], (60000, 3))
+    """
     import trimesh
     from tqdm.auto import tqdm
 
@@ -560,7 +806,21 @@ def compare_methods(
 
 
 def uncertainty_figure(result: TreeResult):
-    """The camera's points, the reconstruction and its per-point spread between samples (clipped at 5 cm)."""
+    """The camera's points, the reconstruction and its per-point spread between samples (clipped at 5 cm).
+
+    Examples
+    --------
+    MM-Recon asked twice on the story tree's photo in DATR's release form (the shipped settings):
+
+    >>> import matplotlib.pyplot as plt
+    >>> tree = sample("synth", "release", STORY_TREE)
+    >>> figure = uncertainty_figure(reconstruct(tree, "mm-recon", samples=2, config=PipelineConfig()))
+    >>> figure.get_suptitle()
+    'r2s_4_0000 (spread ≤ 5 cm)'
+    >>> [axis.get_title().splitlines()[0] for axis in figure.axes[:3]]
+    ["camera's points", 'MM-Recon', 'MM-Recon uncertainty']
+    >>> plt.close(figure)
+    """
     from datr_tools.viz.recon import reconstruction_figure
 
     recon = result.reconstruction
@@ -575,7 +835,25 @@ def uncertainty_figure(result: TreeResult):
 
 def sample_spread_table(result: TreeResult) -> pd.DataFrame:
     """Trunk diameter and branch count on each of MM-Recon's samples: their mean and spread
-    (:func:`datr_tools.pipeline.sample_uncertainty`)."""
+    (:func:`datr_tools.pipeline.sample_uncertainty`).
+
+    Examples
+    --------
+    MM-Recon asked twice on the story tree's photo in DATR's release form (the shipped settings);
+    a method without samples has no spread:
+
+    >>> tree = sample("synth", "release", STORY_TREE)
+    >>> table = sample_spread_table(reconstruct(tree, "mm-recon", samples=2, config=PipelineConfig()))
+    >>> list(table.columns)
+    ['mean of 2 samples', 'spread between them (sd)']
+    >>> list(table.index)
+    ['points', 'points added by the model', 'trunk diameter (cm)', 'primary branches']
+    >>> round(float(table.loc["trunk diameter (cm)", "mean of 2 samples"]), 1)
+    3.5
+    >>> sample_spread_table(reconstruct(tree, "zed-single", config=PipelineConfig(method="zed-single")))
+    Traceback (most recent call last):
+    datr_tools.errors.DatrInputError: one sample only: reconstruct with samples=2 or more
+    """
     from datr_tools.pipeline import sample_uncertainty
 
     found = sample_uncertainty(result)
@@ -624,7 +902,27 @@ class ScaleDemo:
 def scale_demo(tree_dir: str | Path, true_scale: float = 2.7, *, whole_tree: bool = False) -> ScaleDemo:
     """Scale retrieval (:func:`datr_tools.scale.retrieve_scale`) on a virtual tree's surface shrunk
     by ``true_scale`` and turned y up, against the camera's points of its capture view; by default
-    only the part of the surface the photo shows (``whole_tree``: all of it)."""
+    only the part of the surface the photo shows (``whole_tree``: all of it). The surface is
+    written to ``03_scale/tree_surface.ply`` in the notebooks' outputs folder.
+
+    Examples
+    --------
+    The story tree's surface 2.7 times too small: against the camera's points scale retrieval
+    finds it within a few percent; with the whole tree, which the photo cuts, 31 % short
+    (the outputs folder a temporary one here):
+
+    >>> import os
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from unittest import mock
+    >>> with tempfile.TemporaryDirectory() as outputs, mock.patch.dict(os.environ, DATR_OUTPUTS=outputs):
+    ...     demo = scale_demo(story_tree(), true_scale=2.7)
+    ...     whole = scale_demo(story_tree(), whole_tree=True)
+    ...     print(sorted(path.name for path in (Path(outputs) / "03_scale").iterdir()))
+    ['tree_surface.ply']
+    >>> round(demo.result.scale, 2), round(demo.error_pct, 1), round(whole.error_pct)
+    (2.63, -2.6, -31)
+    """
     from datr_tools.io.clouds import read_cloud, read_mesh, write_mesh
     from datr_tools.scale import apply_scale, retrieve_scale
     from datr_tools.synth.dataset import read_frame
@@ -646,7 +944,21 @@ def scale_demo(tree_dir: str | Path, true_scale: float = 2.7, *, whole_tree: boo
 
 def field_scale_table(stand_in_factor: float = 37.0) -> pd.DataFrame:
     """The field cloud (millimetres) as the reference for a stand-in reconstruction ``factor``
-    times too large, with the up axis found (``auto``) and declared (``-y``)."""
+    times too large, with the up axis found (``auto``) and declared (``-y``).
+
+    Examples
+    --------
+    Both ways of finding up (from the cloud's principal axis, or declared) give the stand-in's
+    scale back, 1 / 37, within half a percent:
+
+    >>> table = field_scale_table(37.0)
+    >>> list(table.index), table["scale found"].tolist(), table["scale expected"].tolist()
+    (['auto', '-y'], [0.02713, 0.02713], [0.02703, 0.02703])
+    >>> table["tree height in the camera's points (m)"].tolist()
+    [1.973, 1.973]
+    >>> [source.split(" (")[0].split(";")[0] for source in table["up from"]]
+    ['input axis -y', 'declared -y']
+    """
     from datr_tools.io.clouds import read_cloud
     from datr_tools.scale import ScaleConfig, retrieve_scale
 
@@ -669,13 +981,33 @@ TRAIT_NAMES["tree_height_m"] = "tree height (m)"
 
 
 def true_traits(tree_dir: str | Path) -> dict:
-    """A virtual tree's true traits (its ``traits.json``)."""
+    """A virtual tree's true traits (its ``traits.json``).
+
+    Examples
+    --------
+    >>> truth = true_traits(story_tree())
+    >>> round(truth["trunk_diameter_cm"], 2), truth["branch_count"], round(truth["tree_height_m"], 2), truth["method"]
+    (4.73, 32, 2.87, 'ground_truth')
+    """
     return json.loads((Path(tree_dir) / "traits.json").read_text())
 
 
 def versus_truth(truth: dict | None = None, **measured) -> pd.DataFrame:
     """The main traits, true (when given) and measured (keyword: column name, value: an
-    extraction result), one column each."""
+    extraction result), one column each.
+
+    Examples
+    --------
+    The story tree's true surface measured, beside its true traits:
+
+    >>> from datr_tools.io.clouds import read_cloud
+    >>> surface = read_cloud(story_tree() / "tree.ply", units="m", mesh_points=60_000)
+    >>> versus_truth(true_traits(story_tree()), all_round=measure_cloud(surface.points_m)).round(2)
+                          true  all round
+    trunk diameter (cm)   4.73       4.72
+    primary branches     32.00      32.00
+    tree height (m)       2.87       2.87
+    """
     columns = {} if truth is None else {"true": {TRAIT_NAMES[k]: truth[k] for k in TRAIT_NAMES}}
     for name, extraction in measured.items():
         summary = extraction.traits.summary()
@@ -684,7 +1016,20 @@ def versus_truth(truth: dict | None = None, **measured) -> pd.DataFrame:
 
 
 def measure_cloud(points_m: np.ndarray, *, view=None, config=None):
-    """Traits of a cloud (:func:`datr_tools.traits.extract_traits`)."""
+    """Traits of a cloud (:func:`datr_tools.traits.extract_traits`).
+
+    Examples
+    --------
+    The story tree as the camera saw it (its true pixels, the stereo camera's depth): one side
+    of it, cut at the photo's top edge (the height and branch count are lower bounds):
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> traits = measure_cloud(points, view=view).traits
+    >>> round(traits.trunk_diameter_cm, 1), traits.branch_count, round(traits.tree_height_m, 2)
+    (4.5, 21, 1.95)
+    >>> traits.quality.height_truncated, str(traits.quality.status).split(":")[0]
+    (True, 'warn')
+    """
     from datr_tools.traits import ExtractionConfig, extract_traits
 
     return extract_traits(points_m, config=config or ExtractionConfig(), view=view)
@@ -692,7 +1037,16 @@ def measure_cloud(points_m: np.ndarray, *, view=None, config=None):
 
 def seen_by_the_camera(tree_dir: str | Path):
     """A virtual tree's points in its capture view (its true pixels, the stereo camera's depth)
-    and that view (:class:`~datr_tools.traits.view.CameraView`)."""
+    and that view (:class:`~datr_tools.traits.view.CameraView`).
+
+    Examples
+    --------
+    The stereo camera gives depth to 17,733 of the story tree's 29,999 pixels:
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> points.shape, view.mask.shape, int(view.mask.sum())
+    ((17733, 3), (768, 480), 29999)
+    """
     from datr_tools.synth.dataset import read_frame
     from datr_tools.traits.view import CameraView
 
@@ -705,7 +1059,17 @@ def seen_by_the_camera(tree_dir: str | Path):
 
 def release_cloud(folder: str | Path | None = None):
     """A DATR release frame's cloud (millimetres, camera frame) and the view rebuilt with the
-    colour frame's transparency mask (:func:`datr_tools.traits.view.view_from_cloud`)."""
+    colour frame's transparency mask (:func:`datr_tools.traits.view.view_from_cloud`).
+
+    Examples
+    --------
+    The field frame (also the default, None): 110,875 points read as millimetres (declared, not
+    guessed), and DATR's mask of its 1200 x 1920 photo:
+
+    >>> cloud, view = release_cloud(sample("field_tree"))
+    >>> cloud.points_m.shape, cloud.units_source, view.mask.shape, int(view.mask.sum())
+    ((110875, 3), 'declared', (1920, 1200), 188467)
+    """
     from datr_tools.io.clouds import read_cloud
     from datr_tools.io.frames import read_rgb
     from datr_tools.traits.view import view_from_cloud
@@ -718,7 +1082,18 @@ def release_cloud(folder: str | Path | None = None):
 
 
 def quality(extraction) -> None:
-    """Print how the trunk was measured and the quality notes (what to check before use)."""
+    """Print how the trunk was measured and the quality notes (what to check before use).
+
+    Examples
+    --------
+    The story tree as the camera saw it: the photo cuts its top.
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> quality(measure_cloud(points, view=view))
+    trunk measured by median of 3 clean heights within 2 cm of 30 cm, by silhouette, ± 0.42 cm
+    check before use:
+     - The tree reaches the top of the photo: its height and branch count are at least these values.
+    """
     from datr_tools.viz.skeleton_checker import quality_notes
 
     trunk = extraction.trunk
@@ -731,7 +1106,20 @@ def quality(extraction) -> None:
 
 def trait_record(tree_id: str, extraction, source: str | Path, scale_source: str = "metric sensor", **fields):
     """A spreadsheet row (:class:`datr_tools.export.TreeRecord`) of measured traits; the status
-    comes from their quality flags."""
+    comes from their quality flags.
+
+    Examples
+    --------
+    The story tree as the camera saw it (a warning: the photo cuts its top):
+
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> source = story_tree() / "frames" / "depth_0000.png"
+    >>> record = trait_record("r2s_4_0000_zed", measure_cloud(points, view=view), source)
+    >>> record.tree_id, record.status.level, record.scale_source, record.traits.branch_count
+    ('r2s_4_0000_zed', 'warn', 'metric sensor', 21)
+    >>> record.trait_methods
+    {'trunk_diameter_cm': 'median of 3 clean heights within 2 cm of 30 cm, by silhouette'}
+    """
     from datr_tools.export import TreeRecord
 
     traits = extraction.traits
@@ -744,7 +1132,22 @@ def trait_record(tree_id: str, extraction, source: str | Path, scale_source: str
 
 def write_records(records, path: str | Path, **options) -> dict[str, pd.DataFrame]:
     """Write records into a spreadsheet (:func:`datr_tools.export.write_trait_tables`), show its
-    link and return its sheets."""
+    link and return its sheets.
+
+    Examples
+    --------
+    One record into a temporary spreadsheet (outside Jupyter the link is its path):
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> points, view = seen_by_the_camera(story_tree())
+    >>> record = trait_record("r2s_4_0000_zed", measure_cloud(points, view=view), story_tree())
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     sheets = write_records([record], Path(folder) / "traits.xlsx")
+    the spreadsheet: .../traits.xlsx
+    >>> list(sheets), sheets["trees"]["tree_id"].tolist(), sheets["trees"]["branch_count"].tolist()
+    (['trees', 'branches', 'variables', 'run'], ['r2s_4_0000_zed'], [21])
+    """
     from IPython.display import display
 
     from datr_tools.export import read_trait_tables, write_trait_tables
@@ -811,7 +1214,7 @@ def day_end(
         The reconstruction: ``zed-single`` (the camera's points alone, a few seconds) or
         ``mm-recon`` (``datr run``'s default).
     out : str
-        A folder in the notebooks' outputs folder.
+        A folder in the notebooks' outputs folder (an absolute path: that folder).
     config : PipelineConfig, optional
         The pipeline's settings, ``method`` included; default: the shipped ones (not what a
         checker saved: the day's end comes before any tuning).
@@ -820,6 +1223,25 @@ def day_end(
     -------
     DayEnd
         The tree's row (diameters in cm, heights in m) and where its files are.
+
+    Examples
+    --------
+    The story tree (the default) into a temporary folder: the photo cuts its top, so the row is
+    a warning, with the height and branch count seen in the frame beside the whole tree's; a
+    second call reads the finished tree back:
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     day = day_end(out=out)
+    ...     again = day_end(out=out)
+    ...     print(day.spreadsheet.name, day.summary.relative_to(out).as_posix(), day.summary.exists())
+    spreadsheet: .../traits.xlsx
+    spreadsheet: .../traits.xlsx
+    traits.xlsx r2s_4_0000/summary.png True
+    >>> day.row.name, day.row["status"].split(":")[0], day.row["scale_source"], again.row.equals(day.row)
+    ('r2s_4_0000', 'warn', 'metric sensor', True)
+    >>> round(float(day.row["trunk_diameter_cm"]), 1), bool(day.row["tree_height_m"] > day.row["tree_height_seen_m"])
+    (4.2, True)
     """
     frames = open_frames(story_tree() if tree is None else tree, quiet=True)
     trees = spreadsheet(frames, out, config=config or PipelineConfig(method=method))
@@ -845,7 +1267,7 @@ def save_mask(checked: Any, *, name: str = MASK_OUTPUTS) -> Path:
     checked : MaskChecker or MaskedCapture
         A mask checker (its current mask) or a masked capture.
     name : str
-        The folder in the notebooks' outputs folder. It gets what
+        The folder in the notebooks' outputs folder (an absolute path: that folder). It gets what
         :func:`datr_tools.mask.pipeline.save_masked_capture` writes: ``mask.png``, the masked
         photo, the colourised depth, the tree's points (metres, camera and tree frame) and
         ``mask.json`` (settings, decisions, the photo it was made from).
@@ -854,6 +1276,18 @@ def save_mask(checked: Any, *, name: str = MASK_OUTPUTS) -> Path:
     -------
     Path
         The folder.
+
+    Examples
+    --------
+    The story tree's photo in DATR's release form, masked, kept in a temporary folder:
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     kept = save_mask(mask(sample("synth", "release", STORY_TREE)), name=folder)
+    ...     print(sorted(path.name for path in kept.iterdir()))
+    mask (29,836 tree pixels) saved to ...
+    ['mask.json', 'mask.png', 'masked_depth_colour.png', 'masked_rgb_white.png', 'masked_rgba.png',
+     'partial_cloud_camera.ply', 'partial_cloud_tree.ply']
     """
     from datr_tools.mask.pipeline import save_masked_capture
 
@@ -878,13 +1312,32 @@ def saved_mask(tree: TreeCapture | Frames | str | Path | None, *, name: str = MA
     tree : TreeCapture, Frames, str or Path
         The tree (as :func:`mask` takes it).
     name : str
-        The folder in the notebooks' outputs folder that :func:`save_mask` wrote.
+        The folder in the notebooks' outputs folder that :func:`save_mask` wrote (an absolute
+        path: that folder).
 
     Returns
     -------
     MaskedCapture
         Without a saved mask of this tree's photo (01 not run, or run on another tree), the
         tree masked with the default settings.
+
+    Examples
+    --------
+    In an empty temporary folder, no mask: the tree (here the story tree's photo in DATR's
+    release form) is masked with the default settings; once :func:`save_mask` kept one, it is
+    read back:
+
+    >>> import tempfile
+    >>> tree = open_frames(sample("synth", "release", STORY_TREE), quiet=True).open(0)
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     first = saved_mask(tree, name=folder)
+    ...     _ = save_mask(first, name=folder)
+    ...     again = saved_mask(tree, name=folder)
+    notebook 01's mask is not in ... (run 01 first to start from it): masking with the default settings
+    mask (29,836 tree pixels) saved to ...
+    notebook 01's mask and settings (...): 29,836 tree pixels
+    >>> bool((again.mask == first.mask).all()), [step.name for step in again.stages]
+    (True, ['distance', 'sky', 'ground', 'target', 'cleanup'])
     """
     from datr_tools.mask.pipeline import with_final_mask
 
@@ -915,16 +1368,33 @@ def save_reconstructions(comparison: Comparison, *, name: str = RECON_OUTPUTS) -
     comparison : Comparison
         Reconstructions of one tree from one mask (:func:`compare_methods`).
     name : str
-        The folder in the notebooks' outputs folder. Each method gets ``<method>/`` with
-        ``reconstruction.ply`` (tree frame, metres) and ``reconstruction.json`` (the scale
-        factor applied and where it came from; :func:`datr_tools.pipeline.write_reconstruction`);
-        their mask goes once into ``mask/``, with the camera's points of the tree (metres): the
-        reference of scale retrieval.
+        The folder in the notebooks' outputs folder (an absolute path: that folder). Each
+        method gets ``<method>/`` with ``reconstruction.ply`` (tree frame, metres) and
+        ``reconstruction.json`` (the scale factor applied and where it came from;
+        :func:`datr_tools.pipeline.write_reconstruction`); their mask goes once into ``mask/``,
+        with the camera's points of the tree (metres): the reference of scale retrieval.
 
     Returns
     -------
     Path
         The folder.
+
+    Examples
+    --------
+    The story tree's reconstruction from the camera's points kept in a temporary folder (an
+    absolute ``name``), then read back by :func:`saved_reconstruction`:
+
+    >>> import tempfile
+    >>> comparison = compare_methods(open_frames(story_tree(), quiet=True).open(0), ("zed-single",))
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     kept = save_reconstructions(comparison, name=folder)
+    ...     print(sorted(path.name for path in kept.iterdir()), sorted(p.name for p in (kept / "zed-single").iterdir()))
+    ...     back = saved_reconstruction("zed-single", name=folder)
+    saved to ...: zed-single and their mask
+    ['mask', 'zed-single'] ['reconstruction.json', 'reconstruction.ply']
+    notebook 02's zed-single reconstruction (...zed-single): ... points, scale 1
+    >>> back.tree_id, back.scale_factor, len(back.points_tree_m) == len(comparison.results["zed-single"].points_tree_m)
+    ('r2s_4_0000', 1.0, True)
     """
     from datr_tools.mask.pipeline import save_masked_capture
     from datr_tools.pipeline import write_reconstruction
@@ -1011,13 +1481,28 @@ def saved_reconstruction(
     tree : TreeCapture, str or Path, optional
         The tree; default :func:`story_tree` (its capture gives the view's camera and depth).
     name : str
-        The folder in the notebooks' outputs folder that :func:`save_reconstructions` wrote.
+        The folder in the notebooks' outputs folder that :func:`save_reconstructions` wrote (an
+        absolute path: that folder).
 
     Returns
     -------
     SavedReconstruction
         Without 02's reconstruction of this tree, the tree reconstructed now with ``method`` and
         the default settings (``folder`` None).
+
+    Examples
+    --------
+    In an empty temporary folder (notebook 02 not run), the story tree is reconstructed now,
+    from the camera's points (metric: scale 1):
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     saved = saved_reconstruction("zed-single", name=folder)
+    notebook 02's zed-single reconstruction is not in ... (run 02 first): reconstructing it now, default settings
+    >>> saved.tree_id, saved.method, saved.scale_factor, saved.scale_source, saved.folder
+    ('r2s_4_0000', 'zed-single', 1.0, 'metric sensor', None)
+    >>> saved.points_tree_m.shape[1], saved.view.mask.shape, saved.source.name
+    (3, (768, 480), 'r2s_4_0000')
     """
     from datr_tools.io.clouds import read_cloud
     from datr_tools.traits.view import CameraView
@@ -1106,6 +1591,21 @@ def scale_check(saved: SavedReconstruction) -> ScaleCheck:
     ScaleCheck
         Both scale retrievals (heights in metres for the clouds in metres) and the true surface
         the photo shows (80,000 points sampled, tree frame, metres).
+
+    Examples
+    --------
+    Notebook 03's check on the story tree's RGB-only reconstruction (made now: no notebook 02
+    outputs in the temporary folder): the camera's points, short of the true tree in the photo,
+    give a scale a few percent low:
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     check = scale_check(saved_reconstruction("rgb-only", name=folder))
+    notebook 02's rgb-only reconstruction is not in ... (run 02 first): reconstructing it now, default settings
+    >>> round(check.found.scale, 2), round(check.true.scale, 2), round(check.error_pct)
+    (1.03, 1.06, -3)
+    >>> len(check.table())  # the scales, the heights they come from, the error
+    7
     """
     from datr_tools.io.camera import transform_points
     from datr_tools.io.clouds import read_cloud
@@ -1130,7 +1630,21 @@ ROW_COLUMNS += ["branch_count", "tree_height_m", "height_truncated"]
 def open_row(path: str | Path | None = None, work: str | Path | None = None):
     """A row pass (:func:`datr_tools.row.passes.open_row_pass`; ``~`` expanded) and, for the
     default (None), a small virtual row of three trees filmed into ``work`` with its true tree
-    positions. Returns (row pass, true trees or None)."""
+    positions. Returns (row pass, true trees or None).
+
+    Examples
+    --------
+    The default row (a fifth of the ZED X Mini's resolution, a second or so) filmed into a
+    temporary folder:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as work:
+    ...     row_pass, truth = open_row(None, Path(work) / "virtual_row")
+    /...virtual_row/pass: 16 frames; the camera drove 2.68 m
+    >>> len(row_pass.frames), [round(tree["position_m"], 2) for tree in truth]
+    (16, [0.25, 1.34, 2.52])
+    """
     from datr_tools.row.passes import open_row_pass
 
     truth = None
@@ -1150,7 +1664,26 @@ def open_row(path: str | Path | None = None, work: str | Path | None = None):
 
 
 def found_trees_table(trees, truth=None) -> pd.DataFrame:
-    """The trees found along a pass, one row each (with the true positions of a virtual row)."""
+    """The trees found along a pass, one row each (with the true positions of a virtual row).
+
+    Examples
+    --------
+    The default virtual row of :func:`open_row` (filmed into a temporary folder): each tree
+    found within a few centimetres of where it stands:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from datr_tools.row.find import find_trees
+    >>> with tempfile.TemporaryDirectory() as work:
+    ...     row_pass, truth = open_row(None, Path(work) / "virtual_row")
+    ...     found = found_trees_table(find_trees(row_pass), truth)
+    /...virtual_row/pass: 16 frames; the camera drove 2.68 m
+    >>> found[["tree_id", "status", "position_m", "true_position_m"]].round(2)
+                tree_id status  position_m  true_position_m
+    0  virtual_row_t000  found        0.24             0.25
+    1  virtual_row_t001  found        1.33             1.34
+    2  virtual_row_t002  found        2.50             2.52
+    """
     found = pd.DataFrame([tree.to_dict() for tree in trees]).drop(columns=["trajectory_frames"])
     if truth is not None and len(truth) == len(trees):
         found["true_position_m"] = [t["position_m"] for t in truth]
@@ -1159,7 +1692,32 @@ def found_trees_table(trees, truth=None) -> pd.DataFrame:
 
 def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: int = 2):
     """Every tree of a pass on a local Dask cluster (:func:`datr_tools.row.run.run_row`) with the
-    settings saved by :func:`save_settings`; prints the dashboard's link and the time."""
+    settings saved by :func:`save_settings`; prints the dashboard's link and the time.
+
+    Examples
+    --------
+    A virtual row of one tree at a tenth of the ZED X Mini's resolution on a cluster of one
+    worker (starting it takes most of the few seconds); the pass also shows the tree before it,
+    cut by the pass's start:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from datr_tools.synth.dataset import SynthConfig
+    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
+    >>> with tempfile.TemporaryDirectory() as work:
+    ...     row = write_row_pass(Path(work) / "row", 1, 21, RowPassConfig(synth=small, frame_stride=3))
+    ...     result = run_row(row / "pass", Path(work) / "out", workers=1)
+    Dask dashboard: ...
+    2 trees, 1 computed in ... s
+    >>> trees = result.trees[ROW_COLUMNS]
+    >>> trees["tree_id"].tolist(), [status.split(":")[0] for status in trees["status"]]
+    (['row_t000', 'row_t001'], ['cut', 'warn'])
+    >>> trees["position_m"].round(2).tolist(), trees["trunk_diameter_cm"].notna().tolist()  # measured?
+    ([-0.4, 0.24], [False, True])
+    >>> import matplotlib.pyplot as plt
+    >>> plt.close("all")  # the row plot it saved (row_plot.png) is left open
+    """
     from datr_tools.row.config import RowRunConfig
     from datr_tools.row.run import run_row as run
 
