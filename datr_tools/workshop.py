@@ -1716,7 +1716,8 @@ def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: i
     >>> trees["position_m"].round(2).tolist(), trees["trunk_diameter_cm"].notna().tolist()  # measured?
     ([-0.4, 0.24], [False, True])
     >>> import matplotlib.pyplot as plt
-    >>> plt.close("all")  # the row plot it saved (row_plot.png) is left open
+    >>> plt.get_fignums()  # the row plot it saved (row_plot.png) is closed
+    []
     """
     from datr_tools.row.config import RowRunConfig
     from datr_tools.row.run import run_row as run

@@ -372,9 +372,13 @@ def write_row_tables(
             summary.to_excel(writer, sheet_name="summary", index=False)
             branches.to_excel(writer, sheet_name="branches", index=False)
     if plot:
+        import matplotlib.pyplot as plt
+
         from datr_tools.export.figures import save_figure
 
-        save_figure(row_figure(trees), out / ROW_PLOT)
+        # written, then closed: row_figure is a pyplot figure (a notebook shows it inline), and a
+        # long run of row tables would otherwise keep every one open
+        plt.close(save_figure(row_figure(trees), out / ROW_PLOT))
     return trees
 
 
