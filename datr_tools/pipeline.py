@@ -507,7 +507,7 @@ def _infer_crown(result: TreeResult, extraction: ExtractionResult, config: Pipel
         )
     except Exception as error:
         return None, (f"crown not inferred ({error}): tree_height_m and branch_count are the measured lower bounds",)
-    return crown, ()
+    return crown, crown.warnings
 
 
 @dataclass(frozen=True)

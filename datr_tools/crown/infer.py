@@ -63,6 +63,13 @@ class CrownConfig(Config):
         Variance of the seen primary count per branch seen: an extraction finds each primary
         with a probability of about 0.87 (tuning seed 4242), so the count's variance is about
         0.87 x 0.13 per branch.
+    leader_ratio_range : (float, float)
+        The leader's diameter at the frame's edge over the trunk diameter that a tapering leader
+        can have. Outside it the seen leader is not what the prior needs (the skeleton followed
+        a side branch to the edge, or the leader reads wider than the trunk), and the whole-tree
+        estimate is flagged ``crown_uncertain``. On 52 cut trees of six unseen seeds the ratio
+        ran 0.63–0.86, except on one tree whose leader was lost (0.22; its height read 1.1 m
+        short at 4 sd).
     build : BuildConfig
         How inferred branches are drawn.
     """
@@ -74,6 +81,7 @@ class CrownConfig(Config):
     spread_scale: float = 1.2
     seen_height_sd_m: float = 0.03
     seen_count_variance_per_branch: float = 0.11
+    leader_ratio_range: tuple[float, float] = (0.4, 1.0)
     build: BuildConfig = field(default_factory=BuildConfig)
 
     def __post_init__(self):
@@ -83,6 +91,11 @@ class CrownConfig(Config):
         check_range(self, "spread_scale", low=0, low_open=True)
         check_range(self, "seen_height_sd_m", low=0)
         check_range(self, "seen_count_variance_per_branch", low=0)
+        low, high = self.leader_ratio_range
+        if not 0 <= low < high:
+            raise DatrInputError(
+                f"leader_ratio_range must be (low, high) with 0 <= low < high, got {self.leader_ratio_range}"
+            )
 
 
 @dataclass(frozen=True)
@@ -124,6 +137,24 @@ class CrownResult:
     tree_height_m: float
     branch_count: int
     seconds: float
+    warnings: tuple[str, ...] = ()
+
+
+UNCERTAIN = "crown_uncertain"
+
+
+def leader_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
+    """``crown_uncertain: ...`` when the seen leader's diameter at the frame's edge, over the
+    trunk diameter, lies outside ``config.leader_ratio_range`` (see :class:`CrownConfig`)."""
+    ratio = seen.exit_diameter_m / max(seen.trunk_diameter_m, 1e-6)
+    low, high = config.leader_ratio_range
+    if low <= ratio <= high:
+        return ()
+    return (
+        f"{UNCERTAIN}: the leader at the frame's edge reads {100 * seen.exit_diameter_m:.1f} cm for a "
+        f"{100 * seen.trunk_diameter_m:.1f} cm trunk (ratio {ratio:.2f}, a tapering leader {low:g}-{high:g}): "
+        "the whole-tree height and count may be far off",
+    )
 
 
 @lru_cache(maxsize=2)
@@ -236,6 +267,7 @@ def infer_crown(
         tree_height_m=float(heights.mean()),
         branch_count=int(round(float(counts.mean()))),
         seconds=time.perf_counter() - start,
+        warnings=leader_warnings(seen, config),
     )
 
 

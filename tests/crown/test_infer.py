@@ -3,8 +3,10 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
 from datr_tools.crown.infer import CrownConfig, whole_tree_traits
+from datr_tools.errors import DatrInputError
 from datr_tools.traits.definitions import TraitQuality, traits_from_skeleton
 
 
@@ -27,3 +29,20 @@ def test_a_cut_tree_without_a_crown_stays_a_lower_bound(cut_tree):
     summary = whole_tree_traits(measured, None).summary()
     assert summary["crown_inferred"] is False
     assert np.isnan(summary["tree_height_sd_m"]) and np.isnan(summary["branch_count_sd"])
+
+
+def test_a_leader_outside_a_tapering_leaders_range_flags_the_crown():
+    """A 0.8 cm leader at the frame's edge on a 3.1 cm trunk (the skeleton followed a side branch
+    to the edge) and a leader wider than the trunk are flagged; a 2.4 cm one on that trunk is not."""
+    from types import SimpleNamespace
+
+    from datr_tools.crown.infer import UNCERTAIN, CrownConfig, leader_warnings
+
+    seen = lambda exit_cm: SimpleNamespace(exit_diameter_m=exit_cm / 100, trunk_diameter_m=0.031)
+    assert leader_warnings(seen(2.4), CrownConfig()) == ()
+    (lost,) = leader_warnings(seen(0.8), CrownConfig())
+    assert lost.startswith(f"{UNCERTAIN}: the leader at the frame's edge reads 0.8 cm for a 3.1 cm trunk")
+    assert leader_warnings(seen(3.9), CrownConfig())
+    assert leader_warnings(seen(0.8), CrownConfig(leader_ratio_range=(0.2, 1.0))) == ()
+    with pytest.raises(DatrInputError, match="leader_ratio_range"):
+        CrownConfig(leader_ratio_range=(0.9, 0.5))
