@@ -1649,13 +1649,11 @@ def open_row(path: str | Path | None = None, work: str | Path | None = None):
 
     truth = None
     if path is None or str(path).strip() in ("", "sample"):
-        from datr_tools.synth.dataset import SynthConfig
-        from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+        from datr_tools.synth.row_pass import small_row_pass
 
-        small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.2})
         row_dir = Path(work) if work is not None else _outputs("05_row") / "virtual_row"
         if not (row_dir / "row.json").exists():
-            write_row_pass(row_dir, 3, 21, RowPassConfig(synth=small, frame_stride=3))
+            small_row_pass(row_dir, 3)
         path, truth = row_dir / "pass", json.loads((row_dir / "row.json").read_text())["trees"]
     row_pass = open_row_pass(Path(str(path)).expanduser())
     centres = row_pass.camera_centres_m()
@@ -1702,11 +1700,9 @@ def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: i
 
     >>> import tempfile
     >>> from pathlib import Path
-    >>> from datr_tools.synth.dataset import SynthConfig
-    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
-    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
+    >>> from datr_tools.synth.row_pass import small_row_pass
     >>> with tempfile.TemporaryDirectory() as work:
-    ...     row = write_row_pass(Path(work) / "row", 1, 21, RowPassConfig(synth=small, frame_stride=3))
+    ...     row = small_row_pass(Path(work) / "row", 1, resolution_scale=0.1)
     ...     result = run_row(row / "pass", Path(work) / "out", workers=1)
     Dask dashboard: ...
     2 trees, 1 computed in ... s

@@ -265,11 +265,9 @@ def find_trees(
     >>> import tempfile
     >>> from pathlib import Path
     >>> from datr_tools.row.passes import open_row_pass
-    >>> from datr_tools.synth.dataset import SynthConfig
-    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
-    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
+    >>> from datr_tools.synth.row_pass import small_row_pass
     >>> with tempfile.TemporaryDirectory() as folder:
-    ...     row = write_row_pass(Path(folder) / "row", 2, 21, RowPassConfig(synth=small, frame_stride=3))
+    ...     row = small_row_pass(Path(folder) / "row", 2, resolution_scale=0.1)
     ...     truth = json.loads((row / "row.json").read_text())["trees"]
     ...     row_pass = open_row_pass(row / "pass")
     ...     trees = find_trees(row_pass, trajectory_frames=2)

@@ -176,3 +176,13 @@ def write_row_pass(
         },
     )
     return out_dir
+
+
+def small_row_pass(out_dir: str | Path, n_trees: int = 3, *, resolution_scale: float = 0.2, seed: int = 21) -> Path:
+    """A small virtual row for notebooks, examples and tests: ``n_trees`` trees of run ``seed``
+    filmed without shadows at ``resolution_scale`` of the sensor's resolution, every third frame
+    written (:func:`write_row_pass`). Returns ``out_dir`` (``pass/`` and ``row.json`` inside)."""
+    from datr_tools.synth.dataset import SynthConfig
+
+    small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": resolution_scale})
+    return write_row_pass(out_dir, n_trees, seed, RowPassConfig(synth=small, frame_stride=3))

@@ -31,11 +31,9 @@ def pass_overview_figure(row_pass: RowPass, trees: list[FoundTree], *, truth_m: 
     >>> import matplotlib.pyplot as plt
     >>> from datr_tools.row.find import find_trees
     >>> from datr_tools.row.passes import open_row_pass
-    >>> from datr_tools.synth.dataset import SynthConfig
-    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    >>> from datr_tools.synth.row_pass import small_row_pass
     >>> work = tempfile.TemporaryDirectory()
-    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
-    >>> row = write_row_pass(Path(work.name) / "row", 2, 21, RowPassConfig(synth=small, frame_stride=3))
+    >>> row = small_row_pass(Path(work.name) / "row", 2, resolution_scale=0.1)
     >>> row_pass = open_row_pass(row / "pass")
     >>> trees = find_trees(row_pass)
     >>> truth_m = [tree["position_m"] for tree in json.loads((row / "row.json").read_text())["trees"]]
@@ -96,11 +94,9 @@ def capture_views_figure(row_pass: RowPass, trees: list[FoundTree], *, columns: 
     >>> import matplotlib.pyplot as plt
     >>> from datr_tools.row.find import find_trees
     >>> from datr_tools.row.passes import open_row_pass
-    >>> from datr_tools.synth.dataset import SynthConfig
-    >>> from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    >>> from datr_tools.synth.row_pass import small_row_pass
     >>> work = tempfile.TemporaryDirectory()
-    >>> small = SynthConfig(shadows=False).with_values({"capture.resolution_scale": 0.1})
-    >>> row = write_row_pass(Path(work.name) / "row", 2, 21, RowPassConfig(synth=small, frame_stride=3))
+    >>> row = small_row_pass(Path(work.name) / "row", 2, resolution_scale=0.1)
     >>> row_pass = open_row_pass(row / "pass")
     >>> trees = find_trees(row_pass)
     >>> figure = capture_views_figure(row_pass, trees)

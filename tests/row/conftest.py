@@ -7,12 +7,8 @@ import pytest
 def tiny_row(tmp_path_factory):
     """(folder, row.json) of a 3-tree pass written by ``write_row_pass``."""
     import json
-    from dataclasses import replace
 
-    from datr_tools.synth.dataset import SynthConfig
-    from datr_tools.synth.row_pass import RowPassConfig, write_row_pass
+    from datr_tools.synth.row_pass import small_row_pass
 
-    synth = SynthConfig(shadows=False)
-    synth = replace(synth, capture=replace(synth.capture, resolution_scale=0.2))
-    folder = write_row_pass(tmp_path_factory.mktemp("row") / "row_a", 3, 21, RowPassConfig(synth=synth, frame_stride=3))
+    folder = small_row_pass(tmp_path_factory.mktemp("row") / "row_a", 3)
     return folder, json.loads((folder / "row.json").read_text())
