@@ -16,21 +16,19 @@ def register(subparsers) -> None:
         ),
         formatter_class=DefaultsHelpFormatter,
     )
+    _add_tree_options(parser)
+    _add_capture_options(parser)
+    _add_output_options(parser)
+    parser.set_defaults(handler=run)
+
+
+def _add_tree_options(parser) -> None:
+    """Which trees: how many, their run seed, the split, the generator, or given skeletons."""
     parser.add_argument(
         "--trees", type=int, default=None, help="number of trees (default: 1; the whole split, 30, with --split val)"
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="run seed (training split); tree i gets its own seed from it"
-    )
-    parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument(
-        "--frames",
-        type=int,
-        default=1,
-        help="frames per tree: the capture view 0000 plus trajectory frames along the row",
-    )
-    parser.add_argument(
-        "--scale", type=float, default=0.5, help="resolution relative to the 1920x1200 sensor (0.5: 600x960 portrait)"
     )
     parser.add_argument(
         "--split",
@@ -42,17 +40,31 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--mode", choices=("real2sim", "procedural", "mixed"), default="real2sim", help="tree generator mode"
     )
+    parser.add_argument(
+        "--from-skeleton",
+        nargs="+",
+        metavar="FILE.json",
+        help="film these tree skeletons (AppleQSM real2sim JSON, centimetres, as in datr_tools/data/seeds) instead of "
+        "generated trees: DIR/<file stem>/ like any tree, its truth from the skeleton (--seed seeds the scenes)",
+    )
+
+
+def _add_capture_options(parser) -> None:
+    """How each tree is filmed: frames, resolution, sky, distance, stereo noise, shadows, or a row pass."""
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=1,
+        help="frames per tree: the capture view 0000 plus trajectory frames along the row",
+    )
+    parser.add_argument(
+        "--scale", type=float, default=0.5, help="resolution relative to the 1920x1200 sensor (0.5: 600x960 portrait)"
+    )
     parser.add_argument("--sky", choices=("random", "clear", "overcast"), default="random", help="sky of the scenes")
     parser.add_argument(
         "--distance-m",
         metavar="NEAR,FAR",
         help="range of the camera's distance from the row, metres (default 1.33,1.52: DATR's field frames)",
-    )
-    parser.add_argument("--view-sets", default="", help="comma-separated training view sets to add: zero123pp, random")
-    parser.add_argument("--view-size", type=int, default=320, help="side of the square training views (px)")
-    parser.add_argument("--random-views", type=int, default=32, help="views in the random set")
-    parser.add_argument(
-        "--cloud-stride", type=int, default=1, help="keep every n-th pixel (both directions) in the ZED clouds"
     )
     parser.add_argument(
         "--disparity-noise",
@@ -61,20 +73,6 @@ def register(subparsers) -> None:
         help="stereo disparity noise sigma_d in full-sensor pixels (default 0.2)",
     )
     parser.add_argument("--no-shadows", action="store_true", help="no cast sun shadows (faster)")
-    parser.add_argument(
-        "--release-form",
-        action="store_true",
-        help="also write each capture view as DATR releases its field frames: DIR/release/<tree_id>/"
-        "color/frame_0000.png (RGBA, alpha = tree mask) and point/frame_0000.ply (ZED cloud, mm, camera frame)",
-    )
-    parser.add_argument("--overwrite", action="store_true", help="rewrite trees already complete in --out")
-    parser.add_argument(
-        "--from-skeleton",
-        nargs="+",
-        metavar="FILE.json",
-        help="film these tree skeletons (AppleQSM real2sim JSON, centimetres, as in datr_tools/data/seeds) instead of "
-        "generated trees: DIR/<file stem>/ like any tree, its truth from the skeleton (--seed seeds the scenes)",
-    )
     parser.add_argument(
         "--row-pass",
         action="store_true",
@@ -87,7 +85,24 @@ def register(subparsers) -> None:
         default=2,
         help="with --row-pass: write every n-th frame of the 15 fps pass (2: 11.9 cm apart at 2 mph)",
     )
-    parser.set_defaults(handler=run)
+
+
+def _add_output_options(parser) -> None:
+    """Where and what is written: the folder, the release form, training views, the clouds' stride."""
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--overwrite", action="store_true", help="rewrite trees already complete in --out")
+    parser.add_argument(
+        "--release-form",
+        action="store_true",
+        help="also write each capture view as DATR releases its field frames: DIR/release/<tree_id>/"
+        "color/frame_0000.png (RGBA, alpha = tree mask) and point/frame_0000.ply (ZED cloud, mm, camera frame)",
+    )
+    parser.add_argument("--view-sets", default="", help="comma-separated training view sets to add: zero123pp, random")
+    parser.add_argument("--view-size", type=int, default=320, help="side of the square training views (px)")
+    parser.add_argument("--random-views", type=int, default=32, help="views in the random set")
+    parser.add_argument(
+        "--cloud-stride", type=int, default=1, help="keep every n-th pixel (both directions) in the ZED clouds"
+    )
 
 
 def run(args) -> int:
