@@ -318,7 +318,7 @@ def find_candidates(
     """
     import cv2
 
-    band, _ = band_pixels(depth_m, camera, plane, config=config)
+    band, heights = band_pixels(depth_m, camera, plane, config=config)
     split = _split_at_depth_jumps(band, depth_m, config.depth_step_m)
     # the shortest vertical run kept: a fraction of the band on a trunk at the far end of the range
     shortest = max(3, int(0.5 * config.min_band_fraction * _band_height_px(config, camera, config.depth_range_m[1])))
@@ -329,7 +329,9 @@ def find_candidates(
     order = np.argsort(labels[rows, cols], kind="stable")
     pieces = np.split(order, np.cumsum(np.bincount(labels[rows, cols], minlength=count)[1:])[:-1])
     groups = _stacked_groups([(rows[p], cols[p]) for p in pieces], depth_m, camera, config)
-    candidates = [_band_candidate(r, c, depth_m, camera, config) for r, c in groups]
+    candidates = [
+        _band_candidate(*_standing_part(r, c, depth_m, heights, config), depth_m, camera, config) for r, c in groups
+    ]
     return sorted((c for c in candidates if c is not None), key=lambda c: c.column_px)
 
 
@@ -358,6 +360,27 @@ def _stacked_groups(
         (np.concatenate([pieces[k][0] for k in ks]), np.concatenate([pieces[k][1] for k in ks]))
         for ks in groups.values()
     ]
+
+
+def _standing_part(
+    rows: np.ndarray, cols: np.ndarray, depth_m: np.ndarray, heights_m: np.ndarray, config: TargetConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels of a group at the depth of its part that stands up through the band.
+
+    A branch hanging down from the trunk and coming towards the camera crosses the band at a
+    nearly constant height, and in the image it joins the trunk it hangs from; a trunk spans the
+    band's heights at one depth. Of the group's depth bins (``depth_step_m`` wide) the one whose
+    pixels span the widest range of heights gives the depth; the pixels within
+    ``depth_tolerance_m`` of it are returned (rows, columns)."""
+    depth = depth_m[rows, cols]
+    bins = np.floor((depth - depth.min()) / config.depth_step_m).astype(int)
+    spans = np.zeros(bins.max() + 1)
+    for k in np.unique(bins):
+        in_bin = heights_m[rows[bins == k], cols[bins == k]]
+        spans[k] = np.percentile(in_bin, 95) - np.percentile(in_bin, 5) if len(in_bin) >= 5 else 0.0
+    standing = float(np.median(depth[bins == int(np.argmax(spans))]))
+    keep = np.abs(depth - standing) <= config.depth_tolerance_m
+    return rows[keep], cols[keep]
 
 
 def _band_candidate(

@@ -98,6 +98,39 @@ def test_two_trunks_equally_near_the_middle_are_ambiguous(orchard_frame):
     assert not _choice(twins).ambiguous  # expected in the middle: the target stands there
 
 
+def _with_hanging_branch(capture: Capture) -> Capture:
+    """The frame with a 3 cm branch that leaves the target's trunk 45 cm up and comes down towards
+    the camera, 30 cm above the ground, out of the frame's bottom edge: in the image it crosses the
+    ground band over the trunk's foot and joins the trunk."""
+    camera = capture.camera
+    depth, rgb = capture.depth_m.copy(), capture.rgb.copy()
+    column = camera.width // 2
+    for z in np.linspace(TREE_DEPTH_M - 0.03, 0.9, 400):
+        height_m = 0.3 + 0.15 * max(0.0, (z - TREE_DEPTH_M + 0.3) / 0.3)  # from the trunk at 45 cm down to 30 cm
+        row = int(round(camera.cy + (1.2 - height_m) * camera.fy / z))
+        col = int(round(column + 0.25 * (TREE_DEPTH_M - z) * camera.fx / z))
+        half = max(1, int(round(0.015 * camera.fx / z)))
+        if 0 <= row < camera.height:
+            depth[max(0, row - half) : row + half + 1, col - half : col + half + 1] = z
+            rgb[max(0, row - half) : row + half + 1, col - half : col + half + 1] = (110, 90, 70)
+    return Capture(rgb=rgb, depth_m=depth, camera=camera)
+
+
+def test_a_branch_hanging_in_front_of_the_foot_does_not_become_the_trunk(orchard_frame):
+    """The branch joins the trunk in the band; the candidate is the part standing up through the
+    band at the trunk's depth (r2s_83000_0003: the candidate took the branch's depth and foot, was
+    not followed up, and a neighbour at the frame's edge became the target)."""
+    capture, _ = orchard_frame
+    hanging = _with_hanging_branch(capture)
+    plane, _ = fit_ground_plane(capture.depth_m, capture.camera)
+    clean = find_target(capture.depth_m, capture.camera, plane, config=TargetConfig()).target
+    target = find_target(hanging.depth_m, hanging.camera, plane, config=TargetConfig()).target
+    assert abs(target.column_px - capture.camera.width // 2) <= 3
+    assert target.depth_m == pytest.approx(TREE_DEPTH_M, abs=0.05)
+    assert target.foot_row_px == pytest.approx(clean.foot_row_px, abs=2)
+    assert target.followed_m == pytest.approx(clean.followed_m, abs=0.05)
+
+
 def test_post_likeness_from_shape_and_from_width():
     from datr_tools.mask.target import TrunkCandidate
 
