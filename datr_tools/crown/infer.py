@@ -66,8 +66,10 @@ class CrownConfig(Config):
     leader_ratio_range : (float, float)
         The leader's diameter at the frame's edge over the trunk diameter that a tapering leader
         can have. Outside it the seen leader is not what the prior needs (the skeleton followed
-        a side branch to the edge, or the leader reads wider than the trunk), and the whole-tree
-        estimate is flagged ``crown_uncertain``. On 52 cut trees of six unseen seeds the ratio
+        a side branch to the edge, or the leader reads wider than the trunk): the prior is asked
+        with leaders across the range instead (:func:`plausible_leaders`), so that the spread
+        of the whole-tree estimate covers what the frame cannot tell, and the estimate is
+        flagged ``crown_uncertain``. On 52 cut trees of six unseen seeds the ratio
         ran 0.63–0.86, except on one tree whose leader was lost (0.22; its height read 1.1 m
         short at 4 sd).
     build : BuildConfig
@@ -153,7 +155,7 @@ def leader_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
     return (
         f"{UNCERTAIN}: the leader at the frame's edge reads {100 * seen.exit_diameter_m:.1f} cm for a "
         f"{100 * seen.trunk_diameter_m:.1f} cm trunk (ratio {ratio:.2f}, a tapering leader {low:g}-{high:g}): "
-        "the whole-tree height and count may be far off",
+        "the crowns are drawn for every leader in that range, and the whole-tree height and count may be far off",
     )
 
 
@@ -168,15 +170,41 @@ def _prior(folder: str, prior: str):
     return load_crown_model(folder)
 
 
-def prior_crowns(seen, config: CrownConfig) -> list:
-    """K crowns (:class:`~datr_tools.crown.tokens.CrownTokens`) for a seen tree from the configured prior."""
+def prior_crowns(seen, config: CrownConfig, *, samples: int | None = None) -> list:
+    """``samples`` (default ``config.samples``) crowns (:class:`~datr_tools.crown.tokens.CrownTokens`)
+    for a seen tree from the configured prior."""
     folder = str(Path(config.checkpoint) if config.checkpoint else shipped_crown_model())
     prior = _prior(folder, config.prior)
+    samples = config.samples if samples is None else samples
     if config.prior == "nearest":
-        return prior.nearest(seen, samples=config.samples)
+        return prior.nearest(seen, samples=samples)
     from datr_tools.crown.model import sample_crowns  # torch: only for the diffusion prior
 
-    return sample_crowns(prior, seen, samples=config.samples, seed=config.seed)
+    return sample_crowns(prior, seen, samples=samples, seed=config.seed)
+
+
+# Leaders tried across ``leader_ratio_range`` when the seen one reads outside it.
+PLAUSIBLE_LEADERS = 4
+
+
+def plausible_leaders(seen, config: CrownConfig, traits: TraitConfig = TraitConfig()) -> list:
+    """The seen tree as the prior should read it: as measured when its leader at the frame's edge
+    reads within ``config.leader_ratio_range`` of the trunk; otherwise ``PLAUSIBLE_LEADERS``
+    copies whose leader spans that range (its diameter at the exit, and the taper from the trunk
+    to it), since the measured one belongs to a side branch or is no leader's. The crowns of all
+    copies together then spread over what the frame cannot tell, instead of a narrow spread
+    around the answer for a tree that ends at the edge (:class:`~datr_tools.crown.tokens.SeenTree`
+    objects, new; ``seen`` is left as it is)."""
+    if not leader_warnings(seen, config):
+        return [seen]
+    trunk = seen.trunk_diameter_m
+    rise = max(float(seen.exit_m[2]) - traits.trunk_diameter_height_cm / 100, 0.1)
+    return [
+        dataclasses.replace(
+            seen, exit_diameter_m=ratio * trunk, taper_per_m=(ratio * trunk - trunk) / (rise * max(trunk, 1e-6))
+        )
+        for ratio in np.linspace(*config.leader_ratio_range, PLAUSIBLE_LEADERS)
+    ]
 
 
 def shipped_crown_model() -> Path:
@@ -239,8 +267,10 @@ def infer_crown(
         skeleton, cut, trunk_diameter_m=measured.trunk_diameter_cm / 100, profile=leader_profile(skeleton, tree_view)
     )
     samples = []
-    for tokens in prior_crowns(seen, config):
-        joined = join_crown(skeleton, seen, tokens, cut, config.build)
+    leaders = plausible_leaders(seen, config, traits)
+    share = max(2, config.samples // len(leaders))
+    for leader, tokens in ((one, t) for one in leaders for t in prior_crowns(one, config, samples=share)):
+        joined = join_crown(skeleton, leader, tokens, cut, config.build)
         inferred = sum(branch_traits(joined.skeleton, b, traits).counted for b in joined.inferred_branch_ids)
         missed = max(0, int(round(float(tokens.leader[LEADER_FIELDS.index("missed_primaries")]))))
         top = joined.skeleton.positions_m[joined.inferred, 2] + joined.skeleton.radii_m[joined.inferred]

@@ -46,3 +46,26 @@ def test_a_leader_outside_a_tapering_leaders_range_flags_the_crown():
     assert leader_warnings(seen(0.8), CrownConfig(leader_ratio_range=(0.2, 1.0))) == ()
     with pytest.raises(DatrInputError, match="leader_ratio_range"):
         CrownConfig(leader_ratio_range=(0.9, 0.5))
+
+
+def test_a_lost_leader_is_read_as_every_leader_a_tapering_tree_can_have(cut_tree):
+    """The seen leader reads 0.2 of the trunk (a side branch followed to the edge): the prior is
+    asked with leaders across the plausible range, each tapering from the trunk to its exit
+    diameter, and the shipped library's crowns for them spread wider than for the lost leader
+    alone (r2s_87000_0000: 1.66 +- 0.03 m for 3.53 m before)."""
+    from datr_tools.crown.infer import PLAUSIBLE_LEADERS, plausible_leaders, prior_crowns
+
+    _, _, _, features, _ = cut_tree
+    config = CrownConfig()
+    assert plausible_leaders(features, config) == [features]  # the generated tree's own leader
+    lost = dataclasses.replace(features, exit_diameter_m=0.2 * features.trunk_diameter_m)
+    leaders = plausible_leaders(lost, config)
+    ratios = [one.exit_diameter_m / lost.trunk_diameter_m for one in leaders]
+    assert len(leaders) == PLAUSIBLE_LEADERS and np.allclose(ratios, np.linspace(0.4, 1.0, PLAUSIBLE_LEADERS))
+    assert all(one.taper_per_m <= 0 for one in leaders) and leaders[-1].taper_per_m == 0
+    assert lost.exit_diameter_m == 0.2 * features.trunk_diameter_m  # the input is left as it is
+
+    def height_spread(trees):
+        return float(np.std([crown.leader[0] for one in trees for crown in prior_crowns(one, config, samples=4)]))
+
+    assert height_spread(leaders) > 2 * height_spread([lost])
