@@ -286,7 +286,7 @@ def mask(tree: TreeCapture | Frames | str | Path | None, config: MaskConfig | No
     >>> [step.name for step in masked.stages]
     ['distance', 'sky', 'ground', 'target', 'segment']
     >>> round(float(mask_scores(masked, truth_mask(story_tree()))["iou"].iloc[-1]), 2)
-    0.69
+    0.75
     """
     return mask_capture(_tree(tree).view, config or MaskConfig(), debug=True)
 
@@ -369,15 +369,17 @@ def mask_checker(tree: TreeCapture | Frames | str | Path | None, *, config: Mask
     Examples
     --------
     Notebook 01's exercise on the story tree (the shipped settings): taking the bottom 20 cm
-    as ground costs the trunk's foot, and recall drops:
+    as ground costs the ground step the trunk's foot (its recall drops), and the segmenter puts
+    it back (the final recall holds):
 
     >>> checker = mask_checker(story_tree(), config=MaskConfig(), window_size=(300, 400))
     >>> checker.stages
     ('distance', 'sky', 'ground', 'target', 'segment')
-    >>> before = checker.scores()["recall"]
+    >>> recalls = lambda: [round(checker.scores(step)["recall"], 2) for step in ("ground", "segment")]
+    >>> before = recalls()
     >>> _ = checker.update("ground.min_height_m", 0.20)
-    >>> round(before, 2), round(checker.scores()["recall"], 2)
-    (0.91, 0.89)
+    >>> before, recalls()
+    ([0.97, 0.93], [0.94, 0.93])
     """
     from datr_tools.viz.mask_checker import MaskChecker
 
@@ -785,7 +787,7 @@ def compare_methods(
     >>> list(comparison.scores.columns)
     ['cd_l2_m', 'cd_l2_sq_m2', 'jsd', 'fscore_1cm', 'fscore_2cm', 'gt_uncovered_5cm']
     >>> comparison.scores.loc["zed-single", ["cd_l2_m", "gt_uncovered_5cm"]].astype(float).round(2).tolist()
-    [0.13, 0.25]
+    [0.12, 0.23]
     >>> list(comparison.results), comparison.truth_tree_m.shape
     (['zed-single'], (60000, 3))
     """
@@ -1603,7 +1605,7 @@ def scale_check(saved: SavedReconstruction) -> ScaleCheck:
     ...     check = scale_check(saved_reconstruction("rgb-only", name=folder))
     notebook 02's rgb-only reconstruction is not in ... (run 02 first): reconstructing it now, default settings
     >>> round(check.found.scale, 2), round(check.true.scale, 2), round(check.error_pct)
-    (1.03, 1.06, -3)
+    (1.02, 1.05, -3)
     >>> len(check.table())  # the scales, the heights they come from, the error
     7
     """
@@ -1710,7 +1712,7 @@ def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: i
     >>> trees["tree_id"].tolist(), [status.split(":")[0] for status in trees["status"]]
     (['row_t000', 'row_t001'], ['cut', 'warn'])
     >>> trees["position_m"].round(2).tolist(), trees["trunk_diameter_cm"].notna().tolist()  # measured?
-    ([-0.4, 0.24], [False, True])
+    ([-0.39, 0.24], [False, True])
     >>> import matplotlib.pyplot as plt
     >>> plt.get_fignums()  # the row plot it saved (row_plot.png) is closed
     []

@@ -415,13 +415,14 @@ class MaskChecker:
 
         return render_and_close(cloud_plotter(self.masked, plotter=offscreen_plotter(window_size=self.window_size)))
 
-    def scores(self) -> dict | None:
-        """IoU, precision and recall of the shown stage's mask against the truth (None without one)."""
+    def scores(self, stage: str | None = None) -> dict | None:
+        """IoU, precision and recall of a stage's mask against the truth (None without one): the
+        shown stage's, or ``stage``'s (a name in :attr:`stages`)."""
         if self.truth is None:
             return None
         from datr_tools.evaluate.masks import score_mask
 
-        score = score_mask(self.masked.stage_masks[self.stage], self.truth)
+        score = score_mask(self.masked.stage_masks[stage or self.stage], self.truth)
         return {"iou": score.iou, "precision": score.precision, "recall": score.recall}
 
     def summary_html(self) -> str:
