@@ -67,7 +67,9 @@ def installed(tmp_path_factory):
     ours = [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages") and Path(p).is_dir()]
     (Path(venv_site) / "_test_dependencies.pth").write_text("\n".join(ours) + "\n")
     subprocess.run(
-        [str(root / "venv" / "bin" / "python"), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(wheel)],
+        # --ignore-installed: a datr_tools installed where the dependencies are (an editable
+        # checkout) must not stand in for the wheel
+        [str(python), "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--ignore-installed", str(wheel)],
         check=True,
         cwd=root,
     )
