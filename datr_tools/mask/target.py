@@ -329,8 +329,11 @@ def find_candidates(
     order = np.argsort(labels[rows, cols], kind="stable")
     pieces = np.split(order, np.cumsum(np.bincount(labels[rows, cols], minlength=count)[1:])[:-1])
     groups = _stacked_groups([(rows[p], cols[p]) for p in pieces], depth_m, camera, config)
+    # the standing part of a thin trunk with scattered depth may be too short a run: then all of it
     candidates = [
-        _band_candidate(*_standing_part(r, c, depth_m, heights, config), depth_m, camera, config) for r, c in groups
+        _band_candidate(*_standing_part(r, c, depth_m, heights, config), depth_m, camera, config)
+        or _band_candidate(r, c, depth_m, camera, config)
+        for r, c in groups
     ]
     return sorted((c for c in candidates if c is not None), key=lambda c: c.column_px)
 
@@ -369,16 +372,21 @@ def _standing_part(
 
     A branch hanging down from the trunk and coming towards the camera crosses the band at a
     nearly constant height, and in the image it joins the trunk it hangs from; a trunk spans the
-    band's heights at one depth. Of the group's depth bins (``depth_step_m`` wide) the one whose
-    pixels span the widest range of heights gives the depth; the pixels within
-    ``depth_tolerance_m`` of it are returned (rows, columns)."""
+    band's heights at one depth, and a trunk is wider than a twig behind it. Of the group's depth
+    bins (``depth_step_m`` wide) the one with the most pixels times the range of heights they
+    span gives the depth. When the median depth of the whole group lies within
+    ``depth_tolerance_m`` of it, the group is one structure and is returned whole; otherwise its
+    pixels within ``depth_tolerance_m`` of that depth are (rows, columns)."""
     depth = depth_m[rows, cols]
     bins = np.floor((depth - depth.min()) / config.depth_step_m).astype(int)
-    spans = np.zeros(bins.max() + 1)
+    standing_mass = np.zeros(bins.max() + 1)
     for k in np.unique(bins):
         in_bin = heights_m[rows[bins == k], cols[bins == k]]
-        spans[k] = np.percentile(in_bin, 95) - np.percentile(in_bin, 5) if len(in_bin) >= 5 else 0.0
-    standing = float(np.median(depth[bins == int(np.argmax(spans))]))
+        if len(in_bin) >= 5:
+            standing_mass[k] = len(in_bin) * (np.percentile(in_bin, 95) - np.percentile(in_bin, 5))
+    standing = float(np.median(depth[bins == int(np.argmax(standing_mass))]))
+    if abs(float(np.median(depth)) - standing) <= config.depth_tolerance_m:
+        return rows, cols
     keep = np.abs(depth - standing) <= config.depth_tolerance_m
     return rows[keep], cols[keep]
 
