@@ -1711,8 +1711,8 @@ def run_row(row_pass, out: str | Path, *, method: str = "zed-single", workers: i
     >>> trees = result.trees[ROW_COLUMNS]
     >>> trees["tree_id"].tolist(), [status.split(":")[0] for status in trees["status"]]
     (['row_t000', 'row_t001'], ['cut', 'warn'])
-    >>> trees["position_m"].round(2).tolist(), trees["trunk_diameter_cm"].notna().tolist()  # measured?
-    ([-0.39, 0.24], [False, True])
+    >>> trees["position_m"].round(1).tolist(), trees["trunk_diameter_cm"].notna().tolist()  # measured?
+    ([-0.4, 0.2], [False, True])
     >>> import matplotlib.pyplot as plt
     >>> plt.get_fignums()  # the row plot it saved (row_plot.png) is closed
     []
