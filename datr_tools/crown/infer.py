@@ -197,12 +197,9 @@ def plausible_leaders(seen, config: CrownConfig, traits: TraitConfig = TraitConf
     objects, new; ``seen`` is left as it is)."""
     if not leader_warnings(seen, config):
         return [seen]
-    trunk = seen.trunk_diameter_m
     rise = max(float(seen.exit_m[2]) - traits.trunk_diameter_height_cm / 100, 0.1)
-    return [
-        dataclasses.replace(
-            seen, exit_diameter_m=ratio * trunk, taper_per_m=(ratio * trunk - trunk) / (rise * max(trunk, 1e-6))
-        )
+    return [  # the taper is the diameter line's slope over the trunk diameter: (ratio - 1) / rise
+        dataclasses.replace(seen, exit_diameter_m=ratio * seen.trunk_diameter_m, taper_per_m=(ratio - 1) / rise)
         for ratio in np.linspace(*config.leader_ratio_range, PLAUSIBLE_LEADERS)
     ]
 

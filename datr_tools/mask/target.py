@@ -329,12 +329,7 @@ def find_candidates(
     order = np.argsort(labels[rows, cols], kind="stable")
     pieces = np.split(order, np.cumsum(np.bincount(labels[rows, cols], minlength=count)[1:])[:-1])
     groups = _stacked_groups([(rows[p], cols[p]) for p in pieces], depth_m, camera, config)
-    # the standing part of a thin trunk with scattered depth may be too short a run: then all of it
-    candidates = [
-        _band_candidate(*_standing_part(r, c, depth_m, heights, config), depth_m, camera, config)
-        or _band_candidate(r, c, depth_m, camera, config)
-        for r, c in groups
-    ]
+    candidates = [_group_candidate(r, c, depth_m, heights, camera, config) for r, c in groups]
     return sorted((c for c in candidates if c is not None), key=lambda c: c.column_px)
 
 
@@ -389,6 +384,18 @@ def _standing_part(
         return rows, cols
     keep = np.abs(depth - standing) <= config.depth_tolerance_m
     return rows[keep], cols[keep]
+
+
+def _group_candidate(
+    rows: np.ndarray, cols: np.ndarray, depth_m: np.ndarray, heights_m: np.ndarray, camera: Camera, config: TargetConfig
+) -> TrunkCandidate | None:
+    """The candidate of one group: from its standing part (:func:`_standing_part`), or from all of
+    it when that part is too short a run to be one (a thin trunk whose depth scatters)."""
+    standing_rows, standing_cols = _standing_part(rows, cols, depth_m, heights_m, config)
+    candidate = _band_candidate(standing_rows, standing_cols, depth_m, camera, config)
+    if candidate is None and len(standing_rows) < len(rows):
+        return _band_candidate(rows, cols, depth_m, camera, config)
+    return candidate
 
 
 def _band_candidate(
