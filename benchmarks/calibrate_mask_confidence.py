@@ -5,7 +5,9 @@
 Every frame of each ``datr synth`` folder is masked with the default configuration and scored
 against its labels. Per frame: IoU, precision, recall; the trunk width the mask shows in the ground
 band, the truth's and the trunk's depth width (metres); the visible area (m²); the fraction of the
-mask whose segmenter probability is unsure (0.2–0.8); the mirror agreement; the warnings. Prints
+mask whose segmenter probability is unsure (0.2–0.8); the outer crown's mean probability (the
+mask's pixels more than ``confidence.crown_offset_m`` sideways from the trunk); the mirror
+agreement; the warnings. Prints
 the width offsets (what ``confidence.max_trunk_width_excess_m`` / ``..._deficit_m`` are set
 from), the correlations of the confidence's inputs with the IoU, and how many low-IoU frames each
 mirror threshold flags.
@@ -51,6 +53,7 @@ def frame_rows(synth_dirs: list[Path]) -> pd.DataFrame:
                     "width_depth_m": target.width_m,
                     "area_m2": masked.mask.sum() * metres_per_px**2,
                     "unsure": float(((probability > 0.2) & (probability < 0.8)).mean()),
+                    "outer_crown": masked.confidence.measures.get("outer_crown_probability"),
                     "mirror": segment.info.get("mirror_agreement"),
                     "warnings": "; ".join(masked.confidence.warnings()),
                 }
@@ -59,7 +62,8 @@ def frame_rows(synth_dirs: list[Path]) -> pd.DataFrame:
 
 
 def summarise(frames: pd.DataFrame) -> None:
-    """Print the width offsets, the correlations with the IoU and the mirror thresholds' catch."""
+    """Print the width offsets, the correlations with the IoU, what all the checks flag and the
+    mirror thresholds' catch."""
     widths = pd.DataFrame(
         {
             "mask_minus_truth_cm": 100 * (frames.width_mask_m - frames.width_truth_m),
@@ -67,8 +71,13 @@ def summarise(frames: pd.DataFrame) -> None:
         }
     )
     print(widths.describe().round(3).to_string())
-    print(frames[["iou", "unsure", "mirror"]].corr().round(2).to_string())
-    low = frames.iou < 0.8
+    print(frames[["iou", "unsure", "outer_crown", "mirror"]].corr().round(2).to_string())
+    low, high = frames.iou < 0.8, frames.iou >= 0.85
+    warned = frames.warnings.fillna("") != ""
+    print(
+        f"all checks: {int((low & warned).sum())} of {int(low.sum())} frames with IoU < 0.8 flagged, "
+        f"{int((high & warned).sum())} of {int(high.sum())} with IoU >= 0.85"
+    )
     for threshold in (0.88, 0.9, 0.92):
         flagged = frames.mirror < threshold
         print(

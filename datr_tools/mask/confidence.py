@@ -5,7 +5,9 @@ nearly as well), when what was chosen looks like a post, when no trunk stood in 
 when the mask holds another candidate's trunk, when the mask's trunk is wider or narrower than
 the trunk's own depth says (a post or a neighbour fused to it, or the trunk's edges lost: the
 trunk diameter is read from that silhouette), when its area is implausible for a tree at its
-depth, or when the segmenter was unsure of many of its pixels. Each check that fires gives a
+depth, when the segmenter was unsure of many of its pixels, of the outer crown (where a
+neighbour's branches cross it at the tree's own depth) or read the frame and its mirror image
+differently. Each check that fires gives a
 reason and lowers the score; the pipeline's status then warns ``mask_uncertain: <reason>``
 (and ``target_ambiguous: <reason>``), so that no such mask leaves with a plain ``ok``.
 """
@@ -44,6 +46,12 @@ class ConfidenceConfig(Config):
     min_mirror_agreement : float
         The segmenter's readings of the frame and of its mirror image must agree at least this
         well (IoU of their coarse decisions).
+    crown_offset_m : float
+        The mask's pixels farther than this sideways from the trunk's axis (at the trunk's depth)
+        are its outer crown, where a neighbour's branches cross it ...
+    min_crown_probability : float
+        ... and their mean segmenter probability must be at least this (set on 240 development
+        frames: docs/masking.md).
     """
 
     area_range_m2: tuple[float, float] = (0.02, 1.0)
@@ -52,6 +60,8 @@ class ConfidenceConfig(Config):
     max_uncertain_fraction: float = 0.25
     uncertain_probability: tuple[float, float] = (0.2, 0.8)
     min_mirror_agreement: float = 0.9
+    crown_offset_m: float = 0.3
+    min_crown_probability: float = 0.86
 
 
 @dataclass(frozen=True)
@@ -134,6 +144,29 @@ def _other_trunks_reason(mask: np.ndarray, choice: TargetChoice, fx: float) -> s
     return f"the mask holds another trunk or post ({offsets} sideways)"
 
 
+MIN_OUTER_CROWN_PX = 50  # fewer outer pixels than this say nothing about the crown
+
+
+def _outer_crown_reason(
+    mask: np.ndarray, probability: np.ndarray, choice: TargetChoice, fx: float, config: ConfidenceConfig, measures: dict
+) -> str | None:
+    target = choice.target
+    if target is None or not np.isfinite(target.depth_m):
+        return None
+    rows, columns = np.nonzero(mask)
+    outer = np.abs(columns - target.column_px) * target.depth_m / fx > config.crown_offset_m
+    if outer.sum() < MIN_OUTER_CROWN_PX:
+        return None
+    mean = float(probability[rows[outer], columns[outer]].mean())
+    measures["outer_crown_probability"] = mean
+    if mean >= config.min_crown_probability:
+        return None
+    return (
+        f"the segmenter was unsure of the crown beyond {100 * config.crown_offset_m:.0f} cm from the trunk "
+        f"(mean probability {mean:.2f}): a neighbour's branches may be in the mask"
+    )
+
+
 def mask_confidence(
     mask: np.ndarray,
     choice: TargetChoice,
@@ -175,6 +208,9 @@ def mask_confidence(
         measures["uncertain_fraction"] = share
         if share > config.max_uncertain_fraction:
             reasons.append(f"the segmenter was unsure of {100 * share:.0f}% of the mask")
+        outer = _outer_crown_reason(mask, probability, choice, fx, config, measures)
+        if outer:
+            reasons.append(outer)
     if mirror_agreement is not None and np.isfinite(mirror_agreement):
         measures["mirror_agreement"] = mirror_agreement
         if mirror_agreement < config.min_mirror_agreement:
