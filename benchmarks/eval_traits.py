@@ -13,7 +13,11 @@ declared), and the extracted traits are compared with the ground truth:
   2.5 m with 3 mm noise (``side_noisy``).
 
 No camera view comes with any of these clouds: the points alone are measured, as for a laser
-scan or another project's reconstruction.
+scan or another project's reconstruction. Where the primaries a one-sided cloud hides are
+estimated (:mod:`datr_tools.traits.hidden`), ``branches`` is that estimate, ``branches_seen`` the
+count measured and ``branches_sd`` its standard deviation; the summary gives the MAE of both,
+the measured count's share of the truth (and its tree-to-tree sd: what ``HiddenBranchConfig`` is
+set from) and how often the truth lies within 2 sd.
 
 ``--seed-skeletons`` evaluates instead the five real AppleQSM seed skeletons (raw: leaning
 trunks, zig-zag branches, branches at the measuring height) meshed by the cylinder-frustum QSM
@@ -148,9 +152,12 @@ def _measure(tree, seed: int, variant: str, azimuth, points: np.ndarray, config:
         estimate = (found.trunk_diameter_cm, found.branch_count, found.tree_height_m)
         assert found.quality is not None
         interpolated = found.quality.trunk_interpolated
+        whole = found.whole  # set where the primaries a one-sided cloud hides were estimated
+        seen_count = whole.branch_count_seen if whole else found.branch_count
+        count_sd = whole.branch_count_sd if whole else np.nan
     except Exception as error:  # report a failed tree, keep evaluating the others
         print(f"tree {seed} {variant}: extraction failed: {error}", file=sys.stderr)
-        estimate, interpolated = (np.nan, np.nan, np.nan), False
+        estimate, interpolated, seen_count, count_sd = (np.nan, np.nan, np.nan), False, np.nan, np.nan
     row = {
         "seed": seed,
         "mode": tree.mode,
@@ -162,6 +169,8 @@ def _measure(tree, seed: int, variant: str, azimuth, points: np.ndarray, config:
         "trunk_interpolated": interpolated,
         "branches_true": truth.branch_count,
         "branches": estimate[1],
+        "branches_seen": seen_count,
+        "branches_sd": count_sd,
         "height_true_m": truth.tree_height_m,
         "height_m": estimate[2],
         "seconds": time.perf_counter() - start,
@@ -235,6 +244,14 @@ def summarise(results: pd.DataFrame) -> pd.DataFrame:
                 "branch_p75": branches["mae_p75"],
                 "branch_target": target[1],
                 "branch_bias": float(np.nanmean(group["branches"] - group["branches_true"])),
+                "branch_seen_mae": float(np.nanmean(np.abs(group["branches_seen"] - group["branches_true"]))),
+                "branch_seen_share": float(group["branches_seen"].sum() / group["branches_true"].sum()),
+                "branch_seen_share_sd": float(np.nanstd(group["branches_seen"] / group["branches_true"])),
+                "branch_within_2sd": float(
+                    np.mean(np.abs(group["branches"] - group["branches_true"]) <= 2 * group["branches_sd"])
+                )
+                if group["branches_sd"].notna().any()
+                else np.nan,
                 "trunk_interpolated": int(group["trunk_interpolated"].sum()),
                 "height_mae_m": height["mae"],
                 "height_worst_m": height["mae_max"],

@@ -47,7 +47,7 @@ from datr_tools.recon import (
 from datr_tools.scale.retrieval import ScaleConfig
 from datr_tools.skeleton.preprocess import PreprocessConfig
 from datr_tools.status import Status
-from datr_tools.traits.extract import ExtractionConfig, ExtractionResult, extract_traits
+from datr_tools.traits.extract import CAMERA_CLOUD, ExtractionConfig, ExtractionResult, extract_traits
 from datr_tools.traits.view import CameraView
 
 
@@ -260,7 +260,7 @@ def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
     failures = 0
     for points in samples_tree_m:
         try:
-            traits = extract_traits(points).traits
+            traits = extract_traits(points, config=CAMERA_CLOUD).traits
         except DatrInputError:
             failures += 1
             continue

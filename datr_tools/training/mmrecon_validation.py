@@ -67,10 +67,11 @@ def validation_view(index: int, *, cache_dir: str | Path | None = None) -> Train
 
 def _trait_row(points_cam: np.ndarray, view: TrainingView) -> dict:
     from datr_tools.traits import extract_traits
+    from datr_tools.traits.extract import CAMERA_CLOUD
 
     points_tree = transform_points(view.camera.pose, points_cam)
     try:
-        traits = extract_traits(points_tree).traits
+        traits = extract_traits(points_tree, config=CAMERA_CLOUD).traits
     except DatrInputError as error:  # a failed extraction is a measured failure, recorded as NaN
         return {"trunk_diameter_cm": float("nan"), "branch_count": float("nan"), "trait_error": str(error)[:120]}
     return {"trunk_diameter_cm": traits.trunk_diameter_cm, "branch_count": traits.branch_count}

@@ -211,7 +211,7 @@ TREE_VARIABLES = {
     "trunk_diameter_cm": ("cm", "Trunk diameter at trunk_diameter_height_cm (30 cm) above the trunk base."),
     "branch_count": (
         "count",
-        "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long, of the whole tree: where crown_inferred, those seen plus the crown prior's estimate of those the frame cut off and of those below it the view missed (the mean over its samples, rounded); else those measured, a lower bound where height_truncated.",
+        "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long, of the whole tree: where crown_inferred, those seen plus the crown prior's estimate of those the frame cut off and of those below it the view missed (the mean over its samples, rounded); for a cloud without a camera whose trunk is seen from one side, those measured over the share such a view finds (datr_tools.traits.hidden; the status says so); else those measured, a lower bound where height_truncated.",
     ),
     "tree_height_m": (
         "m",
@@ -231,7 +231,7 @@ TREE_VARIABLES = {
     ),
     "branch_count_sd": (
         "count",
-        "One standard deviation of branch_count, as tree_height_sd_m.",
+        "One standard deviation of branch_count, as tree_height_sd_m; for a one-sided cloud without a camera, from the tree-to-tree spread of the share such a view finds.",
     ),
     "crown_inferred": (
         "bool",

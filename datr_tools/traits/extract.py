@@ -24,6 +24,7 @@ from datr_tools.skeleton.preprocess import PreprocessConfig, preprocess_cloud
 from datr_tools.skeleton.treelike import TreeLikeConfig, check_tree_like
 from datr_tools.traits.branches import BranchMeasureConfig, measure_branches
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, traits_from_skeleton
+from datr_tools.traits.hidden import HiddenBranchConfig, with_hidden_primaries
 from datr_tools.traits.quality import QualityConfig, assess_quality
 from datr_tools.traits.trunk import TrunkFit, TrunkFitConfig, fit_trunk_section
 from datr_tools.traits.view import CameraView, strays_behind
@@ -48,6 +49,8 @@ class ExtractionConfig(Config):
         When a tree gets a warning.
     tree_like : TreeLikeConfig
         The quick look that refuses a cloud holding no tree before the expensive steps.
+    hidden : HiddenBranchConfig
+        The primaries a cloud seen from one side, without a camera, hides behind its trunk.
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
@@ -57,6 +60,12 @@ class ExtractionConfig(Config):
     branches: BranchMeasureConfig = field(default_factory=BranchMeasureConfig)
     quality: QualityConfig = field(default_factory=QualityConfig)
     tree_like: TreeLikeConfig = field(default_factory=TreeLikeConfig)
+    hidden: HiddenBranchConfig = field(default_factory=HiddenBranchConfig)
+
+
+# A camera's cloud measured without its view (a reconstruction's samples, a training view's
+# completion): counted as measured, as the pipeline counts it with the view.
+CAMERA_CLOUD = ExtractionConfig(hidden=HiddenBranchConfig(estimate=False))
 
 
 @dataclass(frozen=True)
@@ -117,7 +126,8 @@ def extract_traits(
         ``camera_to_points`` mapping its camera frame to the frame of ``points_m``: strays
         behind the tree along the camera's rays are dropped first
         (:func:`~datr_tools.traits.view.strays_behind`) and the trunk is measured on its
-        silhouette.
+        silhouette. Without one, a cloud whose trunk is seen from one side gets the whole
+        tree's estimated ``branch_count`` (:mod:`datr_tools.traits.hidden`).
     debug : bool
         Keep the per-point skeleton assignment and geodesic distances.
     progress : callable, optional
@@ -157,6 +167,8 @@ def extract_traits(
     trunk, traits = _measured_traits(
         prepared, fitted.skeleton, prepared.to_tree_frame(points), tree_view, config, report
     )
+    if view is None:
+        traits = with_hidden_primaries(traits, trunk, config.hidden)
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
     return ExtractionResult(
         traits,

@@ -6,6 +6,7 @@ from datr_tools.errors import DatrInputError
 from datr_tools.io.clouds import write_cloud
 from datr_tools.synth.generator import generate_tree
 from datr_tools.traits.extract import METHOD, ExtractionConfig, extract_traits, extract_traits_from_file
+from datr_tools.traits.hidden import HiddenBranchConfig
 
 
 @pytest.fixture(scope="module")
@@ -41,9 +42,13 @@ def test_one_side_of_the_tree(tree):
     points, normals = _sample(tree, 40000, seed=2)
     camera = np.array([1.0, 0.3, 0.0])
     seen = normals @ (camera / np.linalg.norm(camera)) > 0.05  # the half of every branch facing the camera
-    found = extract_traits(points[seen]).traits
+    # nothing here is hidden behind the trunk (no surface occludes another), so the count is read as
+    # measured; the default would add the share a real one-sided view hides (traits.hidden)
+    measured_only = ExtractionConfig(hidden=HiddenBranchConfig(estimate=False))
+    found = extract_traits(points[seen], config=measured_only).traits
     assert found.trunk_diameter_cm == pytest.approx(tree.traits.trunk_diameter_cm, abs=0.1)
     assert abs(found.branch_count - tree.traits.branch_count) <= 3
+    assert extract_traits(points[seen]).traits.whole.branch_count_seen == found.branch_count
 
 
 def test_units_and_frames_from_a_file(tree, tmp_path):

@@ -59,12 +59,17 @@ def test_one_sided_clean_scans_give_the_trunk_diameter_and_most_branches(seed_tr
         found = extract_traits(one_sided_scan(mesh, azimuth_deg=azimuth_deg)).traits
         trunk_errors.append(abs(found.trunk_diameter_cm - truth.trunk_diameter_cm))
         branch_errors.append(abs(found.branch_count - truth.branch_count))
+        # the primaries behind the trunk are estimated, what was measured is kept beside them
+        assert found.whole.branch_count_seen < found.branch_count, name
+        assert any(
+            w.startswith("branch_count estimated: the trunk is seen from one side") for w in found.quality.warnings
+        )
         assert found.quality.trunk_estimator == "circle", name  # a clean arc's circle, not the extent
         assert trunk_errors[-1] <= 0.3, (name, found.trunk_diameter_cm, truth.trunk_diameter_cm)
         # tree5 has no branch within 10 cm of the measuring height: nothing to interpolate across
         assert not (name == "tree5" and found.quality.trunk_interpolated), found.trunk["method"]
     assert np.mean(trunk_errors) <= 0.1, trunk_errors
-    assert np.mean(branch_errors) <= 4, branch_errors
+    assert np.mean(branch_errors) <= 3, branch_errors
 
 
 def test_one_sided_scans_with_2_mm_noise(seed_trees):
