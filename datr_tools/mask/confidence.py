@@ -163,8 +163,7 @@ def _outer_crown_reason(
         return None
     return (
         f"the segmenter was unsure of the crown beyond {100 * config.crown_offset_m:.0f} cm from the trunk "
-        f"(mean probability {mean:.2f}): a neighbour's branches may be in the mask "
-        "(--drop-px or a Shift-click in the mask checker removes them)"
+        f"(mean probability {mean:.2f}): a neighbour's branches may be in the mask, and in the branch traits"
     )
 
 

@@ -50,7 +50,7 @@ def test_an_unsure_outer_crown_is_flagged_with_its_probability():
     assert confidence.score == 0.5
     assert confidence.reasons == (
         "the segmenter was unsure of the crown beyond 30 cm from the trunk (mean probability 0.70): "
-        "a neighbour's branches may be in the mask (--drop-px or a Shift-click in the mask checker removes them)",
+        "a neighbour's branches may be in the mask, and in the branch traits",
     )
     assert confidence.warnings()[0].startswith("mask_uncertain: the segmenter was unsure of the crown")
     # the branches end 60 cm out: with the outer crown beyond 70 cm there is none to doubt
