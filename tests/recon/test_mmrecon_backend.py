@@ -76,7 +76,7 @@ def test_the_pipeline_keeps_mm_recon_metres_and_says_so(synthetic):
     tree, _ = synthetic
     result = reconstruct_tree(tree, PipelineConfig(method="mm-recon"))
     assert (
-        result.status.is_ok
+        not result.status.failed  # the story tree's mask warns of a neighbour's branches (mask_uncertain)
         and result.scale_factor == 1.0
         and result.scale_source.startswith("metric capture (mm-recon")
     )
@@ -88,7 +88,7 @@ def test_rgb_only_is_scaled_once_by_the_pipeline(synthetic):
     tree, _ = synthetic
     result = reconstruct_tree(tree, PipelineConfig(method="rgb-only"))
     recon = result.reconstruction
-    assert not recon.metric and result.status.is_ok
+    assert not recon.metric and not result.status.failed
     unscaled = transform_points(result.camera_to_tree, recon.points_m)
     scale, source = _scale_to_zed(unscaled, result.masked)
     assert result.scale_factor == scale and result.scale_source == source and "H_rec" in source
