@@ -68,14 +68,14 @@ def with_hidden_primaries(traits: TreeTraits, trunk: TrunkFit, config: HiddenBra
     """``traits`` with ``branch_count`` the whole tree's estimate when the cloud was seen from one
     side (a new object; unchanged otherwise, or when ``config.estimate`` is off).
 
-    The estimate is the count measured over ``config.found_share``; its standard deviation
+    The estimate is the count measured over ``config.found_share``, rounded; its standard deviation
     (``whole.branch_count_sd``) follows from ``found_share_sd``; ``whole.branch_count_seen``
     keeps the count measured, and the status warns how many primaries were added."""
     arc = trunk_arc_deg(trunk)
     if not config.estimate or not np.isfinite(arc) or arc >= config.max_one_sided_arc_deg:
         return traits
     seen = int(traits.branch_count)
-    estimate = seen / config.found_share
+    estimate = int(round(seen / config.found_share))
     sd = seen * config.found_share_sd / config.found_share**2
     whole = WholeTree(
         tree_height_seen_m=traits.tree_height_m,
@@ -84,12 +84,11 @@ def with_hidden_primaries(traits: TreeTraits, trunk: TrunkFit, config: HiddenBra
         branch_count_sd=float(sd),
         crown_inferred=False,
     )
-    added = int(round(estimate)) - seen
     warning = (
-        f"branch_count estimated: the trunk is seen from one side ({arc:.0f} deg of it), so {added} "
+        f"branch_count estimated: the trunk is seen from one side ({arc:.0f} deg of it), so {estimate - seen} "
         f"primaries it hides are added to the {seen} measured (branch_count_seen), +- {sd:.1f}"
     )
     quality = traits.quality
     if quality is not None:
         quality = dataclasses.replace(quality, warnings=(*quality.warnings, warning))
-    return dataclasses.replace(traits, branch_count=int(round(estimate)), whole=whole, quality=quality)
+    return dataclasses.replace(traits, branch_count=estimate, whole=whole, quality=quality)
