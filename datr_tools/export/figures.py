@@ -163,8 +163,10 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
         A tree through :func:`datr_tools.pipeline.run_tree` (traits may have failed: the
         skeleton panel then says why).
     """
-    figure = Figure(figsize=(15, 9.5), layout="constrained")
-    grid = figure.add_gridspec(2, 4, height_ratios=[3.2, 1.25], width_ratios=[1, 1, 1.2, 1.2])
+    status = _status_text(result)
+    status_in = STATUS_LINE_IN * (status.count("\n") + 1)  # a row as tall as the wrapped status
+    figure = Figure(figsize=(15, 8.5 + status_in), layout="constrained")
+    grid = figure.add_gridspec(3, 4, height_ratios=[5.9, 2.1, status_in], width_ratios=[1, 1, 1.2, 1.2])
     axes = [figure.add_subplot(grid[0, k]) for k in range(4)]
     step = _display_step(result.masked.capture.rgb.shape[0])
     rgb, mask = result.masked.capture.rgb[::step, ::step], result.masked.mask[::step, ::step]
@@ -183,6 +185,9 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
     else:
         _skeleton_panel(axes[3], result.extraction)
     _traits_table(figure.add_subplot(grid[1, :]), result)
+    status_axis = figure.add_subplot(grid[2, :])
+    status_axis.set_axis_off()
+    status_axis.text(0.0, 1.0, status, transform=status_axis.transAxes, va="top", fontsize=9.5, family="monospace")
     figure.suptitle(result.tree_id, fontsize=13, fontweight="bold")
     return save_figure(figure, path)
 
@@ -256,10 +261,18 @@ def _trait_rows(result) -> list[list[str]]:
     return rows
 
 
-def _traits_table(axis, result) -> None:
-    """The traits as a table and, under it, the status with every reason, wrapped."""
+STATUS_LINE_IN = 0.17  # height of one line of the status (9.5 pt monospace), inches
+
+
+def _status_text(result) -> str:
+    """The tree's status with every reason, wrapped to the page's width."""
     import textwrap
 
+    return textwrap.fill(f"status: {result.status}", width=170)
+
+
+def _traits_table(axis, result) -> None:
+    """The traits as a table."""
     axis.set_axis_off()
     if result.extraction is not None:
         table = axis.table(
@@ -272,5 +285,3 @@ def _traits_table(axis, result) -> None:
         table.auto_set_font_size(False)
         table.set_fontsize(10)
         table.scale(1, 1.45)
-    status = textwrap.fill(f"status: {result.status}", width=170)
-    axis.text(0.0, 0.0, status, transform=axis.transAxes, va="bottom", fontsize=9.5, family="monospace")
