@@ -164,9 +164,9 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
         skeleton panel then says why).
     """
     status = _status_text(result)
-    status_in = STATUS_LINE_IN * (status.count("\n") + 1)  # a row as tall as the wrapped status
+    status_in = STATUS_LINE_IN * (status.count("\n") + 1)  # as tall as the wrapped status
     figure = Figure(figsize=(15, 8.5 + status_in), layout="constrained")
-    grid = figure.add_gridspec(3, 4, height_ratios=[5.9, 2.1, status_in], width_ratios=[1, 1, 1.2, 1.2])
+    grid = figure.add_gridspec(2, 4, height_ratios=[5.9, TABLE_IN + status_in], width_ratios=[1, 1, 1.2, 1.2])
     axes = [figure.add_subplot(grid[0, k]) for k in range(4)]
     step = _display_step(result.masked.capture.rgb.shape[0])
     rgb, mask = result.masked.capture.rgb[::step, ::step], result.masked.mask[::step, ::step]
@@ -184,10 +184,7 @@ def tree_sheet_figure(result, *, path: str | Path | None = None):
         axes[3].set_axis_off()
     else:
         _skeleton_panel(axes[3], result.extraction)
-    _traits_table(figure.add_subplot(grid[1, :]), result)
-    status_axis = figure.add_subplot(grid[2, :])
-    status_axis.set_axis_off()
-    status_axis.text(0.0, 1.0, status, transform=status_axis.transAxes, va="top", fontsize=9.5, family="monospace")
+    _traits_table(figure.add_subplot(grid[1, :]), result, status, status_share=status_in / (TABLE_IN + status_in))
     figure.suptitle(result.tree_id, fontsize=13, fontweight="bold")
     return save_figure(figure, path)
 
@@ -261,7 +258,8 @@ def _trait_rows(result) -> list[list[str]]:
     return rows
 
 
-STATUS_LINE_IN = 0.17  # height of one line of the status (9.5 pt monospace), inches
+TABLE_IN = 2.1  # height of the traits table, inches ...
+STATUS_LINE_IN = 0.17  # ... and of one line of the status under it (9.5 pt monospace)
 
 
 def _status_text(result) -> str:
@@ -271,8 +269,9 @@ def _status_text(result) -> str:
     return textwrap.fill(f"status: {result.status}", width=170)
 
 
-def _traits_table(axis, result) -> None:
-    """The traits as a table."""
+def _traits_table(axis, result, status: str, *, status_share: float) -> None:
+    """The traits as a table and, under it, the status with every reason (``status_share``: the
+    bottom share of the axis it takes)."""
     axis.set_axis_off()
     if result.extraction is not None:
         table = axis.table(
@@ -280,8 +279,8 @@ def _traits_table(axis, result) -> None:
             colLabels=["trait", "value", "how"],
             colWidths=[0.16, 0.18, 0.66],
             cellLoc="left",
-            loc="upper center",
+            bbox=[0.0, status_share + 0.05, 1.0, 0.95 - status_share],  # a line's gap above the status
         )
         table.auto_set_font_size(False)
         table.set_fontsize(10)
-        table.scale(1, 1.45)
+    axis.text(0.0, status_share, status, transform=axis.transAxes, va="top", fontsize=9.5, family="monospace")
