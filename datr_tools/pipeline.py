@@ -241,7 +241,7 @@ def _scale_to_zed(
     return float(result.scale), f"scale retrieval (s = H_ZED / H_rec = {result.scale:.4g}; {result.source})"
 
 
-def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
+def trait_spread(samples_tree_m: list[np.ndarray], *, observed_count: int = 0) -> dict:
     """Mean and standard deviation of trunk diameter and branch count over K samples.
 
     Parameters
@@ -249,6 +249,10 @@ def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
     samples_tree_m : list of ndarray, shape (N_k, 3)
         The samples of one reconstruction in the tree frame (metres for a metric method; the
         method's own unit, roughly metres, for one that is not).
+    observed_count : int
+        The first ``observed_count`` points of every sample are the camera's (MM-Recon's samples
+        share them): the trunk is measured on them, as :func:`measure_tree` measures it, so it
+        does not vary between samples. 0: every point counts for the trunk.
 
     Returns
     -------
@@ -259,8 +263,9 @@ def trait_spread(samples_tree_m: list[np.ndarray]) -> dict:
     values: dict[str, list[float]] = {"trunk_diameter_cm": [], "branch_count": []}
     failures = 0
     for points in samples_tree_m:
+        measured = np.arange(len(points)) < observed_count if observed_count else None
         try:
-            traits = extract_traits(points, config=CAMERA_CLOUD).traits
+            traits = extract_traits(points, config=CAMERA_CLOUD, measured=measured).traits
         except DatrInputError:
             failures += 1
             continue
@@ -286,11 +291,15 @@ def sample_uncertainty(result: TreeResult) -> dict | None:
     samples, spread = result.reconstruction.samples_m, result.reconstruction.point_spread_m
     if len(samples) < 2 or spread is None:
         return None
+    observed = result.reconstruction.observed
+    observed_count = 0 if observed is None else int(observed.sum())
     return {
         "method": result.reconstruction.method,
         "tree_id": result.tree_id,
         "samples": len(samples),
-        "traits": trait_spread([transform_points(result.camera_to_tree, s) for s in samples]),
+        "traits": trait_spread(
+            [transform_points(result.camera_to_tree, s) for s in samples], observed_count=observed_count
+        ),
         "point_spread_m": {"mean": float(spread.mean()), "p95": float(np.percentile(spread, 95))},
     }
 
@@ -440,14 +449,22 @@ def run_tree(
 
 def measure_tree(result: TreeResult, config: PipelineConfig = PipelineConfig(), *, debug: bool = False) -> TreeResult:
     """Trait extraction on a reconstructed tree (:func:`reconstruct_tree`), the last stage of
-    :func:`run_tree`: ``extraction`` filled in, a failure reported in ``status``."""
+    :func:`run_tree`: ``extraction`` filled in, a failure reported in ``status``.
+
+    The trunk is measured on the camera's (observed) points alone when the method generated
+    others (``extract_traits(..., measured=...)``); branches and height use every point."""
     if result.status.failed:
         return dataclasses.replace(result, seconds={**result.seconds, "traits": 0.0})
     clock = time.perf_counter()
     extraction, status = None, result.status
+    observed = result.point_labels == POINT_LABELS.index("observed")
     try:
         extraction = extract_traits(
-            result.points_tree_m, config=config.traits, view=capture_view(result.masked), debug=debug
+            result.points_tree_m,
+            config=config.traits,
+            view=capture_view(result.masked),
+            measured=observed if observed.any() else None,  # rgb-only measures no point
+            debug=debug,
         )
         assert extraction.traits.quality is not None  # measured traits carry their quality
     except Exception as error:

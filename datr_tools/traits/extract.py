@@ -109,6 +109,7 @@ def extract_traits(
     *,
     config: ExtractionConfig = ExtractionConfig(),
     view: CameraView | None = None,
+    measured: np.ndarray | None = None,
     debug: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> ExtractionResult:
@@ -128,6 +129,12 @@ def extract_traits(
         (:func:`~datr_tools.traits.view.strays_behind`) and the trunk is measured on its
         silhouette. Without one, a cloud whose trunk is seen from one side gets the whole
         tree's estimated ``branch_count`` (:mod:`datr_tools.traits.hidden`).
+    measured : ndarray of bool, shape (N,), optional
+        Which points a sensor measured (a reconstruction's observed points; the rest were
+        generated). When some were generated, the trunk section is fitted on the measured points
+        alone, with their own skeleton for its junctions, while the skeleton, the branches and
+        the height use every point: a completion's surface around the trunk is a guess where the
+        camera's is a measurement (see docs/traits.md).
     debug : bool
         Keep the per-point skeleton assignment and geodesic distances.
     progress : callable, optional
@@ -156,17 +163,19 @@ def extract_traits(
     """
     report = progress or (lambda line: None)
     points = np.asarray(points_m, dtype=np.float64)
+    measured = _measured_flags(measured, len(points))
     report(f"checking that {len(points):,} points hold a tree")
     check_tree_like(points, preprocess=config.preprocess, config=config.tree_like)
     if view is not None:
         report(f"dropping strays behind the tree ({len(points):,} points)")
-        points = points[~strays_behind(points, view)]
+        kept = ~strays_behind(points, view)
+        points, measured = points[kept], None if measured is None else measured[kept]
     report(f"cleaning and down-sampling {len(points):,} points")
     prepared, fitted = _upright_skeleton(points, config, report)
     tree_view = None if view is None else view.moved(prepared.transform)
-    trunk, traits = _measured_traits(
-        prepared, fitted.skeleton, prepared.to_tree_frame(points), tree_view, config, report
-    )
+    raw_tree = prepared.to_tree_frame(points)
+    trunk_cloud = _trunk_cloud(raw_tree, fitted.skeleton, measured, config, report)
+    trunk, traits = _measured_traits(prepared, fitted.skeleton, raw_tree, tree_view, config, report, trunk_cloud)
     if view is None:
         traits = with_hidden_primaries(traits, trunk, config.hidden)
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
@@ -183,12 +192,42 @@ def extract_traits(
     )
 
 
-def _measured_traits(prepared, skeleton, raw_tree: np.ndarray, tree_view, config: ExtractionConfig, report):
-    """The trunk section and the tree's traits: the skeleton's, with the trunk and every branch
-    measured on the cloud in the tree frame (``raw_tree``, before down-sampling) and the view."""
+def _measured_flags(measured: np.ndarray | None, count: int) -> np.ndarray | None:
+    """``measured`` as bool flags, one per point; None when every point was measured."""
+    if measured is None:
+        return None
+    flags = np.asarray(measured, dtype=bool)
+    if flags.shape != (count,):
+        raise DatrInputError(f"measured must hold one flag per point ({count}), got shape {flags.shape}")
+    if not flags.any():
+        raise DatrInputError("measured flags no point: the trunk needs the sensor's own points")
+    return None if flags.all() else flags
+
+
+def _trunk_cloud(raw_tree: np.ndarray, skeleton: TreeSkeleton, measured, config: ExtractionConfig, report):
+    """(points, skeleton) the trunk section is fitted on: the measured points of ``raw_tree``
+    (tree frame) with a skeleton of their own, or the whole cloud and its skeleton."""
+    if measured is None:
+        return raw_tree, skeleton
+    report(f"fitting a skeleton to the {int(measured.sum()):,} measured points, for the trunk")
+    own = raw_tree[measured]
+    in_tree_frame = dataclasses.replace(
+        config.preprocess, up_axis="+z", keep_origin=True, refine_up_to_trunk=False, check_upright=False
+    )
+    prepared = preprocess_cloud(own, config=in_tree_frame)
+    return own, skeletonize(prepared.points_m, config=config.skeleton).skeleton
+
+
+def _measured_traits(
+    prepared, skeleton, raw_tree: np.ndarray, tree_view, config: ExtractionConfig, report, trunk_cloud
+):
+    """The trunk section and the tree's traits: the skeleton's, with every branch measured on
+    the cloud in the tree frame (``raw_tree``, before down-sampling) and the view, and the trunk
+    on ``trunk_cloud`` (:func:`_trunk_cloud`)."""
     report("fitting the trunk section")
     height_m = config.traits.trunk_diameter_height_cm / 100
-    trunk = fit_trunk_section(raw_tree, skeleton, height_m=height_m, view=tree_view, config=config.trunk)
+    trunk_points, trunk_skeleton = trunk_cloud
+    trunk = fit_trunk_section(trunk_points, trunk_skeleton, height_m=height_m, view=tree_view, config=config.trunk)
     from_skeleton = traits_from_skeleton(skeleton, config.traits, method=METHOD)
     report(f"measuring {len(from_skeleton.branches)} branches")
     branches = measure_branches(

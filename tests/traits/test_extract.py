@@ -129,3 +129,38 @@ def test_the_real_field_frame_agrees_with_itself_however_it_is_read(sample_data)
     assert alone.traits.quality.height_truncated is None
     assert abs(with_mask.traits.trunk_diameter_cm - alone.traits.trunk_diameter_cm) < 0.3
     assert with_mask.traits.tree_height_m == pytest.approx(alone.traits.tree_height_m, abs=0.03)
+
+
+def _inflated_trunk(points: np.ndarray, outward_m: float) -> np.ndarray:
+    """A completion's guess of the trunk: the trunk's points from 5 to 60 cm moved ``outward_m``
+    away from their slice's centre."""
+    near_trunk = (points[:, 2] > 0.05) & (points[:, 2] < 0.6) & (np.hypot(points[:, 0], points[:, 1]) < 0.1)
+    trunk = points[near_trunk]
+    moved = []
+    for low in np.arange(0.05, 0.6, 0.02):
+        slice_ = trunk[(trunk[:, 2] >= low) & (trunk[:, 2] < low + 0.02)]
+        if len(slice_):
+            centre = np.median(slice_[:, :2], axis=0)
+            radial = slice_[:, :2] - centre
+            radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+            moved.append(np.column_stack([slice_[:, :2] + outward_m * radial, slice_[:, 2]]))
+    return np.vstack(moved)
+
+
+def test_the_trunk_is_measured_on_the_measured_points_alone(tree):
+    points, _ = _sample(tree, 30000, seed=8)
+    guessed = _inflated_trunk(points, 0.015)
+    both = np.vstack([points, guessed])
+    measured = np.arange(len(both)) < len(points)
+    alone = extract_traits(points).traits.trunk_diameter_cm
+    mixed = extract_traits(both).traits
+    flagged = extract_traits(both, measured=measured)
+    assert abs(mixed.trunk_diameter_cm - alone) > 0.5  # the guess does move a trunk measured on every point
+    assert flagged.traits.trunk_diameter_cm == pytest.approx(alone, abs=0.02)
+    assert flagged.traits.branch_count == mixed.branch_count  # the skeleton and branches use every point
+    every = extract_traits(points, measured=np.ones(len(points), bool)).traits
+    assert (every.trunk_diameter_cm, every.branch_count) == (alone, extract_traits(points).traits.branch_count)
+    with pytest.raises(DatrInputError, match="one flag per point"):
+        extract_traits(both, measured=measured[:-1])
+    with pytest.raises(DatrInputError, match="measured flags no point"):
+        extract_traits(both, measured=np.zeros(len(both), bool))
