@@ -130,3 +130,4 @@ nav:
       - MM-Recon: model-cards/mm-recon.md
       - Crown prior: model-cards/crown.md
       - Mask segmenter: model-cards/segmenter.md
+      - Mask ownership: model-cards/ownership.md

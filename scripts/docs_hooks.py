@@ -33,6 +33,7 @@ INCLUDED_FILES = {
     "datr_tools/data/mmrecon/MODEL_CARD.md": "model-cards/mm-recon.md",
     "datr_tools/data/segmenter/MODEL_CARD.md": "model-cards/segmenter.md",
     "datr_tools/data/crown/MODEL_CARD.md": "model-cards/crown.md",
+    "datr_tools/data/ownership/MODEL_CARD.md": "model-cards/ownership.md",
 }
 LINK = re.compile(r"\]\(([^)\s#]+)(#[^)\s]*)?\)")
 

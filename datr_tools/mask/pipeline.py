@@ -11,7 +11,9 @@ Every method starts with the same four (:data:`SHARED_STAGES`):
    choice is unsure (:mod:`datr_tools.mask.target`);
 
 then ``learned`` (the default) runs ``segment``, the learned segmenter told where the target
-stands (:mod:`datr_tools.mask.segment`), and ``rules`` the rule-based ``neighbours`` (K-means
+stands (:mod:`datr_tools.mask.segment`), and ``ownership``, which drops the pieces of its mask
+that lie apart from the target in 3-D and that a model gives to another tree
+(:mod:`datr_tools.mask.ownership`); ``rules`` the rule-based ``neighbours`` (K-means
 clusters given to the trunk they reach, :mod:`datr_tools.mask.neighbours`) and ``cleanup``
 (components attached to the tree, small holes filled, :mod:`datr_tools.mask.cleanup`).
 
@@ -44,6 +46,7 @@ from datr_tools.mask.distance import DistanceFilterConfig, distance_stage
 from datr_tools.mask.ground import GroundFilterConfig, ground_stage
 from datr_tools.mask.neighbours import NeighbourFilterConfig, neighbours_stage
 from datr_tools.mask.outputs import colourise_depth, masked_rgb_on_white, masked_rgba
+from datr_tools.mask.ownership import OwnershipConfig, ownership_stage
 from datr_tools.mask.segment import SegmentConfig, segment_stage
 from datr_tools.mask.sky import SkyEstimator, SkyMaskConfig, sky_stage
 from datr_tools.mask.stage import StageResult
@@ -64,7 +67,11 @@ STAGE_LISTS: dict[str, tuple[MaskStage, ...]] = {
         MaskStage("neighbours", "neighbours", neighbours_stage),
         CLEANUP,
     ),
-    "learned": (*SHARED_STAGES, MaskStage("segment", "segment", segment_stage)),
+    "learned": (
+        *SHARED_STAGES,
+        MaskStage("segment", "segment", segment_stage),
+        MaskStage("ownership", "ownership", ownership_stage),
+    ),
 }
 # A frame with its own mask (DATR's release form) holds one tree, masked already: it is only
 # peeled of stereo bleeding and measured (the learned stages never saw its sparse cloud-as-depth).
@@ -87,7 +94,7 @@ class MaskConfig(Config):
         The stage list (:data:`STAGE_LISTS`).
     use_prior_mask : bool
         Start from the frame's own mask (the alpha channel of DATR's RGBA frames) when it has one.
-    distance, sky, ground, target, neighbours, cleanup, segment : stage configurations
+    distance, sky, ground, target, neighbours, cleanup, segment, ownership : stage configurations
     confidence : ConfidenceConfig
         Limits of the checks of the final mask (:mod:`datr_tools.mask.confidence`).
     tree_frame : TreeFrameConfig
@@ -103,7 +110,7 @@ class MaskConfig(Config):
     >>> config.method, config.use_prior_mask, config.ground.min_height_m
     ('learned', True, 0.03)
     >>> stage_names(config.method)
-    ('distance', 'sky', 'ground', 'target', 'segment')
+    ('distance', 'sky', 'ground', 'target', 'segment', 'ownership')
     >>> stage_names("rules")
     ('distance', 'sky', 'ground', 'target', 'neighbours', 'cleanup')
     >>> ours = MaskConfig(use_prior_mask=False).with_values({"ground.min_height_m": 0.2})
@@ -124,6 +131,7 @@ class MaskConfig(Config):
     neighbours: NeighbourFilterConfig = field(default_factory=NeighbourFilterConfig)
     cleanup: CleanupConfig = field(default_factory=CleanupConfig)
     segment: SegmentConfig = field(default_factory=SegmentConfig)
+    ownership: OwnershipConfig = field(default_factory=OwnershipConfig)
     confidence: ConfidenceConfig = field(default_factory=ConfidenceConfig)
     tree_frame: TreeFrameConfig = field(default_factory=TreeFrameConfig)
     depth_colour_range_m: tuple[float, float] | None = None
