@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from datr_tools.config import Config
+from datr_tools.errors import DatrInputError
 from datr_tools.io.atomic import atomic_path, write_json_atomic
 from datr_tools.io.camera import Camera
 from datr_tools.mask.ownership import FEATURES, OwnershipConfig, OwnershipModel, mask_pieces, piece_features
@@ -191,6 +192,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{path.stem}: {len(share)} pieces, {int((share < FOREIGN_BELOW).sum())} foreign", flush=True)
     features, share, count = np.vstack(rows), np.concatenate(shares), np.concatenate(pixels)
     foreign, weight = share < FOREIGN_BELOW, np.sqrt(count)
+    if min(foreign.sum(), (~foreign).sum()) < 10:
+        raise DatrInputError(
+            f"too few pieces to fit: {int(foreign.sum())} foreign and {int((~foreign).sum())} own; add frames",
+            args.synth_dir[0],
+        )
     training = OwnershipTrainingConfig()
     model = fit_model(features, foreign, weight, config=training)
     record = {
