@@ -284,9 +284,9 @@ def mask(tree: TreeCapture | Frames | str | Path | None, config: MaskConfig | No
     --------
     >>> masked = mask(story_tree())
     >>> [step.name for step in masked.stages]
-    ['distance', 'sky', 'ground', 'target', 'segment']
+    ['distance', 'sky', 'ground', 'target', 'segment', 'ownership']
     >>> round(float(mask_scores(masked, truth_mask(story_tree()))["iou"].iloc[-1]), 2)
-    0.75
+    0.79
     """
     return mask_capture(_tree(tree).view, config or MaskConfig(), debug=True)
 
@@ -374,7 +374,7 @@ def mask_checker(tree: TreeCapture | Frames | str | Path | None, *, config: Mask
 
     >>> checker = mask_checker(story_tree(), config=MaskConfig(), window_size=(300, 400))
     >>> checker.stages
-    ('distance', 'sky', 'ground', 'target', 'segment')
+    ('distance', 'sky', 'ground', 'target', 'segment', 'ownership')
     >>> recalls = lambda: [round(checker.scores(step)["recall"], 2) for step in ("ground", "segment")]
     >>> before = recalls()
     >>> _ = checker.update("ground.min_height_m", 0.20)
@@ -780,14 +780,14 @@ def compare_methods(
     Examples
     --------
     The story tree with the camera's points alone (the cheapest method): a Chamfer distance of
-    0.13 m to its true surface, a quarter of which lies farther than 5 cm from any point (the
+    0.11 m to its true surface, a quarter of which lies farther than 5 cm from any point (the
     camera sees one side):
 
     >>> comparison = compare_methods(open_frames(story_tree(), quiet=True).open(0), ("zed-single",))
     >>> list(comparison.scores.columns)
     ['cd_l2_m', 'cd_l2_sq_m2', 'jsd', 'fscore_1cm', 'fscore_2cm', 'gt_uncovered_5cm']
     >>> comparison.scores.loc["zed-single", ["cd_l2_m", "gt_uncovered_5cm"]].astype(float).round(2).tolist()
-    [0.12, 0.23]
+    [0.11, 0.25]
     >>> list(comparison.results), comparison.truth_tree_m.shape
     (['zed-single'], (60000, 3))
     """
@@ -851,7 +851,7 @@ def sample_spread_table(result: TreeResult) -> pd.DataFrame:
     >>> list(table.index)
     ['points', 'points added by the model', 'trunk diameter (cm)', 'primary branches']
     >>> round(float(table.loc["trunk diameter (cm)", "mean of 2 samples"]), 1)
-    3.5
+    3.4
     >>> sample_spread_table(reconstruct(tree, "zed-single", config=PipelineConfig(method="zed-single")))
     Traceback (most recent call last):
     datr_tools.errors.DatrInputError: one sample only: reconstruct with samples=2 or more

@@ -355,15 +355,16 @@ def foreign_pieces(
     pieces = mask_pieces(mask, depth_m, camera, anchor_px, pixels_per_m, voxel_m=config.voxel_m)
     ids, features = piece_features(pieces, probability, anchor_px, tree_depth_m, pixels_per_m, config=config)
     foreign = np.zeros(mask.shape, bool)
-    info = {"pieces": pieces.count, "looked_at": int(ids.size), "dropped": []}
-    if ids.size == 0:
-        return foreign, info
-    chance = load_ownership_model(config.weights or None).foreign_probability(features)
-    for piece, p in zip(ids[chance >= config.drop_probability], chance[chance >= config.drop_probability], strict=True):
-        part = pieces.owner == piece
-        foreign |= part
-        info["dropped"].append({"pixels": int(part.sum()), "foreign_probability": round(float(p), 3)})
-    return foreign, info
+    dropped: list[dict] = []
+    if ids.size:
+        chance = load_ownership_model(config.weights or None).foreign_probability(features)
+        for piece, p in zip(
+            ids[chance >= config.drop_probability], chance[chance >= config.drop_probability], strict=True
+        ):
+            part = pieces.owner == piece
+            foreign |= part
+            dropped.append({"pixels": int(part.sum()), "foreign_probability": round(float(p), 3)})
+    return foreign, {"pieces": pieces.count, "looked_at": int(ids.size), "dropped": dropped}
 
 
 def _target_axis(target: np.ndarray, anchor_px: tuple[int, int], pixels_per_m: float) -> np.ndarray:

@@ -334,7 +334,7 @@ def mask_capture(
     >>> capture = load_synth_frame(sample_path("synth", "r2s_4_0002"), 0)
     >>> masked = mask_capture(capture)
     >>> [stage.name for stage in masked.stages]
-    ['distance', 'sky', 'ground', 'target', 'segment']
+    ['distance', 'sky', 'ground', 'target', 'segment', 'ownership']
     >>> masked.target.source, masked.confidence.score
     ('automatic', 1.0)
     """

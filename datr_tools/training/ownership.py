@@ -48,14 +48,15 @@ def cached_frames(folder: Path, cache: Path) -> list[Path]:
     if all(path.exists() for path in expected):
         return expected
     config = MaskConfig().with_values({"ownership.enabled": False})
-    for frame_id, capture, truth in synth_frames(
-        folder
-    ):  # trajectory frames told where the capture view saw the target
+    # trajectory frames are told where the capture view saw the target, as at inference
+    for frame_id, capture, truth in synth_frames(folder):
         path = _cache_path(cache, folder, frame_id)
         if path.exists():
             continue
         masked = mask_capture(capture, config, require_tree=False)
-        probability = next(s for s in masked.stages if s.name == "segment").products["segment_probability"]
+        probability = masked.stage("segment").products["segment_probability"]  # type: ignore[index]
+        target = masked.target.target
+        assert target is not None  # require_tree=False still chooses a target or raises
         camera = capture.camera
         np.savez_compressed(
             path,
@@ -63,8 +64,8 @@ def cached_frames(folder: Path, cache: Path) -> list[Path]:
             truth=truth,
             probability=probability.astype(np.float16),
             depth=capture.depth_m.astype(np.float32),
-            anchor=np.array(masked.target.target.anchor_px),
-            tree_depth=masked.target.target.depth_m,
+            anchor=np.array(target.anchor_px),
+            tree_depth=target.depth_m,
             camera=np.array([camera.fx, camera.fy, camera.cx, camera.cy]),
         )
     return expected
@@ -76,7 +77,7 @@ def frame_pieces(path: Path, config: OwnershipConfig) -> tuple[np.ndarray, np.nd
         fx, fy, cx, cy = data["camera"]
         mask, truth, depth = data["mask"], data["truth"], data["depth"]
         camera = Camera(fx=fx, fy=fy, cx=cx, cy=cy, width=mask.shape[1], height=mask.shape[0])
-        anchor, tree_depth = tuple(int(v) for v in data["anchor"]), float(data["tree_depth"])
+        anchor, tree_depth = (int(data["anchor"][0]), int(data["anchor"][1])), float(data["tree_depth"])
         probability = data["probability"].astype(np.float32)
     pixels_per_m = fx / tree_depth
     pieces = mask_pieces(mask, depth, camera, anchor, pixels_per_m, voxel_m=config.voxel_m)
@@ -131,20 +132,19 @@ def fit_model(
     members = []
     for member in range(config.members):
         torch.manual_seed(config.seed + member)
-        net = torch.nn.Sequential(
+        linear = [
             torch.nn.Linear(len(FEATURES), config.hidden),
-            torch.nn.ReLU(),
             torch.nn.Linear(config.hidden, config.hidden),
-            torch.nn.ReLU(),
             torch.nn.Linear(config.hidden, 1),
-        )
+        ]
+        net = torch.nn.Sequential(linear[0], torch.nn.ReLU(), linear[1], torch.nn.ReLU(), linear[2])
         optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
         for _ in range(config.epochs):
             optimiser.zero_grad()
             loss = (torch.nn.functional.binary_cross_entropy_with_logits(net(x)[:, 0], y, reduction="none") * w).mean()
             loss.backward()
             optimiser.step()
-        members.append([(layer.weight.detach().numpy().T, layer.bias.detach().numpy()) for layer in net[::2]])
+        members.append([(layer.weight.detach().numpy().T, layer.bias.detach().numpy()) for layer in linear])
     layers = tuple(
         (
             np.stack([m[k][0] for m in members]).astype(np.float64),
@@ -183,11 +183,16 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.cache.mkdir(parents=True, exist_ok=True)
     config = OwnershipConfig()
-    rows, shares, pixels, groups = [], [], [], []
+    rows: list[np.ndarray] = []
+    shares: list[np.ndarray] = []
+    pixels: list[np.ndarray] = []
+    groups: list[np.ndarray] = []
     for folder in args.synth_dir:
         for path in cached_frames(folder, args.cache):
             features, share, count = frame_pieces(path, config)
-            rows.append(features), shares.append(share), pixels.append(count)
+            rows.append(features)
+            shares.append(share)
+            pixels.append(count)
             groups.append(np.full(len(share), len(groups)))
             print(f"{path.stem}: {len(share)} pieces, {int((share < FOREIGN_BELOW).sum())} foreign", flush=True)
     features, share, count = np.vstack(rows), np.concatenate(shares), np.concatenate(pixels)

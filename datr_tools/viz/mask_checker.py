@@ -54,7 +54,12 @@ RULE_SLIDERS = {
     "cleanup.max_hole_area_cm2": (0.0, 30.0, 0.5),
 }
 SLIDERS_BY_METHOD = {
-    "learned": {**SHARED_SLIDERS, "segment.threshold": (0.05, 0.95, 0.05), "segment.max_gap_m": (0.0, 0.2, 0.005)},
+    "learned": {
+        **SHARED_SLIDERS,
+        "segment.threshold": (0.05, 0.95, 0.05),
+        "segment.max_gap_m": (0.0, 0.2, 0.005),
+        "ownership.drop_probability": (0.05, 1.0, 0.05),
+    },
     "rules": {**SHARED_SLIDERS, **RULE_SLIDERS},
 }
 # A frame with its own mask (DATR's release form) runs only these stages, whatever the method
@@ -122,6 +127,10 @@ SLIDER_HELP = {
         "how sure before keeping a pixel (0-1)",
         "The segmenter keeps a pixel when its probability of being the target is at least this. Lower keeps more.",
     ),
+    "ownership.drop_probability": (
+        "drop a piece from probability",
+        "A piece of the mask that lies apart from the tree in 3-D is dropped when the model's probability that it is another tree's reaches this; 1 keeps every piece.",
+    ),
     "segment.max_gap_m": (
         "gap to loose pieces kept (m)",
         "Kept pieces must connect to the trunk across gaps of at most this; farther ones are a neighbour's twigs.",
@@ -172,6 +181,7 @@ STAGE_TITLES = {
     "neighbours": "Neighbours: give each patch to its own tree",
     "cleanup": "Clean-up: halo, loose pieces and holes",
     "segment": "Segmenter: the learned net keeps the chosen tree's pixels",
+    "ownership": "Ownership: pieces apart from the tree in 3-D that look like another tree's go",
 }
 KEPT_COLOUR = np.array(COLOURS["kept"], dtype=np.float32)
 DROPPED_COLOUR = np.array(COLOURS["dropped"], dtype=np.float32)

@@ -40,7 +40,11 @@ def test_the_learned_segmenter_keeps_the_target_of_an_engine_frame(sample_data):
     tree_dir = sample_path("synth", "r2s_4_0002")
     capture = load_synth_frame(tree_dir, 0)
     masked = mask_capture(capture, debug=True)
-    assert [stage.name for stage in masked.stages] == list(STAGES) == ["distance", "sky", "ground", "target", "segment", "ownership"]
+    assert (
+        [stage.name for stage in masked.stages]
+        == list(STAGES)
+        == ["distance", "sky", "ground", "target", "segment", "ownership"]
+    )
     truth = read_tree_labels(tree_dir / "frames" / "labels_0000.png")
     learned, rules = score_mask(masked.mask, truth), score_mask(mask_capture(capture, RULES).mask, truth)
     assert learned.iou > 0.9 and learned.iou > rules.iou + 0.05
