@@ -260,6 +260,9 @@ def infer_crown(
     tree_view = view.moved(extraction.transform)
     cut = FrameCut.from_camera_to_tree(tree_view.camera, tree_view.camera_to_points)
     skeleton, measured = extraction.skeleton, extraction.traits
+    # "missed_primaries" is what a camera's view misses below the cut: it adds to the camera's
+    # own count, not to a completion's, which found some of them already
+    base_count = measured.branch_count if extraction.measured_branch_count is None else extraction.measured_branch_count
     seen = seen_tree(
         skeleton, cut, trunk_diameter_m=measured.trunk_diameter_cm / 100, profile=leader_profile(skeleton, tree_view)
     )
@@ -272,7 +275,7 @@ def infer_crown(
         missed = max(0, int(round(float(tokens.leader[LEADER_FIELDS.index("missed_primaries")]))))
         top = joined.skeleton.positions_m[joined.inferred, 2] + joined.skeleton.radii_m[joined.inferred]
         height = max(measured.tree_height_m, float(top.max()) if len(top) else 0.0)
-        samples.append(CrownSample(joined, height, int(measured.branch_count) + missed + int(inferred), missed))
+        samples.append(CrownSample(joined, height, int(base_count) + missed + int(inferred), missed))
     heights = np.array([s.tree_height_m for s in samples])
     counts = np.array([s.branch_count for s in samples], dtype=float)
     chosen = _chosen(heights, counts)

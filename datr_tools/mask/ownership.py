@@ -232,39 +232,73 @@ def piece_features(
     contact_piece = owner[box][contact]
     contact_dz = depth[contact] - depth[near_rows[contact], near_cols[contact]]
     boxes = ndimage.find_objects(owner + 1)
-    anchor_row, anchor_col = anchor_px
     axis_col = _target_axis(target, anchor_px, pixels_per_m)
     rows_out = []
     for piece in candidates:
         box = boxes[piece]
         rows, cols = np.nonzero(owner[box] == piece)
         rows, cols = rows + box[0].start, cols + box[1].start
-        dz = contact_dz[contact_piece == piece]
-        depths = pieces.depth_m[rows, cols]
-        sure = probability[rows, cols]
-        spread = np.linalg.eigvalsh(np.cov(np.stack([cols, rows]) / pixels_per_m)) if rows.size > 2 else np.zeros(2)
-        sideways = np.abs(cols - anchor_col) / pixels_per_m
-        left = cols < axis_col[rows]
+        contact = _Contact(contact_dz[contact_piece == piece], config.occlusion_dz_m)
         rows_out.append(
-            [
-                np.log10(rows.size / pixels_per_m**2),
-                float(sure.mean()),
-                float(np.percentile(sure, 10)),
-                float((dz < -config.occlusion_dz_m).mean()) if dz.size else 0.0,
-                float((dz > config.occlusion_dz_m).mean()) if dz.size else 0.0,
-                float(np.clip(np.median(dz), -0.5, 0.5)) if dz.size else 0.0,
-                float(np.log10(1 + dz.size)),
-                float(np.clip(np.nanmedian(depths) - tree_depth_m, -1.0, 1.0)),
-                float(np.median(sideways)),
-                float(sideways.min()),
-                float((anchor_row - np.median(rows)) / pixels_per_m),
-                float(cols.min() <= 2 or cols.max() >= width - 3 or rows.min() <= 2),
-                float(0.5 * np.log10(max(spread[1], 1e-9) / max(spread[0], 1e-9))),
-                float(4 * np.sqrt(max(spread[1], 0.0))),
-                float(min(left.mean(), 1 - left.mean())),
-            ]
+            _piece_row(
+                rows, cols, contact, pieces.depth_m, probability, anchor_px, axis_col, tree_depth_m, pixels_per_m, width
+            )
         )
     return np.asarray(candidates, np.int64), np.asarray(rows_out, np.float64)
+
+
+@dataclass(frozen=True)
+class _Contact:
+    """Depth differences (metres, the piece's minus the target's) where a piece touches the target's."""
+
+    dz_m: np.ndarray
+    occlusion_dz_m: float
+
+    def features(self) -> list[float]:
+        """front share, behind share, median difference (clipped to ±0.5 m), log10(1 + contact pixels)."""
+        dz = self.dz_m
+        if dz.size == 0:
+            return [0.0, 0.0, 0.0, 0.0]
+        return [
+            float((dz < -self.occlusion_dz_m).mean()),
+            float((dz > self.occlusion_dz_m).mean()),
+            float(np.clip(np.median(dz), -0.5, 0.5)),
+            float(np.log10(1 + dz.size)),
+        ]
+
+
+def _piece_row(
+    rows,
+    cols,
+    contact: _Contact,
+    depth_m,
+    probability,
+    anchor_px,
+    axis_col,
+    tree_depth_m: float,
+    pixels_per_m: float,
+    width: int,
+) -> list[float]:
+    """One piece's :data:`FEATURES`, in their order, from its pixels (rows, cols)."""
+    anchor_row, anchor_col = anchor_px
+    sure = probability[rows, cols]
+    spread = np.linalg.eigvalsh(np.cov(np.stack([cols, rows]) / pixels_per_m)) if rows.size > 2 else np.zeros(2)
+    sideways = np.abs(cols - anchor_col) / pixels_per_m
+    left = cols < axis_col[rows]
+    return [
+        np.log10(rows.size / pixels_per_m**2),
+        float(sure.mean()),
+        float(np.percentile(sure, 10)),
+        *contact.features(),
+        float(np.clip(np.nanmedian(depth_m[rows, cols]) - tree_depth_m, -1.0, 1.0)),
+        float(np.median(sideways)),
+        float(sideways.min()),
+        float((anchor_row - np.median(rows)) / pixels_per_m),
+        float(cols.min() <= 2 or cols.max() >= width - 3 or rows.min() <= 2),
+        float(0.5 * np.log10(max(spread[1], 1e-9) / max(spread[0], 1e-9))),
+        float(4 * np.sqrt(max(spread[1], 0.0))),
+        float(min(left.mean(), 1 - left.mean())),
+    ]
 
 
 @dataclass(frozen=True)

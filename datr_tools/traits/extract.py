@@ -91,6 +91,10 @@ class ExtractionResult:
     debug : dict or None
         With ``debug=True``: ``point_nodes`` (skeleton node of each point of ``points_m``) and
         ``geodesic_m`` (geodesic distance from the base).
+    measured_branch_count : int or None
+        When some points were generated (``measured`` flags): the primaries counted on the
+        measured points' own skeleton, what the camera's view alone finds (the crown prior adds
+        the primaries such a view misses to this count); None otherwise.
     """
 
     traits: TreeTraits
@@ -102,6 +106,7 @@ class ExtractionResult:
     config: ExtractionConfig
     counts: dict
     debug: dict | None = None
+    measured_branch_count: int | None = None
 
 
 def extract_traits(
@@ -179,6 +184,9 @@ def extract_traits(
     if view is None:
         traits = with_hidden_primaries(traits, trunk, config.hidden)
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
+    measured_count = (
+        None if measured is None else traits_from_skeleton(trunk_cloud[1], config.traits, method=METHOD).branch_count
+    )
     return ExtractionResult(
         traits,
         fitted.skeleton,
@@ -189,6 +197,7 @@ def extract_traits(
         config,
         prepared.counts,
         extra,
+        measured_count,
     )
 
 

@@ -150,3 +150,31 @@ def test_a_checkpoint_of_the_other_variant_is_refused(synthetic):
         reconstruct(
             tree, masked, method="mm-recon", config=MMReconMethodConfig(checkpoint=str(shipped_checkpoint("rgb-only")))
         )
+
+
+def test_a_completed_tree_is_measured_and_its_crown_counted_from_the_camera_s_points(synthetic):
+    """The trunk and the base of the whole-tree count come from the observed points alone (what the
+    crown prior's missed primaries are missing from); the count seen stays MM-Recon's own."""
+    from datr_tools.pipeline import capture_view, measure_tree
+    from datr_tools.traits.definitions import branch_traits
+    from datr_tools.traits.extract import extract_traits
+
+    tree, _ = synthetic
+    config = PipelineConfig(method="mm-recon")
+    reconstructed = reconstruct_tree(tree, config)
+    observed = reconstructed.point_labels == 0
+    assert 0 < observed.sum() < len(observed)
+    camera = extract_traits(
+        reconstructed.points_tree_m[observed], config=config.traits, view=capture_view(reconstructed.masked)
+    )
+    result = measure_tree(reconstructed, config)
+    found, crown = result.extraction, result.crown
+    assert found.traits.trunk_diameter_cm == pytest.approx(camera.traits.trunk_diameter_cm, abs=1e-9)
+    # the strays behind the tree are judged with the generated points present, so the camera's
+    # points left differ by a few per cent from those of the camera's points alone
+    assert found.measured_branch_count is not None
+    assert abs(found.measured_branch_count - camera.traits.branch_count) <= 1
+    assert crown is not None  # the story tree is cut by the frame
+    for sample in crown.samples:
+        inferred = sum(branch_traits(sample.joined.skeleton, b).counted for b in sample.joined.inferred_branch_ids)
+        assert sample.branch_count == found.measured_branch_count + sample.missed_primaries + inferred
