@@ -185,7 +185,9 @@ def extract_traits(
         traits = with_hidden_primaries(traits, trunk, config.hidden)
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
     measured_count = (
-        None if measured is None else traits_from_skeleton(trunk_cloud[1], config.traits, method=METHOD).branch_count
+        None
+        if measured is None
+        else int(traits_from_skeleton(trunk_cloud[1], config.traits, method=METHOD).branch_count)
     )
     return ExtractionResult(
         traits,
