@@ -289,9 +289,18 @@ def write_trait_tables(
     branches = pd.DataFrame([row for r in records for row in r.branch_rows()], columns=list(BRANCH_COLUMNS))
     # read, merge and write under one lock: two runs writing into one table never lose a row
     with file_lock(path):
-        for written_path in (path, branch_table_path(path), path.with_name(f"{path.stem}_run.json")):
+        for written_path in _written_files(path, suffix):
             remove_stale_temp_files(written_path)  # of a writer that was killed (only the lock holder writes them)
         return _merge_and_write(path, suffix, trees, branches, ids, records, config, run_info)
+
+
+def _written_files(path: Path, suffix: str) -> tuple[Path, ...]:
+    """The files a write of the table ``path`` replaces. A workbook is one file; a CSV table also
+    writes its branch table and run record. The workbook's lock does not cover a CSV table's
+    files beside it (traits.xlsx and traits.csv share the stem), so the two lists must stay apart."""
+    if suffix == ".xlsx":
+        return (path,)
+    return (path, branch_table_path(path), path.with_name(f"{path.stem}_run.json"))
 
 
 def _merge_and_write(

@@ -46,3 +46,16 @@ def test_temp_files_of_a_killed_write_are_removed_by_the_next_write(tmp_path):
     write_trait_tables([_record("t2")], path)
     assert not stale.exists() and other.exists()
     assert list(read_trait_tables(path)["trees"]["tree_id"]) == ["t1", "t2"]
+
+
+def test_a_workbook_write_leaves_the_csv_table_s_files_beside_it_alone(tmp_path):
+    """traits.xlsx and traits.csv share a stem but not a lock: the workbook's writer must not take a
+    CSV writer's temporary branch table or run record for a killed write's (a row run lost a tree so)."""
+    csv_branches = tmp_path / ".traits_branches.abcd_123.csv"
+    csv_run = tmp_path / ".traits_run.abcd_123.json"
+    for busy in (csv_branches, csv_run):
+        busy.write_bytes(b"being written under traits.csv's lock")
+    write_trait_tables([_record("t1")], tmp_path / "traits.xlsx")
+    assert csv_branches.exists() and csv_run.exists()
+    write_trait_tables([_record("t1")], tmp_path / "traits.csv")  # the CSV table's own writer does clean them
+    assert not csv_branches.exists() and not csv_run.exists()
