@@ -82,9 +82,10 @@ def frame_pieces(path: Path, config: OwnershipConfig) -> tuple[np.ndarray, np.nd
     pixels_per_m = fx / tree_depth
     pieces = mask_pieces(mask, depth, camera, anchor, pixels_per_m, voxel_m=config.voxel_m)
     ids, features = piece_features(pieces, probability, anchor, tree_depth, pixels_per_m, config=config)
-    share = np.array([truth[pieces.owner == piece].mean() for piece in ids])
-    pixels = np.array([(pieces.owner == piece).sum() for piece in ids])
-    return features, share, pixels
+    inside = pieces.owner >= 0
+    pixels = np.bincount(pieces.owner[inside], minlength=pieces.count)[ids]
+    target_pixels = np.bincount(pieces.owner[inside & truth], minlength=pieces.count)[ids]
+    return features, target_pixels / np.maximum(pixels, 1), pixels
 
 
 @dataclass(frozen=True)

@@ -171,10 +171,7 @@ def extract_traits(
     measured = _measured_flags(measured, len(points))
     report(f"checking that {len(points):,} points hold a tree")
     check_tree_like(points, preprocess=config.preprocess, config=config.tree_like)
-    if view is not None:
-        report(f"dropping strays behind the tree ({len(points):,} points)")
-        kept = ~strays_behind(points, view)
-        points, measured = points[kept], None if measured is None else measured[kept]
+    points, measured = _without_strays(points, measured, view, report)
     report(f"cleaning and down-sampling {len(points):,} points")
     prepared, fitted = _upright_skeleton(points, config, report)
     tree_view = None if view is None else view.moved(prepared.transform)
@@ -184,11 +181,7 @@ def extract_traits(
     if view is None:
         traits = with_hidden_primaries(traits, trunk, config.hidden)
     extra = {"point_nodes": fitted.point_nodes, "geodesic_m": fitted.geodesic_m} if debug else None
-    measured_count = (
-        None
-        if measured is None
-        else int(traits_from_skeleton(trunk_cloud[1], config.traits, method=METHOD).branch_count)
-    )
+    measured_count = None if measured is None else int(traits_from_skeleton(trunk_cloud[1], config.traits).branch_count)
     return ExtractionResult(
         traits,
         fitted.skeleton,
@@ -201,6 +194,15 @@ def extract_traits(
         extra,
         measured_count,
     )
+
+
+def _without_strays(points: np.ndarray, measured, view: CameraView | None, report):
+    """``points`` (and their ``measured`` flags) without the strays behind the tree along the view's rays."""
+    if view is None:
+        return points, measured
+    report(f"dropping strays behind the tree ({len(points):,} points)")
+    kept = ~strays_behind(points, view)
+    return points[kept], None if measured is None else measured[kept]
 
 
 def _measured_flags(measured: np.ndarray | None, count: int) -> np.ndarray | None:
