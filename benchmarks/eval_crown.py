@@ -1,11 +1,12 @@
 """``datr evaluate`` on saved trees with the crown stage varied: left out, or another prior.
 
     OMP_NUM_THREADS=1 python benchmarks/eval_crown.py --data DIR --variant VARIANT --out REPORT \
-        [--methods zed-single,mm-recon] [--crown-folder DIR]
+        [--methods zed-single,mm-recon] [--crown-folder DIR] [--choice medoid|median]
 
 ``--variant``: ``off`` (``infer_crown = False``: only what was seen, today's lower bounds),
 ``nearest`` or ``diffusion`` (``CrownConfig.prior``; ``--crown-folder`` instead of the shipped
-``datr_tools/data/crown``). Everything else is ``datr evaluate --data DIR --no-figures`` (the
+``datr_tools/data/crown``). ``--choice``: which sample's crown is kept for the surface and the
+branches sheet (``CrownConfig.choice``). Everything else is ``datr evaluate --data DIR --no-figures`` (the
 same harness, the same scores: ``datr_tools.evaluate.harness.evaluate``); the default variant
 of the pipeline is what ``datr evaluate`` itself runs.
 """
@@ -23,7 +24,7 @@ sys.path.insert(0, str(REPO))
 
 def main() -> int:
     from datr_tools.cli.evaluate import whole_tree_summary
-    from datr_tools.crown.infer import CrownConfig
+    from datr_tools.crown.infer import CHOICES, CrownConfig
     from datr_tools.evaluate.harness import EvaluationConfig, evaluate, tree_folders
     from datr_tools.pipeline import PipelineConfig
     from datr_tools.recon import get_method
@@ -34,6 +35,7 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--methods", default="zed-single,mm-recon")
     parser.add_argument("--crown-folder", default="")
+    parser.add_argument("--choice", choices=CHOICES, default=CrownConfig.choice)
     args = parser.parse_args()
     methods = args.methods.split(",")
     configs = {}
@@ -41,7 +43,11 @@ def main() -> int:
         recon = get_method(method).config_type()
         if args.variant == "off":
             recon = dataclasses.replace(recon, infer_crown=False)
-        crown = CrownConfig(prior="nearest" if args.variant == "off" else args.variant, checkpoint=args.crown_folder)
+        crown = CrownConfig(
+            prior="nearest" if args.variant == "off" else args.variant,
+            checkpoint=args.crown_folder,
+            choice=args.choice,
+        )
         configs[method] = PipelineConfig(method=method, recon=recon, crown=crown)
     summary = evaluate(
         tree_folders(args.data),

@@ -69,3 +69,26 @@ def test_a_lost_leader_is_read_as_every_leader_a_tapering_tree_can_have(cut_tree
         return float(np.std([crown.leader[0] for one in trees for crown in prior_crowns(one, config, samples=4)]))
 
     assert height_spread(leaders) > 2 * height_spread([lost])
+
+
+def test_the_medoid_crown_is_the_sample_nearest_all_the_others(cut_tree):
+    """Four samples: the true crown moved 0, 0.10, 0.12 and 1.0 m sideways. The medoid is one of
+    the two in the middle of the cluster, never the outlier nor the edge sample at 0."""
+    from datr_tools.crown.build import JoinedTree
+    from datr_tools.crown.infer import crown_medoid
+
+    tree = cut_tree[0]
+    cut = cut_tree[1]
+    above = ~cut.inside(tree.skeleton.positions_m)
+    samples = []
+    for shift_m in (0.0, 0.10, 0.12, 1.0):
+        positions = tree.skeleton.positions_m.copy()
+        positions[above, 0] += shift_m
+        moved = dataclasses.replace(tree.skeleton, positions_m=positions)
+        samples.append(JoinedTree(moved, above, ()))
+    assert crown_medoid(samples) in (1, 2)
+
+
+def test_an_unknown_crown_choice_is_refused():
+    with pytest.raises(DatrInputError, match="crown choice must be one of medoid, median"):
+        CrownConfig(choice="mean")
