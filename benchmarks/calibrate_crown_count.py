@@ -43,9 +43,7 @@ def coverage_table(reports: list[Path], scales: list[float], variances: list[flo
             rows = rows[rows["branch_count_sd"].notna()]
             if rows.empty:  # the ground-truth rows
                 continue
-            spread = samples_sd(
-                rows, scale=base.spread_scale, variance=base.seen_count_variance_per_branch
-            )
+            spread = samples_sd(rows, scale=base.spread_scale, variance=base.seen_count_variance_per_branch)
             error = rows["branch_count"].astype(float) - rows["gt_branch_count"].astype(float)
             seen = np.maximum(rows["branch_count_seen"].astype(float), 1.0)
             cut = rows["cut"].astype(bool)

@@ -267,6 +267,19 @@ def crown_medoid(joined: list[JoinedTree]) -> int:
     return int(np.argmin((one_sided + one_sided.T).sum(axis=1)))
 
 
+def seen_features(extraction, view: CameraView):
+    """What the prior is asked with: the seen tree's features (:class:`~datr_tools.crown.tokens.SeenTree`)
+    and the frame's cut (:class:`~datr_tools.crown.frame.FrameCut`), both in the extraction's
+    tree frame (metres), from a trait extraction and the capture view it was measured with."""
+    from datr_tools.crown.tokens import leader_profile, seen_tree
+
+    tree_view = view.moved(extraction.transform)
+    cut = FrameCut.from_camera_to_tree(tree_view.camera, tree_view.camera_to_points)
+    profile = leader_profile(extraction.skeleton, tree_view)
+    trunk_m = extraction.traits.trunk_diameter_cm / 100
+    return seen_tree(extraction.skeleton, cut, trunk_diameter_m=trunk_m, profile=profile), cut
+
+
 def infer_crown(
     extraction,
     view: CameraView,
@@ -294,18 +307,14 @@ def infer_crown(
     -------
     CrownResult
     """
-    from datr_tools.crown.tokens import LEADER_FIELDS, leader_profile, seen_tree
+    from datr_tools.crown.tokens import LEADER_FIELDS
 
     start = time.perf_counter()
-    tree_view = view.moved(extraction.transform)
-    cut = FrameCut.from_camera_to_tree(tree_view.camera, tree_view.camera_to_points)
+    seen, cut = seen_features(extraction, view)
     skeleton, measured = extraction.skeleton, extraction.traits
     # "missed_primaries" is what a camera's view misses below the cut: it adds to the camera's
     # own count, not to a completion's, which found some of them already
     base_count = measured.branch_count if extraction.measured_branch_count is None else extraction.measured_branch_count
-    seen = seen_tree(
-        skeleton, cut, trunk_diameter_m=measured.trunk_diameter_cm / 100, profile=leader_profile(skeleton, tree_view)
-    )
     samples = []
     leaders = plausible_leaders(seen, config, traits)
     share = max(2, config.samples // len(leaders))
