@@ -37,12 +37,20 @@ from datr_tools.synth.views import CaptureConfig
 class SeenNoiseConfig(Config):
     """How an exact seen skeleton's features are spoiled to look like an extraction's.
 
-    Measured on the 23 cut trees of ``datr synth --trees 24 --seed 4242 --scale 1
-    --release-form`` through ``datr run`` (zed-single), extracted against exact: exit height
-    within 2 cm on 21 trees, off by 10-17 cm on 2 where the extracted leader ran into a branch
-    (its direction then 40-90 deg off, 1-8 deg otherwise); the silhouette's exit diameter 0.974x
-    (log sd 0.025), its taper 1.04x (log sd 0.11); 87 % of the seen primaries found, their lengths 0.94x (log sd
-    0.33), crotch angles +-11 deg, skeleton basal radii 0.58x (log sd 0.45).
+    Measured on the 15 cut trees of ``datr synth --trees 16 --seed 4242 --frames 1`` (raw
+    frames) through the pipeline (zed-single; ``benchmarks/measure_seen_noise.py --data DIR``,
+    2026-12-24, sixth session), the extraction's features against the exact ones (``seen_tree``
+    of the true skeleton clipped to the frame): exit height within 3 cm on every tree (sd
+    1.3 cm), direction 0.4-14 deg off (rms 4.3), exit diameter 1.003x (log sd 0.015), taper
+    1.00x (log sd 0.08), trunk 1.005x (log sd 0.017), camera 1.3 cm off (rms, 3-D), 90 % of the
+    seen primaries found. No leader failed there;
+    2 of 23 did on the release-form frames of the first measurement, so the failure chance is
+    the pooled 2 in 38. The primaries' length, angle, azimuth and radius errors are the first
+    measurement's (23 cut release-form trees of seed 4242): lengths 0.94x (log sd 0.33), crotch
+    angles +-11 deg, basal radii 0.58x (log sd 0.45). The library built with the first
+    measurement's leader errors (exit diameter 0.974x, 13 % missed) matched today's near-exact
+    extractions to trees with wider leaders than theirs: whole-tree counts and heights came out
+    high (tuning set: +1.9 primaries above the frame, +0.10 m).
 
     Attributes
     ----------
@@ -63,17 +71,17 @@ class SeenNoiseConfig(Config):
     radius_log_mean, radius_log_sd : float
     """
 
-    exit_height_sd_m: float = 0.02
-    leader_failure_probability: float = 0.1
+    exit_height_sd_m: float = 0.015
+    leader_failure_probability: float = 0.05
     failure_height_sd_m: float = 0.15
     direction_sd_deg: float = 4.0
-    exit_diameter_log_mean: float = -0.026
-    exit_diameter_log_sd: float = 0.03
-    taper_log_mean: float = 0.04
-    taper_log_sd: float = 0.11
-    trunk_log_sd: float = 0.03
-    camera_sd_m: float = 0.04
-    miss_probability: float = 0.13
+    exit_diameter_log_mean: float = 0.003
+    exit_diameter_log_sd: float = 0.015
+    taper_log_mean: float = 0.0
+    taper_log_sd: float = 0.08
+    trunk_log_sd: float = 0.02
+    camera_sd_m: float = 0.01
+    miss_probability: float = 0.10
     length_log_mean: float = -0.06
     length_log_sd: float = 0.3
     angle_sd_deg: float = 11.0

@@ -46,3 +46,15 @@ def test_a_file_that_is_not_a_library_is_refused(tmp_path):
     np.savez(tmp_path / LIBRARY_FILE, conditions=np.zeros((2, 3)))
     with pytest.raises(DatrInputError, match="not a crown library"):
         CrownLibrary.load(tmp_path)
+
+
+def test_the_shipped_library_was_built_with_todays_seen_noise():
+    """The shipped prior's pairs were spoiled with the noise ``SeenNoiseConfig`` documents as
+    measured: a changed measurement that was not followed by a rebuilt library fails here."""
+    import json
+
+    from datr_tools.crown.infer import shipped_crown_model
+    from datr_tools.training.crown import SeenNoiseConfig
+
+    saved = json.loads((shipped_crown_model() / "config.json").read_text())["training"]["noise"]
+    assert saved == dataclasses.asdict(SeenNoiseConfig())
