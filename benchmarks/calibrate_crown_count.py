@@ -2,11 +2,11 @@
 from the per-tree tables of ``datr evaluate`` runs (no pipeline is rerun).
 
     python benchmarks/calibrate_crown_count.py REPORT_DIR [REPORT_DIR ...] \
-        [--scales 1.0,1.2,...] [--variances 0.11,0.2,...]
+        [--scales 1.0,1.2,...] [--variances 0.11,0.2,...] [--made-with SCALE,VARIANCE]
 
-Each ``REPORT_DIR`` is the ``--out`` of a ``datr evaluate`` run made with the default
-``CrownConfig`` (its ``spread_scale`` and ``seen_count_variance_per_branch`` are read from the
-class, so run this before changing them). Per tree, the samples' count sd is recovered from the
+Each ``REPORT_DIR`` is the ``--out`` of a ``datr evaluate`` run; ``--made-with`` gives the
+``CrownConfig.spread_scale`` and ``seen_count_variance_per_branch`` it ran with (default: the
+class's). Per tree, the samples' count sd is recovered from the
 reported sd: ``sd^2 = (count_spread_scale x samples_sd)^2 + variance x seen``. For every pair of
 a count spread factor and a seen-count variance per branch it prints, per report and method, the
 share of trees whose truth lies within 2 sd, the mean sd, and the count's signed mean error on cut
@@ -32,10 +32,9 @@ def samples_sd(rows: pd.DataFrame, *, scale: float, variance: float) -> np.ndarr
     return np.where(rows["crown_inferred"].astype(str).str.lower().isin(("true", "1", "1.0")), spread / scale, 0.0)
 
 
-def coverage_table(reports: list[Path], scales: list[float], variances: list[float]) -> pd.DataFrame:
-    from datr_tools.crown.infer import CrownConfig
-
-    base = CrownConfig()
+def coverage_table(
+    reports: list[Path], scales: list[float], variances: list[float], *, made_with: tuple[float, float]
+) -> pd.DataFrame:
     out = []
     for report in reports:
         table = pd.read_csv(report / "per_tree.csv")
@@ -43,7 +42,7 @@ def coverage_table(reports: list[Path], scales: list[float], variances: list[flo
             rows = rows[rows["branch_count_sd"].notna()]
             if rows.empty:  # the ground-truth rows
                 continue
-            spread = samples_sd(rows, scale=base.spread_scale, variance=base.seen_count_variance_per_branch)
+            spread = samples_sd(rows, scale=made_with[0], variance=made_with[1])
             error = rows["branch_count"].astype(float) - rows["gt_branch_count"].astype(float)
             seen = np.maximum(rows["branch_count_seen"].astype(float), 1.0)
             cut = rows["cut"].astype(bool)
@@ -66,13 +65,20 @@ def coverage_table(reports: list[Path], scales: list[float], variances: list[flo
 
 
 def main() -> int:
+    from datr_tools.crown.infer import CrownConfig
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reports", type=Path, nargs="+")
     parser.add_argument("--scales", default="1.0,1.2,1.4,1.6,1.8,2.0")
     parser.add_argument("--variances", default="0.11,0.2,0.3")
+    parser.add_argument("--made-with", default="")
     args = parser.parse_args()
     floats = lambda text: [float(v) for v in text.split(",")]
-    table = coverage_table(args.reports, floats(args.scales), floats(args.variances))
+    base = CrownConfig()
+    scale, variance = (
+        floats(args.made_with) if args.made_with else (base.spread_scale, base.seen_count_variance_per_branch)
+    )
+    table = coverage_table(args.reports, floats(args.scales), floats(args.variances), made_with=(scale, variance))
     with pd.option_context("display.width", 200, "display.max_rows", 500):
         print(table.round(3).to_string(index=False))
     return 0

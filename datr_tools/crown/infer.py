@@ -8,7 +8,8 @@ or a diffusion model (:func:`~datr_tools.crown.model.sample_crowns`) — draws e
 seen skeleton (:func:`~datr_tools.crown.build.join_crown`) and measures the inferred branches
 with the trait definitions (:func:`~datr_tools.traits.definitions.branch_traits`): the whole
 tree's height (the highest point, seen or inferred) and primary count (the seen ones and the
-inferred ones counted by the same rule) per sample, their mean and spread. The sample nearest the median height and count
+inferred ones counted by the same rule) per sample, their mean and spread. The samples' medoid
+(:func:`crown_medoid`, or the sample nearest the median height and count: ``CrownConfig.choice``)
 is the one whose surface (:func:`~datr_tools.crown.build.inferred_surface`) and branches are
 kept. :func:`whole_tree_traits` writes the result into the tree's traits.
 """
@@ -61,9 +62,10 @@ class CrownConfig(Config):
     seen_height_sd_m : float
         One standard deviation of the measured height of a tree the frame holds whole.
     seen_count_variance_per_branch : float
-        Variance of the seen primary count per branch seen: an extraction finds each primary
-        with a probability of about 0.87 (tuning seed 4242), so the count's variance is about
-        0.87 x 0.13 per branch.
+        Variance of the seen primary count per branch seen. On the 15 cut trees of the tuning
+        set (seed 4242, raw frames) the seen count's error had an sd of 2.2 (zed-single) and 1.9
+        (mm-recon) for 16.5 true seen primaries on average: 0.28 and 0.21 per branch
+        (``benchmarks/calibrate_crown_count.py`` gives the coverage for other values).
     leader_ratio_range : (float, float)
         The leader's diameter at the frame's edge over the trunk diameter that a tapering leader
         can have. Outside it the seen leader is not what the prior needs (the skeleton followed
@@ -73,6 +75,13 @@ class CrownConfig(Config):
         flagged ``crown_uncertain``. On 52 cut trees of six unseen seeds the ratio
         ran 0.63–0.86, except on one tree whose leader was lost (0.22; its height read 1.1 m
         short at 4 sd).
+    leader_tilt_max_deg : float
+        The most the seen leader's direction at the frame's edge may tilt from the vertical
+        before the crown is flagged ``crown_uncertain``: beyond it the skeleton has most likely
+        followed a side branch to the edge, and the crown is drawn from where that branch leaves
+        the frame. On the 15 cut trees of the tuning set the leader tilted 0.4-14 deg from the
+        exact one; on seed 132000 one tree's read 86 deg (its crown's Chamfer distance above the
+        frame 0.80 m, against 0.13-0.24 m for the others).
     build : BuildConfig
         How inferred branches are drawn.
     choice : {"medoid", "median"}
@@ -90,8 +99,9 @@ class CrownConfig(Config):
     seed: int = 0
     spread_scale: float = 1.2
     seen_height_sd_m: float = 0.03
-    seen_count_variance_per_branch: float = 0.11
+    seen_count_variance_per_branch: float = 0.25
     leader_ratio_range: tuple[float, float] = (0.4, 1.0)
+    leader_tilt_max_deg: float = 45.0
     build: BuildConfig = field(default_factory=BuildConfig)
     choice: str = "medoid"
 
@@ -104,6 +114,7 @@ class CrownConfig(Config):
         check_range(self, "spread_scale", low=0, low_open=True)
         check_range(self, "seen_height_sd_m", low=0)
         check_range(self, "seen_count_variance_per_branch", low=0)
+        check_range(self, "leader_tilt_max_deg", low=0, high=180)
         low, high = self.leader_ratio_range
         if not 0 <= low < high:
             raise DatrInputError(
@@ -131,7 +142,7 @@ class CrownResult:
     samples : tuple of CrownSample
         The K crowns (skeletons in the extraction's tree frame).
     chosen : int
-        The sample kept (nearest the median height and count).
+        The sample kept (``CrownConfig.choice``: the medoid, or nearest the median height and count).
     points_m : ndarray, shape (M, 3)
         Its surface outside the frame, in the frame of the points given to the extraction.
     whole : WholeTree
@@ -167,6 +178,19 @@ def leader_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
         f"{UNCERTAIN}: the leader at the frame's edge reads {100 * seen.exit_diameter_m:.1f} cm for a "
         f"{100 * seen.trunk_diameter_m:.1f} cm trunk (ratio {ratio:.2f}, a tapering leader {low:g}-{high:g}): "
         "the crowns are drawn for every leader in that range, and the whole-tree height and count may be far off",
+    )
+
+
+def tilt_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
+    """``crown_uncertain: ...`` when the seen leader at the frame's edge tilts more than
+    ``config.leader_tilt_max_deg`` from the vertical (see :class:`CrownConfig`)."""
+    tilt_deg = float(np.degrees(np.arccos(np.clip(seen.direction[2] / np.linalg.norm(seen.direction), -1.0, 1.0))))
+    if tilt_deg <= config.leader_tilt_max_deg:
+        return ()
+    return (
+        f"{UNCERTAIN}: the leader at the frame's edge points {tilt_deg:.0f} deg from the vertical "
+        f"(more than {config.leader_tilt_max_deg:g}): the skeleton may have followed a side branch to the edge, "
+        "and the inferred crown may stand where that branch leaves the frame",
     )
 
 
@@ -346,7 +370,7 @@ def infer_crown(
         tree_height_m=float(heights.mean()),
         branch_count=int(round(float(counts.mean()))),
         seconds=time.perf_counter() - start,
-        warnings=leader_warnings(seen, config),
+        warnings=leader_warnings(seen, config) + tilt_warnings(seen, config),
     )
 
 

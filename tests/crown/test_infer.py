@@ -92,3 +92,21 @@ def test_the_medoid_crown_is_the_sample_nearest_all_the_others(cut_tree):
 def test_an_unknown_crown_choice_is_refused():
     with pytest.raises(DatrInputError, match="crown choice must be one of medoid, median"):
         CrownConfig(choice="mean")
+
+
+def test_a_leader_pointing_sideways_at_the_frames_edge_flags_the_crown():
+    """A leader 86 deg from the vertical at the edge (seed 132000's tree 1: the skeleton ran
+    into a side branch) is flagged; one 14 deg off (the tuning set's worst) is not."""
+    from types import SimpleNamespace
+
+    from datr_tools.crown.infer import UNCERTAIN, tilt_warnings
+
+    leader = lambda tilt_deg: SimpleNamespace(
+        direction=np.array([np.sin(np.radians(tilt_deg)), 0.0, np.cos(np.radians(tilt_deg))])
+    )
+    assert tilt_warnings(leader(14), CrownConfig()) == ()
+    (sideways,) = tilt_warnings(leader(86), CrownConfig())
+    assert sideways.startswith(f"{UNCERTAIN}: the leader at the frame's edge points 86 deg from the vertical")
+    assert tilt_warnings(leader(86), CrownConfig(leader_tilt_max_deg=90)) == ()
+    with pytest.raises(DatrInputError, match="leader_tilt_max_deg"):
+        CrownConfig(leader_tilt_max_deg=-1)
