@@ -9,8 +9,7 @@ seen skeleton (:func:`~datr_tools.crown.build.join_crown`) and measures the infe
 with the trait definitions (:func:`~datr_tools.traits.definitions.branch_traits`): the whole
 tree's height (the highest point, seen or inferred) and primary count (the seen ones and the
 inferred ones counted by the same rule) per sample, their mean and spread. The samples' medoid
-(:func:`crown_medoid` of the half nearest the median height and count, or the sample nearest
-them: ``CrownConfig.choice``)
+(:func:`crown_medoid`, or the sample nearest the median height and count: ``CrownConfig.choice``)
 is the one whose surface (:func:`~datr_tools.crown.build.inferred_surface`) and branches are
 kept. :func:`whole_tree_traits` writes the result into the tree's traits.
 """
@@ -87,14 +86,11 @@ class CrownConfig(Config):
         How inferred branches are drawn.
     choice : {"medoid", "median"}
         Which sample's crown becomes the inferred points and the branches sheet's inferred
-        rows: ``medoid`` (:func:`crown_medoid`), of the half of the samples nearest the median
-        height and count, the one nearest all the others; ``median``, the sample nearest the
-        median height and count. The estimates and their sd are the samples' either way. On the
-        15 cut trees of the tuning set (seed 4242, raw frames, the first library) the medoid of
-        all K lowered the whole-tree Chamfer distance from 0.084 to 0.081 m (zed-single) and
-        from 0.092 to 0.082 m (mm-recon); with the rebuilt library, the medoid of the central
-        half scored 0.078 / 0.083 m against 0.079 / 0.084 for that of all K, and its crown
-        stays near the reported height and count.
+        rows: ``medoid`` (:func:`crown_medoid`), the sample nearest all the others; ``median``,
+        the sample nearest the median height and count. The estimates and their sd are the
+        samples' either way. On the 15 cut trees of the tuning set (seed 4242, raw frames) the
+        medoid lowered the whole-tree Chamfer distance from 0.084 to 0.081 m (zed-single) and
+        from 0.092 to 0.082 m (mm-recon).
     """
 
     prior: str = "nearest"
@@ -257,12 +253,13 @@ def seen_sd(tree_height_m: float, branch_count: int, config: CrownConfig) -> tup
     )
 
 
-def _median_distance(heights: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Each sample's squared distance from the median height and count, each in units of its spread."""
+def _chosen(heights: np.ndarray, counts: np.ndarray) -> int:
+    """The sample nearest the median height and count, each in units of its spread."""
     spread = lambda v: max(float(np.std(v)), 1e-6)
-    return ((heights - np.median(heights)) / spread(heights)) ** 2 + (
+    distance = ((heights - np.median(heights)) / spread(heights)) ** 2 + (
         (counts - np.median(counts)) / spread(counts)
     ) ** 2
+    return int(np.argmin(distance))
 
 
 def _surface_weights(skeleton) -> np.ndarray:
@@ -272,25 +269,13 @@ def _surface_weights(skeleton) -> np.ndarray:
     return skeleton.radii_m * lengths
 
 
-def crown_medoid(joined: list[JoinedTree], *, candidates: np.ndarray | None = None) -> int:
+def crown_medoid(joined: list[JoinedTree]) -> int:
     """The sample whose tree lies nearest all the others: the least summed Chamfer distance
     (surface-weighted, on the skeletons' nodes) to every other sample.
 
     Under a Chamfer score, the sample that minimises the expected distance to the unknown truth,
     if the truth is drawn like the samples, is this medoid; the median height and count say
     nothing of where the branches go.
-
-    Parameters
-    ----------
-    joined : list of JoinedTree
-        The K samples' whole trees (tree frame, metres).
-    candidates : ndarray of int, optional
-        Only these samples may be chosen (the distances are still to all K).
-
-    Returns
-    -------
-    int
-        The chosen sample's index in ``joined``.
     """
     from scipy.spatial import cKDTree
 
@@ -303,10 +288,7 @@ def crown_medoid(joined: list[JoinedTree], *, candidates: np.ndarray | None = No
         for j in range(len(joined)):
             if i != j and len(nodes):
                 one_sided[i, j] = float(w @ trees[j].query(nodes)[0])
-    total = (one_sided + one_sided.T).sum(axis=1)
-    if candidates is None:
-        return int(np.argmin(total))
-    return int(candidates[np.argmin(total[candidates])])
+    return int(np.argmin((one_sided + one_sided.T).sum(axis=1)))
 
 
 def seen_features(extraction, view: CameraView):
@@ -369,12 +351,7 @@ def infer_crown(
         samples.append(CrownSample(joined, height, int(base_count) + missed + int(inferred), missed))
     heights = np.array([s.tree_height_m for s in samples])
     counts = np.array([s.branch_count for s in samples], dtype=float)
-    from_median = _median_distance(heights, counts)
-    if config.choice == "medoid":  # among the half nearest the median, so that the crown drawn fits the estimate
-        central = np.argsort(from_median)[: max(1, len(samples) // 2)]
-        chosen = crown_medoid([s.joined for s in samples], candidates=central)
-    else:
-        chosen = int(np.argmin(from_median))
+    chosen = crown_medoid([s.joined for s in samples]) if config.choice == "medoid" else _chosen(heights, counts)
     points = inferred_surface(samples[chosen].joined, cut, points_per_m2=points_per_m2, seed=config.seed)
     height_sd, count_sd = seen_sd(measured.tree_height_m, measured.branch_count, config)
     whole = WholeTree(

@@ -87,7 +87,6 @@ def test_the_medoid_crown_is_the_sample_nearest_all_the_others(cut_tree):
         moved = dataclasses.replace(tree.skeleton, positions_m=positions)
         samples.append(JoinedTree(moved, above, ()))
     assert crown_medoid(samples) in (1, 2)
-    assert crown_medoid(samples, candidates=np.array([0, 3])) == 0  # the nearer of the two allowed
 
 
 def test_an_unknown_crown_choice_is_refused():
