@@ -55,10 +55,11 @@ class CrownConfig(Config):
     seed : int
         Seed of the sampling (the diffusion's noise, the crown surface's points).
     spread_scale : float
-        Factor on the samples' standard deviation. With 1.2 and the shipped library, on the 15
-        cut trees of the tuning set ``datr synth --trees 16 --seed 4242 --frames 1``, the truth
-        lay within 2 sd of the estimate for the height on all of them and for the count on 94 %
-        (zed-single) and 100 % (mm-recon) (the model card).
+        Factor on the samples' standard deviation. With 1.2, the shipped library (rebuilt
+        2026-12-24) and ``seen_count_variance_per_branch`` 0.25, on the 15 cut trees of the
+        tuning set ``datr synth --trees 16 --seed 4242 --frames 1``, the truth lay within 2 sd
+        of the estimate for the height on all of them and for the count on 93 % (zed-single)
+        and 100 % (mm-recon) (the model card).
     seen_height_sd_m : float
         One standard deviation of the measured height of a tree the frame holds whole.
     seen_count_variance_per_branch : float
