@@ -319,13 +319,14 @@ def mask_scores(masked: MaskedCapture, truth: np.ndarray) -> pd.DataFrame:
     Examples
     --------
     The story tree masked with the default settings: each rule-based step drops background,
-    the segmenter then keeps the tree:
+    the segmenter then keeps the tree (thousands of pixels: the rendered sky's edge moves a few
+    hundred pixels between machines):
 
     >>> scores = mask_scores(mask(story_tree()), truth_mask(story_tree()))
     >>> list(scores.columns)
     ['tree pixels', 'iou', 'precision', 'recall', 'thin_recall']
-    >>> scores["tree pixels"].astype(int).to_dict()
-    {'input': 368640, 'distance': 277471, 'sky': 154301, 'ground': 80720, 'target': 80720, 'segment': ...}
+    >>> (scores["tree pixels"] / 1000).round().astype(int).to_dict()
+    {'input': 369, 'distance': 277, 'sky': 154, 'ground': 81, 'target': 81, 'segment': ...}
     >>> float(scores.loc["ground", "iou"]), round(float(scores.loc["segment", "iou"]), 1)
     (0.355, 0.7)
     """
