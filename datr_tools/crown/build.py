@@ -16,7 +16,7 @@ import numpy as np
 
 from datr_tools.config import Config, check_range
 from datr_tools.crown.frame import FrameCut
-from datr_tools.crown.tokens import LEADER_FIELDS, PRIMARY_FIELDS, CrownTokens, SeenTree
+from datr_tools.crown.tokens import LEADER_FIELDS, PRIMARY_FIELDS, CrownTokens, SeenTree, tilt_rad
 from datr_tools.skeleton.graph import TRUNK_BRANCH_ID, TreeSkeleton
 
 MAX_HALF_TURN_RAD = np.radians(75.0)  # a branch bends by at most 150 deg from its start to its tip
@@ -106,8 +106,7 @@ def _perpendicular(u: np.ndarray) -> np.ndarray:
 
 def _upright(direction: np.ndarray, max_tilt_rad: float) -> np.ndarray:
     """A unit direction tilted at most ``max_tilt_rad`` from the vertical (its azimuth kept)."""
-    tilt = float(np.arccos(np.clip(direction[2] / np.linalg.norm(direction), -1.0, 1.0)))
-    if tilt <= max_tilt_rad:
+    if tilt_rad(direction) <= max_tilt_rad:
         return direction / np.linalg.norm(direction)
     return _direction(direction[0], direction[1], max_tilt_rad)
 

@@ -83,6 +83,9 @@ class CrownConfig(Config):
         the frame. On the 15 cut trees of the tuning set the leader tilted 0.4-14 deg from the
         exact one; on seed 132000 one tree's read 86 deg (its crown's Chamfer distance above the
         frame 0.80 m, against 0.13-0.24 m for the others).
+    reanchor_tilted_leader : bool
+        With a leader tilted beyond ``leader_tilt_max_deg``, draw the crown from where it last
+        ran upright (:func:`leader_as_asked`), not from the side branch's end.
     build : BuildConfig
         How inferred branches are drawn.
     choice : {"medoid", "median"}
@@ -103,6 +106,7 @@ class CrownConfig(Config):
     seen_count_variance_per_branch: float = 0.25
     leader_ratio_range: tuple[float, float] = (0.4, 1.0)
     leader_tilt_max_deg: float = 45.0
+    reanchor_tilted_leader: bool = True
     build: BuildConfig = field(default_factory=BuildConfig)
     choice: str = "medoid"
 
@@ -185,14 +189,51 @@ def leader_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
 def tilt_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
     """``crown_uncertain: ...`` when the seen leader at the frame's edge tilts more than
     ``config.leader_tilt_max_deg`` from the vertical (see :class:`CrownConfig`)."""
-    tilt_deg = float(np.degrees(np.arccos(np.clip(seen.direction[2] / np.linalg.norm(seen.direction), -1.0, 1.0))))
+    from datr_tools.crown.tokens import tilt_rad
+
+    tilt_deg = float(np.degrees(tilt_rad(seen.direction)))
     if tilt_deg <= config.leader_tilt_max_deg:
         return ()
+    where = (
+        "the crown is drawn from where the leader last ran upright"
+        if config.reanchor_tilted_leader
+        else "the inferred crown may stand where that branch leaves the frame"
+    )
     return (
         f"{UNCERTAIN}: the leader at the frame's edge points {tilt_deg:.0f} deg from the vertical "
-        f"(more than {config.leader_tilt_max_deg:g}): the skeleton may have followed a side branch to the edge, "
-        "and the inferred crown may stand where that branch leaves the frame",
+        f"(more than {config.leader_tilt_max_deg:g}): the skeleton may have followed a side branch to the edge; {where}",
     )
+
+
+def leader_as_asked(extraction, view: CameraView, config: CrownConfig):
+    """The seen tree the prior is asked with, its cut, the skeleton the crown is drawn on, and the
+    warnings about its leader.
+
+    A leader that tilts more than ``config.leader_tilt_max_deg`` at the frame's edge is, with
+    ``config.reanchor_tilted_leader``, ended where it last ran within ``MAX_LEADER_TILT_RAD`` of
+    the vertical (:func:`~datr_tools.crown.tokens.leader_below_turn`), and the seen tree is read
+    again from there; the tilt is flagged either way.
+
+    Returns
+    -------
+    seen : SeenTree
+    cut : FrameCut
+    skeleton : TreeSkeleton
+        The extraction's skeleton, or the re-anchored one (same nodes, the turned part relabelled).
+    warnings : tuple of str
+    """
+    from datr_tools.crown.build import MAX_LEADER_TILT_RAD
+    from datr_tools.crown.tokens import leader_below_turn
+
+    seen, cut = seen_features(extraction, view)
+    tilted = tilt_warnings(seen, config)
+    skeleton = extraction.skeleton
+    if tilted and config.reanchor_tilted_leader:
+        straightened = leader_below_turn(skeleton, max_tilt_rad=float(MAX_LEADER_TILT_RAD))
+        if straightened is not None:
+            skeleton = straightened
+            seen, cut = seen_features(dataclasses.replace(extraction, skeleton=skeleton), view)
+    return seen, cut, skeleton, leader_warnings(seen, config) + tilted
 
 
 @lru_cache(maxsize=2)
@@ -335,8 +376,8 @@ def infer_crown(
     from datr_tools.crown.tokens import LEADER_FIELDS
 
     start = time.perf_counter()
-    seen, cut = seen_features(extraction, view)
-    skeleton, measured = extraction.skeleton, extraction.traits
+    seen, cut, skeleton, warnings = leader_as_asked(extraction, view, config)
+    measured = extraction.traits
     # "missed_primaries" is what a camera's view misses below the cut: it adds to the camera's
     # own count, not to a completion's, which found some of them already
     base_count = measured.branch_count if extraction.measured_branch_count is None else extraction.measured_branch_count
@@ -371,7 +412,7 @@ def infer_crown(
         tree_height_m=float(heights.mean()),
         branch_count=int(round(float(counts.mean()))),
         seconds=time.perf_counter() - start,
-        warnings=leader_warnings(seen, config) + tilt_warnings(seen, config),
+        warnings=warnings,
     )
 
 

@@ -81,6 +81,9 @@ TAPER_TOP_MAX_M = 8.0
 LEADER_SPAN_M = 0.5  # the leader's direction at the exit: over its top 50 cm seen
 PROFILE_FROM_M = 0.35  # the leader's diameter profile: from this height (above the graft union) to the exit
 PROFILE_ABOVE, PROFILE_BELOW = 0.06, 0.12  # the clean profile: within these shares of its line
+# Where a leader that turns at its top last ran upright: a line over this much of it, short
+# enough that a turn of 10 cm tilts it (leader_below_turn).
+TURN_SPAN_M = 0.2
 EDGE_MARGIN = 0.005  # a seen tip this close to the image's edge (share of the image height) leaves the frame
 
 
@@ -177,24 +180,74 @@ def _arc(polyline: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(polyline, axis=0), axis=1))])
 
 
+def tilt_rad(direction: np.ndarray) -> float:
+    """Angle (rad) of a direction (3,), of any length, from the vertical (+z)."""
+    return float(np.arccos(np.clip(direction[2] / max(float(np.linalg.norm(direction)), 1e-12), -1.0, 1.0)))
+
+
 def _angles(direction: np.ndarray) -> tuple[float, float, float]:
     """(cos, sin) of the azimuth and the angle from the vertical (rad) of a unit direction."""
     horizontal = np.linalg.norm(direction[:2])
     cos_az, sin_az = (direction[:2] / horizontal) if horizontal > 1e-9 else (1.0, 0.0)
-    return float(cos_az), float(sin_az), float(np.arccos(np.clip(direction[2], -1.0, 1.0)))
+    return float(cos_az), float(sin_az), tilt_rad(direction)
+
+
+def _top_direction(positions: np.ndarray, span_m: float = LEADER_SPAN_M) -> np.ndarray:
+    """Upward unit direction of a line fitted to the top ``span_m`` of a polyline (M, 3)."""
+    span = positions[_arc(positions) >= _arc(positions)[-1] - span_m]
+    if len(span) < 2:
+        span = positions[-2:]
+    if len(span) < 2:
+        return np.array([0.0, 0.0, 1.0])
+    direction = np.linalg.svd(span - span.mean(axis=0), full_matrices=False)[2][0]
+    return direction if direction[2] >= 0 else -direction
 
 
 def leader_exit(skeleton: TreeSkeleton) -> tuple[int, np.ndarray]:
     """The leader's top node and its upward unit direction (a line fitted to its top ``LEADER_SPAN_M``)."""
     nodes = skeleton.branch_nodes(TRUNK_BRANCH_ID)
+    return int(nodes[-1]), _top_direction(skeleton.positions_m[nodes])
+
+
+def leader_below_turn(skeleton: TreeSkeleton, *, max_tilt_rad: float) -> TreeSkeleton | None:
+    """The skeleton with its leader ended where it last ran upright, for a leader that turns
+    sideways at its top (the extraction followed a side branch from the leader to the frame's edge).
+
+    The new top is the highest leader node, ``LEADER_SPAN_M`` or more up the leader, whose
+    ``TURN_SPAN_M`` below (a fitted line, as :func:`leader_exit` fits its span) tilts at most
+    ``max_tilt_rad`` from the vertical. The leader's
+    nodes above it become a primary branch (a new branch id, order 1), and the branches they
+    carry go one order up. Positions and radii are untouched.
+
+    Parameters
+    ----------
+    skeleton : TreeSkeleton
+        Tree frame (z up), the leader's nodes ordered from the base up.
+    max_tilt_rad : float
+
+    Returns
+    -------
+    TreeSkeleton or None
+        A new skeleton; None when no node below the top runs upright, or when the top itself does.
+    """
+    nodes = skeleton.branch_nodes(TRUNK_BRANCH_ID)
     positions = skeleton.positions_m[nodes]
-    span = positions[_arc(positions) >= _arc(positions)[-1] - LEADER_SPAN_M]
-    if len(span) < 2:
-        span = positions[-2:]
-    if len(span) < 2:
-        return int(nodes[-1]), np.array([0.0, 0.0, 1.0])
-    direction = np.linalg.svd(span - span.mean(axis=0), full_matrices=False)[2][0]
-    return int(nodes[-1]), direction if direction[2] >= 0 else -direction
+    arc = _arc(positions)
+    upright = [
+        k
+        for k in range(len(nodes))
+        if arc[k] >= LEADER_SPAN_M and tilt_rad(_top_direction(positions[: k + 1], TURN_SPAN_M)) <= max_tilt_rad
+    ]
+    if not upright or upright[-1] == len(nodes) - 1:
+        return None
+    moved = np.zeros(skeleton.n_nodes, dtype=bool)
+    moved[nodes[upright[-1] + 1 :]] = True
+    carried = moved.copy()  # the moved nodes and every node hanging from them
+    for node in range(1, skeleton.n_nodes):
+        carried[node] |= carried[skeleton.parents[node]]
+    branch_ids = np.where(moved, int(skeleton.branch_ids.max()) + 1, skeleton.branch_ids)
+    orders = np.where(moved, 1, skeleton.orders + carried)
+    return TreeSkeleton(skeleton.positions_m, skeleton.radii_m, skeleton.parents, branch_ids, orders)
 
 
 def leader_profile(skeleton: TreeSkeleton, view: CameraView | None = None, *, step_m: float = 0.02):

@@ -86,3 +86,44 @@ def test_an_arc_leaves_along_its_start_and_ends_along_its_chord():
     assert np.isclose(np.sum(np.linalg.norm(np.diff(arc, axis=0), axis=1)), 0.5)
     assert np.allclose((arc[1] - arc[0]) / np.linalg.norm(arc[1] - arc[0]), start, atol=0.05)
     assert np.allclose(arc[-1] / np.linalg.norm(arc[-1]), chord, atol=1e-3)
+
+
+def _with_tail(skeleton: TreeSkeleton, tail_m: np.ndarray) -> TreeSkeleton:
+    """The skeleton with nodes (K, 3) added to its leader's top, and a short branch on the tail."""
+    top = int(skeleton.branch_nodes(0)[-1])
+    n, k = skeleton.n_nodes, len(tail_m)
+    twig = tail_m[-1] + np.array([[0.0, 0.0, 0.05], [0.0, 0.0, 0.10]])
+    return TreeSkeleton(
+        np.vstack([skeleton.positions_m, tail_m, twig]),
+        np.concatenate([skeleton.radii_m, np.full(k + 2, 0.005)]),
+        np.concatenate([skeleton.parents, [top], n + np.arange(k - 1), [n + k - 1, n + k]]),
+        np.concatenate([skeleton.branch_ids, np.zeros(k, int), np.full(2, skeleton.branch_ids.max() + 1)]),
+        np.concatenate([skeleton.orders, np.zeros(k, int), np.ones(2, int)]),
+    )
+
+
+def test_a_leader_that_turns_sideways_at_its_top_is_ended_where_it_ran_upright(cut_tree):
+    """An extracted leader that ran into a side branch (seed 133000's tree 7: 25 cm sideways at
+    1.7 m) is cut back to the turn; the turned part becomes a primary, its twig a secondary."""
+    from datr_tools.crown.build import MAX_LEADER_TILT_RAD
+    from datr_tools.crown.tokens import leader_below_turn, seen_tree, tilt_rad
+
+    _, cut, seen, features, _ = cut_tree
+    leaning = np.outer(np.linspace(0, 1, 51), [0.8, 0.0, 0.6])  # 53 deg from the vertical throughout
+    line = TreeSkeleton(leaning, np.full(51, 0.01), np.arange(-1, 50), np.zeros(51, int), np.zeros(51, int))
+    assert leader_below_turn(line, max_tilt_rad=MAX_LEADER_TILT_RAD) is None
+    top = seen.positions_m[seen.branch_nodes(0)[-1]]
+    tail = top + np.outer(np.arange(1, 16) * 0.02, [1.0, 0.0, 0.1])
+    turned = _with_tail(seen, tail)
+    assert tilt_rad(leader_exit(turned)[1]) > np.radians(45)
+    straightened = leader_below_turn(turned, max_tilt_rad=MAX_LEADER_TILT_RAD)
+    assert np.array_equal(straightened.positions_m, turned.positions_m)
+    assert np.array_equal(straightened.radii_m, turned.radii_m)
+    new_top = straightened.branch_nodes(0)[-1]
+    assert np.linalg.norm(straightened.positions_m[new_top] - top) < 0.05
+    moved = straightened.branch_ids[seen.n_nodes]
+    assert straightened.branch_order(int(moved)) == 1 and straightened.parent_branch(int(moved)) == 0
+    assert straightened.orders[-1] == 2
+    again = seen_tree(straightened, cut, trunk_diameter_m=features.trunk_diameter_m)
+    assert np.allclose(again.exit_m, features.exit_m, atol=0.05)
+    assert tilt_rad(again.direction) < np.radians(20)

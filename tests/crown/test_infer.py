@@ -107,6 +107,9 @@ def test_a_leader_pointing_sideways_at_the_frames_edge_flags_the_crown():
     assert tilt_warnings(leader(14), CrownConfig()) == ()
     (sideways,) = tilt_warnings(leader(86), CrownConfig())
     assert sideways.startswith(f"{UNCERTAIN}: the leader at the frame's edge points 86 deg from the vertical")
+    assert sideways.endswith("the crown is drawn from where the leader last ran upright")
+    (as_seen,) = tilt_warnings(leader(86), CrownConfig(reanchor_tilted_leader=False))
+    assert as_seen.endswith("the inferred crown may stand where that branch leaves the frame")
     assert tilt_warnings(leader(86), CrownConfig(leader_tilt_max_deg=90)) == ()
     with pytest.raises(DatrInputError, match="leader_tilt_max_deg"):
         CrownConfig(leader_tilt_max_deg=-1)
