@@ -29,7 +29,14 @@ from typing import Any
 import numpy as np
 
 from datr_tools.config import Config
-from datr_tools.crown.infer import CrownConfig, CrownResult, infer_crown, whole_tree_traits
+from datr_tools.crown.infer import (
+    COUNT_READINGS,
+    CountReading,
+    CrownConfig,
+    CrownResult,
+    infer_crown,
+    whole_tree_traits,
+)
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import transform_points
 from datr_tools.mask.pipeline import MaskConfig, MaskedCapture, mask_capture
@@ -476,7 +483,9 @@ def measure_tree(result: TreeResult, config: PipelineConfig = PipelineConfig(), 
         clock = time.perf_counter()
         crown, note = _infer_crown(result, extraction, config)
         status = status.warned(*note)
-        extraction = dataclasses.replace(extraction, traits=whole_tree_traits(extraction.traits, crown, config.crown))
+        reading = COUNT_READINGS.get(config.method, CountReading())
+        traits = whole_tree_traits(extraction.traits, crown, config.crown, reading=reading)
+        extraction = dataclasses.replace(extraction, traits=traits)
         seconds["crown"] = time.perf_counter() - clock
     if extraction is not None:
         assert extraction.traits.quality is not None

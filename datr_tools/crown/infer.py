@@ -79,13 +79,14 @@ class CrownConfig(Config):
     leader_tilt_max_deg : float
         The most the seen leader's direction at the frame's edge may tilt from the vertical
         before the crown is flagged ``crown_uncertain``: beyond it the skeleton has most likely
-        followed a side branch to the edge, and the crown is drawn from where that branch leaves
-        the frame. On the 15 cut trees of the tuning set the leader tilted 0.4-14 deg from the
+        followed a side branch to the edge (see ``reanchor_tilted_leader``). On the 15 cut trees of the tuning set the leader tilted 0.4-14 deg from the
         exact one; on seed 132000 one tree's read 86 deg (its crown's Chamfer distance above the
         frame 0.80 m, against 0.13-0.24 m for the others).
     reanchor_tilted_leader : bool
         With a leader tilted beyond ``leader_tilt_max_deg``, draw the crown from where it last
-        ran upright (:func:`leader_as_asked`), not from the side branch's end.
+        ran upright (:func:`leader_as_asked`), not from the side branch's end. On the ten
+        flagged trees (of either method) of val2, seeds 132000 and 133000 and the real
+        skeletons, the whole-tree Chamfer distance went from 0.053-0.185 m to 0.053-0.095 m.
     build : BuildConfig
         How inferred branches are drawn.
     choice : {"medoid", "median"}
@@ -295,6 +296,64 @@ def seen_sd(tree_height_m: float, branch_count: int, config: CrownConfig) -> tup
     )
 
 
+# Uncounted primaries measured at least this long may be counted ones read short: on the tuning
+# set, zed-single's measured 5-10 cm were counted primaries 7 times in 10, those under 5 cm 1 in 1.
+SHORT_PRIMARY_MIN_CM = 5.0
+
+
+@dataclass(frozen=True)
+class CountReading:
+    """How a method's trait extraction reads the primaries the frame holds, against the true
+    skeletons (``benchmarks/measure_seen_count.py``): what turns the count measured on a tree the
+    frame holds whole into an estimate of its true count (:func:`seen_count`).
+
+    Attributes
+    ----------
+    missed_share : float
+        True counted primaries not found, less the found ones that are no true primary, per
+        counted primary found.
+    short_share : float
+        Share of the found primaries too short to count (``SHORT_PRIMARY_MIN_CM`` up to the
+        counting length) that are counted primaries of the true tree.
+    """
+
+    missed_share: float = 0.0
+    short_share: float = 0.0
+
+
+# Measured with benchmarks/measure_seen_count.py on the tuning set (datr synth --trees 16
+# --seed 4242 --frames 1, raw frames; 257 true counted primaries in the frames), 2026-12-24.
+# Methods not listed are read as measured (no correction).
+COUNT_READINGS = {
+    "zed-single": CountReading(missed_share=0.115, short_share=0.68),
+    "mm-recon": CountReading(missed_share=0.046, short_share=0.22),
+}
+
+
+def seen_count(traits: TreeTraits, config: CrownConfig, reading: CountReading) -> tuple[float, float]:
+    """The primary count of a tree the frame holds whole, and its standard deviation.
+
+    The counted primaries, plus ``reading.missed_share`` of them for those the view missed, plus
+    ``reading.short_share`` of the primaries measured too short to count (at least
+    ``SHORT_PRIMARY_MIN_CM``). The variance adds, to the measurement's own
+    (``config.seen_count_variance_per_branch`` per primary), the missed ones' (as a Poisson
+    count) and the short ones' (each counted or not, as a Bernoulli trial).
+    """
+    counted = int(traits.branch_count)
+    short = sum(
+        1
+        for b in traits.branches
+        if b.order == 1 and not b.counted and not b.inferred and b.length_cm >= SHORT_PRIMARY_MIN_CM
+    )
+    estimate = counted * (1 + reading.missed_share) + reading.short_share * short
+    variance = (
+        config.seen_count_variance_per_branch * max(counted, 1)
+        + reading.missed_share * counted
+        + reading.short_share * (1 - reading.short_share) * short
+    )
+    return float(estimate), float(np.sqrt(variance))
+
+
 def _chosen(heights: np.ndarray, counts: np.ndarray) -> int:
     """The sample nearest the median height and count, each in units of its spread."""
     spread = lambda v: max(float(np.std(v)), 1e-6)
@@ -416,19 +475,28 @@ def infer_crown(
     )
 
 
-def whole_tree_traits(traits: TreeTraits, crown: CrownResult | None, config: CrownConfig = CrownConfig()) -> TreeTraits:
+def whole_tree_traits(
+    traits: TreeTraits,
+    crown: CrownResult | None,
+    config: CrownConfig = CrownConfig(),
+    *,
+    reading: CountReading = CountReading(),
+) -> TreeTraits:
     """The tree's traits with the whole tree's height and count.
 
     With a crown: its estimates, its chosen sample's branches added (``inferred``), and the
     quality's truncation warning saying which traits are inferred. Without one (the frame holds
-    the whole tree): the measured values, with the measurement's own spread.
+    the whole tree): the measured height with the measurement's own spread, and the count as
+    :func:`seen_count` reads it with the method's ``reading`` (:data:`COUNT_READINGS`); the
+    measured count stays ``branch_count_seen``.
     """
     if crown is None:
         if traits.quality is not None and traits.quality.height_truncated:
             return traits  # cut, and no crown: the measured lower bounds, with no spread to give
-        height_sd, count_sd = seen_sd(traits.tree_height_m, int(traits.branch_count), config)
+        height_sd = seen_sd(traits.tree_height_m, int(traits.branch_count), config)[0]
+        count, count_sd = seen_count(traits, config, reading)
         whole = WholeTree(traits.tree_height_m, int(traits.branch_count), height_sd, count_sd, crown_inferred=False)
-        return dataclasses.replace(traits, whole=whole)
+        return dataclasses.replace(traits, branch_count=int(round(count)), whole=whole)
     joined = crown.samples[crown.chosen].joined
     inferred = tuple(
         dataclasses.replace(

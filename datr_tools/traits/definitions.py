@@ -211,7 +211,7 @@ TREE_VARIABLES = {
     "trunk_diameter_cm": ("cm", "Trunk diameter at trunk_diameter_height_cm (30 cm) above the trunk base."),
     "branch_count": (
         "count",
-        "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long, of the whole tree: where crown_inferred, those seen plus the crown prior's estimate of those the frame cut off and of those below it the view missed (the mean over its samples, rounded); for a cloud without a camera whose trunk is seen from one side, those measured over the share such a view finds (datr_tools.traits.hidden; the status says so); else those measured, a lower bound where height_truncated.",
+        "Primary branches (attached to the trunk / central leader) at least min_branch_length_cm (10 cm) long, of the whole tree: where crown_inferred, those seen plus the crown prior's estimate of those the frame cut off and of those below it the view missed (the mean over its samples, rounded); for a cloud without a camera whose trunk is seen from one side, those measured over the share such a view finds (datr_tools.traits.hidden; the status says so); for a tree the frame holds whole, those measured plus the share the method's extraction was measured to miss or read too short (datr_tools.crown.infer.COUNT_READINGS; branch_count_seen keeps the count measured); else those measured, a lower bound where height_truncated.",
     ),
     "tree_height_m": (
         "m",

@@ -113,3 +113,24 @@ def test_a_leader_pointing_sideways_at_the_frames_edge_flags_the_crown():
     assert tilt_warnings(leader(86), CrownConfig(leader_tilt_max_deg=90)) == ()
     with pytest.raises(DatrInputError, match="leader_tilt_max_deg"):
         CrownConfig(leader_tilt_max_deg=-1)
+
+
+def test_a_whole_trees_count_adds_what_the_methods_reading_misses(cut_tree):
+    """The counted primaries, a share more for those the view misses, and a share of those
+    measured too short to count (zed-single read 10 of seed 133000's uncut tree's 16 primaries)."""
+    from datr_tools.crown.infer import SHORT_PRIMARY_MIN_CM, CountReading, seen_count
+
+    measured = dataclasses.replace(
+        traits_from_skeleton(cut_tree[0].skeleton), quality=TraitQuality(height_truncated=False)
+    )
+    config = CrownConfig(seen_count_variance_per_branch=0.25)
+    counted = measured.branch_count
+    short = [b for b in measured.branches if b.order == 1 and not b.counted and b.length_cm >= SHORT_PRIMARY_MIN_CM]
+    assert short  # the fixture's tree has primaries of 5-10 cm
+    assert seen_count(measured, config, CountReading()) == (counted, np.sqrt(0.25 * counted))
+    reading = CountReading(missed_share=0.1, short_share=0.5)
+    estimate, sd = seen_count(measured, config, reading)
+    assert np.isclose(estimate, 1.1 * counted + 0.5 * len(short))
+    assert np.isclose(sd**2, 0.25 * counted + 0.1 * counted + 0.25 * len(short))
+    whole = whole_tree_traits(measured, None, config, reading=reading).summary()
+    assert whole["branch_count"] == round(estimate) and whole["branch_count_seen"] == counted
