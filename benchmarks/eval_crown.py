@@ -1,12 +1,12 @@
 """``datr evaluate`` on saved trees with the crown stage varied: left out, or another prior.
 
     OMP_NUM_THREADS=1 python benchmarks/eval_crown.py --data DIR --variant VARIANT --out REPORT \
-        [--methods zed-single,mm-recon] [--crown-folder DIR] [--choice medoid|median]
+        [--methods zed-single,mm-recon] [--crown-folder DIR] [--choice medoid|median] [--samples K]
 
 ``--variant``: ``off`` (``infer_crown = False``: only what was seen, today's lower bounds),
 ``nearest`` or ``diffusion`` (``CrownConfig.prior``; ``--crown-folder`` instead of the shipped
 ``datr_tools/data/crown``). ``--choice``: which sample's crown is kept for the surface and the
-branches sheet (``CrownConfig.choice``). Everything else is ``datr evaluate --data DIR --no-figures`` (the
+branches sheet (``CrownConfig.choice``); ``--samples``: K crowns per tree (``CrownConfig.samples``). Everything else is ``datr evaluate --data DIR --no-figures`` (the
 same harness, the same scores: ``datr_tools.evaluate.harness.evaluate``); the default variant
 of the pipeline is what ``datr evaluate`` itself runs.
 """
@@ -36,6 +36,7 @@ def main() -> int:
     parser.add_argument("--methods", default="zed-single,mm-recon")
     parser.add_argument("--crown-folder", default="")
     parser.add_argument("--choice", choices=CHOICES, default=CrownConfig.choice)
+    parser.add_argument("--samples", type=int, default=CrownConfig.samples)
     args = parser.parse_args()
     methods = args.methods.split(",")
     configs = {}
@@ -47,6 +48,7 @@ def main() -> int:
             prior="nearest" if args.variant == "off" else args.variant,
             checkpoint=args.crown_folder,
             choice=args.choice,
+            samples=args.samples,
         )
         configs[method] = PipelineConfig(method=method, recon=recon, crown=crown)
     summary = evaluate(

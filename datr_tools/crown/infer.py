@@ -51,7 +51,10 @@ class CrownConfig(Config):
         Crown prior folder (``config.json`` and ``library.npz`` or ``model.pt``); empty: the
         shipped ``datr_tools/data/crown``.
     samples : int
-        K crowns per tree.
+        K crowns per tree. On the tuning set (seed 4242, raw frames) 16, 32 and 48 gave a
+        whole-tree Chamfer distance of 0.0763, 0.0744 and 0.0740 m (zed-single) and 0.0826,
+        0.0800 and 0.0786 m (mm-recon), the same 2-sd coverage, and at most 1.2, 1.4 and
+        2.2 s per tree: 32 takes most of the gain for a quarter of the added time.
     seed : int
         Seed of the sampling (the diffusion's noise, the crown surface's points).
     spread_scale : float
@@ -100,7 +103,7 @@ class CrownConfig(Config):
 
     prior: str = "nearest"
     checkpoint: str = ""
-    samples: int = 16
+    samples: int = 32
     seed: int = 0
     spread_scale: float = 1.2
     seen_height_sd_m: float = 0.03
