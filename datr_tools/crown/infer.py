@@ -478,6 +478,23 @@ def infer_crown(
     )
 
 
+def _whole_in_frame(traits: TreeTraits, config: CrownConfig, reading: CountReading) -> TreeTraits:
+    """A tree the frame holds whole: its measured height with the measurement's spread, and its
+    count as :func:`seen_count` reads it (a status warning says what was added to the count)."""
+    seen = int(traits.branch_count)
+    height_sd = seen_sd(traits.tree_height_m, seen, config)[0]
+    count, count_sd = seen_count(traits, config, reading)
+    whole = WholeTree(traits.tree_height_m, seen, height_sd, count_sd, crown_inferred=False)
+    estimate, quality = int(round(count)), traits.quality
+    if estimate != seen and quality is not None:
+        warning = (
+            f"branch_count estimated: {estimate - seen:+d} primaries on the {seen} measured (branch_count_seen), "
+            f"for those this method's extraction was measured to miss or read too short, +- {count_sd:.1f}"
+        )
+        quality = dataclasses.replace(quality, warnings=(*quality.warnings, warning))
+    return dataclasses.replace(traits, branch_count=estimate, whole=whole, quality=quality)
+
+
 def whole_tree_traits(
     traits: TreeTraits,
     crown: CrownResult | None,
@@ -491,15 +508,13 @@ def whole_tree_traits(
     quality's truncation warning saying which traits are inferred. Without one (the frame holds
     the whole tree): the measured height with the measurement's own spread, and the count as
     :func:`seen_count` reads it with the method's ``reading`` (:data:`COUNT_READINGS`); the
-    measured count stays ``branch_count_seen``.
+    measured count stays ``branch_count_seen``, and where the two differ the status says by how
+    many.
     """
     if crown is None:
         if traits.quality is not None and traits.quality.height_truncated:
             return traits  # cut, and no crown: the measured lower bounds, with no spread to give
-        height_sd = seen_sd(traits.tree_height_m, int(traits.branch_count), config)[0]
-        count, count_sd = seen_count(traits, config, reading)
-        whole = WholeTree(traits.tree_height_m, int(traits.branch_count), height_sd, count_sd, crown_inferred=False)
-        return dataclasses.replace(traits, branch_count=int(round(count)), whole=whole)
+        return _whole_in_frame(traits, config, reading)
     joined = crown.samples[crown.chosen].joined
     inferred = tuple(
         dataclasses.replace(

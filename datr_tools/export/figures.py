@@ -240,14 +240,23 @@ def _trait_rows(result) -> list[list[str]]:
     rows = [["trunk diameter", f"{traits.trunk_diameter_cm:.2f} ± {quality.trunk_uncertainty_cm:.2f} cm", trunk_how]]
     if whole is not None and whole.crown_inferred:
         seen = f"seen in the frame: {whole.tree_height_seen_m:.2f} m, {whole.branch_count_seen} primaries"
+        drawn = f"the mean of {whole.samples} crowns sampled; the one drawn is one of them"
         rows += [
             [
                 "tree height",
                 f"{traits.tree_height_m:.2f} ± {whole.tree_height_sd_m:.2f} m",
                 f"whole tree, crown inferred; {seen}",
             ],
-            ["primary branches", f"{traits.branch_count} ± {whole.branch_count_sd:.1f}", "whole tree, crown inferred"],
+            ["primary branches", f"{traits.branch_count} ± {whole.branch_count_sd:.1f}", f"whole tree, {drawn}"],
         ]
+    elif whole is not None:
+        rows += [_whole_row("tree height", traits.tree_height_m, whole.tree_height_sd_m, "m", "measured")]
+        how = (
+            "measured"
+            if traits.branch_count == whole.branch_count_seen
+            else f"estimated from the {whole.branch_count_seen} measured (see the status)"
+        )
+        rows += [_whole_row("primary branches", traits.branch_count, whole.branch_count_sd, "", how)]
     else:
         bound = "lower bound: the frame cuts the tree" if quality.height_truncated else "measured"
         rows += [
@@ -256,6 +265,13 @@ def _trait_rows(result) -> list[list[str]]:
         ]
     rows.append(["scale", f"{result.scale_factor:.3f}", result.scale_source])
     return rows
+
+
+def _whole_row(trait: str, value: float, sd: float, unit: str, how: str) -> list[str]:
+    """A table row of a whole-tree value, with its sd where it has one."""
+    digits = 2 if unit else 0
+    text = f"{value:.{digits}f}" + (f" ± {sd:.{max(digits, 1)}f}" if np.isfinite(sd) else "")
+    return [trait, f"{text} {unit}".strip(), how]
 
 
 TABLE_IN = 2.1  # height of the traits table, inches ...

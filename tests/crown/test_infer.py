@@ -132,5 +132,10 @@ def test_a_whole_trees_count_adds_what_the_methods_reading_misses(cut_tree):
     estimate, sd = seen_count(measured, config, reading)
     assert np.isclose(estimate, 1.1 * counted + 0.5 * len(short))
     assert np.isclose(sd**2, 0.25 * counted + 0.1 * counted + 0.25 * len(short))
-    whole = whole_tree_traits(measured, None, config, reading=reading).summary()
+    read = whole_tree_traits(measured, None, config, reading=reading)
+    whole = read.summary()
     assert whole["branch_count"] == round(estimate) and whole["branch_count_seen"] == counted
+    added = round(estimate) - counted
+    assert [w for w in read.quality.warnings if w.startswith(f"branch_count estimated: {added:+d} primaries")]
+    as_measured = whole_tree_traits(measured, None, config, reading=CountReading())
+    assert as_measured.quality.warnings == () and str(as_measured.quality.status) == "ok"
