@@ -73,6 +73,7 @@ def match(found: list[dict], true: list[dict]) -> list[int | None]:
 def tree_rows(tree_dir: Path, method: str) -> list[dict]:
     """One row per found primary and per true counted primary in the frame left unmatched."""
     from datr_tools.crown.frame import FrameCut
+    from datr_tools.crown.infer import seen_features
     from datr_tools.evaluate.crown import capture_camera_of
     from datr_tools.pipeline import PipelineConfig, capture_view, measure_tree, reconstruct_tree
     from datr_tools.recon import get_method
@@ -85,10 +86,8 @@ def tree_rows(tree_dir: Path, method: str) -> list[dict]:
     if result.extraction is None:
         return []
     extraction = result.extraction
-    view = capture_view(result.masked).moved(extraction.transform)
-    found = primaries(
-        extraction.traits, extraction.skeleton, FrameCut.from_camera_to_tree(view.camera, view.camera_to_points)
-    )
+    cut = seen_features(extraction, capture_view(result.masked))[1]
+    found = primaries(extraction.traits, extraction.skeleton, cut)
     skeleton = TreeSkeleton.load(tree_dir / "skeleton.json")
     true_cut = FrameCut(capture_camera_of(tree_dir))
     true = primaries(traits_from_skeleton(skeleton), skeleton, true_cut, keep=true_cut.inside(skeleton.positions_m))

@@ -25,8 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from datr_tools.config import Config, check_range
-from datr_tools.crown.build import BuildConfig, JoinedTree, inferred_surface, join_crown
+from datr_tools.crown.build import MAX_LEADER_TILT_RAD, BuildConfig, JoinedTree, inferred_surface, join_crown
 from datr_tools.crown.frame import FrameCut
+from datr_tools.crown.tokens import LEADER_FIELDS, leader_below_turn, leader_profile, seen_tree, tilt_rad
 from datr_tools.errors import DatrInputError
 from datr_tools.io.camera import transform_points
 from datr_tools.traits.definitions import TraitConfig, TreeTraits, WholeTree, branch_traits
@@ -193,8 +194,6 @@ def leader_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
 def tilt_warnings(seen, config: CrownConfig) -> tuple[str, ...]:
     """``crown_uncertain: ...`` when the seen leader at the frame's edge tilts more than
     ``config.leader_tilt_max_deg`` from the vertical (see :class:`CrownConfig`)."""
-    from datr_tools.crown.tokens import tilt_rad
-
     tilt_deg = float(np.degrees(tilt_rad(seen.direction)))
     if tilt_deg <= config.leader_tilt_max_deg:
         return ()
@@ -226,9 +225,6 @@ def leader_as_asked(extraction, view: CameraView, config: CrownConfig):
         The extraction's skeleton, or the re-anchored one (same nodes, the turned part relabelled).
     warnings : tuple of str
     """
-    from datr_tools.crown.build import MAX_LEADER_TILT_RAD
-    from datr_tools.crown.tokens import leader_below_turn
-
     seen, cut = seen_features(extraction, view)
     tilted = tilt_warnings(seen, config)
     skeleton = extraction.skeleton
@@ -399,8 +395,6 @@ def seen_features(extraction, view: CameraView):
     """What the prior is asked with: the seen tree's features (:class:`~datr_tools.crown.tokens.SeenTree`)
     and the frame's cut (:class:`~datr_tools.crown.frame.FrameCut`), both in the extraction's
     tree frame (metres), from a trait extraction and the capture view it was measured with."""
-    from datr_tools.crown.tokens import leader_profile, seen_tree
-
     tree_view = view.moved(extraction.transform)
     cut = FrameCut.from_camera_to_tree(tree_view.camera, tree_view.camera_to_points)
     profile = leader_profile(extraction.skeleton, tree_view)
@@ -435,8 +429,6 @@ def infer_crown(
     -------
     CrownResult
     """
-    from datr_tools.crown.tokens import LEADER_FIELDS
-
     start = time.perf_counter()
     seen, cut, skeleton, warnings = leader_as_asked(extraction, view, config)
     measured = extraction.traits
