@@ -1,12 +1,14 @@
 """The two crown priors side by side on held-out generated trees, in the tokens' own terms.
 
-    OMP_NUM_THREADS=1 python benchmarks/eval_crown_priors.py [--model DIR] [--trees 300] [--seed 7001]
+    OMP_NUM_THREADS=1 python benchmarks/eval_crown_priors.py [--model DIR] [--trees 300] [--seed 7001] \
+        [--samples 16] [--equal-weights]
 
 For each of ``--trees`` data-engine trees of run seed ``--seed`` (not the training run's) that
 its capture camera's frame cuts: the exact seen features (``datr_tools.training.crown``), spoiled
 once like an extraction's (the training noise), go to the nearest-neighbour library and to the
-diffusion model of ``--model`` (default: the shipped ``datr_tools/data/crown``), K = 16 crowns
-each. Per prior, against the true crown: the leader's top (the exit's height plus the leader
+diffusion model of ``--model`` (default: the shipped ``datr_tools/data/crown``), K = ``--samples``
+crowns each (the library with its fitted field weights, or with ``--equal-weights`` every field
+weighed alike). Per prior, against the true crown: the leader's top (the exit's height plus the leader
 above it) and the whole-tree primary count (the spoiled tree's seen counted primaries, the
 missed ones, the crown's counted primaries; the truth: the whole tree's count by the trait
 definitions), mean absolute error, worst tree, and the share of
@@ -31,19 +33,8 @@ sys.path.insert(0, str(REPO))
 
 def crown_estimates(crowns, seen_count: int, exit_z: float, min_length_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Leader-top heights and whole-tree counts of K crowns."""
-    from datr_tools.crown.tokens import LEADER_FIELDS, PRIMARY_FIELDS
-
-    height = LEADER_FIELDS.index("height_m")
-    missed = LEADER_FIELDS.index("missed_primaries")
-    length = PRIMARY_FIELDS.index("length_m")
-    heights = np.array([exit_z + max(float(c.leader[height]), 0.0) for c in crowns])
-    counts = np.array(
-        [
-            seen_count + max(0, round(float(c.leader[missed]))) + int(np.sum(c.primaries[:, length] >= min_length_m))
-            for c in crowns
-        ],
-        dtype=float,
-    )
+    heights = np.array([exit_z + c.leader_height_m() for c in crowns])
+    counts = np.array([seen_count + c.added_count(min_length_m=min_length_m) for c in crowns], dtype=float)
     return heights, counts
 
 
@@ -51,7 +42,7 @@ def main() -> int:
     from datr_tools.crown.infer import CrownConfig, seen_sd, shipped_crown_model
     from datr_tools.crown.model import load_crown_model, sample_crowns
     from datr_tools.crown.nearest import CrownLibrary
-    from datr_tools.crown.tokens import LEADER_FIELDS, SEEN_FIELDS
+    from datr_tools.crown.tokens import SEEN_FIELDS
     from datr_tools.synth.streams import stream
     from datr_tools.training.crown import CrownTrainConfig, crown_examples, spoil
 
@@ -60,13 +51,19 @@ def main() -> int:
     parser.add_argument("--trees", type=int, default=300)
     parser.add_argument("--seed", type=int, default=7001)
     parser.add_argument("--samples", type=int, default=16)
+    parser.add_argument(
+        "--equal-weights", action="store_true", help="the library's fields weighed alike (as before 2026-12-25)"
+    )
     args = parser.parse_args()
     folder = args.model or shipped_crown_model()
     crown_config = CrownConfig()
     train = CrownTrainConfig(trees=args.trees, seed=args.seed, cameras_per_tree=1)
     examples = crown_examples(train)
     rng = stream("crown_noise", args.seed)
-    priors = {"nearest": CrownLibrary.load(folder)}
+    library = CrownLibrary.load(folder)
+    priors = {
+        "nearest": library.with_field_weights(np.ones_like(library.field_weights)) if args.equal_weights else library
+    }
     if (folder / "model.pt").exists():
         priors["diffusion"] = load_crown_model(folder)
     seen_length = SEEN_FIELDS.index("length_m")
@@ -74,7 +71,7 @@ def main() -> int:
     for example in examples:
         seen, _ = spoil(example.seen, example.crown, rng, train.noise)
         seen_count = int(np.sum(seen.primaries[:, seen_length] >= 0.1))
-        true_top = example.seen.exit_m[2] + max(float(example.crown.leader[LEADER_FIELDS.index("height_m")]), 0.0)
+        true_top = example.seen.exit_m[2] + example.crown.leader_height_m()
         true_count = example.branch_count
         for name, prior in priors.items():
             clock = time.perf_counter()

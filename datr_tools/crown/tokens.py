@@ -171,6 +171,16 @@ class CrownTokens:
     leader: np.ndarray
     primaries: np.ndarray
 
+    def leader_height_m(self) -> float:
+        """How far the leader rises above the exit (m, never below 0)."""
+        return max(float(self.leader[LEADER_FIELDS.index("height_m")]), 0.0)
+
+    def added_count(self, *, min_length_m: float) -> int:
+        """The primaries this crown adds to the seen count: those above the exit at least
+        ``min_length_m`` long (m) and the ones below it the extraction missed."""
+        missed = max(0, round(float(self.leader[LEADER_FIELDS.index("missed_primaries")])))
+        return missed + int(np.sum(self.primaries[:, PRIMARY_FIELDS.index("length_m")] >= min_length_m))
+
 
 def _polyline(skeleton: TreeSkeleton, branch_id: int) -> np.ndarray:
     return skeleton.branch_polyline(branch_id)

@@ -10,7 +10,9 @@ each example's seen features are spoiled (:func:`spoil`) the way :class:`SeenNoi
 values measured against the pipeline's extractions on 24 trees of seed 4242 (the model card).
 
 :func:`train_crown` writes the nearest-neighbour library of the spoiled pairs
-(:class:`~datr_tools.crown.nearest.CrownLibrary`, the shipped prior) and, when asked
+(:class:`~datr_tools.crown.nearest.CrownLibrary`, the shipped prior), with ``weight_trees`` > 0
+its distance's field weights fitted on held-out generated trees (:func:`fit_field_weights`; not
+the shipped library's: measured on the model card) and, when asked
 (``steps`` > 0), fits the diffusion prior (:func:`fit_diffusion`,
 :class:`~datr_tools.crown.model.CrownDenoiser`) on the same pairs.
 """
@@ -118,6 +120,19 @@ class CrownTrainConfig(Config):
         torch CPU threads.
     workers : int
         Processes that make the training examples.
+    weight_trees : int
+        Held-out trees (run seed ``weight_seed``, one camera each, spoiled once) on which the
+        library's field weights are fitted (:func:`fit_field_weights`); 0 (the default, and the
+        shipped library) weighs every field alike. Fitted on 600 trees, the weights lowered the
+        held-out views' leader-top error by a tenth, but through the pipeline (71 cut trees of
+        seven sets, zed-single / mm-recon) they left the Chamfer distance and the height error
+        as they were and raised the count MAE from 2.97 / 3.23 to 3.34 / 3.87 (results page
+        2026-12-25).
+    weight_seed : int
+    weight_samples : int
+        K crowns per tree in that fit (``CrownConfig.samples``).
+    weight_sweeps : int
+        Passes of the coordinate search over the fields.
     """
 
     model: CrownModelConfig = field(default_factory=CrownModelConfig)
@@ -134,11 +149,16 @@ class CrownTrainConfig(Config):
     weight_decay: float = 1e-4
     threads: int = 1
     workers: int = 1
+    weight_trees: int = 0
+    weight_seed: int = 2513
+    weight_samples: int = 32
+    weight_sweeps: int = 3
 
     def __post_init__(self):
-        for name in ("trees", "cameras_per_tree", "spoiled_copies", "batch", "threads", "workers"):
+        for name in ("trees", "cameras_per_tree", "spoiled_copies", "batch", "threads", "workers", "weight_samples"):
             check_range(self, name, low=1)
-        check_range(self, "steps", low=0)
+        for name in ("steps", "weight_trees", "weight_sweeps"):
+            check_range(self, name, low=0)
         check_range(self, "learning_rate", low=0, low_open=True)
 
 
@@ -279,6 +299,94 @@ def spoiled_pairs(examples: list[CrownExample], config: CrownTrainConfig) -> lis
     return [spoil(e.seen, e.crown, rng, config.noise) for e in examples for _ in range(config.spoiled_copies)]
 
 
+def held_out_views(config: CrownTrainConfig) -> list[tuple[SeenTree, CrownExample]]:
+    """The weight fit's views: ``weight_trees`` trees of run ``weight_seed``, one camera each,
+    their seen features spoiled once (the ``crown_noise`` stream of ``weight_seed``)."""
+    held_out = dataclasses.replace(
+        config, trees=config.weight_trees, seed=config.weight_seed, cameras_per_tree=1, spoiled_copies=1
+    )
+    examples = crown_examples(held_out)
+    return [(seen, example) for (seen, _), example in zip(spoiled_pairs(examples, held_out), examples, strict=True)]
+
+
+@dataclass(frozen=True)
+class WeightFit:
+    """The field weights :func:`fit_field_weights` found and how they score.
+
+    Attributes
+    ----------
+    field_weights : ndarray, shape (len(CONDITION_FIELDS),)
+    count_mae, leader_top_mae_m : (float, float)
+        Whole-tree primary count and leader-top height (m) mean absolute errors on the held-out
+        views, with every field weighed alike and with the fitted weights.
+    views : int
+    """
+
+    field_weights: np.ndarray
+    count_mae: tuple[float, float]
+    leader_top_mae_m: tuple[float, float]
+    views: int
+
+    def to_dict(self) -> dict:
+        from datr_tools.crown.tokens import CONDITION_FIELDS
+
+        return {
+            "field_weights": dict(zip(CONDITION_FIELDS, map(float, self.field_weights), strict=True)),
+            "count_mae_equal_fitted": [round(v, 3) for v in self.count_mae],
+            "leader_top_mae_m_equal_fitted": [round(v, 4) for v in self.leader_top_mae_m],
+            "views": self.views,
+        }
+
+
+def fit_field_weights(library, views: list[tuple[SeenTree, CrownExample]], *, samples: int, sweeps: int) -> WeightFit:
+    """Weights of the library's condition fields that make its K nearest crowns tell the most.
+
+    Each held-out view (a spoiled seen tree and the example it came from) gets the whole-tree
+    primary count (its seen primaries of at least the trait definition's minimum length plus
+    the mean of its K crowns' :meth:`~datr_tools.crown.tokens.CrownTokens.added_count`) and
+    its leader's top (the seen exit's height plus the crowns' mean
+    :meth:`~datr_tools.crown.tokens.CrownTokens.leader_height_m`). A coordinate search, field
+    after field for ``sweeps`` passes, tries each weight at 0, half, twice and three times
+    (a weight at 0 at a half and at 1) and keeps a change that lowers the count MAE plus the
+    leader-top MAE, each over its value with equal weights.
+    """
+    from datr_tools.traits.definitions import TraitConfig
+
+    min_length_m = TraitConfig().min_branch_length_cm / 100
+    seen_length = SEEN_FIELDS.index("length_m")
+    conditions = np.stack([seen.condition() for seen, _ in views])
+    seen_counts = np.array([np.sum(seen.primaries[:, seen_length] >= min_length_m) for seen, _ in views], dtype=float)
+    exits = np.array([seen.exit_m[2] for seen, _ in views])
+    true_counts = np.array([example.branch_count for _, example in views], dtype=float)
+    true_tops = np.array([example.seen.exit_m[2] + example.crown.leader_height_m() for _, example in views])
+    crowns = [library.crown(k) for k in range(len(library.conditions))]
+    added = np.array([crown.added_count(min_length_m=min_length_m) for crown in crowns], dtype=float)
+    rises = np.array([crown.leader_height_m() for crown in crowns])
+
+    def errors(weights: np.ndarray) -> tuple[float, float]:
+        found = library.nearest_pairs(conditions, samples=samples, field_weights=weights)
+        counts = np.round(seen_counts + added[found].mean(axis=1))
+        return float(np.abs(counts - true_counts).mean()), float(
+            np.abs(exits + rises[found].mean(axis=1) - true_tops).mean()
+        )
+
+    equal = np.ones(conditions.shape[1])
+    base = errors(equal)
+    weights, best = equal.copy(), 2.0
+    for _ in range(sweeps):
+        for i in range(len(weights)):
+            for value in (0.0, 0.5 * weights[i], 2 * weights[i], 3 * weights[i]) if weights[i] else (0.5, 1.0):
+                trial = weights.copy()
+                trial[i] = value
+                if trial.any():
+                    count_mae, top_mae = errors(trial)
+                    score = count_mae / base[0] + top_mae / base[1]
+                    if score < best - 1e-4:
+                        weights, best = trial, score
+    fitted = errors(weights)
+    return WeightFit(weights, (base[0], fitted[0]), (base[1], fitted[1]), len(views))
+
+
 def standardisation(pairs: list[tuple[SeenTree, CrownTokens]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Mean and deviation of every field over the training pairs (what the model's buffers hold)."""
 
@@ -383,14 +491,17 @@ def train_crown(
         raise DatrInputError("no training tree is cut by its frame: nothing to learn")
     pairs = spoiled_pairs(examples, config)
     out = Path(out)
-    library = CrownLibrary.from_pairs(pairs).save(out)
-    head = {
-        "command": command,
-        "examples": len(examples),
-        "pairs": len(pairs),
-        "library": library.name,
-        "data_seconds": round(time.perf_counter() - start, 1),
-    }
+    library = CrownLibrary.from_pairs(pairs)
+    head: dict = {"command": command, "examples": len(examples), "pairs": len(pairs)}
+    if config.weight_trees > 0:
+        report(f"fitting the library's field weights on {config.weight_trees} held-out trees")
+        fit = fit_field_weights(
+            library, held_out_views(config), samples=config.weight_samples, sweeps=config.weight_sweeps
+        )
+        library = library.with_field_weights(fit.field_weights)
+        head["weight_fit"] = fit.to_dict()
+    head["library"] = library.save(out).name
+    head["data_seconds"] = round(time.perf_counter() - start, 1)
     log = []
     if config.steps > 0:
         model, log = fit_diffusion(pairs, config, progress=report)
