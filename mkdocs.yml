@@ -118,6 +118,7 @@ nav:
       - 05 Orchard row: notebooks/05_orchard_row.ipynb
   - Results:
       - results/README.md
+      - 2026-12-25 the crown look-up's field weights: results/2026-12-25-crown-field-weights.md
       - 2026-12-24 a second fresh seed, a fresh machine: results/2026-12-24-eighth-session.md
       - 2026-12-24 lost leaders re-anchored, uncut counts, K = 32: results/2026-12-24-seventh-session.md
       - 2026-12-24 the crown prior rebuilt: results/2026-12-24-sixth-session.md
