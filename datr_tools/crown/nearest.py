@@ -5,8 +5,10 @@ features spoiled like an extraction's: :mod:`datr_tools.training.crown`), the co
 (:meth:`~datr_tools.crown.tokens.SeenTree.condition`) and the true crown above the frame. A tree's
 K crowns are those of the K pairs whose conditions, each field in units of its deviation over
 the library and times its weight, lie nearest (Euclidean) to the tree's; their spread is the
-prior's uncertainty. The weights say how much each field tells of the crown: ``datr crown-train``
-fits them on held-out generated trees (:func:`datr_tools.training.crown.fit_field_weights`).
+prior's uncertainty. The weights say how much each field counts: all 1 in the shipped library;
+``datr crown-train --training.weight-trees N`` fits them on held-out generated trees
+(:func:`datr_tools.training.crown.fit_field_weights`), which measured better on those trees and
+worse through the pipeline (the model card).
 
 Measured against the diffusion prior (:mod:`datr_tools.crown.model`) on the same pairs, it gave
 lower height and branch-count errors and a lower whole-tree Chamfer distance on both the engine's
