@@ -370,21 +370,35 @@ def fit_field_weights(library, views: list[tuple[SeenTree, CrownExample]], *, sa
             np.abs(exits + rises[found].mean(axis=1) - true_tops).mean()
         )
 
-    equal = np.ones(conditions.shape[1])
-    base = errors(equal)
-    weights, best = equal.copy(), 2.0
+    weights = np.ones(conditions.shape[1])
+    base = errors(weights)
+    floor = np.maximum(base, 1e-9)  # an error already 0 with equal weights must not divide by 0
+
+    def score(trial: np.ndarray) -> float:
+        return float(np.sum(np.array(errors(trial)) / floor))
+
+    best = score(weights)
     for _ in range(sweeps):
         for i in range(len(weights)):
-            for value in (0.0, 0.5 * weights[i], 2 * weights[i], 3 * weights[i]) if weights[i] else (0.5, 1.0):
-                trial = weights.copy()
-                trial[i] = value
-                if trial.any():
-                    count_mae, top_mae = errors(trial)
-                    score = count_mae / base[0] + top_mae / base[1]
-                    if score < best - 1e-4:
-                        weights, best = trial, score
+            for trial in _one_weight_changed(weights, i):
+                trial_score = score(trial)
+                if trial_score < best - 1e-4:
+                    weights, best = trial, trial_score
     fitted = errors(weights)
     return WeightFit(weights, (base[0], fitted[0]), (base[1], fitted[1]), len(views))
+
+
+def _one_weight_changed(weights: np.ndarray, i: int) -> list[np.ndarray]:
+    """The coordinate search's trials for field ``i``: its weight at 0, half, twice and three times
+    (a weight at 0: at a half and at 1), leaving out a trial that weighs nothing."""
+    values = (0.0, 0.5 * weights[i], 2 * weights[i], 3 * weights[i]) if weights[i] else (0.5, 1.0)
+    trials = []
+    for value in values:
+        trial = weights.copy()
+        trial[i] = value
+        if trial.any():
+            trials.append(trial)
+    return trials
 
 
 def standardisation(pairs: list[tuple[SeenTree, CrownTokens]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
